@@ -1,0 +1,29 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>wavy_triangulation</name>
+  <version>0.1.0</version>
+  <description>Stochastic triangulation of airborne points seen by a submerged camera rig through a wavy water surface (Alterman et al. 2017), with flat-port refractive camera models (Agrawal et al. 2012, pixel-wise varifocal model).</description>
+  <maintainer email="dev@wavy-triangulation.invalid">wavy_triangulation developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-mcap-pip</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-sympy</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,31 @@
+"""ament_python package definition for wavy_triangulation."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'wavy_triangulation'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*', 'bench']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
+        (f'share/{PACKAGE}', ['package.xml']),
+        (f'share/{PACKAGE}/config', glob('config/*.yaml')),
+    ],
+    # Runtime dependencies are declared in package.xml (ROS) and pinned in
+    # requirements.txt (pip); listing them here would make colcon builds in a
+    # ROS install try to resolve PyPI names such as ros-jazzy-rclpy.
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='wavy_triangulation developers',
+    maintainer_email='dev@wavy-triangulation.invalid',
+    description='Stochastic triangulation through a wavy water surface for submerged camera rigs.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'wavy-triangulation = wavy_triangulation.cli:main',
+        ],
+    },
+)

@@ -1,0 +1,59 @@
+"""Input guards shared by the geometry modules (one clear ValueError each)."""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+
+def finite_array(value: object, *, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """Return ``value`` as a float64 array, raising ``ValueError`` naming ``name``.
+
+    ``shape`` entries of -1 match any length.
+    """
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'{name} must be numeric, got {value!r}') from exc
+    if shape is not None:
+        ok = arr.ndim == len(shape) and all(s in (-1, a) for s, a in zip(shape, arr.shape))
+        if not ok:
+            raise ValueError(f'{name} must have shape {shape}, got {arr.shape}')
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f'{name} must be finite, got {arr.tolist()}')
+    return arr
+
+
+def unit_vector(value: object, *, name: str) -> np.ndarray:
+    """Return the 3-vector ``value`` normalised to unit length; zero or NaN is an error."""
+    vec = finite_array(value, name=name, shape=(3,))
+    norm = float(np.linalg.norm(vec))
+    if norm < 1e-12:
+        raise ValueError(f'{name} must be a non-zero 3-vector, got {vec.tolist()}')
+    return vec / norm
+
+
+def refractive_indices(values: Sequence[float], *, name: str) -> tuple[float, ...]:
+    """Validate refractive indices: finite and >= 1."""
+    arr = finite_array(values, name=name, shape=(-1,))
+    if arr.size == 0 or np.any(arr < 1.0):
+        raise ValueError(f'{name} must all be >= 1 (refractive indices), got {arr.tolist()}')
+    return tuple(float(v) for v in arr)
+
+
+def positive_lengths(values: Sequence[float], *, name: str, allow_zero: bool = False) -> tuple[float, ...]:
+    """Validate distances/thicknesses: finite and > 0 (or >= 0)."""
+    arr = finite_array(values, name=name, shape=(-1,))
+    bad = arr < 0 if allow_zero else arr <= 0
+    if np.any(bad):
+        rel = '>= 0' if allow_zero else '> 0'
+        raise ValueError(f'{name} must all be {rel} metres, got {arr.tolist()}')
+    return tuple(float(v) for v in arr)
+
+
+def rotation_matrix(value: object, *, name: str) -> np.ndarray:
+    """Validate a 3x3 rotation matrix (orthonormal, det +1 within 1e-6)."""
+    mat = finite_array(value, name=name, shape=(3, 3))
+    if not np.allclose(mat @ mat.T, np.eye(3), atol=1e-6) or np.linalg.det(mat) < 0:
+        raise ValueError(f'{name} must be a proper rotation matrix, got {mat.tolist()}')
+    return mat
