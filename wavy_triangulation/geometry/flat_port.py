@@ -1,0 +1,175 @@
+"""Flat-port housing: a stack of parallel flat refractive layers (an axial camera).
+
+Agrawal et al. 2012, §2-3. The camera centre is the origin of the camera
+optical frame. All interfaces share the unit normal ``n`` (the *axis*), which
+points from the camera out into the water. Layer ``i`` (``i = 0 .. k-1``) has
+thickness ``d_i`` along the axis and index ``mu_i``; layer 0 is the gap between
+the camera centre and the first interface (usually air), so the interfaces sit
+at axial distances ``d_0, d_0 + d_1, ...``. ``mu_k`` is the outer medium
+(water). A camera with no housing is the stack with ``k = 0``.
+
+Because every interface has the same normal, a light path stays in the plane of
+refraction (POR) spanned by the axis and the camera ray, and the Snell
+invariant ``p = mu_i sin(theta_i)`` (theta_i measured from the axis) is the
+same in every layer. Everything axial reduces to functions of ``p``:
+
+    radial offset at the outer surface   r_g(p) = sum_i d_i p / sqrt(mu_i^2 - p^2)
+    axis crossing of the outer ray       z_c(p) = D - r_g(p) / tan(theta_k)
+                                                = D - sum_i d_i mu_k cos(theta_k) / sqrt(mu_i^2 - p^2)
+
+with ``D = sum_i d_i``. ``z_c`` is where the water ray, extended backwards,
+meets the axis: the pixel-wise virtual centre of the varifocal model
+(varifocal paper §4.1, eq. 4-8: ``f = D - z_c`` measured from the outer
+surface).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from ._checks import positive_lengths, refractive_indices, unit_vector
+from .snell import refract, refract_with_tangents
+
+
+@dataclass(frozen=True)
+class FlatPortHousing:
+    """Parallel flat layers in front of a camera (all lengths in metres).
+
+    Attributes:
+        normal: (3,) axis in the camera optical frame, pointing into the water.
+        distances: (k,) ``d_0`` (camera centre to first interface) then the
+            layer thicknesses ``d_1 .. d_{k-1}``.
+        indices: (k+1,) ``mu_0`` (medium at the camera) .. ``mu_k`` (outside).
+    """
+
+    normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    distances: tuple[float, ...] = (0.01, 0.01)
+    indices: tuple[float, ...] = (1.0, 1.49, 1.333)
+
+    def __post_init__(self) -> None:
+        normal = unit_vector(self.normal, name='FlatPortHousing.normal')
+        normal.setflags(write=False)
+        object.__setattr__(self, 'normal', normal)
+        dists = positive_lengths(self.distances, name='FlatPortHousing.distances') if len(
+            self.distances) else ()
+        idx = refractive_indices(self.indices, name='FlatPortHousing.indices')
+        if len(idx) != len(dists) + 1:
+            raise ValueError(
+                'FlatPortHousing.indices must have one more entry than distances '
+                f'(layers plus the outer medium), got {len(idx)} indices for {len(dists)} distances')
+        object.__setattr__(self, 'distances', dists)
+        object.__setattr__(self, 'indices', idx)
+
+    @classmethod
+    def none(cls, medium_index: float = 1.0, *, normal: Sequence[float] = (0.0, 0.0, 1.0)) -> 'FlatPortHousing':
+        """A bare camera directly in a medium (no refraction before the outer world)."""
+        return cls(normal=np.asarray(normal, dtype=float), distances=(), indices=(medium_index,))
+
+    @classmethod
+    def single_interface(cls, *, d0: float, mu_in: float = 1.0, mu_out: float = 1.333,
+                         normal: Sequence[float] = (0.0, 0.0, 1.0)) -> 'FlatPortHousing':
+        """Agrawal Case 1: one refraction at distance ``d0`` (e.g. a thin port)."""
+        return cls(normal=np.asarray(normal, dtype=float), distances=(d0,), indices=(mu_in, mu_out))
+
+    # ----------------------------------------------------------------- scalars
+    @property
+    def num_layers(self) -> int:
+        return len(self.distances)
+
+    @property
+    def outer_index(self) -> float:
+        return self.indices[-1]
+
+    @property
+    def total_thickness(self) -> float:
+        """``D``: axial distance from the camera centre to the outer surface."""
+        return float(sum(self.distances))
+
+    @property
+    def max_invariant(self) -> float:
+        """Largest Snell invariant a ray can carry through every medium."""
+        return min(self.indices)
+
+    def paraxial_axis_crossing(self) -> float:
+        """``z_c(0) = D - sum_i d_i mu_k / mu_i``: the paraxial virtual centre."""
+        mu_k = self.outer_index
+        return self.total_thickness - sum(d * mu_k / mu for d, mu in zip(self.distances, self.indices))
+
+    # ------------------------------------------------------ radial (POR) maps
+    def radial_offset(self, p: np.ndarray) -> np.ndarray:
+        """``r_g(p)``: radial distance from the axis where the ray leaves the port."""
+        p = np.asarray(p, dtype=np.float64)
+        out = np.zeros_like(p)
+        for d, mu in zip(self.distances, self.indices):
+            out = out + d * p / np.sqrt(mu * mu - p * p)
+        return out
+
+    def axis_crossing(self, p: np.ndarray) -> np.ndarray:
+        """``z_c(p)``: axial coordinate where the outer ray (extended) meets the axis."""
+        p = np.asarray(p, dtype=np.float64)
+        mu_k = self.outer_index
+        cos_k = np.sqrt(1.0 - (p / mu_k) ** 2)
+        acc = np.zeros_like(p)
+        for d, mu in zip(self.distances, self.indices):
+            acc = acc + d / np.sqrt(mu * mu - p * p)
+        return self.total_thickness - mu_k * cos_k * acc
+
+    # --------------------------------------------------------- back-projection
+    def backproject(self, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Trace camera rays out through every layer (Agrawal eq. 2-3).
+
+        Args:
+            rays: (..., 3) unit camera rays in the camera optical frame.
+
+        Returns:
+            ``(origins (..., 3), directions (..., 3), valid (...))``: the point on
+            the outer surface and the unit direction in the outer medium. Rays
+            that miss the port (pointing away from it) or are totally internally
+            reflected are NaN with ``valid`` False.
+        """
+        v = np.asarray(rays, dtype=np.float64)
+        n = self.normal
+        origin = np.zeros_like(v)
+        valid = np.ones(v.shape[:-1], dtype=bool)
+        for i, d in enumerate(self.distances):
+            cos_t = v @ n
+            valid &= cos_t > 0.0
+            origin = origin + (d / np.where(cos_t > 0.0, cos_t, np.nan))[..., None] * v
+            v, ok = refract(v, n, self.indices[i], self.indices[i + 1])
+            valid &= ok
+        if not self.distances:
+            valid &= np.isfinite(v).all(axis=-1)
+        bad = ~valid
+        origin = np.where(bad[..., None], np.nan, origin)
+        v = np.where(bad[..., None], np.nan, v)
+        return origin, v, valid
+
+    def backproject_with_tangents(
+        self, rays: np.ndarray, tangents: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`backproject` with forward-mode derivatives.
+
+        ``tangents`` (..., 3, K) = d(rays)/d(theta). Returns
+        ``(origins, d_origins, directions, d_directions, valid)`` with the
+        derivative arrays shaped (..., 3, K).
+        """
+        v = np.asarray(rays, dtype=np.float64)
+        dv = np.asarray(tangents, dtype=np.float64)
+        n = self.normal
+        origin = np.zeros_like(v)
+        dorigin = np.zeros_like(dv)
+        valid = np.ones(v.shape[:-1], dtype=bool)
+        for i, d in enumerate(self.distances):
+            cos_t = v @ n
+            valid &= cos_t > 0.0
+            inv = 1.0 / np.where(cos_t > 0.0, cos_t, np.nan)
+            dcos = np.einsum('i,...ik->...k', n, dv)
+            # d(d v / cos) = d (dv / cos - v dcos / cos^2)
+            dorigin = dorigin + d * (dv * inv[..., None, None]
+                                     - v[..., :, None] * (dcos * (inv * inv)[..., None])[..., None, :])
+            origin = origin + (d * inv)[..., None] * v
+            v, dv, ok = refract_with_tangents(v, dv, n, self.indices[i], self.indices[i + 1])
+            valid &= ok
+        return origin, dorigin, v, dv, valid

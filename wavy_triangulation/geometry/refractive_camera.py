@@ -1,0 +1,253 @@
+"""The full refractive camera: lens -> flat port -> water -> flat WAI -> air.
+
+Alterman et al. 2017 §2.2 (eq. 6-11) generalised with the flat-port housing of
+Agrawal et al. 2012. Frames (REP 103): the camera optical frame (z forward,
+x right, y down) and the gravity-aligned rig frame (+z to the zenith, in which
+the WAI is the plane ``z = height``). ``R_rig_cam`` maps camera-frame vectors
+into the rig frame and ``t_rig_cam`` is the camera centre in the rig frame.
+
+Forward map ``x_flat(X)`` (airborne point -> pixel, the estimator's hot path).
+The housing is an axial camera: the water segment of every light path, extended
+backwards, meets the port axis at ``z_c(p)`` (``FlatPortHousing.axis_crossing``)
+where ``p`` is the Snell invariant of the path. Given a trial virtual centre
+``V = C + z_c A`` the water-air path ``V -> S -> X`` is a one-dimensional Snell
+problem (``FlatInterface.solve_path``); its water direction gives ``p`` and so a
+new ``z_c``. The fixed point ``z_c = z_c(p(z_c))`` is the exact projection. The
+map is a strong contraction (its slope is about ``d_housing * theta / depth``,
+~1e-2 for real rigs), so a few iterations from the paraxial centre reach 1e-12 m.
+
+Jacobian ``d x_flat / dX``: implicit differentiation of the back-projection
+residual ``F(m, X) = E^T (P(m, X) - X) = 0`` where ``P`` is where the airborne
+ray of normalised image point ``m`` reaches the plane through ``X`` parallel to
+the WAI: ``dm/dX = -(dF/dm)^-1 dF/dX``, with ``dF/dm`` from exact forward-mode
+tangents of the back-projection chain.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._checks import finite_array, rotation_matrix
+from .flat_interface import FlatInterface, _newton_step
+from .flat_port import FlatPortHousing
+from .lens import LensModel
+
+_FIXED_POINT_MAX_ITERS = 30
+_FIXED_POINT_TOL = 1e-12  # metres (~1e-8 px at 15 cm depth)
+
+
+@dataclass(frozen=True)
+class AirRays:
+    """Airborne lines of sight: ``origins`` on the WAI, unit ``directions``, ``valid`` mask."""
+
+    origins: np.ndarray
+    directions: np.ndarray
+    valid: np.ndarray
+
+    def point_at_height(self, z: float | np.ndarray, normal: np.ndarray) -> np.ndarray:
+        """Points where the rays reach ``normal . X = z`` (NaN where invalid)."""
+        lam = (np.asarray(z) - self.origins @ normal) / (self.directions @ normal)
+        return self.origins + lam[..., None] * self.directions
+
+
+@dataclass(frozen=True)
+class Projection:
+    """Result of :meth:`RefractiveCamera.project`: pixels (..., 2), optional
+    Jacobian (..., 2, 3), validity mask and ``in_image`` (valid and inside the
+    sensor)."""
+
+    pixels: np.ndarray
+    valid: np.ndarray
+    in_image: np.ndarray
+    jacobian: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class RefractiveCamera:
+    """One camera of the rig, seeing the air through its port and a flat WAI."""
+
+    lens: LensModel
+    housing: FlatPortHousing = field(default_factory=FlatPortHousing)
+    R_rig_cam: np.ndarray = field(default_factory=lambda: np.eye(3))
+    t_rig_cam: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    interface: FlatInterface = field(default_factory=lambda: FlatInterface.water_surface(height=0.15))
+
+    def __post_init__(self) -> None:
+        rot = rotation_matrix(self.R_rig_cam, name='RefractiveCamera.R_rig_cam').copy()
+        rot.setflags(write=False)
+        centre = finite_array(self.t_rig_cam, name='RefractiveCamera.t_rig_cam', shape=(3,)).copy()
+        centre.setflags(write=False)
+        object.__setattr__(self, 'R_rig_cam', rot)
+        object.__setattr__(self, 't_rig_cam', centre)
+        if abs(self.housing.outer_index - self.interface.mu_near) > 1e-9:
+            raise ValueError(
+                'RefractiveCamera: the housing outer index '
+                f'({self.housing.outer_index}) must equal the interface near-side index '
+                f'({self.interface.mu_near}): both are the water')
+        if self.interface.signed_distance(self.t_rig_cam) >= 0.0:
+            raise ValueError('RefractiveCamera: the camera centre must be below the interface '
+                             f'(depth must be > 0), got signed distance '
+                             f'{self.interface.signed_distance(self.t_rig_cam):.6g} m')
+
+    # -------------------------------------------------------------- helpers
+    @property
+    def axis_rig(self) -> np.ndarray:
+        """The port axis in the rig frame."""
+        return self.R_rig_cam @ self.housing.normal
+
+    @property
+    def depth(self) -> float:
+        """Distance of the camera centre below the interface (``Z_flat``, eq. 11)."""
+        return float(-self.interface.signed_distance(self.t_rig_cam))
+
+    def _in_image(self, pixels: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        u, v = pixels[..., 0], pixels[..., 1]
+        inside = (u >= -0.5) & (v >= -0.5) & (u <= self.lens.width - 0.5) & (v <= self.lens.height - 0.5)
+        return valid & inside
+
+    # ------------------------------------------------------------ backward
+    def backproject(self, pixels: np.ndarray) -> AirRays:
+        """Pixels (..., 2) -> airborne rays in the rig frame (eq. 6-11 + housing)."""
+        rays = self.lens.pixel_to_ray(np.asarray(pixels, dtype=np.float64))
+        return self.backproject_rays(rays)
+
+    def backproject_rays(self, rays_cam: np.ndarray) -> AirRays:
+        """Unit camera-frame rays (..., 3) -> airborne rays in the rig frame."""
+        o_cam, d_cam, ok_port = self.housing.backproject(rays_cam)
+        o_rig = o_cam @ self.R_rig_cam.T + self.t_rig_cam
+        d_rig = d_cam @ self.R_rig_cam.T
+        points, far, ok = self.interface.refract_rays(o_rig, d_rig)
+        return AirRays(points, far, ok & ok_port)
+
+    def backproject_normalized_with_tangents(
+        self, m: np.ndarray,
+    ) -> tuple[AirRays, np.ndarray, np.ndarray]:
+        """Normalised image points (..., 2) -> airborne rays and their exact
+        derivatives ``d origin / dm`` and ``d direction / dm`` (..., 3, 2)."""
+        m = np.asarray(m, dtype=np.float64)
+        q = np.concatenate([m, np.ones(m.shape[:-1] + (1,))], axis=-1)
+        nq = np.linalg.norm(q, axis=-1)
+        ray = q / nq[..., None]
+        # d(q/|q|)/dm_k = (e_k - ray ray_k) / |q|
+        eye = np.zeros(m.shape[:-1] + (3, 2))
+        eye[..., 0, 0] = 1.0
+        eye[..., 1, 1] = 1.0
+        dray = (eye - ray[..., :, None] * ray[..., None, :2]) / nq[..., None, None]
+        o, do, d, dd, ok_port = self.housing.backproject_with_tangents(ray, dray)
+        rot = self.R_rig_cam
+        o_rig = o @ rot.T + self.t_rig_cam
+        d_rig = d @ rot.T
+        do_rig = np.einsum('ij,...jk->...ik', rot, do)
+        dd_rig = np.einsum('ij,...jk->...ik', rot, dd)
+        pts, dpts, far, dfar, ok = self.interface.refract_rays_with_tangents(o_rig, do_rig, d_rig, dd_rig)
+        return AirRays(pts, far, ok & ok_port), dpts, dfar
+
+    # ------------------------------------------------------------- forward
+    def project_normalized(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Airborne points (..., 3) in the rig frame -> undistorted normalised
+        image coordinates (..., 2) and validity (module docstring)."""
+        x = np.asarray(points, dtype=np.float64)
+        housing, iface = self.housing, self.interface
+        axis, n, centre = self.axis_rig, iface.normal, self.t_rig_cam
+        # Work on per-component arrays: (N, 3) broadcasting is several times
+        # slower than flat float arrays, and this is the estimator's hot path.
+        xc = [x[..., k] - centre[k] for k in range(3)]
+        xc_n = xc[0] * n[0] + xc[1] * n[1] + xc[2] * n[2]
+        h_c = iface.offset - float(centre @ n)
+        a_n = float(axis @ n)
+        lat_a = axis - a_n * n
+        la2 = float(lat_a @ lat_a)
+        a1 = xc[0] * xc[0] + xc[1] * xc[1] + xc[2] * xc[2] - xc_n * xc_n
+        a2 = xc[0] * lat_a[0] + xc[1] * lat_a[1] + xc[2] * lat_a[2]
+        big_h = xc_n - h_c
+        mu_k = housing.outer_index
+        # V = C + z_c A moves along the axis, so every distance of the Snell path
+        # is a scalar function of z_c. One Newton step on the path and one
+        # fixed-point step on z_c per sweep: both converge together.
+        z_c = np.full(xc_n.shape, housing.paraxial_axis_crossing())
+        t = None
+        last_move = np.inf
+        for _ in range(_FIXED_POINT_MAX_ITERS):
+            h = h_c - z_c * a_n
+            rho = np.sqrt(np.maximum(a1 - z_c * (2.0 * a2 - z_c * la2), 0.0))
+            l_a, lb_r, one_r2 = iface._newton_terms(h, big_h)
+            if t is None:
+                t = rho / (l_a + lb_r)
+            t, step = _newton_step(t, l_a, lb_r, one_r2, rho)
+            s = iface.lateral_offset(t, h)
+            cos_w = (h * a_n + s * (a2 - z_c * la2) / np.where(rho > 0.0, rho, 1.0)) / np.sqrt(h * h + s * s)
+            z_new = housing.axis_crossing(mu_k * np.sqrt(np.maximum(1.0 - cos_w * cos_w, 0.0)))
+            move = float(np.nanmax(np.abs(z_new - z_c), initial=0.0))
+            z_c = z_new
+            ratio = min(move / last_move, 0.5) if last_move > 0.0 else 0.0
+            last_move = move
+            newton_done = not np.any(np.abs(step) > 1e-12 * (1.0 + np.abs(t)))
+            if housing.num_layers == 0 or (ratio / (1.0 - ratio) * move < _FIXED_POINT_TOL and newton_done):
+                break
+        h = h_c - z_c * a_n
+        rho = np.sqrt(np.maximum(a1 - z_c * (2.0 * a2 - z_c * la2), 0.0))
+        t, s = iface.lateral_solve(h, big_h, rho, t_init=t)
+        # water direction w = (h N + s e_h) / |.|, e_h the unit lateral direction
+        inv_rho = 1.0 / np.where(rho > 0.0, rho, 1.0)
+        inv_w = 1.0 / np.sqrt(h * h + s * s)
+        along = (h * a_n + s * (a2 - z_c * la2) * inv_rho)  # (S - V) . A
+        cos_w = along * inv_w
+        w = [(h * n[k] + s * inv_rho * (xc[k] - xc_n * n[k] - z_c * lat_a[k])) * inv_w for k in range(3)]
+        radial = [w[k] - cos_w * axis[k] for k in range(3)]
+        sin_w = np.sqrt(radial[0] * radial[0] + radial[1] * radial[1] + radial[2] * radial[2])
+        p = mu_k * sin_w
+        # the light must leave the port outwards, beyond its outer surface
+        valid = (h > 0.0) & (big_h >= 0.0) & (cos_w > 0.0) & (p < housing.max_invariant)
+        valid &= z_c + along > housing.total_thickness
+        s0 = p / housing.indices[0]
+        c0 = np.sqrt(np.clip(1.0 - s0 * s0, 0.0, None))
+        scale = s0 / np.where(sin_w > 0.0, sin_w, 1.0)
+        ray_rig = [scale * radial[k] + c0 * axis[k] for k in range(3)]
+        rot = self.R_rig_cam
+        ray_cam = [ray_rig[0] * rot[0, j] + ray_rig[1] * rot[1, j] + ray_rig[2] * rot[2, j] for j in range(3)]
+        valid &= ray_cam[2] > 0.0
+        inv_z = 1.0 / np.where(valid, ray_cam[2], np.nan)
+        return np.stack([ray_cam[0] * inv_z, ray_cam[1] * inv_z], axis=-1), valid
+
+    def project(self, points: np.ndarray, *, jacobian: bool = False) -> Projection:
+        """Airborne points (..., 3), rig frame -> pixels ``x_flat(X)`` (..., 2).
+
+        With ``jacobian=True`` also returns ``d x_flat / dX`` (..., 2, 3).
+        Points below the surface, behind the camera or whose light cannot reach
+        the lens are NaN with ``valid`` False.
+        """
+        m, valid = self.project_normalized(points)
+        if not jacobian:
+            pixels = self.lens.normalized_to_pixel(m)
+            return Projection(pixels, valid, self._in_image(pixels, valid))
+        pixels, du_dm = self.lens.normalized_to_pixel_jacobian(m)
+        dm_dx = self._normalized_jacobian(m, np.asarray(points, dtype=np.float64))
+        jac = du_dm @ dm_dx
+        return Projection(pixels, valid, self._in_image(pixels, valid), jac)
+
+    def _normalized_jacobian(self, m: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """``dm/dX`` (..., 2, 3) by implicit differentiation (module docstring)."""
+        rays, do, dd = self.backproject_normalized_with_tangents(m)
+        n = self.interface.normal
+        o, d = rays.origins, rays.directions
+        cos_d = d @ n
+        lam = ((x - o) @ n) / cos_d
+        dlam = (-np.einsum('i,...ik->...k', n, do) * cos_d[..., None]
+                - ((x - o) @ n)[..., None] * np.einsum('i,...ik->...k', n, dd)) / (cos_d * cos_d)[..., None]
+        dp_dm = do + d[..., :, None] * dlam[..., None, :] + lam[..., None, None] * dd
+        # dP/dX = d n^T / (n.d); dF/dX = E^T (dP/dX - I)
+        dp_dx = d[..., :, None] * (n / cos_d[..., None])[..., None, :] - np.eye(3)
+        basis = _plane_basis(n)  # (3, 2)
+        df_dm = np.einsum('ia,...ik->...ak', basis, dp_dm)
+        df_dx = np.einsum('ia,...ij->...aj', basis, dp_dx)
+        return -np.linalg.solve(df_dm, df_dx)
+
+
+def _plane_basis(normal: np.ndarray) -> np.ndarray:
+    """Two orthonormal vectors (3, 2) spanning the plane orthogonal to ``normal``."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(normal, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(normal, e1)
+    return np.stack([e1, e2], axis=1)
