@@ -116,6 +116,50 @@ class FlatPortHousing:
             acc = acc + d / np.sqrt(mu * mu - p * p)
         return self.total_thickness - mu_k * cos_k * acc
 
+    def radial_reach(self, tan0: np.ndarray, u_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Radial distance at axial coordinate ``u_y`` of the light path whose
+        camera ray has ``tan(theta_0) = tan0``, and its derivative in ``tan0``.
+
+        ``r = sum_{i<k} d_i tan(theta_i) + (u_y - D) tan(theta_k)`` with
+        ``tan(theta_i) = x / sqrt(a_i + (a_i - 1) x^2)``, ``a_i = (mu_i/mu_0)^2``
+        (Agrawal eq. 9 on the POR). Each term is concave in ``x`` when
+        ``mu_i >= mu_0``, so Newton on ``r(x) = u_x`` from below is monotone.
+        """
+        x = np.asarray(tan0, dtype=np.float64)
+        lengths = list(self.distances) + [np.asarray(u_y, dtype=np.float64) - self.total_thickness]
+        reach = np.zeros_like(x)
+        slope = np.zeros_like(x)
+        for length, mu in zip(lengths, self.indices):
+            a = (mu / self.indices[0]) ** 2
+            g = a + (a - 1.0) * x * x
+            sq = np.sqrt(g)
+            reach = reach + length * x / sq
+            slope = slope + length * a / (g * sq)
+        return reach, slope
+
+    # ------------------------------------------- plane-of-refraction helpers
+    def por_coordinates(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Camera-frame points (..., 3) -> POR coordinates (Agrawal §4).
+
+        Returns ``(u_x (...), u_y (...), e_r (..., 3))``: the radial distance
+        from the axis, the axial coordinate, and the unit radial direction
+        (an arbitrary perpendicular for points on the axis).
+        """
+        pts = np.asarray(points, dtype=np.float64)
+        n = self.normal
+        u_y = pts @ n
+        radial = pts - u_y[..., None] * n
+        u_x = np.linalg.norm(radial, axis=-1)
+        fallback = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        fallback /= np.linalg.norm(fallback)
+        e_r = np.where((u_x > 0.0)[..., None], radial / np.where(u_x > 0.0, u_x, 1.0)[..., None], fallback)
+        return u_x, u_y, e_r
+
+    def camera_ray(self, sin_theta0: np.ndarray, e_r: np.ndarray) -> np.ndarray:
+        """Unit camera ray (..., 3) at angle ``asin(sin_theta0)`` from the axis towards ``e_r``."""
+        s0 = np.asarray(sin_theta0, dtype=np.float64)
+        return s0[..., None] * e_r + np.sqrt(np.clip(1.0 - s0 * s0, 0.0, None))[..., None] * self.normal
+
     # --------------------------------------------------------- back-projection
     def backproject(self, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Trace camera rays out through every layer (Agrawal eq. 2-3).

@@ -32,6 +32,7 @@ from ._checks import finite_array, rotation_matrix
 from .flat_interface import FlatInterface, _newton_step
 from .flat_port import FlatPortHousing
 from .lens import LensModel
+from .ray_residual import ray_plane_residual
 
 _FIXED_POINT_MAX_ITERS = 30
 _FIXED_POINT_TOL = 1e-12  # metres (~1e-8 px at 15 cm depth)
@@ -229,25 +230,5 @@ class RefractiveCamera:
     def _normalized_jacobian(self, m: np.ndarray, x: np.ndarray) -> np.ndarray:
         """``dm/dX`` (..., 2, 3) by implicit differentiation (module docstring)."""
         rays, do, dd = self.backproject_normalized_with_tangents(m)
-        n = self.interface.normal
-        o, d = rays.origins, rays.directions
-        cos_d = d @ n
-        lam = ((x - o) @ n) / cos_d
-        dlam = (-np.einsum('i,...ik->...k', n, do) * cos_d[..., None]
-                - ((x - o) @ n)[..., None] * np.einsum('i,...ik->...k', n, dd)) / (cos_d * cos_d)[..., None]
-        dp_dm = do + d[..., :, None] * dlam[..., None, :] + lam[..., None, None] * dd
-        # dP/dX = d n^T / (n.d); dF/dX = E^T (dP/dX - I)
-        dp_dx = d[..., :, None] * (n / cos_d[..., None])[..., None, :] - np.eye(3)
-        basis = _plane_basis(n)  # (3, 2)
-        df_dm = np.einsum('ia,...ik->...ak', basis, dp_dm)
-        df_dx = np.einsum('ia,...ij->...aj', basis, dp_dx)
+        _, df_dm, df_dx = ray_plane_residual(rays.origins, do, rays.directions, dd, x, self.interface.normal)
         return -np.linalg.solve(df_dm, df_dx)
-
-
-def _plane_basis(normal: np.ndarray) -> np.ndarray:
-    """Two orthonormal vectors (3, 2) spanning the plane orthogonal to ``normal``."""
-    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(normal, helper)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(normal, e1)
-    return np.stack([e1, e2], axis=1)

@@ -1,0 +1,54 @@
+"""Where a parametrised ray meets a plane through a target point, with derivatives.
+
+Shared by the generic Gauss-Newton forward projection and the implicit
+differentiation of ``x_flat(X)``. For a ray ``o(m) + lambda d(m)`` and a target
+``X``, let ``P(m, X)`` be where the ray reaches the plane ``N.Y = N.X``:
+
+    lambda = N.(X - o) / N.d,    P = o + lambda d,
+    F(m, X) = E^T (P - X)        (E: two unit vectors spanning the plane)
+
+``F = 0`` exactly when the ray passes through ``X``. Returned derivatives are
+exact given exact ray tangents ``do/dm``, ``dd/dm``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def plane_basis(normal: np.ndarray) -> np.ndarray:
+    """Two orthonormal vectors (3, 2) spanning the plane orthogonal to unit ``normal`` (3,)."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(normal, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(normal, e1)
+    return np.stack([e1, e2], axis=1)
+
+
+def ray_plane_residual(
+    origins: np.ndarray,
+    d_origins: np.ndarray,
+    directions: np.ndarray,
+    d_directions: np.ndarray,
+    targets: np.ndarray,
+    normal: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Residual ``F`` (..., 2) and its Jacobians ``dF/dm`` (..., 2, K), ``dF/dX`` (..., 2, 3).
+
+    Args:
+        origins, directions: (..., 3) rays; ``d_origins``, ``d_directions``
+            (..., 3, K) their derivatives w.r.t. the K ray parameters.
+        targets: (..., 3) points ``X``; normal: (3,) unit plane normal ``N``.
+    """
+    n = np.asarray(normal, dtype=np.float64)
+    o, d, x = origins, directions, targets
+    cos_d = d @ n
+    gap = (x - o) @ n
+    lam = gap / cos_d
+    dgap = -np.einsum('i,...ik->...k', n, d_origins)
+    dcos = np.einsum('i,...ik->...k', n, d_directions)
+    dlam = (dgap * cos_d[..., None] - gap[..., None] * dcos) / (cos_d * cos_d)[..., None]
+    dp_dm = d_origins + d[..., :, None] * dlam[..., None, :] + lam[..., None, None] * d_directions
+    dp_dx = d[..., :, None] * (n / cos_d[..., None])[..., None, :] - np.eye(3)
+    basis = plane_basis(n)
+    resid = (o + lam[..., None] * d - x) @ basis
+    return resid, np.einsum('ia,...ik->...ak', basis, dp_dm), np.einsum('ia,...ij->...aj', basis, dp_dx)
