@@ -30,6 +30,11 @@ def read_messages(path: str | Path, *, topics: Iterable[str] | None = None) -> I
     wanted = None if topics is None else set(topics)
     if not path.exists():
         raise FileNotFoundError(f'bag not found: {path}')
+    if path.is_dir() and not (path / 'metadata.yaml').exists():
+        bare = sorted(path.glob('*.mcap'))
+        if len(bare) == 1:  # a rosbag2 directory whose metadata.yaml was lost
+            yield from _read_bare_mcap(bare[0], wanted)
+            return
     if path.is_file() and path.suffix == '.mcap':
         yield from _read_bare_mcap(path, wanted)
         return
@@ -42,7 +47,7 @@ def read_messages(path: str | Path, *, topics: Iterable[str] | None = None) -> I
             conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
             for conn, stamp, raw in reader.messages(connections=conns):
                 yield BagMessage(conn.topic, conn.msgtype, stamp, reader.deserialize(raw, conn.msgtype))
-    except AnyReaderError as exc:
+    except (AnyReaderError, FileNotFoundError) as exc:
         raise BagReadError(f'{path}: cannot read bag ({exc})') from None
 
 

@@ -1,6 +1,7 @@
 """Input guards shared by the geometry modules (one clear ValueError each)."""
 from __future__ import annotations
 
+from dataclasses import fields
 from typing import Sequence
 
 import numpy as np
@@ -57,3 +58,25 @@ def rotation_matrix(value: object, *, name: str) -> np.ndarray:
     if not np.allclose(mat @ mat.T, np.eye(3), atol=1e-6) or np.linalg.det(mat) < 0:
         raise ValueError(f'{name} must be a proper rotation matrix, got {mat.tolist()}')
     return mat
+
+
+class ValueEquality:
+    """``==`` and ``hash`` by field values for frozen dataclasses that hold numpy arrays.
+
+    Declare the dataclass with ``eq=False`` so these are not replaced.
+    """
+
+    def _value_key(self) -> tuple:
+        def freeze(value: object) -> object:
+            if isinstance(value, np.ndarray):
+                return (value.shape, value.tobytes())
+            return value
+        return tuple(freeze(getattr(self, f.name)) for f in fields(self))  # type: ignore[arg-type]
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        return self._value_key() == other._value_key()  # type: ignore[attr-defined]
+
+    def __hash__(self) -> int:
+        return hash(self._value_key())

@@ -29,15 +29,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._checks import finite_array, refractive_indices, unit_vector
+from ._checks import ValueEquality, finite_array, refractive_indices, unit_vector
 from .snell import refract, refract_with_tangents
 
 _NEWTON_MAX_ITERS = 60
 _NEWTON_TOL = 1e-15
 
 
-@dataclass(frozen=True)
-class FlatInterface:
+@dataclass(frozen=True, eq=False)
+class FlatInterface(ValueEquality):
     """A refracting plane ``N.X = offset`` (metres) with indices on each side."""
 
     normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))

@@ -29,12 +29,12 @@ from typing import Sequence
 
 import numpy as np
 
-from ._checks import positive_lengths, refractive_indices, unit_vector
+from ._checks import ValueEquality, positive_lengths, refractive_indices, unit_vector
 from .snell import refract, refract_with_tangents
 
 
-@dataclass(frozen=True)
-class FlatPortHousing:
+@dataclass(frozen=True, eq=False)
+class FlatPortHousing(ValueEquality):
     """Parallel flat layers in front of a camera (all lengths in metres).
 
     Attributes:

@@ -31,7 +31,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ._checks import finite_array
+from ._checks import ValueEquality, finite_array
 
 MODELS: dict[str, tuple[int, ...]] = {
     'plumb_bob': (0, 1, 2, 3, 4, 5),
@@ -78,8 +78,8 @@ def _points(value: Any, *, name: str) -> np.ndarray:
     return arr
 
 
-@dataclass(frozen=True)
-class LensModel:
+@dataclass(frozen=True, eq=False)
+class LensModel(ValueEquality):
     """Intrinsics + distortion of one camera (see the module docstring for the equations).
 
     ``K`` (3, 3) float64; ``D`` (n,) float64 in ROS order, stored zero-padded to
@@ -99,15 +99,6 @@ class LensModel:
                              'LensModel.height'))
         for key, value in zip(('K', 'D', 'model', 'width', 'height'), fields):
             object.__setattr__(self, key, value)
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, LensModel):
-            return NotImplemented
-        return (self.model, self.width, self.height) == (other.model, other.width, other.height) \
-            and np.array_equal(self.K, other.K) and np.array_equal(self.D, other.D)
-
-    def __hash__(self) -> int:
-        return hash((self.K.tobytes(), self.D.tobytes(), self.model, self.width, self.height))
 
     @classmethod
     def from_camera_info(cls, info: Any) -> LensModel:

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._checks import finite_array, rotation_matrix
+from ._checks import ValueEquality, finite_array, rotation_matrix
 from .flat_interface import FlatInterface, _newton_step
 from .flat_port import FlatPortHousing
 from .lens import LensModel
@@ -64,8 +64,8 @@ class Projection:
     jacobian: np.ndarray | None = None
 
 
-@dataclass(frozen=True)
-class RefractiveCamera:
+@dataclass(frozen=True, eq=False)
+class RefractiveCamera(ValueEquality):
     """One camera of the rig, seeing the air through its port and a flat WAI."""
 
     lens: LensModel
@@ -90,6 +90,32 @@ class RefractiveCamera:
             raise ValueError('RefractiveCamera: the camera centre must be below the interface '
                              f'(depth must be > 0), got signed distance '
                              f'{self.interface.signed_distance(self.t_rig_cam):.6g} m')
+
+    @classmethod
+    def from_camera_info(
+        cls,
+        info: object,
+        *,
+        housing: FlatPortHousing,
+        R_rig_cam: np.ndarray,
+        t_rig_cam: np.ndarray,
+        depth: float,
+        mu_air: float = 1.0,
+    ) -> 'RefractiveCamera':
+        """A submerged camera from its ``sensor_msgs/CameraInfo``, housing, pose and depth.
+
+        ``depth`` is the distance of the camera centre below the flat WAI
+        (``Z_flat`` of eq. 11), e.g. from a pressure sensor; the WAI is the
+        horizontal plane of the rig frame that far above the centre.
+        """
+        centre = finite_array(t_rig_cam, name='RefractiveCamera.t_rig_cam', shape=(3,))
+        depth = float(finite_array(depth, name='RefractiveCamera depth'))
+        if depth <= 0.0:
+            raise ValueError(f'RefractiveCamera depth must be > 0 m (camera below the surface), got {depth}')
+        interface = FlatInterface.water_surface(height=float(centre[2]) + depth,
+                                                mu_water=housing.outer_index, mu_air=mu_air)
+        return cls(lens=LensModel.from_camera_info(info), housing=housing, R_rig_cam=R_rig_cam,
+                   t_rig_cam=centre, interface=interface)
 
     # -------------------------------------------------------------- helpers
     @property

@@ -1,0 +1,56 @@
+"""The command line: help, the describe-rig demo on the shipped bag, one-line errors."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from wavy_triangulation.cli import main
+
+
+def test_help_lists_subcommands(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(['--help'])
+    assert exc.value.code == 0
+    assert 'describe-rig' in capsys.readouterr().out
+
+
+def test_no_command_prints_help_and_fails(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([]) == 2
+    assert 'usage' in capsys.readouterr().out
+
+
+def test_describe_rig_on_shipped_bag(repo: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(['describe-rig', str(repo / 'bags' / 'pool_rig_info'),
+               '--params', str(repo / 'config' / 'pool_rig.yaml')])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert 'water surface at z = 0.1500 m (from /rig/pressure)' in out
+    assert '[left]' in out and '[right]' in out
+    roundtrips = [float(x) for x in re.findall(r'(\d\.\d\de[-+]\d\d)\s*$', out, flags=re.M)]
+    assert len(roundtrips) == 6 and max(roundtrips) < 1e-6
+
+
+@pytest.mark.parametrize('args, fragment', [
+    (['describe-rig', 'no/such/bag', '--params', 'config/pool_rig.yaml'], 'bag not found'),
+    (['describe-rig', 'bags/pool_rig_info', '--params', 'no/such.yaml'], 'parameter file not found'),
+    (['describe-rig', 'bags/pool_rig_info', '--params', 'config/pool_rig.yaml', '--heights', '0.1'],
+     'not above the water surface'),
+])
+def test_bad_input_is_one_line(repo: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+                               args: list[str], fragment: str) -> None:
+    monkeypatch.chdir(repo)
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert fragment in err and len(err.splitlines()) == 1 and 'Traceback' not in err
+
+
+def test_bad_params_value_is_one_line(repo: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    text = (repo / 'config' / 'pool_rig.yaml').read_text().replace('surface_height: 0.15', 'surface_height: deep')
+    params = tmp_path / 'bad.yaml'
+    params.write_text(text)
+    assert main(['describe-rig', str(repo / 'bags' / 'pool_rig_info'), '--params', str(params)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert 'water.surface_height' in err and len(err.splitlines()) == 1

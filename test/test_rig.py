@@ -1,0 +1,122 @@
+"""Rig parameter files: parsing, validation with named parameters, camera construction."""
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from wavy_triangulation.geometry import LensModel
+from wavy_triangulation.rig import GRAVITY, load_rig, parse_rig, read_parameter_file, rotation_from_rpy
+
+LENS = LensModel.pinhole(fx=500.0, fy=500.0, cx=320.0, cy=240.0, width=640, height=480)
+
+
+def _params(repo: Path) -> dict:
+    return read_parameter_file(repo / 'config' / 'pool_rig.yaml')
+
+
+def test_pool_rig_file_parses_to_the_paper_geometry(repo: Path) -> None:
+    rig = load_rig(repo / 'config' / 'pool_rig.yaml')
+    assert [c.name for c in rig.cameras] == ['left', 'right']
+    baseline = np.linalg.norm(rig.cameras[0].position - rig.cameras[1].position)
+    assert baseline == pytest.approx(0.275)
+    cams = rig.build_cameras({'left': LENS, 'right': LENS})
+    assert cams['left'].depth == pytest.approx(0.15)
+    # a camera looking straight up sees the principal point's ray go to the zenith
+    ray = cams['left'].backproject(np.array([[320.0, 240.0]]))
+    np.testing.assert_allclose(ray.directions[0], [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(ray.origins[0], [-0.1375, 0.0, 0.15], atol=1e-12)
+
+
+def test_nested_and_dotted_keys_are_equivalent(repo: Path, tmp_path: Path) -> None:
+    flat = _params(repo)
+    path = tmp_path / 'dotted.yaml'
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': flat}}))
+    a, b = load_rig(repo / 'config' / 'pool_rig.yaml'), load_rig(path)
+    assert a.cameras[1].housing == b.cameras[1].housing
+    np.testing.assert_array_equal(a.cameras[1].position, b.cameras[1].position)
+
+
+def test_rpy_matches_fixed_axis_rotations() -> None:
+    rot = rotation_from_rpy(np.array([0.0, 0.3, 0.0]))
+    np.testing.assert_allclose(rot @ [0.0, 0.0, 1.0], [np.sin(0.3), 0.0, np.cos(0.3)], atol=1e-15)
+    rot = rotation_from_rpy(np.array([0.1, -0.2, 0.7]))
+    np.testing.assert_allclose(rot @ rot.T, np.eye(3), atol=1e-15)
+    # roll is applied first (about the fixed x axis), yaw last
+    expect = rotation_from_rpy(np.array([0, 0, 0.7])) @ rotation_from_rpy(np.array([0, -0.2, 0])) \
+        @ rotation_from_rpy(np.array([0.1, 0, 0]))
+    np.testing.assert_allclose(rot, expect, atol=1e-15)
+
+
+@pytest.mark.parametrize(('key', 'value', 'named'), [
+    ('water.surface_height', 'high', 'water.surface_height'),
+    ('water.index', 0.9, 'water.index'),
+    ('left.position', [0.0, 0.0], 'left.position'),
+    ('left.position', [0.0, 0.0, 0.5], 'left.position'),          # above the surface
+    ('right.housing.indices', [1.0, 1.49, 1.5], 'right.housing.indices'),
+    ('right.housing.distances', [-0.005, 0.008], 'right.housing'),
+    ('left.rpy', [0.0, 'x', 0.0], 'left.rpy'),
+    ('cameras', [], 'cameras'),
+    ('cameras', ['left', 'left'], 'cameras'),
+    ('frame_id', 3, 'frame_id'),
+])
+def test_bad_parameters_name_the_parameter(repo: Path, key: str, value: object, named: str) -> None:
+    params = copy.deepcopy(_params(repo))
+    params[key] = value
+    with pytest.raises(ValueError, match=named.replace('.', r'\.')):
+        parse_rig(params)
+
+
+def test_missing_position_is_reported(repo: Path) -> None:
+    params = _params(repo)
+    del params['right.position']
+    with pytest.raises(ValueError, match=r'right\.position is missing'):
+        parse_rig(params)
+
+
+def test_parameter_file_errors(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match='not found'):
+        read_parameter_file(tmp_path / 'nope.yaml')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('a: [1, 2\n')
+    with pytest.raises(ValueError, match='not valid YAML'):
+        read_parameter_file(bad)
+    two = tmp_path / 'two.yaml'
+    two.write_text(yaml.safe_dump({'a': {'ros__parameters': {}}, 'b': {'ros__parameters': {}}}))
+    with pytest.raises(ValueError, match='name one of'):
+        read_parameter_file(two)
+
+
+def test_pressure_gives_the_surface_height(repo: Path) -> None:
+    water = load_rig(repo / 'config' / 'pool_rig.yaml').water
+    p = water.atmospheric_pressure + water.density * GRAVITY * 0.2
+    assert water.surface_height_from_pressure(p) == pytest.approx(0.2)
+    with pytest.raises(ValueError, match='not under water'):
+        water.surface_height_from_pressure(water.atmospheric_pressure - 10.0)
+    with pytest.raises(ValueError, match='FluidPressure'):
+        water.surface_height_from_pressure(float('nan'))
+
+
+def test_build_cameras_needs_every_camera_info(repo: Path) -> None:
+    rig = load_rig(repo / 'config' / 'pool_rig.yaml')
+    with pytest.raises(ValueError, match="'right'"):
+        rig.build_cameras({'left': LENS})
+
+
+def test_refractive_camera_from_camera_info_message() -> None:
+    from sensor_msgs.msg import CameraInfo
+
+    from wavy_triangulation.geometry import FlatPortHousing, RefractiveCamera
+
+    info = CameraInfo(width=640, height=480, distortion_model='plumb_bob', d=[-0.1, 0.02, 0.0, 0.0, 0.0],
+                      k=[500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0])
+    cam = RefractiveCamera.from_camera_info(info, housing=FlatPortHousing(), R_rig_cam=np.eye(3),
+                                            t_rig_cam=np.array([0.1, 0.0, -0.05]), depth=0.12)
+    assert cam.interface.offset == pytest.approx(0.07) and cam.depth == pytest.approx(0.12)
+    assert cam.lens.model == 'plumb_bob' and cam.lens.width == 640
+    with pytest.raises(ValueError, match='depth'):
+        RefractiveCamera.from_camera_info(info, housing=FlatPortHousing(), R_rig_cam=np.eye(3),
+                                          t_rig_cam=np.zeros(3), depth=-0.1)
