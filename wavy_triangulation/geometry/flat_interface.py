@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._small_linalg import dot_const
 from ._checks import ValueEquality, finite_array, refractive_indices, unit_vector
 from .snell import refract, refract_with_tangents
 
@@ -98,8 +99,8 @@ class FlatInterface(ValueEquality):
         gap = self.offset - o @ n
         cos_d = d @ n
         tau = gap / cos_d
-        dgap = -np.einsum('i,...ik->...k', n, d_origins)
-        dcos = np.einsum('i,...ik->...k', n, d_directions)
+        dgap = -dot_const(n, d_origins)
+        dcos = dot_const(n, d_directions)
         dtau = (dgap * cos_d[..., None] - gap[..., None] * dcos) / (cos_d * cos_d)[..., None]
         dpoints = d_origins + d[..., :, None] * dtau[..., None, :] + tau[..., None, None] * d_directions
         _, dfar, _ = refract_with_tangents(d, d_directions, n, self.mu_near, self.mu_far)

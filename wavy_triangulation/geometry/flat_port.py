@@ -29,6 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ._small_linalg import dot_const
 from ._checks import ValueEquality, positive_lengths, refractive_indices, unit_vector
 from .snell import refract, refract_with_tangents
 
@@ -209,7 +210,7 @@ class FlatPortHousing(ValueEquality):
             cos_t = v @ n
             valid &= cos_t > 0.0
             inv = 1.0 / np.where(cos_t > 0.0, cos_t, np.nan)
-            dcos = np.einsum('i,...ik->...k', n, dv)
+            dcos = dot_const(n, dv)
             # d(d v / cos) = d (dv / cos - v dcos / cos^2)
             dorigin = dorigin + d * (dv * inv[..., None, None]
                                      - v[..., :, None] * (dcos * (inv * inv)[..., None])[..., None, :])

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._small_linalg import solve2
 from .flat_port import FlatPortHousing
 from .ray_residual import ray_plane_residual
 
@@ -47,7 +48,7 @@ def newton_project(
         ray, dray = normalized_rays_with_tangents(m)
         o, do, d, dd, ok = housing.backproject_with_tangents(ray, dray)
         resid, df_dm, _ = ray_plane_residual(o, do, d, dd, pts, housing.normal)
-        step = np.linalg.solve(np.where(ok[..., None, None], df_dm, np.eye(2)), resid[..., None])[..., 0]
+        step = solve2(np.where(ok[..., None, None], df_dm, np.eye(2)), resid[..., None])[..., 0]
         m = m - step
         step_norm = np.linalg.norm(step, axis=-1)
         if not np.any(step_norm > tol * (1.0 + np.linalg.norm(m, axis=-1))):

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._small_linalg import dot_const, mat_const
+
 
 def plane_basis(normal: np.ndarray) -> np.ndarray:
     """Two orthonormal vectors (3, 2) spanning the plane orthogonal to unit ``normal`` (3,)."""
@@ -44,11 +46,11 @@ def ray_plane_residual(
     cos_d = d @ n
     gap = (x - o) @ n
     lam = gap / cos_d
-    dgap = -np.einsum('i,...ik->...k', n, d_origins)
-    dcos = np.einsum('i,...ik->...k', n, d_directions)
+    dgap = -dot_const(n, d_origins)
+    dcos = dot_const(n, d_directions)
     dlam = (dgap * cos_d[..., None] - gap[..., None] * dcos) / (cos_d * cos_d)[..., None]
     dp_dm = d_origins + d[..., :, None] * dlam[..., None, :] + lam[..., None, None] * d_directions
     dp_dx = d[..., :, None] * (n / cos_d[..., None])[..., None, :] - np.eye(3)
     basis = plane_basis(n)
     resid = (o + lam[..., None] * d - x) @ basis
-    return resid, np.einsum('ia,...ik->...ak', basis, dp_dm), np.einsum('ia,...ij->...aj', basis, dp_dx)
+    return resid, mat_const(basis.T, dp_dm), mat_const(basis.T, dp_dx)

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._small_linalg import mat_const, solve2
 from ._checks import ValueEquality, finite_array, rotation_matrix
 from .flat_interface import FlatInterface, _newton_step
 from .flat_port import FlatPortHousing
@@ -165,8 +166,8 @@ class RefractiveCamera(ValueEquality):
         rot = self.R_rig_cam
         o_rig = o @ rot.T + self.t_rig_cam
         d_rig = d @ rot.T
-        do_rig = np.einsum('ij,...jk->...ik', rot, do)
-        dd_rig = np.einsum('ij,...jk->...ik', rot, dd)
+        do_rig = mat_const(rot, do)
+        dd_rig = mat_const(rot, dd)
         pts, dpts, far, dfar, ok = self.interface.refract_rays_with_tangents(o_rig, do_rig, d_rig, dd_rig)
         return AirRays(pts, far, ok & ok_port), dpts, dfar
 
@@ -207,7 +208,8 @@ class RefractiveCamera(ValueEquality):
             z_new = housing.axis_crossing(mu_k * np.sqrt(np.maximum(1.0 - cos_w * cos_w, 0.0)))
             move = float(np.nanmax(np.abs(z_new - z_c), initial=0.0))
             z_c = z_new
-            ratio = min(move / last_move, 0.5) if last_move > 0.0 else 0.0
+            # no contraction estimate before the second sweep: assume the worst allowed
+            ratio = min(move / last_move, 0.5) if 0.0 < last_move < np.inf else 0.5
             last_move = move
             newton_done = not np.any(np.abs(step) > 1e-12 * (1.0 + np.abs(t)))
             if housing.num_layers == 0 or (ratio / (1.0 - ratio) * move < _FIXED_POINT_TOL and newton_done):
@@ -257,4 +259,4 @@ class RefractiveCamera(ValueEquality):
         """``dm/dX`` (..., 2, 3) by implicit differentiation (module docstring)."""
         rays, do, dd = self.backproject_normalized_with_tangents(m)
         _, df_dm, df_dx = ray_plane_residual(rays.origins, do, rays.directions, dd, x, self.interface.normal)
-        return -np.linalg.solve(df_dm, df_dx)
+        return -solve2(df_dm, df_dx)

@@ -64,9 +64,17 @@ def refract_with_tangents(
     cos_abs = cos_in * sign
     cos_out = np.sqrt(np.where(valid, 1.0 - eta * eta * (1.0 - cos_abs * cos_abs), np.nan))
     # d cos_in = n . dd ;  d cos_out = eta^2 cos_in d cos_in / cos_out
-    dcos = np.einsum('...i,...ik->...k', n * np.ones_like(d), dd) * sign[..., None]
+    dcos = _dot_tangent(n, dd) * sign[..., None]
     dcos_out = (eta * eta * cos_abs / cos_out)[..., None] * dcos
     coeff = (dcos_out - eta * dcos) * sign[..., None]
     n_b = np.broadcast_to(n, d.shape)
     dout = eta * dd + n_b[..., :, None] * coeff[..., None, :]
     return out, dout, valid
+
+
+def _dot_tangent(n: np.ndarray, dd: np.ndarray) -> np.ndarray:
+    """``n . dd`` for a normal (3,) or (..., 3) and tangents (..., 3, K) -> (..., K)."""
+    n = np.asarray(n)
+    if n.ndim == 1:
+        return n[0] * dd[..., 0, :] + n[1] * dd[..., 1, :] + n[2] * dd[..., 2, :]
+    return np.sum(n[..., :, None] * dd, axis=-2)
