@@ -7,9 +7,10 @@ consumers are duck-typed (e.g. ``LensModel.from_camera_info``).
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any
 
 
 class BagReadError(ValueError):

@@ -1,8 +1,8 @@
 """Input guards shared by the geometry modules (one clear ValueError each)."""
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import fields
-from typing import Sequence
 
 import numpy as np
 

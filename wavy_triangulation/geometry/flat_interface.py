@@ -29,8 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._small_linalg import dot_const
 from ._checks import ValueEquality, finite_array, refractive_indices, unit_vector
+from .ray_residual import intersect_plane_with_tangents
 from .snell import refract, refract_with_tangents
 
 _NEWTON_MAX_ITERS = 60
@@ -56,7 +56,7 @@ class FlatInterface(ValueEquality):
         object.__setattr__(self, 'mu_far', mu_far)
 
     @classmethod
-    def water_surface(cls, *, height: float, mu_water: float = 1.333, mu_air: float = 1.0) -> 'FlatInterface':
+    def water_surface(cls, *, height: float, mu_water: float = 1.333, mu_air: float = 1.0) -> FlatInterface:
         """The flat WAI at ``z = height`` of a gravity-aligned frame (+z to the zenith)."""
         return cls(normal=np.array([0.0, 0.0, 1.0]), offset=height, mu_near=mu_water, mu_far=mu_air)
 
@@ -92,18 +92,10 @@ class FlatInterface(ValueEquality):
         self, origins: np.ndarray, d_origins: np.ndarray, directions: np.ndarray, d_directions: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`refract_rays` with forward-mode derivatives ((..., 3, K) tangents)."""
-        n = self.normal
         points, far, valid = self.refract_rays(origins, directions)
-        o = np.asarray(origins, dtype=np.float64)
-        d = np.asarray(directions, dtype=np.float64)
-        gap = self.offset - o @ n
-        cos_d = d @ n
-        tau = gap / cos_d
-        dgap = -dot_const(n, d_origins)
-        dcos = dot_const(n, d_directions)
-        dtau = (dgap * cos_d[..., None] - gap[..., None] * dcos) / (cos_d * cos_d)[..., None]
-        dpoints = d_origins + d[..., :, None] * dtau[..., None, :] + tau[..., None, None] * d_directions
-        _, dfar, _ = refract_with_tangents(d, d_directions, n, self.mu_near, self.mu_far)
+        _, _, dpoints = intersect_plane_with_tangents(
+            origins, d_origins, directions, d_directions, self.normal, self.offset)
+        _, dfar, _ = refract_with_tangents(directions, d_directions, self.normal, self.mu_near, self.mu_far)
         return points, dpoints, far, dfar, valid
 
     # ------------------------------------------------------------- forward

@@ -24,13 +24,13 @@ surface).
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
-from ._small_linalg import dot_const
 from ._checks import ValueEquality, positive_lengths, refractive_indices, unit_vector
+from ._small_linalg import dot_const
 from .snell import refract, refract_with_tangents
 
 
@@ -64,13 +64,13 @@ class FlatPortHousing(ValueEquality):
         object.__setattr__(self, 'indices', idx)
 
     @classmethod
-    def none(cls, medium_index: float = 1.0, *, normal: Sequence[float] = (0.0, 0.0, 1.0)) -> 'FlatPortHousing':
+    def none(cls, medium_index: float = 1.0, *, normal: Sequence[float] = (0.0, 0.0, 1.0)) -> FlatPortHousing:
         """A bare camera directly in a medium (no refraction before the outer world)."""
         return cls(normal=np.asarray(normal, dtype=float), distances=(), indices=(medium_index,))
 
     @classmethod
     def single_interface(cls, *, d0: float, mu_in: float = 1.0, mu_out: float = 1.333,
-                         normal: Sequence[float] = (0.0, 0.0, 1.0)) -> 'FlatPortHousing':
+                         normal: Sequence[float] = (0.0, 0.0, 1.0)) -> FlatPortHousing:
         """Agrawal Case 1: one refraction at distance ``d0`` (e.g. a thin port)."""
         return cls(normal=np.asarray(normal, dtype=float), distances=(d0,), indices=(mu_in, mu_out))
 

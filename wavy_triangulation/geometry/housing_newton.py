@@ -14,18 +14,7 @@ import numpy as np
 
 from ._small_linalg import solve2
 from .flat_port import FlatPortHousing
-from .ray_residual import ray_plane_residual
-
-
-def normalized_rays_with_tangents(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit rays ``[m, 1] / |[m, 1]|`` (..., 3) and ``d ray / d m`` (..., 3, 2)."""
-    q = np.concatenate([m, np.ones(m.shape[:-1] + (1,))], axis=-1)
-    nq = np.linalg.norm(q, axis=-1)
-    ray = q / nq[..., None]
-    eye = np.zeros(m.shape[:-1] + (3, 2))
-    eye[..., 0, 0] = 1.0
-    eye[..., 1, 1] = 1.0
-    return ray, (eye - ray[..., :, None] * ray[..., None, :2]) / nq[..., None, None]
+from .ray_residual import normalized_rays_with_tangents, ray_plane_residual
 
 
 def newton_project(

@@ -26,6 +26,36 @@ def plane_basis(normal: np.ndarray) -> np.ndarray:
     return np.stack([e1, e2], axis=1)
 
 
+def normalized_rays_with_tangents(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit rays ``[m, 1] / |[m, 1]|`` (..., 3) and ``d ray / d m`` (..., 3, 2)."""
+    q = np.concatenate([m, np.ones(m.shape[:-1] + (1,))], axis=-1)
+    nq = np.linalg.norm(q, axis=-1)
+    ray = q / nq[..., None]
+    eye = np.zeros(m.shape[:-1] + (3, 2))
+    eye[..., 0, 0] = 1.0
+    eye[..., 1, 1] = 1.0
+    return ray, (eye - ray[..., :, None] * ray[..., None, :2]) / nq[..., None, None]
+
+
+def intersect_plane_with_tangents(
+    origins: np.ndarray, d_origins: np.ndarray, directions: np.ndarray, d_directions: np.ndarray,
+    normal: np.ndarray, offset: np.ndarray | float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where rays reach the plane ``N.Y = offset``: ``(lambda (...), points (..., 3), d points (..., 3, K))``.
+
+    ``offset`` may be per ray (...) but must not depend on the ray parameters.
+    """
+    n = np.asarray(normal, dtype=np.float64)
+    cos_d = directions @ n
+    gap = offset - origins @ n
+    lam = gap / cos_d
+    dlam = (-dot_const(n, d_origins) * cos_d[..., None]
+            - gap[..., None] * dot_const(n, d_directions)) / (cos_d * cos_d)[..., None]
+    points = origins + lam[..., None] * directions
+    d_points = d_origins + directions[..., :, None] * dlam[..., None, :] + lam[..., None, None] * d_directions
+    return lam, points, d_points
+
+
 def ray_plane_residual(
     origins: np.ndarray,
     d_origins: np.ndarray,
@@ -42,15 +72,8 @@ def ray_plane_residual(
         targets: (..., 3) points ``X``; normal: (3,) unit plane normal ``N``.
     """
     n = np.asarray(normal, dtype=np.float64)
-    o, d, x = origins, directions, targets
-    cos_d = d @ n
-    gap = (x - o) @ n
-    lam = gap / cos_d
-    dgap = -dot_const(n, d_origins)
-    dcos = dot_const(n, d_directions)
-    dlam = (dgap * cos_d[..., None] - gap[..., None] * dcos) / (cos_d * cos_d)[..., None]
-    dp_dm = d_origins + d[..., :, None] * dlam[..., None, :] + lam[..., None, None] * d_directions
-    dp_dx = d[..., :, None] * (n / cos_d[..., None])[..., None, :] - np.eye(3)
+    _, points, dp_dm = intersect_plane_with_tangents(origins, d_origins, directions, d_directions, n, targets @ n)
+    dp_dx = directions[..., :, None] * (n / (directions @ n)[..., None])[..., None, :] - np.eye(3)
     basis = plane_basis(n)
-    resid = (o + lam[..., None] * d - x) @ basis
+    resid = (points - targets) @ basis
     return resid, mat_const(basis.T, dp_dm), mat_const(basis.T, dp_dx)

@@ -28,12 +28,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._small_linalg import mat_const, solve2
 from ._checks import ValueEquality, finite_array, rotation_matrix
+from ._small_linalg import mat_const, solve2
 from .flat_interface import FlatInterface, _newton_step
 from .flat_port import FlatPortHousing
 from .lens import LensModel
-from .ray_residual import ray_plane_residual
+from .ray_residual import normalized_rays_with_tangents, ray_plane_residual
 
 _FIXED_POINT_MAX_ITERS = 30
 _FIXED_POINT_TOL = 1e-12  # metres (~1e-8 px at 15 cm depth)
@@ -102,7 +102,7 @@ class RefractiveCamera(ValueEquality):
         t_rig_cam: np.ndarray,
         depth: float,
         mu_air: float = 1.0,
-    ) -> 'RefractiveCamera':
+    ) -> RefractiveCamera:
         """A submerged camera from its ``sensor_msgs/CameraInfo``, housing, pose and depth.
 
         ``depth`` is the distance of the camera centre below the flat WAI
@@ -153,15 +153,7 @@ class RefractiveCamera(ValueEquality):
     ) -> tuple[AirRays, np.ndarray, np.ndarray]:
         """Normalised image points (..., 2) -> airborne rays and their exact
         derivatives ``d origin / dm`` and ``d direction / dm`` (..., 3, 2)."""
-        m = np.asarray(m, dtype=np.float64)
-        q = np.concatenate([m, np.ones(m.shape[:-1] + (1,))], axis=-1)
-        nq = np.linalg.norm(q, axis=-1)
-        ray = q / nq[..., None]
-        # d(q/|q|)/dm_k = (e_k - ray ray_k) / |q|
-        eye = np.zeros(m.shape[:-1] + (3, 2))
-        eye[..., 0, 0] = 1.0
-        eye[..., 1, 1] = 1.0
-        dray = (eye - ray[..., :, None] * ray[..., None, :2]) / nq[..., None, None]
+        ray, dray = normalized_rays_with_tangents(np.asarray(m, dtype=np.float64))
         o, do, d, dd, ok_port = self.housing.backproject_with_tangents(ray, dray)
         rot = self.R_rig_cam
         o_rig = o @ rot.T + self.t_rig_cam
