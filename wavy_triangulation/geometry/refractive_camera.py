@@ -36,6 +36,7 @@ from .lens import LensModel
 from .ray_residual import normalized_rays_with_tangents, ray_plane_residual
 
 _FIXED_POINT_MAX_ITERS = 30
+_ZENITH = np.array([0.0, 0.0, 1.0])
 _FIXED_POINT_TOL = 1e-12  # metres (~1e-8 px at 15 cm depth)
 
 
@@ -47,8 +48,12 @@ class AirRays:
     directions: np.ndarray
     valid: np.ndarray
 
-    def point_at_height(self, z: float | np.ndarray, normal: np.ndarray) -> np.ndarray:
-        """Points where the rays reach ``normal . X = z`` (NaN where invalid)."""
+    def point_at_height(self, z: float | np.ndarray, normal: np.ndarray | None = None) -> np.ndarray:
+        """Points where the rays reach ``normal . X = z`` (NaN where invalid).
+
+        ``normal`` defaults to the rig's zenith, so ``z`` is a height in the rig frame.
+        """
+        normal = _ZENITH if normal is None else np.asarray(normal, dtype=np.float64)
         lam = (np.asarray(z) - self.origins @ normal) / (self.directions @ normal)
         return self.origins + lam[..., None] * self.directions
 
@@ -86,11 +91,11 @@ class RefractiveCamera(ValueEquality):
             raise ValueError(
                 'RefractiveCamera: the housing outer index '
                 f'({self.housing.outer_index}) must equal the interface near-side index '
-                f'({self.interface.mu_near}): both are the water')
+                f'({self.interface.mu_near}): both are the medium between port and interface')
         if self.interface.signed_distance(self.t_rig_cam) >= 0.0:
-            raise ValueError('RefractiveCamera: the camera centre must be below the interface '
-                             f'(depth must be > 0), got signed distance '
-                             f'{self.interface.signed_distance(self.t_rig_cam):.6g} m')
+            raise ValueError('RefractiveCamera.t_rig_cam: the camera centre must be on the near side of the '
+                             'interface (below the water surface for a submerged rig; depth > 0), got signed '
+                             f'distance {self.interface.signed_distance(self.t_rig_cam):.6g} m')
 
     @classmethod
     def from_camera_info(
