@@ -9,7 +9,13 @@ import pytest
 import yaml
 
 from wavy_triangulation.geometry import LensModel
-from wavy_triangulation.rig import GRAVITY, load_rig, parse_rig, read_parameter_file, rotation_from_rpy
+from wavy_triangulation.rig import (
+    GRAVITY,
+    load_rig,
+    parse_rig,
+    read_parameter_file,
+    rotation_from_rpy,
+)
 
 LENS = LensModel.pinhole(fx=500.0, fy=500.0, cx=320.0, cy=240.0, width=640, height=480)
 

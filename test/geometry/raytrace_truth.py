@@ -11,8 +11,10 @@ projection (point -> camera ray) is found by brute force:
   point's axial coordinate (the reach is increasing in ``theta_0``);
 * housing + flat water-air interface with a tilted camera (the port and the
   WAI are then not parallel, the path is not planar): a 2-D root-find on the
-  normalised image point with ``scipy.optimize.least_squares`` per point,
-  using the from-scratch 3-D tracer below;
+  normalised image point, using the from-scratch 3-D tracer below (vectorised
+  Newton with finite-difference Jacobians, then ``scipy.optimize.least_squares``
+  per point for anything left); a point is solved only when the traced ray
+  passes within 1e-12 m of it;
 * a single refracting plane between two points: bisection on the lateral
   position of the refraction point (Snell's law as Fermat's stationarity).
 """
@@ -161,7 +163,7 @@ def refract_scalar(directions: np.ndarray, normal: np.ndarray, mu_in: float, mu_
     """Refract unit directions at a plane of normal ``normal`` (either orientation) by angles; NaN on TIR."""
     n = _unit(normal)
     d = _unit(directions)
-    cos_in = d @ n
+    cos_in = np.sum(d * n, axis=-1)
     n_eff = np.where((cos_in < 0)[..., None], -n, n)
     along = np.abs(cos_in)
     tang = d - (d * n_eff).sum(-1, keepdims=True) * n_eff
@@ -228,8 +230,12 @@ class RigCamera:
         hn = np.hypot(v[0], v[1])
         e = v[:2] / hn if hn > 0 else np.zeros(2)
         w = np.array([np.sin(th_w) * e[0], np.sin(th_w) * e[1], np.cos(th_w)])
+        # undo the port: the camera ray whose outer ray is w (Snell invariant about the port axis)
         w_cam = self.R.T @ w
-        return w_cam[:2] / w_cam[2]
+        th_k, e_r = _radial_basis(w_cam, self.stack.axis)
+        s0 = min(self.stack.indices[-1] * np.sin(th_k) / self.stack.indices[0], 0.999)
+        ray = np.sqrt(1.0 - s0 * s0) * self.stack.axis + s0 * e_r
+        return ray[:2] / ray[2]
 
     def residual(self, m: np.ndarray, x: np.ndarray) -> np.ndarray:
         """Where the airborne ray of ``m`` reaches the height of ``x``, minus ``x`` (horizontal, metres)."""
@@ -237,21 +243,54 @@ class RigCamera:
         lam = (x[..., 2] - s[..., 2]) / d[..., 2]
         return (s + lam[..., None] * d - x)[..., :2]
 
-    def project(self, points: np.ndarray, tol: float = 1e-12) -> np.ndarray:
-        """Airborne points (N, 3) -> normalised image points (N, 2) by a 2-D root-find per point (NaN if none)."""
-        pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
-        out = np.full((len(pts), 2), np.nan)
-        for i, x in enumerate(pts):
-            if x[2] <= self.height:
-                continue
-            m0 = self._guess(x)
+    def _jacobian_fd(self, m: np.ndarray, x: np.ndarray, step: float = 1e-7) -> np.ndarray:
+        """Central-difference d residual / d m (N, 2, 2)."""
+        cols = []
+        for k in range(2):
+            dm = np.zeros(2)
+            dm[k] = step
+            cols.append((self.residual(m + dm, x) - self.residual(m - dm, x)) / (2.0 * step))
+        return np.stack(cols, axis=-1)
 
-            def fun(m: np.ndarray, x: np.ndarray = x) -> np.ndarray:
-                r = self.residual(m[None, :], x[None, :])[0]
+    def project(self, points: np.ndarray, tol: float = 1e-12, scipy_only: bool = False) -> np.ndarray:
+        """Airborne points (N, 3) -> normalised image points (N, 2) by a 2-D root-find (NaN if none).
+
+        A vectorised Newton iteration with finite-difference Jacobians does the
+        bulk; points where it does not reach ``|residual| < tol`` metres are
+        handed to ``scipy.optimize.least_squares`` (Levenberg-Marquardt), one
+        point at a time. A point counts as solved only when the traced ray
+        actually passes within ``tol`` of it.
+        """
+        pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        above = pts[:, 2] > self.height
+        m = np.stack([self._guess(x) if a else np.zeros(2) for x, a in zip(pts, above)])
+        if not scipy_only:
+            with np.errstate(invalid='ignore', divide='ignore'):
+                for _ in range(30):
+                    r = self.residual(m, pts)
+                    jac = self._jacobian_fd(m, pts)
+                    good = np.isfinite(r).all(-1) & np.isfinite(jac).all((-1, -2)) & (np.abs(np.linalg.det(jac)) > 0)
+                    step = np.zeros_like(m)
+                    step[good] = np.linalg.solve(jac[good], r[good][..., None])[..., 0]
+                    m = m - step
+                    if np.all(np.abs(step[good]) < 1e-15):
+                        break
+                r = self.residual(m, pts)
+            done = above & np.all(np.abs(r) < tol, axis=-1)
+        else:
+            done = np.zeros(len(pts), dtype=bool)
+        out = np.where(done[:, None], m, np.nan)
+        for i in np.flatnonzero(above & ~done):
+            x = pts[i]
+
+            def fun(mm: np.ndarray, x: np.ndarray = x) -> np.ndarray:
+                with np.errstate(invalid='ignore', divide='ignore'):
+                    r = self.residual(mm[None, :], x[None, :])[0]
                 return np.where(np.isfinite(r), r, 1e3)
 
-            sol = least_squares(fun, m0, method='lm', xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=400)
-            if np.all(np.abs(fun(sol.x)) < tol) and np.all(np.isfinite(self.residual(sol.x[None], x[None]))):
+            sol = least_squares(fun, self._guess(x), method='lm', xtol=1e-15, ftol=1e-15, gtol=1e-15,
+                                max_nfev=400)
+            if np.all(np.abs(fun(sol.x)) < tol):
                 out[i] = sol.x
         return out
 
