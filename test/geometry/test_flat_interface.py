@@ -209,9 +209,6 @@ def test_solve_path_grazing_and_far_points_converge() -> None:
     assert np.all(sin_w < 1 / MU_W + 1e-12) and np.all(sin_w[:3] > 0.74)
 
 
-@pytest.mark.xfail(strict=True, reason='BUG: solve_path accepts X on the plane (big_h == 0, documented as '
-                   'allowed) but when X lies beyond the edge of Snell\'s window (rho > h tan(theta_c)) Newton '
-                   'diverges (t -> inf) and S comes back NaN while valid is True')
 def test_solve_path_point_on_the_plane_outside_snells_window() -> None:
     wai = FlatInterface.water_surface(height=0.0)
     v = np.array([[0.0, 0.0, -0.2]])

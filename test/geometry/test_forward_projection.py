@@ -198,9 +198,6 @@ def test_newton_points_behind_the_camera_are_invalid() -> None:
     assert not valid.any() and np.all(np.isnan(rays))
 
 
-@pytest.mark.xfail(strict=True, reason='BUG: newton_project only checks camera z > 0, so points inside the '
-                   'housing (axial coordinate < total_thickness) get valid=True and a finite, meaningless ray '
-                   '(the outer ray extended backwards); afp_project and varifocal_project flag them')
 def test_newton_points_inside_the_housing_are_invalid() -> None:
     housing = FlatPortHousing(normal=np.array([0.03, 0.02, 1.0]), distances=(0.02, 0.01),
                               indices=(1.0, 1.49, 1.333))

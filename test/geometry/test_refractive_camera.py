@@ -117,8 +117,8 @@ def test_project_with_distortion_matches_truth() -> None:
 def test_random_points_in_a_box() -> None:
     """Points not built from pixels: wherever the truth finds a path the camera must agree.
 
-    Restricted to camera rays within 70 degrees of the optical axis (see the
-    wide-angle xfail tests below for what happens beyond).
+    Restricted to camera rays within 70 degrees of the optical axis (the
+    wide-angle tests below go beyond).
     """
     rng = np.random.default_rng(3)
     for _ in range(2):
@@ -142,9 +142,9 @@ def test_random_points_in_a_box() -> None:
         assert not (proj.valid & ~np.all(np.isfinite(m_truth), axis=-1)).any()
 
 
-def _wide_angle_case(azimuth_deg: float) -> tuple[RefractiveCamera, np.ndarray, np.ndarray]:
+def _wide_angle_case(azimuth_deg: float, off_axis_deg: float = 80.0) -> tuple[RefractiveCamera, np.ndarray, np.ndarray]:
     """Camera tilted 20 degrees about x, untilted port, point 1 m above the WAI on the traced air ray of
-    the camera ray 80 degrees off the optical axis at the given image azimuth (a fisheye would image it)."""
+    the camera ray ``off_axis_deg`` off the optical axis at the given image azimuth (a fisheye would image it)."""
     dist, idx = (0.02, 0.01), (1.0, 1.49, 1.333)
     rot = rotation(np.array([1.0, 0.0, 0.0]), np.deg2rad(20.0))
     centre = np.array([0.0, 0.0, -0.2])
@@ -152,7 +152,7 @@ def _wide_angle_case(azimuth_deg: float) -> tuple[RefractiveCamera, np.ndarray, 
                            FlatInterface.water_surface(height=HEIGHT))
     truth = RigCamera(PortStack(np.array([0.0, 0.0, 1.0]), dist, idx), rot, centre, HEIGHT)
     az = np.deg2rad(azimuth_deg)
-    m = np.tan(np.deg2rad(80.0)) * np.array([[np.cos(az), np.sin(az)]])
+    m = np.tan(np.deg2rad(off_axis_deg)) * np.array([[np.cos(az), np.sin(az)]])
     s, d = truth.trace(m)
     x = s + ((HEIGHT + 1.0 - s[:, 2]) / d[:, 2])[:, None] * d
     np.testing.assert_allclose(truth.project(x), m, atol=1e-12)
@@ -162,10 +162,6 @@ def _wide_angle_case(azimuth_deg: float) -> tuple[RefractiveCamera, np.ndarray, 
     return cam, x, truth.to_pixels(m)
 
 
-@pytest.mark.xfail(strict=True, reason='BUG (wide angle): for X = (0, 1.03757, 1.15) (camera tilted 20 deg, '
-                   'ray 80 deg off axis) project() returns valid=False/NaN although the path exists: the z_c '
-                   'fixed point starts from the paraxial centre, its first Snell path has p = mu_w sin > 1 = '
-                   'max_invariant, axis_crossing(p) is NaN and the iteration never recovers')
 def test_wide_angle_reachable_point_is_valid() -> None:
     cam, x, u = _wide_angle_case(90.0)
     proj = cam.project(x)
@@ -173,11 +169,19 @@ def test_wide_angle_reachable_point_is_valid() -> None:
     assert np.abs(proj.pixels - u).max() < 1e-6
 
 
-@pytest.mark.xfail(strict=True, reason='BUG (wide angle): for X = (1.38303, 0.717267, 1.15) project() returns '
-                   'valid=True but is 2.4e-4 px off (3848.16170, 3688.16171 vs 3848.16147, 3688.16147): the fixed '
-                   'point stops early; the back-projected ray misses X by 1.2e-8 m')
 def test_wide_angle_point_is_accurate() -> None:
     cam, x, u = _wide_angle_case(45.0)
+    proj = cam.project(x)
+    assert proj.valid.all()
+    assert np.abs(proj.pixels - u).max() < 1e-6
+
+
+@pytest.mark.parametrize('off_axis_deg', [85.0, 88.0])
+@pytest.mark.parametrize('azimuth_deg', [15.0, 60.0, 90.0, 120.0, 165.0])
+def test_grazing_rays_through_a_thick_air_gap(azimuth_deg: float, off_axis_deg: float) -> None:
+    """Where the plain fixed point z_c <- z_c(p') diverges and the first trial path from the paraxial
+    centre carries more invariant than the port passes: still exact, still valid."""
+    cam, x, u = _wide_angle_case(azimuth_deg, off_axis_deg)
     proj = cam.project(x)
     assert proj.valid.all()
     assert np.abs(proj.pixels - u).max() < 1e-6

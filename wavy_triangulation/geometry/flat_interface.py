@@ -159,7 +159,10 @@ class FlatInterface(ValueEquality):
         lateral = (x - v) - ((x - v) @ n)[..., None] * n
         rho = np.linalg.norm(lateral, axis=-1)
         e_h = lateral / np.where(rho > 0.0, rho, 1.0)[..., None]
-        t, s = self.lateral_solve(h, big_h, rho, t_init=t_init)
+        with np.errstate(invalid='ignore', over='ignore', divide='ignore'):
+            t, s = self.lateral_solve(h, big_h, rho, t_init=t_init)
+        # X on the plane beyond the edge of Snell's window has no path (t -> inf)
+        valid &= np.isfinite(t) & np.isfinite(s)
         points = v + h[..., None] * n + s[..., None] * e_h
         near_dir = h[..., None] * n + s[..., None] * e_h
         near_dir = near_dir / np.linalg.norm(near_dir, axis=-1, keepdims=True)

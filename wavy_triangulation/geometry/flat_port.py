@@ -111,11 +111,11 @@ class FlatPortHousing(ValueEquality):
         """``z_c(p)``: axial coordinate where the outer ray (extended) meets the axis."""
         p = np.asarray(p, dtype=np.float64)
         mu_k = self.outer_index
-        cos_k = np.sqrt(1.0 - (p / mu_k) ** 2)
-        acc = np.zeros_like(p)
+        pp = p * p
+        acc = 0.0
         for d, mu in zip(self.distances, self.indices):
-            acc = acc + d / np.sqrt(mu * mu - p * p)
-        return self.total_thickness - mu_k * cos_k * acc
+            acc = acc + d / np.sqrt(mu * mu - pp)
+        return self.total_thickness - np.sqrt(mu_k * mu_k - pp) * acc
 
     def radial_reach(self, tan0: np.ndarray, u_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Radial distance at axial coordinate ``u_y`` of the light path whose

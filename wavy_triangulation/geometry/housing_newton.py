@@ -30,7 +30,7 @@ def newton_project(
     (or that do not converge) are NaN with ``valid`` False.
     """
     pts = np.asarray(points, dtype=np.float64)
-    valid = pts[..., 2] > 0.0
+    valid = (pts[..., 2] > 0.0) & (pts @ housing.normal > housing.total_thickness)
     m = pts[..., :2] / np.where(valid, pts[..., 2], np.nan)[..., None]
     step_norm = np.zeros(pts.shape[:-1])
     for _ in range(max_iterations):

@@ -10,11 +10,15 @@ Forward map ``x_flat(X)`` (airborne point -> pixel, the estimator's hot path).
 The housing is an axial camera: the water segment of every light path, extended
 backwards, meets the port axis at ``z_c(p)`` (``FlatPortHousing.axis_crossing``)
 where ``p`` is the Snell invariant of the path. Given a trial virtual centre
-``V = C + z_c A`` the water-air path ``V -> S -> X`` is a one-dimensional Snell
-problem (``FlatInterface.solve_path``); its water direction gives ``p`` and so a
-new ``z_c``. The fixed point ``z_c = z_c(p(z_c))`` is the exact projection. The
-map is a strong contraction (its slope is about ``d_housing * theta / depth``,
-~1e-2 for real rigs), so a few iterations from the paraxial centre reach 1e-12 m.
+``V = C + z_c(p) A`` the water-air path ``V -> S -> X`` is a one-dimensional
+Snell problem (``FlatInterface``, Newton on ``G(t)``) whose water direction has
+an invariant ``p'``. The root of ``F(p) = p'(p) - p`` is the exact projection;
+it is found by secant steps interleaved with single Newton steps on ``t``. The
+plain fixed point ``z_c <- z_c(p')`` would also do for ordinary rays (its slope
+is about ``d_housing * theta / depth``) but diverges for very wide rays
+through a thick port. The camera ray is finally the vector Snell refraction of
+the water direction back into the camera medium at the port normal (the
+invariant survives parallel layers).
 
 Jacobian ``d x_flat / dX``: implicit differentiation of the back-projection
 residual ``F(m, X) = E^T (P(m, X) - X) = 0`` where ``P`` is where the airborne
@@ -35,9 +39,10 @@ from .flat_port import FlatPortHousing
 from .lens import LensModel
 from .ray_residual import normalized_rays_with_tangents, ray_plane_residual
 
-_FIXED_POINT_MAX_ITERS = 30
+_MAX_SWEEPS = 60
+_INVARIANT_TOL = 1e-12  # on p = mu sin(theta): ~1e-9 px at f = 800 px, above its float noise floor
+_UNCONVERGED_M = 1e-9  # fixed-point residual in z_c beyond which a projection is flagged invalid
 _ZENITH = np.array([0.0, 0.0, 1.0])
-_FIXED_POINT_TOL = 1e-12  # metres (~1e-8 px at 15 cm depth)
 
 
 @dataclass(frozen=True)
@@ -174,67 +179,94 @@ class RefractiveCamera(ValueEquality):
         image coordinates (..., 2) and validity (module docstring)."""
         x = np.asarray(points, dtype=np.float64)
         housing, iface = self.housing, self.interface
-        axis, n, centre = self.axis_rig, iface.normal, self.t_rig_cam
-        # Work on per-component arrays: (N, 3) broadcasting is several times
-        # slower than flat float arrays, and this is the estimator's hot path.
-        xc = [x[..., k] - centre[k] for k in range(3)]
-        xc_n = xc[0] * n[0] + xc[1] * n[1] + xc[2] * n[2]
-        h_c = iface.offset - float(centre @ n)
+        rot, n, centre = self.R_rig_cam, iface.normal, self.t_rig_cam
+        axis = rot @ housing.normal
+        # Per-component arrays in the camera frame: (N, 3) broadcasting is
+        # several times slower than flat float arrays on this hot path.
+        xc = [sum((x[..., j] - centre[j]) * rot[j, k] for j in range(3)) for k in range(3)]
+        n_c, a_c = rot.T @ n, housing.normal
         a_n = float(axis @ n)
-        lat_a = axis - a_n * n
-        la2 = float(lat_a @ lat_a)
+        lat_c = a_c - a_n * n_c  # the axis minus its WAI-normal part, camera frame
+        la2 = float(lat_c @ lat_c)
+        xc_n = xc[0] * n_c[0] + xc[1] * n_c[1] + xc[2] * n_c[2]
         a1 = xc[0] * xc[0] + xc[1] * xc[1] + xc[2] * xc[2] - xc_n * xc_n
-        a2 = xc[0] * lat_a[0] + xc[1] * lat_a[1] + xc[2] * lat_a[2]
+        a2 = xc[0] * lat_c[0] + xc[1] * lat_c[1] + xc[2] * lat_c[2]
+        h_c = iface.offset - float(centre @ n)
         big_h = xc_n - h_c
         mu_k = housing.outer_index
-        # V = C + z_c A moves along the axis, so every distance of the Snell path
-        # is a scalar function of z_c. One Newton step on the path and one
-        # fixed-point step on z_c per sweep: both converge together.
-        z_c = np.full(xc_n.shape, housing.paraxial_axis_crossing())
-        t = None
-        last_move = np.inf
-        for _ in range(_FIXED_POINT_MAX_ITERS):
+        # V = C + z_c(p) A moves along the axis, so every distance of the Snell
+        # path is a scalar function of the invariant p. Solve F(p) = p'(p) - p = 0,
+        # p' being the invariant of the path through V(z_c(p)): F(0) >= 0 and
+        # F -> -p_max as p -> p_max, so [0, p_max] brackets the root. Secant
+        # steps (bisection when they leave the bracket), one Newton step on the
+        # water-air path per sweep. Ordinary
+        # rays converge in 3-4 sweeps; rays > ~75 deg off a thick port's axis,
+        # where the plain fixed point z_c <- z_c(p') diverges, still converge,
+        # and whatever does not is caught by the closing check below.
+        p_max = housing.max_invariant * (1.0 - 1e-12)
+        p = np.zeros_like(xc_n)
+        lo, hi = np.zeros_like(p), np.full_like(p, p_max)
+        t = p_prev = f_prev = None
+        for _ in range(_MAX_SWEEPS):
+            z_c = housing.axis_crossing(p)
             h = h_c - z_c * a_n
             rho = np.sqrt(np.maximum(a1 - z_c * (2.0 * a2 - z_c * la2), 0.0))
             l_a, lb_r, one_r2 = iface._newton_terms(h, big_h)
-            if t is None:
-                t = rho / (l_a + lb_r)
+            if t is None:  # paraxial start, polished once: its error would lag p
+                t, _ = _newton_step(rho / (l_a + lb_r), l_a, lb_r, one_r2, rho)
             t, step = _newton_step(t, l_a, lb_r, one_r2, rho)
             s = iface.lateral_offset(t, h)
             cos_w = (h * a_n + s * (a2 - z_c * la2) / np.where(rho > 0.0, rho, 1.0)) / np.sqrt(h * h + s * s)
-            z_new = housing.axis_crossing(mu_k * np.sqrt(np.maximum(1.0 - cos_w * cos_w, 0.0)))
-            move = float(np.nanmax(np.abs(z_new - z_c), initial=0.0))
-            z_c = z_new
-            # no contraction estimate before the second sweep: assume the worst allowed
-            ratio = min(move / last_move, 0.5) if 0.0 < last_move < np.inf else 0.5
-            last_move = move
-            newton_done = not np.any(np.abs(step) > 1e-12 * (1.0 + np.abs(t)))
-            if housing.num_layers == 0 or (ratio / (1.0 - ratio) * move < _FIXED_POINT_TOL and newton_done):
+            f_val = np.minimum(mu_k * np.sqrt(np.maximum(1.0 - cos_w * cos_w, 0.0)), p_max) - p
+            above = f_val >= 0.0  # F falls through its root: keep the bracket [lo, hi]
+            lo = np.where(above, p, lo)
+            hi = np.where(above, hi, p)
+            if p_prev is None:
+                slope = -1.0
+            else:
+                dp = p - p_prev
+                # F' = dp'/dp - 1 and p' falls as p grows for real ports, so
+                # F' <= -1; capping the secant slope at -0.5 stops float noise in
+                # f - f_prev near convergence from throwing p out of place.
+                slope = np.minimum(np.where(dp != 0.0, (f_val - f_prev) / np.where(dp != 0.0, dp, 1.0), -1.0), -0.5)
+            cand = p - f_val / slope
+            outside = (cand < lo) | (cand > hi) | (cand >= p_max)  # z_c(p_max) is -inf
+            if outside.any():
+                cand = np.where(outside, 0.5 * (lo + hi), cand)
+            p_prev, f_prev = p, f_val
+            moved = float(np.nanmax(np.abs(cand - p), initial=0.0))
+            p = cand
+            # the Newton step just taken left an error ~ step^2: 1e-7 leaves ~1e-14
+            newton_done = float(np.nanmax(np.abs(step), initial=0.0)) < 1e-7
+            if housing.num_layers == 0 or (newton_done and moved < _INVARIANT_TOL):
                 break
+        z_c = housing.axis_crossing(p)
         h = h_c - z_c * a_n
         rho = np.sqrt(np.maximum(a1 - z_c * (2.0 * a2 - z_c * la2), 0.0))
-        t, s = iface.lateral_solve(h, big_h, rho, t_init=t)
+        l_a, lb_r, one_r2 = iface._newton_terms(h, big_h)
+        t, _ = _newton_step(t, l_a, lb_r, one_r2, rho)
+        s = iface.lateral_offset(t, h)
         # water direction w = (h N + s e_h) / |.|, e_h the unit lateral direction
-        inv_rho = 1.0 / np.where(rho > 0.0, rho, 1.0)
+        s_rho = s / np.where(rho > 0.0, rho, 1.0)
         inv_w = 1.0 / np.sqrt(h * h + s * s)
-        along = (h * a_n + s * (a2 - z_c * la2) * inv_rho)  # (S - V) . A
+        along = h * a_n + s_rho * (a2 - z_c * la2)  # (S - V) . A
         cos_w = along * inv_w
-        w = [(h * n[k] + s * inv_rho * (xc[k] - xc_n * n[k] - z_c * lat_a[k])) * inv_w for k in range(3)]
-        radial = [w[k] - cos_w * axis[k] for k in range(3)]
-        sin_w = np.sqrt(radial[0] * radial[0] + radial[1] * radial[1] + radial[2] * radial[2])
-        p = mu_k * sin_w
-        # the light must leave the port outwards, beyond its outer surface
+        sin2_w = np.maximum(1.0 - cos_w * cos_w, 0.0)
+        p = mu_k * np.sqrt(sin2_w)
+        # back into the camera medium: the invariant is kept through parallel
+        # layers, so the camera ray is the vector Snell refraction of w at A.
+        kappa = mu_k / housing.indices[0]
+        beta = np.sqrt(np.maximum(1.0 - kappa * kappa * sin2_w, 0.0)) - kappa * cos_w
+        ray = [kappa * inv_w * (h * n_c[k] + s_rho * (xc[k] - xc_n * n_c[k] - z_c * lat_c[k])) + beta * a_c[k]
+               for k in range(3)]
+        # the light must leave the port outwards, beyond its outer surface, and
+        # the final path must close the fixed point: never a silently wrong pixel
         valid = (h > 0.0) & (big_h >= 0.0) & (cos_w > 0.0) & (p < housing.max_invariant)
-        valid &= z_c + along > housing.total_thickness
-        s0 = p / housing.indices[0]
-        c0 = np.sqrt(np.clip(1.0 - s0 * s0, 0.0, None))
-        scale = s0 / np.where(sin_w > 0.0, sin_w, 1.0)
-        ray_rig = [scale * radial[k] + c0 * axis[k] for k in range(3)]
-        rot = self.R_rig_cam
-        ray_cam = [ray_rig[0] * rot[0, j] + ray_rig[1] * rot[1, j] + ray_rig[2] * rot[2, j] for j in range(3)]
-        valid &= ray_cam[2] > 0.0
-        inv_z = 1.0 / np.where(valid, ray_cam[2], np.nan)
-        return np.stack([ray_cam[0] * inv_z, ray_cam[1] * inv_z], axis=-1), valid
+        valid &= (z_c + along > housing.total_thickness) & (ray[2] > 0.0)
+        with np.errstate(invalid='ignore'):
+            valid &= np.abs(housing.axis_crossing(np.minimum(p, p_max)) - z_c) <= _UNCONVERGED_M
+        inv_z = 1.0 / np.where(valid, ray[2], np.nan)
+        return np.stack([ray[0] * inv_z, ray[1] * inv_z], axis=-1), valid
 
     def project(self, points: np.ndarray, *, jacobian: bool = False) -> Projection:
         """Airborne points (..., 3), rig frame -> pixels ``x_flat(X)`` (..., 2).
