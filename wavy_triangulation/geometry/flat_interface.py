@@ -165,7 +165,8 @@ class FlatInterface(ValueEquality):
         valid &= np.isfinite(t) & np.isfinite(s)
         points = v + h[..., None] * n + s[..., None] * e_h
         near_dir = h[..., None] * n + s[..., None] * e_h
-        near_dir = near_dir / np.linalg.norm(near_dir, axis=-1, keepdims=True)
+        with np.errstate(invalid='ignore', divide='ignore'):  # invalid rows become NaN below
+            near_dir = near_dir / np.linalg.norm(near_dir, axis=-1, keepdims=True)
         bad = ~valid[..., None]
         return np.where(bad, np.nan, points), np.where(bad, np.nan, near_dir), t, valid
 
