@@ -66,6 +66,15 @@ def housing_methods(rng: np.random.Generator) -> dict[str, float]:
             break
     if iters_needed is None:
         raise SystemExit('varifocal Newton did not reach 1e-3 px in 9 iterations')
+    # the paper's Fig. 8 in numbers: recurrence alone converges linearly, Newton quadratically
+    for k in range(0, 4):
+        rays, _, _ = varifocal_project(table, points, recurrence_steps=1, newton_iterations=k)
+        out[f'varifocal_1rec_newton{k}_max_err_px'] = float(np.nanmax(np.linalg.norm(_pixels(lens, rays) - truth,
+                                                                                      axis=-1)))
+    for k in (1, 3, 10, 30):
+        rays, _, _ = varifocal_project(table, points, recurrence_steps=k, newton_iterations=0)
+        out[f'varifocal_recurrence{k}_max_err_px'] = float(np.nanmax(np.linalg.norm(_pixels(lens, rays) - truth,
+                                                                                    axis=-1)))
     vf = {}
     t_vf = best_time(lambda: vf.__setitem__(
         'r', varifocal_project(table, points, newton_iterations=iters_needed)), repeats=5)
