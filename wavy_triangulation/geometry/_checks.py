@@ -42,13 +42,11 @@ def refractive_indices(values: Sequence[float], *, name: str) -> tuple[float, ..
     return tuple(float(v) for v in arr)
 
 
-def positive_lengths(values: Sequence[float], *, name: str, allow_zero: bool = False) -> tuple[float, ...]:
-    """Validate distances/thicknesses: finite and > 0 (or >= 0)."""
+def positive_lengths(values: Sequence[float], *, name: str) -> tuple[float, ...]:
+    """Validate distances/thicknesses: finite and > 0."""
     arr = finite_array(values, name=name, shape=(-1,))
-    bad = arr < 0 if allow_zero else arr <= 0
-    if np.any(bad):
-        rel = '>= 0' if allow_zero else '> 0'
-        raise ValueError(f'{name} must all be {rel} metres, got {arr.tolist()}')
+    if np.any(arr <= 0):
+        raise ValueError(f'{name} must all be > 0 metres, got {arr.tolist()}')
     return tuple(float(v) for v in arr)
 
 
