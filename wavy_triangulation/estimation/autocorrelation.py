@@ -21,7 +21,7 @@ import numpy as np
 
 
 def pooled_autocorrelation(residuals: np.ndarray, *, max_lag: int, variance: np.ndarray | float | None = None,
-                           ) -> tuple[np.ndarray, float]:
+                           mean_length: float | None = None) -> tuple[np.ndarray, float]:
     """Bias-corrected autocorrelation ``rho_0..rho_max_lag`` pooled over tracks and axes.
 
     Args:
@@ -30,6 +30,9 @@ def pooled_autocorrelation(residuals: np.ndarray, *, max_lag: int, variance: np.
         max_lag: largest lag estimated (clipped to F - 1).
         variance: optional known marginal variance (scalar or (2,)), e.g. the
             learned ``Sigma_x`` diagonal; estimated from the data when None.
+        mean_length: number of frames each residual's mean was removed over,
+            when that differs from the F frames given (e.g. a recent window of
+            a longer track); default: the tracks' own lengths.
 
     Returns:
         ``(rho (max_lag+1,), mean_length)``; rho[0] = 1, entries after the
@@ -57,14 +60,18 @@ def pooled_autocorrelation(residuals: np.ndarray, *, max_lag: int, variance: np.
         both = ok[:, k:] & ok[:, :n_frames - k]
         gamma[k] = np.sum(prod * both) / max(int(both.sum()), 1) / var.sum()
     raw = gamma / gamma[0] if variance is None else gamma
-    mean_len = float(ok.sum(axis=1).mean())
-    rho = raw.copy()
-    for _ in range(20):  # self-consistent mean-removal bias correction
+    mean_len = float(ok.sum(axis=1).mean()) if mean_length is None else float(mean_length)
+    # Lags from the first non-positive raw estimate on are dropped (initial
+    # positive sequence); correcting them too would feed the correction back
+    # into itself through VIF and diverge for long windows.
+    support = _truncate(raw) != 0.0
+    rho = np.where(support, raw, 0.0)
+    for _ in range(50):  # self-consistent mean-removal bias correction
         vif = variance_inflation(rho, mean_len)
-        rho_new = raw + (1.0 - raw) * vif / mean_len if variance is None else raw + vif / mean_len
+        bias = (1.0 - raw) * vif / mean_len if variance is None else vif / mean_len
+        rho_new = np.where(support, np.clip(raw + bias, -1.0, 1.0), 0.0)
         rho_new[0] = 1.0
-        rho_new = _truncate(np.clip(rho_new, -1.0, 1.0))
-        if np.allclose(rho_new, rho, atol=1e-6):
+        if np.allclose(rho_new, rho, atol=1e-7):
             rho = rho_new
             break
         rho = rho_new

@@ -1,0 +1,223 @@
+"""Regular voxel grid of candidate 3D positions and the estimate drawn from a cost volume on it.
+
+Alterman et al. 2017 §4 ("We work with discrete, regular spatial grids"): the
+candidate object locations ``X`` are voxel centres; Algorithm 1 and Algorithm 2
+both end with a volume ``S(X)`` on the grid (eq. 32 for Algorithm 2,
+``-2 log L(X)`` of eq. 22 for Algorithm 1, the same scale), from which
+:func:`estimate_from_cost` takes the ML voxel (eq. 23 / 31), refines it below
+the voxel size, and bounds the uncertainty set (eq. 24 / 33)
+``Psi = {X : S(X) - S(A_hat) < 2 log(1/tau)}`` by the axis-aligned box of its
+voxels ("the minimum and maximum coordinates of the elements of Psi"; each
+element is a voxel cell, so the box spans the cells, not only their centres).
+"""
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .distortion_model import DistortionModel, uncertainty_threshold
+from .track_estimate import EstimateStatus, TrackEstimate
+
+_SPREAD_CUTOFF = 40.0  # S - S_min beyond which a voxel's weight exp(-dS/2) < 2e-9 is ignored
+
+
+@dataclass(frozen=True, eq=False)
+class VoxelGrid:
+    """Cubic voxels of edge ``voxel`` (m) tiling the box ``[lower, upper]`` (rig frame, m).
+
+    Voxel ``(i, j, k)`` has centre ``lower + (ijk + 0.5) voxel``; the count per
+    axis is ``ceil((upper - lower) / voxel)``, so the last layer may overhang
+    ``upper`` by less than one voxel. Flat indices are C order over ``shape``.
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    voxel: float
+    shape: tuple[int, int, int] = field(init=False)
+
+    def __post_init__(self) -> None:
+        lower, upper = (np.asarray(v, dtype=np.float64) for v in (self.lower, self.upper))
+        for name, arr in (('lower', lower), ('upper', upper)):
+            if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+                raise ValueError(f'VoxelGrid.{name} must be a finite 3-vector, got {np.asarray(arr).tolist()}')
+        voxel = float(self.voxel)
+        if not np.isfinite(voxel) or voxel <= 0.0:
+            raise ValueError(f'VoxelGrid.voxel must be a finite edge length > 0 m, got {self.voxel}')
+        if not np.all(upper > lower):
+            raise ValueError(f'VoxelGrid.upper must exceed lower on every axis, got lower={lower.tolist()} '
+                             f'upper={upper.tolist()}')
+        shape = tuple(int(n) for n in np.maximum(np.ceil((upper - lower) / voxel - 1e-9), 1))
+        lower.setflags(write=False)
+        upper.setflags(write=False)
+        object.__setattr__(self, 'lower', lower)
+        object.__setattr__(self, 'upper', upper)
+        object.__setattr__(self, 'voxel', voxel)
+        object.__setattr__(self, 'shape', shape)
+
+    @classmethod
+    def around(cls, point: np.ndarray, half_size: float | np.ndarray, voxel: float) -> 'VoxelGrid':
+        """The grid of the box ``point +- half_size`` (scalar or (3,), m)."""
+        p = np.asarray(point, dtype=np.float64)
+        half = np.broadcast_to(np.asarray(half_size, dtype=np.float64), (3,))
+        if not np.all(np.isfinite(half)) or np.any(half <= 0.0):
+            raise ValueError(f'VoxelGrid.around: half_size must be finite and > 0, got {half.tolist()}')
+        return cls(p - half, p + half, voxel)
+
+    @property
+    def size(self) -> int:
+        """Number of voxels ``N``."""
+        return int(np.prod(self.shape))
+
+    @property
+    def extent_upper(self) -> np.ndarray:
+        """Upper corner of the last voxel layer (>= ``upper``)."""
+        return self.lower + np.asarray(self.shape) * self.voxel
+
+    def axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Voxel-centre coordinates along x, y, z."""
+        return tuple(self.lower[k] + (np.arange(self.shape[k]) + 0.5) * self.voxel for k in range(3))  # type: ignore
+
+    def centers(self) -> np.ndarray:
+        """All voxel centres (N, 3), flattened in C order."""
+        grids = np.meshgrid(*self.axes(), indexing='ij')
+        return np.stack([g.ravel() for g in grids], axis=-1)
+
+    def index_of(self, points: np.ndarray) -> np.ndarray:
+        """Flat index (...) of the voxel containing each point (..., 3); -1 outside the grid or NaN."""
+        p = np.asarray(points, dtype=np.float64)
+        with np.errstate(invalid='ignore'):
+            ijk = np.floor((p - self.lower) / self.voxel)
+            inside = np.all((ijk >= 0) & (ijk < np.asarray(self.shape)), axis=-1)
+        ijk = np.where(inside[..., None], ijk, 0).astype(np.int64)
+        flat = np.ravel_multi_index(tuple(np.moveaxis(ijk, -1, 0)), self.shape)
+        return np.where(inside, flat, -1)
+
+
+@dataclass(eq=False)
+class CostVolume:
+    """Running ``S(X)`` of one track (N,) and what went into it (for the status flags).
+
+    ``view_frames`` (V,) counts the frames in which each view had a finite
+    pixel; ``n_frames`` counts frames in which every view had one (as the
+    continuous estimator does); ``nan_input`` records skipped pixels.
+    """
+
+    values: np.ndarray
+    view_frames: np.ndarray
+    n_frames: int = 0
+    nan_input: bool = False
+
+    @classmethod
+    def empty(cls, n_voxels: int, n_views: int) -> 'CostVolume':
+        return cls(np.zeros(int(n_voxels)), np.zeros(int(n_views), dtype=np.int64))
+
+
+def check_frames(pixels: np.ndarray, n_views: int, *, name: str = 'pixels') -> np.ndarray:
+    """``pixels`` as float64 (F, V, 2); NaN/inf entries are allowed (they are skipped)."""
+    try:
+        px = np.asarray(pixels, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'{name} must be numeric (F, {n_views}, 2), got {pixels!r}') from exc
+    if px.ndim != 3 or px.shape[1:] != (n_views, 2):
+        raise ValueError(f'{name} must have shape (F, {n_views}, 2) (frames, views, uv), got {px.shape}')
+    return px
+
+
+def check_models(models: object, n_views: int) -> list[DistortionModel]:
+    """One :class:`DistortionModel` per view."""
+    seq = list(models) if isinstance(models, Sequence) and not isinstance(models, str) else None
+    if seq is None or len(seq) != n_views or not all(isinstance(m, DistortionModel) for m in seq):
+        raise ValueError(f'models must be a sequence of {n_views} DistortionModel (one per view), got {models!r}')
+    return seq
+
+
+# 3x3x3 quadratic fit: S(d) ~ c0 + g.d + d^T H d / 2, d in voxel units, C-order neighbourhood
+_OFFSETS = np.array(list(itertools.product((-1, 0, 1), repeat=3)), dtype=np.float64)
+_DESIGN = np.column_stack([np.ones(27), _OFFSETS, 0.5 * _OFFSETS ** 2, _OFFSETS[:, 0] * _OFFSETS[:, 1],
+                           _OFFSETS[:, 0] * _OFFSETS[:, 2], _OFFSETS[:, 1] * _OFFSETS[:, 2]])
+_FIT = np.linalg.pinv(_DESIGN)  # (10, 27)
+
+
+def _refine(cube: np.ndarray, ijk: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray | None]:
+    """Sub-voxel offset (3,) of the minimum (voxel units) and the Hessian of ``S`` if the 3x3x3 fit held."""
+    shape = cube.shape
+    interior = [1 <= ijk[k] <= shape[k] - 2 for k in range(3)]
+    if all(interior):
+        i, j, k = ijk
+        block = cube[i - 1:i + 2, j - 1:j + 2, k - 1:k + 2].ravel()
+        if np.all(np.isfinite(block)):
+            c = _FIT @ block
+            hess = np.array([[c[4], c[7], c[8]], [c[7], c[5], c[9]], [c[8], c[9], c[6]]])
+            if np.linalg.eigvalsh(hess)[0] > 0.0:
+                delta = -np.linalg.solve(hess, c[1:4])
+                if np.max(np.abs(delta)) <= 1.0:
+                    return delta, hess
+    delta = np.zeros(3)
+    for axis in range(3):  # per-axis parabola through the two neighbours
+        if not interior[axis]:
+            continue
+        lo, hi = list(ijk), list(ijk)
+        lo[axis] -= 1
+        hi[axis] += 1
+        s_m, s_0, s_p = cube[tuple(lo)], cube[ijk], cube[tuple(hi)]
+        curv = s_m - 2.0 * s_0 + s_p
+        if np.isfinite(curv) and curv > 0.0:
+            delta[axis] = float(np.clip(0.5 * (s_m - s_p) / curv, -0.5, 0.5))
+    return delta, None
+
+
+def estimate_from_cost(grid: VoxelGrid, volume: CostVolume, *, tau: float = 0.01) -> TrackEstimate:
+    """ML point, box (eq. 24/33), covariance and status from a cost volume ``S`` (N,).
+
+    * point: the arg-min voxel (eq. 31) refined by a quadratic fit to ``S`` on
+      its 3x3x3 neighbourhood (per-axis parabolas when that fit is not convex);
+    * box: the cells of the voxels with ``S - S_min < 2 log(1/tau)``, widened to
+      hold the refined point;
+    * covariance: ``(H/2)^-1`` with ``H`` the fitted Hessian of ``S`` (S is
+      ``-2 log L``), else the ``exp(-dS/2)``-weighted spread of the voxel
+      centres plus the voxel's own ``voxel^2/12``;
+    * status: NO_FRAMES (no finite pixel yet), TOO_FEW_VIEWS (< 2 views with a
+      finite pixel), NOT_VISIBLE (no voxel seen by every view), NAN_INPUT,
+      OUTSIDE_GRID (the minimum or ``Psi`` touches the grid's outer layer: the
+      numbers are kept but are truncated by the grid and flagged unusable).
+    """
+    thr = uncertainty_threshold(tau)
+    values = np.asarray(volume.values, dtype=np.float64)
+    if values.shape != (grid.size,):
+        raise ValueError(f'volume.values must have shape ({grid.size},) for this grid, got {values.shape}')
+    status = EstimateStatus.NAN_INPUT if volume.nan_input else EstimateStatus.OK
+    seen = np.asarray(volume.view_frames) > 0
+    if not seen.any():
+        return TrackEstimate.failed(status | EstimateStatus.NO_FRAMES, volume.n_frames)
+    if seen.sum() < 2:
+        return TrackEstimate.failed(status | EstimateStatus.TOO_FEW_VIEWS, volume.n_frames)
+    finite = np.isfinite(values)
+    if not finite.any():
+        return TrackEstimate.failed(status | EstimateStatus.NOT_VISIBLE, volume.n_frames)
+    i_min = int(np.argmin(np.where(finite, values, np.inf)))
+    s_min = float(values[i_min])
+    cube = values.reshape(grid.shape)
+    ijk = tuple(int(v) for v in np.unravel_index(i_min, grid.shape))
+    delta, hess = _refine(cube, ijk)  # type: ignore[arg-type]
+    point = grid.lower + (np.asarray(ijk) + 0.5 + delta) * grid.voxel
+    excess = np.where(finite, values - s_min, np.inf)
+    psi = np.nonzero((excess < thr).reshape(grid.shape))
+    first = np.array([idx.min() for idx in psi])
+    last = np.array([idx.max() for idx in psi])
+    box_min = np.minimum(grid.lower + first * grid.voxel, point)
+    box_max = np.maximum(grid.lower + (last + 1) * grid.voxel, point)
+    shape = np.asarray(grid.shape)
+    if np.any(first == 0) or np.any(last == shape - 1):
+        status |= EstimateStatus.OUTSIDE_GRID
+    if hess is not None:
+        cov = 2.0 * grid.voxel ** 2 * np.linalg.inv(hess)
+    else:
+        near = np.nonzero(excess < _SPREAD_CUTOFF)[0]
+        w = np.exp(-0.5 * excess[near])
+        centres = grid.lower + (np.column_stack(np.unravel_index(near, grid.shape)) + 0.5) * grid.voxel
+        d = centres - (w @ centres) / w.sum()
+        cov = (w[:, None] * d).T @ d / w.sum() + np.eye(3) * grid.voxel ** 2 / 12.0
+    return TrackEstimate(point, box_min, box_max, 0.5 * (cov + cov.T), volume.n_frames, EstimateStatus(status), s_min)
