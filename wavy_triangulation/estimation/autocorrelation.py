@@ -54,11 +54,13 @@ def pooled_autocorrelation(residuals: np.ndarray, *, max_lag: int, variance: np.
         var = np.sum(r * r, axis=(0, 1)) / max(int(ok.sum()), 1)
     else:
         var = np.broadcast_to(np.asarray(variance, dtype=np.float64), (2,))
+    # one contiguous sequence per track and axis: full reductions are fast
+    seq = r.transpose(0, 2, 1).reshape(-1, n_frames) / np.sqrt(np.repeat(var[None], len(r), axis=0).reshape(-1, 1))
+    both_ok = np.repeat(ok, 2, axis=0)
     gamma = np.empty(max_lag + 1)
     for k in range(max_lag + 1):  # loop over lags only
-        prod = (r[:, k:] * r[:, :n_frames - k]).sum(axis=-1) if k else (r * r).sum(axis=-1)
-        both = ok[:, k:] & ok[:, :n_frames - k]
-        gamma[k] = np.sum(prod * both) / max(int(both.sum()), 1) / var.sum()
+        pairs = int(np.count_nonzero(both_ok[:, k:] & both_ok[:, :n_frames - k]))
+        gamma[k] = float(np.sum(seq[:, k:] * seq[:, :n_frames - k])) / max(pairs, 1)
     raw = gamma / gamma[0] if variance is None else gamma
     mean_len = float(ok.sum(axis=1).mean()) if mean_length is None else float(mean_length)
     # Lags from the first non-positive raw estimate on are dropped (initial

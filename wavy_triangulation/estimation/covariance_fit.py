@@ -184,16 +184,25 @@ def _mean_operator(mask: np.ndarray, rho: np.ndarray, lag: np.ndarray) -> tuple[
     return ra, q
 
 
-def _lag1_sums(r: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Raw pooled lag-1 correlation (2,) of residuals over consecutive inlier pairs, and the pair mask."""
+def _lag1_correlation(r: np.ndarray, valid: np.ndarray, mask: np.ndarray,
+                      inlier_probability: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pooled lag-1 correlation (2,) of residuals ``r`` (P, F, 2) over consecutive frame pairs, and the
+    (P, F-1) mask of the pairs used.
+
+    The pairs ``(r_t, r_{t+1})`` are trimmed jointly (4-D ellipsoid, see
+    :func:`_joint_trimmed_covariance`, started from the pairs of inliers), so
+    the trimming does not bias the correlation; mean removal still does.
+    """
+    pair_valid = valid[:, :-1] & valid[:, 1:]
     pair = mask[:, :-1] & mask[:, 1:]
-    rz = np.where(mask[..., None], r, 0.0)
-    a, b = rz[:, :-1] * pair[..., None], rz[:, 1:] * pair[..., None]
-    num = (a * b).sum(axis=(0, 1))
-    den = np.sqrt((a * a).sum(axis=(0, 1)) * (b * b).sum(axis=(0, 1)))
+    if pair.sum() < 5:
+        return np.full(2, np.nan), pair
+    z = np.concatenate([r[:, :-1], r[:, 1:]], axis=2)
+    z = np.where(pair_valid[..., None], z, 0.0)
+    cov, pair = _joint_trimmed_covariance(z, pair_valid, pair, inlier_probability)
+    sd = np.sqrt(np.diag(cov))
     with np.errstate(invalid='ignore', divide='ignore'):
-        raw = np.where(den > 0.0, num / np.where(den > 0.0, den, 1.0), np.nan)
-    return raw, pair
+        return np.array([cov[0, 2] / (sd[0] * sd[2]), cov[1, 3] / (sd[1] * sd[3])]), pair
 
 
 def _expected_lag1(rho: np.ndarray, mask: np.ndarray, pair: np.ndarray, lag: np.ndarray) -> np.ndarray:
@@ -308,14 +317,14 @@ def fit_distortion(
                 break
             mask = new
         if temporal == 'ar1':
-            raw, pair = _lag1_sums(x - mu[:, None, :], mask)
+            raw, pair = _lag1_correlation(x - mu[:, None, :], valid_u, mask, inlier_probability)
             new_rho = np.clip(np.nan_to_num(_debias_rho(raw, mask, pair, lag)), -0.99, 0.99)
             done = bool(np.max(np.abs(new_rho - rho)) < 1e-3)
             rho = new_rho
             if done:
                 break
     mu, r, _var, cov = _stats(x, mask, mu, rho, lag, kc, name=name)  # consistent with the final mask
-    raw, pair = _lag1_sums(r, mask)
+    raw, pair = _lag1_correlation(r, valid_u, mask, inlier_probability)
     lag1 = raw if temporal == 'independent' else _debias_rho(raw, mask, pair, lag)
 
     flat = np.full((x.shape[0], 2), np.nan)
@@ -531,8 +540,55 @@ def cross_view_correlation(
     if n < min_samples:
         raise ValueError(f'tracks_left/tracks_right have {n} frames that are inliers in both views, '
                          f'fewer than min_samples={min_samples}')
-    rl = np.where(joint[..., None], xl - left.flat[:, None, :], 0.0)
-    rr = np.where(joint[..., None], xr - right.flat[:, None, :], 0.0)
-    num = (rl * rr).sum(axis=(0, 1))
-    den = np.sqrt((rl * rl).sum(axis=(0, 1)) * (rr * rr).sum(axis=(0, 1)))
-    return num / den
+    both = ~np.isnan(xl[..., 0]) & ~np.isnan(xr[..., 0])
+    z = np.concatenate([xl - left.flat[:, None, :], xr - right.flat[:, None, :]], axis=2)  # (P, F, 4)
+    z = np.where(both[..., None], z, 0.0)
+    cov, _ = _joint_trimmed_covariance(z, both, joint, inlier_probability)
+    sd = np.sqrt(np.diag(cov))
+    return np.array([cov[0, 2] / (sd[0] * sd[2]), cov[1, 3] / (sd[1] * sd[3])])
+
+
+def _chi2_even_cdf(x: float, dof: int) -> float:
+    """CDF of chi-square with an even number of degrees of freedom (closed form)."""
+    h = 0.5 * x
+    term, total = 1.0, 1.0
+    for k in range(1, dof // 2):
+        term *= h / k
+        total += term
+    return float(1.0 - np.exp(-h) * total)
+
+
+def _chi2_even_quantile(q: float, dof: int) -> float:
+    lo, hi = 0.0, 1.0
+    while _chi2_even_cdf(hi, dof) < q:
+        hi *= 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _chi2_even_cdf(mid, dof) < q else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def _joint_trimmed_covariance(z: np.ndarray, valid: np.ndarray, mask: np.ndarray, inlier_probability: float,
+                              max_iter: int = 50) -> tuple[np.ndarray, np.ndarray]:
+    """Trimmed second-moment matrix (D, D) of stacked zero-mean residuals ``z`` (P, F, D)
+    (two views, or two consecutive frames), and the (P, F) mask of the samples kept.
+
+    Rejection uses the joint ellipsoid (chi-square(4) quantile) and is iterated
+    from ``mask``; truncating by a Mahalanobis ellipsoid of the joint Gaussian
+    shrinks all its entries by the same factor, so correlations computed from
+    it are not biased by the trimming (per-view trimming would bias them low
+    by about 3 % at 99 %).
+    """
+    dim = z.shape[-1]
+    cutoff = _chi2_even_quantile(inlier_probability, dim)
+    kc = _chi2_even_cdf(cutoff, dim) / _chi2_even_cdf(cutoff, dim + 2)
+    for _ in range(max_iter):
+        zm = z[mask]
+        cov = kc * zm.T @ zm / max(len(zm), 1)
+        prec = np.linalg.pinv(cov)  # pinv: perfectly correlated blocks are singular
+        new = valid & (np.einsum('pfi,ij,pfj->pf', z, prec, z) <= cutoff)
+        if np.array_equal(new, mask):
+            break
+        mask = new
+    zm = z[mask]
+    return zm.T @ zm / max(len(zm), 1), mask

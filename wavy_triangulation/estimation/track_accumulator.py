@@ -7,8 +7,12 @@ Each track keeps (constant memory, however long it lives):
   frames are re-weighted by IRLS at every update; a frame leaving the window is
   folded into the quadratic form with its last weight, so an outlier stays
   down-weighted for good. The window also feeds the autocorrelation estimate;
-* its current estimate, refreshed by one warm-started Gauss-Newton step per
-  new frame (the optimum moves by a fraction of its uncertainty per frame).
+* its current estimate and a linearisation of ``x_flat`` (value and Jacobian
+  per view) at a nearby point. A new frame updates the quadratic form and
+  solves the linearised problem exactly (one 3x3 solve, no projection); the
+  linearisation is refreshed when the point has moved more than
+  ``relinearize_distance_m`` or every ``relinearize_interval`` frames (the
+  curvature of ``x_flat`` over a few mm is far below a pixel).
 
 A track reported lost stops updating (Alterman Fig. 12: a detected loss keeps
 what was estimated before it). The correlation correction of
@@ -25,7 +29,7 @@ import numpy as np
 from ..geometry import RefractiveCamera
 from .autocorrelation import pooled_autocorrelation, variance_inflation
 from .distortion_model import DistortionKind, DistortionModel, uncertainty_threshold
-from .gauss_newton import QuadraticStats, initial_points, levenberg_marquardt, project_views
+from .gauss_newton import QuadraticStats, _normal_equations, initial_points, levenberg_marquardt, project_views
 from .track_estimate import EstimateStatus, TrackEstimate
 
 
@@ -38,11 +42,15 @@ class AccumulatorConfig:
     correct_correlation: bool = True
     correlation_interval: int = 15
     initial_iterations: int = 20
+    relinearize_interval: int = 30
+    relinearize_distance_m: float = 0.04
     capacity: int = 256
 
     def __post_init__(self) -> None:
         uncertainty_threshold(self.tau)
-        for name in ('window', 'correlation_interval', 'initial_iterations', 'capacity'):
+        if not self.relinearize_distance_m > 0:
+            raise ValueError(f'AccumulatorConfig.relinearize_distance_m must be > 0, got {self.relinearize_distance_m}')
+        for name in ('window', 'correlation_interval', 'initial_iterations', 'relinearize_interval', 'capacity'):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f'AccumulatorConfig.{name} must be >= 1, got {getattr(self, name)}')
         if self.window < 4:
@@ -92,6 +100,8 @@ class TrackAccumulator:
         self._inv_chol = np.stack([np.linalg.inv(np.linalg.cholesky(m.covariance)) for m in models])
         self._threshold = uncertainty_threshold(config.tau)
         self._rows: dict[int, int] = {}
+        self._sorted_ids = np.zeros(0, dtype=np.int64)
+        self._sorted_rows = np.zeros(0, dtype=np.int64)
         self._free: list[int] = []
         self._rho = np.array([1.0])
         self._updates = 0
@@ -105,16 +115,39 @@ class TrackAccumulator:
             '_stats_A': (capacity, v, 2, 2), '_stats_b': (capacity, v, 2), '_stats_c': (capacity, v),
             '_stats_n': (capacity, v), '_ring': (capacity, k, v, 2), '_points': (capacity, 3),
             '_info': (capacity, 3, 3), '_frames': (capacity,), '_status': (capacity,), '_lost': (capacity,),
+            '_lin_x': (capacity, 3), '_lin_f': (capacity, v, 2), '_lin_J': (capacity, v, 2, 3),
+            '_lin_vis': (capacity, v), '_lin_age': (capacity,),
         }
         for name, shape in grow.items():
-            fill = np.nan if name in ('_ring', '_points') else 0
-            dtype = bool if name == '_lost' else (np.int64 if name in ('_frames', '_status') else float)
+            fill = np.nan if name in ('_ring', '_points', '_lin_x') else 0
+            dtype = bool if name in ('_lost', '_lin_vis') else (
+                np.int64 if name in ('_frames', '_status', '_lin_age') else float)
             arr = np.full(shape, fill, dtype=dtype)
             if old:
                 arr[:old] = getattr(self, name)
             setattr(self, name, arr)
         self._free.extend(range(capacity - 1, old - 1, -1))
         self._cap = capacity
+
+    def _rows_of(self, ids: np.ndarray, *, create: bool) -> np.ndarray:
+        """Rows (M,) of track ids (M,); unknown ids get fresh rows when ``create``, else KeyError."""
+        known = self._sorted_ids
+        pos = np.minimum(np.searchsorted(known, ids), max(len(known) - 1, 0))
+        hit = (known[pos] == ids) if len(known) else np.zeros(len(ids), dtype=bool)
+        rows = np.where(hit, self._sorted_rows[pos] if len(known) else 0, -1)
+        if not hit.all():
+            missing = ids[~hit]
+            if not create:
+                raise KeyError(f'unknown track ids {missing[:5].tolist()}')
+            rows[~hit] = [self._row(int(t)) for t in missing]
+            self._reindex()
+        return rows
+
+    def _reindex(self) -> None:
+        ids = np.fromiter(self._rows.keys(), dtype=np.int64, count=len(self._rows))
+        rows = np.fromiter(self._rows.values(), dtype=np.int64, count=len(self._rows))
+        order = np.argsort(ids)
+        self._sorted_ids, self._sorted_rows = ids[order], rows[order]
 
     def _row(self, track_id: int) -> int:
         row = self._rows.get(track_id)
@@ -127,10 +160,12 @@ class TrackAccumulator:
         return row
 
     def _reset_row(self, row: int) -> None:
-        for name in ('_stats_A', '_stats_b', '_stats_c', '_stats_n', '_info', '_frames', '_status'):
+        for name in ('_stats_A', '_stats_b', '_stats_c', '_stats_n', '_info', '_frames', '_status', '_lin_f',
+                     '_lin_J', '_lin_vis', '_lin_age'):
             getattr(self, name)[row] = 0
         self._ring[row] = np.nan
         self._points[row] = np.nan
+        self._lin_x[row] = np.nan
         self._lost[row] = False
 
     def __len__(self) -> int:
@@ -150,6 +185,7 @@ class TrackAccumulator:
             row = self._rows.pop(tid, None)
             if row is not None:
                 self._free.append(row)
+        self._reindex()
 
     # ------------------------------------------------------------- update
     def update(self, track_ids: Sequence[int], pixels: np.ndarray) -> TrackBatch:
@@ -162,7 +198,7 @@ class TrackAccumulator:
         ids = np.asarray(list(track_ids), dtype=np.int64)
         if px.shape != (len(ids), len(self.cameras), 2):
             raise ValueError(f'pixels must have shape ({len(ids)}, {len(self.cameras)}, 2), got {px.shape}')
-        rows = np.array([self._row(int(t)) for t in ids], dtype=np.int64)
+        rows = self._rows_of(ids, create=True)
         live = ~self._lost[rows]
         rows, px = rows[live], px[live]
         ok = np.isfinite(px).all(axis=-1)  # (M, V)
@@ -178,7 +214,7 @@ class TrackAccumulator:
         if self.config.correct_correlation and (self._updates % self.config.correlation_interval == 1
                                                 or len(self._rho) == 1):
             self._refresh_correlation()
-        return self.estimates(ids[live])
+        return self._batch(ids[live], rows)
 
     def _fold(self, rows: np.ndarray, px: np.ndarray, *, mixture_fold: bool) -> None:
         """Add frames (M, V, 2) to the quadratic form (mixture: with their current IRLS weight)."""
@@ -187,7 +223,7 @@ class TrackAccumulator:
             return
         x = np.where(ok[..., None], px, 0.0)
         if mixture_fold:
-            flat, _, _ = project_views(self.cameras, self._points[rows], jacobian=False)
+            flat = self._predicted_flat(rows)
             w = np.stack([self.models[i].irls_precision(np.nan_to_num(flat[:, i] - x[:, i]))
                           for i in range(len(self.models))], axis=1)
         else:
@@ -205,40 +241,76 @@ class TrackAccumulator:
         if not self._mixture:
             return base
         ring = self._ring[rows]  # (M, K, V, 2)
-        flat, _, _ = project_views(self.cameras, self._points[rows], jacobian=False)
+        flat = self._predicted_flat(rows)
         resid = np.nan_to_num(flat[:, None] - ring)
         w = np.stack([self.models[i].irls_precision(resid[:, :, i]) for i in range(len(self.models))], axis=2)
         win = QuadraticStats.from_pixels(ring, w)
         return QuadraticStats(base.A + win.A, base.b + win.b, base.c + win.c, base.n + win.n)
 
+    def _predicted_flat(self, rows: np.ndarray) -> np.ndarray:
+        """``x_flat`` (M, V, 2) at the current points, from each track's linearisation."""
+        d = np.nan_to_num(self._points[rows] - self._lin_x[rows])
+        return self._lin_f[rows] + np.einsum('mvij,mj->mvi', self._lin_J[rows], d)
+
+    def _relinearize(self, rows: np.ndarray) -> None:
+        flat, jac, vis = project_views(self.cameras, self._points[rows], jacobian=True)
+        self._lin_x[rows] = self._points[rows]
+        self._lin_f[rows] = np.nan_to_num(flat)
+        self._lin_J[rows] = np.nan_to_num(jac)
+        self._lin_vis[rows] = vis
+        self._lin_age[rows] = 0
+
+    def _linear_step(self, rows: np.ndarray, stats: QuadraticStats) -> None:
+        """Exact minimiser of S with x_flat linearised at each track's linearisation point."""
+        info, grad = _normal_equations(self._lin_J[rows], stats, self._lin_f[rows], self._lin_vis[rows])
+        with np.errstate(all='ignore'):
+            ok = np.abs(np.linalg.det(info)) > 1e-300
+            step = -np.linalg.solve(np.where(ok[:, None, None], info, np.eye(3)), grad[..., None])[..., 0]
+        self._points[rows] = np.where(ok[:, None], self._lin_x[rows] + step, self._points[rows])
+        self._info[rows] = info
+
     def _solve(self, rows: np.ndarray) -> None:
         fresh = ~np.isfinite(self._points[rows]).all(axis=1)
         seen = (self._stats_n[rows] > 0).sum(axis=1) if not self._mixture else \
             np.isfinite(self._ring[rows]).all(axis=-1).any(axis=1).sum(axis=1) + (self._stats_n[rows] > 0).sum(axis=1)
-        if fresh.any():
-            new = rows[fresh & (seen >= 2)]
-            if len(new):
-                start = initial_points(self.cameras, np.nanmean(self._ring[new], axis=1))
-                self._points[new] = start
-                sol = levenberg_marquardt(self.cameras, self._window_stats(new), start,
-                                          max_iterations=self.config.initial_iterations)
-                self._store(new, sol.points, sol.information, sol.visible, sol.converged)
+        new = rows[fresh & (seen >= 2)]
+        if len(new):
+            start = initial_points(self.cameras, np.nanmean(self._ring[new], axis=1))
+            self._points[new] = start
+            self._lin_x[new] = start
+            sol = levenberg_marquardt(self.cameras, self._window_stats(new), start,
+                                      max_iterations=self.config.initial_iterations)
+            self._points[new] = sol.points
+            self._relinearize(new)
+            self._store(new, sol.converged)
         old = rows[~fresh]
         if len(old):
-            sol = levenberg_marquardt(self.cameras, self._window_stats(old), self._points[old], max_iterations=1)
-            self._store(old, sol.points, sol.information, sol.visible, np.ones(len(old), dtype=bool))
+            # O(views) per frame: solve the linearised problem, relinearise only
+            # when the point has moved or the linearisation is old.
+            self._linear_step(old, self._window_stats(old))
+            self._lin_age[old] += 1
+            moved = np.linalg.norm(self._points[old] - self._lin_x[old], axis=-1)
+            due = (self._lin_age[old] >= self.config.relinearize_interval) | ~(
+                moved <= self.config.relinearize_distance_m)
+            if due.any():
+                # one projection call has a large fixed cost: relinearise every
+                # track that is half-way due together with the ones that must
+                due |= (self._lin_age[old] >= self.config.relinearize_interval // 2) | ~(
+                    moved <= 0.5 * self.config.relinearize_distance_m)
+                redo = old[due]
+                self._relinearize(redo)
+                self._linear_step(redo, self._window_stats(redo))
+            self._store(old, np.ones(len(old), dtype=bool))
         self._status[rows[seen < 2]] |= int(EstimateStatus.TOO_FEW_VIEWS)
 
-    def _store(self, rows: np.ndarray, points: np.ndarray, info: np.ndarray, visible: np.ndarray,
-               converged: np.ndarray) -> None:
-        self._points[rows] = points
-        self._info[rows] = info
+    def _store(self, rows: np.ndarray, converged: np.ndarray) -> None:
+        points = self._points[rows]
         keep = int(EstimateStatus.NAN_INPUT | EstimateStatus.LOST)
         flags = self._status[rows] & keep
         surface = max(cam.interface.offset for cam in self.cameras)
         flags |= np.where(~np.isfinite(points).all(axis=1) | (points[:, 2] <= surface),
                           int(EstimateStatus.BELOW_SURFACE), 0)
-        flags |= np.where(~visible.all(axis=1), int(EstimateStatus.NOT_VISIBLE), 0)
+        flags |= np.where(~self._lin_vis[rows].all(axis=1), int(EstimateStatus.NOT_VISIBLE), 0)
         flags |= np.where(~converged, int(EstimateStatus.NOT_CONVERGED), 0)
         self._status[rows] = flags
 
@@ -247,12 +319,14 @@ class TrackAccumulator:
         rows = rows[np.isfinite(self._points[rows]).all(axis=1)] if len(rows) else rows
         if len(rows) < 1:
             return
-        flat, _, _ = project_views(self.cameras, self._points[rows], jacobian=False)
+        flat = self._predicted_flat(rows)
         k = self.config.window
         # the ring in time order, oldest first
         order = (self._frames[rows, None] + np.arange(k)[None]) % k
         ring = np.take_along_axis(self._ring[rows], order[:, :, None, None], axis=1)
-        white = np.einsum('vij,mkvj->mkvi', self._inv_chol, ring - flat[:, None])
+        d = ring - flat[:, None]
+        ic = self._inv_chol  # lower triangular (V, 2, 2)
+        white = np.stack([ic[:, 0, 0] * d[..., 0], ic[:, 1, 0] * d[..., 0] + ic[:, 1, 1] * d[..., 1]], axis=-1)
         seq = white.transpose(0, 2, 1, 3).reshape(-1, k, 2)
         seq = np.where((np.abs(seq) < 5.0).all(axis=-1)[..., None], seq, np.nan)
         mean_len = float(np.clip(self._frames[rows].mean(), 2.0, None))
@@ -262,7 +336,9 @@ class TrackAccumulator:
     def estimates(self, track_ids: Sequence[int] | None = None) -> TrackBatch:
         """Current estimates of ``track_ids`` (all known tracks when None)."""
         ids = np.asarray(list(self._rows) if track_ids is None else list(track_ids), dtype=np.int64)
-        rows = np.array([self._rows[int(t)] for t in ids], dtype=np.int64)
+        return self._batch(ids, self._rows_of(ids, create=False))
+
+    def _batch(self, ids: np.ndarray, rows: np.ndarray) -> TrackBatch:
         info = self._info[rows]
         if self.config.correct_correlation:
             info = info / variance_inflation(self._rho, self._frames[rows])[:, None, None]

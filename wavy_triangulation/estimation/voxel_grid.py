@@ -21,6 +21,7 @@ import numpy as np
 from .distortion_model import DistortionModel, uncertainty_threshold
 from .track_estimate import EstimateStatus, TrackEstimate
 
+_NEWTON_MOVES = 6  # block moves of the sub-voxel quadratic fit
 _SPREAD_CUTOFF = 40.0  # S - S_min beyond which a voxel's weight exp(-dS/2) < 2e-9 is ignored
 
 
@@ -141,23 +142,38 @@ _DESIGN = np.column_stack([np.ones(27), _OFFSETS, 0.5 * _OFFSETS ** 2, _OFFSETS[
 _FIT = np.linalg.pinv(_DESIGN)  # (10, 27)
 
 
-def _refine(cube: np.ndarray, ijk: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray | None]:
-    """Sub-voxel offset (3,) of the minimum (voxel units) and the Hessian of ``S`` if the 3x3x3 fit held."""
-    shape = cube.shape
-    interior = [1 <= ijk[k] <= shape[k] - 2 for k in range(3)]
-    if all(interior):
-        i, j, k = ijk
+def _refine(cube: np.ndarray, ijk: tuple[int, int, int], s_min: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """Sub-voxel minimum (3,) in index units and the Hessian of ``S`` (voxel units) if a quadratic fit held.
+
+    Newton on the grid: fit ``S ~ c0 + g.d + d^T H d / 2`` to the 3x3x3 block
+    around ``ijk``; accept the fitted minimum if it lies within one voxel of the
+    block centre (a long tilted valley puts the discrete arg-min several voxels
+    along it from the continuous one, so the block moves towards the fitted
+    minimum for a few steps). Otherwise per-axis parabolas (clamped to the voxel).
+    """
+    shape = np.asarray(cube.shape)
+    here = np.asarray(ijk)
+    for _ in range(_NEWTON_MOVES):
+        if np.any(here < 1) or np.any(here > shape - 2):
+            break
+        i, j, k = here
         block = cube[i - 1:i + 2, j - 1:j + 2, k - 1:k + 2].ravel()
-        if np.all(np.isfinite(block)):
-            c = _FIT @ block
-            hess = np.array([[c[4], c[7], c[8]], [c[7], c[5], c[9]], [c[8], c[9], c[6]]])
-            if np.linalg.eigvalsh(hess)[0] > 0.0:
-                delta = -np.linalg.solve(hess, c[1:4])
-                if np.max(np.abs(delta)) <= 1.0:
-                    return delta, hess
+        if not np.all(np.isfinite(block)):
+            break
+        c = _FIT @ block
+        hess = np.array([[c[4], c[7], c[8]], [c[7], c[5], c[9]], [c[8], c[9], c[6]]])
+        if np.linalg.eigvalsh(hess)[0] <= 0.0:
+            break
+        delta = -np.linalg.solve(hess, c[1:4])
+        if np.max(np.abs(delta)) <= 1.0:
+            predicted = c[0] + 0.5 * c[1:4] @ delta
+            if predicted <= s_min + max(1.0, 1e-6 * abs(s_min)):  # the model agrees with the samples
+                return here + delta, hess
+            break
+        here = here + np.clip(np.rint(delta), -4, 4).astype(int)
     delta = np.zeros(3)
-    for axis in range(3):  # per-axis parabola through the two neighbours
-        if not interior[axis]:
+    for axis in range(3):  # per-axis parabola through the two neighbours of the arg-min
+        if not 1 <= ijk[axis] <= shape[axis] - 2:
             continue
         lo, hi = list(ijk), list(ijk)
         lo[axis] -= 1
@@ -166,16 +182,20 @@ def _refine(cube: np.ndarray, ijk: tuple[int, int, int]) -> tuple[np.ndarray, np
         curv = s_m - 2.0 * s_0 + s_p
         if np.isfinite(curv) and curv > 0.0:
             delta[axis] = float(np.clip(0.5 * (s_m - s_p) / curv, -0.5, 0.5))
-    return delta, None
+    return np.asarray(ijk) + delta, None
 
 
 def estimate_from_cost(grid: VoxelGrid, volume: CostVolume, *, tau: float = 0.01) -> TrackEstimate:
     """ML point, box (eq. 24/33), covariance and status from a cost volume ``S`` (N,).
 
     * point: the arg-min voxel (eq. 31) refined by a quadratic fit to ``S`` on
-      its 3x3x3 neighbourhood (per-axis parabolas when that fit is not convex);
-    * box: the cells of the voxels with ``S - S_min < 2 log(1/tau)``, widened to
-      hold the refined point;
+      a 3x3x3 neighbourhood (:func:`_refine`; per-axis parabolas when no
+      convex fit holds);
+    * box: the cells of the voxels with ``S - S_min < 2 log(1/tau)`` (eq. 33),
+      united with the extremes of the fitted ellipsoid ``d^T H d / 2 < thr``
+      when the fit holds: when the likelihood is thinner than a voxel (many
+      frames, near objects) few voxel centres fall inside ``Psi`` and the
+      cells alone would miss most of it;
     * covariance: ``(H/2)^-1`` with ``H`` the fitted Hessian of ``S`` (S is
       ``-2 log L``), else the ``exp(-dS/2)``-weighted spread of the voxel
       centres plus the voxel's own ``voxel^2/12``;
@@ -201,23 +221,26 @@ def estimate_from_cost(grid: VoxelGrid, volume: CostVolume, *, tau: float = 0.01
     s_min = float(values[i_min])
     cube = values.reshape(grid.shape)
     ijk = tuple(int(v) for v in np.unravel_index(i_min, grid.shape))
-    delta, hess = _refine(cube, ijk)  # type: ignore[arg-type]
-    point = grid.lower + (np.asarray(ijk) + 0.5 + delta) * grid.voxel
+    where, hess = _refine(cube, ijk, s_min)  # type: ignore[arg-type]
+    point = grid.lower + (where + 0.5) * grid.voxel
     excess = np.where(finite, values - s_min, np.inf)
     psi = np.nonzero((excess < thr).reshape(grid.shape))
     first = np.array([idx.min() for idx in psi])
     last = np.array([idx.max() for idx in psi])
     box_min = np.minimum(grid.lower + first * grid.voxel, point)
     box_max = np.maximum(grid.lower + (last + 1) * grid.voxel, point)
-    shape = np.asarray(grid.shape)
-    if np.any(first == 0) or np.any(last == shape - 1):
-        status |= EstimateStatus.OUTSIDE_GRID
     if hess is not None:
         cov = 2.0 * grid.voxel ** 2 * np.linalg.inv(hess)
+        half = np.sqrt(thr * np.diag(cov))  # extremes of the fitted ellipsoid S - S_min < thr
+        box_min, box_max = np.minimum(box_min, point - half), np.maximum(box_max, point + half)
     else:
         near = np.nonzero(excess < _SPREAD_CUTOFF)[0]
         w = np.exp(-0.5 * excess[near])
         centres = grid.lower + (np.column_stack(np.unravel_index(near, grid.shape)) + 0.5) * grid.voxel
         d = centres - (w @ centres) / w.sum()
         cov = (w[:, None] * d).T @ d / w.sum() + np.eye(3) * grid.voxel ** 2 / 12.0
+    shape = np.asarray(grid.shape)
+    if (np.any(first == 0) or np.any(last == shape - 1) or np.any(box_min < grid.lower)
+            or np.any(box_max > grid.extent_upper)):
+        status |= EstimateStatus.OUTSIDE_GRID
     return TrackEstimate(point, box_min, box_max, 0.5 * (cov + cov.T), volume.n_frames, EstimateStatus(status), s_min)
