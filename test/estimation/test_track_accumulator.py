@@ -1,0 +1,99 @@
+"""The online track accumulator: same answers as the batch estimator, constant memory, lost tracks."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wavy_triangulation.estimation import DistortionModel, EstimateStatus
+from wavy_triangulation.estimation.continuous_ml import ContinuousConfig, estimate_tracks
+from wavy_triangulation.estimation.synthetic_tracks import make_tracks, pool_rig, random_points
+from wavy_triangulation.estimation.track_accumulator import AccumulatorConfig, TrackAccumulator
+
+CAMS = pool_rig()
+GAUSS = [DistortionModel.isotropic(5.0)] * 2
+MIXTURE = [DistortionModel.isotropic(5.0, kind='mixture')] * 2
+
+
+def _feed(acc: TrackAccumulator, pixels: np.ndarray, ids: np.ndarray | None = None):
+    ids = np.arange(len(pixels)) if ids is None else ids
+    batch = None
+    for f in range(pixels.shape[1]):
+        batch = acc.update(ids, pixels[:, f])
+    return batch
+
+
+@pytest.mark.parametrize('models', [GAUSS, MIXTURE], ids=['gaussian', 'mixture'])
+def test_online_matches_batch(models: list) -> None:
+    pts = random_points(np.random.default_rng(0), CAMS, 60)
+    tracks = make_tracks(np.random.default_rng(0), CAMS, pts, 40, GAUSS, outlier_fraction=0.03)
+    batch = estimate_tracks(CAMS, models, tracks.pixels, ContinuousConfig(correct_correlation=False))
+    online = _feed(TrackAccumulator(CAMS, models, AccumulatorConfig(correct_correlation=False)), tracks.pixels)
+    ref = np.array([e.point for e in batch])
+    spread = np.array([e.box_max - e.box_min for e in batch])
+    # the online answer differs only by linearisation / frozen IRLS weights: far inside the uncertainty
+    assert np.all(np.abs(online.points - ref) < 0.02 * spread)
+    np.testing.assert_allclose(online.box_max - online.box_min, spread, rtol=0.05)
+    assert online.usable.all() and (online.n_frames == 40).all()
+
+
+def test_memory_is_constant_for_long_tracks() -> None:
+    pts = random_points(np.random.default_rng(1), CAMS, 5)
+    acc = TrackAccumulator(CAMS, GAUSS, AccumulatorConfig(window=16, capacity=8))
+    tracks = make_tracks(np.random.default_rng(1), CAMS, pts, 600, GAUSS)
+    sizes = None
+    errors = []
+    for f in range(600):
+        b = acc.update(np.arange(5), tracks.pixels[:, f])
+        if f in (50, 599):
+            errors.append(np.linalg.norm(b.points - pts, axis=1).mean())
+            now = {k: v.nbytes for k, v in vars(acc).items() if isinstance(v, np.ndarray)}
+            assert sizes is None or now == sizes
+            sizes = now
+    assert errors[1] < 0.5 * errors[0]  # it keeps learning from all 600 frames
+
+
+def test_a_lost_track_stops_updating() -> None:
+    pts = random_points(np.random.default_rng(2), CAMS, 3)
+    tracks = make_tracks(np.random.default_rng(2), CAMS, pts, 20, GAUSS)
+    acc = TrackAccumulator(CAMS, GAUSS)
+    before = _feed(acc, tracks.pixels[:, :10])
+    acc.mark_lost([1])
+    after = _feed(acc, tracks.pixels[:, 10:] + 50.0)  # whatever comes later must not move track 1
+    final = acc.estimates([0, 1, 2])
+    np.testing.assert_array_equal(final.points[1], before.points[1])
+    assert final.status[1] & EstimateStatus.LOST and final.n_frames[1] == 10 and final.usable[1]
+    assert len(after) == 2 and (final.n_frames[[0, 2]] == 20).all()
+
+
+def test_nan_pixels_are_skipped_and_flagged() -> None:
+    pts = random_points(np.random.default_rng(3), CAMS, 2)
+    pixels = make_tracks(np.random.default_rng(3), CAMS, pts, 12, GAUSS).pixels.copy()
+    pixels[0, 5, 1] = np.nan
+    pixels[1, :, 1] = np.nan  # never seen by the right camera
+    b = _feed(TrackAccumulator(CAMS, GAUSS), pixels)
+    assert b.status[0] == EstimateStatus.NAN_INPUT and b.usable[0]
+    assert b.status[1] & EstimateStatus.TOO_FEW_VIEWS and not b.usable[1]
+
+
+def test_rows_are_reused_and_capacity_grows() -> None:
+    pts = random_points(np.random.default_rng(4), CAMS, 40)
+    pixels = make_tracks(np.random.default_rng(4), CAMS, pts, 3, GAUSS).pixels
+    acc = TrackAccumulator(CAMS, GAUSS, AccumulatorConfig(capacity=4))
+    _feed(acc, pixels, ids=np.arange(100, 140))
+    assert len(acc) == 40
+    acc.drop(range(100, 120))
+    assert len(acc) == 20
+    b = _feed(acc, pixels[:20], ids=np.arange(500, 520))
+    assert len(acc) == 40 and (b.n_frames == 3).all()
+    with pytest.raises(KeyError):
+        acc.estimates([100])
+
+
+def test_input_and_config_are_validated() -> None:
+    acc = TrackAccumulator(CAMS, GAUSS)
+    with pytest.raises(ValueError, match='shape'):
+        acc.update([1, 2], np.zeros((2, 3, 2)))
+    with pytest.raises(ValueError, match='window'):
+        AccumulatorConfig(window=2)
+    with pytest.raises(ValueError, match='cameras'):
+        TrackAccumulator(CAMS[:1], GAUSS[:1])
