@@ -19,6 +19,7 @@ the tracks themselves, so the box keeps its nominal coverage on correlated data.
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -60,11 +61,9 @@ def _precisions(models: Sequence[DistortionModel]) -> np.ndarray:
 
 def _robust_centre(pixels: np.ndarray) -> np.ndarray:
     """Per-track, per-view start pixel (T, V, 2): the median over frames (NaN-aware)."""
-    with np.errstate(all='ignore'):
-        import warnings
-        with warnings.catch_warnings():
-            warnings.simplefilter('ignore', RuntimeWarning)
-            return np.nanmedian(pixels, axis=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)  # all-NaN views stay NaN
+        return np.nanmedian(pixels, axis=1)
 
 
 def solve(cameras: Sequence[RefractiveCamera], models: Sequence[DistortionModel], pixels: np.ndarray,
@@ -167,8 +166,7 @@ def estimate_tracks(cameras: Sequence[RefractiveCamera], models: Sequence[Distor
         raise ValueError(f'pixels must have shape (T, F, {len(cameras)}, 2) with one model per view, '
                          f'got {px.shape} and {len(models)} models')
     finite = np.isfinite(px).all(axis=-1)  # (T, F, V)
-    status = np.where((~finite & ~np.isnan(px).all(axis=-1)).any(axis=(1, 2)) | (~finite).any(axis=(1, 2)),
-                      EstimateStatus.NAN_INPUT, EstimateStatus.OK).astype(object)
+    status = [EstimateStatus.NAN_INPUT if bad else EstimateStatus.OK for bad in (~finite).any(axis=(1, 2))]
     views_seen = finite.any(axis=1).sum(axis=1)
     frames = finite.all(axis=2).sum(axis=1)
     px = np.where(finite[..., None], px, np.nan)
