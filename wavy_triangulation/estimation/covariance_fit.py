@@ -37,9 +37,23 @@ Method of :func:`fit_distortion` (one view, ``tracks`` (P, F, 2)):
    frames (``Var(mean)`` is ``(1+rho)/(1-rho)`` times larger than ``Sigma/m``),
    and ``rho`` itself is de-biased by solving for the ``rho`` whose expected
    mean-removed lag-1 sample correlation equals the observed one. The default
-   ``'independent'`` reports the plain (low-biased, roughly by
-   ``(1 + 4 rho) / F``) lag-1 sample correlation and, for correlated frames,
-   a ``Sigma`` that is low by roughly ``(1 + rho) / ((1 - rho) F)``.
+   ``'independent'`` reports the mean-removed lag-1 sample correlation, which
+   is low by O(1/F) (-1/(F-1) for independent frames, about -1.8/F at
+   rho = 0.6: -0.03 at F = 60), and, for correlated frames, a ``Sigma`` that
+   is low by about ``2 rho / ((1 - rho) F)`` (-5 % at rho = 0.6, F = 60).
+4. The lag-1 correlation uses the consecutive residual pairs ``(r_t, r_{t+1})``
+   trimmed jointly by their own 4-D Mahalanobis ellipsoid (started from the
+   pairs of inliers): elliptical truncation of a Gaussian scales every entry
+   of its covariance alike, so unlike per-sample trimming it does not bias
+   the correlation. :func:`cross_view_correlation` does the same with the
+   stacked residuals of the two views.
+
+Accuracy on Gaussian data (Monte Carlo, 99 % cut-off): after the corrections
+the variances are low by about 0.1/F from the coupling of trimming and mean
+removal (-1 % at F = 8, -2.5 % at F = 3, < 0.5 % at F >= 60; it vanishes as
+``inlier_probability -> 1``), against -1/F (-12.5 % at F = 8) uncorrected;
+the 'ar1' lag-1 estimate and the cross-view correlation are unbiased to
+about 0.005.
 
 All arrays are pixels; NaN in either coordinate marks a missing frame.
 numpy only, vectorised over points and frames.
@@ -75,9 +89,11 @@ class FitResult(ValueEquality):
         flat: (P, 2) estimated flat pixels ``x_flat`` (mean of each point's
             inliers; the single sample for a point seen once; NaN if never).
         lag1_autocorrelation: (2,) per-axis lag-1 temporal correlation of the
-            inlier residuals (consecutive inlier frames only; NaN when there
-            are none). Raw sample value for ``temporal='independent'``,
-            de-biased AR(1) estimate for ``temporal='ar1'``.
+            residuals over consecutive frame pairs, trimmed jointly (module
+            docstring, step 4; NaN when fewer than 5 pairs). The mean-removed
+            sample value for ``temporal='independent'`` (low by O(1/F), see
+            the module docstring), the de-biased AR(1) estimate for
+            ``temporal='ar1'``.
         inliers: (P, F) bool, the samples kept by the final cut-off.
         temporal: the temporal model used (``'independent'`` or ``'ar1'``).
     """
@@ -182,6 +198,52 @@ def _mean_operator(mask: np.ndarray, rho: np.ndarray, lag: np.ndarray) -> tuple[
         ra = np.moveaxis(np.matmul(a[None], corr), 0, -1)  # (P, F, 2)
     q = np.einsum('pf,pfj->pj', a, ra)
     return ra, q
+
+
+def _chi2_even_cdf(x: float, dof: int) -> float:
+    """CDF of chi-square with an even number of degrees of freedom (closed form)."""
+    h = 0.5 * x
+    term, total = 1.0, 1.0
+    for k in range(1, dof // 2):
+        term *= h / k
+        total += term
+    return float(1.0 - np.exp(-h) * total)
+
+
+def _chi2_even_quantile(q: float, dof: int) -> float:
+    lo, hi = 0.0, 1.0
+    while _chi2_even_cdf(hi, dof) < q:
+        hi *= 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _chi2_even_cdf(mid, dof) < q else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def _joint_trimmed_covariance(z: np.ndarray, valid: np.ndarray, mask: np.ndarray, inlier_probability: float,
+                              max_iter: int = 50) -> tuple[np.ndarray, np.ndarray]:
+    """Trimmed second-moment matrix (D, D) of stacked zero-mean residuals ``z`` (P, F, D)
+    (two views, or two consecutive frames), and the (P, F) mask of the samples kept.
+
+    Rejection uses the joint ellipsoid (chi-square(4) quantile) and is iterated
+    from ``mask``; truncating by a Mahalanobis ellipsoid of the joint Gaussian
+    shrinks all its entries by the same factor, so correlations computed from
+    it are not biased by the trimming (per-view trimming would bias them low
+    by about 3 % at 99 %).
+    """
+    dim = z.shape[-1]
+    cutoff = _chi2_even_quantile(inlier_probability, dim)
+    kc = _chi2_even_cdf(cutoff, dim) / _chi2_even_cdf(cutoff, dim + 2)
+    for _ in range(max_iter):
+        zm = z[mask]
+        cov = kc * zm.T @ zm / max(len(zm), 1)
+        prec = np.linalg.pinv(cov)  # pinv: perfectly correlated blocks are singular
+        new = valid & (np.einsum('pfi,ij,pfj->pf', z, prec, z) <= cutoff)
+        if np.array_equal(new, mask):
+            break
+        mask = new
+    zm = z[mask]
+    return zm.T @ zm / max(len(zm), 1), mask
 
 
 def _lag1_correlation(r: np.ndarray, valid: np.ndarray, mask: np.ndarray,
@@ -476,8 +538,10 @@ def fit_distortion_field(
     nx, ny = int(grid[0]), int(grid[1])
     if int(min_cell_samples) != min_cell_samples or min_cell_samples < 3:
         raise ValueError(f'min_cell_samples must be an integer >= 3, got {min_cell_samples!r}')
-    opts = dict(kind=kind, alpha=alpha, tail_scale=tail_scale, inlier_probability=inlier_probability,
-                temporal=temporal)
+    if int(min_cell_points) != min_cell_points or min_cell_points < 1:
+        raise ValueError(f'min_cell_points must be a positive integer, got {min_cell_points!r}')
+    opts = {'kind': kind, 'alpha': alpha, 'tail_scale': tail_scale, 'inlier_probability': inlier_probability,
+                'temporal': temporal}
     glob = fit_distortion(tracks, min_samples=min_samples, **opts)  # type: ignore[arg-type]
     x, valid = _as_tracks(tracks, name='tracks')
     usable = valid.sum(axis=1) >= 2
@@ -511,13 +575,16 @@ def cross_view_correlation(
 ) -> np.ndarray:
     """Per-axis correlation coefficient (2,) of the distortions of the same points in two views.
 
-    Each view is fitted robustly with :func:`fit_distortion`; the residuals
-    about each point's estimated flat pixel are correlated over the frames
-    that are inliers in both views:
-    ``sum r_L r_R / sqrt(sum r_L^2 sum r_R^2)`` pooled over points, per image
-    axis (mean removal shrinks numerator and denominator alike, so no
-    ``(F-1)/F`` correction is needed). A diagnostic for Alterman §3.3 / §5
-    (0.12-0.16 in the paper's pool).
+    Each view is fitted robustly with :func:`fit_distortion` (independent
+    frames); the residuals about each point's estimated flat pixel are stacked
+    into 4-vectors ``(r_L, r_R)`` per frame, trimmed jointly by their 4-D
+    Mahalanobis ellipsoid (chi-square(4) quantile, started from the frames
+    that are inliers in both views, which keeps the trimming from biasing the
+    correlation) and correlated per image axis,
+    ``sum r_L r_R / sqrt(sum r_L^2 sum r_R^2)`` pooled over points (mean
+    removal shrinks numerator and denominator alike, so no ``(F-1)/F``
+    correction is needed). A diagnostic for Alterman §3.3 / §5 (0.12 along
+    and 0.16 across the baseline in the paper's pool).
 
     Args:
         tracks_left, tracks_right: (P, F, 2) pixels of the same P points over
@@ -540,55 +607,10 @@ def cross_view_correlation(
     if n < min_samples:
         raise ValueError(f'tracks_left/tracks_right have {n} frames that are inliers in both views, '
                          f'fewer than min_samples={min_samples}')
-    both = ~np.isnan(xl[..., 0]) & ~np.isnan(xr[..., 0])
+    ok_l, ok_r = ~np.isnan(xl[..., 0]), ~np.isnan(xr[..., 0])
+    both = ok_l & ok_r & (ok_l.sum(axis=1) >= 2)[:, None] & (ok_r.sum(axis=1) >= 2)[:, None]
     z = np.concatenate([xl - left.flat[:, None, :], xr - right.flat[:, None, :]], axis=2)  # (P, F, 4)
     z = np.where(both[..., None], z, 0.0)
     cov, _ = _joint_trimmed_covariance(z, both, joint, inlier_probability)
     sd = np.sqrt(np.diag(cov))
     return np.array([cov[0, 2] / (sd[0] * sd[2]), cov[1, 3] / (sd[1] * sd[3])])
-
-
-def _chi2_even_cdf(x: float, dof: int) -> float:
-    """CDF of chi-square with an even number of degrees of freedom (closed form)."""
-    h = 0.5 * x
-    term, total = 1.0, 1.0
-    for k in range(1, dof // 2):
-        term *= h / k
-        total += term
-    return float(1.0 - np.exp(-h) * total)
-
-
-def _chi2_even_quantile(q: float, dof: int) -> float:
-    lo, hi = 0.0, 1.0
-    while _chi2_even_cdf(hi, dof) < q:
-        hi *= 2.0
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if _chi2_even_cdf(mid, dof) < q else (lo, mid)
-    return 0.5 * (lo + hi)
-
-
-def _joint_trimmed_covariance(z: np.ndarray, valid: np.ndarray, mask: np.ndarray, inlier_probability: float,
-                              max_iter: int = 50) -> tuple[np.ndarray, np.ndarray]:
-    """Trimmed second-moment matrix (D, D) of stacked zero-mean residuals ``z`` (P, F, D)
-    (two views, or two consecutive frames), and the (P, F) mask of the samples kept.
-
-    Rejection uses the joint ellipsoid (chi-square(4) quantile) and is iterated
-    from ``mask``; truncating by a Mahalanobis ellipsoid of the joint Gaussian
-    shrinks all its entries by the same factor, so correlations computed from
-    it are not biased by the trimming (per-view trimming would bias them low
-    by about 3 % at 99 %).
-    """
-    dim = z.shape[-1]
-    cutoff = _chi2_even_quantile(inlier_probability, dim)
-    kc = _chi2_even_cdf(cutoff, dim) / _chi2_even_cdf(cutoff, dim + 2)
-    for _ in range(max_iter):
-        zm = z[mask]
-        cov = kc * zm.T @ zm / max(len(zm), 1)
-        prec = np.linalg.pinv(cov)  # pinv: perfectly correlated blocks are singular
-        new = valid & (np.einsum('pfi,ij,pfj->pf', z, prec, z) <= cutoff)
-        if np.array_equal(new, mask):
-            break
-        mask = new
-    zm = z[mask]
-    return zm.T @ zm / max(len(zm), 1), mask
