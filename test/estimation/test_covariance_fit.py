@@ -11,13 +11,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wavy_triangulation.estimation.covariance_fit import (
+from wavy_triangulation.estimation.covariance_fit import FitResult, fit_distortion, trim_consistency_factor
+from wavy_triangulation.estimation.distortion_field import (
     DistortionField,
-    FitResult,
     cross_view_correlation,
-    fit_distortion,
     fit_distortion_field,
-    trim_consistency_factor,
 )
 from wavy_triangulation.estimation.distortion_model import (
     DistortionKind,
