@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry._checks import ValueEquality, finite_array
-from .covariance_fit import _as_tracks, _joint_trimmed_covariance, fit_distortion
+from .covariance_fit import Temporal, _as_tracks, _joint_trimmed_covariance, fit_distortion
 from .distortion_model import DistortionKind, DistortionModel
 
 

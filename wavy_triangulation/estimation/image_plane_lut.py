@@ -90,9 +90,7 @@ class ImagePlaneLUT:
         finite = np.all(np.isfinite(px), axis=-1)
         for v in np.nonzero(finite)[0]:
             vol.values += mods[v].cost(self.flat[v] - px[v]) + self._penalty[v]
-            vol.view_frames[v] += 1
-        vol.nan_input |= not finite.all()
-        vol.n_frames += int(finite.all())
+        vol.record(finite, mods)
         return vol
 
     def accumulate_frames(self, volume: CostVolume | None, pixels: np.ndarray,
@@ -110,8 +108,13 @@ class ImagePlaneLUT:
         return self.accumulate_frames(None, pixels, models).values
 
     def estimate_from(self, volume: CostVolume, *, tau: float = 0.01) -> TrackEstimate:
-        """ML point, box and status of an accumulated volume (:func:`estimate_from_cost`)."""
-        return estimate_from_cost(self.grid, volume, tau=tau)
+        """ML point, box and status of an accumulated volume (:func:`estimate_from_cost`).
+
+        The sub-voxel fit uses the LUT's flat pixels, whitened by the models, as coordinates.
+        """
+        metric = volume.pixel_metric()
+        return estimate_from_cost(self.grid, volume, tau=tau,
+                                  coordinates=lambda idx: np.einsum('vij,vkj->kvi', metric, self.flat[:, idx]))
 
     def estimate(self, pixels: np.ndarray, models: Sequence[DistortionModel], *,
                  tau: float = 0.01) -> TrackEstimate:

@@ -13,7 +13,7 @@ element is a voxel cell, so the box spans the cells, not only their centres).
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,7 +21,8 @@ import numpy as np
 from .distortion_model import DistortionModel, uncertainty_threshold
 from .track_estimate import EstimateStatus, TrackEstimate
 
-_NEWTON_MOVES = 6  # block moves of the sub-voxel quadratic fit
+_NEWTON_MOVES = 8  # block moves of the sub-voxel quadratic fit
+_MIN_FIT_POINTS = 13  # unclipped voxels of the 3x3x3 block needed for the 10-term quadratic
 _SPREAD_CUTOFF = 40.0  # S - S_min beyond which a voxel's weight exp(-dS/2) < 2e-9 is ignored
 
 
@@ -103,17 +104,35 @@ class CostVolume:
 
     ``view_frames`` (V,) counts the frames in which each view had a finite
     pixel; ``n_frames`` counts frames in which every view had one (as the
-    continuous estimator does); ``nan_input`` records skipped pixels.
+    continuous estimator does); ``nan_input`` records skipped pixels;
+    ``whitening`` (V, 2, 2) holds ``L_i^T`` with ``L_i L_i^T = Sigma_i^-1`` of
+    the latest models (the metric of the sub-voxel fit); ``clipped`` (N,)
+    marks voxels whose value was truncated in some frame (Algorithm 1: centre
+    outside a sampled likelihood cone), left out of the sub-voxel fit.
     """
 
     values: np.ndarray
     view_frames: np.ndarray
     n_frames: int = 0
     nan_input: bool = False
+    whitening: np.ndarray | None = None
+    clipped: np.ndarray | None = None
 
     @classmethod
     def empty(cls, n_voxels: int, n_views: int) -> 'CostVolume':
         return cls(np.zeros(int(n_voxels)), np.zeros(int(n_views), dtype=np.int64))
+
+    def record(self, finite: np.ndarray, models: Sequence[DistortionModel]) -> None:
+        """Book one frame whose views ``finite`` (V,) were added to ``values``."""
+        self.view_frames += finite
+        self.nan_input |= not bool(finite.all())
+        self.n_frames += int(finite.all())
+        self.whitening = np.stack([np.linalg.cholesky(m.precision).T for m in models])
+
+    def pixel_metric(self) -> np.ndarray:
+        """(V, 2, 2) maps a flat pixel to coordinates where ``S`` is ~ its squared norm (0 for unseen views)."""
+        w = np.zeros((len(self.view_frames), 2, 2)) if self.whitening is None else self.whitening
+        return w * np.sqrt(self.view_frames)[:, None, None]
 
 
 def check_frames(pixels: np.ndarray, n_views: int, *, name: str = 'pixels') -> np.ndarray:
@@ -135,45 +154,91 @@ def check_models(models: object, n_views: int) -> list[DistortionModel]:
     return seq
 
 
-# 3x3x3 quadratic fit: S(d) ~ c0 + g.d + d^T H d / 2, d in voxel units, C-order neighbourhood
-_OFFSETS = np.array(list(itertools.product((-1, 0, 1), repeat=3)), dtype=np.float64)
-_DESIGN = np.column_stack([np.ones(27), _OFFSETS, 0.5 * _OFFSETS ** 2, _OFFSETS[:, 0] * _OFFSETS[:, 1],
-                           _OFFSETS[:, 0] * _OFFSETS[:, 2], _OFFSETS[:, 1] * _OFFSETS[:, 2]])
-_FIT = np.linalg.pinv(_DESIGN)  # (10, 27)
+_NEIGHBOURS = np.array(list(itertools.product((-1, 0, 1), repeat=3)))  # (27, 3), C order
 
 
-def _refine(cube: np.ndarray, ijk: tuple[int, int, int], s_min: float) -> tuple[np.ndarray, np.ndarray | None]:
-    """Sub-voxel minimum (3,) in index units and the Hessian of ``S`` (voxel units) if a quadratic fit held.
+def _quadratic_design(e: np.ndarray) -> np.ndarray:
+    """Monomials ``1, e, e^2/2, e_0 e_1, e_0 e_2, e_1 e_2`` of points (K, 3) -> (K, 10)."""
+    return np.column_stack([np.ones(len(e)), e, 0.5 * e ** 2, e[:, 0] * e[:, 1], e[:, 0] * e[:, 2],
+                            e[:, 1] * e[:, 2]])
 
-    Newton on the grid: fit ``S ~ c0 + g.d + d^T H d / 2`` to the 3x3x3 block
-    around ``ijk``; accept the fitted minimum if it lies within one voxel of the
-    block centre (a long tilted valley puts the discrete arg-min several voxels
-    along it from the continuous one, so the block moves towards the fitted
-    minimum for a few steps). Otherwise per-axis parabolas (clamped to the voxel).
+
+def _design_jacobian(e: np.ndarray) -> np.ndarray:
+    """d(design row)/de at one point e (3,) -> (10, 3)."""
+    jac = np.zeros((10, 3))
+    jac[1:4] = np.eye(3)
+    jac[4:7] = np.diag(e)
+    jac[7, :2] = e[1], e[0]
+    jac[8, [0, 2]] = e[2], e[0]
+    jac[9, 1:] = e[2], e[1]
+    return jac
+
+
+def _refine(grid: VoxelGrid, cube: np.ndarray, ijk: tuple[int, int, int], s_min: float,
+            coordinates: Callable[[np.ndarray], np.ndarray] | None, clipped: np.ndarray | None,
+            ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Sub-voxel minimum ``X*`` (3,) and its covariance (3, 3) from ``S`` on a 3x3x3 block, or None.
+
+    ``S`` is fitted by a quadratic in local coordinates ``e`` of the block:
+    the three principal directions of ``coordinates(voxels)`` (K, D). With
+    the (whitened) flat pixels of every view as coordinates, ``S`` of a
+    Gaussian model is quadratic up to the tiny curvature of the epipolar
+    manifold, whereas in metric coordinates a coarse voxel next to a thin,
+    long likelihood valley sees cubic terms (the lateral curvature changes
+    with depth) that move the fitted minimum by a voxel or more. ``X(e)`` is
+    fitted by a quadratic too and gives ``X*`` and ``dX/de``; the covariance is
+    ``(H/2)^-1`` (``S = -2 log L``) mapped by ``dX/de``. The block moves
+    towards the fitted minimum (Newton on the grid) until it lies within one
+    voxel of the block centre.
     """
-    shape = np.asarray(cube.shape)
+    shape = np.asarray(grid.shape)
     here = np.asarray(ijk)
+    flat_cube = cube.reshape(-1)
     for _ in range(_NEWTON_MOVES):
         if np.any(here < 1) or np.any(here > shape - 2):
-            break
-        i, j, k = here
-        block = cube[i - 1:i + 2, j - 1:j + 2, k - 1:k + 2].ravel()
-        if not np.all(np.isfinite(block)):
-            break
-        c = _FIT @ block
+            return None
+        block = here + _NEIGHBOURS
+        idx = np.ravel_multi_index(tuple(block.T), grid.shape)
+        s = flat_cube[idx]
+        if not np.all(np.isfinite(s)):
+            return None
+        x = grid.lower + (block + 0.5) * grid.voxel
+        u = x if coordinates is None else np.asarray(coordinates(idx), dtype=np.float64).reshape(27, -1)
+        if not np.all(np.isfinite(u)):
+            return None
+        _, sv, vt = np.linalg.svd(u - u.mean(axis=0), full_matrices=False)
+        if len(sv) < 3 or sv[2] <= 1e-9 * sv[0]:
+            return None
+        e = (u - u.mean(axis=0)) @ vt[:3].T
+        e /= e.std(axis=0)
+        design = _quadratic_design(e)
+        w = 1.0 / (1.0 + (s - s.min())) ** 2
+        if clipped is not None:
+            w[clipped[idx]] = 0.0
+        if np.count_nonzero(w) < _MIN_FIT_POINTS:
+            return None
+        c = np.linalg.lstsq(design * w[:, None], s * w, rcond=None)[0]
         hess = np.array([[c[4], c[7], c[8]], [c[7], c[5], c[9]], [c[8], c[9], c[6]]])
         if np.linalg.eigvalsh(hess)[0] <= 0.0:
-            break
-        delta = -np.linalg.solve(hess, c[1:4])
-        if np.max(np.abs(delta)) <= 1.0:
-            predicted = c[0] + 0.5 * c[1:4] @ delta
-            if predicted <= s_min + max(1.0, 1e-6 * abs(s_min)):  # the model agrees with the samples
-                return here + delta, hess
-            break
-        here = here + np.clip(np.rint(delta), -4, 4).astype(int)
+            return None
+        e_star = -np.linalg.solve(hess, c[1:4])
+        cx = np.linalg.lstsq(design, x, rcond=None)[0]  # (10, 3)
+        x_star = _quadratic_design(e_star[None])[0] @ cx
+        step = (x_star - (grid.lower + (here + 0.5) * grid.voxel)) / grid.voxel
+        if np.max(np.abs(step)) <= 1.0:
+            if c[0] + 0.5 * c[1:4] @ e_star > s_min + max(1.0, 1e-6 * abs(s_min)):
+                return None  # the quadratic disagrees with the samples
+            dx_de = cx.T @ _design_jacobian(e_star)  # (3, 3)
+            return x_star, dx_de @ (2.0 * np.linalg.inv(hess)) @ dx_de.T
+        here = here + np.clip(np.rint(step), -4, 4).astype(int)
+    return None
+
+
+def _parabolas(cube: np.ndarray, ijk: tuple[int, int, int]) -> np.ndarray:
+    """Fallback sub-voxel offset (3,), voxel units: per-axis parabola through the two neighbours."""
     delta = np.zeros(3)
-    for axis in range(3):  # per-axis parabola through the two neighbours of the arg-min
-        if not 1 <= ijk[axis] <= shape[axis] - 2:
+    for axis in range(3):
+        if not 1 <= ijk[axis] <= cube.shape[axis] - 2:
             continue
         lo, hi = list(ijk), list(ijk)
         lo[axis] -= 1
@@ -182,27 +247,33 @@ def _refine(cube: np.ndarray, ijk: tuple[int, int, int], s_min: float) -> tuple[
         curv = s_m - 2.0 * s_0 + s_p
         if np.isfinite(curv) and curv > 0.0:
             delta[axis] = float(np.clip(0.5 * (s_m - s_p) / curv, -0.5, 0.5))
-    return np.asarray(ijk) + delta, None
+    return delta
 
 
-def estimate_from_cost(grid: VoxelGrid, volume: CostVolume, *, tau: float = 0.01) -> TrackEstimate:
+def estimate_from_cost(grid: VoxelGrid, volume: CostVolume, *, tau: float = 0.01,
+                       coordinates: Callable[[np.ndarray], np.ndarray] | None = None) -> TrackEstimate:
     """ML point, box (eq. 24/33), covariance and status from a cost volume ``S`` (N,).
 
-    * point: the arg-min voxel (eq. 31) refined by a quadratic fit to ``S`` on
-      a 3x3x3 neighbourhood (:func:`_refine`; per-axis parabolas when no
-      convex fit holds);
+    Args:
+        grid: the voxel grid of ``volume``.
+        volume: accumulated ``S`` (``-2 log L``) and its bookkeeping.
+        tau: likelihood-ratio threshold of ``Psi`` (eq. 24), in (0, 1).
+        coordinates: maps flat voxel indices (K,) to coordinates (K, D >= 3)
+            in which ``S`` is nearly quadratic, normally the whitened flat
+            pixels of every view (K, V, 2); None fits in metric coordinates.
+
+    * point: the arg-min voxel (eq. 31), refined below the voxel by a local
+      quadratic fit (:func:`_refine`; per-axis parabolas when no convex fit holds);
     * box: the cells of the voxels with ``S - S_min < 2 log(1/tau)`` (eq. 33),
-      united with the extremes of the fitted ellipsoid ``d^T H d / 2 < thr``
-      when the fit holds: when the likelihood is thinner than a voxel (many
-      frames, near objects) few voxel centres fall inside ``Psi`` and the
-      cells alone would miss most of it;
-    * covariance: ``(H/2)^-1`` with ``H`` the fitted Hessian of ``S`` (S is
-      ``-2 log L``), else the ``exp(-dS/2)``-weighted spread of the voxel
-      centres plus the voxel's own ``voxel^2/12``;
+      united with the extremes of the fitted ellipsoid when the fit holds:
+      when the likelihood is thinner than a voxel (many frames, near objects)
+      few voxel centres fall inside ``Psi`` and the cells alone miss most of it;
+    * covariance: from the fit (inverse of half the Hessian of ``S``), else the
+      ``exp(-dS/2)``-weighted spread of the voxel centres plus ``voxel^2/12``;
     * status: NO_FRAMES (no finite pixel yet), TOO_FEW_VIEWS (< 2 views with a
-      finite pixel), NOT_VISIBLE (no voxel seen by every view), NAN_INPUT,
-      OUTSIDE_GRID (the minimum or ``Psi`` touches the grid's outer layer: the
-      numbers are kept but are truncated by the grid and flagged unusable).
+      finite pixel), NOT_VISIBLE (no voxel seen by every measuring view),
+      NAN_INPUT, OUTSIDE_GRID (the minimum or ``Psi`` reaches the grid's outer
+      layer: point and box are kept, truncated by the grid, and flagged unusable).
     """
     thr = uncertainty_threshold(tau)
     values = np.asarray(volume.values, dtype=np.float64)
@@ -217,23 +288,24 @@ def estimate_from_cost(grid: VoxelGrid, volume: CostVolume, *, tau: float = 0.01
     finite = np.isfinite(values)
     if not finite.any():
         return TrackEstimate.failed(status | EstimateStatus.NOT_VISIBLE, volume.n_frames)
-    i_min = int(np.argmin(np.where(finite, values, np.inf)))
+    excess = np.where(finite, values, np.inf)
+    i_min = int(np.argmin(excess))
     s_min = float(values[i_min])
+    excess -= s_min
     cube = values.reshape(grid.shape)
     ijk = tuple(int(v) for v in np.unravel_index(i_min, grid.shape))
-    where, hess = _refine(cube, ijk, s_min)  # type: ignore[arg-type]
-    point = grid.lower + (where + 0.5) * grid.voxel
-    excess = np.where(finite, values - s_min, np.inf)
     psi = np.nonzero((excess < thr).reshape(grid.shape))
     first = np.array([idx.min() for idx in psi])
     last = np.array([idx.max() for idx in psi])
-    box_min = np.minimum(grid.lower + first * grid.voxel, point)
-    box_max = np.maximum(grid.lower + (last + 1) * grid.voxel, point)
-    if hess is not None:
-        cov = 2.0 * grid.voxel ** 2 * np.linalg.inv(hess)
-        half = np.sqrt(thr * np.diag(cov))  # extremes of the fitted ellipsoid S - S_min < thr
+    box_min = grid.lower + first * grid.voxel
+    box_max = grid.lower + (last + 1) * grid.voxel
+    fit = _refine(grid, cube, ijk, s_min, coordinates, volume.clipped)  # type: ignore[arg-type]
+    if fit is not None:
+        point, cov = fit
+        half = np.sqrt(thr * np.maximum(np.diag(cov), 0.0))  # extremes of the fitted ellipsoid dS < thr
         box_min, box_max = np.minimum(box_min, point - half), np.maximum(box_max, point + half)
     else:
+        point = grid.lower + (np.asarray(ijk) + 0.5 + _parabolas(cube, ijk)) * grid.voxel  # type: ignore
         near = np.nonzero(excess < _SPREAD_CUTOFF)[0]
         w = np.exp(-0.5 * excess[near])
         centres = grid.lower + (np.column_stack(np.unravel_index(near, grid.shape)) + 0.5) * grid.voxel
@@ -243,4 +315,5 @@ def estimate_from_cost(grid: VoxelGrid, volume: CostVolume, *, tau: float = 0.01
     if (np.any(first == 0) or np.any(last == shape - 1) or np.any(box_min < grid.lower)
             or np.any(box_max > grid.extent_upper)):
         status |= EstimateStatus.OUTSIDE_GRID
-    return TrackEstimate(point, box_min, box_max, 0.5 * (cov + cov.T), volume.n_frames, EstimateStatus(status), s_min)
+    return TrackEstimate(point, box_min, box_max, 0.5 * (cov + cov.T), volume.n_frames, EstimateStatus(status),
+                         s_min)
