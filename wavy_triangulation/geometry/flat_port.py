@@ -194,27 +194,47 @@ class FlatPortHousing(ValueEquality):
     def backproject_with_tangents(
         self, rays: np.ndarray, tangents: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`backproject` with forward-mode derivatives.
+        """:meth:`backproject` with forward-mode derivatives, in closed form.
 
         ``tangents`` (..., 3, K) = d(rays)/d(theta). Returns
         ``(origins, d_origins, directions, d_directions, valid)`` with the
         derivative arrays shaped (..., 3, K).
+
+        The invariant makes the whole stack one formula of the camera ray ``v``
+        (unit, ``c = v.n``, ``s^2 = 1 - c^2``, ``a = mu_0 / mu_k``):
+        ``origin = (v - c n) G + D n`` with ``G = sum_i d_i mu_0 / sqrt(mu_i^2 - mu_0^2 s^2)``
+        and ``direction = a (v - c n) + sqrt(1 - a^2 s^2) n`` (vector Snell
+        through parallel layers), so its derivative costs the same for any
+        number of layers.
         """
         v = np.asarray(rays, dtype=np.float64)
         dv = np.asarray(tangents, dtype=np.float64)
         n = self.normal
-        origin = np.zeros_like(v)
-        dorigin = np.zeros_like(dv)
-        valid = np.ones(v.shape[:-1], dtype=bool)
-        for i, d in enumerate(self.distances):
-            cos_t = v @ n
-            valid &= cos_t > 0.0
-            inv = 1.0 / np.where(cos_t > 0.0, cos_t, np.nan)
-            dcos = dot_const(n, dv)
-            # d(d v / cos) = d (dv / cos - v dcos / cos^2)
-            dorigin = dorigin + d * (dv * inv[..., None, None]
-                                     - v[..., :, None] * (dcos * (inv * inv)[..., None])[..., None, :])
-            origin = origin + (d * inv)[..., None] * v
-            v, dv, ok = refract_with_tangents(v, dv, n, self.indices[i], self.indices[i + 1])
-            valid &= ok
-        return origin, dorigin, v, dv, valid
+        mu0 = self.indices[0]
+        c = v @ n
+        dc = dot_const(n, dv)  # (..., K)
+        s2 = np.maximum(1.0 - c * c, 0.0)
+        ds2 = -2.0 * c[..., None] * dc
+        valid = c > 0.0
+        g = np.zeros_like(c)
+        dg_ds2 = np.zeros_like(c)
+        for d, mu in zip(self.distances, self.indices):
+            q = mu * mu - mu0 * mu0 * s2
+            valid &= q > 0.0
+            root = np.sqrt(np.where(q > 0.0, q, np.nan))
+            g = g + d * mu0 / root
+            dg_ds2 = dg_ds2 + 0.5 * d * mu0 ** 3 / (q * root)
+        a = mu0 / self.outer_index
+        qk = 1.0 - a * a * s2
+        valid &= qk > 0.0
+        ck = np.sqrt(np.where(qk > 0.0, qk, np.nan))
+        radial = v - c[..., None] * n
+        dradial = dv - n[:, None] * dc[..., None, :]
+        origin = radial * g[..., None] + self.total_thickness * n
+        dorigin = dradial * g[..., None, None] + radial[..., :, None] * (dg_ds2[..., None] * ds2)[..., None, :]
+        direction = a * radial + ck[..., None] * n
+        ddirection = a * dradial + n[:, None] * (-0.5 * a * a / ck[..., None] * ds2)[..., None, :]
+        bad = ~valid
+        origin = np.where(bad[..., None], np.nan, origin)
+        direction = np.where(bad[..., None], np.nan, direction)
+        return origin, dorigin, direction, ddirection, valid
