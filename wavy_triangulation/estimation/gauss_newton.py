@@ -117,12 +117,21 @@ class Solution:
 
 def _normal_equations(jac: np.ndarray, stats: QuadraticStats, flat: np.ndarray, visible: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:
-    use = (visible & (stats.n > 0))[..., None, None]
-    a = np.where(use, stats.A, 0.0)
-    resid = np.einsum('tvij,tvj->tvi', a, np.where(use[..., 0], flat, 0.0)) - np.where(use[..., 0], stats.b, 0.0)
-    jt_a = np.einsum('tvki,tvkj->tvij', np.where(use, jac, 0.0), a)  # J^T A  (T, V, 3, 2)
-    info = np.einsum('tvik,tvkj->tij', jt_a, np.where(use, jac, 0.0))
-    grad = np.einsum('tvik,tvk->ti', np.where(use, jac, 0.0).transpose(0, 1, 3, 2), resid)
+    """``H = sum_i J_i^T A_i J_i`` (T, 3, 3) and ``grad/2 = sum_i J_i^T (A_i f_i - b_i)`` (T, 3).
+
+    Written out for 2-row Jacobians: batched matmul/einsum on (T, V, 2, 3)
+    spend most of their time in per-matrix overhead.
+    """
+    use = visible & (stats.n > 0)  # (T, V)
+    a = stats.A * use[..., None, None]
+    j = np.where(use[..., None, None], jac, 0.0)
+    f = np.where(use[..., None], flat, 0.0)
+    aj0 = a[..., 0, 0, None] * j[..., 0, :] + a[..., 0, 1, None] * j[..., 1, :]  # (T, V, 3): row 0 of A J
+    aj1 = a[..., 1, 0, None] * j[..., 0, :] + a[..., 1, 1, None] * j[..., 1, :]
+    info = (j[..., 0, :, None] * aj0[..., None, :] + j[..., 1, :, None] * aj1[..., None, :]).sum(axis=1)
+    r0 = a[..., 0, 0] * f[..., 0] + a[..., 0, 1] * f[..., 1] - stats.b[..., 0] * use
+    r1 = a[..., 1, 0] * f[..., 0] + a[..., 1, 1] * f[..., 1] - stats.b[..., 1] * use
+    grad = (j[..., 0, :] * r0[..., None] + j[..., 1, :] * r1[..., None]).sum(axis=1)
     return info, grad
 
 

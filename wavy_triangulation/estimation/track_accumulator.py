@@ -9,10 +9,12 @@ Each track keeps (constant memory, however long it lives):
   down-weighted for good. The window also feeds the autocorrelation estimate;
 * its current estimate and a linearisation of ``x_flat`` (value and Jacobian
   per view) at a nearby point. A new frame updates the quadratic form and
-  solves the linearised problem exactly (one 3x3 solve, no projection); the
-  linearisation is refreshed when the point has moved more than
-  ``relinearize_distance_m`` or every ``relinearize_interval`` frames (the
-  curvature of ``x_flat`` over a few mm is far below a pixel).
+  solves the linearised problem exactly (one 3x3 solve, no projection). When
+  the point has moved more than ``relinearize_distance_m`` the value of
+  ``x_flat`` is refreshed there (one projection); the Jacobian every
+  ``relinearize_interval`` frames (the curvature of ``x_flat`` over a few cm
+  is far below a pixel, and a Jacobian a few percent off only slows the
+  convergence of the exact fixed point, it does not move it).
 
 A track reported lost stops updating (Alterman Fig. 12: a detected loss keeps
 what was estimated before it). The correlation correction of
@@ -27,6 +29,7 @@ from typing import Sequence
 import numpy as np
 
 from ..geometry import RefractiveCamera
+from ..geometry._small_linalg import inv3
 from .autocorrelation import pooled_autocorrelation, variance_inflation
 from .distortion_model import DistortionKind, DistortionModel, uncertainty_threshold
 from .gauss_newton import QuadraticStats, _normal_equations, initial_points, levenberg_marquardt, project_views
@@ -40,10 +43,10 @@ class AccumulatorConfig:
     tau: float = 0.01
     window: int = 32
     correct_correlation: bool = True
-    correlation_interval: int = 15
+    correlation_interval: int = 30
     initial_iterations: int = 20
     relinearize_interval: int = 30
-    relinearize_distance_m: float = 0.04
+    relinearize_distance_m: float = 0.03
     capacity: int = 256
 
     def __post_init__(self) -> None:
@@ -114,7 +117,7 @@ class TrackAccumulator:
         grow = {
             '_stats_A': (capacity, v, 2, 2), '_stats_b': (capacity, v, 2), '_stats_c': (capacity, v),
             '_stats_n': (capacity, v), '_ring': (capacity, k, v, 2), '_points': (capacity, 3),
-            '_info': (capacity, 3, 3), '_frames': (capacity,), '_status': (capacity,), '_lost': (capacity,),
+            '_info': (capacity, 3, 3), '_cov': (capacity, 3, 3), '_frames': (capacity,), '_status': (capacity,), '_lost': (capacity,),
             '_lin_x': (capacity, 3), '_lin_f': (capacity, v, 2), '_lin_J': (capacity, v, 2, 3),
             '_lin_vis': (capacity, v), '_lin_age': (capacity,),
         }
@@ -160,7 +163,7 @@ class TrackAccumulator:
         return row
 
     def _reset_row(self, row: int) -> None:
-        for name in ('_stats_A', '_stats_b', '_stats_c', '_stats_n', '_info', '_frames', '_status', '_lin_f',
+        for name in ('_stats_A', '_stats_b', '_stats_c', '_stats_n', '_info', '_cov', '_frames', '_status', '_lin_f',
                      '_lin_J', '_lin_vis', '_lin_age'):
             getattr(self, name)[row] = 0
         self._ring[row] = np.nan
@@ -252,22 +255,26 @@ class TrackAccumulator:
         d = np.nan_to_num(self._points[rows] - self._lin_x[rows])
         return self._lin_f[rows] + np.einsum('mvij,mj->mvi', self._lin_J[rows], d)
 
-    def _relinearize(self, rows: np.ndarray) -> None:
-        flat, jac, vis = project_views(self.cameras, self._points[rows], jacobian=True)
+    def _relinearize(self, rows: np.ndarray, *, jacobian: bool = True) -> None:
+        flat, jac, vis = project_views(self.cameras, self._points[rows], jacobian=jacobian)
+        if not jacobian:  # keep J, move the linearisation point to where x_flat is exact
+            jac = self._lin_J[rows]
         self._lin_x[rows] = self._points[rows]
         self._lin_f[rows] = np.nan_to_num(flat)
         self._lin_J[rows] = np.nan_to_num(jac)
         self._lin_vis[rows] = vis
-        self._lin_age[rows] = 0
+        if jacobian:
+            self._lin_age[rows] = 0
 
     def _linear_step(self, rows: np.ndarray, stats: QuadraticStats) -> None:
         """Exact minimiser of S with x_flat linearised at each track's linearisation point."""
         info, grad = _normal_equations(self._lin_J[rows], stats, self._lin_f[rows], self._lin_vis[rows])
-        with np.errstate(all='ignore'):
-            ok = np.abs(np.linalg.det(info)) > 1e-300
-            step = -np.linalg.solve(np.where(ok[:, None, None], info, np.eye(3)), grad[..., None])[..., 0]
+        cov, det = inv3(info)
+        ok = np.isfinite(cov).all(axis=(1, 2)) & (np.abs(det) > 1e-300)
+        step = -np.einsum('mij,mj->mi', np.where(ok[:, None, None], cov, 0.0), grad)
         self._points[rows] = np.where(ok[:, None], self._lin_x[rows] + step, self._points[rows])
         self._info[rows] = info
+        self._cov[rows] = np.where(ok[:, None, None], cov, np.nan)
 
     def _solve(self, rows: np.ndarray) -> None:
         fresh = ~np.isfinite(self._points[rows]).all(axis=1)
@@ -282,6 +289,7 @@ class TrackAccumulator:
                                       max_iterations=self.config.initial_iterations)
             self._points[new] = sol.points
             self._relinearize(new)
+            self._linear_step(new, self._window_stats(new))
             self._store(new, sol.converged)
         old = rows[~fresh]
         if len(old):
@@ -290,15 +298,20 @@ class TrackAccumulator:
             self._linear_step(old, self._window_stats(old))
             self._lin_age[old] += 1
             moved = np.linalg.norm(self._points[old] - self._lin_x[old], axis=-1)
-            due = (self._lin_age[old] >= self.config.relinearize_interval) | ~(
-                moved <= self.config.relinearize_distance_m)
-            if due.any():
+            old_age = self._lin_age[old] >= self.config.relinearize_interval
+            far = ~(moved <= self.config.relinearize_distance_m)
+            if old_age.any():
                 # one projection call has a large fixed cost: relinearise every
                 # track that is half-way due together with the ones that must
-                due |= (self._lin_age[old] >= self.config.relinearize_interval // 2) | ~(
+                due = (self._lin_age[old] >= self.config.relinearize_interval // 2) | ~(
                     moved <= 0.5 * self.config.relinearize_distance_m)
-                redo = old[due]
-                self._relinearize(redo)
+                self._relinearize(old[due])
+                self._linear_step(old[due], self._window_stats(old[due]))
+            elif far.any():
+                # the point moved: refresh the value of x_flat only (the Jacobian
+                # changes by O(move / range) and is refreshed on the age schedule)
+                redo = old[far | ~(moved <= 0.5 * self.config.relinearize_distance_m)]
+                self._relinearize(redo, jacobian=False)
                 self._linear_step(redo, self._window_stats(redo))
             self._store(old, np.ones(len(old), dtype=bool))
         self._status[rows[seen < 2]] |= int(EstimateStatus.TOO_FEW_VIEWS)
@@ -339,17 +352,14 @@ class TrackAccumulator:
         return self._batch(ids, self._rows_of(ids, create=False))
 
     def _batch(self, ids: np.ndarray, rows: np.ndarray) -> TrackBatch:
-        info = self._info[rows]
+        cov = self._cov[rows]
         if self.config.correct_correlation:
-            info = info / variance_inflation(self._rho, self._frames[rows])[:, None, None]
-        with np.errstate(all='ignore'):
-            det_ok = np.abs(np.linalg.det(info)) > 1e-300
-            cov = np.where(det_ok[:, None, None], np.linalg.inv(np.where(det_ok[:, None, None], info, np.eye(3))),
-                           np.nan)
+            cov = cov * variance_inflation(self._rho, self._frames[rows])[:, None, None]
+        with np.errstate(invalid='ignore'):
             half = np.sqrt(self._threshold * np.maximum(np.einsum('mii->mi', cov), 0.0))
         status = self._status[rows].copy()
         status[self._frames[rows] == 0] |= int(EstimateStatus.NO_FRAMES)
-        status[~det_ok] |= int(EstimateStatus.NOT_CONVERGED)
+        status[~np.isfinite(cov).all(axis=(1, 2))] |= int(EstimateStatus.NOT_CONVERGED)
         pts = self._points[rows]
         return TrackBatch(ids, pts.copy(), pts - half, pts + half, cov, self._frames[rows].copy(), status)
 
