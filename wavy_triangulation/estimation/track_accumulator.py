@@ -118,11 +118,11 @@ class TrackAccumulator:
             '_stats_A': (capacity, v, 2, 2), '_stats_b': (capacity, v, 2), '_stats_c': (capacity, v),
             '_stats_n': (capacity, v), '_ring': (capacity, k, v, 2), '_points': (capacity, 3),
             '_info': (capacity, 3, 3), '_cov': (capacity, 3, 3), '_frames': (capacity,), '_status': (capacity,), '_lost': (capacity,),
-            '_lin_x': (capacity, 3), '_lin_f': (capacity, v, 2), '_lin_J': (capacity, v, 2, 3),
+            '_lin_x': (capacity, 3), '_jac_x': (capacity, 3), '_lin_f': (capacity, v, 2), '_lin_J': (capacity, v, 2, 3),
             '_lin_vis': (capacity, v), '_lin_age': (capacity,),
         }
         for name, shape in grow.items():
-            fill = np.nan if name in ('_ring', '_points', '_lin_x') else 0
+            fill = np.nan if name in ('_ring', '_points', '_lin_x', '_jac_x') else 0
             dtype = bool if name in ('_lost', '_lin_vis') else (
                 np.int64 if name in ('_frames', '_status', '_lin_age') else float)
             arr = np.full(shape, fill, dtype=dtype)
@@ -169,6 +169,7 @@ class TrackAccumulator:
         self._ring[row] = np.nan
         self._points[row] = np.nan
         self._lin_x[row] = np.nan
+        self._jac_x[row] = np.nan
         self._lost[row] = False
 
     def __len__(self) -> int:
@@ -265,6 +266,7 @@ class TrackAccumulator:
         self._lin_vis[rows] = vis
         if jacobian:
             self._lin_age[rows] = 0
+            self._jac_x[rows] = self._points[rows]
 
     def _linear_step(self, rows: np.ndarray, stats: QuadraticStats) -> None:
         """Exact minimiser of S with x_flat linearised at each track's linearisation point."""
@@ -298,13 +300,17 @@ class TrackAccumulator:
             self._linear_step(old, self._window_stats(old))
             self._lin_age[old] += 1
             moved = np.linalg.norm(self._points[old] - self._lin_x[old], axis=-1)
-            old_age = self._lin_age[old] >= self.config.relinearize_interval
+            # the Jacobian is refreshed on schedule, or once the point has left
+            # the region where it was computed (it sets the box's shape)
+            jac_moved = np.linalg.norm(self._points[old] - self._jac_x[old], axis=-1)
+            old_age = (self._lin_age[old] >= self.config.relinearize_interval) | ~(
+                jac_moved <= 2.0 * self.config.relinearize_distance_m)
             far = ~(moved <= self.config.relinearize_distance_m)
             if old_age.any():
                 # one projection call has a large fixed cost: relinearise every
                 # track that is half-way due together with the ones that must
-                due = (self._lin_age[old] >= self.config.relinearize_interval // 2) | ~(
-                    moved <= 0.5 * self.config.relinearize_distance_m)
+                due = old_age | (self._lin_age[old] >= self.config.relinearize_interval // 2) | ~(
+                    moved <= 0.5 * self.config.relinearize_distance_m) | ~(jac_moved <= self.config.relinearize_distance_m)
                 self._relinearize(old[due])
                 self._linear_step(old[due], self._window_stats(old[due]))
             elif far.any():
