@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..geometry import RefractiveCamera
-from .distortion_model import DistortionModel
+from .distortion_model import DistortionKind, DistortionModel
 from .track_estimate import TrackEstimate
 from .voxel_grid import CostVolume, VoxelGrid, check_frames, check_models, estimate_from_cost
 
@@ -64,7 +64,8 @@ class ImagePlaneLUT:
                 ok = proj.valid & np.all(np.isfinite(proj.pixels), axis=-1)
                 self.visible[v, start:start + len(ok)] = ok
                 self.flat[v, start:start + len(ok)] = np.where(ok[:, None], proj.pixels, 0.0)
-        self._penalty = np.where(self.visible, 0.0, np.inf)  # (V, N) added to each view's cost
+        self._u = np.ascontiguousarray(self.flat[..., 0])  # (V, N) components for the Gaussian hot path
+        self._v = np.ascontiguousarray(self.flat[..., 1])
         self.flat.setflags(write=False)
         self.visible.setflags(write=False)
 
@@ -89,9 +90,21 @@ class ImagePlaneLUT:
             raise ValueError(f'volume must be a CostVolume of {self.grid.size} voxels and {self.n_views} views')
         finite = np.all(np.isfinite(px), axis=-1)
         for v in np.nonzero(finite)[0]:
-            vol.values += mods[v].cost(self.flat[v] - px[v]) + self._penalty[v]
+            if vol.view_frames[v] == 0:  # the first frame of a view: voxels it cannot see leave the volume
+                vol.values[~self.visible[v]] = np.inf
+            self._add_cost(vol.values, v, px[v], mods[v])
         vol.record(finite, mods)
         return vol
+
+    def _add_cost(self, values: np.ndarray, view: int, pixel: np.ndarray, model: DistortionModel) -> None:
+        """``values += c(x_flat^(view)(X) - pixel)`` (one pass over the LUT)."""
+        if model.kind is not DistortionKind.GAUSSIAN and model.alpha < 1.0:
+            values += model.cost(self.flat[view] - pixel)
+            return
+        p = model.precision  # Gaussian: r^T Sigma^-1 r, in place on the LUT's contiguous components
+        du = np.subtract(self._u[view], pixel[0])
+        dv = np.subtract(self._v[view], pixel[1])
+        values += p[0, 0] * (du * du) + p[1, 1] * (dv * dv) + (2.0 * p[0, 1]) * (du * dv)
 
     def accumulate_frames(self, volume: CostVolume | None, pixels: np.ndarray,
                           models: Sequence[DistortionModel]) -> CostVolume:

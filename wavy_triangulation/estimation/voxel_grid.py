@@ -22,6 +22,7 @@ from .distortion_model import DistortionModel, uncertainty_threshold
 from .track_estimate import EstimateStatus, TrackEstimate
 
 _NEWTON_MOVES = 8  # block moves of the sub-voxel quadratic fit
+_FIT_SCALE = 40.0  # S-scale of the fit's row weights (an exact quadratic is fitted exactly anyway)
 _MIN_FIT_POINTS = 13  # unclipped voxels of the 3x3x3 block needed for the 10-term quadratic
 _SPREAD_CUTOFF = 40.0  # S - S_min beyond which a voxel's weight exp(-dS/2) < 2e-9 is ignored
 
@@ -60,7 +61,7 @@ class VoxelGrid:
         object.__setattr__(self, 'shape', shape)
 
     @classmethod
-    def around(cls, point: np.ndarray, half_size: float | np.ndarray, voxel: float) -> 'VoxelGrid':
+    def around(cls, point: np.ndarray, half_size: float | np.ndarray, voxel: float) -> VoxelGrid:
         """The grid of the box ``point +- half_size`` (scalar or (3,), m)."""
         p = np.asarray(point, dtype=np.float64)
         half = np.broadcast_to(np.asarray(half_size, dtype=np.float64), (3,))
@@ -119,7 +120,7 @@ class CostVolume:
     clipped: np.ndarray | None = None
 
     @classmethod
-    def empty(cls, n_voxels: int, n_views: int) -> 'CostVolume':
+    def empty(cls, n_voxels: int, n_views: int) -> CostVolume:
         return cls(np.zeros(int(n_voxels)), np.zeros(int(n_views), dtype=np.int64))
 
     def record(self, finite: np.ndarray, models: Sequence[DistortionModel]) -> None:
@@ -176,8 +177,8 @@ def _design_jacobian(e: np.ndarray) -> np.ndarray:
 
 def _refine(grid: VoxelGrid, cube: np.ndarray, ijk: tuple[int, int, int], s_min: float,
             coordinates: Callable[[np.ndarray], np.ndarray] | None, clipped: np.ndarray | None,
-            ) -> tuple[np.ndarray, np.ndarray] | None:
-    """Sub-voxel minimum ``X*`` (3,) and its covariance (3, 3) from ``S`` on a 3x3x3 block, or None.
+            ) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """Sub-voxel minimum ``X*`` (3,), its covariance (3, 3) and ``S(X*)`` from ``S`` on a 3x3x3 block, or None.
 
     ``S`` is fitted by a quadratic in local coordinates ``e`` of the block:
     the three principal directions of ``coordinates(voxels)`` (K, D). With
@@ -212,7 +213,7 @@ def _refine(grid: VoxelGrid, cube: np.ndarray, ijk: tuple[int, int, int], s_min:
         e = (u - u.mean(axis=0)) @ vt[:3].T
         e /= e.std(axis=0)
         design = _quadratic_design(e)
-        w = 1.0 / (1.0 + (s - s.min())) ** 2
+        w = np.exp(-(s - s.min()) / _FIT_SCALE)  # row weights: the voxels near the valley floor count
         if clipped is not None:
             w[clipped[idx]] = 0.0
         if np.count_nonzero(w) < _MIN_FIT_POINTS:
@@ -226,28 +227,29 @@ def _refine(grid: VoxelGrid, cube: np.ndarray, ijk: tuple[int, int, int], s_min:
         x_star = _quadratic_design(e_star[None])[0] @ cx
         step = (x_star - (grid.lower + (here + 0.5) * grid.voxel)) / grid.voxel
         if np.max(np.abs(step)) <= 1.0:
-            if c[0] + 0.5 * c[1:4] @ e_star > s_min + max(1.0, 1e-6 * abs(s_min)):
+            s_star = float(c[0] + 0.5 * c[1:4] @ e_star)
+            if s_star > s_min + max(1.0, 1e-6 * abs(s_min)):
                 return None  # the quadratic disagrees with the samples
             dx_de = cx.T @ _design_jacobian(e_star)  # (3, 3)
-            return x_star, dx_de @ (2.0 * np.linalg.inv(hess)) @ dx_de.T
+            return x_star, dx_de @ (2.0 * np.linalg.inv(hess)) @ dx_de.T, min(s_star, s_min)
         here = here + np.clip(np.rint(step), -4, 4).astype(int)
     return None
 
 
-def _parabolas(cube: np.ndarray, ijk: tuple[int, int, int]) -> np.ndarray:
-    """Fallback sub-voxel offset (3,), voxel units: per-axis parabola through the two neighbours."""
-    delta = np.zeros(3)
-    for axis in range(3):
-        if not 1 <= ijk[axis] <= cube.shape[axis] - 2:
-            continue
-        lo, hi = list(ijk), list(ijk)
-        lo[axis] -= 1
-        hi[axis] += 1
-        s_m, s_0, s_p = cube[tuple(lo)], cube[ijk], cube[tuple(hi)]
-        curv = s_m - 2.0 * s_0 + s_p
-        if np.isfinite(curv) and curv > 0.0:
-            delta[axis] = float(np.clip(0.5 * (s_m - s_p) / curv, -0.5, 0.5))
-    return delta
+def _spread(grid: VoxelGrid, excess: np.ndarray, clipped: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and covariance of the voxel centres weighted by ``L ~ exp(-dS/2)`` (plus ``voxel^2/12``);
+    clipped voxels (underestimated ``S``) are left out."""
+    keep = excess < _SPREAD_CUTOFF
+    if clipped is not None:
+        keep &= ~clipped
+        keep[np.argmin(excess)] = True
+    near = np.nonzero(keep)[0]
+    w = np.exp(-0.5 * excess[near])
+    centres = grid.lower + (np.column_stack(np.unravel_index(near, grid.shape)) + 0.5) * grid.voxel
+    mean = (w @ centres) / w.sum()
+    d = centres - mean
+    cov = (w[:, None] * d).T @ d / w.sum() + np.eye(3) * grid.voxel ** 2 / 12.0
+    return mean, cov
 
 
 def estimate_from_cost(grid: VoxelGrid, volume: CostVolume, *, tau: float = 0.01,
@@ -263,11 +265,13 @@ def estimate_from_cost(grid: VoxelGrid, volume: CostVolume, *, tau: float = 0.01
             pixels of every view (K, V, 2); None fits in metric coordinates.
 
     * point: the arg-min voxel (eq. 31), refined below the voxel by a local
-      quadratic fit (:func:`_refine`; per-axis parabolas when no convex fit holds);
+      quadratic fit (:func:`_refine`), else the likelihood-weighted mean of the
+      voxel centres;
     * box: the cells of the voxels with ``S - S_min < 2 log(1/tau)`` (eq. 33),
-      united with the extremes of the fitted ellipsoid when the fit holds:
-      when the likelihood is thinner than a voxel (many frames, near objects)
-      few voxel centres fall inside ``Psi`` and the cells alone miss most of it;
+      united with the extremes of the ellipsoid ``d^T cov^-1 d < 2 log(1/tau)``
+      around the point: when the likelihood is thinner than a voxel (many
+      frames, near objects) few voxel centres fall inside ``Psi`` and the cells
+      alone miss most of it;
     * covariance: from the fit (inverse of half the Hessian of ``S``), else the
       ``exp(-dS/2)``-weighted spread of the voxel centres plus ``voxel^2/12``;
     * status: NO_FRAMES (no finite pixel yet), TOO_FEW_VIEWS (< 2 views with a
@@ -300,20 +304,12 @@ def estimate_from_cost(grid: VoxelGrid, volume: CostVolume, *, tau: float = 0.01
     box_min = grid.lower + first * grid.voxel
     box_max = grid.lower + (last + 1) * grid.voxel
     fit = _refine(grid, cube, ijk, s_min, coordinates, volume.clipped)  # type: ignore[arg-type]
-    if fit is not None:
-        point, cov = fit
-        half = np.sqrt(thr * np.maximum(np.diag(cov), 0.0))  # extremes of the fitted ellipsoid dS < thr
-        box_min, box_max = np.minimum(box_min, point - half), np.maximum(box_max, point + half)
-    else:
-        point = grid.lower + (np.asarray(ijk) + 0.5 + _parabolas(cube, ijk)) * grid.voxel  # type: ignore
-        near = np.nonzero(excess < _SPREAD_CUTOFF)[0]
-        w = np.exp(-0.5 * excess[near])
-        centres = grid.lower + (np.column_stack(np.unravel_index(near, grid.shape)) + 0.5) * grid.voxel
-        d = centres - (w @ centres) / w.sum()
-        cov = (w[:, None] * d).T @ d / w.sum() + np.eye(3) * grid.voxel ** 2 / 12.0
+    point, cov, cost = fit if fit is not None else (*_spread(grid, excess, volume.clipped), s_min)
+    half = np.sqrt(thr * np.maximum(np.diag(cov), 0.0))  # extremes of the ellipsoid dS < thr
+    box_min, box_max = np.minimum(box_min, point - half), np.maximum(box_max, point + half)
     shape = np.asarray(grid.shape)
     if (np.any(first == 0) or np.any(last == shape - 1) or np.any(box_min < grid.lower)
             or np.any(box_max > grid.extent_upper)):
         status |= EstimateStatus.OUTSIDE_GRID
     return TrackEstimate(point, box_min, box_max, 0.5 * (cov + cov.T), volume.n_frames, EstimateStatus(status),
-                         s_min)
+                         cost)
