@@ -117,7 +117,8 @@ class TrackAccumulator:
         grow = {
             '_stats_A': (capacity, v, 2, 2), '_stats_b': (capacity, v, 2), '_stats_c': (capacity, v),
             '_stats_n': (capacity, v), '_ring': (capacity, k, v, 2), '_points': (capacity, 3),
-            '_info': (capacity, 3, 3), '_cov': (capacity, 3, 3), '_frames': (capacity,), '_status': (capacity,), '_lost': (capacity,),
+            '_info': (capacity, 3, 3), '_cov': (capacity, 3, 3), '_frames': (capacity,), '_status': (capacity,),
+            '_lost': (capacity,),
             '_lin_x': (capacity, 3), '_jac_x': (capacity, 3), '_lin_f': (capacity, v, 2), '_lin_J': (capacity, v, 2, 3),
             '_lin_vis': (capacity, v), '_lin_age': (capacity,),
         }
@@ -309,8 +310,9 @@ class TrackAccumulator:
             if old_age.any():
                 # one projection call has a large fixed cost: relinearise every
                 # track that is half-way due together with the ones that must
+                half = 0.5 * self.config.relinearize_distance_m
                 due = old_age | (self._lin_age[old] >= self.config.relinearize_interval // 2) | ~(
-                    moved <= 0.5 * self.config.relinearize_distance_m) | ~(jac_moved <= self.config.relinearize_distance_m)
+                    moved <= half) | ~(jac_moved <= 2.0 * half)
                 self._relinearize(old[due])
                 self._linear_step(old[due], self._window_stats(old[due]))
             elif far.any():

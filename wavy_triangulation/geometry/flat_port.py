@@ -31,7 +31,7 @@ import numpy as np
 
 from ._checks import ValueEquality, positive_lengths, refractive_indices, unit_vector
 from ._small_linalg import dot_const
-from .snell import refract, refract_with_tangents
+from .snell import refract
 
 
 @dataclass(frozen=True, eq=False)
