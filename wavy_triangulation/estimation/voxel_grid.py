@@ -267,11 +267,13 @@ def estimate_from_cost(grid: VoxelGrid, volume: CostVolume, *, tau: float = 0.01
     * point: the arg-min voxel (eq. 31), refined below the voxel by a local
       quadratic fit (:func:`_refine`), else the likelihood-weighted mean of the
       voxel centres;
-    * box: the cells of the voxels with ``S - S_min < 2 log(1/tau)`` (eq. 33),
-      united with the extremes of the ellipsoid ``d^T cov^-1 d < 2 log(1/tau)``
-      around the point: when the likelihood is thinner than a voxel (many
-      frames, near objects) few voxel centres fall inside ``Psi`` and the cells
-      alone miss most of it;
+    * box: from the centres of the voxels with ``S - S_min < 2 log(1/tau)``
+      (eq. 33) out to the next centres (Psi's edge lies in between);
+      along axes where ``Psi`` spans fewer than 3 voxels it is united with the
+      extremes of the ellipsoid ``d^T cov^-1 d < 2 log(1/tau)`` around the
+      point: when the likelihood is thinner than a voxel (many frames, near
+      objects) few voxel centres fall inside ``Psi`` and the cells alone miss
+      most of it;
     * covariance: from the fit (inverse of half the Hessian of ``S``), else the
       ``exp(-dS/2)``-weighted spread of the voxel centres plus ``voxel^2/12``;
     * status: NO_FRAMES (no finite pixel yet), TOO_FEW_VIEWS (< 2 views with a
@@ -301,12 +303,19 @@ def estimate_from_cost(grid: VoxelGrid, volume: CostVolume, *, tau: float = 0.01
     psi = np.nonzero((excess < thr).reshape(grid.shape))
     first = np.array([idx.min() for idx in psi])
     last = np.array([idx.max() for idx in psi])
-    box_min = grid.lower + first * grid.voxel
-    box_max = grid.lower + (last + 1) * grid.voxel
+    # Psi's true edge lies between its last voxel centre and the next one out:
+    # reach the next centre, so the box contains Psi and exceeds it by < 1 voxel
+    box_min = grid.lower + (first - 0.5) * grid.voxel
+    box_max = grid.lower + (last + 1.5) * grid.voxel
     fit = _refine(grid, cube, ijk, s_min, coordinates, volume.clipped)  # type: ignore[arg-type]
     point, cov, cost = fit if fit is not None else (*_spread(grid, excess, volume.clipped), s_min)
     half = np.sqrt(thr * np.maximum(np.diag(cov), 0.0))  # extremes of the ellipsoid dS < thr
-    box_min, box_max = np.minimum(box_min, point - half), np.maximum(box_max, point + half)
+    # the ellipsoid only where Psi is not resolved by the grid (< 3 voxels across):
+    # elsewhere the cells are within half a voxel of the true extent, the local
+    # quadratic is not (Psi is asymmetric in depth)
+    thin = (last - first + 1) < 3
+    box_min = np.where(thin, np.minimum(box_min, point - half), box_min)
+    box_max = np.where(thin, np.maximum(box_max, point + half), box_max)
     shape = np.asarray(grid.shape)
     if (np.any(first == 0) or np.any(last == shape - 1) or np.any(box_min < grid.lower)
             or np.any(box_max > grid.extent_upper)):

@@ -67,7 +67,7 @@ class VoxelLikelihood:
     """
 
     def __init__(self, cameras: Sequence[RefractiveCamera], grid: VoxelGrid, *, sample_step_px: float = 0.5,
-                 extent_sigmas: float = 4.0, tail_step_px: float = 2.0, tail_extent_sigmas: float = 3.0,
+                 extent_sigmas: float = 6.0, tail_step_px: float = 2.0, tail_extent_sigmas: float = 3.0,
                  march_step: float | None = None, splat: str = 'linear', chunk_points: int = 1 << 19) -> None:
         self.cameras, self.grid = check_rig(cameras, grid, 'VoxelLikelihood')
         self.sample_step_px = _positive(sample_step_px, 'sample_step_px')
