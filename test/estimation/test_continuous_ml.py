@@ -143,3 +143,18 @@ def test_shapes_and_config_are_validated() -> None:
         ContinuousConfig(box='sphere')
     with pytest.raises(ValueError, match='tau'):
         ContinuousConfig(tau=0.0)
+
+
+def test_pixels_outside_snells_window_are_flagged() -> None:
+    """A camera tilted 35 degrees sees the water's underside (total internal reflection) in part of its
+    image: no airborne point projects there, so a track measured there cannot give a usable point."""
+    tilted = [pool_rig(tilt_deg=35.0)[0], CAMS[1]]
+    grid = np.stack(np.meshgrid(np.linspace(0, 639, 33), np.linspace(0, 479, 25)), axis=-1).reshape(-1, 2)
+    dark = grid[~tilted[0].backproject(grid).valid]
+    assert len(dark) > 0
+    good = random_points(np.random.default_rng(9), tilted, 1, heights=(0.5, 1.0))
+    pixels = make_tracks(np.random.default_rng(9), tilted, good, 3, GAUSS).pixels.copy()
+    pixels[0, :, 0] = dark[0]  # the left view 'tracks' a pixel no light from the air reaches
+    (est,) = estimate_tracks(tilted, GAUSS, pixels, INDEPENDENT)
+    assert not est.usable and est.status & (EstimateStatus.NOT_VISIBLE | EstimateStatus.TOO_FEW_VIEWS
+                                            | EstimateStatus.NOT_CONVERGED)

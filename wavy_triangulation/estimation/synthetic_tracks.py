@@ -41,7 +41,9 @@ def random_points(rng: np.random.Generator, cameras: Sequence[RefractiveCamera],
                   heights: tuple[float, float] = (0.8, 2.0), margin_px: float = 40.0) -> np.ndarray:
     """``n`` airborne points (n, 3) whose flat projections fall inside every image."""
     out: list[np.ndarray] = []
-    while sum(len(o) for o in out) < n:
+    for _ in range(200):
+        if sum(len(o) for o in out) >= n:
+            break
         cand = np.column_stack([rng.uniform(-0.6, 0.6, 4 * n), rng.uniform(-0.45, 0.45, 4 * n),
                                 rng.uniform(*heights, 4 * n)])
         ok = np.ones(len(cand), dtype=bool)
@@ -51,6 +53,8 @@ def random_points(rng: np.random.Generator, cameras: Sequence[RefractiveCamera],
             ok &= proj.valid & (px[:, 0] > margin_px) & (px[:, 1] > margin_px)
             ok &= (px[:, 0] < cam.lens.width - margin_px) & (px[:, 1] < cam.lens.height - margin_px)
         out.append(cand[ok])
+    else:
+        raise ValueError(f'random_points: fewer than {n} points seen by every camera in that volume')
     return np.concatenate(out)[:n]
 
 
