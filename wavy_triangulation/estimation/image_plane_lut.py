@@ -23,7 +23,7 @@ import numpy as np
 from ..geometry import RefractiveCamera
 from .distortion_model import DistortionKind, DistortionModel
 from .track_estimate import TrackEstimate
-from .voxel_grid import CostVolume, VoxelGrid, check_frames, check_models, estimate_from_cost
+from .voxel_grid import CostVolume, FrameAccumulation, VoxelGrid, check_frames, check_models, estimate_from_cost
 
 _PROJECT_CHUNK = 1 << 18  # voxel centres projected per call (bounds the projector's temporaries)
 
@@ -38,7 +38,7 @@ def check_rig(cameras: object, grid: object, owner: str) -> tuple[list[Refractiv
     return cams, grid
 
 
-class ImagePlaneLUT:
+class ImagePlaneLUT(FrameAccumulation):
     """Algorithm 2 on a fixed rig and voxel grid.
 
     Attributes:
@@ -106,16 +106,6 @@ class ImagePlaneLUT:
         dv = np.subtract(self._v[view], pixel[1])
         values += p[0, 0] * (du * du) + p[1, 1] * (dv * dv) + (2.0 * p[0, 1]) * (du * dv)
 
-    def accumulate_frames(self, volume: CostVolume | None, pixels: np.ndarray,
-                          models: Sequence[DistortionModel]) -> CostVolume:
-        """Add frames (F, V, 2) to ``volume`` (a new one if None)."""
-        px = check_frames(pixels, self.n_views)
-        check_models(models, self.n_views)
-        vol = self.new_volume() if volume is None else volume
-        for frame in px:
-            vol = self.accumulate(vol, frame, models)
-        return vol
-
     def cost_volume(self, pixels: np.ndarray, models: Sequence[DistortionModel]) -> np.ndarray:
         """``S(X)`` (N,) of eq. 32 over frames (F, V, 2) and views; inf where a measuring view cannot see X."""
         return self.accumulate_frames(None, pixels, models).values
@@ -129,7 +119,3 @@ class ImagePlaneLUT:
         return estimate_from_cost(self.grid, volume, tau=tau,
                                   coordinates=lambda idx: np.einsum('vij,vkj->kvi', metric, self.flat[:, idx]))
 
-    def estimate(self, pixels: np.ndarray, models: Sequence[DistortionModel], *,
-                 tau: float = 0.01) -> TrackEstimate:
-        """Algorithm 2 on one track's pixels (F, V, 2): eq. 31 and the box of eq. 33."""
-        return self.estimate_from(self.accumulate_frames(None, pixels, models), tau=tau)

@@ -322,3 +322,35 @@ def estimate_from_cost(grid: VoxelGrid, volume: CostVolume, *, tau: float = 0.01
         status |= EstimateStatus.OUTSIDE_GRID
     return TrackEstimate(point, box_min, box_max, 0.5 * (cov + cov.T), volume.n_frames, EstimateStatus(status),
                          cost)
+
+
+class FrameAccumulation:
+    """The frame loop shared by Algorithms 1 and 2.
+
+    Subclasses provide ``n_views``, ``accumulate(volume, pixels (V, 2), models)``
+    and ``estimate_from(volume, *, tau)``.
+    """
+
+    n_views: int
+
+    def accumulate(self, volume: CostVolume | None, pixels: np.ndarray,
+                   models: Sequence[DistortionModel]) -> CostVolume:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def estimate_from(self, volume: CostVolume, *, tau: float = 0.01) -> TrackEstimate:  # pragma: no cover
+        raise NotImplementedError
+
+    def accumulate_frames(self, volume: CostVolume | None, pixels: np.ndarray,
+                          models: Sequence[DistortionModel]) -> CostVolume:
+        """Add frames (F, V, 2) to ``volume`` (a new one if None)."""
+        px = check_frames(pixels, self.n_views)
+        check_models(models, self.n_views)
+        vol = self.new_volume() if volume is None else volume  # type: ignore[attr-defined]
+        for frame in px:
+            vol = self.accumulate(vol, frame, models)
+        return vol
+
+    def estimate(self, pixels: np.ndarray, models: Sequence[DistortionModel], *,
+                 tau: float = 0.01) -> TrackEstimate:
+        """The algorithm on one track's pixels (F, V, 2)."""
+        return self.estimate_from(self.accumulate_frames(None, pixels, models), tau=tau)

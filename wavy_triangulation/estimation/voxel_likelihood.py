@@ -38,7 +38,7 @@ from ..geometry import RefractiveCamera
 from .distortion_model import DistortionKind, DistortionModel
 from .image_plane_lut import check_rig
 from .track_estimate import TrackEstimate
-from .voxel_grid import CostVolume, VoxelGrid, check_frames, check_models, estimate_from_cost
+from .voxel_grid import CostVolume, FrameAccumulation, VoxelGrid, check_frames, check_models, estimate_from_cost
 
 _RAY_BITS = 22  # 'nearest' splat key: quantised distance << _RAY_BITS | sample index
 _DIST_LEVELS = (1 << 40) - 1
@@ -51,7 +51,7 @@ def _positive(value: float, name: str) -> float:
     return v
 
 
-class VoxelLikelihood:
+class VoxelLikelihood(FrameAccumulation):
     """Algorithm 1 on a fixed rig and voxel grid.
 
     Args:
@@ -220,16 +220,6 @@ class VoxelLikelihood:
         vol.record(finite, mods)
         return vol
 
-    def accumulate_frames(self, volume: CostVolume | None, pixels: np.ndarray,
-                          models: Sequence[DistortionModel]) -> CostVolume:
-        """Add frames (F, V, 2) to ``volume`` (a new one if None)."""
-        px = check_frames(pixels, self.n_views)
-        check_models(models, self.n_views)
-        vol = self.new_volume() if volume is None else volume
-        for frame in px:
-            vol = self.accumulate(vol, frame, models)
-        return vol
-
     def log_likelihood_volume(self, pixels: np.ndarray, models: Sequence[DistortionModel]) -> np.ndarray:
         """``log L(X)`` (N,) of eq. 22 over frames (F, V, 2) and views, relative to each sample peak."""
         return -0.5 * self.accumulate_frames(None, pixels, models).values
@@ -249,10 +239,6 @@ class VoxelLikelihood:
 
         return estimate_from_cost(self.grid, volume, tau=tau, coordinates=coordinates)
 
-    def estimate(self, pixels: np.ndarray, models: Sequence[DistortionModel], *,
-                 tau: float = 0.01) -> TrackEstimate:
-        """Algorithm 1 on one track's pixels (F, V, 2)."""
-        return self.estimate_from(self.accumulate_frames(None, pixels, models), tau=tau)
 
 
 def _ellipse_grid(cov: np.ndarray, extent: float, step: float) -> tuple[np.ndarray, np.ndarray]:
