@@ -213,7 +213,8 @@ def plot(rows: list[dict], nominal_cov: float) -> Path:
     n = np.array([r['n'] for r in rows], dtype=float)
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
     ax1.loglog(n, [r['rmse_m'] * 1e3 for r in rows], 'o-', label='continuous ML, RMSE (Gaussian)')
-    ax1.loglog(n, [r['ar1_rmse_m'] * 1e3 for r in rows], 's-', alpha=0.7, label=f'continuous ML, RMSE (AR(1) rho={RHO})')
+    ax1.loglog(n, [r['ar1_rmse_m'] * 1e3 for r in rows], 's-', alpha=0.7,
+               label=f'continuous ML, RMSE (AR(1) rho={RHO})')
     ax1.loglog(n, [r['crlb_m'] * 1e3 for r in rows], 'k--', label='Cramer-Rao bound (Gaussian)')
     ax1.loglog(n, rows[0]['crlb_m'] * 1e3 / np.sqrt(n), ':', color='gray', label=r'$1/\sqrt{N}$ (from N=1 CRLB)')
     ax1.set_xlabel('N frames')

@@ -31,7 +31,10 @@ class TrackEstimate:
     """ML estimate of one airborne point (rig frame, metres).
 
     Attributes:
-        point: (3,) ML estimate ``A_hat`` (NaN when not usable).
+        point: (3,) ML estimate ``A_hat``; NaN when no estimate could be made
+            (NO_FRAMES, TOO_FEW_VIEWS), otherwise kept even when flagged (e.g.
+            OUTSIDE_GRID, so a caller can re-centre a grid): check ``usable``
+            before publishing.
         box_min, box_max: (3,) axis-aligned box of the uncertainty set
             ``Psi = {X : S(X) - S(A_hat) < 2 log(1/tau)}`` (Alterman eq. 24 / 33).
         covariance: (3, 3) covariance of ``A_hat`` (inverse Fisher information,
