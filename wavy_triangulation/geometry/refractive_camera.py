@@ -152,11 +152,16 @@ class RefractiveCamera(ValueEquality):
 
     def backproject_rays(self, rays_cam: np.ndarray) -> AirRays:
         """Unit camera-frame rays (..., 3) -> airborne rays in the rig frame."""
-        o_cam, d_cam, ok_port = self.housing.backproject(rays_cam)
-        o_rig = o_cam @ self.R_rig_cam.T + self.t_rig_cam
-        d_rig = d_cam @ self.R_rig_cam.T
+        o_rig, d_rig, ok_port = self.water_rays(rays_cam)
         points, far, ok = self.interface.refract_rays(o_rig, d_rig)
         return AirRays(points, far, ok & ok_port)
+
+    def water_rays(self, rays_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit camera-frame rays (..., 3) -> rays leaving the port, in the rig frame:
+        ``(origins on the outer port surface, unit directions in water, valid)``.
+        What a ray tracer through a wavy (not flat) surface starts from."""
+        o_cam, d_cam, ok_port = self.housing.backproject(rays_cam)
+        return o_cam @ self.R_rig_cam.T + self.t_rig_cam, d_cam @ self.R_rig_cam.T, ok_port
 
     def backproject_normalized_with_tangents(
         self, m: np.ndarray,
