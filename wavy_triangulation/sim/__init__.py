@@ -1,0 +1,1 @@
+"""Simulation of the wavy water-air interface (numpy only)."""

@@ -1,0 +1,57 @@
+"""Ray-traced images of an airborne scene seen from under a wavy surface.
+
+Every pixel is split into ``supersample^2`` sub-pixel rays (box-filter
+antialiasing), each traced through lens, port, water and the wavy surface
+(``ray_tracer.trace_camera``) into the scene (``scene.Scene``). Sensor noise is
+additive Gaussian before 8-bit quantisation. Work is done in bands of rows so
+memory stays bounded for large images.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import RefractiveCamera
+from .ray_tracer import HeightField, trace_camera
+from .scene import Scene
+
+_BAND_RAYS = 1 << 18
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """``supersample`` rays per pixel side, ``noise_sigma`` (fraction of full scale)."""
+
+    supersample: int = 2
+    noise_sigma: float = 0.01
+
+    def __post_init__(self) -> None:
+        if int(self.supersample) < 1:
+            raise ValueError(f'RenderSettings.supersample must be >= 1, got {self.supersample}')
+        if not 0.0 <= float(self.noise_sigma) < 1.0:
+            raise ValueError(f'RenderSettings.noise_sigma must be in [0, 1), got {self.noise_sigma}')
+
+
+def render(camera: RefractiveCamera, surface: HeightField, t: float, scene: Scene,
+           settings: RenderSettings = RenderSettings(), rng: np.random.Generator | None = None,
+           ) -> np.ndarray:
+    """The (height, width) uint8 grey image of ``camera`` at time ``t``."""
+    ss = int(settings.supersample)
+    width, height = camera.lens.width, camera.lens.height
+    offsets = (np.arange(ss) + 0.5) / ss - 0.5
+    sub = np.stack(np.meshgrid(offsets, offsets), axis=-1).reshape(-1, 2)  # (ss^2, 2)
+    rows_per_band = max(1, _BAND_RAYS // (width * ss * ss))
+    image = np.empty((height, width), dtype=np.float32)
+    cols = np.arange(width, dtype=np.float64)
+    for r0 in range(0, height, rows_per_band):  # bands of rows, vectorised within
+        rows = np.arange(r0, min(height, r0 + rows_per_band), dtype=np.float64)
+        grid = np.stack(np.meshgrid(cols, rows), axis=-1)  # (h, w, 2)
+        pix = grid[:, :, None, :] + sub[None, None]
+        traced = trace_camera(camera, pix.reshape(-1, 2), surface, t)
+        value = scene.shade(traced.origins, traced.directions, traced.valid)
+        image[r0:r0 + len(rows)] = value.reshape(len(rows), width, ss * ss).mean(axis=-1)
+    if settings.noise_sigma > 0:
+        rng = rng or np.random.default_rng()
+        image += rng.normal(0.0, settings.noise_sigma, image.shape).astype(np.float32)
+    return np.clip(np.rint(image * 255.0), 0, 255).astype(np.uint8)
