@@ -27,6 +27,19 @@ def _add_describe_rig(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=describe_rig.run)
 
 
+def _add_simulate(sub: argparse._SubParsersAction) -> None:
+    from .commands import simulate
+
+    parser = sub.add_parser(
+        'simulate',
+        help='render a wavy-water scenario into a recorded bag with ground truth',
+        description=simulate.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    simulate.add_arguments(parser)
+    parser.set_defaults(handler=simulate.run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand registered."""
     parser = argparse.ArgumentParser(
@@ -37,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--version', action='version', version=f'%(prog)s {__version__}')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     _add_describe_rig(sub)
+    _add_simulate(sub)
     return parser
 
 

@@ -55,7 +55,9 @@ def dispersion(k: np.ndarray, gravity: float = 9.81, surface_tension: float = 0.
 
 def phase_speed(wavelength: np.ndarray, gravity: float = 9.81, surface_tension: float = 0.0728,
                 density: float = 1000.0) -> np.ndarray:
-    """Phase speed ``c = w / k`` (m/s) of waves of ``wavelength`` (m); minimum (4 g gamma/rho)^(1/4) = 0.231 m/s at 1.71 cm."""
+    """Phase speed ``c = w / k`` (m/s) of waves of ``wavelength`` (m).
+
+    Its minimum is (4 g gamma / rho)^(1/4) = 0.231 m/s at 1.71 cm."""
     k = 2.0 * np.pi / np.asarray(wavelength, dtype=np.float64)
     return dispersion(k, gravity, surface_tension, density) / k
 

@@ -1,0 +1,46 @@
+"""Render a simulation scenario into a recorded rosbag2 (MCAP) bag with its ground truth.
+
+SCENARIO is a bundled name (pool, calm, ...) or a path to a scenario YAML. The
+bag directory gets the camera topics of DESIGN.md, pressure and IMU, and a
+ground_truth.json sidecar (rig, waves, true distorted pixels of sample target
+points in every view and frame). With --stats the distortion statistics of the
+rendered waves are printed: sigma in px per view, cross-view correlation,
+lag-1 autocorrelation and correlation time.
+
+example:
+  wavy-triangulation simulate pool --output /tmp/pool_bag --frames 10 --stats
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from ..sim.renderer import RenderSettings
+from ..sim.scenario import load_scenario
+from ..sim.simulate import simulate
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('scenario', help='bundled scenario name or path to a scenario YAML')
+    parser.add_argument('--output', required=True, help='bag directory to write (replaced if it exists)')
+    parser.add_argument('--frames', type=int, default=None, help='override the scenario frame count')
+    parser.add_argument('--raw', action='store_true', help='raw sensor_msgs/Image instead of png CompressedImage')
+    parser.add_argument('--supersample', type=int, default=2, help='rays per pixel side (default %(default)s)')
+    parser.add_argument('--noise', type=float, default=0.01, help='sensor noise sigma, fraction of full scale')
+    parser.add_argument('--seed', type=int, default=0, help='sensor noise seed (waves are seeded by the scenario)')
+    parser.add_argument('--stats', action='store_true', help='print the distortion statistics')
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    if args.frames is not None:
+        if args.frames < 1:
+            raise ValueError(f'--frames must be >= 1, got {args.frames}')
+        scenario = dataclasses.replace(scenario, frames=args.frames)
+    settings = RenderSettings(supersample=args.supersample, noise_sigma=args.noise)
+    out, stats = simulate(scenario, args.output, raw_images=args.raw, settings=settings, seed=args.seed)
+    print(f'wrote {out} ({scenario.frames} frames, {len(scenario.cameras)} cameras) and {out / "ground_truth.json"}')
+    if args.stats:
+        print('distortion statistics of the sample target points:')
+        print(stats.describe())
+    return 0

@@ -1,0 +1,162 @@
+"""Simulation scenarios: a YAML file describing rig, targets, waves and timing.
+
+Layout (all lengths in metres, angles in degrees)::
+
+    name: pool
+    fps: 30
+    frames: 30
+    rig:
+      cameras: 2               # along rig x, centred on the origin
+      baseline: 0.275
+      depth: 0.15              # camera centres below the mean water level
+      tilt_deg: 0.0            # each camera tilted towards the rig centre
+      focal_px: 500.0
+      size: [640, 480]
+      distortion: [-0.05, 0.01, 0.0, 0.0, 0.0]   # plumb_bob
+      housing: {distances: [0.005, 0.008], indices: [1.0, 1.49, 1.333]}
+    waves:
+      mode: spectral           # spectral | lab | flat
+      wind_speed: 2.5
+      peak_to_peak: 0.02
+      seed: 1
+      ripples: [[0.002, 0.08, 0.0, 0.0]]   # lab mode: amplitude, wavelength, direction (deg), phase
+    targets:
+      - {center: [0.0, 0.0, 1.45], size: [1.2, 0.9], texture: grace_hopper.jpg}
+
+Every field is validated when read; errors name the field.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from ..geometry import FlatInterface, FlatPortHousing, LensModel, RefractiveCamera
+from .ray_tracer import FlatSurface, HeightField
+from .scene import PlanarTarget, Scene, bundled_texture
+
+SCENARIO_DIR = Path(__file__).resolve().parent / 'scenarios'
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: the raw mapping plus what it builds."""
+
+    name: str
+    fps: float
+    frames: int
+    cameras: tuple[RefractiveCamera, ...]
+    surface: HeightField
+    scene: Scene
+    spec: Mapping[str, Any]
+
+    @property
+    def mean_level(self) -> float:
+        return self.cameras[0].interface.offset
+
+    def frame_time(self, index: int) -> float:
+        return index / self.fps
+
+
+def _number(spec: Mapping[str, Any], key: str, where: str, default: float | None = None) -> float:
+    value = spec.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise ValueError(f'scenario {where}.{key} must be a finite number, got {value!r}')
+    return float(value)
+
+
+def _vector(spec: Mapping[str, Any], key: str, where: str, length: int, default: list | None = None) -> np.ndarray:
+    value = spec.get(key, default)
+    arr = np.asarray(value, dtype=float) if isinstance(value, (list, tuple)) else None
+    if arr is None or arr.shape != (length,) or not np.isfinite(arr).all():
+        raise ValueError(f'scenario {where}.{key} must be a list of {length} numbers, got {value!r}')
+    return arr
+
+
+def _cameras(rig: Mapping[str, Any]) -> tuple[RefractiveCamera, ...]:
+    n = int(_number(rig, 'cameras', 'rig', 2))
+    if n < 1:
+        raise ValueError(f'scenario rig.cameras must be >= 1, got {n}')
+    baseline = _number(rig, 'baseline', 'rig', 0.275)
+    depth = _number(rig, 'depth', 'rig', 0.15)
+    if depth <= 0:
+        raise ValueError(f'scenario rig.depth must be > 0, got {depth}')
+    tilt = np.radians(_number(rig, 'tilt_deg', 'rig', 0.0))
+    f = _number(rig, 'focal_px', 'rig', 500.0)
+    width, height = (int(v) for v in _vector(rig, 'size', 'rig', 2, [640, 480]))
+    dist = np.asarray(rig.get('distortion', []), dtype=float)
+    lens = LensModel(K=np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]]), D=dist,
+                     model='plumb_bob', width=width, height=height)
+    hs = rig.get('housing', {}) or {}
+    housing = FlatPortHousing(normal=_vector(hs, 'normal', 'rig.housing', 3, [0.0, 0.0, 1.0]),
+                              distances=tuple(hs.get('distances', (0.005, 0.008))),
+                              indices=tuple(hs.get('indices', (1.0, 1.49, 1.333))))
+    interface = FlatInterface.water_surface(height=depth, mu_water=housing.outer_index)
+    xs = (np.arange(n) - (n - 1) / 2.0) * (baseline / max(n - 1, 1) if n > 1 else 0.0)
+    cams = []
+    for x in xs:
+        a = -np.sign(x) * tilt  # towards the rig centre, about the rig y axis
+        rot = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+        cams.append(RefractiveCamera(lens=lens, housing=housing, R_rig_cam=rot, t_rig_cam=np.array([x, 0.0, 0.0]),
+                                     interface=interface))
+    return tuple(cams)
+
+
+def _surface(waves: Mapping[str, Any]) -> HeightField:
+    mode = waves.get('mode', 'spectral')
+    if mode == 'flat':
+        return FlatSurface()
+    from .wave_surface import WaveParameters, WaveSurface
+
+    if mode == 'lab':
+        ripples = waves.get('ripples')
+        if not isinstance(ripples, list) or not ripples:
+            raise ValueError('scenario waves.ripples must be a non-empty list for mode: lab')
+        return WaveSurface.lab(ripples=[(float(a), float(w), np.radians(float(d)), float(p))
+                                        for a, w, d, p in ripples])
+    if mode != 'spectral':
+        raise ValueError(f"scenario waves.mode must be 'spectral', 'lab' or 'flat', got {mode!r}")
+    params = {k: waves[k] for k in ('wind_speed', 'peak_to_peak', 'seed', 'domain', 'grid') if k in waves}
+    return WaveSurface.from_parameters(WaveParameters(**params))
+
+
+def _targets(items: Any) -> Scene:
+    if not isinstance(items, list) or not items:
+        raise ValueError('scenario targets must be a non-empty list')
+    targets = []
+    for i, item in enumerate(items):
+        where = f'targets[{i}]'
+        texture = item.get('texture', 'grace_hopper.jpg')
+        targets.append(PlanarTarget(center=_vector(item, 'center', where, 3),
+                                    size=tuple(_vector(item, 'size', where, 2)),
+                                    texture=bundled_texture(texture)))
+    return Scene(targets)
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A scenario by file path, or by name from the bundled ``sim/scenarios/NAME.yaml``."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = SCENARIO_DIR / f'{name_or_path}.yaml'
+    if not path.is_file():
+        known = sorted(p.stem for p in SCENARIO_DIR.glob('*.yaml'))
+        raise FileNotFoundError(f'scenario not found: {name_or_path} (known: {", ".join(known)})')
+    try:
+        spec = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f'{path}: not valid YAML ({exc})') from None
+    if not isinstance(spec, Mapping):
+        raise ValueError(f'{path}: a scenario must be a mapping')
+    try:
+        fps = _number(spec, 'fps', 'scenario', 30.0)
+        frames = int(_number(spec, 'frames', 'scenario', 30))
+        if fps <= 0 or frames < 1:
+            raise ValueError(f'scenario fps must be > 0 and frames >= 1, got {fps}, {frames}')
+        return Scenario(name=str(spec.get('name', path.stem)), fps=fps, frames=frames,
+                        cameras=_cameras(spec.get('rig', {}) or {}), surface=_surface(spec.get('waves', {}) or {}),
+                        scene=_targets(spec.get('targets')), spec=spec)
+    except ValueError as exc:
+        raise ValueError(f'{path}: {exc}') from None
