@@ -69,8 +69,7 @@ def intersect_surface(origins: np.ndarray, directions: np.ndarray, surface: Heig
     for _ in range(_NEWTON_ITERS):
         x = o[..., 0] + s * d[..., 0]
         y = o[..., 1] + s * d[..., 1]
-        eta = surface.height(x, y, t)
-        ex, ey = surface.slopes(x, y, t)
+        eta, ex, ey = height_and_slopes(surface, x, y, t)
         g = o[..., 2] + s * up - mean_level - eta
         dg = up - ex * d[..., 0] - ey * d[..., 1]
         step = g / np.where(np.abs(dg) > 1e-9, dg, 1e-9)
@@ -82,6 +81,16 @@ def intersect_surface(origins: np.ndarray, directions: np.ndarray, surface: Heig
     return np.where(valid[..., None], points, np.nan), valid
 
 
+def height_and_slopes(surface: HeightField, x: np.ndarray, y: np.ndarray, t: float
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(eta, eta_x, eta_y)``, in one pass where the surface offers it."""
+    both = getattr(surface, 'height_and_slopes', None)
+    if both is not None:
+        return both(x, y, t)
+    ex, ey = surface.slopes(x, y, t)
+    return surface.height(x, y, t), ex, ey
+
+
 def trace_camera(camera: RefractiveCamera, pixels: np.ndarray, surface: HeightField, t: float) -> TracedRays:
     """Air rays of ``pixels`` (..., 2) of ``camera`` through ``surface`` at time ``t``.
 
@@ -89,7 +98,13 @@ def trace_camera(camera: RefractiveCamera, pixels: np.ndarray, surface: HeightFi
     indices are taken from it (``mu_near`` water, ``mu_far`` air).
     """
     rays_cam = camera.lens.pixel_to_ray(np.asarray(pixels, dtype=np.float64))
-    o, d, ok = camera.water_rays(rays_cam)
+    return trace_water_rays(camera, *camera.water_rays(rays_cam), surface, t)
+
+
+def trace_water_rays(camera: RefractiveCamera, o: np.ndarray, d: np.ndarray, ok: np.ndarray,
+                     surface: HeightField, t: float) -> TracedRays:
+    """:func:`trace_camera` from rays already through the port (``RefractiveCamera.water_rays``):
+    the part that changes with the waves, for renderers that reuse the static part."""
     iface = camera.interface
     points, hit = intersect_surface(o, d, surface, t, iface.offset)
     ex, ey = surface.slopes(points[..., 0], points[..., 1], t)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import RefractiveCamera
-from .ray_tracer import HeightField, trace_camera
+from .ray_tracer import HeightField, trace_water_rays
 from .scene import Scene
 
 _BAND_RAYS = 1 << 18
@@ -33,10 +33,28 @@ class RenderSettings:
             raise ValueError(f'RenderSettings.noise_sigma must be in [0, 1), got {self.noise_sigma}')
 
 
+class RayCache:
+    """The static part of every sub-pixel ray (lens and port), kept across frames of one camera."""
+
+    def __init__(self) -> None:
+        self._bands: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def water_rays(self, camera: RefractiveCamera, pixels: np.ndarray, key: tuple
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        full = (id(camera),) + key
+        if full not in self._bands:
+            self._bands[full] = camera.water_rays(camera.lens.pixel_to_ray(pixels))
+        return self._bands[full]
+
+
 def render(camera: RefractiveCamera, surface: HeightField, t: float, scene: Scene,
            settings: RenderSettings = RenderSettings(), rng: np.random.Generator | None = None,
-           ) -> np.ndarray:
-    """The (height, width) uint8 grey image of ``camera`` at time ``t``."""
+           cache: RayCache | None = None) -> np.ndarray:
+    """The (height, width) uint8 grey image of ``camera`` at time ``t``.
+
+    Pass the same ``cache`` for every frame of a camera to trace lens and port once.
+    """
+    cache = cache or RayCache()
     ss = int(settings.supersample)
     width, height = camera.lens.width, camera.lens.height
     offsets = (np.arange(ss) + 0.5) / ss - 0.5
@@ -48,7 +66,8 @@ def render(camera: RefractiveCamera, surface: HeightField, t: float, scene: Scen
         rows = np.arange(r0, min(height, r0 + rows_per_band), dtype=np.float64)
         grid = np.stack(np.meshgrid(cols, rows), axis=-1)  # (h, w, 2)
         pix = grid[:, :, None, :] + sub[None, None]
-        traced = trace_camera(camera, pix.reshape(-1, 2), surface, t)
+        o, d, ok = cache.water_rays(camera, pix.reshape(-1, 2), (r0, len(rows), ss))
+        traced = trace_water_rays(camera, o, d, ok, surface, t)
         value = scene.shade(traced.origins, traced.directions, traced.valid)
         image[r0:r0 + len(rows)] = value.reshape(len(rows), width, ss * ss).mean(axis=-1)
     if settings.noise_sigma > 0:

@@ -22,7 +22,7 @@ import numpy as np
 from ..bag.writer import BagWriter, camera_info, compressed_image, fluid_pressure, imu, raw_image
 from ..rig import GRAVITY
 from .distorted_projection import project_through_surface
-from .renderer import RenderSettings, render
+from .renderer import RayCache, RenderSettings, render
 from .scenario import Scenario
 
 START_NS = 1_700_000_000_000_000_000
@@ -108,6 +108,7 @@ def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False
     distorted = np.full((scenario.frames,) + flat.shape, np.nan)
     period_ns = 1e9 / scenario.fps
     end_ns = START_NS + int(round(scenario.frames * period_ns))
+    caches = [RayCache() for _ in cams]
     with BagWriter(out) as bag:
         events: list[tuple[int, str, Any]] = []
         for f in range(scenario.frames):
@@ -115,7 +116,7 @@ def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False
             stamp = START_NS + int(round(f * period_ns))
             for i, (cam, name) in enumerate(zip(cams, names)):
                 s = stamp + (RIGHT_DELAY_NS if name == 'right' else 0)
-                image = render(cam, scenario.surface, t, scenario.scene, settings, rng)
+                image = render(cam, scenario.surface, t, scenario.scene, settings, rng, caches[i])
                 frame_id = f'{name}_optical'
                 msg = raw_image(image, s, frame_id) if raw_images else compressed_image(image, s, frame_id)
                 topic = f'/stereo/{name}/image_raw' + ('' if raw_images else '/compressed')
