@@ -102,3 +102,11 @@ def test_bad_scenarios_are_one_line_errors(tmp_path: Path, capsys: pytest.Captur
     assert main(['simulate', str(bad), '--output', str(tmp_path / 'y')]) == 2
     err = capsys.readouterr().err
     assert 'rig.depth' in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize('name', ['pool', 'calm', 'lab_tank', 'rough', 'static', 'checkerboard'])
+def test_bundled_scenarios_load(name: str) -> None:
+    sc = load_scenario(name)
+    assert sc.frames >= 1 and len(sc.cameras) == 2 and sc.scene.targets
+    pts = np.array([t.center for t in sc.scene.targets])
+    assert all(cam.project(pts).valid.all() for cam in sc.cameras)  # every target is in view

@@ -14,6 +14,7 @@ Layout (all lengths in metres, angles in degrees)::
       size: [640, 480]
       distortion: [-0.05, 0.01, 0.0, 0.0, 0.0]   # plumb_bob
       housing: {distances: [0.005, 0.008], indices: [1.0, 1.49, 1.333]}
+      air_index: 1.0           # set to the water index for a scene under water (no interface)
     waves:
       mode: spectral           # spectral | lab | flat
       wind_speed: 2.5
@@ -94,7 +95,9 @@ def _cameras(rig: Mapping[str, Any]) -> tuple[RefractiveCamera, ...]:
     housing = FlatPortHousing(normal=_vector(hs, 'normal', 'rig.housing', 3, [0.0, 0.0, 1.0]),
                               distances=tuple(hs.get('distances', (0.005, 0.008))),
                               indices=tuple(hs.get('indices', (1.0, 1.49, 1.333))))
-    interface = FlatInterface.water_surface(height=depth, mu_water=housing.outer_index)
+    # air_index = the water's index removes the interface: a board under water seen through the ports
+    air_index = _number(rig, 'air_index', 'rig', 1.0)
+    interface = FlatInterface.water_surface(height=depth, mu_water=housing.outer_index, mu_air=air_index)
     xs = (np.arange(n) - (n - 1) / 2.0) * (baseline / max(n - 1, 1) if n > 1 else 0.0)
     cams = []
     for x in xs:
