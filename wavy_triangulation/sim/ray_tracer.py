@@ -25,7 +25,7 @@ from ..geometry import RefractiveCamera
 from ..geometry.snell import refract
 
 _NEWTON_ITERS = 12
-_TOL_M = 1e-10
+_TOL_M = 1e-9  # metres on the surface: ~1e-5 px
 
 
 class HeightField(Protocol):
@@ -61,6 +61,15 @@ class TracedRays:
 def intersect_surface(origins: np.ndarray, directions: np.ndarray, surface: HeightField, t: float,
                       mean_level: float) -> tuple[np.ndarray, np.ndarray]:
     """Points (..., 3) where rays (..., 3) cross ``z = mean_level + eta(x, y, t)`` and validity."""
+    points, valid, _ = _intersect(origins, directions, surface, t, mean_level)
+    return points, valid
+
+
+def _intersect(origins: np.ndarray, directions: np.ndarray, surface: HeightField, t: float, mean_level: float
+               ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """:func:`intersect_surface` plus the slopes at the crossing (from the last Newton
+    step, whose remaining move is below ``_TOL_M``: the slope there differs by
+    curvature x 1e-9 m)."""
     o, d = np.asarray(origins, dtype=np.float64), np.asarray(directions, dtype=np.float64)
     up = d[..., 2]
     valid = (up > 1e-6) & np.isfinite(o).all(axis=-1) & np.isfinite(d).all(axis=-1)
@@ -78,7 +87,7 @@ def intersect_surface(origins: np.ndarray, directions: np.ndarray, surface: Heig
             break
     points = o + s[..., None] * d
     valid &= np.abs(g) < 1e-7
-    return np.where(valid[..., None], points, np.nan), valid
+    return np.where(valid[..., None], points, np.nan), valid, (ex, ey)
 
 
 def height_and_slopes(surface: HeightField, x: np.ndarray, y: np.ndarray, t: float
@@ -106,8 +115,7 @@ def trace_water_rays(camera: RefractiveCamera, o: np.ndarray, d: np.ndarray, ok:
     """:func:`trace_camera` from rays already through the port (``RefractiveCamera.water_rays``):
     the part that changes with the waves, for renderers that reuse the static part."""
     iface = camera.interface
-    points, hit = intersect_surface(o, d, surface, t, iface.offset)
-    ex, ey = surface.slopes(points[..., 0], points[..., 1], t)
+    points, hit, (ex, ey) = _intersect(o, d, surface, t, iface.offset)
     normals = np.stack([-ex, -ey, np.ones_like(ex)], axis=-1)
     normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
     air, ok_snell = refract(d, normals, iface.mu_near, iface.mu_far)
