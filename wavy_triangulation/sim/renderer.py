@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import RefractiveCamera
+from .ray_field import interpolated_rays, lattice_pixels
 from .ray_tracer import HeightField, trace_water_rays
 from .scene import Scene
 
@@ -21,12 +22,16 @@ _BAND_RAYS = 1 << 18
 
 @dataclass(frozen=True)
 class RenderSettings:
-    """``supersample`` rays per pixel side, ``noise_sigma`` (fraction of full scale)."""
+    """``supersample`` rays per pixel side, ``noise_sigma`` (fraction of full scale), and
+    ``trace_step``: pixels between exactly traced rays (1 traces every sample, see ``ray_field``)."""
 
     supersample: int = 2
     noise_sigma: float = 0.01
+    trace_step: int = 4
 
     def __post_init__(self) -> None:
+        if int(self.trace_step) < 1:
+            raise ValueError(f'RenderSettings.trace_step must be >= 1, got {self.trace_step}')
         if int(self.supersample) < 1:
             raise ValueError(f'RenderSettings.supersample must be >= 1, got {self.supersample}')
         if not 0.0 <= float(self.noise_sigma) < 1.0:
@@ -55,6 +60,8 @@ def render(camera: RefractiveCamera, surface: HeightField, t: float, scene: Scen
     Pass the same ``cache`` for every frame of a camera to trace lens and port once.
     """
     cache = cache or RayCache()
+    if int(settings.trace_step) > 1:
+        return _finish(_render_interpolated(camera, surface, t, scene, settings, cache), settings, rng)
     ss = int(settings.supersample)
     width, height = camera.lens.width, camera.lens.height
     offsets = (np.arange(ss) + 0.5) / ss - 0.5
@@ -70,7 +77,26 @@ def render(camera: RefractiveCamera, surface: HeightField, t: float, scene: Scen
         traced = trace_water_rays(camera, o, d, ok, surface, t)
         value = scene.shade(traced.origins, traced.directions, traced.valid)
         image[r0:r0 + len(rows)] = value.reshape(len(rows), width, ss * ss).mean(axis=-1)
+    return _finish(image, settings, rng)
+
+
+def _finish(image: np.ndarray, settings: RenderSettings, rng: np.random.Generator | None) -> np.ndarray:
     if settings.noise_sigma > 0:
         rng = rng or np.random.default_rng()
-        image += rng.normal(0.0, settings.noise_sigma, image.shape).astype(np.float32)
+        image = image + rng.normal(0.0, settings.noise_sigma, image.shape).astype(np.float32)
     return np.clip(np.rint(image * 255.0), 0, 255).astype(np.uint8)
+
+
+def _render_interpolated(camera: RefractiveCamera, surface: HeightField, t: float, scene: Scene,
+                         settings: RenderSettings, cache: RayCache) -> np.ndarray:
+    ss, step = int(settings.supersample), int(settings.trace_step)
+    width, height = camera.lens.width, camera.lens.height
+    us = (np.arange(width * ss) + 0.5) / ss - 0.5
+    vs = (np.arange(height * ss) + 0.5) / ss - 0.5
+    samples = np.stack(np.meshgrid(us, vs), axis=-1)  # (Hs, Ws, 2), regular
+    m = step * ss
+    water = cache.water_rays(camera, samples.reshape(-1, 2), ('samples', ss))
+    lattice = cache.water_rays(camera, lattice_pixels(samples, m), ('lattice', ss, m))
+    origins, dirs, valid = interpolated_rays(camera, surface, t, samples, m, water, lattice)
+    value = scene.shade(origins, dirs, valid).reshape(height, ss, width, ss)
+    return value.mean(axis=(1, 3))
