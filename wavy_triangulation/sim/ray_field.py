@@ -39,7 +39,7 @@ def interpolated_rays(camera: RefractiveCamera, surface: HeightField, t: float, 
                       water: tuple[np.ndarray, np.ndarray, np.ndarray],
                       lattice_water: tuple[np.ndarray, np.ndarray, np.ndarray],
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Air rays (origins, directions, valid) of a regular sample grid ``samples`` (Hs, Ws, 2).
+    """Air rays (origins, directions (nearly unit), valid) of a regular sample grid ``samples`` (Hs, Ws, 2).
 
     ``water`` are the port rays of every sample (Hs*Ws), ``lattice_water`` of the
     lattice nodes (every ``m``-th sample, two nodes of margin on each side,
@@ -54,12 +54,19 @@ def interpolated_rays(camera: RefractiveCamera, surface: HeightField, t: float, 
     field = np.where(valid[..., None], field, 0.0)
     # separable: along x (shared weights per column), then along y
     along_x = sum(field[:, ix[:, k]] * wx[None, :, k, None] for k in range(4))  # (ny, ws, 6)
-    full = sum(along_x[iy[:, k]] * wy[:, k, None, None] for k in range(4))  # (hs, ws, 6)
+    # along y: rows of one phase p (r = j m + p) share weights and read contiguous node slices
+    full = np.empty((hs, ws, 6))
+    for p in range(min(m, hs)):  # loop over the m phases, vectorised over rows
+        rows = np.arange(p, hs, m)
+        first = iy[p, 0]
+        acc = np.zeros((len(rows), ws, 6))
+        for k in range(4):
+            acc += wy[p, k] * along_x[first + k:first + k + len(rows)]
+        full[p::m] = acc
     ok_x = valid[:, ix].all(axis=-1)  # (ny, ws)
     ok = ok_x[iy].all(axis=1)  # (hs, ws)
     origins = full[..., :3].reshape(-1, 3)
-    dirs = full[..., 3:].reshape(-1, 3)
-    dirs /= np.maximum(np.linalg.norm(dirs, axis=-1, keepdims=True), 1e-12)
+    dirs = full[..., 3:].reshape(-1, 3)  # unit to ~1e-6: ray-plane hits do not need normalising
     ok = ok.reshape(-1)
     good = ok.copy()
     if not ok.all():

@@ -67,28 +67,27 @@ class PlanarTarget:
     def v_axis(self) -> np.ndarray:
         return np.cross(self.normal, self.u_axis)
 
-    def texture_coordinates(self, points: np.ndarray) -> np.ndarray:
-        """Texture pixel coordinates (..., 2) (column, row) of points (..., 3) on the plane."""
-        rel = points - self.center
+    def texture_coordinates(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Texture pixel coordinates (..., 2) (column, row) of in-plane coordinates ``a`` (along
+        ``u_axis``) and ``b`` (along ``v_axis``), metres from the centre."""
         h_px, w_px = self.texture.shape
-        u = (rel @ self.u_axis / self.size[0] + 0.5) * w_px - 0.5
-        v = (rel @ self.v_axis / self.size[1] + 0.5) * h_px - 0.5
-        return np.stack([u, v], axis=-1)
+        return np.stack([(a / self.size[0] + 0.5) * w_px - 0.5, (b / self.size[1] + 0.5) * h_px - 0.5], axis=-1)
 
-    def hit(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Distance along each ray (...) to the target (inf where missed) and the hit points (..., 3)."""
+    def hit(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distance parameter along each ray (...) to the target (inf where missed) and the
+        in-plane coordinates ``(a, b)`` of the hits. Directions need not be unit."""
+        c = self.center
         denom = directions @ self.normal
         with np.errstate(divide='ignore', invalid='ignore'):
-            lam = ((self.center - origins) @ self.normal) / denom
-        pts = origins + lam[..., None] * directions
-        rel = pts - self.center
-        inside = (np.abs(rel @ self.u_axis) <= 0.5 * self.size[0]) & (np.abs(rel @ self.v_axis) <= 0.5 * self.size[1])
-        ok = inside & (lam > 0) & np.isfinite(lam)
-        return np.where(ok, lam, np.inf), pts
+            lam = (c @ self.normal - origins @ self.normal) / denom
+            a = origins @ self.u_axis + lam * (directions @ self.u_axis) - c @ self.u_axis
+            b = origins @ self.v_axis + lam * (directions @ self.v_axis) - c @ self.v_axis
+        ok = (np.abs(a) <= 0.5 * self.size[0]) & (np.abs(b) <= 0.5 * self.size[1]) & (lam > 0) & np.isfinite(lam)
+        return np.where(ok, lam, np.inf), a, b
 
-    def sample(self, points: np.ndarray) -> np.ndarray:
-        """Bilinear texture values (...) at points (..., 3) on the target."""
-        uv = self.texture_coordinates(points).astype(np.float32).reshape(-1, 2)
+    def sample(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Bilinear texture values (...) at in-plane coordinates ``(a, b)`` (see :meth:`hit`)."""
+        uv = self.texture_coordinates(a, b).astype(np.float32).reshape(-1, 2)
         n = len(uv)
         width = 1024  # cv2.remap maps must stay below 32767 rows/columns
         padded = np.zeros((-(-n // width) * width, 2), dtype=np.float32)
@@ -96,7 +95,7 @@ class PlanarTarget:
         grid = padded.reshape(-1, width, 2)
         out = cv2.remap(self.texture, grid[..., 0], grid[..., 1], interpolation=cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_REPLICATE)
-        return out.reshape(-1)[:n].reshape(points.shape[:-1])
+        return out.reshape(-1)[:n].reshape(np.shape(a))
 
 
 @dataclass(frozen=True)
@@ -111,13 +110,11 @@ class Scene:
         """Brightness (...) seen along air rays; invalid rays see the dark water."""
         out = np.full(valid.shape, self.sky, dtype=np.float32)
         best = np.full(valid.shape, np.inf)
-        o = np.where(valid[..., None], origins, 0.0)
-        d = np.where(valid[..., None], directions, np.array([0.0, 0.0, 1.0]))
         for target in self.targets:  # a handful of targets: loop over targets, not rays
-            lam, pts = target.hit(o, d)
-            nearer = lam < best
+            lam, a, b = target.hit(origins, directions)
+            nearer = (lam < best) & valid
             if nearer.any():
-                out[nearer] = target.sample(pts[nearer])
+                out[nearer] = target.sample(a[nearer], b[nearer])
                 best = np.where(nearer, lam, best)
         out[~valid] = self.dark_water
         return out
