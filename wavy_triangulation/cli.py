@@ -6,6 +6,7 @@ never a traceback.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Callable, Sequence
 
@@ -14,30 +15,20 @@ from . import __version__
 Handler = Callable[[argparse.Namespace], int]
 
 
-def _add_describe_rig(sub: argparse._SubParsersAction) -> None:
-    from .commands import describe_rig
-
-    parser = sub.add_parser(
-        'describe-rig',
-        help='build the refractive cameras of a rig and report their geometry',
-        description=describe_rig.__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    describe_rig.add_arguments(parser)
-    parser.set_defaults(handler=describe_rig.run)
+# name -> (module under wavy_triangulation.commands, one-line help); each module
+# provides add_arguments(parser), run(args) and a docstring shown by --help
+COMMANDS = {
+    'describe-rig': ('describe_rig', 'build the refractive cameras of a rig and report their geometry'),
+    'simulate': ('simulate', 'render a wavy-water scenario into a recorded bag with ground truth'),
+}
 
 
-def _add_simulate(sub: argparse._SubParsersAction) -> None:
-    from .commands import simulate
-
-    parser = sub.add_parser(
-        'simulate',
-        help='render a wavy-water scenario into a recorded bag with ground truth',
-        description=simulate.__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    simulate.add_arguments(parser)
-    parser.set_defaults(handler=simulate.run)
+def _add_command(sub: argparse._SubParsersAction, name: str, module_name: str, help_text: str) -> None:
+    module = importlib.import_module(f'.commands.{module_name}', __package__)
+    parser = sub.add_parser(name, help=help_text, description=module.__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    module.add_arguments(parser)
+    parser.set_defaults(handler=module.run)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,8 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument('--version', action='version', version=f'%(prog)s {__version__}')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
-    _add_describe_rig(sub)
-    _add_simulate(sub)
+    for name, (module_name, help_text) in COMMANDS.items():
+        _add_command(sub, name, module_name, help_text)
     return parser
 
 
