@@ -110,3 +110,19 @@ def test_bundled_scenarios_load(name: str) -> None:
     assert sc.frames >= 1 and len(sc.cameras) == 2 and sc.scene.targets
     pts = np.array([t.center for t in sc.scene.targets])
     assert all(cam.project(pts).valid.all() for cam in sc.cameras)  # every target is in view
+
+
+def test_checkerboard_scenario_renders_a_detectable_board_at_its_projection() -> None:
+    """No water surface (air index = water index): the board's corners land where the port model puts them."""
+    sc = load_scenario('checkerboard')
+    board = sc.scene.targets[0]
+    cam = sc.cameras[0]
+    img = render(cam, sc.surface, 0.0, sc.scene, RenderSettings(supersample=2, noise_sigma=0.0))
+    ok, corners = cv2.findChessboardCornersSB(img, (9, 7))
+    assert ok
+    a = (np.arange(1, 10) / 10 - 0.5) * board.size[0]
+    b = (np.arange(1, 8) / 8 - 0.5) * board.size[1]
+    pts = np.array([board.center + u * board.u_axis + v * board.v_axis for v in b for u in a])
+    proj = cam.project(pts).pixels
+    err = np.min(np.linalg.norm(corners.reshape(-1, 2)[:, None] - proj[None], axis=-1), axis=1)
+    assert err.mean() < 0.15

@@ -22,7 +22,7 @@ Layout (all lengths in metres, angles in degrees)::
       seed: 1
       ripples: [[0.002, 0.08, 0.0, 0.0]]   # lab mode: amplitude, wavelength, direction (deg), phase
     targets:
-      - {center: [0.0, 0.0, 1.45], size: [1.2, 0.9], texture: grace_hopper.jpg}
+      - {center: [0.0, 0.0, 1.45], size: [1.2, 0.9], texture: grace_hopper.jpg}   # or 'checkerboard 10x8'
 
 Every field is validated when read; errors name the field.
 """
@@ -132,11 +132,23 @@ def _targets(items: Any) -> Scene:
     targets = []
     for i, item in enumerate(items):
         where = f'targets[{i}]'
-        texture = item.get('texture', 'grace_hopper.jpg')
+        texture = str(item.get('texture', 'grace_hopper.jpg'))
+        image = checkerboard_texture(texture, where) if texture.startswith('checkerboard') else bundled_texture(texture)
         targets.append(PlanarTarget(center=_vector(item, 'center', where, 3),
-                                    size=tuple(_vector(item, 'size', where, 2)),
-                                    texture=bundled_texture(texture)))
+                                    size=tuple(_vector(item, 'size', where, 2)), texture=image))
     return Scene(targets)
+
+
+def checkerboard_texture(spec: str, where: str = 'texture', square_px: int = 32) -> np.ndarray:
+    """``'checkerboard COLSxROWS'`` (squares) -> a grey board texture (dark 0.1 / light 0.9)."""
+    try:
+        cols, rows = (int(v) for v in spec.split()[1].lower().split('x'))
+    except (IndexError, ValueError):
+        raise ValueError(f"scenario {where}.texture: expected 'checkerboard COLSxROWS', got {spec!r}") from None
+    if cols < 2 or rows < 2:
+        raise ValueError(f'scenario {where}.texture: a checkerboard needs at least 2x2 squares, got {spec!r}')
+    board = np.add.outer(np.arange(rows * square_px) // square_px, np.arange(cols * square_px) // square_px) % 2
+    return (0.1 + 0.8 * board).astype(np.float32)
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

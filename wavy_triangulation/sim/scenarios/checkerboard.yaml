@@ -7,4 +7,4 @@ rig: {cameras: 2, baseline: 0.275, depth: 0.10, focal_px: 500.0, size: [640, 480
       housing: {distances: [0.005, 0.008], indices: [1.0, 1.49, 1.333]}}
 waves: {mode: flat}
 targets:
-  - {center: [0.0, 0.0, 0.6], size: [0.5, 0.4], texture: grace_hopper.jpg}
+  - {center: [0.0, 0.0, 0.9], size: [0.4, 0.32], texture: checkerboard 10x8}
