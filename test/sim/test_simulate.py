@@ -66,12 +66,12 @@ def test_rosbags_and_mcap_read_the_same_messages(tiny_bag: Path) -> None:
 def test_sidecar_is_consistent_with_the_scenario(tiny_bag: Path) -> None:
     truth = json.loads((tiny_bag / 'ground_truth.json').read_text())
     sc = load_scenario(TINY)
-    pts = np.array(truth['points'])
-    flat = np.array(truth['flat_pixels'])
-    np.testing.assert_allclose(flat[0], sc.cameras[0].project(pts).pixels, atol=1e-9)
+    pts = np.array(truth['points'])  # (F, P, 3)
+    flat = np.array(truth['flat_pixels'])  # (F, V, P, 2)
+    np.testing.assert_allclose(flat[0, 0], sc.cameras[0].project(pts[0]).pixels, atol=1e-9)
     dist = np.array(truth['distorted_pixels'], dtype=float)
-    assert dist.shape == (3, 2, len(pts), 2) and np.isfinite(dist).mean() > 0.9
-    again, _ = project_through_surface(sc.cameras[1], sc.surface, sc.frame_time(2), pts)
+    assert dist.shape == (3, 2, pts.shape[1], 2) and np.isfinite(dist).mean() > 0.9
+    again, _ = project_through_surface(sc.cameras[1], sc.surface, sc.frame_time(2), pts[2])
     np.testing.assert_allclose(dist[2, 1], again, atol=1e-6)
 
 
@@ -126,3 +126,16 @@ def test_checkerboard_scenario_renders_a_detectable_board_at_its_projection() ->
     proj = cam.project(pts).pixels
     err = np.min(np.linalg.norm(corners.reshape(-1, 2)[:, None] - proj[None], axis=-1), axis=1)
     assert err.mean() < 0.15
+
+
+def test_targets_with_poses_move_between_frames() -> None:
+    sc = load_scenario('checkerboard')
+    assert sc.frames == 12
+    a, b = sc.scene_at(0).targets[0], sc.scene_at(1).targets[0]
+    assert not np.allclose(a.center, b.center) and not np.allclose(a.normal, b.normal)
+    np.testing.assert_allclose(sc.scene_at(12).targets[0].center, a.center)  # poses cycle
+    for f in range(sc.frames):  # every pose keeps the whole board in view of both cameras
+        t = sc.scene_at(f).targets[0]
+        corners = [t.center + sx * 0.5 * t.size[0] * t.u_axis + sy * 0.5 * t.size[1] * t.v_axis
+                   for sx in (-1, 1) for sy in (-1, 1)]
+        assert all(cam.project(np.array(corners)).in_image.all() for cam in sc.cameras), f

@@ -23,6 +23,8 @@ Layout (all lengths in metres, angles in degrees)::
       ripples: [[0.002, 0.08, 0.0, 0.0]]   # lab mode: amplitude, wavelength, direction (deg), phase
     targets:
       - {center: [0.0, 0.0, 1.45], size: [1.2, 0.9], texture: grace_hopper.jpg}   # or 'checkerboard 10x8'
+      # optional per-frame poses (cycled): [x, y, z, roll, pitch, yaw] in metres and degrees,
+      # the board turned by Rz(yaw) Ry(pitch) Rx(roll) from facing straight down
 
 Every field is validated when read; errors name the field.
 """
@@ -53,6 +55,14 @@ class Scenario:
     surface: HeightField
     scene: Scene
     spec: Mapping[str, Any]
+    poses: tuple[np.ndarray | None, ...] = ()
+
+    def scene_at(self, frame: int) -> Scene:
+        """The scene of frame ``frame``: targets with ``poses`` cycle through them."""
+        if not any(p is not None for p in self.poses):
+            return self.scene
+        moved = [t if p is None else t.placed(p[frame % len(p)]) for t, p in zip(self.scene.targets, self.poses)]
+        return Scene(moved, sky=self.scene.sky, dark_water=self.scene.dark_water)
 
     @property
     def mean_level(self) -> float:
@@ -126,6 +136,17 @@ def _surface(waves: Mapping[str, Any]) -> HeightField:
     return WaveSurface.from_parameters(WaveParameters(**params))
 
 
+def _poses(item: Mapping[str, Any], where: str) -> np.ndarray | None:
+    poses = item.get('poses')
+    if poses is None:
+        return None
+    arr = np.asarray(poses, dtype=float) if isinstance(poses, list) else None
+    if arr is None or arr.ndim != 2 or arr.shape[1] != 6 or not len(arr) or not np.isfinite(arr).all():
+        raise ValueError(f'scenario {where}.poses must be a list of [x, y, z, roll, pitch, yaw] '
+                         f'(metres, degrees), got {poses!r}')
+    return arr
+
+
 def _targets(items: Any) -> Scene:
     if not isinstance(items, list) or not items:
         raise ValueError('scenario targets must be a non-empty list')
@@ -172,6 +193,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             raise ValueError(f'scenario fps must be > 0 and frames >= 1, got {fps}, {frames}')
         return Scenario(name=str(spec.get('name', path.stem)), fps=fps, frames=frames,
                         cameras=_cameras(spec.get('rig', {}) or {}), surface=_surface(spec.get('waves', {}) or {}),
-                        scene=_targets(spec.get('targets')), spec=spec)
+                        scene=_targets(spec.get('targets')), spec=spec,
+                        poses=tuple(_poses(t, f'targets[{i}]') for i, t in enumerate(spec.get('targets'))))
     except ValueError as exc:
         raise ValueError(f'{path}: {exc}') from None

@@ -63,6 +63,15 @@ class PlanarTarget:
             raise ValueError(f'PlanarTarget.texture must be a finite 2-D grey image, got shape {tex.shape}')
         object.__setattr__(self, 'texture', tex)
 
+    def placed(self, pose: np.ndarray) -> 'PlanarTarget':
+        """This target moved to ``pose`` = [x, y, z, roll, pitch, yaw] (metres, degrees): facing
+        down and along +x turned by ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+        from ..rig import rotation_from_rpy
+
+        rot = rotation_from_rpy(np.radians(np.asarray(pose[3:], dtype=float)))
+        return PlanarTarget(center=np.asarray(pose[:3], dtype=float), size=self.size, texture=self.texture,
+                            normal=rot @ np.array([0.0, 0.0, -1.0]), u_axis=rot @ np.array([1.0, 0.0, 0.0]))
+
     @property
     def v_axis(self) -> np.ndarray:
         return np.cross(self.normal, self.u_axis)

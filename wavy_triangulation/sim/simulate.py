@@ -6,8 +6,9 @@ with every image, ``/rig/pressure`` (FluidPressure, 10 Hz) and ``/rig/imu``
 (Imu orientation, 50 Hz). Views are ``left``/``right`` for two cameras, else
 ``cam0..``; the right camera fires 3 ms after the left. The ground-truth sidecar
 ``ground_truth.json`` in the bag directory holds the rig, the waves, and for a
-grid of sample points on every target their flat pixel ``x_flat`` and true
-distorted pixel ``x(t)`` in every view and frame (eq. 12).
+grid of sample points on every target (per frame: targets may move) their
+flat pixel ``x_flat`` and true distorted pixel ``x(t)`` in every view and
+frame (eq. 12), and every target's pose per frame.
 """
 from __future__ import annotations
 
@@ -49,8 +50,8 @@ class DistortionStatistics:
 
 
 def distortion_statistics(flat: np.ndarray, distorted: np.ndarray) -> DistortionStatistics:
-    """Statistics of distortions ``distorted (F, V, P, 2) - flat (V, P, 2)`` (NaN = not seen)."""
-    d = distorted - flat[None]
+    """Statistics of distortions ``distorted (F, V, P, 2) - flat`` ((V, P, 2) or (F, V, P, 2); NaN = not seen)."""
+    d = distorted - (flat[None] if flat.ndim == 3 else flat)
     d = d - np.nanmean(d, axis=0, keepdims=True)  # per point and view: remove the static offset
     sigma = np.sqrt(np.nanmean(d * d, axis=(0, 2)))
     cross = np.full(2, np.nan)
@@ -70,11 +71,11 @@ def distortion_statistics(flat: np.ndarray, distorted: np.ndarray) -> Distortion
     return DistortionStatistics(sigma, cross, lag1, tau)
 
 
-def sample_points(scenario: Scenario, per_side: int) -> np.ndarray:
-    """A ``per_side`` x ``per_side`` grid on each target (inner 80 %), (P, 3)."""
+def sample_points(scenario: Scenario, per_side: int, frame: int = 0) -> np.ndarray:
+    """A ``per_side`` x ``per_side`` grid on each target of frame ``frame`` (inner 80 %), (P, 3)."""
     pts = []
     grid = (np.arange(per_side) + 0.5) / per_side - 0.5
-    for target in scenario.scene.targets:
+    for target in scenario.scene_at(frame).targets:
         for a in grid:
             for b in grid:  # a handful of points per target
                 offset = a * target.size[0] * target.u_axis + b * target.size[1] * target.v_axis
@@ -103,9 +104,9 @@ def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False
     rng = np.random.default_rng(seed)
     cams = scenario.cameras
     names = view_names(len(cams))
-    pts = sample_points(scenario, points_per_side)
-    flat = np.stack([cam.project(pts).pixels for cam in cams])  # (V, P, 2)
-    distorted = np.full((scenario.frames,) + flat.shape, np.nan)
+    pts = np.stack([sample_points(scenario, points_per_side, f) for f in range(scenario.frames)])  # (F, P, 3)
+    flat = np.stack([np.stack([cam.project(p).pixels for cam in cams]) for p in pts])  # (F, V, P, 2)
+    distorted = np.full(flat.shape, np.nan)
     period_ns = 1e9 / scenario.fps
     end_ns = START_NS + int(round(scenario.frames * period_ns))
     caches = [RayCache() for _ in cams]
@@ -114,15 +115,16 @@ def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False
         for f in range(scenario.frames):
             t = scenario.frame_time(f)
             stamp = START_NS + int(round(f * period_ns))
+            scene = scenario.scene_at(f)
             for i, (cam, name) in enumerate(zip(cams, names)):
                 s = stamp + (RIGHT_DELAY_NS if name == 'right' else 0)
-                image = render(cam, scenario.surface, t, scenario.scene, settings, rng, caches[i])
+                image = render(cam, scenario.surface, t, scene, settings, rng, caches[i])
                 frame_id = f'{name}_optical'
                 msg = raw_image(image, s, frame_id) if raw_images else compressed_image(image, s, frame_id)
                 topic = f'/stereo/{name}/image_raw' + ('' if raw_images else '/compressed')
                 events.append((s, topic, msg))
                 events.append((s, f'/stereo/{name}/camera_info', camera_info(cam.lens, s, frame_id)))
-                distorted[f, i] = project_through_surface(cam, scenario.surface, t, pts)[0]
+                distorted[f, i] = project_through_surface(cam, scenario.surface, t, pts[f])[0]
             if show_progress:
                 _progress(f + 1, scenario.frames, f'simulate {scenario.name}')
             # write in time order as frames complete (pressure/IMU up to this frame)
@@ -146,6 +148,8 @@ def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False
                      'housing': {'normal': cam.housing.normal.tolist(), 'distances': list(cam.housing.distances),
                                  'indices': list(cam.housing.indices)}} for cam in cams],
         'points': pts.tolist(), 'flat_pixels': flat.tolist(),
+        'targets': [[{'center': tg.center.tolist(), 'normal': tg.normal.tolist(), 'u_axis': tg.u_axis.tolist(),
+                      'size': list(tg.size)} for tg in scenario.scene_at(f).targets] for f in range(scenario.frames)],
         'distorted_pixels': np.where(np.isfinite(distorted), distorted, None).tolist(),
         'statistics': {'sigma_px': stats.sigma_px.tolist(), 'cross_view': stats.cross_view.tolist(),
                        'lag1': stats.lag1.tolist(), 'correlation_time_frames': stats.correlation_time_frames},
