@@ -27,14 +27,6 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 60
-    topic_metadata:
-      name: /stereo/right/camera_info
-      offered_qos_profiles: []
-      serialization_format: cdr
-      type: sensor_msgs/msg/CameraInfo
-      type_description_hash: 
-        RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
   - message_count: 20
     topic_metadata:
       name: /rig/pressure
@@ -43,4 +35,12 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/FluidPressure
       type_description_hash: 
         RIHS01_22dfb2b145a0bd5a31a1ac3882a1b32148b51d9b2f3bab250290d66f3595bc32
+  - message_count: 60
+    topic_metadata:
+      name: /stereo/right/camera_info
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: sensor_msgs/msg/CameraInfo
+      type_description_hash: 
+        RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
   version: 9
