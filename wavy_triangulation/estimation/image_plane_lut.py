@@ -23,7 +23,7 @@ import numpy as np
 from ..geometry import RefractiveCamera
 from .distortion_model import DistortionKind, DistortionModel
 from .track_estimate import TrackEstimate
-from .voxel_grid import CostVolume, FrameAccumulation, VoxelGrid, check_frames, check_models, estimate_from_cost
+from .voxel_grid import CostVolume, FrameAccumulation, VoxelGrid, estimate_from_cost
 
 _PROJECT_CHUNK = 1 << 18  # voxel centres projected per call (bounds the projector's temporaries)
 
@@ -83,12 +83,7 @@ class ImagePlaneLUT(FrameAccumulation):
 
         A view whose pixel is NaN/inf is skipped and ``nan_input`` is set.
         """
-        px = check_frames(np.asarray(pixels, dtype=np.float64)[None], self.n_views)[0]
-        mods = check_models(models, self.n_views)
-        vol = self.new_volume() if volume is None else volume
-        if vol.values.shape != (self.grid.size,) or vol.view_frames.shape != (self.n_views,):
-            raise ValueError(f'volume must be a CostVolume of {self.grid.size} voxels and {self.n_views} views')
-        finite = np.all(np.isfinite(px), axis=-1)
+        px, mods, vol, finite = self._prepare_frame(volume, pixels, models)
         for v in np.nonzero(finite)[0]:
             if vol.view_frames[v] == 0:  # the first frame of a view: voxels it cannot see leave the volume
                 vol.values[~self.visible[v]] = np.inf

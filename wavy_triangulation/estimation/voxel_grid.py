@@ -340,6 +340,17 @@ class FrameAccumulation:
     def estimate_from(self, volume: CostVolume, *, tau: float = 0.01) -> TrackEstimate:  # pragma: no cover
         raise NotImplementedError
 
+    def _prepare_frame(self, volume: CostVolume | None, pixels: np.ndarray, models: Sequence[DistortionModel]
+                       ) -> tuple[np.ndarray, list[DistortionModel], CostVolume, np.ndarray]:
+        """Validated pixels (V, 2), models, the volume to update (new if None) and the finite-view mask."""
+        px = check_frames(np.asarray(pixels, dtype=np.float64)[None], self.n_views)[0]
+        mods = check_models(models, self.n_views)
+        vol = self.new_volume() if volume is None else volume  # type: ignore[attr-defined]
+        size = self.grid.size  # type: ignore[attr-defined]
+        if vol.values.shape != (size,) or vol.view_frames.shape != (self.n_views,):
+            raise ValueError(f'volume must be a CostVolume of {size} voxels and {self.n_views} views')
+        return px, mods, vol, np.all(np.isfinite(px), axis=-1)
+
     def accumulate_frames(self, volume: CostVolume | None, pixels: np.ndarray,
                           models: Sequence[DistortionModel]) -> CostVolume:
         """Add frames (F, V, 2) to ``volume`` (a new one if None)."""

@@ -38,7 +38,7 @@ from ..geometry import RefractiveCamera
 from .distortion_model import DistortionKind, DistortionModel
 from .image_plane_lut import check_rig
 from .track_estimate import TrackEstimate
-from .voxel_grid import CostVolume, FrameAccumulation, VoxelGrid, check_frames, check_models, estimate_from_cost
+from .voxel_grid import CostVolume, FrameAccumulation, VoxelGrid, estimate_from_cost
 
 _RAY_BITS = 22  # 'nearest' splat key: quantised distance << _RAY_BITS | sample index
 _DIST_LEVELS = (1 << 40) - 1
@@ -205,12 +205,7 @@ class VoxelLikelihood(FrameAccumulation):
     def accumulate(self, volume: CostVolume | None, pixels: np.ndarray,
                    models: Sequence[DistortionModel]) -> CostVolume:
         """Multiply one frame's ``l_t^(i)`` (V views, pixels (V, 2)) into ``volume`` in place (eq. 22)."""
-        px = check_frames(np.asarray(pixels, dtype=np.float64)[None], self.n_views)[0]
-        mods = check_models(models, self.n_views)
-        vol = self.new_volume() if volume is None else volume
-        if vol.values.shape != (self.grid.size,) or vol.view_frames.shape != (self.n_views,):
-            raise ValueError(f'volume must be a CostVolume of {self.grid.size} voxels and {self.n_views} views')
-        finite = np.all(np.isfinite(px), axis=-1)
+        px, mods, vol, finite = self._prepare_frame(volume, pixels, models)
         if vol.clipped is None:
             vol.clipped = np.zeros(self.grid.size, dtype=bool)
         for v in np.nonzero(finite)[0]:
