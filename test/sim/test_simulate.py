@@ -139,3 +139,23 @@ def test_targets_with_poses_move_between_frames() -> None:
         corners = [t.center + sx * 0.5 * t.size[0] * t.u_axis + sy * 0.5 * t.size[1] * t.v_axis
                    for sx in (-1, 1) for sy in (-1, 1)]
         assert all(cam.project(np.array(corners)).in_image.all() for cam in sc.cameras), f
+
+
+def test_the_mcap_log_is_written_in_stamp_order(tiny_bag: Path) -> None:
+    from mcap.reader import make_reader
+
+    with next(tiny_bag.glob('*.mcap')).open('rb') as f:
+        times = [m.log_time for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert len(times) > 10 and times == sorted(times)  # pressure and IMU interleaved with the frames
+
+
+def test_wave_keys_are_checked_and_wind_direction_is_in_degrees(tmp_path: Path) -> None:
+    spec = TINY.read_text().split('waves:')[0]
+    good = tmp_path / 'good.yaml'
+    good.write_text(spec + 'waves: {mode: spectral, domain: 2.0, grid: 64, wind_direction: 90, spreading: 2}\n'
+                    + 'targets:\n  - {center: [0.0, 0.0, 1.2], size: [1.2, 1.0]}\n')
+    assert load_scenario(good).surface.parameters.wind_direction == pytest.approx(np.pi / 2)
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(good.read_text().replace('spreading', 'spread'))
+    with pytest.raises(ValueError, match=r"unknown keys \['spread'\]"):
+        load_scenario(bad)

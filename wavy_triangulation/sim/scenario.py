@@ -132,7 +132,14 @@ def _surface(waves: Mapping[str, Any]) -> HeightField:
                                         for a, w, d, p in ripples])
     if mode != 'spectral':
         raise ValueError(f"scenario waves.mode must be 'spectral', 'lab' or 'flat', got {mode!r}")
-    params = {k: waves[k] for k in ('wind_speed', 'peak_to_peak', 'seed', 'domain', 'grid') if k in waves}
+    keys = ('wind_speed', 'peak_to_peak', 'seed', 'domain', 'grid', 'capillary', 'capillary_gain', 'spreading',
+            'wind_direction')
+    unknown = sorted(set(waves) - set(keys) - {'mode'})
+    if unknown:
+        raise ValueError(f'scenario waves has unknown keys {unknown} (known: mode, {", ".join(keys)})')
+    params = {k: waves[k] for k in keys if k in waves}
+    if 'wind_direction' in params:  # degrees in the file, like every other scenario angle
+        params['wind_direction'] = np.radians(float(params['wind_direction']))
     return WaveSurface.from_parameters(WaveParameters(**params))
 
 

@@ -13,62 +13,22 @@ frame (eq. 12), and every target's pose per frame.
 from __future__ import annotations
 
 import json
-import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..bag.writer import BagWriter, camera_info, compressed_image, fluid_pressure, imu, raw_image
+from ..progress import ProgressBar
 from ..rig import GRAVITY
 from .distorted_projection import project_through_surface
+from .distortion_statistics import DistortionStatistics, distortion_statistics
 from .renderer import RayCache, RenderSettings, render
 from .scenario import Scenario
 
 START_NS = 1_700_000_000_000_000_000
 RIGHT_DELAY_NS = 3_000_000
 P_ATM, RHO = 101325.0, 1000.0
-
-
-@dataclass(frozen=True)
-class DistortionStatistics:
-    """Of ``d = x(t) - x_flat`` over sample points: ``sigma_px`` (V, 2), ``cross_view`` (2,)
-    correlation between views 0 and 1, ``lag1`` (2,), ``correlation_time_frames``."""
-
-    sigma_px: np.ndarray
-    cross_view: np.ndarray
-    lag1: np.ndarray
-    correlation_time_frames: float
-
-    def describe(self) -> str:
-        rows = [f'  view {i}: sigma = {s[0]:.2f} px (x), {s[1]:.2f} px (y)' for i, s in enumerate(self.sigma_px)]
-        rows.append(f'  cross-view correlation: {self.cross_view[0]:.3f} (x), {self.cross_view[1]:.3f} (y)')
-        rows.append(f'  lag-1 autocorrelation: {self.lag1[0]:.3f} (x), {self.lag1[1]:.3f} (y)')
-        rows.append(f'  correlation time: {self.correlation_time_frames:.1f} frames')
-        return '\n'.join(rows)
-
-
-def distortion_statistics(flat: np.ndarray, distorted: np.ndarray) -> DistortionStatistics:
-    """Statistics of distortions ``distorted (F, V, P, 2) - flat`` ((V, P, 2) or (F, V, P, 2); NaN = not seen)."""
-    d = distorted - (flat[None] if flat.ndim == 3 else flat)
-    d = d - np.nanmean(d, axis=0, keepdims=True)  # per point and view: remove the static offset
-    sigma = np.sqrt(np.nanmean(d * d, axis=(0, 2)))
-    cross = np.full(2, np.nan)
-    if d.shape[1] >= 2:
-        a, b = d[:, 0], d[:, 1]
-        norm = np.sqrt(np.nanmean(a * a, axis=(0, 1)) * np.nanmean(b * b, axis=(0, 1)))
-        cross = np.nanmean(a * b, axis=(0, 1)) / norm
-    var = np.nanmean(d * d, axis=(0, 1, 2))
-    acf = [np.ones(2)]
-    for k in range(1, d.shape[0]):
-        acf.append(np.nanmean(d[k:] * d[:-k], axis=(0, 1, 2)) / var)
-    acf_arr = np.array(acf)  # (K, 2)
-    mean_acf = acf_arr.mean(axis=1)
-    below = np.nonzero(mean_acf < np.exp(-1.0))[0]
-    tau = float(below[0]) if below.size else float(len(mean_acf))
-    lag1 = acf_arr[1] if len(acf_arr) > 1 else np.full(2, np.nan)
-    return DistortionStatistics(sigma, cross, lag1, tau)
 
 
 def sample_points(scenario: Scenario, per_side: int, frame: int = 0) -> np.ndarray:
@@ -87,15 +47,6 @@ def view_names(n: int) -> list[str]:
     return ['left', 'right'] if n == 2 else [f'cam{i}' for i in range(n)]
 
 
-def _progress(done: int, total: int, label: str) -> None:
-    width = 30
-    filled = int(width * done / max(total, 1))
-    sys.stderr.write(f'\r{label} [{"#" * filled}{"." * (width - filled)}] {done}/{total}')
-    if done == total:
-        sys.stderr.write('\n')
-    sys.stderr.flush()
-
-
 def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False, points_per_side: int = 4,
              settings: RenderSettings = RenderSettings(), seed: int = 0, show_progress: bool = True,
              ) -> tuple[Path, DistortionStatistics]:
@@ -110,8 +61,13 @@ def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False
     period_ns = 1e9 / scenario.fps
     end_ns = START_NS + int(round(scenario.frames * period_ns))
     caches = [RayCache() for _ in cams]
-    with BagWriter(out) as bag:
-        events: list[tuple[int, str, Any]] = []
+    depth_origin = scenario.mean_level  # the rig origin is at the cameras' height
+    p_rig = P_ATM + RHO * GRAVITY * depth_origin
+    pending: list[tuple[int, str, Any]] = \
+        [(s, '/rig/pressure', fluid_pressure(p_rig, s, 'rig')) for s in range(START_NS, end_ns, 100_000_000)] + \
+        [(s, '/rig/imu', imu(np.array([0.0, 0.0, 0.0, 1.0]), s, 'rig')) for s in range(START_NS, end_ns, 20_000_000)]
+    with BagWriter(out) as bag, ProgressBar(scenario.frames, f'simulate {scenario.name}',
+                                            enabled=show_progress) as bar:
         for f in range(scenario.frames):
             t = scenario.frame_time(f)
             stamp = START_NS + int(round(f * period_ns))
@@ -122,23 +78,17 @@ def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False
                 frame_id = f'{name}_optical'
                 msg = raw_image(image, s, frame_id) if raw_images else compressed_image(image, s, frame_id)
                 topic = f'/stereo/{name}/image_raw' + ('' if raw_images else '/compressed')
-                events.append((s, topic, msg))
-                events.append((s, f'/stereo/{name}/camera_info', camera_info(cam.lens, s, frame_id)))
+                pending.append((s, topic, msg))
+                pending.append((s, f'/stereo/{name}/camera_info', camera_info(cam.lens, s, frame_id)))
                 distorted[f, i] = project_through_surface(cam, scenario.surface, t, pts[f])[0]
-            if show_progress:
-                _progress(f + 1, scenario.frames, f'simulate {scenario.name}')
-            # write in time order as frames complete (pressure/IMU up to this frame)
-            events.sort(key=lambda e: e[0])
-            for e in events:
-                bag.write(e[1], e[0], e[2])
-            events.clear()
-        depth_origin = scenario.mean_level  # the rig origin is at the cameras' height
-        for k in range(int((end_ns - START_NS) / 1e8)):
-            s = START_NS + k * 100_000_000
-            bag.write('/rig/pressure', s, fluid_pressure(P_ATM + RHO * GRAVITY * depth_origin, s, 'rig'))
-        for k in range(int((end_ns - START_NS) / 2e7)):
-            s = START_NS + k * 20_000_000
-            bag.write('/rig/imu', s, imu(np.array([0.0, 0.0, 0.0, 1.0]), s, 'rig'))
+            bar.update()
+            # the log stays in stamp order: write everything stamped before the next frame
+            horizon = START_NS + int(round((f + 1) * period_ns)) if f + 1 < scenario.frames else end_ns + 1
+            pending.sort(key=lambda e: e[0])
+            ready = [e for e in pending if e[0] < horizon]
+            pending = [e for e in pending if e[0] >= horizon]
+            for stamp_ns, topic, msg in ready:
+                bag.write(topic, stamp_ns, msg)
     stats = distortion_statistics(flat, distorted)
     truth = {
         'scenario': scenario.spec, 'fps': scenario.fps, 'frames': scenario.frames, 'start_ns': START_NS,
@@ -151,8 +101,7 @@ def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False
         'targets': [[{'center': tg.center.tolist(), 'normal': tg.normal.tolist(), 'u_axis': tg.u_axis.tolist(),
                       'size': list(tg.size)} for tg in scenario.scene_at(f).targets] for f in range(scenario.frames)],
         'distorted_pixels': np.where(np.isfinite(distorted), distorted, None).tolist(),
-        'statistics': {'sigma_px': stats.sigma_px.tolist(), 'cross_view': stats.cross_view.tolist(),
-                       'lag1': stats.lag1.tolist(), 'correlation_time_frames': stats.correlation_time_frames},
+        'statistics': stats.as_dict(),
     }
     (out / 'ground_truth.json').write_text(json.dumps(truth, allow_nan=False, default=float))
     return out, stats

@@ -19,12 +19,17 @@ travelling along +k has spectral density P(k). The spectrum (2-D, per unit k-are
     D(theta) = cos^{2s}((theta - theta_wind) / 2)            (Longuet-Higgins, one-sided)
 
 i.e. a Phillips (k^-4, saturated curvature) gravity range plus, when ``capillary``, a
-log-normal bump ``c_cap = 1`` (doubles the curvature spectrum k^4 P at k_m, log-width
-``s_cap = 0.5``) for the gravity-capillary ripples. The band is only represented where
-it lies below the grid Nyquist ``pi grid / domain`` (201 rad/m for the defaults, so
-only its lower flank; use e.g. domain=1, grid=512 to resolve 1.7 cm ripples). The DC
-and Nyquist rows/columns are zeroed (so spectral derivatives stay Hermitian). ``A`` is
-set so that ``max - min`` of the t = 0 height grid equals ``peak_to_peak`` exactly.
+log-normal bump of gain ``c_cap = capillary_gain`` (``c_cap = 1`` doubles the curvature
+spectrum k^4 P at k_m; log-width ``s_cap = 0.5``) for the gravity-capillary ripples.
+The spectrum is represented up to the grid Nyquist ``pi grid / domain`` (402 rad/m,
+wavelength 1.56 cm, for the defaults), which is what ends the ripple band: a k^-4
+slope spectrum holds equal slope variance per octave, so the shortest resolved ripples
+set how fast the distortion decorrelates between frames. The defaults (4 m, 512, gain
+0.1, s = 3) give the pool rig of Alterman et al. 2017 §5 a lag-1 autocorrelation of
+about 0.55 and a cross-view correlation of about 0.05 (x) / 0.18 (y) (paper: 0.6;
+0.12 / 0.16); ``bench/wave_statistics.py`` measures them. The DC and Nyquist
+rows/columns are zeroed (so spectral derivatives stay Hermitian). ``A`` is set so that
+``max - min`` of the t = 0 height grid equals ``peak_to_peak`` exactly.
 
 Point queries use bicubic **Hermite** interpolation of the spectral grids (eta,
 eta_x, eta_y, eta_xy, all via FFT) with periodic wrap: the interpolant is C1, matches
@@ -41,7 +46,6 @@ from typing import Sequence
 
 import numpy as np
 
-CAPILLARY_GAIN = 1.0
 CAPILLARY_LOG_WIDTH = 0.5
 _CACHE_SIZE = 8
 
@@ -89,9 +93,10 @@ class WaveParameters:
     wind_speed: float = 2.5          # U (m/s); Phillips length L = U^2 / g
     peak_to_peak: float = 0.02       # max - min of eta over the grid at t = 0 (m)
     domain: float = 4.0              # side of the periodic square (m)
-    grid: int = 256                  # FFT size per axis
+    grid: int = 512                  # FFT size per axis
     capillary: bool = True           # capillary band in P(k) and gamma k^3 in w(k)
-    spreading: float = 4.0           # s in D = cos^{2s}(dtheta / 2)
+    capillary_gain: float = 0.1      # c_cap, height of the ripple bump in k^4 P relative to the gravity range
+    spreading: float = 3.0           # s in D = cos^{2s}(dtheta / 2)
     wind_direction: float = 0.0      # direction the waves travel towards (rad)
     seed: int = 0
     gravity: float = 9.81            # m/s^2
@@ -103,6 +108,7 @@ class WaveParameters:
             _positive(name, getattr(self, name))
         _positive('surface_tension', self.surface_tension, allow_zero=True)
         _positive('spreading', self.spreading, allow_zero=True)
+        _positive('capillary_gain', self.capillary_gain, allow_zero=True)
         _finite('wind_direction', self.wind_direction)
         _grid_size(self.grid)
         if not isinstance(self.capillary, (bool, np.bool_)):
@@ -162,7 +168,7 @@ class WaveSurface:
         band = np.exp(-1.0 / (safe * length) ** 2)
         if p.capillary and p.surface_tension > 0:
             k_m = math.sqrt(p.density * p.gravity / p.surface_tension)
-            band = band + CAPILLARY_GAIN * np.exp(-np.log(safe / k_m) ** 2 / (2 * CAPILLARY_LOG_WIDTH ** 2))
+            band = band + p.capillary_gain * np.exp(-np.log(safe / k_m) ** 2 / (2 * CAPILLARY_LOG_WIDTH ** 2))
         dtheta = np.arctan2(ky, kx) - p.wind_direction
         spectrum = band * safe ** -4.0 * np.abs(np.cos(0.5 * dtheta)) ** (2.0 * p.spreading)
         nyq = p.grid // 2
