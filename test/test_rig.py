@@ -126,3 +126,19 @@ def test_refractive_camera_from_camera_info_message() -> None:
     with pytest.raises(ValueError, match='depth'):
         RefractiveCamera.from_camera_info(info, housing=FlatPortHousing(), R_rig_cam=np.eye(3),
                                           t_rig_cam=np.zeros(3), depth=-0.1)
+
+
+def test_distortion_parameters_are_read_and_validated(tmp_path) -> None:
+    from wavy_triangulation.rig import parse_rig
+
+    base = {'cameras': ['left'], 'left.position': [0.0, 0.0, 0.0]}
+    rig = parse_rig(base)
+    assert rig.cameras[0].distortion.kind.value == 'mixture'
+    assert np.allclose(rig.cameras[0].distortion.covariance, np.eye(2) * 9.0)
+    rig = parse_rig({**base, 'left.distortion.covariance': [4.0, 1.0, 1.0, 2.0], 'distortion.kind': 'gaussian'})
+    assert np.allclose(rig.cameras[0].distortion.covariance, [[4.0, 1.0], [1.0, 2.0]])
+    assert rig.cameras[0].distortion.kind.value == 'gaussian'
+    with pytest.raises(ValueError, match='left.distortion.covariance'):
+        parse_rig({**base, 'left.distortion.covariance': [1.0, 2.0, 2.0, 1.0]})  # not positive definite
+    with pytest.raises(ValueError, match='distortion.kind'):
+        parse_rig({**base, 'distortion.kind': 'cauchy'})

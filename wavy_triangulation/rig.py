@@ -19,6 +19,10 @@ same file). Layout under ``<node>.ros__parameters``::
     left.housing.normal: [0, 0, 1]            # port normal in the camera optical frame
     left.housing.distances: [0.005, 0.008]    # d0 (centre to port), layer thicknesses (m)
     left.housing.indices: [1.0, 1.49, 1.333]  # mu_0 (inside) ... water
+    left.distortion.covariance: [9.0, 0.0, 0.0, 9.0]  # Sigma_x (px^2, row-major 2x2), from learn-distortion
+    distortion.kind: mixture      # 'gaussian' (eq. 13) or 'mixture' (eq. 40)
+    distortion.alpha: 0.98        # core weight of the mixture
+    distortion.tail_scale: 7.0    # tail sigma / core sigma
 
 Nested YAML mappings and dotted keys are equivalent, as in ROS 2. Every value
 is validated when read; errors name the parameter.
@@ -33,6 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from .estimation.distortion_model import DistortionModel
 from .geometry import FlatInterface, FlatPortHousing, LensModel, RefractiveCamera
 
 GRAVITY = 9.80665
@@ -48,6 +53,7 @@ class CameraConfig:
     position: np.ndarray
     rpy: np.ndarray
     housing: FlatPortHousing
+    distortion: DistortionModel = DistortionModel.isotropic(3.0, kind='mixture')
 
     @property
     def R_rig_cam(self) -> np.ndarray:
@@ -192,6 +198,11 @@ def parse_rig(params: Mapping[str, Any]) -> RigConfig:
         raise ValueError(f'parameter cameras must be a non-empty list of camera names, got {names!r}')
     if len(set(names)) != len(names):
         raise ValueError(f'parameter cameras has duplicate names: {names}')
+    kind = _get(params, 'distortion.kind', str, 'mixture')
+    if kind not in ('gaussian', 'mixture'):
+        raise ValueError(f"parameter distortion.kind must be 'gaussian' or 'mixture', got {kind!r}")
+    alpha = _get(params, 'distortion.alpha', float, 0.98)
+    tail_scale = _get(params, 'distortion.tail_scale', float, 7.0)
     cameras = []
     for cam in names:
         p = f'{cam}.'
@@ -206,8 +217,14 @@ def parse_rig(params: Mapping[str, Any]) -> RigConfig:
         if abs(housing.outer_index - water.index) > 1e-9:
             raise ValueError(f'parameter {p}housing.indices must end with the water index {water.index}, '
                              f'got {list(housing.indices)}')
+        cov = _vector(params, p + 'distortion.covariance', 4, [9.0, 0.0, 0.0, 9.0]).reshape(2, 2)
+        try:
+            distortion = DistortionModel(covariance=cov, kind=kind, alpha=alpha, tail_scale=tail_scale)
+        except ValueError as exc:
+            raise ValueError(f'parameters {p}distortion.covariance / distortion.*: {exc}') from None
         cameras.append(CameraConfig(
             name=cam,
+            distortion=distortion,
             camera_info_topic=_get(params, p + 'camera_info_topic', str, f'/stereo/{cam}/camera_info'),
             image_topic=_get(params, p + 'image_topic', str, f'/stereo/{cam}/image_raw'),
             position=_vector(params, p + 'position', 3),
