@@ -1,0 +1,75 @@
+"""sensor_msgs/Image and CompressedImage -> 8-bit grey numpy image.
+
+Raw encodings: mono8, mono16 (scaled by 1/256), 8UC1, rgb8, bgr8, rgba8, bgra8
+(converted to grey); compressed: whatever OpenCV decodes (png, jpeg). Every
+failure is an :class:`ImageDecodeError` whose message says in one line what is
+wrong (unknown encoding, data shorter than height x step, undecodable bytes).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+
+class ImageDecodeError(ValueError):
+    """An image message that cannot be turned into pixels."""
+
+
+_CHANNELS = {'mono8': 1, '8uc1': 1, 'mono16': 1, '16uc1': 1, 'rgb8': 3, 'bgr8': 3, 'rgba8': 4, 'bgra8': 4}
+
+
+def decode_image(msg: Any) -> np.ndarray:
+    """(H, W) uint8 grey image of a sensor_msgs/Image or CompressedImage (duck-typed by its fields)."""
+    if hasattr(msg, 'format') and not hasattr(msg, 'encoding'):
+        return _decode_compressed(msg)
+    return _decode_raw(msg)
+
+
+def _decode_compressed(msg: Any) -> np.ndarray:
+    data = np.frombuffer(bytes(msg.data), dtype=np.uint8) if not isinstance(msg.data, np.ndarray) \
+        else msg.data.astype(np.uint8, copy=False).reshape(-1)
+    if data.size == 0:
+        raise ImageDecodeError(f'CompressedImage ({msg.format!r}) has no data')
+    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise ImageDecodeError(f'CompressedImage ({msg.format!r}, {data.size} bytes) could not be decoded')
+    return _to_grey(img)
+
+
+def _decode_raw(msg: Any) -> np.ndarray:
+    enc = str(msg.encoding).lower()
+    if enc not in _CHANNELS:
+        raise ImageDecodeError(f'Image encoding {msg.encoding!r} is not supported (use one of '
+                               f'{", ".join(sorted(_CHANNELS))})')
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    depth = 2 if enc in ('mono16', '16uc1') else 1
+    row = w * _CHANNELS[enc] * depth
+    if h <= 0 or w <= 0 or step < row:
+        raise ImageDecodeError(f'Image header is inconsistent: {w}x{h}, step {step} < {row} bytes per row')
+    data = np.asarray(msg.data, dtype=np.uint8).reshape(-1) if not isinstance(msg.data, (bytes, bytearray)) \
+        else np.frombuffer(msg.data, dtype=np.uint8)
+    if data.size < h * step:
+        raise ImageDecodeError(f'Image data is {data.size} bytes, shorter than its header claims '
+                               f'({h} rows x {step} bytes = {h * step})')
+    rows = data[:h * step].reshape(h, step)[:, :row]
+    if depth == 2:
+        order = '>u2' if int(getattr(msg, 'is_bigendian', 0)) else '<u2'
+        img16 = rows.copy().view(order).reshape(h, w)
+        return (img16 >> 8).astype(np.uint8)
+    img = rows.reshape(h, w, _CHANNELS[enc]) if _CHANNELS[enc] > 1 else rows.reshape(h, w)
+    if enc.startswith('rgb'):
+        img = img[..., [2, 1, 0]]
+    return _to_grey(np.ascontiguousarray(img))
+
+
+def _to_grey(img: np.ndarray) -> np.ndarray:
+    if img.dtype == np.uint16:
+        img = (img >> 8).astype(np.uint8)
+    if img.dtype != np.uint8:
+        raise ImageDecodeError(f'decoded image has unsupported depth {img.dtype}')
+    if img.ndim == 3:
+        code = cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+        img = cv2.cvtColor(img, code)
+    return img
