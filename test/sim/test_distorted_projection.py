@@ -42,3 +42,20 @@ def test_rippled_surface_pixel_sees_the_point() -> None:
         assert np.linalg.norm(d, axis=-1).max() < 1e-8  # the traced ray passes through the point
         shift = np.linalg.norm(u[ok] - cam.project(pts[ok]).pixels, axis=-1)
         assert shift.mean() > 1.0  # and the ripple really displaced the image
+
+
+def test_points_seen_inverts_the_true_distorted_projection() -> None:
+    from wavy_triangulation.sim.pixel_truth import points_seen
+    from wavy_triangulation.sim.scenario import load_scenario
+
+    sc = load_scenario('pool')
+    target = sc.scene.targets[0]
+    a, b = np.meshgrid(np.linspace(-0.3, 0.3, 4), np.linspace(-0.3, 0.3, 4))
+    pts = target.center + a.reshape(-1, 1) * target.u_axis + b.reshape(-1, 1) * target.v_axis
+    t = sc.frame_time(3)
+    for cam in sc.cameras:
+        px, ok = project_through_surface(cam, sc.surface, t, pts)
+        back = points_seen(cam, sc.surface, t, sc.scene, px)
+        assert ok.all() and np.abs(back - pts).max() < 1e-5  # metres
+    sky = points_seen(sc.cameras[0], sc.surface, t, sc.scene, np.array([[1.0, 1.0], [np.nan, 3.0]]))
+    assert np.isnan(sky[1]).all()
