@@ -275,6 +275,9 @@ class WaveSurface:
             dq = (3 * u2 - 4 * u + 1, 3 * u2 - 2 * u)            # d/dx of q
             return (i0, (i0 + 1) % n), p, q, dp, dq
 
+        finite = np.isfinite(x) & np.isfinite(y)  # rays that missed the surface query NaN: answer NaN
+        if not finite.all():
+            x, y = np.where(finite, x, 0.0), np.where(finite, y, 0.0)
         (ix, px, qx, dpx, dqx), (iy, py, qy, dpy, dqy) = basis(x / d), basis(y / d)
         h, hx, hy = (np.zeros(x.shape) for _ in range(3))
         flat = [g.reshape(-1) for g in (f, fx, fy, fxy)]  # 1-D gathers are ~3x faster than 2-D ones
@@ -285,6 +288,8 @@ class WaveSurface:
                 h += F * px[a] * py[b] + Fx * qx[a] * py[b] + Fy * px[a] * qy[b] + Fxy * qx[a] * qy[b]
                 hx += F * dpx[a] * py[b] + Fx * dqx[a] * py[b] + Fy * dpx[a] * qy[b] + Fxy * dqx[a] * qy[b]
                 hy += F * px[a] * dpy[b] + Fx * qx[a] * dpy[b] + Fy * px[a] * dqy[b] + Fxy * qx[a] * dqy[b]
+        if not finite.all():
+            h, hx, hy = (np.where(finite, a, np.nan) for a in (h, hx, hy))
         return h, hx, hy
 
     def height(self, x: np.ndarray, y: np.ndarray, t: float) -> np.ndarray:

@@ -57,14 +57,14 @@ class FrameChecker:
         if expected_size is not None and (w, h) != tuple(expected_size):
             return f'image is {w}x{h} but its CameraInfo says {expected_size[0]}x{expected_size[1]}'
         small = image[::4, ::4]  # statistics on a 1/16 subsample: the decision does not need every pixel
-        if float(small.std()) < p.min_contrast:
-            return f'blank frame (grey-level std {float(small.std()):.2f} < {p.min_contrast})'
         dark = float(np.mean(small <= p.dark_level))
         if dark > p.max_dark_fraction:
             return f'black frame ({100 * dark:.0f}% of pixels at or below {p.dark_level})'
         bright = float(np.mean(small >= p.bright_level))
         if bright > p.max_saturated_fraction:
             return f'saturated frame ({100 * bright:.0f}% of pixels at or above {p.bright_level})'
+        if float(small.std()) < p.min_contrast:
+            return f'blank frame (grey-level std {float(small.std()):.2f} < {p.min_contrast})'
         prev = self._previous[view]
         if prev is not None and prev.shape == image.shape:
             diff = float(np.mean(np.abs(image.astype(np.int16) - prev)))
