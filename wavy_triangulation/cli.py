@@ -20,6 +20,7 @@ Handler = Callable[[argparse.Namespace], int]
 COMMANDS = {
     'describe-rig': ('describe_rig', 'build the refractive cameras of a rig and report their geometry'),
     'simulate': ('simulate', 'render a wavy-water scenario into a recorded bag with ground truth'),
+    'learn-distortion': ('learn_distortion', 'learn each camera\'s Sigma_x from a bag of a static scene'),
 }
 
 

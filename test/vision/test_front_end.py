@@ -1,0 +1,132 @@
+"""The front end on the shipped pool bag, scored against the simulator's exact truth."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wavy_triangulation.bag.stereo_frames import stereo_frames
+from wavy_triangulation.cli import main
+from wavy_triangulation.estimation.distortion_model import DistortionModel
+from wavy_triangulation.rig import load_rig
+from wavy_triangulation.sim.distorted_projection import project_through_surface
+from wavy_triangulation.sim.pixel_truth import points_seen
+from wavy_triangulation.sim.scenario import load_scenario
+from wavy_triangulation.vision.front_end import FrontEnd, FrontEndParams
+
+REPO = Path(__file__).resolve().parents[2]
+FRAMES = 10
+
+
+@pytest.fixture(scope='module')
+def pool() -> tuple[list, list]:
+    rig = load_rig(REPO / 'config' / 'pool_rig.yaml')
+    frames = [f for f in stereo_frames(REPO / 'bags' / 'pool', rig) if len(f.lenses) == 2][:FRAMES]
+    cams = rig.build_cameras(frames[0].lenses, surface_height=frames[0].surface_height)
+    return [cams['left'], cams['right']], frames
+
+
+def _front(cams: list) -> FrontEnd:
+    return FrontEnd(cams, [DistortionModel(covariance=np.diag([9.0, 6.0]))] * 2, FrontEndParams(spawn_every=4))
+
+
+@pytest.fixture(scope='module')
+def run(pool: tuple[list, list]) -> list:
+    cams, frames = pool
+    fe = _front(cams)
+    return [fe.process(f.images) for f in frames]
+
+
+def test_tracks_are_born_matched_correctly_and_followed_to_their_true_pixels(pool: tuple[list, list],
+                                                                            run: list) -> None:
+    sc = load_scenario('pool')  # the bag was simulated from it: same waves, same targets
+    frame0 = pool[1][0]
+    offset = 1  # the bag's first paired frame lacks the right CameraInfo and is skipped
+    assert frame0.stamp_ns == 1_700_000_000_000_000_000 + int(round(offset * 1e9 / 30))
+    born_at = {}
+    for k, out in enumerate(run):
+        for i in out.born:
+            born_at[int(i)] = k
+    assert len(born_at) >= 100
+    first = run[0]
+    t0 = sc.frame_time(offset)
+    truth = [points_seen(cam, sc.surface, t0, sc.scene, first.pixels[:, v]) for v, cam in enumerate(sc.cameras)]
+    same = np.linalg.norm(truth[0] - truth[1], axis=1) < 0.02
+    assert same.mean() >= 0.95, f'{same.mean():.3f} of {len(same)} birth matches see the same point'
+    errors = []
+    for k in range(1, len(run)):
+        out = run[k]
+        rows = np.isin(first.ids, out.ids)
+        idx = np.searchsorted(out.ids, first.ids[rows])
+        for v, cam in enumerate(sc.cameras):
+            true_px, ok = project_through_surface(cam, sc.surface, sc.frame_time(offset + k), truth[v][rows])
+            err = np.linalg.norm(out.pixels[idx, v] - true_px, axis=1)
+            errors.append(err[ok & same[rows]])
+    err = np.concatenate(errors)
+    assert err.size > 200 and np.median(err) < 1.0 and np.percentile(err, 95) < 3.0, \
+        f'median {np.median(err):.2f} px, p95 {np.percentile(err, 95):.2f} px'
+
+
+def test_ids_are_unique_and_stable(run: list) -> None:
+    seen: dict[int, np.ndarray] = {}
+    for out in run:
+        assert len(set(out.ids.tolist())) == len(out.ids)
+        for i, px in zip(out.ids, out.pixels):
+            if int(i) in seen:
+                assert np.linalg.norm(px - seen[int(i)], axis=1).max() < 40.0
+            seen[int(i)] = px
+    born = np.concatenate([o.born for o in run])
+    assert len(set(born.tolist())) == len(born)
+
+
+def test_a_track_that_jumps_to_another_point_is_aborted(pool: tuple[list, list]) -> None:
+    cams, frames = pool
+    fe = _front(cams)
+    for f in frames[:6]:
+        fe.process(f.images)
+    rng = np.random.default_rng(0)
+    victims = rng.choice(len(fe.ids), size=min(30, len(fe.ids)), replace=False)
+    angle = rng.uniform(0, 2 * np.pi, len(victims))
+    fe.pixels[victims, 0] += 15.0 * np.stack([np.cos(angle), np.sin(angle)], axis=1)  # a silent LK jump
+    jumped = fe.ids[victims].copy()
+    lost = set()
+    for f in frames[6:8]:
+        lost |= set(fe.process(f.images).lost.tolist())
+    assert np.isin(jumped, list(lost)).mean() >= 0.9
+
+
+def test_bad_frames_create_or_move_nothing_and_are_reported(pool: tuple[list, list]) -> None:
+    cams, frames = pool
+    fe = _front(cams)
+    fe.process(frames[0].images)
+    fe.process(frames[1].images)
+    ids, px = fe.ids.copy(), fe.pixels.copy()
+    good = frames[2].images
+    bad_frames = {
+        'blank': [np.full_like(good[0], 120), good[1]],
+        'black': [good[0], np.zeros_like(good[1])],
+        'saturated': [np.full_like(good[0], 255), good[1]],
+        'CameraInfo says': [good[0][:240, :320].copy(), good[1]],
+        'frozen': [frames[1].images[0].copy(), good[1]],
+        'not a non-empty': [None, good[1]],
+    }
+    for what, images in bad_frames.items():
+        out = fe.process(images)
+        assert any(what in p for p in out.problems), (what, out.problems)
+        assert len(out.born) == 0 and np.array_equal(fe.ids, ids) and np.array_equal(fe.pixels, px)
+    out = fe.process(frames[3].images)  # (good[1] was repeated above: it would now count as frozen)
+    assert not out.problems and len(out.ids) > 0.7 * len(ids)
+
+
+def test_learn_distortion_recovers_the_simulated_sigma(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    out = tmp_path / 'learned.yaml'
+    assert main(['learn-distortion', str(REPO / 'bags' / 'static'), '--params', str(REPO / 'config' / 'pool_rig.yaml'),
+                 '--output', str(out)]) == 0
+    rig = load_rig(out)
+    truth = np.array(json.loads((REPO / 'bags' / 'static' / 'ground_truth.json').read_text())['statistics']['sigma_px'])
+    learned = np.array([c.distortion.sigma for c in rig.cameras])
+    assert learned == pytest.approx(truth, rel=0.2), (learned, truth)
+    assert 'static tracks' in capsys.readouterr().out

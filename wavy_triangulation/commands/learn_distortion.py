@@ -1,0 +1,79 @@
+"""Learn each camera's distortion covariance Sigma_x from a bag of a static scene.
+
+The rig and the scene must hold still (paper §3.1, §7.1): points are tracked
+in every view for the length of the bag, and the scatter of each track about
+its mean is the refractive distortion. The fitted Sigma_x of every camera is
+written into a copy of the parameter file as <camera>.distortion.covariance
+(px^2, row-major 2x2); everything else in the file is kept.
+
+example:
+  wavy-triangulation learn-distortion bags/static --params config/pool_rig.yaml --output /tmp/pool_learned.yaml
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..bag.stereo_frames import stereo_frames
+from ..rig import load_rig
+from ..vision.distortion_learning import describe, learn_distortion, track_table
+from ..vision.front_end import FrontEnd
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('bag', help='rosbag2 directory or .mcap file of a static scene')
+    parser.add_argument('--params', required=True, help='ROS 2 parameter file describing the rig')
+    parser.add_argument('--output', required=True, help='parameter file to write (the input plus Sigma_x)')
+    parser.add_argument('--node', default=None, help='node name in the parameter file (default: the only one)')
+    parser.add_argument('--min-frames', type=int, default=8, help='shortest track used (default %(default)s)')
+
+
+def run(args: argparse.Namespace) -> int:
+    rig = load_rig(args.params, node_name=args.node)
+    front: FrontEnd | None = None
+    outputs = []
+    reported = 0
+    for frame in stereo_frames(args.bag, rig):
+        for p in frame.problems:
+            print(f'learn-distortion: {p}', file=sys.stderr)
+        if front is None:
+            missing = [c.name for c in rig.cameras if c.name not in frame.lenses]
+            if missing:
+                print(f'learn-distortion: frame at {frame.stamp_ns / 1e9:.3f} s skipped: no CameraInfo yet for '
+                      f'{", ".join(missing)}', file=sys.stderr)
+                continue
+            cams = rig.build_cameras(frame.lenses, surface_height=frame.surface_height)
+            front = FrontEnd([cams[c.name] for c in rig.cameras], [c.distortion for c in rig.cameras])
+        out = front.process(frame.images)
+        for p in out.problems:
+            print(f'learn-distortion: frame at {frame.stamp_ns / 1e9:.3f} s: {p}', file=sys.stderr)
+        outputs.append(out)
+        reported += 1
+        if reported % 10 == 0:
+            sys.stderr.write(f'\rlearn-distortion: {reported} frames, {len(out.ids)} tracks alive')
+    sys.stderr.write('\n')
+    if front is None:
+        raise ValueError(f'{args.bag}: no usable frames (no image pairs with CameraInfo)')
+    _, table = track_table(outputs, len(rig.cameras))
+    learned = learn_distortion(table, min_frames=args.min_frames)
+    print(describe(learned, [c.name for c in rig.cameras]))
+    _write(Path(args.params), Path(args.output), args.node, {c.name: f.covariance for c, f in
+                                                             zip(rig.cameras, learned.fits)})
+    print(f'wrote {args.output}')
+    return 0
+
+
+def _write(src: Path, dst: Path, node: str | None, covariances: dict[str, Any]) -> None:
+    doc = yaml.safe_load(src.read_text())
+    nodes = [k for k, v in doc.items() if isinstance(v, dict) and 'ros__parameters' in v]
+    params = doc[node if node is not None else nodes[0]]['ros__parameters']
+    for name, cov in covariances.items():
+        params.pop(f'{name}.distortion.covariance', None)
+        cam = params.setdefault(name, {})
+        cam.setdefault('distortion', {})['covariance'] = [round(float(v), 4) for v in cov.reshape(-1)]
+    dst.write_text(f'# {src.name} with Sigma_x learned by wavy-triangulation learn-distortion\n'
+                   + yaml.safe_dump(doc, sort_keys=False))

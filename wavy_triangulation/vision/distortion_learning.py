@@ -1,0 +1,75 @@
+"""Learn Sigma_x from static points tracked under the waves (Alterman et al. 2017 §3.1, §7.1).
+
+The rig and the scene hold still for a few seconds; the front end tracks points
+in every view; each track's pixels scatter about its flat pixel ``x_flat`` by the
+distortion alone, so :func:`~wavy_triangulation.estimation.covariance_fit.fit_distortion`
+(robust trimmed covariance, AR(1) de-biasing of the frame-to-frame correlation)
+gives each view's ``Sigma_x``, and ``cross_view_correlation`` the dependence
+between views (§3.3). Tracks shorter than ``min_frames`` are left out.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..estimation.covariance_fit import FitResult, fit_distortion
+from ..estimation.distortion_field import cross_view_correlation
+from .front_end import FrontEndFrame
+
+
+@dataclass(frozen=True)
+class LearnedDistortion:
+    """Per-view fits, the cross-view correlation of views 0 and 1 (2,), and the sample size."""
+
+    fits: tuple[FitResult, ...]
+    cross_view: np.ndarray
+    n_tracks: int
+    n_frames: int
+
+
+def track_table(frames: Iterable[FrontEndFrame], n_views: int) -> tuple[np.ndarray, np.ndarray]:
+    """Stack front-end output into ``(ids (P,), pixels (P, F, V, 2))``, NaN where a track was not alive."""
+    rows: dict[int, dict[int, np.ndarray]] = {}
+    n_frames = 0
+    for f, fr in enumerate(frames):
+        n_frames = f + 1
+        for k, track_id in enumerate(fr.ids):
+            rows.setdefault(int(track_id), {})[f] = fr.pixels[k]
+    ids = np.array(sorted(rows), dtype=np.int64)
+    table = np.full((len(ids), n_frames, n_views, 2), np.nan)
+    for i, track_id in enumerate(ids):
+        for f, px in rows[int(track_id)].items():
+            table[i, f] = px
+    return ids, table
+
+
+def learn_distortion(pixels: np.ndarray, *, min_frames: int = 8, kind: str = 'mixture',
+                     temporal: str = 'ar1') -> LearnedDistortion:
+    """Fit every view of static tracks ``pixels`` (P, F, V, 2) (see the module docstring)."""
+    if pixels.ndim != 4 or pixels.shape[-1] != 2:
+        raise ValueError(f'pixels must be (P, F, V, 2), got {pixels.shape}')
+    alive = np.isfinite(pixels).all(axis=(2, 3)).sum(axis=1)
+    use = pixels[alive >= min_frames]
+    if len(use) < 3:
+        raise ValueError(f'only {len(use)} tracks lasted {min_frames} frames or more; a static scene must be '
+                         'tracked for longer (or lower min_frames)')
+    fits = tuple(fit_distortion(use[:, :, v], kind=kind, temporal=temporal) for v in range(use.shape[2]))
+    try:
+        cross = cross_view_correlation(use[:, :, 0], use[:, :, 1]) if use.shape[2] >= 2 else np.full(2, np.nan)
+    except ValueError:
+        cross = np.full(2, np.nan)
+    return LearnedDistortion(fits, np.asarray(cross), len(use), use.shape[1])
+
+
+def describe(learned: LearnedDistortion, names: Sequence[str]) -> str:
+    rows = [f'{learned.n_tracks} static tracks over {learned.n_frames} frames']
+    for name, fit in zip(names, learned.fits):
+        s = fit.sigma
+        c = fit.covariance
+        rows.append(f'  {name}: sigma = {s[0]:.2f} px (x), {s[1]:.2f} px (y), correlation '
+                    f'{c[0, 1] / (s[0] * s[1]):+.2f}; lag-1 {fit.lag1_autocorrelation[0]:.2f} / '
+                    f'{fit.lag1_autocorrelation[1]:.2f}; outliers {100 * fit.outlier_fraction:.1f}%')
+    rows.append(f'  cross-view correlation: {learned.cross_view[0]:.3f} (x), {learned.cross_view[1]:.3f} (y)')
+    return '\n'.join(rows)

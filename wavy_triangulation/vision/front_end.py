@@ -1,0 +1,266 @@
+"""The front end: multi-view pixel tracks from image frames (Alterman et al. 2017 §2.3, §7).
+
+Each frame (one grey image per view):
+
+1. every image is checked (``frame_check``); a frame with a bad view moves no
+   track and births none; the problem is reported and all state is kept;
+2. every live track is followed in every view by pyramidal LK with
+   forward-backward and appearance checks (``lk_tracker``);
+3. *stereo consistency*: the track's current pixels must still fit the track's
+   3D point. With ``X`` the ML point of the track's mean pixels so far (refreshed
+   every ``refine_every`` frames), ``d2 = sum_v r_v^T ((1 + 1/n) Sigma_v)^-1 r_v``,
+   ``r_v = x_v(t) - x_flat_v(X)``, is chi-square with 2V dof for a correct track;
+   a track whose ``d2`` exceeds ``stereo_chi2`` has jumped to another point in
+   some view and is aborted (a detected loss is far better than a silent one,
+   paper Figs. 11-12);
+4. new tracks are born from the stereo matcher (``stereo_matcher``) in image
+   cells not covered by live tracks, every ``spawn_every`` frames or when fewer
+   than ``respawn_below`` x ``max_tracks`` are alive, up to ``max_tracks``.
+
+Track ids are stable and never reused. Cost per frame is bounded: LK on at most
+``max_tracks`` points, one projection of the track points per view, and the
+matcher at most once every ``spawn_every`` frames unless tracks are dying fast.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..estimation.distortion_model import DistortionModel
+from ..geometry import RefractiveCamera
+from .frame_check import FrameChecker, FrameCheckParams
+from .lk_tracker import Reason, TrackerParams, extract_templates, track
+from .stereo_matcher import StereoMatcher
+
+STEREO = 100  # loss reason code beyond lk_tracker.Reason: the views no longer agree on one 3D point
+REASON_NAMES = {**{int(r): r.name.lower() for r in Reason}, STEREO: 'stereo'}
+
+
+@dataclass(frozen=True)
+class FrontEndParams:
+    """Track management (validated on construction)."""
+
+    max_tracks: int = 300
+    spawn_every: int = 10
+    respawn_below: float = 0.5      # below this share of max_tracks, match 4x as often
+    cell_px: int = 24               # an image cell with a live track gets no new one
+    stereo_chi2: float = 18.5       # chi-square(4) at 0.999: false aborts on correct tracks ~1e-3 per frame
+    refine_every: int = 5
+    tracker: TrackerParams = field(default_factory=TrackerParams)
+    frame_check: FrameCheckParams = field(default_factory=FrameCheckParams)
+
+    def __post_init__(self) -> None:
+        for name in ('max_tracks', 'spawn_every', 'cell_px', 'refine_every'):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
+                raise ValueError(f'FrontEndParams.{name} must be an integer >= 1, got {v!r}')
+        if not 0.0 <= self.respawn_below <= 1.0:
+            raise ValueError(f'FrontEndParams.respawn_below must be in [0, 1], got {self.respawn_below!r}')
+        if not (np.isfinite(self.stereo_chi2) and self.stereo_chi2 > 0):
+            raise ValueError(f'FrontEndParams.stereo_chi2 must be positive, got {self.stereo_chi2!r}')
+
+
+@dataclass
+class FrontEndFrame:
+    """What one frame did: live ``ids`` (N,) with ``pixels`` (N, V, 2) after it, the ids
+    ``born`` and ``lost`` (with ``lost_reasons`` names), ``problems`` (one line each) and
+    ``timings_ms`` (check, tracking, stereo, matching)."""
+
+    index: int
+    ids: np.ndarray
+    pixels: np.ndarray
+    born: np.ndarray
+    lost: np.ndarray
+    lost_reasons: list[str]
+    problems: list[str]
+    timings_ms: dict[str, float]
+
+
+class FrontEnd:
+    """Stateful per-rig front end; feed it frames in time order with :meth:`process`."""
+
+    def __init__(self, cameras: Sequence[RefractiveCamera], models: Sequence[DistortionModel],
+                 params: FrontEndParams = FrontEndParams(), matcher: StereoMatcher | None = None) -> None:
+        if len(cameras) < 2 or len(models) != len(cameras):
+            raise ValueError(f'the front end needs >= 2 cameras and one distortion model each, '
+                             f'got {len(cameras)} and {len(models)}')
+        self.cameras, self.models, self.params = list(cameras), list(models), params
+        self.matcher = matcher if matcher is not None else StereoMatcher(cameras, [m.covariance for m in models])
+        self._precision = np.stack([np.linalg.inv(m.covariance) for m in models])  # (V, 2, 2)
+        self._checker = FrameChecker(len(cameras), params.frame_check)
+        self._sizes = [(c.lens.width, c.lens.height) for c in cameras]
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget every track and image (ids keep counting up)."""
+        v, s = len(self.cameras), self.params.tracker.patch_size
+        self.ids = np.zeros(0, np.int64)
+        self.pixels = np.zeros((0, v, 2))
+        self._templates = np.zeros((0, v, s, s), np.float32)
+        self._sum = np.zeros((0, v, 2))
+        self._count = np.zeros(0, np.int64)
+        self._points = np.zeros((0, 3))
+        self._previous: list[np.ndarray] | None = None
+        self._since_spawn = self.params.spawn_every
+        self._index = -1
+        self._checker.reset()
+        if not hasattr(self, '_next_id'):
+            self._next_id = 0
+
+    def _keep(self, mask: np.ndarray) -> None:
+        self.ids, self.pixels, self._templates = self.ids[mask], self.pixels[mask], self._templates[mask]
+        self._sum, self._count, self._points = self._sum[mask], self._count[mask], self._points[mask]
+
+    # ------------------------------------------------------------------ per frame
+    def process(self, images: Sequence[np.ndarray | None]) -> FrontEndFrame:
+        """Advance every track by one frame and birth new ones (module docstring)."""
+        self._index += 1
+        t0 = time.perf_counter()
+        n_views = len(self.cameras)
+        empty = np.zeros(0, np.int64)
+        if len(images) != n_views:
+            return self._report(empty, empty, [], [f'got {len(images)} images for {n_views} cameras'], {})
+        problems = []
+        for v, img in enumerate(images):
+            why = self._checker.check(v, img, self._sizes[v])
+            if why is not None:
+                problems.append(f'camera {v}: {why}')
+        timings = {'check': 1e3 * (time.perf_counter() - t0)}
+        if problems:
+            return self._report(empty, empty, [], problems, timings)
+        lost, reasons = self._track(images, timings)
+        born = self._spawn(images, timings)
+        self._previous = list(images)
+        return self._report(born, lost, reasons, problems, timings)
+
+    def _track(self, images: Sequence[np.ndarray], timings: dict[str, float]) -> tuple[np.ndarray, list[str]]:
+        t0 = time.perf_counter()
+        n = len(self.ids)
+        if n == 0 or self._previous is None:
+            timings['tracking'] = 0.0
+            return np.zeros(0, np.int64), []
+        reason = np.zeros(n, np.int64)
+        new = np.empty_like(self.pixels)
+        for v, img in enumerate(images):
+            res = track(self._previous[v], img, self.pixels[:, v], self.params.tracker,
+                        templates=self._templates[:, v])
+            new[:, v] = res.points
+            reason = np.where((reason == 0) & ~res.ok, res.reason.astype(np.int64), reason)
+        timings['tracking'] = 1e3 * (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        ok = reason == 0
+        d2 = self._stereo_d2(new)
+        bad = ok & ~(d2 <= self.params.stereo_chi2)
+        reason[bad] = STEREO
+        ok &= ~bad
+        lost = self.ids[~ok]
+        names = [REASON_NAMES.get(int(r), str(int(r))) for r in reason[~ok]]
+        self.pixels = np.where(ok[:, None, None], new, self.pixels)
+        self._keep(ok)
+        self._sum += self.pixels
+        self._count += 1
+        if self._index % self.params.refine_every == 0:
+            self._refine(np.arange(len(self.ids)))
+        timings['stereo'] = 1e3 * (time.perf_counter() - t0)
+        return lost, names
+
+    def _stereo_d2(self, pixels: np.ndarray) -> np.ndarray:
+        """Mahalanobis distance (N,) of ``pixels`` (N, V, 2) to the tracks' points' flat projections."""
+        d2 = np.zeros(len(pixels))
+        inflate = 1.0 / (1.0 + 1.0 / np.maximum(self._count, 1))
+        for v, cam in enumerate(self.cameras):
+            proj = cam.project(self._points)
+            r = pixels[:, v] - proj.pixels
+            d2 += np.einsum('ni,ij,nj->n', r, self._precision[v], r) * inflate
+        return np.where(np.isfinite(d2), d2, np.inf)
+
+    def _refine(self, rows: np.ndarray, steps: int = 2) -> None:
+        """Gauss-Newton steps of the tracks' points towards the ML point of their mean pixels.
+
+        ``H = sum_v J_v^T P_v J_v``, ``dX = H^-1 sum_v J_v^T P_v (mean_v - x_flat_v(X))``
+        (Alterman eq. 31 with the frames collapsed into their mean), vectorised over tracks.
+        """
+        if rows.size == 0:
+            return
+        mean = self._sum[rows] / self._count[rows, None, None]  # (T, V, 2)
+        x = self._points[rows]
+        for _ in range(steps):
+            h = np.zeros((len(rows), 3, 3))
+            g = np.zeros((len(rows), 3))
+            for v, cam in enumerate(self.cameras):
+                proj = cam.project(x, jacobian=True)
+                r = mean[:, v] - proj.pixels
+                ok = proj.valid & np.isfinite(r).all(axis=1)
+                pj = np.einsum('ij,tjk->tik', self._precision[v], np.where(ok[:, None, None], proj.jacobian, 0.0))
+                h += np.einsum('tji,tjk->tik', np.where(ok[:, None, None], proj.jacobian, 0.0), pj)
+                g += np.einsum('tji,tj->ti', pj, np.where(ok[:, None], r, 0.0))
+            good = np.linalg.det(h) > 1e-12
+            step = np.zeros_like(x)
+            step[good] = np.linalg.solve(h[good], g[good][..., None])[..., 0]
+            x = x + step
+        finite = np.isfinite(x).all(axis=1)
+        self._points[rows[finite]] = x[finite]
+
+    def _spawn(self, images: Sequence[np.ndarray], timings: dict[str, float]) -> np.ndarray:
+        p = self.params
+        self._since_spawn += 1
+        free = p.max_tracks - len(self.ids)
+        due = self._since_spawn >= p.spawn_every or len(self.ids) < p.respawn_below * p.max_tracks \
+            and self._since_spawn >= max(1, p.spawn_every // 4)
+        if free <= 0 or not due:
+            timings['matching'] = 0.0
+            return np.zeros(0, np.int64)
+        t0 = time.perf_counter()
+        self._since_spawn = 0
+        masks = [self._free_mask(v) for v in range(len(self.cameras))]
+        m = self.matcher.match(images[0], images[1], left_mask=masks[0], right_mask=masks[1])
+        left, right, points = np.asarray(m.left), np.asarray(m.right), np.asarray(m.points)
+        if len(left):
+            # one new track per free cell, best (lowest chi2) first
+            order = np.argsort(np.asarray(m.chi2)) if hasattr(m, 'chi2') else np.arange(len(left))
+            cells = (left[order, 1] // p.cell_px).astype(np.int64) * 10_000 + (left[order, 0] // p.cell_px)
+            _, first = np.unique(cells, return_index=True)
+            pick = order[np.sort(first)][:free]
+            left, right, points = left[pick], right[pick], points[pick]
+        k = len(left)
+        ids = np.arange(self._next_id, self._next_id + k, dtype=np.int64)
+        self._next_id += k
+        px = np.stack([left, right], axis=1) if k else np.zeros((0, 2, 2))
+        if len(self.cameras) > 2 and k:  # further views: their flat projection, refined by the tracker next frame
+            extra = np.stack([cam.project(points).pixels for cam in self.cameras[2:]], axis=1)
+            px = np.concatenate([px, extra], axis=1)
+        tpl = np.stack([extract_templates(images[v], px[:, v], p.tracker.patch_size)
+                        for v in range(len(self.cameras))], axis=1) if k else self._templates[:0]
+        self.ids = np.concatenate([self.ids, ids])
+        self.pixels = np.concatenate([self.pixels, px])
+        self._templates = np.concatenate([self._templates, tpl])
+        self._sum = np.concatenate([self._sum, px])
+        self._count = np.concatenate([self._count, np.ones(k, np.int64)])
+        self._points = np.concatenate([self._points, points.reshape(-1, 3)])
+        timings['matching'] = 1e3 * (time.perf_counter() - t0)
+        return ids
+
+    def _free_mask(self, view: int) -> np.ndarray:
+        """uint8 mask (H, W): 255 where a new feature may be detected (cells without a live track)."""
+        w, h = self._sizes[view]
+        c = self.params.cell_px
+        occupied = np.zeros(((h + c - 1) // c, (w + c - 1) // c), np.uint8)
+        px = self.pixels[:, view]
+        px = px[np.isfinite(px).all(axis=1)]
+        if len(px):
+            i = np.clip((px[:, 1] // c).astype(int), 0, occupied.shape[0] - 1)
+            j = np.clip((px[:, 0] // c).astype(int), 0, occupied.shape[1] - 1)
+            occupied[i, j] = 1
+        mask = cv2.resize(((1 - occupied) * 255).astype(np.uint8), (occupied.shape[1] * c, occupied.shape[0] * c),
+                          interpolation=cv2.INTER_NEAREST)
+        return np.ascontiguousarray(mask[:h, :w])
+
+    def _report(self, born: np.ndarray, lost: np.ndarray, reasons: list[str], problems: list[str],
+                timings: dict[str, float]) -> FrontEndFrame:
+        return FrontEndFrame(self._index, self.ids.copy(), self.pixels.copy(), born, lost, reasons, problems,
+                             timings)

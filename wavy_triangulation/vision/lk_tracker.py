@@ -1,0 +1,213 @@
+"""Frame-to-frame point tracking with explicit loss detection (pyramidal Lucas-Kanade).
+
+Under a wavy surface a pixel can jump 10-20 px between frames, and a lost track that
+goes unnoticed ruins the triangulation far more than one that is dropped (Alterman et
+al. 2017, §7, Figs. 11-12). So every call returns, per point, whether it is still
+trusted and *why not*:
+
+* ``LOST_FLOW``    LK itself failed (status 0: flat patch or left the image);
+* ``FB``           forward-backward error ``|LK_back(LK_fwd(p)) - p|`` above threshold;
+* ``APPEARANCE``   the NCC of the new patch against the previous patch (and, when given,
+                   the track's birth template) is below threshold;
+* ``OUT_OF_IMAGE`` the new point is too near the border for a full patch;
+* ``STEP``         the jump is implausibly large;
+* ``BAD_INPUT``    the frames are not equal-size, non-empty grey uint8 images.
+
+The pyramids are built inside ``cv2.calcOpticalFlowPyrLK``: its Python binding does not
+accept pre-built ``cv2.buildOpticalFlowPyramid`` output (opencv/opencv#4777, #7236), and
+building them costs ~0.3 ms per image, under a tenth of the per-point LK work at 300 tracks.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import cv2
+import numpy as np
+
+
+class Reason(IntEnum):
+    """Why a track is not OK (``TrackResult.reason``)."""
+
+    OK = 0
+    LOST_FLOW = 1
+    FB = 2
+    APPEARANCE = 3
+    OUT_OF_IMAGE = 4
+    STEP = 5
+    BAD_INPUT = 6
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """Lucas-Kanade and loss-detection settings.
+
+    Tuned on the simulated ``pool`` scenario (truth) and the real CMU checkerboard: a
+    21 px window on 3 levels sees a 20 px jump as 2.5 px on the coarsest level, while a
+    smaller window is more accurate but ambiguous on large uniform regions. Correct
+    tracks under non-rigid refraction often show 1-3 px forward-backward disagreement,
+    whereas a true loss (jump onto other texture) shows many px, hence 3 px. The birth
+    template deforms with the waves, so its threshold is low (0.3): it still flags ~97 %
+    of tracks teleported 15 px onto different texture in the pool scenario, at the cost
+    of shorter tracks on the strongly distorted real checkerboard.
+    """
+
+    win_size: int = 21            # LK window side (px, odd)
+    max_level: int = 3            # pyramid levels above the base image
+    max_iterations: int = 15      # LK termination: iterations ...
+    epsilon: float = 0.02         # ... or an update below this (px)
+    min_eig_threshold: float = 1e-4  # LK status 0 below this gradient-matrix eigenvalue
+    fb_threshold_px: float = 3.0  # largest accepted forward-backward error
+    min_ncc: float = 0.5          # smallest accepted NCC against the previous patch
+    min_template_ncc: float = 0.3  # ... and against the birth template (when given)
+    patch_size: int = 11          # NCC patch side (px, odd)
+    max_step_px: float = 40.0     # largest accepted displacement per frame
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> None:
+            raise ValueError(f'TrackerParams.{name} {why}, got {getattr(self, name)!r}')
+
+        for name in ('win_size', 'patch_size'):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < 3 or v % 2 == 0:
+                bad(name, 'must be an odd integer >= 3')
+        for name in ('max_level', 'max_iterations'):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < (0 if name == 'max_level' else 1):
+                bad(name, 'must be a non-negative integer' if name == 'max_level' else 'must be an integer >= 1')
+        for name in ('epsilon', 'fb_threshold_px', 'max_step_px', 'min_eig_threshold'):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v > 0):
+                bad(name, 'must be a positive finite number')
+        for name in ('min_ncc', 'min_template_ncc'):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float, np.floating)) and -1.0 <= v <= 1.0):
+                bad(name, 'must be in [-1, 1]')
+
+    @property
+    def criteria(self) -> tuple[int, int, float]:
+        return (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, int(self.max_iterations), float(self.epsilon))
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """Per-point outcome of :func:`track`: ``points`` (N, 2) new positions (x, y) (NaN where
+    lost), ``ok`` (N,) bool, ``fb_error`` (N,) px (inf where unknown), ``ncc`` (N,) the
+    lowest appearance similarity checked (-1 where unknown), ``reason`` (N,) uint8 :class:`Reason`."""
+
+    points: np.ndarray
+    ok: np.ndarray
+    fb_error: np.ndarray
+    ncc: np.ndarray
+    reason: np.ndarray
+
+
+def _valid_image(img: object) -> bool:
+    return isinstance(img, np.ndarray) and img.dtype == np.uint8 and img.ndim == 2 and min(img.shape) >= 8
+
+
+def sample_patches(img: np.ndarray, points: np.ndarray, size: int) -> np.ndarray:
+    """Bilinear patches (N, size, size) float32 of grey ``img`` centred on ``points`` (N, 2).
+
+    All samples of one patch share the centre's sub-pixel fraction, so each patch is the
+    fraction-weighted sum of four integer-shifted crops of one (size+1)^2 gather: a single
+    ``take`` over all points, no Python loop (~0.4 ms for 300 patches of 11x11).
+    Outside the image the border is replicated; non-finite centres give flat patches.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    pts = np.where(np.isfinite(pts), pts, -1e6)
+    h, w = img.shape[:2]
+    corner = pts - (size - 1) / 2
+    base = np.floor(corner)
+    frac = (corner - base).astype(np.float32)
+    base = np.clip(base, -size - 2, max(h, w) + 2).astype(np.int32)
+    off = np.arange(size + 1, dtype=np.int32)
+    cols = np.clip(base[:, 0, None] + off, 0, w - 1)
+    rows = np.clip(base[:, 1, None] + off, 0, h - 1) * w
+    crop = np.ascontiguousarray(img).ravel().take(rows[:, :, None] + cols[:, None, :]).astype(np.float32)
+    fx, fy = frac[:, 0, None, None], frac[:, 1, None, None]
+    across = crop[:, :, :-1] + fx * (crop[:, :, 1:] - crop[:, :, :-1])
+    return across[:, :-1] + fy * (across[:, 1:] - across[:, :-1])
+
+
+def extract_templates(img: np.ndarray, points: np.ndarray, size: int = 11) -> np.ndarray:
+    """Birth templates (N, size, size) float32 of ``points`` (N, 2) in grey ``img``."""
+    return sample_patches(img, points, size)
+
+
+def ncc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Zero-mean normalised cross-correlation (N,) of patch stacks (N, s, s); 0 where a patch is flat."""
+    a = a.reshape(len(a), -1).astype(np.float32)
+    b = b.reshape(len(b), -1).astype(np.float32)
+    a = a - a.mean(axis=1, keepdims=True)
+    b = b - b.mean(axis=1, keepdims=True)
+    den = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
+    num = (a * b).sum(axis=1)
+    return np.where(den > 1e-3 * a.shape[1], num / np.maximum(den, 1e-12), 0.0).astype(np.float32)
+
+
+def _lost(n: int, reason: Reason) -> TrackResult:
+    return TrackResult(np.full((n, 2), np.nan), np.zeros(n, bool), np.full(n, np.inf), np.full(n, -1.0, np.float32),
+                       np.full(n, int(reason), np.uint8))
+
+
+def track(prev_img: np.ndarray, next_img: np.ndarray, points: np.ndarray, params: TrackerParams = TrackerParams(),
+          templates: np.ndarray | None = None) -> TrackResult:
+    """Track ``points`` (N, 2) (x, y) from ``prev_img`` to ``next_img`` (grey uint8, same size).
+
+    Forward LK, backward LK from the result, then NCC of ``params.patch_size`` patches
+    (new vs previous, and vs ``templates`` (N, s, s) from :func:`extract_templates` when
+    given). Invalid images mark every track ``BAD_INPUT``; malformed ``points`` raise
+    ValueError. The first failed check in the order of :class:`Reason` is reported.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f'points must have shape (N, 2), got {pts.shape}')
+    n = len(pts)
+    if templates is not None and np.shape(templates) != (n, params.patch_size, params.patch_size):
+        raise ValueError(f'templates must have shape {(n, params.patch_size, params.patch_size)}, '
+                         f'got {np.shape(templates)}')
+    if not (_valid_image(prev_img) and _valid_image(next_img)) or prev_img.shape != next_img.shape:
+        return _lost(n, Reason.BAD_INPUT)
+    if n == 0:
+        return _lost(0, Reason.OK)
+    win = (params.win_size, params.win_size)
+    finite = np.isfinite(pts).all(axis=1)
+    p0 = np.where(finite[:, None], pts, 0.0).astype(np.float32).reshape(-1, 1, 2)
+    lk = dict(winSize=win, maxLevel=params.max_level, criteria=params.criteria,
+              minEigThreshold=params.min_eig_threshold)
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev_img, next_img, p0, None, **lk)
+    p0b, st2, _ = cv2.calcOpticalFlowPyrLK(next_img, prev_img, p1, None, **lk)
+    p1, p0b = p1.reshape(-1, 2).astype(np.float64), p0b.reshape(-1, 2).astype(np.float64)
+    fb = np.linalg.norm(p0b - pts, axis=1)
+    flow_ok = finite & (st1.ravel() == 1) & (st2.ravel() == 1) & np.isfinite(p1).all(axis=1)
+    fb = np.where(flow_ok, fb, np.inf)
+
+    h, w = next_img.shape
+    r = params.patch_size // 2
+    inside = flow_ok & (p1[:, 0] >= r) & (p1[:, 1] >= r) & (p1[:, 0] <= w - 1 - r) & (p1[:, 1] <= h - 1 - r)
+    step = np.linalg.norm(p1 - pts, axis=1)
+
+    similarity = np.full(n, -1.0, np.float32)
+    appearance_ok = np.zeros(n, bool)
+    if inside.any():
+        new = sample_patches(next_img, p1[inside], params.patch_size)
+        old = sample_patches(prev_img, pts[inside], params.patch_size)
+        s = ncc(new, old)
+        good = s >= params.min_ncc
+        if templates is not None:
+            st = ncc(new, np.asarray(templates, np.float32)[inside])
+            good &= st >= params.min_template_ncc
+            s = np.minimum(s, st)
+        similarity[inside] = s
+        appearance_ok[inside] = good
+
+    reason = np.full(n, int(Reason.OK), np.uint8)
+    checks = [(~flow_ok, Reason.LOST_FLOW), (fb > params.fb_threshold_px, Reason.FB),
+              (~appearance_ok & inside, Reason.APPEARANCE), (~inside, Reason.OUT_OF_IMAGE),
+              (step > params.max_step_px, Reason.STEP)]
+    for failed, why in reversed(checks):  # reversed: the earliest failed check wins
+        reason[failed] = int(why)
+    ok = reason == int(Reason.OK)
+    out = np.where(flow_ok[:, None], p1, np.nan)
+    return TrackResult(out, ok, fb, similarity, reason)

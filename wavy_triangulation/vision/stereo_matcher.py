@@ -1,0 +1,122 @@
+"""Stereo track birth: the full matching pipeline of Alterman et al. 2017 §2.3 (Fig. 4).
+
+    a. detect features in both images (optionally only inside caller masks, e.g. the
+       regions not yet covered by live tracks),
+    b. descriptor matches with Lowe's ratio test and the mutual check (``feature_matching``),
+    c. the refractive epipolar gate: the pixels must be one airborne point given
+       ``Sigma_x``, inside the height range of interest (``refractive_gate``),
+    d. local geometric consistency, bounded distortion (``bounded_distortion``).
+
+The result holds the surviving pixel pairs, their single-frame ML points and
+``S`` values, and the count after every stage. Bad input never raises: an image
+that is not a non-empty 2-D uint8 array, images of different sizes or of a size
+other than the cameras', masks of the wrong shape, or images without features
+(all black) give an empty result with zero counts from the failing stage on.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from ..geometry import RefractiveCamera
+from .bounded_distortion import BoundedDistortionParams, bounded_distortion_filter
+from .feature_matching import FeatureParams, Matches, detect, match_descriptors, valid_image
+from .refractive_gate import GateParams, refractive_gate
+
+
+@dataclass(frozen=True)
+class StereoMatcherParams:
+    """Settings of the whole pipeline (see the stage modules for each)."""
+
+    features: FeatureParams = field(default_factory=FeatureParams)
+    gate_quantile: float = 0.999
+    min_height: float = 0.3
+    max_height: float = 20.0
+    consistency: BoundedDistortionParams = field(default_factory=BoundedDistortionParams)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.features, FeatureParams):
+            raise ValueError(f'StereoMatcherParams.features must be FeatureParams, got {type(self.features)}')
+        if not isinstance(self.consistency, BoundedDistortionParams):
+            raise ValueError('StereoMatcherParams.consistency must be BoundedDistortionParams, '
+                             f'got {type(self.consistency)}')
+        # the remaining fields are validated by GateParams when the matcher is built
+
+
+@dataclass(frozen=True)
+class StereoMatches:
+    """Accepted correspondences: ``left``/``right`` pixels (M, 2), ML ``points`` (M, 3) in the
+    rig frame, ``chi2`` (M,) = S at the ML point, and ``counts``: matches after each stage
+    (``'left_features'``, ``'right_features'``, ``'raw'`` = left features with two candidates,
+    ``'ratio_mutual'``, ``'gate'``, ``'consistency'``)."""
+
+    left: np.ndarray
+    right: np.ndarray
+    points: np.ndarray
+    chi2: np.ndarray
+    counts: dict[str, int]
+
+    @classmethod
+    def empty(cls, counts: dict[str, int] | None = None) -> 'StereoMatches':
+        base = dict.fromkeys(('left_features', 'right_features', 'raw', 'ratio_mutual', 'gate', 'consistency'), 0)
+        base.update(counts or {})
+        return cls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0), base)
+
+    def __len__(self) -> int:
+        return len(self.chi2)
+
+
+class StereoMatcher:
+    """Births stereo correspondences for a two-camera rig (module docstring)."""
+
+    def __init__(self, cameras: Sequence[RefractiveCamera], covariances: np.ndarray,
+                 params: StereoMatcherParams = StereoMatcherParams()) -> None:
+        """``cameras``: (left, right); ``covariances``: (2, 2, 2) ``Sigma_x`` per view (px^2).
+
+        Raises ValueError (naming the field) for a bad configuration."""
+        if len(cameras) != 2:
+            raise ValueError(f'StereoMatcher.cameras must be (left, right), got {len(cameras)} cameras')
+        self.cameras = tuple(cameras)
+        self.params = params
+        self.gate = GateParams(covariances=covariances, quantile=params.gate_quantile,
+                               min_height=params.min_height, max_height=params.max_height)
+        self.size = tuple((cam.lens.height, cam.lens.width) for cam in self.cameras)
+
+    def _mask_ok(self, mask: np.ndarray | None, image: np.ndarray) -> bool:
+        return mask is None or (isinstance(mask, np.ndarray) and mask.shape == image.shape)
+
+    def match(self, left_img: np.ndarray, right_img: np.ndarray, left_mask: np.ndarray | None = None,
+              right_mask: np.ndarray | None = None) -> StereoMatches:
+        """Correspondences between a synchronised pair of (H, W) uint8 images.
+
+        Masks (H, W) restrict detection to their non-zero pixels. Never raises on bad
+        images or masks (module docstring): the result is then empty.
+        """
+        if not (valid_image(left_img) and valid_image(right_img)) or left_img.shape != right_img.shape \
+                or left_img.shape != self.size[0] or right_img.shape != self.size[1] \
+                or not (self._mask_ok(left_mask, left_img) and self._mask_ok(right_mask, right_img)):
+            return StereoMatches.empty()
+        fp = self.params.features
+        pl, dl = detect(left_img, fp, left_mask)
+        pr, dr = detect(right_img, fp, right_mask)
+        counts = {'left_features': len(pl), 'right_features': len(pr), 'raw': len(pl) if len(pr) >= 2 else 0}
+        matches = match_descriptors(pl, dl, pr, dr, fp)
+        counts['ratio_mutual'] = len(matches)
+        if not len(matches):
+            return StereoMatches.empty(counts)
+        gate = refractive_gate(self.cameras, np.stack([matches.left, matches.right], axis=1), self.gate)
+        passed = matches.take(gate.accepted)
+        points, chi2 = gate.points[gate.accepted], gate.chi2[gate.accepted]
+        counts['gate'] = len(passed)
+        keep = bounded_distortion_filter(passed.left, passed.right, self.gate.covariances, self.params.consistency)
+        counts['consistency'] = int(keep.sum())
+        return StereoMatches(passed.left[keep], passed.right[keep], points[keep], chi2[keep], counts)
+
+    def match_pairs(self, left_img: np.ndarray, right_img: np.ndarray) -> Matches:
+        """Only stages a-b (no geometry), for diagnostics; empty on bad input."""
+        if not (valid_image(left_img) and valid_image(right_img)):
+            return Matches.empty()
+        fp = self.params.features
+        return match_descriptors(*detect(left_img, fp), *detect(right_img, fp), fp)
