@@ -63,6 +63,7 @@ def test_shipped_pool_bag_reads_as_paired_frames_matching_its_sidecar() -> None:
     truth = json.loads((REPO / 'bags' / 'pool' / 'ground_truth.json').read_text())
     assert len(frames) == truth['frames']
     f = frames[0]
+    assert set(f.lenses) == {'left', 'right'}  # the right CameraInfo is logged just after the right image
     assert not f.problems and all(im is not None and im.shape == (480, 640) for im in f.images)
     assert f.stamps_ns[1] - f.stamps_ns[0] == truth['right_delay_ns']
     assert np.allclose(f.lenses['left'].K, truth['cameras'][0]['K'])

@@ -42,7 +42,7 @@ def test_tracks_are_born_matched_correctly_and_followed_to_their_true_pixels(poo
                                                                             run: list) -> None:
     sc = load_scenario('pool')  # the bag was simulated from it: same waves, same targets
     frame0 = pool[1][0]
-    offset = 1  # the bag's first paired frame lacks the right CameraInfo and is skipped
+    offset = 0  # every paired frame of the bag, the first included, comes with both CameraInfos
     assert frame0.stamp_ns == 1_700_000_000_000_000_000 + int(round(offset * 1e9 / 30))
     born_at = {}
     for k, out in enumerate(run):

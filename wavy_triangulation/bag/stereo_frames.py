@@ -50,7 +50,12 @@ def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = 10_000_000,
     lenses: dict[str, LensModel] = {}
     surface: float | None = None
     info_problems: list[str] = []
+    pending: StereoFrame | None = None  # held until the log moves past its stamp: CameraInfo logged
+    # at the image's own stamp (after it) still belongs to that frame
     for item in read_messages(bag, topics=[*image_topics, *info_topics, pressure_topic]):
+        if pending is not None and item.log_time_ns > max(pending.stamps_ns):
+            yield _finish(pending, lenses, surface)
+            pending = None
         if item.topic == pressure_topic:
             p = float(item.message.fluid_pressure)
             if np.isfinite(p):
@@ -69,10 +74,19 @@ def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = 10_000_000,
         except ImageDecodeError as exc:
             image = f'{item.topic} at {stamp / 1e9:.3f} s: {exc}'
         for stamps, items in pairer.add(view, stamp, image):
+            if pending is not None:
+                yield _finish(pending, lenses, surface)
             problems = info_problems + [it for it in items if isinstance(it, str)]
             info_problems = []
             if pairer.stats.last_problem:
                 problems.append(pairer.stats.last_problem)
                 pairer.stats.last_problem = None
-            yield StereoFrame(stamps, [it if isinstance(it, np.ndarray) else None for it in items], dict(lenses),
-                              surface, problems)
+            pending = StereoFrame(stamps, [it if isinstance(it, np.ndarray) else None for it in items], {}, None,
+                                  problems)
+    if pending is not None:
+        yield _finish(pending, lenses, surface)
+
+
+def _finish(frame: StereoFrame, lenses: dict[str, LensModel], surface: float | None) -> StereoFrame:
+    frame.lenses, frame.surface_height = dict(lenses), surface
+    return frame
