@@ -92,6 +92,7 @@ class FrontEnd:
         self.matcher = matcher if matcher is not None else StereoMatcher(cameras, [m.covariance for m in models])
         self._precision = np.stack([np.linalg.inv(m.covariance) for m in models])  # (V, 2, 2)
         self._checker = FrameChecker(len(cameras), params.frame_check)
+        self._next_id = 0
         self._sizes = [(c.lens.width, c.lens.height) for c in cameras]
         self.reset()
 
@@ -109,8 +110,6 @@ class FrontEnd:
         self._since_spawn = self.params.spawn_every
         self._index = -1
         self._checker.reset()
-        if not hasattr(self, '_next_id'):
-            self._next_id = 0
 
     def _keep(self, mask: np.ndarray) -> None:
         self.ids, self.pixels, self._templates = self.ids[mask], self.pixels[mask], self._templates[mask]
@@ -222,7 +221,7 @@ class FrontEnd:
         left, right, points = np.asarray(m.left), np.asarray(m.right), np.asarray(m.points)
         if len(left):
             # one new track per free cell, best (lowest chi2) first
-            order = np.argsort(np.asarray(m.chi2)) if hasattr(m, 'chi2') else np.arange(len(left))
+            order = np.argsort(np.asarray(m.chi2))
             cells = (left[order, 1] // p.cell_px).astype(np.int64) * 10_000 + (left[order, 0] // p.cell_px)
             _, first = np.unique(cells, return_index=True)
             pick = order[np.sort(first)][:free]
