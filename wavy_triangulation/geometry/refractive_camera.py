@@ -209,6 +209,9 @@ class RefractiveCamera(ValueEquality):
         # where the plain fixed point z_c <- z_c(p') diverges, still converge,
         # and whatever does not is caught by the closing check below.
         p_max = housing.max_invariant * (1.0 - 1e-12)
+        # a point at or below the WAI has no airborne path (invalid below); it must not hold
+        # every other point's sweeps to _MAX_SWEEPS (an optimiser's trial step may land there)
+        airborne = big_h >= 0.0
         p = np.zeros_like(xc_n)
         lo, hi = np.zeros_like(p), np.full_like(p, p_max)
         t = p_prev = f_prev = None
@@ -239,10 +242,10 @@ class RefractiveCamera(ValueEquality):
             if outside.any():
                 cand = np.where(outside, 0.5 * (lo + hi), cand)
             p_prev, f_prev = p, f_val
-            moved = float(np.nanmax(np.abs(cand - p), initial=0.0))
+            moved = float(np.nanmax(np.where(airborne, np.abs(cand - p), 0.0), initial=0.0))
             p = cand
             # the Newton step just taken left an error ~ step^2: 1e-7 leaves ~1e-14
-            newton_done = float(np.nanmax(np.abs(step), initial=0.0)) < 1e-7
+            newton_done = float(np.nanmax(np.where(airborne, np.abs(step), 0.0), initial=0.0)) < 1e-7
             if housing.num_layers == 0 or (newton_done and moved < _INVARIANT_TOL):
                 break
         z_c = housing.axis_crossing(p)

@@ -28,6 +28,7 @@ import numpy as np
 from scipy.stats import chi2 as _chi2
 
 from ..estimation.continuous_ml import ContinuousConfig, solve
+from ..estimation.gauss_newton import initial_points
 from ..estimation.distortion_model import DistortionModel
 from ..geometry import RefractiveCamera
 
@@ -53,7 +54,8 @@ class GateParams:
         quantile: chi-square quantile of the threshold (used when ``chi2_threshold`` is None).
         chi2_threshold: explicit threshold on ``S``; default ``chi2.ppf(quantile, 2V - 3)``.
         min_height, max_height: range of interest of the point's rig-frame z (m).
-        max_iterations: Levenberg-Marquardt iterations.
+        max_iterations: Levenberg-Marquardt iterations for the matches the closed-form start does not
+            already pass (mostly wrong ones); unconverged after them = rejected.
     """
 
     covariances: np.ndarray
@@ -147,9 +149,34 @@ def refractive_gate(cameras: Sequence[RefractiveCamera], pixels: np.ndarray, par
     reason = np.zeros(m, dtype=np.int64)
     finite = np.isfinite(px).all(axis=(1, 2))
     reason[~finite] |= GateReason.NAN_INPUT
+    surface = max(float(cam.interface.offset) for cam in cameras)
+    models = [DistortionModel(covariance=c) for c in params.covariances]
     idx = np.nonzero(finite)[0]
     if idx.size:
-        models = [DistortionModel(covariance=c) for c in params.covariances]
+        # Shortcut: S at the ML point is at most S at any point, so a match whose closed-form
+        # start (the rays' closest approach) already passes, in range and visible, is accepted;
+        # a few LM steps from there (LM only takes steps that lower S) give its point and S.
+        # Only the rest (mostly wrong matches, the slow ones) get the full LM.
+        x0 = initial_points(cameras, px[idx])
+        s0 = np.zeros(len(idx))
+        seen = np.ones(len(idx), dtype=bool)
+        for v, cam in enumerate(cameras):
+            proj = cam.project(x0)
+            r = px[idx, v] - proj.pixels
+            s0 += np.einsum('ni,ij,nj->n', r, np.linalg.inv(params.covariances[v]), r)
+            seen &= proj.valid
+        z0 = x0[:, 2]
+        easy = seen & np.isfinite(s0) & (s0 <= params.threshold) & (z0 > surface) \
+            & (z0 >= params.min_height) & (z0 <= params.max_height)
+        if easy.any():
+            quick = ContinuousConfig(max_iterations=3, correct_correlation=False)
+            with np.errstate(all='ignore'):
+                sol, _ = solve(cameras, models, px[idx[easy], None], quick, x0=x0[easy])
+            better = np.isfinite(sol.cost) & (sol.cost <= s0[easy]) & np.isfinite(sol.points).all(axis=1)
+            points[idx[easy]] = np.where(better[:, None], sol.points, x0[easy])
+            cost[idx[easy]] = np.where(better, sol.cost, s0[easy])
+        idx = idx[~easy]
+    if idx.size:
         config = ContinuousConfig(max_iterations=int(params.max_iterations), correct_correlation=False)
         with np.errstate(all='ignore'):
             sol, _ = solve(cameras, models, px[idx, None], config)
@@ -157,7 +184,6 @@ def refractive_gate(cameras: Sequence[RefractiveCamera], pixels: np.ndarray, par
         good = sol.converged & np.isfinite(pts).all(axis=1) & np.isfinite(s)
         r = np.where(good, 0, int(GateReason.NOT_CONVERGED))
         r |= np.where(sol.visible.all(axis=1), 0, int(GateReason.NOT_VISIBLE))
-        surface = max(float(cam.interface.offset) for cam in cameras)
         z = np.where(good, pts[:, 2], -np.inf)
         below = z <= surface
         r |= np.where(below & good, int(GateReason.BELOW_SURFACE), 0)
