@@ -47,9 +47,9 @@ def _same_point(sc, f: int, left: np.ndarray, right: np.ndarray) -> np.ndarray:
     return np.linalg.norm(a - b, axis=-1) < 0.02
 
 
-def simulated() -> dict[str, float]:
+def simulated(params: FrontEndParams = FrontEndParams()) -> dict[str, float]:
     sc, images = pool_frames(FRAMES)
-    fe = FrontEnd(sc.cameras, [SIGMA, SIGMA], FrontEndParams())
+    fe = FrontEnd(sc.cameras, [SIGMA, SIGMA], params)
     # baseline and full matcher on the same pairs
     prec_full, prec_base, n_full, n_base = [], [], [], []
     for f in range(0, FRAMES, 8):
@@ -61,7 +61,7 @@ def simulated() -> dict[str, float]:
         n_base.append(len(b.left))
     rng = np.random.default_rng(0)
     truth: dict[int, list[np.ndarray]] = {}
-    errors, births_ok, jumped, lost_at = [], [], {}, {}
+    errors, births_ok, jumped, lost_at, alive, timing = [], [], {}, {}, [], []
     for f in range(FRAMES):
         if f in JUMP_FRAMES and len(fe.ids):
             k = rng.choice(len(fe.ids), size=max(1, len(fe.ids) // 10), replace=False)
@@ -72,6 +72,8 @@ def simulated() -> dict[str, float]:
             for i in fe.ids[k]:
                 jumped[int(i)] = f
         out = fe.process(list(images[f]))
+        alive.append(len(out.ids))
+        timing.append(out.timings_ms)
         for i in out.lost:
             lost_at[int(i)] = f
         if len(out.born):
@@ -98,7 +100,12 @@ def simulated() -> dict[str, float]:
             'birth_precision_in_front_end': float(np.concatenate(births_ok).mean()),
             'tracking_error_median_px': float(np.median(err)), 'tracking_error_p95_px': float(np.percentile(err, 95)),
             'tracking_samples': float(err.size), 'jumps_injected': float(len(jumped)),
-            'jump_abort_within_2_frames': len(detected) / max(len(jumped), 1)}
+            'jump_abort_within_2_frames': len(detected) / max(len(jumped), 1),
+            'tracks_alive_mean': float(np.mean(alive[5:])),
+            'losses_per_frame': (len(lost_at) - len([i for i in jumped if i in lost_at])) / FRAMES,
+            'matching_ms_per_frame': float(np.mean([t.get('matching', 0.0) for t in timing])),
+            'tracking_ms_per_frame': float(np.mean([t.get('tracking', 0.0) + t.get('stereo', 0.0)
+                                                    for t in timing[1:]]))}
 
 
 def real_video() -> dict[str, float]:

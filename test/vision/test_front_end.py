@@ -130,3 +130,23 @@ def test_learn_distortion_recovers_the_simulated_sigma(tmp_path: Path, capsys: p
     learned = np.array([c.distortion.sigma for c in rig.cameras])
     assert learned == pytest.approx(truth, rel=0.2), (learned, truth)
     assert 'static tracks' in capsys.readouterr().out
+
+
+def test_seeded_tracks_get_fresh_ids_and_are_followed(pool: tuple[list, list]) -> None:
+    cams, frames = pool
+    sc = load_scenario('pool')
+    fe = _front(cams)
+    fe.process(frames[0].images)
+    born = set(fe.ids.tolist())
+    t = sc.frame_time(0)
+    target = sc.scene.targets[0]
+    pts = target.center + np.outer(np.linspace(-0.2, 0.2, 5), target.u_axis)
+    px = np.stack([project_through_surface(cam, sc.surface, t, pts)[0] for cam in sc.cameras], axis=1)
+    ids = fe.add_tracks(frames[0].images, px, pts)
+    assert len(ids) == 5 and not born & set(ids.tolist()) and ids.min() > max(born)
+    out = fe.process(frames[1].images)
+    kept = np.isin(ids, out.ids)
+    assert kept.sum() >= 4
+    true1 = project_through_surface(sc.cameras[0], sc.surface, sc.frame_time(1), pts[kept])[0]
+    rows = np.searchsorted(out.ids, ids[kept])
+    assert np.median(np.linalg.norm(out.pixels[rows, 0] - true1, axis=1)) < 1.0

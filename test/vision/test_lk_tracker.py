@@ -142,3 +142,17 @@ def test_patches_match_opencv_subpixel_sampling(pool: dict) -> None:
 def test_params_are_validated(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
         TrackerParams(**{field: value})
+
+
+def test_templates_are_refreshed_only_when_due() -> None:
+    from wavy_triangulation.vision.lk_tracker import refresh_templates
+
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 255, (60, 80), dtype=np.uint8)
+    pts = np.array([[20.0, 20.0], [40.0, 30.0], [60.0, 40.0], [np.nan, 10.0]])
+    old = np.zeros((4, 11, 11), np.float32)
+    new = refresh_templates(old, img, pts, np.array([10, 9, 20, 10]), 10)
+    assert np.array_equal(new[0], extract_templates(img, pts[:1])[0]) and np.array_equal(new[2], extract_templates(
+        img, pts[2:3])[0])
+    assert not new[1].any() and not new[3].any() and not old.any()  # not due, lost; the input is untouched
+    assert refresh_templates(old, img, pts, np.array([10, 10, 10, 10]), 0) is old

@@ -10,12 +10,17 @@ Each frame (one grey image per view):
    3D point. With ``X`` the ML point of the track's mean pixels so far (refreshed
    every ``refine_every`` frames), ``d2 = sum_v r_v^T ((1 + 1/n) Sigma_v)^-1 r_v``,
    ``r_v = x_v(t) - x_flat_v(X)``, is chi-square with 2V dof for a correct track;
-   a track whose ``d2`` exceeds ``stereo_chi2`` has jumped to another point in
-   some view and is aborted (a detected loss is far better than a silent one,
+   a track whose ``d2`` exceeds ``stereo_chi2``, or whose last two frames' ``d2`` sum
+   exceeds ``stereo_chi2_two_frames`` (chi-square with 4V dof: a jump that one frame
+   cannot prove, two usually can), has jumped to another point in some view and is aborted (a detected loss is far better than a silent one,
    paper Figs. 11-12);
-4. new tracks are born from the stereo matcher (``stereo_matcher``) in image
-   cells not covered by live tracks, every ``spawn_every`` frames or when fewer
-   than ``respawn_below`` x ``max_tracks`` are alive, up to ``max_tracks``.
+4. new tracks are born from the stereo matcher (``stereo_matcher``, ORB features)
+   in image cells not covered by live tracks, every ``spawn_every`` frames or when
+   fewer than ``respawn_below`` x ``max_tracks`` are alive, up to ``max_tracks``.
+
+The views are tracked in parallel threads (OpenCV releases the GIL); the flat
+projections of the tracks' points are cached between refreshes, so the stereo check
+costs one small einsum per frame.
 
 Track ids are stable and never reused. Cost per frame is bounded: LK on at most
 ``max_tracks`` points, one projection of the track points per view, and the
@@ -25,6 +30,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import cv2
@@ -33,8 +39,9 @@ import numpy as np
 from ..estimation.distortion_model import DistortionModel
 from ..geometry import RefractiveCamera
 from .frame_check import FrameChecker, FrameCheckParams
-from .lk_tracker import Reason, TrackerParams, extract_templates, track
-from .stereo_matcher import StereoMatcher
+from .lk_tracker import Reason, TrackerParams, extract_templates, refresh_templates, track
+from .feature_matching import FeatureParams
+from .stereo_matcher import StereoMatcher, StereoMatcherParams
 
 STEREO = 100  # loss reason code beyond lk_tracker.Reason: the views no longer agree on one 3D point
 REASON_NAMES = {**{int(r): r.name.lower() for r in Reason}, STEREO: 'stereo'}
@@ -45,12 +52,17 @@ class FrontEndParams:
     """Track management (validated on construction)."""
 
     max_tracks: int = 300
-    spawn_every: int = 10
+    spawn_every: int = 20
     respawn_below: float = 0.5      # below this share of max_tracks, match 4x as often
-    cell_px: int = 24               # an image cell with a live track gets no new one
+    cell_px: int = 16               # an image cell with a live track gets no new one
     stereo_chi2: float = 18.5       # chi-square(4) at 0.999: false aborts on correct tracks ~1e-3 per frame
+    stereo_chi2_two_frames: float = 26.1  # chi-square(8) at 0.999 on the sum of the last two frames' d2
     refine_every: int = 5
     tracker: TrackerParams = field(default_factory=TrackerParams)
+    # births: ORB (binary, 3.5x faster than SIFT here at the same >= 99 % precision after the gates;
+    # AKAZE is not in this OpenCV build); keypoints of the first pyramid levels only (size <= 48 px)
+    matcher: StereoMatcherParams = field(default_factory=lambda: StereoMatcherParams(
+        features=FeatureParams(detector='orb', max_size_px=48.0)))
     frame_check: FrameCheckParams = field(default_factory=FrameCheckParams)
 
     def __post_init__(self) -> None:
@@ -60,8 +72,10 @@ class FrontEndParams:
                 raise ValueError(f'FrontEndParams.{name} must be an integer >= 1, got {v!r}')
         if not 0.0 <= self.respawn_below <= 1.0:
             raise ValueError(f'FrontEndParams.respawn_below must be in [0, 1], got {self.respawn_below!r}')
-        if not (np.isfinite(self.stereo_chi2) and self.stereo_chi2 > 0):
-            raise ValueError(f'FrontEndParams.stereo_chi2 must be positive, got {self.stereo_chi2!r}')
+        for name in ('stereo_chi2', 'stereo_chi2_two_frames'):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f'FrontEndParams.{name} must be positive, got {v!r}')
 
 
 @dataclass
@@ -89,11 +103,15 @@ class FrontEnd:
             raise ValueError(f'the front end needs >= 2 cameras and one distortion model each, '
                              f'got {len(cameras)} and {len(models)}')
         self.cameras, self.models, self.params = list(cameras), list(models), params
-        self.matcher = matcher if matcher is not None else StereoMatcher(cameras, [m.covariance for m in models])
+        self.matcher = matcher if matcher is not None else \
+            StereoMatcher(cameras, np.stack([m.covariance for m in models[:2]]), params.matcher)
         self._precision = np.stack([np.linalg.inv(m.covariance) for m in models])  # (V, 2, 2)
         self._checker = FrameChecker(len(cameras), params.frame_check)
         self._next_id = 0
         self._sizes = [(c.lens.width, c.lens.height) for c in cameras]
+        # OpenCV's LK releases the GIL: one thread per view is 20 % faster on 2 cores than its own
+        # parallel loop over points (bench/frontend_speed.py); results do not depend on it
+        self._pool = ThreadPoolExecutor(max_workers=len(cameras), thread_name_prefix='lk')
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -106,6 +124,8 @@ class FrontEnd:
         self._sum = np.zeros((0, v, 2))
         self._count = np.zeros(0, np.int64)
         self._points = np.zeros((0, 3))
+        self._d2 = np.zeros(0)  # last frame's stereo d2 per track (0 at birth)
+        self._flat = np.zeros((0, v, 2))  # flat pixels of the tracks' points
         self._previous: list[np.ndarray] | None = None
         self._since_spawn = self.params.spawn_every
         self._index = -1
@@ -114,6 +134,7 @@ class FrontEnd:
     def _keep(self, mask: np.ndarray) -> None:
         self.ids, self.pixels, self._templates = self.ids[mask], self.pixels[mask], self._templates[mask]
         self._sum, self._count, self._points = self._sum[mask], self._count[mask], self._points[mask]
+        self._d2, self._flat = self._d2[mask], self._flat[mask]
 
     # ------------------------------------------------------------------ per frame
     def process(self, images: Sequence[np.ndarray | None]) -> FrontEndFrame:
@@ -145,16 +166,17 @@ class FrontEnd:
             return np.zeros(0, np.int64), []
         reason = np.zeros(n, np.int64)
         new = np.empty_like(self.pixels)
-        for v, img in enumerate(images):
-            res = track(self._previous[v], img, self.pixels[:, v], self.params.tracker,
-                        templates=self._templates[:, v])
+        jobs = [(self._previous[v], img, self.pixels[:, v], self.params.tracker, self._templates[:, v])
+                for v, img in enumerate(images)]
+        for v, res in enumerate(self._pool.map(lambda job: track(*job), jobs)):
             new[:, v] = res.points
             reason = np.where((reason == 0) & ~res.ok, res.reason.astype(np.int64), reason)
         timings['tracking'] = 1e3 * (time.perf_counter() - t0)
         t0 = time.perf_counter()
         ok = reason == 0
         d2 = self._stereo_d2(new)
-        bad = ok & ~(d2 <= self.params.stereo_chi2)
+        bad = ok & ~((d2 <= self.params.stereo_chi2) & (d2 + self._d2 <= self.params.stereo_chi2_two_frames))
+        self._d2 = d2
         reason[bad] = STEREO
         ok &= ~bad
         lost = self.ids[~ok]
@@ -163,47 +185,64 @@ class FrontEnd:
         self._keep(ok)
         self._sum += self.pixels
         self._count += 1
+        every = self.params.tracker.template_refresh
+        for v, img in enumerate(images):
+            self._templates[:, v] = refresh_templates(self._templates[:, v], img, self.pixels[:, v],
+                                                      self._count - 1, every)
         if self._index % self.params.refine_every == 0:
             self._refine(np.arange(len(self.ids)))
         timings['stereo'] = 1e3 * (time.perf_counter() - t0)
         return lost, names
 
     def _stereo_d2(self, pixels: np.ndarray) -> np.ndarray:
-        """Mahalanobis distance (N,) of ``pixels`` (N, V, 2) to the tracks' points' flat projections."""
-        d2 = np.zeros(len(pixels))
+        """Mahalanobis distance (N,) of ``pixels`` (N, V, 2) to the tracks' points' flat projections.
+
+        The flat projections are cached (``_flat``): the points only move when refined."""
         inflate = 1.0 / (1.0 + 1.0 / np.maximum(self._count, 1))
-        for v, cam in enumerate(self.cameras):
-            proj = cam.project(self._points)
-            r = pixels[:, v] - proj.pixels
-            d2 += np.einsum('ni,ij,nj->n', r, self._precision[v], r) * inflate
+        r = pixels - self._flat  # (N, V, 2)
+        d2 = np.einsum('nvi,vij,nvj->n', r, self._precision, r) * inflate
         return np.where(np.isfinite(d2), d2, np.inf)
 
-    def _refine(self, rows: np.ndarray, steps: int = 2) -> None:
-        """Gauss-Newton steps of the tracks' points towards the ML point of their mean pixels.
+    def _project(self, points: np.ndarray) -> np.ndarray:
+        """Flat pixels (N, V, 2) of ``points`` (N, 3) in every view; NaN where not visible."""
+        out = np.full((len(points), len(self.cameras), 2), np.nan)
+        for v, cam in enumerate(self.cameras):
+            proj = cam.project(points)
+            out[:, v] = np.where(proj.valid[:, None], proj.pixels, np.nan)
+        return out
+
+    def _refine(self, rows: np.ndarray) -> None:
+        """One Gauss-Newton step of the tracks' points towards the ML point of their mean pixels.
 
         ``H = sum_v J_v^T P_v J_v``, ``dX = H^-1 sum_v J_v^T P_v (mean_v - x_flat_v(X))``
-        (Alterman eq. 31 with the frames collapsed into their mean), vectorised over tracks.
+        (Alterman eq. 31 with the frames collapsed into their mean), vectorised over tracks. One
+        step per refresh is enough: the mean moves little between refreshes, so the point keeps
+        up; the cached flat pixels move by the same linearisation, ``J dX``.
         """
         if rows.size == 0:
             return
         mean = self._sum[rows] / self._count[rows, None, None]  # (T, V, 2)
         x = self._points[rows]
-        for _ in range(steps):
-            h = np.zeros((len(rows), 3, 3))
-            g = np.zeros((len(rows), 3))
-            for v, cam in enumerate(self.cameras):
-                proj = cam.project(x, jacobian=True)
-                r = mean[:, v] - proj.pixels
-                ok = proj.valid & np.isfinite(r).all(axis=1)
-                pj = np.einsum('ij,tjk->tik', self._precision[v], np.where(ok[:, None, None], proj.jacobian, 0.0))
-                h += np.einsum('tji,tjk->tik', np.where(ok[:, None, None], proj.jacobian, 0.0), pj)
-                g += np.einsum('tji,tj->ti', pj, np.where(ok[:, None], r, 0.0))
-            good = np.linalg.det(h) > 1e-12
-            step = np.zeros_like(x)
-            step[good] = np.linalg.solve(h[good], g[good][..., None])[..., 0]
-            x = x + step
-        finite = np.isfinite(x).all(axis=1)
-        self._points[rows[finite]] = x[finite]
+        h = np.zeros((len(rows), 3, 3))
+        g = np.zeros((len(rows), 3))
+        flat, jac = [], []
+        for v, cam in enumerate(self.cameras):
+            proj = cam.project(x, jacobian=True)
+            r = mean[:, v] - proj.pixels
+            ok = proj.valid & np.isfinite(r).all(axis=1)
+            j = np.where(ok[:, None, None], proj.jacobian, 0.0)
+            pj = np.einsum('ij,tjk->tik', self._precision[v], j)
+            h += np.einsum('tji,tjk->tik', j, pj)
+            g += np.einsum('tji,tj->ti', pj, np.where(ok[:, None], r, 0.0))
+            flat.append(np.where(proj.valid[:, None], proj.pixels, np.nan))
+            jac.append(j)
+        good = np.linalg.det(h) > 1e-12
+        step = np.zeros_like(x)
+        step[good] = np.linalg.solve(h[good], g[good][..., None])[..., 0]
+        moved = np.isfinite(x + step).all(axis=1)
+        self._points[rows[moved]] = (x + step)[moved]
+        self._flat[rows] = np.stack([f + np.einsum('tij,tj->ti', j, np.where(moved[:, None], step, 0.0))
+                                     for f, j in zip(flat, jac)], axis=1)
 
     def _spawn(self, images: Sequence[np.ndarray], timings: dict[str, float]) -> np.ndarray:
         p = self.params
@@ -226,22 +265,35 @@ class FrontEnd:
             _, first = np.unique(cells, return_index=True)
             pick = order[np.sort(first)][:free]
             left, right, points = left[pick], right[pick], points[pick]
-        k = len(left)
+        px = np.stack([left, right], axis=1) if len(left) else np.zeros((0, 2, 2))
+        if len(self.cameras) > 2 and len(left):  # further views: their flat projection, refined by the tracker
+            px = np.concatenate([px, np.stack([cam.project(points).pixels for cam in self.cameras[2:]], axis=1)],
+                                axis=1)
+        ids = self.add_tracks(images, px, points.reshape(-1, 3))
+        timings['matching'] = 1e3 * (time.perf_counter() - t0)
+        return ids
+
+    def add_tracks(self, images: Sequence[np.ndarray], pixels: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Start tracks at ``pixels`` (K, V, 2) of ``images`` with 3D ``points`` (K, 3); their new ids (K,).
+
+        What a birth does; public so that tracks can also be seeded from elsewhere (a benchmark,
+        a re-initialisation from known points)."""
+        k = len(pixels)
         ids = np.arange(self._next_id, self._next_id + k, dtype=np.int64)
         self._next_id += k
-        px = np.stack([left, right], axis=1) if k else np.zeros((0, 2, 2))
-        if len(self.cameras) > 2 and k:  # further views: their flat projection, refined by the tracker next frame
-            extra = np.stack([cam.project(points).pixels for cam in self.cameras[2:]], axis=1)
-            px = np.concatenate([px, extra], axis=1)
-        tpl = np.stack([extract_templates(images[v], px[:, v], p.tracker.patch_size)
-                        for v in range(len(self.cameras))], axis=1) if k else self._templates[:0]
+        size = self.params.tracker.patch_size
+        tpl = np.stack([extract_templates(images[v], pixels[:, v], size) for v in range(len(self.cameras))],
+                       axis=1) if k else self._templates[:0]
         self.ids = np.concatenate([self.ids, ids])
-        self.pixels = np.concatenate([self.pixels, px])
+        self.pixels = np.concatenate([self.pixels, pixels])
         self._templates = np.concatenate([self._templates, tpl])
-        self._sum = np.concatenate([self._sum, px])
+        self._sum = np.concatenate([self._sum, pixels])
         self._count = np.concatenate([self._count, np.ones(k, np.int64)])
-        self._points = np.concatenate([self._points, points.reshape(-1, 3)])
-        timings['matching'] = 1e3 * (time.perf_counter() - t0)
+        self._points = np.concatenate([self._points, points])
+        self._d2 = np.concatenate([self._d2, np.zeros(k)])
+        self._flat = np.concatenate([self._flat, self._project(points)])
+        if self._previous is None:
+            self._previous = list(images)
         return ids
 
     def _free_mask(self, view: int) -> np.ndarray:

@@ -47,9 +47,11 @@ class TrackerParams:
     smaller window is more accurate but ambiguous on large uniform regions. Correct
     tracks under non-rigid refraction often show 1-3 px forward-backward disagreement,
     whereas a true loss (jump onto other texture) shows many px, hence 3 px. The birth
-    template deforms with the waves, so its threshold is low (0.3): it still flags ~97 %
-    of tracks teleported 15 px onto different texture in the pool scenario, at the cost
-    of shorter tracks on the strongly distorted real checkerboard.
+    template deforms with the waves, so its threshold is low (0.3) and callers renew it
+    every ``template_refresh`` frames (:func:`refresh_templates`): it still flags ~97 % of
+    tracks teleported 15 px onto different texture in the pool scenario, and corner tracks
+    on the strongly distorted real checkerboard survive 0.57 of the sequence (0.42 with the
+    birth template kept for ever).
     """
 
     win_size: int = 21            # LK window side (px, odd)
@@ -62,6 +64,8 @@ class TrackerParams:
     min_template_ncc: float = 0.3  # ... and against the birth template (when given)
     patch_size: int = 11          # NCC patch side (px, odd)
     max_step_px: float = 40.0     # largest accepted displacement per frame
+    template_refresh: int = 10    # callers renew a track's template every this many frames (0 = never):
+    # waves and perspective slowly change a patch; a jump changes it at once
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> None:
@@ -71,6 +75,8 @@ class TrackerParams:
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < 3 or v % 2 == 0:
                 bad(name, 'must be an odd integer >= 3')
+        if not isinstance(self.template_refresh, (int, np.integer)) or self.template_refresh < 0:
+            bad('template_refresh', 'must be a non-negative integer')
         for name in ('max_level', 'max_iterations'):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < (0 if name == 'max_level' else 1):
@@ -133,6 +139,22 @@ def sample_patches(img: np.ndarray, points: np.ndarray, size: int) -> np.ndarray
 def extract_templates(img: np.ndarray, points: np.ndarray, size: int = 11) -> np.ndarray:
     """Birth templates (N, size, size) float32 of ``points`` (N, 2) in grey ``img``."""
     return sample_patches(img, points, size)
+
+
+def refresh_templates(templates: np.ndarray, image: np.ndarray, points: np.ndarray, age: np.ndarray,
+                      every: int) -> np.ndarray:
+    """Templates (N, s, s) with those of tracks whose ``age`` (N,) (frames tracked) is a positive
+    multiple of ``every`` replaced by their current patch at ``points`` (N, 2) in ``image``.
+
+    The appearance check then compares against the track's look of at most ``every`` frames
+    ago: slow change (waves, perspective) is followed, a sudden jump still is not."""
+    if every <= 0 or not len(templates):
+        return templates
+    due = (age > 0) & (age % every == 0) & np.isfinite(points).all(axis=1)
+    if due.any():
+        templates = templates.copy()
+        templates[due] = sample_patches(image, points[due], templates.shape[-1])
+    return templates
 
 
 def ncc(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -169,7 +169,7 @@ def refractive_gate(cameras: Sequence[RefractiveCamera], pixels: np.ndarray, par
         easy = seen & np.isfinite(s0) & (s0 <= params.threshold) & (z0 > surface) \
             & (z0 >= params.min_height) & (z0 <= params.max_height)
         if easy.any():
-            quick = ContinuousConfig(max_iterations=3, correct_correlation=False)
+            quick = ContinuousConfig(max_iterations=1, correct_correlation=False)
             with np.errstate(all='ignore'):
                 sol, _ = solve(cameras, models, px[idx[easy], None], quick, x0=x0[easy])
             better = np.isfinite(sol.cost) & (sol.cost <= s0[easy]) & np.isfinite(sol.points).all(axis=1)

@@ -34,6 +34,8 @@ class StereoMatcherParams:
     gate_quantile: float = 0.999
     min_height: float = 0.3
     max_height: float = 20.0
+    gate_max_iterations: int = 6  # LM cap for matches the closed-form start does not pass: wrong ones,
+    # mostly, and a birth can afford to lose the odd right one that needs more
     consistency: BoundedDistortionParams = field(default_factory=BoundedDistortionParams)
 
     def __post_init__(self) -> None:
@@ -81,7 +83,8 @@ class StereoMatcher:
         self.cameras = tuple(cameras)
         self.params = params
         self.gate = GateParams(covariances=covariances, quantile=params.gate_quantile,
-                               min_height=params.min_height, max_height=params.max_height)
+                               min_height=params.min_height, max_height=params.max_height,
+                               max_iterations=params.gate_max_iterations)
         self.size = tuple((cam.lens.height, cam.lens.width) for cam in self.cameras)
 
     def _mask_ok(self, mask: np.ndarray | None, image: np.ndarray) -> bool:

@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .lk_tracker import Reason, TrackerParams, extract_templates, track
+from .lk_tracker import Reason, TrackerParams, extract_templates, refresh_templates, track
 
 COMPOSITE_INPUT_ROWS = 512
 
@@ -173,6 +173,9 @@ def evaluate_tracking(frames: np.ndarray, params: TrackerParams = TrackerParams(
         alive = ok
         life += alive
         tracks[f, alive] = res.points[alive]
+        if templates is not None:
+            templates = refresh_templates(templates, frames[f], tracks[f], np.where(alive, life - 1, 0),
+                                          params.template_refresh)
     fb = np.concatenate(fb_all) if fb_all else np.zeros(0)
     pct = np.percentile(fb, [50, 90, 95]) if len(fb) else np.full(3, np.nan)
     survival = life / n_frames
