@@ -8,11 +8,12 @@ in bench/out/cache):
   per pair;
 * tracking error: each live track's pixel against the true distorted pixel of the point it
   was born on (``sim.distorted_projection``), median and 95th percentile;
-* loss detection: at frames 10, 20, 30 a tenth of the live tracks are made to jump 10-20 px
-  in one view (what a silent LK failure does); the share aborted within 2 frames.
+* loss detection: every 5 frames a tenth of the live tracks are made to jump 10-20 px in
+  one view (what a silent LK failure does); the share aborted within 2 frames.
 Real (``../shared/external/through_water``): track survival and forward-backward error on
-the CMU sequences (``vision.through_water``); on the checkerboard the corner tracks must
-survive half the sequence with a median forward-backward error under 1 px.
+the CMU sequences (``vision.through_water``, the front end's tracker settings); on the
+checkerboard the corner tracks must survive half the sequence with a median
+forward-backward error under 1 px.
 
 Run: python bench/frontend_accuracy.py   (writes bench/out/frontend_accuracy.png)
 """
@@ -34,7 +35,7 @@ from wavy_triangulation.vision.feature_matching import sift_ratio_matches  # noq
 from wavy_triangulation.vision.front_end import FrontEnd, FrontEndParams  # noqa: E402
 
 FRAMES = 40
-JUMP_FRAMES = (10, 20, 30)
+JUMP_FRAMES = (5, 10, 15, 20, 25, 30, 35)
 # Sigma_x of the pool waves as learn-distortion finds it on bags/static (px^2)
 SIGMA = DistortionModel(covariance=np.diag([3.2 ** 2, 2.4 ** 2]), kind='mixture')
 EXTERNAL = Path(__file__).resolve().parents[1].parent / 'shared' / 'external' / 'through_water'
@@ -112,7 +113,8 @@ def real_video() -> dict[str, float]:
     from wavy_triangulation.vision.through_water import evaluate_tracking, load_video
 
     out: dict[str, float] = {}
-    seqs = {'checkerboard': 'tian_narasimhan_via_fluidy/checkboard.avi', 'brick': 'tian_narasimhan_via_fluidy/brick.avi',
+    seqs = {'checkerboard': 'tian_narasimhan_via_fluidy/checkboard.avi',
+            'brick': 'tian_narasimhan_via_fluidy/brick.avi',
             'middle': 'tian_narasimhan_via_CompressiveFlows/distorted_avi/Middle.avi'}
     for name, rel in seqs.items():
         path = EXTERNAL / rel
@@ -120,9 +122,8 @@ def real_video() -> dict[str, float]:
             print(f'{name}: {path} absent, skipped')
             continue
         frames = load_video(path)
-        # as the front end runs it (with birth templates) and as a plain tracker (no templates, plus
-        # checkerboard saddle points as seeds): in the front end, stereo consistency catches the jumps
-        # that the template check is there for in a single view
+        # as the front end runs it (templates renewed every 10 frames), and for reference without any
+        # template check (in the front end, stereo consistency also catches jumps)
         for tag, kw in (('', {}), ('_no_templates', {'use_templates': False, 'saddles': True})):
             ev = evaluate_tracking(frames, **kw)
             print(f'{name}{tag}: {ev.n_tracks} tracks, median survival {ev.median_survival:.2f}, FB median '
@@ -163,9 +164,9 @@ def main() -> None:
                'tracking_error_median_px': (metrics['tracking_error_median_px'], '<=', 1.0),
                'tracking_error_p95_px': (metrics['tracking_error_p95_px'], '<=', 3.0),
                'jump_abort_within_2_frames': (metrics['jump_abort_within_2_frames'], '>=', 0.95)}
-    if 'checkerboard_no_templates_median_survival' in metrics:
-        targets['checkerboard_median_survival'] = (metrics['checkerboard_no_templates_median_survival'], '>=', 0.5)
-        targets['checkerboard_fb_median_px'] = (metrics['checkerboard_no_templates_fb_median_px'], '<=', 1.0)
+    if 'checkerboard_median_survival' in metrics:
+        targets['checkerboard_median_survival'] = (metrics['checkerboard_median_survival'], '>=', 0.5)
+        targets['checkerboard_fb_median_px'] = (metrics['checkerboard_fb_median_px'], '<=', 1.0)
     emit('frontend_accuracy', metrics, targets)
 
 

@@ -52,7 +52,8 @@ def test_checkerboard_tracks_survive_half_the_sequence(water: Path) -> None:
 
 
 def test_composite_evaluation_respects_the_mask(water: Path) -> None:
-    grey, masks = load_composite(water / 'james_pouya_CompressiveFlows_composites' / 'Bricks_CS_MotionReduction_composite.mp4')
+    composites = water / 'james_pouya_CompressiveFlows_composites'
+    grey, masks = load_composite(composites / 'Bricks_CS_MotionReduction_composite.mp4')
     ev = evaluate_tracking(grey[:30], TrackerParams(), mask=~masks[:30])
     seeds = np.rint(ev.tracks[0]).astype(int)
     assert ev.n_tracks > 50 and not masks[:30].any(axis=0)[seeds[:, 1], seeds[:, 0]].any()

@@ -58,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
     sys.stderr.write('\n')
     if front is None:
         raise ValueError(f'{args.bag}: no usable frames (no image pairs with CameraInfo)')
+    front.close()
     _, table = track_table(outputs, len(rig.cameras))
     learned = learn_distortion(table, min_frames=args.min_frames)
     print(describe(learned, [c.name for c in rig.cameras]))

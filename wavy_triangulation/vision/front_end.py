@@ -12,8 +12,8 @@ Each frame (one grey image per view):
    ``r_v = x_v(t) - x_flat_v(X)``, is chi-square with 2V dof for a correct track;
    a track whose ``d2`` exceeds ``stereo_chi2``, or whose last two frames' ``d2`` sum
    exceeds ``stereo_chi2_two_frames`` (chi-square with 4V dof: a jump that one frame
-   cannot prove, two usually can), has jumped to another point in some view and is aborted (a detected loss is far better than a silent one,
-   paper Figs. 11-12);
+   cannot prove, two usually can), has jumped to another point in some view and is
+   aborted (a detected loss is far better than a silent one, paper Figs. 11-12);
 4. new tracks are born from the stereo matcher (``stereo_matcher``, ORB features)
    in image cells not covered by live tracks, every ``spawn_every`` frames or when
    fewer than ``respawn_below`` x ``max_tracks`` are alive, up to ``max_tracks``.
@@ -113,6 +113,16 @@ class FrontEnd:
         # parallel loop over points (bench/frontend_speed.py); results do not depend on it
         self._pool = ThreadPoolExecutor(max_workers=len(cameras), thread_name_prefix='lk')
         self.reset()
+
+    def close(self) -> None:
+        """Stop the tracking threads (also on leaving a ``with`` block); the state stays readable."""
+        self._pool.shutdown(wait=True)
+
+    def __enter__(self) -> 'FrontEnd':
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
