@@ -1,0 +1,76 @@
+"""The layout of the published estimates, shared by the ROS node and the bag replay (no ROS).
+
+``/wavy_triangulation/points`` (sensor_msgs/PointCloud2, DESIGN.md): one point per
+published track, little-endian, float32 ``x y z x_min x_max y_min y_max z_min z_max``
+then uint32 ``n_frames id`` (44 bytes per point), packed from a numpy structured array
+(never byte by byte). ``/wavy_triangulation/boxes`` (visualization_msgs/MarkerArray):
+one CUBE per track at the box centre with the box size, coloured from green (small
+box) to red (``box_color_scale_m`` or larger, the largest box side), plus a
+DELETEALL marker first so boxes of tracks that ended disappear.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .pipeline import FrameEstimates
+
+FLOAT32, UINT32 = 7, 6  # sensor_msgs/PointField datatypes
+FIELD_NAMES = ('x', 'y', 'z', 'x_min', 'x_max', 'y_min', 'y_max', 'z_min', 'z_max', 'n_frames', 'id')
+CLOUD_DTYPE = np.dtype([(n, '<f4') for n in FIELD_NAMES[:9]] + [('n_frames', '<u4'), ('id', '<u4')])
+
+
+@dataclass(frozen=True)
+class PointFieldSpec:
+    name: str
+    offset: int
+    datatype: int
+    count: int = 1
+
+
+def cloud_fields() -> list[PointFieldSpec]:
+    """The PointCloud2 fields (name, byte offset, datatype) in order."""
+    return [PointFieldSpec(n, CLOUD_DTYPE.fields[n][1], FLOAT32 if CLOUD_DTYPE.fields[n][0].kind == 'f' else UINT32)
+            for n in CLOUD_DTYPE.names]
+
+
+def cloud_array(est: FrameEstimates) -> np.ndarray:
+    """Structured array (M,) of ``CLOUD_DTYPE``; its ``tobytes()`` is the PointCloud2 data."""
+    out = np.zeros(len(est), dtype=CLOUD_DTYPE)
+    for k, axis in enumerate('xyz'):
+        out[axis] = est.points[:, k]
+        out[f'{axis}_min'] = est.box_min[:, k]
+        out[f'{axis}_max'] = est.box_max[:, k]
+    out['n_frames'] = est.n_frames
+    out['id'] = est.ids.astype(np.uint64) & 0xFFFFFFFF
+    return out
+
+
+def decode_cloud(data: bytes | np.ndarray, point_step: int, width: int) -> np.ndarray:
+    """The inverse of :func:`cloud_array` for a received cloud (checks the layout)."""
+    if point_step != CLOUD_DTYPE.itemsize:
+        raise ValueError(f'point_step {point_step} is not {CLOUD_DTYPE.itemsize}: not a wavy_triangulation cloud')
+    buf = np.asarray(data, dtype=np.uint8).reshape(-1) if not isinstance(data, bytes) else np.frombuffer(data, np.uint8)
+    if buf.size < width * point_step:
+        raise ValueError(f'cloud data is {buf.size} bytes, shorter than {width} points x {point_step}')
+    return buf[:width * point_step].view(CLOUD_DTYPE).copy()
+
+
+@dataclass(frozen=True)
+class BoxMarker:
+    """One box of the MarkerArray: centre (3,), size (3,) in m, colour RGBA in [0, 1]."""
+
+    id: int
+    center: np.ndarray
+    size: np.ndarray
+    rgba: tuple[float, float, float, float]
+
+
+def box_markers(est: FrameEstimates, box_color_scale_m: float = 0.2) -> list[BoxMarker]:
+    """Boxes coloured by uncertainty (largest side, green -> red at ``box_color_scale_m``)."""
+    size = np.maximum(est.box_max - est.box_min, 1e-4)
+    centre = 0.5 * (est.box_max + est.box_min)
+    u = np.clip(size.max(axis=1) / box_color_scale_m, 0.0, 1.0)
+    return [BoxMarker(int(i), c, s, (float(a), float(1.0 - a), 0.0, 0.6))
+            for i, c, s, a in zip(est.ids, centre, size, u)]

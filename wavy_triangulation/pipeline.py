@@ -1,0 +1,169 @@
+"""Frames in, estimates out: the one pipeline the node, the bag replay and the tests drive (no ROS).
+
+Per stereo frame (``StereoFrame``: stamps, grey images, the cameras' current lenses from
+CameraInfo, the water-surface height from pressure):
+
+1. the refractive cameras are (re)built from the rig parameters and the lenses; a
+   change of a lens or of the water height by more than ``depth_tolerance_m`` rebuilds
+   them and restarts the tracks (reported), because every track's statistics are in the
+   old cameras' pixels;
+2. the front end (``vision.front_end``) tracks, aborts and births pixel tracks;
+3. the track accumulator (``estimation.track_accumulator``, the continuous ML estimator
+   of Alterman eq. 31-33 with the long-tail mixture of eq. 40 and the temporal
+   correlation correction) adds the frame to every live track and returns its ML point,
+   uncertainty box and covariance; lost tracks are dropped;
+4. estimates of live tracks with at least ``min_frames`` frames and a usable status are
+   returned (``FrameEstimates``), with the problems met on the way (one line each).
+
+Frames whose stamps go backwards restart the tracks (a looped bag): time order is what
+the temporal model assumes. Nothing already estimated is lost on a bad frame.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bag.stereo_frames import StereoFrame
+from .estimation.track_accumulator import AccumulatorConfig, TrackAccumulator
+from .estimation.track_estimate import EstimateStatus
+from .geometry import LensModel
+from .rig import RigConfig
+from .vision.front_end import FrontEnd, FrontEndParams
+
+
+@dataclass(frozen=True)
+class PipelineParams:
+    """Pipeline settings (validated on construction)."""
+
+    front_end: FrontEndParams = field(default_factory=FrontEndParams)
+    accumulator: AccumulatorConfig = field(default_factory=AccumulatorConfig)
+    min_frames: int = 3              # publish a track's estimate from this many frames on
+    depth_tolerance_m: float = 0.005  # water-height change that rebuilds the cameras
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.min_frames, (int, np.integer)) or self.min_frames < 1:
+            raise ValueError(f'PipelineParams.min_frames must be an integer >= 1, got {self.min_frames!r}')
+        if not (np.isfinite(self.depth_tolerance_m) and self.depth_tolerance_m > 0):
+            raise ValueError(f'PipelineParams.depth_tolerance_m must be > 0, got {self.depth_tolerance_m!r}')
+
+
+@dataclass
+class FrameEstimates:
+    """What one frame produced: per published track ``ids`` (M,), ``points``, ``box_min``,
+    ``box_max`` (M, 3) in the rig frame (m), ``covariance`` (M, 3, 3), ``n_frames`` (M,);
+    ``tracks_alive``, ``problems`` (one line each), ``timings_ms`` per stage."""
+
+    stamp_ns: int
+    ids: np.ndarray
+    points: np.ndarray
+    box_min: np.ndarray
+    box_max: np.ndarray
+    covariance: np.ndarray
+    n_frames: np.ndarray
+    tracks_alive: int = 0
+    problems: list[str] = field(default_factory=list)
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    @classmethod
+    def empty(cls, stamp_ns: int, problems: list[str] | None = None) -> 'FrameEstimates':
+        z3 = np.zeros((0, 3))
+        return cls(stamp_ns, np.zeros(0, np.int64), z3, z3.copy(), z3.copy(), np.zeros((0, 3, 3)),
+                   np.zeros(0, np.int64), 0, list(problems or []))
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+class Pipeline:
+    """Stateful: feed frames in time order with :meth:`process`; :meth:`reset` restarts the tracks."""
+
+    def __init__(self, rig: RigConfig, params: PipelineParams = PipelineParams()) -> None:
+        if len(rig.cameras) < 2:
+            raise ValueError(f'the pipeline needs at least two cameras, the rig has {len(rig.cameras)}')
+        self.rig, self.params = rig, params
+        self.models = [c.distortion for c in rig.cameras]
+        self.front_end: FrontEnd | None = None
+        self.accumulator: TrackAccumulator | None = None
+        self._lenses: dict[str, LensModel] | None = None
+        self._surface: float | None = None
+        self._last_stamp: int | None = None
+        self.frames = 0
+
+    def reset(self) -> None:
+        """Forget every track (the cameras are kept)."""
+        if self.front_end is not None:
+            self.front_end.reset()
+        if self.front_end is not None and self.accumulator is not None:
+            self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
+        self._last_stamp = None
+
+    def close(self) -> None:
+        if self.front_end is not None:
+            self.front_end.close()
+
+    def __enter__(self) -> 'Pipeline':
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _cameras_for(self, frame: StereoFrame, problems: list[str]) -> bool:
+        names = [c.name for c in self.rig.cameras]
+        missing = [n for n in names if n not in frame.lenses]
+        if missing:
+            problems.append(f'no CameraInfo yet for camera(s) {", ".join(missing)}: frame skipped')
+            return False
+        surface = frame.surface_height if frame.surface_height is not None else self.rig.water.surface_height
+        lenses = {n: frame.lenses[n] for n in names}
+        same = self._lenses is not None and all(lenses[n] == self._lenses[n] for n in names) \
+            and abs(surface - self._surface) <= self.params.depth_tolerance_m
+        if same:
+            return True
+        if self._lenses is not None:
+            problems.append(f'camera model changed (lens or water height {self._surface:.3f} -> {surface:.3f} m): '
+                            'tracks restarted')
+        cams = self.rig.build_cameras(lenses, surface_height=surface)
+        if self.front_end is not None:
+            self.front_end.close()
+        self.front_end = FrontEnd([cams[n] for n in names], self.models, self.params.front_end)
+        self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
+        self._lenses, self._surface = lenses, surface
+        return True
+
+    def process(self, frame: StereoFrame) -> FrameEstimates:
+        """One paired frame -> the estimates of the live tracks (module docstring)."""
+        t0 = time.perf_counter()
+        self.frames += 1
+        problems = list(frame.problems)
+        stamp = frame.stamp_ns
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            problems.append(f'stamp {stamp / 1e9:.3f} s is not after the previous frame '
+                            f'({self._last_stamp / 1e9:.3f} s): tracks restarted')
+            self.reset()
+        try:
+            ready = self._cameras_for(frame, problems)
+        except ValueError as exc:
+            problems.append(f'cannot build the cameras: {exc}')
+            ready = False
+        if not ready:
+            return FrameEstimates.empty(stamp, problems)
+        self._last_stamp = stamp
+        assert self.front_end is not None and self.accumulator is not None
+        out = self.front_end.process(frame.images)
+        problems += out.problems
+        t1 = time.perf_counter()
+        if len(out.lost):
+            self.accumulator.drop(out.lost.tolist())
+        batch = self.accumulator.update(out.ids, out.pixels) if len(out.ids) else None
+        t2 = time.perf_counter()
+        timings = {**out.timings_ms, 'front_end': 1e3 * (t1 - t0), 'estimation': 1e3 * (t2 - t1)}
+        if batch is None:
+            est = FrameEstimates.empty(stamp, problems)
+            est.timings_ms = timings
+            return est
+        usable = ((batch.status & ~int(EstimateStatus.NAN_INPUT)) == 0) & (batch.n_frames >= self.params.min_frames)
+        return FrameEstimates(stamp, batch.ids[usable], batch.points[usable], batch.box_min[usable],
+                              batch.box_max[usable], batch.covariance[usable], batch.n_frames[usable],
+                              len(out.ids), problems, timings)
