@@ -21,6 +21,11 @@ FIELD_NAMES = ('x', 'y', 'z', 'x_min', 'x_max', 'y_min', 'y_max', 'z_min', 'z_ma
 CLOUD_DTYPE = np.dtype([(n, '<f4') for n in FIELD_NAMES[:9]] + [('n_frames', '<u4'), ('id', '<u4')])
 
 
+# ``/wavy_triangulation/track_pixels`` (PointCloud2, replay only, for reports and debugging):
+# every live track's id and current pixel in views 0 and 1
+TRACK_DTYPE = np.dtype([('id', '<u4'), ('u0', '<f4'), ('v0', '<f4'), ('u1', '<f4'), ('v1', '<f4')])
+
+
 @dataclass(frozen=True)
 class PointFieldSpec:
     name: str
@@ -29,10 +34,20 @@ class PointFieldSpec:
     count: int = 1
 
 
-def cloud_fields() -> list[PointFieldSpec]:
-    """The PointCloud2 fields (name, byte offset, datatype) in order."""
-    return [PointFieldSpec(n, CLOUD_DTYPE.fields[n][1], FLOAT32 if CLOUD_DTYPE.fields[n][0].kind == 'f' else UINT32)
-            for n in CLOUD_DTYPE.names]
+def cloud_fields(dtype: np.dtype = CLOUD_DTYPE) -> list[PointFieldSpec]:
+    """The PointCloud2 fields (name, byte offset, datatype) of a structured dtype, in order."""
+    return [PointFieldSpec(n, dtype.fields[n][1], FLOAT32 if dtype.fields[n][0].kind == 'f' else UINT32)
+            for n in dtype.names]
+
+
+def track_array(est: FrameEstimates) -> np.ndarray:
+    """Structured array (N,) of ``TRACK_DTYPE``: the live tracks' pixels in views 0 and 1."""
+    out = np.zeros(len(est.track_ids), dtype=TRACK_DTYPE)
+    out['id'] = est.track_ids.astype(np.uint64) & 0xFFFFFFFF
+    for v in range(2):
+        out[f'u{v}'] = est.track_pixels[:, v, 0]
+        out[f'v{v}'] = est.track_pixels[:, v, 1]
+    return out
 
 
 def cloud_array(est: FrameEstimates) -> np.ndarray:
@@ -47,14 +62,14 @@ def cloud_array(est: FrameEstimates) -> np.ndarray:
     return out
 
 
-def decode_cloud(data: bytes | np.ndarray, point_step: int, width: int) -> np.ndarray:
-    """The inverse of :func:`cloud_array` for a received cloud (checks the layout)."""
-    if point_step != CLOUD_DTYPE.itemsize:
-        raise ValueError(f'point_step {point_step} is not {CLOUD_DTYPE.itemsize}: not a wavy_triangulation cloud')
+def decode_cloud(data: bytes | np.ndarray, point_step: int, width: int, dtype: np.dtype = CLOUD_DTYPE) -> np.ndarray:
+    """The inverse of :func:`cloud_array` (or :func:`track_array`) for a received cloud (checks the layout)."""
+    if point_step != dtype.itemsize:
+        raise ValueError(f'point_step {point_step} is not {dtype.itemsize}: not a wavy_triangulation cloud')
     buf = np.asarray(data, dtype=np.uint8).reshape(-1) if not isinstance(data, bytes) else np.frombuffer(data, np.uint8)
     if buf.size < width * point_step:
         raise ValueError(f'cloud data is {buf.size} bytes, shorter than {width} points x {point_step}')
-    return buf[:width * point_step].view(CLOUD_DTYPE).copy()
+    return buf[:width * point_step].view(dtype).copy()
 
 
 @dataclass(frozen=True)

@@ -53,7 +53,8 @@ class PipelineParams:
 class FrameEstimates:
     """What one frame produced: per published track ``ids`` (M,), ``points``, ``box_min``,
     ``box_max`` (M, 3) in the rig frame (m), ``covariance`` (M, 3, 3), ``n_frames`` (M,);
-    ``tracks_alive``, ``problems`` (one line each), ``timings_ms`` per stage."""
+    ``tracks_alive``, ``problems`` (one line each), ``timings_ms`` per stage; every live
+    track's ``track_ids`` (N,) and current ``track_pixels`` (N, V, 2) (published or not)."""
 
     stamp_ns: int
     ids: np.ndarray
@@ -65,6 +66,8 @@ class FrameEstimates:
     tracks_alive: int = 0
     problems: list[str] = field(default_factory=list)
     timings_ms: dict[str, float] = field(default_factory=dict)
+    track_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    track_pixels: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 2)))
 
     @classmethod
     def empty(cls, stamp_ns: int, problems: list[str] | None = None) -> 'FrameEstimates':
@@ -162,8 +165,9 @@ class Pipeline:
         if batch is None:
             est = FrameEstimates.empty(stamp, problems)
             est.timings_ms = timings
+            est.track_ids, est.track_pixels = out.ids, out.pixels
             return est
         usable = ((batch.status & ~int(EstimateStatus.NAN_INPUT)) == 0) & (batch.n_frames >= self.params.min_frames)
         return FrameEstimates(stamp, batch.ids[usable], batch.points[usable], batch.box_min[usable],
                               batch.box_max[usable], batch.covariance[usable], batch.n_frames[usable],
-                              len(out.ids), problems, timings)
+                              len(out.ids), problems, timings, out.ids, out.pixels)

@@ -191,16 +191,21 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         spec = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise ValueError(f'{path}: not valid YAML ({exc})') from None
-    if not isinstance(spec, Mapping):
-        raise ValueError(f'{path}: a scenario must be a mapping')
     try:
-        fps = _number(spec, 'fps', 'scenario', 30.0)
-        frames = int(_number(spec, 'frames', 'scenario', 30))
-        if fps <= 0 or frames < 1:
-            raise ValueError(f'scenario fps must be > 0 and frames >= 1, got {fps}, {frames}')
-        return Scenario(name=str(spec.get('name', path.stem)), fps=fps, frames=frames,
-                        cameras=_cameras(spec.get('rig', {}) or {}), surface=_surface(spec.get('waves', {}) or {}),
-                        scene=_targets(spec.get('targets')), spec=spec,
-                        poses=tuple(_poses(t, f'targets[{i}]') for i, t in enumerate(spec.get('targets'))))
+        return scenario_from_spec(spec, default_name=path.stem)
     except ValueError as exc:
         raise ValueError(f'{path}: {exc}') from None
+
+
+def scenario_from_spec(spec: object, *, default_name: str = 'scenario') -> Scenario:
+    """A scenario from its parsed YAML mapping (also the ``scenario`` entry of a bag's ground-truth sidecar)."""
+    if not isinstance(spec, Mapping):
+        raise ValueError('a scenario must be a mapping')
+    fps = _number(spec, 'fps', 'scenario', 30.0)
+    frames = int(_number(spec, 'frames', 'scenario', 30))
+    if fps <= 0 or frames < 1:
+        raise ValueError(f'scenario fps must be > 0 and frames >= 1, got {fps}, {frames}')
+    return Scenario(name=str(spec.get('name', default_name)), fps=fps, frames=frames,
+                    cameras=_cameras(spec.get('rig', {}) or {}), surface=_surface(spec.get('waves', {}) or {}),
+                    scene=_targets(spec.get('targets')), spec=spec,
+                    poses=tuple(_poses(t, f'targets[{i}]') for i, t in enumerate(spec.get('targets'))))
