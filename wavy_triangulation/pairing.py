@@ -21,7 +21,12 @@ class PairingStats:
     dropped: int = 0
     overflowed: int = 0
     time_jumps: int = 0
-    last_problem: str | None = None
+    problems: list[str] = field(default_factory=list)  # one line each, for the caller to report and clear
+
+    @property
+    def last_problem(self) -> str | None:
+        """The latest of ``problems`` (None when there is none)."""
+        return self.problems[-1] if self.problems else None
 
 
 @dataclass
@@ -54,7 +59,7 @@ class ApproximateTimePairer:
         last = self._last[view]
         if last is not None and stamp_ns < last:
             self.stats.time_jumps += 1
-            self.stats.last_problem = (f'stamp went backwards on view {view} ({(last - stamp_ns) / 1e6:.1f} ms): '
+            self.stats.problems.append(f'stamp went backwards on view {view} ({(last - stamp_ns) / 1e6:.1f} ms): '
                                        'pairing restarted')
             self.reset()
         self._last[view] = stamp_ns
@@ -71,6 +76,9 @@ class ApproximateTimePairer:
                 out.append(([s for s, _ in sets], [it for _, it in sets]))
                 self.stats.emitted += 1
             else:
-                self._queues[heads.index(min(heads))].popleft()
+                oldest = heads.index(min(heads))
+                self._queues[oldest].popleft()
                 self.stats.dropped += 1
+                self.stats.problems.append(f'view {oldest} frame at {min(heads) / 1e9:.3f} s has no partner within '
+                                           f'{self.slop_ns / 1e6:g} ms: dropped')
         return out

@@ -152,6 +152,10 @@ class Pipeline:
             ready = False
         if not ready:
             return FrameEstimates.empty(stamp, problems)
+        if any(im is None for im in frame.images):  # undecodable: the reader already said why
+            if not frame.problems:
+                problems.append('a camera image is missing from this frame: frame skipped')
+            return FrameEstimates.empty(stamp, problems)
         self._last_stamp = stamp
         assert self.front_end is not None and self.accumulator is not None
         out = self.front_end.process(frame.images)

@@ -53,7 +53,8 @@ def test_pairer_pairs_within_slop_drops_orphans_and_restarts_on_time_jumps() -> 
     assert p.add(1, 230, 'd') == []  # 200 can never be paired: dropped
     assert p.stats.dropped == 1
     assert p.add(0, 231, 'e') == [([231, 230], ['e', 'd'])]
-    assert p.add(0, 50, 'f') == [] and p.stats.time_jumps == 1 and 'backwards' in p.stats.last_problem
+    assert 'no partner' in p.stats.problems[0]
+    assert p.add(0, 50, 'f') == [] and p.stats.time_jumps == 1 and 'backwards' in p.stats.problems[-1]
     assert p.add(1, 52, 'g') == [([50, 52], ['f', 'g'])]
 
 

@@ -32,10 +32,21 @@ def _decode_compressed(msg: Any) -> np.ndarray:
         else msg.data.astype(np.uint8, copy=False).reshape(-1)
     if data.size == 0:
         raise ImageDecodeError(f'CompressedImage ({msg.format!r}) has no data')
-    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    img = _quiet_imdecode(data)
     if img is None:
         raise ImageDecodeError(f'CompressedImage ({msg.format!r}, {data.size} bytes) could not be decoded')
     return _to_grey(img)
+
+
+def _quiet_imdecode(data: np.ndarray) -> np.ndarray | None:
+    """cv2.imdecode without OpenCV's own stderr lines for broken data (we raise one line instead)."""
+    logging = cv2.utils.logging
+    level = logging.getLogLevel()
+    logging.setLogLevel(logging.LOG_LEVEL_SILENT)
+    try:
+        return cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    finally:
+        logging.setLogLevel(level)
 
 
 def _decode_raw(msg: Any) -> np.ndarray:

@@ -78,9 +78,8 @@ def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = 10_000_000,
                 yield _finish(pending, lenses, surface)
             problems = info_problems + [it for it in items if isinstance(it, str)]
             info_problems = []
-            if pairer.stats.last_problem:
-                problems.append(pairer.stats.last_problem)
-                pairer.stats.last_problem = None
+            problems += pairer.stats.problems
+            pairer.stats.problems.clear()
             pending = StereoFrame(stamps, [it if isinstance(it, np.ndarray) else None for it in items], {}, None,
                                   problems)
     if pending is not None:
