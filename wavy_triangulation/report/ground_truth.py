@@ -20,17 +20,20 @@ from .output_bag import OutputFrames
 @dataclass
 class ErrorTable:
     """One row per (frame, track) estimate with a known truth: ``ids``, ``n_frames``,
-    ``error_m`` (3D distance), ``relative`` (to the range), ``inside`` (truth in the box)."""
+    ``error_m`` (3D distance), ``relative`` (to the range), ``inside`` (truth in the box),
+    ``stamps_ns`` (the frame's stamp)."""
 
     ids: np.ndarray
     n_frames: np.ndarray
     error_m: np.ndarray
     relative: np.ndarray
     inside: np.ndarray
+    stamps_ns: np.ndarray
 
     def at_frames(self, n: int) -> 'ErrorTable':
         keep = self.n_frames == n
-        return ErrorTable(*(a[keep] for a in (self.ids, self.n_frames, self.error_m, self.relative, self.inside)))
+        return ErrorTable(*(a[keep] for a in (self.ids, self.n_frames, self.error_m, self.relative, self.inside,
+                                              self.stamps_ns)))
 
 
 def true_points(frames: OutputFrames, sidecar: str | Path) -> dict[int, np.ndarray]:
@@ -56,6 +59,8 @@ def true_points(frames: OutputFrames, sidecar: str | Path) -> dict[int, np.ndarr
 
 def error_table(frames: OutputFrames, truth: dict[int, np.ndarray], origin: np.ndarray = np.zeros(3)) -> ErrorTable:
     rows = [c[np.isin(c['id'], list(truth))] for c in frames.clouds]
+    stamps = np.concatenate([np.full(len(r), s, np.int64) for r, s in zip(rows, frames.stamps_ns)]) if rows \
+        else np.zeros(0, np.int64)
     est = np.concatenate(rows) if rows else np.zeros(0)
     if not len(est):
         raise ValueError('no estimate has a known true point')
@@ -67,4 +72,4 @@ def error_table(frames: OutputFrames, truth: dict[int, np.ndarray], origin: np.n
     err = np.linalg.norm(pts - true, axis=1)
     rel = err / np.linalg.norm(true - origin, axis=1)
     inside = ((true >= lo) & (true <= hi)).all(axis=1)
-    return ErrorTable(ids, est['n_frames'].astype(np.int64), err, rel, inside)
+    return ErrorTable(ids, est['n_frames'].astype(np.int64), err, rel, inside, stamps)
