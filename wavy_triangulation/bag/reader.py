@@ -1,20 +1,49 @@
 """Read decoded messages of chosen topics from a recorded bag, in log-time order.
 
-rosbag2 directories are read with ``rosbags`` (AnyReader, typestore from the
-bag's own message definitions); bare ``.mcap`` files with ``mcap`` +
-``mcap-ros2-support``. Both yield message objects with the ROS field names, so
-consumers are duck-typed (e.g. ``LensModel.from_camera_info``).
+A bag is a rosbag2 directory (``metadata.yaml`` optional; MCAP or SQLite
+storage, split into several files or not), a bare ``.mcap`` file or a bare
+``.db3`` file. Files are recognised by their first bytes. Split files are merged
+in log-time order. Messages are decoded with ``rosbags``' CDR deserialiser from
+the definitions embedded in the bag, falling back to the standard ROS 2 Jazzy
+types (see :mod:`.msgtypes`); message objects carry the ROS field names, so
+consumers are duck-typed (e.g. ``LensModel.from_camera_info``). Type names are
+normalised (``pkg/Type`` -> ``pkg/msg/Type``).
+
+Outcomes, each a single line:
+
+* a bag that cannot be read at all raises :class:`BagReadError` before the first
+  message (unknown format, missing split file, file compression, every channel
+  unreadable);
+* with ``topics=None`` a channel that cannot be decoded (message encoding other
+  than ``cdr``, no usable type definition, service-event channels) is skipped and
+  reported once through ``on_problem`` (default: a warning on the
+  ``wavy_triangulation.bag`` logger); if no channel is left the bag is rejected;
+* a topic asked for by name that cannot be decoded raises :class:`BagReadError`;
+  a topic asked for that the bag does not have simply yields nothing;
+* a file that breaks off (a recording cut short) or is damaged yields every
+  message before the break, then raises :class:`BagReadError` saying where;
+* a message that does not decode raises :class:`BagReadError` naming topic and time.
+
+An empty bag yields nothing and is not an error. All reads are bounded by the
+file sizes: nothing retries or waits.
 """
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+import heapq
+import logging
+import re
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .errors import BagReadError, one_line
+from .msgtypes import ChannelDecoder, ChannelInfo, TypeResolver, is_service_event
+from .sources import RawMessage, iter_file, sniff
 
-class BagReadError(ValueError):
-    """A bag that cannot be opened or decoded; the message says why in one line."""
+__all__ = ['BagMessage', 'BagReadError', 'read_messages']
+
+_log = logging.getLogger('wavy_triangulation.bag')
 
 
 @dataclass(frozen=True)
@@ -25,43 +54,120 @@ class BagMessage:
     message: Any
 
 
-def read_messages(path: str | Path, *, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
-    """Decoded messages of ``topics`` (all when None) from a bag directory or .mcap file."""
+def read_messages(path: str | Path, *, topics: Iterable[str] | None = None,
+                  on_problem: Callable[[str], None] | None = None) -> Iterator[BagMessage]:
+    """Decoded messages of ``topics`` (all when None) from a bag, in log-time order (module docstring)."""
     path = Path(path)
     wanted = None if topics is None else set(topics)
+    report = on_problem if on_problem is not None else _log.warning
     if not path.exists():
         raise FileNotFoundError(f'bag not found: {path}')
-    if path.is_dir() and not (path / 'metadata.yaml').exists():
-        bare = sorted(path.glob('*.mcap'))
-        if len(bare) == 1:  # a rosbag2 directory whose metadata.yaml was lost
-            yield from _read_bare_mcap(bare[0], wanted)
-            return
-    if path.is_file() and path.suffix == '.mcap':
-        yield from _read_bare_mcap(path, wanted)
-        return
-    try:
-        from rosbags.highlevel import AnyReader, AnyReaderError
-    except ImportError as exc:  # pragma: no cover - a dependency is missing
-        raise BagReadError(f'rosbags is not installed: {exc}') from None
-    try:
-        with AnyReader([path]) as reader:
-            conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
-            for conn, stamp, raw in reader.messages(connections=conns):
-                yield BagMessage(conn.topic, conn.msgtype, stamp, reader.deserialize(raw, conn.msgtype))
-    except (AnyReaderError, FileNotFoundError) as exc:
-        raise BagReadError(f'{path}: cannot read bag ({exc})') from None
+    files = _storage_files(path)
+    selector = _Selector(path, wanted, report)
+    streams = [iter_file(f, selector.accept) for f in files]
+    merged: Iterator[RawMessage] = streams[0] if len(streams) == 1 else heapq.merge(
+        *streams, key=lambda m: m.log_time_ns)
+    count = 0
+    for raw in merged:
+        decoder = selector.decoders[raw.channel]
+        try:
+            message = decoder.decode(raw.data)
+        except ValueError as exc:
+            raise BagReadError(f'{path}: message on {raw.channel.topic} at log time {raw.log_time_ns} ns does '
+                               f'not decode as {raw.channel.msgtype} ({exc})') from None
+        count += 1
+        yield BagMessage(raw.channel.topic, raw.channel.msgtype, raw.log_time_ns, message)
+    if count == 0 and not selector.decoders and selector.skipped:
+        raise BagReadError(f'{path}: no readable channel ({"; ".join(selector.skipped)})')
 
 
-def _read_bare_mcap(path: Path, wanted: set[str] | None) -> Iterator[BagMessage]:
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
+class _Selector:
+    """Decides once per channel whether it is read, and keeps its decoder."""
+
+    def __init__(self, bag: Path, wanted: set[str] | None, report: Callable[[str], None]) -> None:
+        self.bag = bag
+        self.wanted = wanted
+        self.report = report
+        self.resolver = TypeResolver()
+        self.decoders: dict[ChannelInfo, ChannelDecoder] = {}
+        self.skipped: list[str] = []
+        self._seen: dict[ChannelInfo, bool] = {}
+
+    def accept(self, channel: ChannelInfo) -> bool:
+        if channel not in self._seen:
+            self._seen[channel] = self._decide(channel)
+        return self._seen[channel]
+
+    def _decide(self, channel: ChannelInfo) -> bool:
+        if self.wanted is not None and channel.topic not in self.wanted:
+            return False
+        if is_service_event(channel.topic, channel.msgtype):
+            reason: ChannelDecoder | str = 'service-event channel (not decoded)'
+        elif channel.message_encoding != 'cdr':
+            reason = f"message encoding {channel.message_encoding!r} is not supported (only 'cdr')"
+        elif not channel.msgtype:
+            reason = 'the channel has no message type'
+        else:
+            reason = self.resolver.decoder(channel)
+        if isinstance(reason, ChannelDecoder):
+            self.decoders[channel] = reason
+            return True
+        if self.wanted is not None:
+            raise BagReadError(f'{self.bag}: topic {channel.topic} [{channel.msgtype}] cannot be read: {reason}')
+        line = f'{channel.topic} [{channel.msgtype}]: {reason}'
+        if line not in self.skipped:
+            self.skipped.append(line)
+            self.report(f'{self.bag}: skipping {line}')
+        return False
+
+
+def _storage_files(path: Path) -> list[Path]:
+    """The storage files of a bag (one or more), in their recorded order."""
+    if path.is_file():
+        return [path]
+    if not path.is_dir():
+        raise BagReadError(f'{path}: neither a file nor a directory')
+    meta = path / 'metadata.yaml'
+    if meta.is_file():
+        listed = _files_from_metadata(path, meta)
+        if listed is not None:
+            return listed
+    found = sorted((p for p in path.iterdir() if p.is_file() and p.suffix in ('.mcap', '.db3')), key=_natural)
+    kinds = {p: sniff(p) for p in found}
+    mcaps = [p for p in found if kinds[p] == 'mcap']
+    dbs = [p for p in found if kinds[p] == 'sqlite3']
+    if mcaps and dbs:
+        raise BagReadError(f'{path}: holds both MCAP and SQLite files and no readable metadata.yaml '
+                           'says which belong to the bag')
+    if not mcaps and not dbs:
+        raise BagReadError(f'{path}: not a bag (no metadata.yaml and no .mcap or .db3 storage file)')
+    return mcaps or dbs
+
+
+def _files_from_metadata(path: Path, meta: Path) -> list[Path] | None:
+    """Files listed by metadata.yaml, or None (with the reason logged) when it is unusable."""
+    import yaml
 
     try:
-        with path.open('rb') as stream:
-            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-            for schema, channel, message, decoded in reader.iter_decoded_messages(
-                    topics=None if wanted is None else sorted(wanted), log_time_order=True):
-                yield BagMessage(channel.topic, schema.name if schema else '', message.log_time, decoded)
-    except McapError as exc:
-        raise BagReadError(f'{path}: cannot read MCAP ({exc})') from None
+        info = yaml.safe_load(meta.read_text(encoding='utf-8', errors='replace'))['rosbag2_bagfile_information']
+        names = [str(n) for n in info.get('relative_file_paths') or []]
+        compression = (str(info.get('compression_format') or ''), str(info.get('compression_mode') or ''))
+    except Exception as exc:  # noqa: BLE001 - a damaged metadata.yaml is not fatal: look at the files
+        _log.warning('%s: ignoring unreadable metadata.yaml (%s)', path, one_line(exc))
+        return None
+    if compression[0] and compression[1].lower() not in ('', 'none'):
+        raise BagReadError(f'{path}: compressed bag ({compression[0]}, mode {compression[1]}) is not supported; '
+                           'decompress it with `ros2 bag convert` first')
+    files = []
+    for name in names:
+        for candidate in (path / name, path / Path(name).name):
+            if candidate.is_file():
+                files.append(candidate)
+                break
+        else:
+            raise BagReadError(f'{path}: storage file {name} listed in metadata.yaml is missing')
+    return files or None
+
+
+def _natural(p: Path) -> list[object]:
+    return [int(t) if t.isdigit() else t for t in re.split(r'(\d+)', p.name)]
