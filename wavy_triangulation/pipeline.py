@@ -128,9 +128,11 @@ class Pipeline:
             problems.append(f'camera model changed (lens or water height {self._surface:.3f} -> {surface:.3f} m): '
                             'tracks restarted')
         cams = self.rig.build_cameras(lenses, surface_height=surface)
+        first_id = 0
         if self.front_end is not None:
             self.front_end.close()
-        self.front_end = FrontEnd([cams[n] for n in names], self.models, self.params.front_end)
+            first_id = self.front_end.next_id
+        self.front_end = FrontEnd([cams[n] for n in names], self.models, self.params.front_end, first_id=first_id)
         self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
         self._lenses, self._surface = lenses, surface
         return True

@@ -98,7 +98,8 @@ class FrontEnd:
     """Stateful per-rig front end; feed it frames in time order with :meth:`process`."""
 
     def __init__(self, cameras: Sequence[RefractiveCamera], models: Sequence[DistortionModel],
-                 params: FrontEndParams = FrontEndParams(), matcher: StereoMatcher | None = None) -> None:
+                 params: FrontEndParams = FrontEndParams(), matcher: StereoMatcher | None = None,
+                 first_id: int = 0) -> None:
         if len(cameras) < 2 or len(models) != len(cameras):
             raise ValueError(f'the front end needs >= 2 cameras and one distortion model each, '
                              f'got {len(cameras)} and {len(models)}')
@@ -107,12 +108,17 @@ class FrontEnd:
             StereoMatcher(cameras, np.stack([m.covariance for m in models[:2]]), params.matcher)
         self._precision = np.stack([np.linalg.inv(m.covariance) for m in models])  # (V, 2, 2)
         self._checker = FrameChecker(len(cameras), params.frame_check)
-        self._next_id = 0
+        self._next_id = int(first_id)  # a rebuilt front end continues the ids: they are never reused
         self._sizes = [(c.lens.width, c.lens.height) for c in cameras]
         # OpenCV's LK releases the GIL: one thread per view is 20 % faster on 2 cores than its own
         # parallel loop over points (bench/frontend_speed.py); results do not depend on it
         self._pool = ThreadPoolExecutor(max_workers=len(cameras), thread_name_prefix='lk')
         self.reset()
+
+    @property
+    def next_id(self) -> int:
+        """The id the next new track will get."""
+        return self._next_id
 
     def close(self) -> None:
         """Stop the tracking threads (also on leaving a ``with`` block); the state stays readable."""
