@@ -27,6 +27,7 @@ setup(
     entry_points={
         'console_scripts': [
             'wavy-triangulation = wavy_triangulation.cli:main',
+            'triangulation_node = wavy_triangulation.ros.node:main',
         ],
     },
 )

@@ -23,6 +23,8 @@ COMMANDS = {
     'replay': ('replay', 'process a recorded bag offline into an output bag of estimates'),
     'report': ('report', 'summary table and plots of an output bag, with errors against ground truth'),
     'learn-distortion': ('learn_distortion', 'learn each camera\'s Sigma_x from a bag of a static scene'),
+    'run': ('run', 'start the live triangulation node with a parameter file'),
+    'play': ('play', 'publish a recorded bag to its topics in real time'),
 }
 
 

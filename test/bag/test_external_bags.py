@@ -94,7 +94,8 @@ def test_every_external_bag_is_read_like_the_raw_readers_or_rejected_in_one_line
         rel = target.relative_to(root).as_posix()
         problems: list[str] = []
         try:
-            got: Counter[str] | BagReadError = Counter(m.topic for m in read_messages(target, on_problem=problems.append))
+            got: Counter[str] | BagReadError = Counter(
+                m.topic for m in read_messages(target, on_problem=problems.append))
         except BagReadError as exc:
             got = exc
         assert all('\n' not in p for p in problems), problems

@@ -1,0 +1,97 @@
+"""Parameters of triangulation_node: descriptors with ranges, params files, validation, changes."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+DOMAIN = 100 + (os.getpid() + 37) % 100
+os.environ['ROS_DOMAIN_ID'] = str(DOMAIN)
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+import rclpy  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from wavy_triangulation.rig import read_parameter_file  # noqa: E402
+from wavy_triangulation.ros.node import TriangulationNode  # noqa: E402
+from wavy_triangulation.ros.parameters import ParameterError, settings_from_dotted  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+PARAMS = REPO / 'config' / 'pool_rig.yaml'
+
+
+def _bad_file(tmp_path: Path, old: str, new: str) -> Path:
+    text = PARAMS.read_text()
+    assert old in text
+    path = tmp_path / 'bad.yaml'
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+@pytest.fixture
+def ctx_factory():
+    made = []
+
+    def make(args: list[str]) -> rclpy.Context:
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=DOMAIN, args=['test', '--ros-args', *args])
+        made.append(ctx)
+        return ctx
+    yield make
+    for ctx in made:
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_pool_file_is_valid_and_declared_with_ranges(ctx_factory):
+    settings = settings_from_dotted(read_parameter_file(PARAMS))
+    assert [c.name for c in settings.rig.cameras] == ['left', 'right'] and settings.slop_ns == 10_000_000
+    node = TriangulationNode(context=ctx_factory(['--params-file', str(PARAMS)]))
+    try:
+        assert node.get_parameter('left.position').value == pytest.approx([-0.1375, 0.0, 0.0])
+        d = node.describe_parameter('slop')
+        assert d.floating_point_range[0].to_value == 1.0 and d.description
+        assert node.describe_parameter('queue_size').integer_range[0].to_value == 100
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize('old,new,message', [
+    ('density: 1000.0', 'density: "heavy"', 'parameter water.density must be a number'),
+    ('index: 1.333\n', 'index: 7.5\n', 'parameter water.index = 7.5 is out of range [1.0, 2.0]'),
+    ('cameras: [left, right]', 'cameras: [left, right]\n    queue_size: 0', 'parameter queue_size = 0 is out of range'),
+    ('cameras: [left, right]', 'cameras: [left, right]\n    image_transport: magic', 'image_transport must be one of'),
+])
+def test_bad_file_is_one_clear_error(tmp_path, ctx_factory, old, new, message):
+    path = _bad_file(tmp_path, old, new)
+    with pytest.raises(ParameterError, match=message.replace('[', r'\[').replace(']', r'\]')):
+        settings_from_dotted(read_parameter_file(path))
+    with pytest.raises(ParameterError, match='parameter '):
+        TriangulationNode(context=ctx_factory(['--params-file', str(path)]))
+
+
+def test_bad_file_exits_2_with_one_line(tmp_path):
+    path = _bad_file(tmp_path, 'density: 1000.0', 'density: -5.0')
+    env = {**os.environ, 'PYTHONPATH': str(REPO)}
+    for cmd in (['-m', 'wavy_triangulation.cli', 'run', '--params', str(path)],
+                ['-m', 'wavy_triangulation.ros.node', '--ros-args', '--params-file', str(path)]):
+        out = subprocess.run([sys.executable, *cmd], env=env, capture_output=True, text=True, timeout=30)
+        lines = [ln for ln in (out.stdout + out.stderr).splitlines() if ln.strip()]
+        assert out.returncode == 2, out
+        assert len(lines) == 1 and 'water.density = -5.0 is out of range' in lines[0], lines
+
+
+def test_changes_are_validated(ctx_factory):
+    node = TriangulationNode(context=ctx_factory(['--params-file', str(PARAMS)]))
+    try:
+        assert not node.set_parameters([Parameter('slop', value=5.0)])[0].successful
+        bad = node.set_parameters([Parameter('water.index', value=1.2)])[0]  # housings end in 1.333
+        assert not bad.successful and 'housing.indices' in bad.reason
+        assert node.set_parameters([Parameter('slop', value=0.02)])[0].successful
+        assert node.pairer.slop_ns == 20_000_000
+        assert node.set_parameters([Parameter('min_frames', value=5)])[0].successful
+        assert node.pipeline.params.min_frames == 5
+    finally:
+        node.destroy_node()

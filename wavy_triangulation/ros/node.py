@@ -1,0 +1,392 @@
+"""``triangulation_node``: the live ROS 2 node around :class:`~wavy_triangulation.pipeline.Pipeline`.
+
+Subscriptions (sensor-data QoS, best effort: matches reliable and best-effort publishers):
+every camera's ``image_topic`` (sensor_msgs/Image) and/or ``image_topic/compressed``
+(CompressedImage) per ``image_transport`` ('auto': both; each camera locks onto the first
+that delivers), its ``camera_info_topic``; ``pressure_topic`` (FluidPressure -> water
+height) if ``use_pressure``; ``imu_topic`` (Imu -> rig attitude, reported in diagnostics
+only: the cameras are not re-posed) if ``use_imu``.
+
+Image callbacks only decode and feed the approximate-time pairer (``slop``, ``queue_size``),
+so they return within milliseconds; completed sets go to a short queue
+(``processing_queue``; when the worker falls behind the oldest set is dropped and counted)
+that one worker thread processes in order and publishes on ``/wavy_triangulation/points`` (PointCloud2) and
+``/wavy_triangulation/boxes`` (MarkerArray). ``/diagnostics`` reports rate, tracks alive,
+latency (publish time - left image stamp, node clock), drops and errors every
+``diagnostics_period``. ``~/reset`` (std_srvs/Trigger) restarts the tracks.
+
+Every bad input (undecodable image, unknown encoding, size mismatch, missing CameraInfo,
+a lost frame, stamps going backwards) is one warning line, the same kind at most once per
+``warn_period``; the node keeps running. Parameters are validated at start-up (a bad
+file: one error line, exit code 2) and on every change (rejected with the reason).
+"""
+from __future__ import annotations
+
+import re
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, CompressedImage, FluidPressure, Image, Imu, PointCloud2
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from ..bag.stereo_frames import StereoFrame
+from ..pairing import ApproximateTimePairer
+from ..pipeline import Pipeline
+from .conversions import (ImageDecodeError, attitude_from_imu, diagnostic_status, image_to_grey, lens_from_info,
+                          marker_array, point_cloud, stamp_ns, to_time)
+from .parameters import NodeSettings, ParameterError, declare_parameters, read_settings, unknown_overrides
+
+NODE_NAME = 'triangulation_node'
+POINTS_TOPIC, BOXES_TOPIC, DIAGNOSTICS_TOPIC = '/wavy_triangulation/points', '/wavy_triangulation/boxes', '/diagnostics'
+_BAD = object()  # placeholder for an image that could not be decoded
+_NUMBER = re.compile(r'-?\d+(\.\d+)?')
+_LIVE_PARAMS = {'slop', 'queue_size', 'processing_queue', 'output_frame_id', 'box_color_scale', 'diagnostics_period',
+                'warn_period'}
+_RESTART_PARAMS = {'image_transport', 'pressure_topic', 'imu_topic', 'use_pressure', 'use_imu'}
+
+
+@dataclass
+class NodeStats:
+    """Counters since start (the diagnostics and the benchmark read them)."""
+
+    images: int = 0
+    decode_errors: int = 0
+    frames_processed: int = 0
+    frames_skipped: int = 0
+    clouds_published: int = 0
+    points_published: int = 0
+    tracks_alive: int = 0
+    problems: int = 0
+    warnings: int = 0
+    input_errors: int = 0
+    frames_dropped_busy: int = 0
+
+
+class TriangulationNode(Node):
+    """The live node (module docstring). Raises :class:`ParameterError` on invalid parameters."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self._lock = threading.RLock()
+        self._last_warn: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+        self.log_lines: deque[str] = deque(maxlen=200)  # every warning/error line logged
+        self.stats = NodeStats()
+        self.latencies_ms: deque[float] = deque(maxlen=900)
+        self.processing_ms: deque[float] = deque(maxlen=900)
+        self.settings: NodeSettings = declare_parameters(self)
+        for name in unknown_overrides(self):
+            self._warn('unknown:' + name, f'parameter {name} is not used by {NODE_NAME} (typo?)')
+        s = self.settings
+        self.pipeline = Pipeline(s.rig, s.pipeline_params())
+        self.pairer = ApproximateTimePairer(len(s.rig.cameras), s.slop_ns, s.queue_size)
+        self._pair_counts = (0, 0, 0)
+        self._lenses: dict[str, Any] = {}
+        self._info_keys: dict[str, tuple] = {}
+        self.surface_height: float | None = None
+        self.attitude: tuple[float, float, float] | None = None
+        self._transport: list[str | None] = [None] * len(s.rig.cameras)
+        self._window = (time.monotonic(), 0, 0)  # start, clouds, input errors at the last diagnostics
+        self._pending: deque[tuple[list[int], list[Any], dict[str, Any], float | None]] = deque()
+        self._wake = threading.Condition(self._lock)
+        self._busy = False
+        self._reset_pending = False
+        self._stopping = False
+        self._pipeline_lock = threading.Lock()
+        self._worker = threading.Thread(target=self._work, name='triangulation_worker', daemon=True)
+        self._worker.start()
+        self._subscribe()
+        self.points_pub = self.create_publisher(PointCloud2, POINTS_TOPIC, 10)
+        self.boxes_pub = self.create_publisher(MarkerArray, BOXES_TOPIC, 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self._diag_timer = self.create_timer(s.diagnostics_period, self.publish_diagnostics)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.get_logger().info(f'{len(s.rig.cameras)} cameras ({", ".join(c.name for c in s.rig.cameras)}), '
+                               f'frame {s.frame_id!r}, slop {s.slop * 1e3:.1f} ms, transport {s.image_transport}')
+
+    # ------------------------------------------------------------ set-up
+    def _subscribe(self) -> None:
+        s, qos = self.settings, qos_profile_sensor_data
+        for view, cam in enumerate(s.rig.cameras):
+            if s.image_transport in ('raw', 'auto'):
+                self.create_subscription(Image, cam.image_topic,
+                                         lambda m, v=view: self.on_image(m, v, 'raw'), qos)
+            if s.image_transport in ('compressed', 'auto'):
+                self.create_subscription(CompressedImage, cam.image_topic.rstrip('/') + '/compressed',
+                                         lambda m, v=view: self.on_image(m, v, 'compressed'), qos)
+            self.create_subscription(CameraInfo, cam.camera_info_topic,
+                                     lambda m, name=cam.name: self.on_camera_info(m, name), qos)
+        if s.use_pressure:
+            self.create_subscription(FluidPressure, s.pressure_topic, self.on_pressure, qos)
+        if s.use_imu:
+            self.create_subscription(Imu, s.imu_topic, self.on_imu, qos)
+
+    def _warn(self, key: str, text: str) -> None:
+        """Log ``text`` unless the same kind was logged less than ``warn_period`` ago."""
+        self.stats.warnings += 1
+        now = time.monotonic()
+        period = self.settings.warn_period if hasattr(self, 'settings') else 1.0
+        if now - self._last_warn.get(key, -1e18) < period:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        n = self._suppressed.pop(key, 0)
+        line = text + (f' (+{n} similar since the last report)' if n else '')
+        self._last_warn[key] = now
+        self.log_lines.append(line)
+        self.get_logger().warning(line)
+
+    def _input_error(self, key: str, text: str) -> None:
+        self.stats.input_errors += 1
+        self._warn(key, text)
+
+    # ------------------------------------------------------------ inputs
+    def on_camera_info(self, msg: CameraInfo, name: str) -> None:
+        key = (tuple(msg.k), tuple(msg.d), msg.distortion_model, msg.width, msg.height)
+        if self._info_keys.get(name) == key:
+            return
+        try:
+            lens = lens_from_info(msg)
+        except ValueError as exc:
+            self._input_error('info:' + name, f'camera {name}: bad CameraInfo ignored: {exc}')
+            return
+        with self._lock:
+            self._lenses[name], self._info_keys[name] = lens, key
+
+    def on_pressure(self, msg: FluidPressure) -> None:
+        try:
+            self.surface_height = self.settings.rig.water.surface_height_from_pressure(float(msg.fluid_pressure))
+        except ValueError as exc:
+            self._input_error('pressure', f'{self.settings.pressure_topic}: {exc}: kept the previous water height')
+
+    def on_imu(self, msg: Imu) -> None:
+        try:
+            self.attitude = attitude_from_imu(msg)
+        except ValueError as exc:
+            self._input_error('imu', f'{self.settings.imu_topic}: {exc}')
+
+    def on_image(self, msg: Image | CompressedImage, view: int, transport: str) -> None:
+        """Decode one camera image and feed the pairer; process every completed set."""
+        with self._lock:
+            if self._transport[view] is None:
+                self._transport[view] = transport
+            elif self._transport[view] != transport:
+                return  # 'auto' with both transports published: keep the first one
+            self.stats.images += 1
+            stamp = stamp_ns(msg.header)
+            cam = self.settings.rig.cameras[view].name
+            try:
+                image: Any = image_to_grey(msg)
+            except ImageDecodeError as exc:
+                self.stats.decode_errors += 1
+                self._input_error('decode:' + _NUMBER.sub('#', str(exc)),
+                                  f'camera {cam} image at {stamp / 1e9:.3f} s: {exc}: frame skipped')
+                image = _BAD
+            sets = self.pairer.add(view, stamp, image)
+            self._check_pairing()
+            for stamps, items in sets:
+                if any(it is _BAD for it in items):
+                    self.stats.frames_skipped += 1
+                    continue
+                surface = self.surface_height if self.settings.use_pressure else None
+                self._pending.append((stamps, items, dict(self._lenses), surface))
+                if len(self._pending) > self.settings.processing_queue:
+                    self._pending.popleft()
+                    self.stats.frames_dropped_busy += 1
+                    self._warn('busy', 'processing is falling behind: oldest paired frame dropped '
+                               f'(processing_queue {self.settings.processing_queue})')
+                self._wake.notify()
+
+    def _check_pairing(self) -> None:
+        st = self.pairer.stats
+        jumps, dropped, overflowed = (st.time_jumps - self._pair_counts[0], st.dropped - self._pair_counts[1],
+                                      st.overflowed - self._pair_counts[2])
+        self._pair_counts = (st.time_jumps, st.dropped, st.overflowed)
+        if jumps:
+            self._pending.clear()
+            self._reset_pending = True
+            self._input_error('jump', f'{st.last_problem}; tracks restarted')
+        if dropped:
+            self._input_error('drop', f'{dropped} image(s) dropped without a partner within the slop '
+                              f'({self.settings.slop * 1e3:.1f} ms): a frame of another camera was lost')
+        if overflowed:
+            self._input_error('overflow', f'{overflowed} image(s) dropped: pairing queue full '
+                              f'(queue_size {self.settings.queue_size})')
+
+    def _work(self) -> None:
+        """The worker thread: process queued frames in order until the node is destroyed."""
+        while True:
+            with self._lock:
+                while not self._pending and not self._stopping:
+                    self._wake.wait()
+                if self._stopping:
+                    return
+                job, self._busy = self._pending.popleft(), True
+                reset, self._reset_pending = self._reset_pending, False
+            try:
+                with self._pipeline_lock:
+                    if reset:
+                        self.pipeline.reset()
+                    self._process(*job)
+            except Exception as exc:  # noqa: BLE001 - a bug must not stop the node; say what it was
+                if self._stopping or not self.context.ok():
+                    return  # shutting down (SIGINT): the frame in hand is abandoned
+                self.get_logger().error(f'frame at {job[0][0] / 1e9:.3f} s failed: {type(exc).__name__}: {exc}')
+            finally:
+                with self._lock:
+                    self._busy = False
+                    self._wake.notify_all()
+
+    def wait_idle(self, timeout_s: float = 5.0) -> bool:
+        """Wait until every queued frame has been processed (tests, benchmarks)."""
+        deadline = time.monotonic() + timeout_s
+        with self._lock:
+            while self._pending or self._busy:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._wake.wait(left)
+        return True
+
+    def _process(self, stamps: list[int], items: list[Any], lenses: dict[str, Any], surface: float | None) -> None:
+        t0 = time.perf_counter()
+        est = self.pipeline.process(StereoFrame(stamps, list(items), lenses, surface, []))
+        for problem in est.problems:
+            self.stats.problems += 1
+            self._warn('pipeline:' + _NUMBER.sub('#', problem), problem)
+        frame_id = self.settings.frame_id
+        self.points_pub.publish(point_cloud(est, frame_id))
+        self.boxes_pub.publish(marker_array(est, frame_id, self.settings.box_color_scale))
+        now = self.get_clock().now().nanoseconds
+        self.processing_ms.append(1e3 * (time.perf_counter() - t0))
+        self.latencies_ms.append((now - est.stamp_ns) / 1e6)
+        self.stats.frames_processed += 1
+        self.stats.clouds_published += 1
+        self.stats.points_published += len(est)
+        self.stats.tracks_alive = est.tracks_alive
+
+    # ------------------------------------------------------------ control and reporting
+    def reset_tracks(self) -> None:
+        """Forget every track and every image waiting for its partner."""
+        with self._lock:
+            self._pending.clear()
+            self.pairer.reset()
+            self._reset_pending = True
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.reset_tracks()
+        response.success, response.message = True, 'tracks restarted'
+        self.get_logger().info('tracks restarted (~/reset)')
+        return response
+
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        try:
+            new = read_settings(self, params)
+        except ParameterError as exc:
+            self.log_lines.append(f'parameter change rejected: {exc}')
+            self.get_logger().warning(f'parameter change rejected: {exc}')
+            return SetParametersResult(successful=False, reason=str(exc))
+        with self._lock, self._pipeline_lock:
+            old, self.settings = self.settings, new
+            changed = {k for k in new.values if new.values[k] != old.values.get(k)}
+            if changed - _LIVE_PARAMS - _RESTART_PARAMS:  # the rig or the pipeline settings
+                self._pending.clear()
+                self.pipeline.close()
+                self.pipeline = Pipeline(new.rig, new.pipeline_params())
+                self.get_logger().info(f'rebuilt the pipeline for {", ".join(sorted(changed))}: tracks restarted')
+            if changed & {'slop', 'queue_size'}:
+                self.pairer = ApproximateTimePairer(len(new.rig.cameras), new.slop_ns, new.queue_size)
+                self._pair_counts = (0, 0, 0)
+            if 'diagnostics_period' in changed:
+                self.destroy_timer(self._diag_timer)
+                self._diag_timer = self.create_timer(new.diagnostics_period, self.publish_diagnostics)
+            if changed & _RESTART_PARAMS:
+                self.get_logger().warning(f'{", ".join(sorted(changed & _RESTART_PARAMS))}: '
+                                          'takes effect when the node restarts')
+        return SetParametersResult(successful=True)
+
+    def diagnostics_values(self) -> dict[str, Any]:
+        """The numbers /diagnostics reports (also handy for tests and benchmarks)."""
+        lat, proc = np.asarray(self.latencies_ms), np.asarray(self.processing_ms)
+        start, clouds, errors = self._window
+        now = time.monotonic()
+        st, ps = self.stats, self.pairer.stats
+        values: dict[str, Any] = {
+            'rate_hz': (st.clouds_published - clouds) / max(now - start, 1e-9),
+            'tracks_alive': st.tracks_alive, 'frames_processed': st.frames_processed,
+            'frames_skipped': st.frames_skipped, 'points_published': st.points_published,
+            'latency_p50_ms': float(np.percentile(lat, 50)) if lat.size else float('nan'),
+            'latency_p95_ms': float(np.percentile(lat, 95)) if lat.size else float('nan'),
+            'latency_max_ms': float(lat.max()) if lat.size else float('nan'),
+            'processing_p95_ms': float(np.percentile(proc, 95)) if proc.size else float('nan'),
+            'drops': ps.dropped + ps.overflowed + st.frames_dropped_busy, 'decode_errors': st.decode_errors,
+            'time_jumps': ps.time_jumps,
+            'input_errors': st.input_errors, 'pipeline_problems': st.problems,
+            'surface_height_m': self.surface_height if self.surface_height is not None
+            else self.settings.rig.water.surface_height,
+            'surface_source': 'pressure' if self.surface_height is not None else 'parameter',
+        }
+        if self.attitude is not None:
+            values['imu_roll_deg'], values['imu_pitch_deg'] = (float(np.degrees(a)) for a in self.attitude[:2])
+        return values
+
+    def publish_diagnostics(self) -> None:
+        values = self.diagnostics_values()
+        st = self.stats
+        new_errors = st.input_errors - self._window[2]
+        self._window = (time.monotonic(), st.clouds_published, st.input_errors)
+        if st.clouds_published == 0 or values['rate_hz'] == 0.0:
+            level, message = 'warn', 'no paired frames'
+        elif new_errors:
+            level, message = 'warn', f'{new_errors} bad input(s) in the last period'
+        else:
+            level, message = 'ok', f'{values["rate_hz"]:.1f} Hz, {st.tracks_alive} tracks'
+        msg = DiagnosticArray()
+        msg.header.stamp = to_time(self.get_clock().now().nanoseconds)
+        msg.status = [diagnostic_status(f'{NODE_NAME}: triangulation', self.settings.frame_id, level, message, values)]
+        self.diag_pub.publish(msg)
+
+    def destroy_node(self) -> None:
+        """Stop the worker (the frame in hand is finished), close the pipeline, destroy the node."""
+        with self._lock:
+            self._stopping = True
+            self._wake.notify_all()
+        if self._worker.is_alive() and self._worker is not threading.current_thread():
+            self._worker.join(timeout=5.0)
+        with self._pipeline_lock:
+            self.pipeline.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run wavy_triangulation triangulation_node --ros-args --params-file P``."""
+    rclpy.init(args=args)
+    node, code = None, 0
+    try:
+        node = TriangulationNode()
+        rclpy.spin(node)
+    except ValueError as exc:  # ParameterError, or a rig the pipeline cannot use
+        rclpy.logging.get_logger(NODE_NAME).error(f'invalid parameters: {exc}')
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
