@@ -82,10 +82,17 @@ class BoxMarker:
     rgba: tuple[float, float, float, float]
 
 
-def box_markers(est: FrameEstimates, box_color_scale_m: float = 0.2) -> list[BoxMarker]:
-    """Boxes coloured by uncertainty (largest side, green -> red at ``box_color_scale_m``)."""
+def box_arrays(est: FrameEstimates, box_color_scale_m: float = 0.2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Box centres (M, 3), sizes (M, 3) and RGBA (M, 4): green (small) to red at ``box_color_scale_m``
+    (the largest side), alpha 0.6."""
     size = np.maximum(est.box_max - est.box_min, 1e-4)
     centre = 0.5 * (est.box_max + est.box_min)
     u = np.clip(size.max(axis=1) / box_color_scale_m, 0.0, 1.0)
-    return [BoxMarker(int(i), c, s, (float(a), float(1.0 - a), 0.0, 0.6))
-            for i, c, s, a in zip(est.ids, centre, size, u)]
+    rgba = np.stack([u, 1.0 - u, np.zeros_like(u), np.full_like(u, 0.6)], axis=1)
+    return centre, size, rgba
+
+
+def box_markers(est: FrameEstimates, box_color_scale_m: float = 0.2) -> list[BoxMarker]:
+    """Boxes coloured by uncertainty (see :func:`box_arrays`), one object per box."""
+    centre, size, rgba = box_arrays(est, box_color_scale_m)
+    return [BoxMarker(int(i), c, s, tuple(float(v) for v in col)) for i, c, s, col in zip(est.ids, centre, size, rgba)]

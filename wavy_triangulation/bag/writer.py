@@ -100,9 +100,13 @@ class BagWriter:
         self._writer.close()  # flushed even on error: what was written stays readable
 
     def write(self, topic: str, stamp_ns: int, message: Any) -> None:
-        msgtype = message.__msgtype__
+        self.write_serialized(topic, stamp_ns, message.__msgtype__, TYPESTORE.serialize_cdr(message,
+                                                                                         message.__msgtype__))
+
+    def write_serialized(self, topic: str, stamp_ns: int, msgtype: str, data: bytes | memoryview) -> None:
+        """Write CDR bytes already serialised (e.g. by ``marker_cdr``) as a ``msgtype`` message."""
         conn = self._connections.get(topic)
         if conn is None:
             conn = self._writer.add_connection(topic, msgtype, typestore=TYPESTORE)
             self._connections[topic] = conn
-        self._writer.write(conn, int(stamp_ns), TYPESTORE.serialize_cdr(message, msgtype))
+        self._writer.write(conn, int(stamp_ns), data)

@@ -21,10 +21,11 @@ from pathlib import Path
 
 import yaml
 
-from ..bag.output_messages import diagnostics, marker_array, point_cloud, track_pixels
+from ..bag.output_messages import diagnostics, point_cloud, track_pixels
 from ..bag.reader import read_messages
 from ..bag.stereo_frames import stereo_frames
 from ..bag.writer import BagWriter
+from ..marker_cdr import MSGTYPE as MARKERS, MarkerArrayEncoder
 from ..pipeline import Pipeline
 from ..pipeline_config import pipeline_settings
 from ..progress import ProgressBar
@@ -69,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     frames = published = 0
     start = time.perf_counter()
     error: str | None = None
+    boxes = MarkerArrayEncoder(rig.frame_id)
     with BagWriter(args.output) as out, Pipeline(rig, pipeline_params) as pipeline, \
             ProgressBar(total or 1, 'replay', enabled=not args.quiet and total > 0) as bar:
         try:
@@ -80,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
                     print(f'replay: {frame.stamp_ns / 1e9:.3f} s: {p}', file=sys.stderr)
                 stamp = est.stamp_ns
                 out.write(POINTS, stamp, point_cloud(est, rig.frame_id))
-                out.write(BOXES, stamp, marker_array(est, rig.frame_id))
+                out.write_serialized(BOXES, stamp, MARKERS, boxes.encode(est))
                 out.write(TRACKS, stamp, track_pixels(est, rig.frame_id))
                 out.write(DIAG, stamp, diagnostics(
                     stamp, 'wavy_triangulation: pipeline', 1 if est.problems else 0,

@@ -4,7 +4,8 @@ Inputs: :func:`stamp_ns` of a header, :func:`image_to_grey` (Image or Compressed
 -> (H, W) uint8, ``ImageDecodeError`` with a one-line reason), :func:`lens_from_info`
 (CameraInfo -> ``LensModel``), :func:`attitude_from_imu` (Imu orientation -> roll,
 pitch, yaw). Outputs are built from ``output_layout`` (the same layout as the bag
-replay): :func:`point_cloud`, :func:`marker_array`, :func:`diagnostic_status`.
+replay): :func:`point_cloud`, :func:`diagnostic_status`; the MarkerArray is serialised
+with numpy (``marker_cdr``) and published as bytes.
 """
 from __future__ import annotations
 
@@ -15,18 +16,16 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Quaternion, Vector3
 from sensor_msgs.msg import PointCloud2, PointField
-from std_msgs.msg import ColorRGBA, Header
-from visualization_msgs.msg import Marker, MarkerArray
+from std_msgs.msg import Header
 
 from ..bag.image_decode import ImageDecodeError, decode_image
 from ..geometry import LensModel
-from ..output_layout import CLOUD_DTYPE, box_markers, cloud_array, cloud_fields
+from ..output_layout import CLOUD_DTYPE, cloud_array, cloud_fields
 from ..pipeline import FrameEstimates
 
 __all__ = ['ImageDecodeError', 'stamp_ns', 'to_time', 'image_to_grey', 'lens_from_info', 'attitude_from_imu',
-           'point_cloud', 'marker_array', 'diagnostic_status']
+           'point_cloud', 'diagnostic_status']
 
 
 def stamp_ns(header: Any) -> int:
@@ -83,21 +82,6 @@ def point_cloud(est: FrameEstimates, frame_id: str) -> PointCloud2:
     msg.data = arr.tobytes()
     msg.is_dense = True
     return msg
-
-
-def marker_array(est: FrameEstimates, frame_id: str, box_color_scale_m: float = 0.2,
-                 namespace: str = 'wavy_triangulation') -> MarkerArray:
-    """A DELETEALL marker, then one CUBE per track coloured by its uncertainty."""
-    header = Header(stamp=to_time(est.stamp_ns), frame_id=frame_id)
-    markers = [Marker(header=header, ns=namespace, id=0, action=Marker.DELETEALL)]
-    for box in box_markers(est, box_color_scale_m):
-        m = Marker(header=header, ns=namespace, id=box.id & 0x7FFFFFFF, type=Marker.CUBE, action=Marker.ADD)
-        m.pose.position = Point(x=float(box.center[0]), y=float(box.center[1]), z=float(box.center[2]))
-        m.pose.orientation = Quaternion(w=1.0)
-        m.scale = Vector3(x=float(box.size[0]), y=float(box.size[1]), z=float(box.size[2]))
-        m.color = ColorRGBA(r=box.rgba[0], g=box.rgba[1], b=box.rgba[2], a=box.rgba[3])
-        markers.append(m)
-    return MarkerArray(markers=markers)
 
 
 _LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN, 'error': DiagnosticStatus.ERROR,

@@ -41,10 +41,11 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from ..bag.stereo_frames import StereoFrame
+from ..marker_cdr import MarkerArrayEncoder
 from ..pairing import ApproximateTimePairer
 from ..pipeline import Pipeline
 from .conversions import (ImageDecodeError, attitude_from_imu, diagnostic_status, image_to_grey, lens_from_info,
-                          marker_array, point_cloud, stamp_ns, to_time)
+                          point_cloud, stamp_ns, to_time)
 from .parameters import NodeSettings, ParameterError, declare_parameters, read_settings, unknown_overrides
 
 NODE_NAME = 'triangulation_node'
@@ -109,6 +110,7 @@ class TriangulationNode(Node):
         self._subscribe()
         self.points_pub = self.create_publisher(PointCloud2, POINTS_TOPIC, 10)
         self.boxes_pub = self.create_publisher(MarkerArray, BOXES_TOPIC, 10)
+        self._boxes_encoder: tuple[tuple[str, float], MarkerArrayEncoder] | None = None
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_timer = self.create_timer(s.diagnostics_period, self.publish_diagnostics)
@@ -267,8 +269,12 @@ class TriangulationNode(Node):
             self._warn('pipeline:' + _NUMBER.sub('#', problem), problem)
         frame_id = self.settings.frame_id
         self.points_pub.publish(point_cloud(est, frame_id))
-        self.boxes_pub.publish(marker_array(est, frame_id, self.settings.box_color_scale))
-        now = self.get_clock().now().nanoseconds
+        now = self.get_clock().now().nanoseconds  # latency: image stamp -> PointCloud2 published
+        key = (frame_id, self.settings.box_color_scale)
+        if self._boxes_encoder is None or self._boxes_encoder[0] != key:
+            self._boxes_encoder = (key, MarkerArrayEncoder(*key))
+        # serialised with numpy: rclpy's own conversion of 200 markers costs ~50 ms (marker_cdr)
+        self.boxes_pub.publish(self._boxes_encoder[1].encode(est))
         self.processing_ms.append(1e3 * (time.perf_counter() - t0))
         self.latencies_ms.append((now - est.stamp_ns) / 1e6)
         self.stats.frames_processed += 1
