@@ -16,13 +16,16 @@ point is what its birth pixel saw):
   interfaces, so their bending of directions cancels and the pinhole's error is mostly the
   waves' per-frame jitter plus the slab offset);
 * replay throughput in stereo pairs/s (wall time of the replay itself, best of 3) and the live
-  tracks per frame (target >= 60 pairs/s with >= 200 tracks).
+  tracks per frame (target >= 60 pairs/s with >= 200 tracks);
+* live latency from image stamp to PointCloud2 publish at 30 Hz, p95 (``bench/live_latency.py``
+  run in its own process; target <= 50 ms).
 
 Run: python bench/end_to_end.py   (writes bench/out/end_to_end/ report plots)
 """
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -131,9 +134,19 @@ def main() -> None:
                'replay_pairs_per_s': len(frames.clouds) / seconds, 'tracks_per_frame': float(alive),
                'sigma_px_left_x': float(np.sqrt(sigma[0, 0, 0])), 'lag1': float(rho[1]),
                'vif_16': float(variance_inflation(rho, N))}
+    live = subprocess.run([sys.executable, str(Path(__file__).with_name('live_latency.py'))], capture_output=True,
+                          text=True, timeout=120)
+    try:
+        live_metrics = json.loads(live.stdout.strip().splitlines()[-1])['metrics']
+    except (IndexError, KeyError, ValueError):
+        live_metrics = {}
+    metrics['live_latency_p50_ms'] = live_metrics.get('latency_p50_ms') or float('nan')
+    metrics['live_latency_p95_ms'] = live_metrics.get('latency_p95_ms') or float('nan')
+    metrics['live_frames_processed_of_360'] = live_metrics.get('frames_processed') or float('nan')
     for k, v in metrics.items():
         print(f'{k}: {v:.4g}')
     emit('end_to_end', metrics, {
+        'live_latency_p95_ms': (metrics['live_latency_p95_ms'], '<=', 50.0),
         'median_relative_error_at_16': (ours, '<=', 0.025), 'error_over_crlb': (ours / crlb, '<=', 1.3),
         'box_coverage': (metrics['box_coverage'], '>=', 0.90), 'pinhole_over_ours': (pinhole / ours, '>=', 5.0),
         'replay_pairs_per_s': (metrics['replay_pairs_per_s'], '>=', 60.0),

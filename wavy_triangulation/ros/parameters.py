@@ -83,7 +83,8 @@ class Spec:
 NODE_SPECS = (
     Spec('slop', 0.01, 'approximate-time pairing: max stamp difference within a frame (s)', float, 0.0, 1.0),
     Spec('queue_size', 10, 'approximate-time pairing: images kept per camera while waiting', int, 1, 100),
-    Spec('processing_queue', 4, 'paired frames waiting for the worker; beyond it the oldest is dropped', int, 1, 100),
+    Spec('processing_queue', 1, 'paired frames waiting for the worker; beyond it the oldest is dropped '
+         '(1: always the newest frame, the lowest latency)', int, 1, 100),
     Spec('image_transport', 'auto', "subscribe to raw Image, CompressedImage ('<image_topic>/compressed') or both",
          str, choices=('raw', 'compressed', 'auto')),
     Spec('pressure_topic', '/rig/pressure', 'sensor_msgs/FluidPressure (absolute Pa) -> water height', str),
