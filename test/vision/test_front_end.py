@@ -150,3 +150,27 @@ def test_seeded_tracks_get_fresh_ids_and_are_followed(pool: tuple[list, list]) -
     true1 = project_through_surface(sc.cameras[0], sc.surface, sc.frame_time(1), pts[kept])[0]
     rows = np.searchsorted(out.ids, ids[kept])
     assert np.median(np.linalg.norm(out.pixels[rows, 0] - true1, axis=1)) < 1.0
+
+
+def test_asynchronous_births_are_adopted_later_and_still_correct(pool: tuple[list, list]) -> None:
+    import dataclasses
+    import time as _time
+
+    cams, frames = pool
+    sc = load_scenario('pool')
+    params = dataclasses.replace(FrontEndParams(spawn_every=4), async_births=True)
+    correct, born_frames = [], []
+    with FrontEnd(cams, [DistortionModel(covariance=np.diag([9.0, 6.0]))] * 2, params) as fe:
+        for k, f in enumerate(frames):
+            out = fe.process(f.images)
+            if len(out.born):
+                born_frames.append(k)
+                rows = np.isin(out.ids, out.born)
+                t = sc.frame_time(k)
+                a, b = (points_seen(cam, sc.surface, t, sc.scene, out.pixels[rows, v]) for v, cam in
+                        enumerate(sc.cameras))
+                correct.append(np.linalg.norm(a - b, axis=1) < 0.02)
+            _time.sleep(0.05)  # a live frame period: the background matcher gets to finish
+    assert born_frames and born_frames[0] >= 1  # nothing is born on the frame that asked for it
+    ok = np.concatenate(correct)
+    assert len(ok) >= 100 and ok.mean() >= 0.95, (len(ok), ok.mean())

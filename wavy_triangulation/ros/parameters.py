@@ -154,7 +154,8 @@ class NodeSettings:
         return self.values['output_frame_id'] or self.rig.frame_id
 
     def pipeline_params(self) -> PipelineParams:
-        return PipelineParams(front_end=FrontEndParams(max_tracks=self.values['max_tracks']),
+        # live: births matched in the background, so no frame waits for the matcher
+        return PipelineParams(front_end=FrontEndParams(max_tracks=self.values['max_tracks'], async_births=True),
                               min_frames=self.values['min_frames'])
 
 

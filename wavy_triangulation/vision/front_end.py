@@ -41,7 +41,7 @@ from ..geometry import RefractiveCamera
 from .frame_check import FrameChecker, FrameCheckParams
 from .lk_tracker import Reason, TrackerParams, extract_templates, refresh_templates, track
 from .feature_matching import FeatureParams
-from .stereo_matcher import StereoMatcher, StereoMatcherParams
+from .stereo_matcher import StereoMatcher, StereoMatcherParams, StereoMatches
 
 STEREO = 100  # loss reason code beyond lk_tracker.Reason: the views no longer agree on one 3D point
 REASON_NAMES = {**{int(r): r.name.lower() for r in Reason}, STEREO: 'stereo'}
@@ -58,6 +58,9 @@ class FrontEndParams:
     stereo_chi2: float = 18.5       # chi-square(4) at 0.999: false aborts on correct tracks ~1e-3 per frame
     stereo_chi2_two_frames: float = 26.1  # chi-square(8) at 0.999 on the sum of the last two frames' d2
     refine_every: int = 5
+    # births matched in a background thread and adopted a few frames later (the live node: keeps the
+    # matcher's ~100 ms off the frame that triggers it); off = every frame deterministic (replay)
+    async_births: bool = False
     tracker: TrackerParams = field(default_factory=TrackerParams)
     # births: ORB (binary, 3.5x faster than SIFT here at the same >= 99 % precision after the gates;
     # AKAZE is not in this OpenCV build); keypoints of the first pyramid levels only (size <= 48 px)
@@ -113,6 +116,8 @@ class FrontEnd:
         # OpenCV's LK releases the GIL: one thread per view is 20 % faster on 2 cores than its own
         # parallel loop over points (bench/frontend_speed.py); results do not depend on it
         self._pool = ThreadPoolExecutor(max_workers=len(cameras), thread_name_prefix='lk')
+        self._birth_executor: ThreadPoolExecutor | None = None
+        self._births: tuple = None  # type: ignore[assignment]  # (future, images it was matched on)
         self.reset()
 
     @property
@@ -123,6 +128,8 @@ class FrontEnd:
     def close(self) -> None:
         """Stop the tracking threads (also on leaving a ``with`` block); the state stays readable."""
         self._pool.shutdown(wait=True)
+        if self._birth_executor is not None:
+            self._birth_executor.shutdown(wait=True)
 
     def __enter__(self) -> 'FrontEnd':
         return self
@@ -144,6 +151,7 @@ class FrontEnd:
         self._flat = np.zeros((0, v, 2))  # flat pixels of the tracks' points
         self._previous: list[np.ndarray] | None = None
         self._since_spawn = self.params.spawn_every
+        self._births = None  # a match still running belongs to the old tracks' frames: dropped
         self._index = -1
         self._checker.reset()
 
@@ -263,31 +271,68 @@ class FrontEnd:
     def _spawn(self, images: Sequence[np.ndarray], timings: dict[str, float]) -> np.ndarray:
         p = self.params
         self._since_spawn += 1
+        t0 = time.perf_counter()
+        born = np.zeros(0, np.int64)
+        if self._births is not None and self._births[0].done():  # asynchronous births have come back
+            future, then = self._births
+            self._births = None
+            born = self._adopt(future.result(), then, images)
         free = p.max_tracks - len(self.ids)
         due = self._since_spawn >= p.spawn_every or len(self.ids) < p.respawn_below * p.max_tracks \
             and self._since_spawn >= max(1, p.spawn_every // 4)
-        if free <= 0 or not due:
-            timings['matching'] = 0.0
-            return np.zeros(0, np.int64)
-        t0 = time.perf_counter()
-        self._since_spawn = 0
-        masks = [self._free_mask(v) for v in range(len(self.cameras))]
-        m = self.matcher.match(images[0], images[1], left_mask=masks[0], right_mask=masks[1])
+        if free > 0 and due and self._births is None:
+            self._since_spawn = 0
+            masks = [self._free_mask(v) for v in range(len(self.cameras))]
+            if p.async_births:
+                job = self._birth_pool().submit(self.matcher.match, images[0], images[1], left_mask=masks[0],
+                                                right_mask=masks[1])
+                self._births = (job, list(images))
+            else:
+                m = self.matcher.match(images[0], images[1], left_mask=masks[0], right_mask=masks[1])
+                born = np.concatenate([born, self._adopt(m, None, images)])
+        timings['matching'] = 1e3 * (time.perf_counter() - t0)
+        return born
+
+    def _birth_pool(self) -> ThreadPoolExecutor:
+        if self._birth_executor is None:
+            self._birth_executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix='births')
+        return self._birth_executor
+
+    def _adopt(self, m: StereoMatches, then: list[np.ndarray] | None, images: Sequence[np.ndarray]) -> np.ndarray:
+        """New tracks from matches ``m``, one per free cell, best (lowest chi2) first.
+
+        Matched on ``then`` (asynchronous births, some frames ago): the pixels are first
+        tracked from those images to the current ones (one LK hop per view, with its checks)."""
+        p = self.params
         left, right, points = np.asarray(m.left), np.asarray(m.right), np.asarray(m.points)
+        if then is not None and len(left):
+            moved = [track(then[v], images[v], px, p.tracker) for v, px in enumerate((left, right))]
+            ok = moved[0].ok & moved[1].ok
+            left, right, points = moved[0].points[ok], moved[1].points[ok], points[ok]
+            chi2 = np.asarray(m.chi2)[ok]
+        else:
+            chi2 = np.asarray(m.chi2)
+        free = p.max_tracks - len(self.ids)
         if len(left):
-            # one new track per free cell, best (lowest chi2) first
-            order = np.argsort(np.asarray(m.chi2))
+            order = np.argsort(chi2)
             cells = (left[order, 1] // p.cell_px).astype(np.int64) * 10_000 + (left[order, 0] // p.cell_px)
+            taken = self._occupied_cells(0)
+            fresh = ~np.isin(cells, taken)
+            order, cells = order[fresh], cells[fresh]
             _, first = np.unique(cells, return_index=True)
-            pick = order[np.sort(first)][:free]
+            pick = order[np.sort(first)][:max(free, 0)]
             left, right, points = left[pick], right[pick], points[pick]
         px = np.stack([left, right], axis=1) if len(left) else np.zeros((0, 2, 2))
         if len(self.cameras) > 2 and len(left):  # further views: their flat projection, refined by the tracker
             px = np.concatenate([px, np.stack([cam.project(points).pixels for cam in self.cameras[2:]], axis=1)],
                                 axis=1)
-        ids = self.add_tracks(images, px, points.reshape(-1, 3))
-        timings['matching'] = 1e3 * (time.perf_counter() - t0)
-        return ids
+        return self.add_tracks(images, px, points.reshape(-1, 3))
+
+    def _occupied_cells(self, view: int) -> np.ndarray:
+        c = self.params.cell_px
+        px = self.pixels[:, view]
+        px = px[np.isfinite(px).all(axis=1)]
+        return (px[:, 1] // c).astype(np.int64) * 10_000 + (px[:, 0] // c).astype(np.int64)
 
     def add_tracks(self, images: Sequence[np.ndarray], pixels: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Start tracks at ``pixels`` (K, V, 2) of ``images`` with 3D ``points`` (K, 3); their new ids (K,).
