@@ -56,7 +56,7 @@ def matching(sc, images: np.ndarray) -> tuple[float, int, float]:
     for f in range(len(images)):
         out = fe.process(list(images[f]))
         spent += out.timings_ms.get('matching', 0.0)
-        calls += out.timings_ms.get('matching', 0.0) > 0
+        calls += out.timings_ms.get('matching', 0.0) > 1.0  # a matcher run, not the bookkeeping
         alive.append(len(out.ids))
     return spent / len(images), calls, float(np.mean(alive))
 
