@@ -54,7 +54,7 @@ class FrontEndParams:
     max_tracks: int = 300
     spawn_every: int = 20
     respawn_below: float = 0.5      # below this share of max_tracks, match 4x as often
-    cell_px: int = 16               # an image cell with a live track gets no new one
+    cell_px: int = 10               # an image cell with a live track gets no new one
     stereo_chi2: float = 18.5       # chi-square(4) at 0.999: false aborts on correct tracks ~1e-3 per frame
     stereo_chi2_two_frames: float = 26.1  # chi-square(8) at 0.999 on the sum of the last two frames' d2
     refine_every: int = 5
