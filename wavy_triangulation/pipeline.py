@@ -165,7 +165,8 @@ class Pipeline:
         t1 = time.perf_counter()
         if len(out.lost):
             self.accumulator.drop(out.lost.tolist())
-        batch = self.accumulator.update(out.ids, out.pixels) if len(out.ids) else None
+        # the front end's points (the birth matcher's ML points) start new tracks' first solve
+        batch = self.accumulator.update(out.ids, out.pixels, starts=self.front_end.points) if len(out.ids) else None
         t2 = time.perf_counter()
         timings = {**out.timings_ms, 'front_end': 1e3 * (t1 - t0), 'estimation': 1e3 * (t2 - t1)}
         if batch is None:

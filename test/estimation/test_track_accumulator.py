@@ -99,3 +99,16 @@ def test_input_and_config_are_validated() -> None:
         AccumulatorConfig(window=2)
     with pytest.raises(ValueError, match='cameras'):
         TrackAccumulator(CAMS[:1], GAUSS[:1])
+
+
+def test_a_start_near_the_optimum_gives_the_same_estimates() -> None:
+    pts = random_points(np.random.default_rng(4), CAMS, 30)
+    tracks = make_tracks(np.random.default_rng(4), CAMS, pts, 12, GAUSS)
+    plain = _feed(TrackAccumulator(CAMS, MIXTURE), tracks.pixels)
+    seeded = TrackAccumulator(CAMS, MIXTURE)
+    ids = np.arange(len(pts))
+    batch = seeded.update(ids, tracks.pixels[:, 0], starts=pts + 0.01)  # a start 1.7 cm off the truth
+    for f in range(1, tracks.pixels.shape[1]):
+        batch = seeded.update(ids, tracks.pixels[:, f], starts=np.full((len(pts), 3), np.nan))  # ignored: known
+    spread = plain.box_max - plain.box_min
+    assert np.all(np.abs(batch.points - plain.points) < 0.01 * spread)

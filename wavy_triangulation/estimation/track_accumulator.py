@@ -120,10 +120,10 @@ class TrackAccumulator:
             '_info': (capacity, 3, 3), '_cov': (capacity, 3, 3), '_frames': (capacity,), '_status': (capacity,),
             '_lost': (capacity,),
             '_lin_x': (capacity, 3), '_jac_x': (capacity, 3), '_lin_f': (capacity, v, 2), '_lin_J': (capacity, v, 2, 3),
-            '_lin_vis': (capacity, v), '_lin_age': (capacity,),
+            '_lin_vis': (capacity, v), '_lin_age': (capacity,), '_seed': (capacity, 3),
         }
         for name, shape in grow.items():
-            fill = np.nan if name in ('_ring', '_points', '_lin_x', '_jac_x') else 0
+            fill = np.nan if name in ('_ring', '_points', '_lin_x', '_jac_x', '_seed') else 0
             dtype = bool if name in ('_lost', '_lin_vis') else (
                 np.int64 if name in ('_frames', '_status', '_lin_age') else float)
             arr = np.full(shape, fill, dtype=dtype)
@@ -171,6 +171,7 @@ class TrackAccumulator:
         self._points[row] = np.nan
         self._lin_x[row] = np.nan
         self._jac_x[row] = np.nan
+        self._seed[row] = np.nan
         self._lost[row] = False
 
     def __len__(self) -> int:
@@ -193,17 +194,23 @@ class TrackAccumulator:
         self._reindex()
 
     # ------------------------------------------------------------- update
-    def update(self, track_ids: Sequence[int], pixels: np.ndarray) -> TrackBatch:
+    def update(self, track_ids: Sequence[int], pixels: np.ndarray, starts: np.ndarray | None = None) -> TrackBatch:
         """Add one frame (M, V, 2) for tracks ``track_ids`` (M,) and return their refreshed estimates.
 
         NaN pixels (a view missed the point) are skipped and flagged; lost
-        tracks are ignored.
+        tracks are ignored. ``starts`` (M, 3), optional: a point near the optimum for
+        tracks without an estimate yet (e.g. the birth matcher's ML point), used instead
+        of the closed-form start, so their first solve takes one or two LM steps.
         """
         px = np.asarray(pixels, dtype=np.float64)
         ids = np.asarray(list(track_ids), dtype=np.int64)
         if px.shape != (len(ids), len(self.cameras), 2):
             raise ValueError(f'pixels must have shape ({len(ids)}, {len(self.cameras)}, 2), got {px.shape}')
         rows = self._rows_of(ids, create=True)
+        if starts is not None:
+            st = np.asarray(starts, dtype=np.float64).reshape(len(ids), 3)
+            fresh = ~np.isfinite(self._points[rows]).all(axis=1)
+            self._seed[rows[fresh]] = st[fresh]
         live = ~self._lost[rows]
         rows, px = rows[live], px[live]
         ok = np.isfinite(px).all(axis=-1)  # (M, V)
@@ -286,6 +293,8 @@ class TrackAccumulator:
         new = rows[fresh & (seen >= 2)]
         if len(new):
             start = initial_points(self.cameras, np.nanmean(self._ring[new], axis=1))
+            seeded = np.isfinite(self._seed[new]).all(axis=1)
+            start[seeded] = self._seed[new[seeded]]
             self._points[new] = start
             self._lin_x[new] = start
             sol = levenberg_marquardt(self.cameras, self._window_stats(new), start,

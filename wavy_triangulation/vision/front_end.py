@@ -121,6 +121,11 @@ class FrontEnd:
         self.reset()
 
     @property
+    def points(self) -> np.ndarray:
+        """The live tracks' current 3D points (N, 3), in the order of ``ids`` (birth ML point, then refreshed)."""
+        return self._points.copy()
+
+    @property
     def next_id(self) -> int:
         """The id the next new track will get."""
         return self._next_id
