@@ -28,6 +28,7 @@ from ..bag.writer import BagWriter
 from ..marker_cdr import MSGTYPE as MARKERS, MarkerArrayEncoder
 from ..pipeline import Pipeline
 from ..pipeline_config import pipeline_settings
+from ..prefetch import prefetch
 from ..progress import ProgressBar
 from ..rig import parse_rig, read_parameter_file
 
@@ -74,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
     with BagWriter(args.output) as out, Pipeline(rig, pipeline_params) as pipeline, \
             ProgressBar(total or 1, 'replay', enabled=not args.quiet and total > 0) as bar:
         try:
-            for frame in stereo_frames(bag, rig, slop_ns=pairing.slop_ns, queue_size=pairing.queue_size):
+            frames_in = stereo_frames(bag, rig, slop_ns=pairing.slop_ns, queue_size=pairing.queue_size)
+            for frame in prefetch(frames_in, depth=4):  # reading and png decoding overlap the pipeline
                 est = pipeline.process(frame)
                 frames += 1
                 published += len(est)
