@@ -24,7 +24,7 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', 'LARGE_DATA')  # see commands/run.py
 
 import rclpy  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -42,7 +42,7 @@ IMAGES = ['/stereo/left/image_raw/compressed', '/stereo/right/image_raw/compress
 
 @pytest.fixture(scope='module')
 def live():
-    """Node + a listener in one MultiThreadedExecutor; the bag played once at 0.2x (6 Hz: this
+    """Node + a listener in one SingleThreadedExecutor; the bag played once at 0.2x (6 Hz: this
     shared 2-core machine cannot hold 30 Hz in a test; the 30 Hz latency is the benchmark's) by
     ``wavy-triangulation play`` in a subprocess (as on a robot: a player in this process
     competes with the pipeline for the GIL and delays the images it publishes)."""
@@ -56,7 +56,9 @@ def live():
     listener.create_subscription(PointCloud2, '/wavy_triangulation/points', got['points'].append, 50)
     listener.create_subscription(MarkerArray, '/wavy_triangulation/boxes', got['boxes'].append, 50)
     listener.create_subscription(DiagnosticArray, '/diagnostics', got['diag'].append, 50)
-    executor = MultiThreadedExecutor(context=ctx)
+    # single-threaded, as the node's main spins it: a multi-threaded executor takes the GIL the
+    # pipeline needs (about 10x slower here; bench/live_latency.py)
+    executor = SingleThreadedExecutor(context=ctx)
     for n in (node, player_node, listener):
         executor.add_node(n)
     spinner = threading.Thread(target=executor.spin, daemon=True)
