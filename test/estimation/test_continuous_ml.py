@@ -158,3 +158,22 @@ def test_pixels_outside_snells_window_are_flagged() -> None:
     (est,) = estimate_tracks(tilted, GAUSS, pixels, INDEPENDENT)
     assert not est.usable and est.status & (EstimateStatus.NOT_VISIBLE | EstimateStatus.TOO_FEW_VIEWS
                                             | EstimateStatus.NOT_CONVERGED)
+
+
+def test_mixture_statistics_equal_the_weighted_quadratic_form() -> None:
+    # from_mixture sums through the scalar core weight; from_pixels takes the full IRLS precisions
+    rng = np.random.default_rng(5)
+    models = [DistortionModel(covariance=np.array([[9.0, 2.0], [2.0, 5.0]]), kind='mixture'),
+              DistortionModel.isotropic(3.0, kind='mixture', alpha=0.9)]
+    px = rng.normal(300.0, 40.0, (7, 11, 2, 2))
+    px[0, 3, 1] = np.nan
+    px[2, :, 0] = np.nan
+    flat = rng.normal(300.0, 40.0, (7, 1, 2, 2))
+    resid = np.nan_to_num(flat - px)
+    g = np.stack([m.core_responsibility(resid[:, :, i]) for i, m in enumerate(models)], axis=2)
+    w = np.stack([m.irls_precision(resid[:, :, i]) for i, m in enumerate(models)], axis=2)
+    want = QuadraticStats.from_pixels(px, w)
+    got = QuadraticStats.from_mixture(px, g, np.stack([m.precision for m in models]),
+                                      np.stack([m.tail_precision for m in models]))
+    for name in ('A', 'b', 'c', 'n'):
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-12, atol=1e-9)

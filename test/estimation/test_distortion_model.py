@@ -37,6 +37,18 @@ def test_irls_precision_blends_core_and_tail() -> None:
     np.testing.assert_array_equal(g, np.broadcast_to(np.eye(2) / 16.0, (3, 2, 2)))
 
 
+def test_core_responsibility_is_the_posterior_of_the_core_component() -> None:
+    cov = np.array([[9.0, 2.0], [2.0, 5.0]])
+    model = DistortionModel(covariance=cov, kind='mixture', alpha=0.95, tail_scale=6.0)
+    core = multivariate_normal(np.zeros(2), cov)
+    tail = multivariate_normal(np.zeros(2), np.diag(np.diag(cov)) * 36.0)
+    r = np.random.default_rng(3).normal(size=(200, 2)) * np.array([10.0, 25.0])
+    r[0] = [1e4, -1e4]  # far in the tail: g underflows to 0 without overflow
+    expect = 0.95 * core.pdf(r) / (0.95 * core.pdf(r) + 0.05 * tail.pdf(r))
+    np.testing.assert_allclose(model.core_responsibility(r), np.nan_to_num(expect), rtol=1e-9, atol=1e-300)
+    np.testing.assert_array_equal(DistortionModel(covariance=cov).core_responsibility(r), np.ones(len(r)))
+
+
 def test_threshold_matches_eq_33() -> None:
     assert uncertainty_threshold(0.01) == pytest.approx(np.log(0.01 ** -2))
     with pytest.raises(ValueError, match='tau'):

@@ -92,6 +92,18 @@ def test_teleported_track_is_flagged_within_one_call(pool: dict, offset: tuple[f
                                                                int(Reason.LOST_FLOW)}
 
 
+def test_short_backward_pass_agrees_with_the_full_pyramid(pool: dict) -> None:
+    # the backward pass from the track's origin on 2 levels vs the full 4-level search from the new pixel
+    frames, truth = pool['frames'], pool['truth']
+    templates = extract_templates(frames[0], truth[0])
+    full = track(frames[0], frames[1], truth[0], TrackerParams(backward_max_level=-1), templates)
+    short = track(frames[0], frames[1], truth[0], TrackerParams(), templates)
+    np.testing.assert_array_equal(short.points, full.points)  # the forward pass is the same
+    assert (short.ok == full.ok).mean() > 0.98
+    both = short.ok & full.ok
+    assert np.median(np.abs(short.fb_error[both] - full.fb_error[both])) < 0.02
+
+
 def test_unrelated_next_image_loses_the_tracks(pool: dict) -> None:
     frames, truth = pool['frames'], pool['truth']
     res = track(frames[0], cv2.flip(frames[5], -1), truth[0], TrackerParams(), extract_templates(frames[0], truth[0]))
@@ -138,7 +150,8 @@ def test_patches_match_opencv_subpixel_sampling(pool: dict) -> None:
 
 @pytest.mark.parametrize('field, value', [('win_size', 20), ('patch_size', 1), ('max_level', -1), ('epsilon', 0.0),
                                           ('fb_threshold_px', float('nan')), ('min_ncc', 1.5),
-                                          ('max_step_px', -3.0), ('max_iterations', 0)])
+                                          ('max_step_px', -3.0), ('max_iterations', 0),
+                                          ('backward_max_level', -2)])
 def test_params_are_validated(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
         TrackerParams(**{field: value})

@@ -62,6 +62,9 @@ class DistortionModel(ValueEquality):
         object.__setattr__(self, '_tail_precision', np.linalg.inv(tail))
         # log of the tail-to-core density ratio at r = 0 (normalisations)
         object.__setattr__(self, '_log_norm_ratio', 0.5 * (np.log(np.linalg.det(cov)) - np.log(np.linalg.det(tail))))
+        alpha = float(self.alpha)  # log prior odds of the tail (unused when alpha = 1)
+        odds = np.log1p(-alpha) - np.log(alpha) + self._log_norm_ratio if alpha < 1.0 else -np.inf
+        object.__setattr__(self, '_log_odds_tail', float(odds))
 
     @classmethod
     def isotropic(cls, sigma_px: float, **kwargs: object) -> 'DistortionModel':
@@ -112,17 +115,30 @@ class DistortionModel(ValueEquality):
         g = self.core_responsibility(r)
         return g[..., None, None] * self.precision + (1.0 - g)[..., None, None] * self._tail_precision  # type: ignore
 
+    @property
+    def tail_precision(self) -> np.ndarray:
+        """``P^-1`` (2, 2) of the mixture's tail (eq. 40); ``Sigma_x^-1`` for the Gaussian."""
+        if self.kind is DistortionKind.GAUSSIAN or self.alpha >= 1.0:
+            return self.precision
+        return self._tail_precision  # type: ignore[attr-defined]
+
     def core_responsibility(self, residuals: np.ndarray) -> np.ndarray:
-        """Posterior probability (...) that each residual came from the core Gaussian."""
+        """Posterior probability (...) that each residual came from the core Gaussian.
+
+        ``g = 1 / (1 + exp(b - a))`` with ``a = log alpha - m2/2`` and
+        ``b = log(1 - alpha) + log(|Sigma|/|P|)/2 - t2/2`` (one exp: a logistic
+        function of the two Mahalanobis distances)."""
         r = np.asarray(residuals, dtype=np.float64)
         if self.kind is DistortionKind.GAUSSIAN or self.alpha >= 1.0:
             return np.ones(r.shape[:-1])
-        m2 = self.mahalanobis2(r)
-        pt = self._tail_precision  # type: ignore[attr-defined]
-        t2 = pt[0, 0] * r[..., 0] ** 2 + 2.0 * pt[0, 1] * r[..., 0] * r[..., 1] + pt[1, 1] * r[..., 1] ** 2
-        a = np.log(self.alpha) - 0.5 * m2
-        b = np.log1p(-self.alpha) + self._log_norm_ratio - 0.5 * t2  # type: ignore[attr-defined]
-        return np.exp(a - np.logaddexp(a, b))
+        pc, pt = self.precision, self._tail_precision  # type: ignore[attr-defined]
+        r0, r1 = r[..., 0], r[..., 1]
+        r00, r01, r11 = r0 * r0, r0 * r1, r1 * r1
+        # (b - a) = const + (m2 - t2) / 2, with m2 - t2 = r^T (Sigma^-1 - P^-1) r
+        d = pc - pt
+        half_gap = 0.5 * (d[0, 0] * r00 + 2.0 * d[0, 1] * r01 + d[1, 1] * r11)
+        log_odds = np.minimum(half_gap + self._log_odds_tail, 700.0)  # type: ignore[attr-defined]
+        return 1.0 / (1.0 + np.exp(log_odds))
 
 
 def uncertainty_threshold(tau: float) -> float:

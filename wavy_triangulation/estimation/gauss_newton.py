@@ -48,6 +48,36 @@ class QuadraticStats:
         wx = np.einsum('tfvij,tfvj->tfvi', w, x)
         return cls(w.sum(axis=1), wx.sum(axis=1), np.einsum('tfvi,tfvi->tv', x, wx), ok.sum(axis=1).astype(float))
 
+    @classmethod
+    def from_mixture(cls, pixels: np.ndarray, core_weight: np.ndarray, core: np.ndarray, tail: np.ndarray
+                     ) -> 'QuadraticStats':
+        """From measurements (T, F, V, 2) whose precision is ``g C + (1 - g) P`` (eq. 40's IRLS
+        weight), ``g`` = ``core_weight`` (T, F, V), ``C``/``P`` = ``core``/``tail`` (V, 2, 2).
+
+        The same form as :meth:`from_pixels` with those weights, summed through the scalar
+        ``g`` only: ``A = G C + (n - G) P`` with ``G = sum_f g``, ``b = C sum g x + P sum (1-g) x``,
+        ``c = sum g x^T C x + (1-g) x^T P x`` (no (T, F, V, 2, 2) array is formed)."""
+        # views and axes first (V, 2, T, F): per-view constants then broadcast over whole
+        # contiguous blocks and the sums run along the last axis (a trailing axis of 2 or V
+        # makes numpy's inner loops ~10x slower here)
+        px = np.ascontiguousarray(np.moveaxis(np.asarray(pixels, dtype=np.float64), (2, 3), (0, 1)))
+        x0, x1 = px[:, 0], px[:, 1]
+        ok = np.isfinite(x0) & np.isfinite(x1)
+        x0, x1 = np.where(ok, x0, 0.0), np.where(ok, x1, 0.0)
+        g = np.where(ok, np.moveaxis(core_weight, 2, 0), 0.0)
+        h = ok - g
+        c00, c01, c11 = (core[:, i, j, None, None] for i, j in ((0, 0), (0, 1), (1, 1)))
+        t00, t01, t11 = (tail[:, i, j, None, None] for i, j in ((0, 0), (0, 1), (1, 1)))
+        x00, x01, x11 = x0 * x0, x0 * x1, x1 * x1
+        quad = g * (c00 * x00 + 2.0 * c01 * x01 + c11 * x11) + h * (t00 * x00 + 2.0 * t01 * x01 + t11 * x11)
+        gx0, gx1, hx0, hx1 = g * x0, g * x1, h * x0, h * x1
+        n, big_g = ok.sum(axis=-1).T.astype(float), g.sum(axis=-1).T  # (T, V)
+        gx = np.stack([gx0.sum(axis=-1).T, gx1.sum(axis=-1).T], axis=-1)  # (T, V, 2)
+        hx = np.stack([hx0.sum(axis=-1).T, hx1.sum(axis=-1).T], axis=-1)
+        a = big_g[..., None, None] * core + (n - big_g)[..., None, None] * tail
+        b = np.einsum('vij,tvj->tvi', core, gx) + np.einsum('vij,tvj->tvi', tail, hx)
+        return cls(a, b, quad.sum(axis=-1).T, n)
+
     def take(self, idx: np.ndarray) -> 'QuadraticStats':
         return QuadraticStats(self.A[idx], self.b[idx], self.c[idx], self.n[idx])
 

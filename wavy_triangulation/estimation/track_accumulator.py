@@ -100,6 +100,7 @@ class TrackAccumulator:
         self.config = config
         self._mixture = any(m.kind is DistortionKind.MIXTURE and m.alpha < 1.0 for m in models)
         self._precision = np.stack([m.precision for m in models])
+        self._tail = np.stack([m.tail_precision for m in models])
         self._inv_chol = np.stack([np.linalg.inv(np.linalg.cholesky(m.covariance)) for m in models])
         self._threshold = uncertainty_threshold(config.tau)
         self._rows: dict[int, int] = {}
@@ -233,19 +234,20 @@ class TrackAccumulator:
         ok = np.isfinite(px).all(axis=-1)
         if not ok.any():
             return
-        x = np.where(ok[..., None], px, 0.0)
         if mixture_fold:
-            flat = self._predicted_flat(rows)
-            w = np.stack([self.models[i].irls_precision(np.nan_to_num(flat[:, i] - x[:, i]))
-                          for i in range(len(self.models))], axis=1)
+            g = self._core_weights(self._predicted_flat(rows)[:, None], px[:, None])
+            add = QuadraticStats.from_mixture(px[:, None], g, self._precision, self._tail)
         else:
-            w = np.broadcast_to(self._precision, x.shape[:-1] + (2, 2))
-        w = w * ok[..., None, None]
-        wx = np.einsum('mvij,mvj->mvi', w, x)
-        self._stats_A[rows] += w
-        self._stats_b[rows] += wx
-        self._stats_c[rows] += np.einsum('mvi,mvi->mv', x, wx)
-        self._stats_n[rows] += ok
+            add = QuadraticStats.from_pixels(px[:, None], self._precision)
+        self._stats_A[rows] += add.A
+        self._stats_b[rows] += add.b
+        self._stats_c[rows] += add.c
+        self._stats_n[rows] += add.n
+
+    def _core_weights(self, flat: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+        """Core responsibilities (M, F, V) of pixels (M, F, V, 2) around flat pixels (M, 1, V, 2)."""
+        resid = np.nan_to_num(flat - pixels)
+        return np.stack([m.core_responsibility(resid[:, :, i]) for i, m in enumerate(self.models)], axis=2)
 
     def _window_stats(self, rows: np.ndarray) -> QuadraticStats:
         base = QuadraticStats(self._stats_A[rows].copy(), self._stats_b[rows].copy(), self._stats_c[rows].copy(),
@@ -253,10 +255,8 @@ class TrackAccumulator:
         if not self._mixture:
             return base
         ring = self._ring[rows]  # (M, K, V, 2)
-        flat = self._predicted_flat(rows)
-        resid = np.nan_to_num(flat[:, None] - ring)
-        w = np.stack([self.models[i].irls_precision(resid[:, :, i]) for i in range(len(self.models))], axis=2)
-        win = QuadraticStats.from_pixels(ring, w)
+        g = self._core_weights(self._predicted_flat(rows)[:, None], ring)
+        win = QuadraticStats.from_mixture(ring, g, self._precision, self._tail)
         return QuadraticStats(base.A + win.A, base.b + win.b, base.c + win.c, base.n + win.n)
 
     def _predicted_flat(self, rows: np.ndarray) -> np.ndarray:
@@ -292,22 +292,31 @@ class TrackAccumulator:
             np.isfinite(self._ring[rows]).all(axis=-1).any(axis=1).sum(axis=1) + (self._stats_n[rows] > 0).sum(axis=1)
         new = rows[fresh & (seen >= 2)]
         if len(new):
-            start = initial_points(self.cameras, np.nanmean(self._ring[new], axis=1))
             seeded = np.isfinite(self._seed[new]).all(axis=1)
-            start[seeded] = self._seed[new[seeded]]
+            start = self._seed[new].copy()
+            converged = np.ones(len(new), dtype=bool)
+            cold = new[~seeded]
+            if len(cold):  # no seed: closed-form start, then LM
+                x0 = initial_points(self.cameras, np.nanmean(self._ring[cold], axis=1))
+                self._points[cold] = x0
+                self._lin_x[cold] = x0
+                sol = levenberg_marquardt(self.cameras, self._window_stats(cold), x0,
+                                          max_iterations=self.config.initial_iterations)
+                start[~seeded], converged[~seeded] = sol.points, sol.converged
+            # a seed (the birth matcher's ML point of these pixels) is at or next to the optimum:
+            # one linearisation there and the exact linearised step replace the LM, which would
+            # spend ~3 projections with Jacobians per view confirming it
             self._points[new] = start
-            self._lin_x[new] = start
-            sol = levenberg_marquardt(self.cameras, self._window_stats(new), start,
-                                      max_iterations=self.config.initial_iterations)
-            self._points[new] = sol.points
             self._relinearize(new)
             self._linear_step(new, self._window_stats(new))
-            self._store(new, sol.converged)
+            self._store(new, converged)
         old = rows[~fresh]
         if len(old):
             # O(views) per frame: solve the linearised problem, relinearise only
             # when the point has moved or the linearisation is old.
-            self._linear_step(old, self._window_stats(old))
+            # the IRLS weights of this frame serve the relinearised step below too (one fixed point)
+            stats = self._window_stats(old)
+            self._linear_step(old, stats)
             self._lin_age[old] += 1
             moved = np.linalg.norm(self._points[old] - self._lin_x[old], axis=-1)
             # the Jacobian is refreshed on schedule, or once the point has left
@@ -323,13 +332,13 @@ class TrackAccumulator:
                 due = old_age | (self._lin_age[old] >= self.config.relinearize_interval // 2) | ~(
                     moved <= half) | ~(jac_moved <= 2.0 * half)
                 self._relinearize(old[due])
-                self._linear_step(old[due], self._window_stats(old[due]))
+                self._linear_step(old[due], stats.take(np.flatnonzero(due)))
             elif far.any():
                 # the point moved: refresh the value of x_flat only (the Jacobian
                 # changes by O(move / range) and is refreshed on the age schedule)
-                redo = old[far | ~(moved <= 0.5 * self.config.relinearize_distance_m)]
-                self._relinearize(redo, jacobian=False)
-                self._linear_step(redo, self._window_stats(redo))
+                redo = far | ~(moved <= 0.5 * self.config.relinearize_distance_m)
+                self._relinearize(old[redo], jacobian=False)
+                self._linear_step(old[redo], stats.take(np.flatnonzero(redo)))
             self._store(old, np.ones(len(old), dtype=bool))
         self._status[rows[seen < 2]] |= int(EstimateStatus.TOO_FEW_VIEWS)
 

@@ -56,6 +56,9 @@ class TrackerParams:
 
     win_size: int = 21            # LK window side (px, odd)
     max_level: int = 3            # pyramid levels above the base image
+    # the backward pass starts at the track's previous pixel (a correct track comes back to it,
+    # within the FB threshold), so it needs far fewer levels than the forward search; -1: as forward
+    backward_max_level: int = 1
     max_iterations: int = 15      # LK termination: iterations ...
     epsilon: float = 0.02         # ... or an update below this (px)
     min_eig_threshold: float = 1e-4  # LK status 0 below this gradient-matrix eigenvalue
@@ -77,6 +80,8 @@ class TrackerParams:
                 bad(name, 'must be an odd integer >= 3')
         if not isinstance(self.template_refresh, (int, np.integer)) or self.template_refresh < 0:
             bad('template_refresh', 'must be a non-negative integer')
+        if not isinstance(self.backward_max_level, (int, np.integer)) or self.backward_max_level < -1:
+            bad('backward_max_level', 'must be an integer >= -1')
         for name in ('max_level', 'max_iterations'):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < (0 if name == 'max_level' else 1):
@@ -199,7 +204,11 @@ def track(prev_img: np.ndarray, next_img: np.ndarray, points: np.ndarray, params
     lk = dict(winSize=win, maxLevel=params.max_level, criteria=params.criteria,
               minEigThreshold=params.min_eig_threshold)
     p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev_img, next_img, p0, None, **lk)
-    p0b, st2, _ = cv2.calcOpticalFlowPyrLK(next_img, prev_img, p1, None, **lk)
+    if params.backward_max_level < 0:
+        p0b, st2, _ = cv2.calcOpticalFlowPyrLK(next_img, prev_img, p1, None, **lk)
+    else:
+        back = {**lk, 'maxLevel': params.backward_max_level, 'flags': cv2.OPTFLOW_USE_INITIAL_FLOW}
+        p0b, st2, _ = cv2.calcOpticalFlowPyrLK(next_img, prev_img, p1, p0.copy(), **back)
     p1, p0b = p1.reshape(-1, 2).astype(np.float64), p0b.reshape(-1, 2).astype(np.float64)
     fb = np.linalg.norm(p0b - pts, axis=1)
     flow_ok = finite & (st1.ravel() == 1) & (st2.ravel() == 1) & np.isfinite(p1).all(axis=1)
