@@ -44,7 +44,8 @@ def test_core_responsibility_is_the_posterior_of_the_core_component() -> None:
     tail = multivariate_normal(np.zeros(2), np.diag(np.diag(cov)) * 36.0)
     r = np.random.default_rng(3).normal(size=(200, 2)) * np.array([10.0, 25.0])
     r[0] = [1e4, -1e4]  # far in the tail: g underflows to 0 without overflow
-    expect = 0.95 * core.pdf(r) / (0.95 * core.pdf(r) + 0.05 * tail.pdf(r))
+    with np.errstate(invalid='ignore'):  # 0/0 for the far residual: both densities underflow
+        expect = 0.95 * core.pdf(r) / (0.95 * core.pdf(r) + 0.05 * tail.pdf(r))
     np.testing.assert_allclose(model.core_responsibility(r), np.nan_to_num(expect), rtol=1e-9, atol=1e-300)
     np.testing.assert_array_equal(DistortionModel(covariance=cov).core_responsibility(r), np.ones(len(r)))
 
