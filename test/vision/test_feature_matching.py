@@ -43,6 +43,24 @@ def test_ratio_and_mutual_on_handmade_descriptors() -> None:
     assert isinstance(mm, Matches) and mm.left.shape == (len(mm), 2) and mm.distance.shape == (len(mm),)
 
 
+def test_binary_matches_equal_brute_force_hamming() -> None:
+    # OpenCV's nearest neighbours against the ratio and mutual tests on the full distance matrix
+    img, other = _texture(1), np.roll(_texture(1), (2, 5), axis=(0, 1))
+    params = FeatureParams(detector='orb')
+    (pl, dl), (pr, dr) = detect(img, params), detect(other, params)
+    bits = lambda d: np.unpackbits(d, axis=1).astype(int)  # noqa: E731
+    dist = (bits(dl)[:, None, :] != bits(dr)[None, :, :]).sum(axis=2)
+    order = np.argsort(dist, axis=1, kind='stable')
+    rows = np.arange(len(dl))
+    d1, d2 = dist[rows, order[:, 0]], dist[rows, order[:, 1]]
+    keep = (d1 < params.ratio * d2) & (np.argmin(dist, axis=0)[order[:, 0]] == rows)
+    m = match_descriptors(pl, dl, pr, dr, params)
+    assert len(m) > 30
+    want = {(int(i), int(order[i, 0])) for i in rows[keep]}
+    assert set(zip(m.left_index.tolist(), m.right_index.tolist())) == want
+    np.testing.assert_array_equal(m.distance, d1[m.left_index])
+
+
 def test_empty_and_black_images_give_no_matches() -> None:
     black = np.zeros((120, 160), np.uint8)
     pts, desc = detect(black)

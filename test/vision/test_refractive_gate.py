@@ -75,12 +75,37 @@ def test_nan_divergent_and_below_surface_are_rejected_not_raised() -> None:
         refractive_gate(CAMS, np.zeros((3, 2)), GateParams(COV))
 
 
+def test_shortcuts_decide_as_the_full_maximum_likelihood_solve() -> None:
+    # the closed-form pass, the Gauss-Newton hopeless test and the diverging-ray test against
+    # a full LM solve of every match (the definition of the gate)
+    from wavy_triangulation.estimation import DistortionModel
+    from wavy_triangulation.estimation.continuous_ml import ContinuousConfig, solve
+
+    rng = np.random.default_rng(7)
+    pts = random_points(rng, CAMS, 600, heights=(0.8, 2.5), margin_px=120.0)
+    other = pts + rng.normal(0.0, 1.0, (len(pts), 3)) * rng.choice([0.0, 0.01, 0.03, 0.1, 0.3], (len(pts), 1))
+    px = _distort(rng, np.stack([CAMS[0].project(pts).pixels, CAMS[1].project(other).pixels], axis=1))
+    px[:40, 1] = px[:40, 0] + rng.uniform(100.0, 300.0, (40, 1)) * [1.0, 0.0]  # diverging rays
+    params = GateParams(COV, min_height=0.5, max_height=3.0)
+    res = refractive_gate(CAMS, px, params)
+    with np.errstate(all='ignore'):
+        sol, _ = solve(CAMS, [DistortionModel(covariance=c) for c in COV], px[:, None],
+                       ContinuousConfig(max_iterations=60, correct_correlation=False))
+    z = sol.points[:, 2]
+    full = sol.converged & sol.visible.all(axis=1) & (sol.cost <= params.threshold) & (z >= 0.5) & (z <= 3.0)
+    assert 0.2 < full.mean() < 0.9  # a real mix of passing and failing matches
+    assert (res.accepted == full).mean() >= 0.995, np.flatnonzero(res.accepted != full)
+    assert not res.accepted[:40].any() and res.count(GateReason.BELOW_SURFACE) >= 40
+    ok = res.accepted & full
+    np.testing.assert_allclose(res.chi2[ok], sol.cost[ok], atol=0.05)
+
+
 @pytest.mark.parametrize('kwargs, field', [
     ({'covariances': np.eye(2)}, 'covariances'),
     ({'covariances': np.array([np.eye(2), -np.eye(2)])}, 'covariances'),
     ({'quantile': 1.0}, 'quantile'), ({'chi2_threshold': -1.0}, 'chi2_threshold'),
     ({'min_height': np.nan}, 'min_height'), ({'min_height': 3.0, 'max_height': 2.0}, 'max_height'),
-    ({'max_iterations': 0}, 'max_iterations'),
+    ({'max_iterations': 0}, 'max_iterations'), ({'hopeless_factor': 0.5}, 'hopeless_factor'),
 ])
 def test_bad_params_name_the_field(kwargs: dict, field: str) -> None:
     args = {'covariances': COV, **kwargs}

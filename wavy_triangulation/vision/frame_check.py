@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 
@@ -67,7 +68,7 @@ class FrameChecker:
             return f'blank frame (grey-level std {float(small.std()):.2f} < {p.min_contrast})'
         prev = self._previous[view]
         if prev is not None and prev.shape == image.shape:
-            diff = float(np.mean(np.abs(image.astype(np.int16) - prev)))
+            diff = cv2.norm(image, prev, cv2.NORM_L1) / image.size  # mean |difference|, in C
             if diff <= p.frozen_tolerance:
                 return 'frozen camera (identical to its previous frame)'
         self._previous[view] = image

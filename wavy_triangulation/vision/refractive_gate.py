@@ -56,6 +56,9 @@ class GateParams:
         min_height, max_height: range of interest of the point's rig-frame z (m).
         max_iterations: Levenberg-Marquardt iterations for the matches the closed-form start does not
             already pass (mostly wrong ones); unconverged after them = rejected.
+        hopeless_factor: a match the closed-form start does not pass is rejected without the LM
+            when the Gauss-Newton prediction of its minimum S from that start exceeds this many
+            thresholds (x_flat is nearly linear over the step, so the margin covers the curvature).
     """
 
     covariances: np.ndarray
@@ -64,6 +67,7 @@ class GateParams:
     min_height: float = 0.3
     max_height: float = 20.0
     max_iterations: int = 30
+    hopeless_factor: float = 2.0
     _threshold: float = field(init=False, repr=False, compare=False, default=0.0)
 
     def __post_init__(self) -> None:
@@ -87,6 +91,8 @@ class GateParams:
                 raise ValueError(f'GateParams.{name} must be finite, got {getattr(self, name)!r}')
         if not float(self.min_height) < float(self.max_height):
             raise ValueError(f'GateParams.max_height ({self.max_height}) must exceed min_height ({self.min_height})')
+        if not (np.isfinite(self.hopeless_factor) and self.hopeless_factor >= 1.0):
+            raise ValueError(f'GateParams.hopeless_factor must be >= 1, got {self.hopeless_factor!r}')
         if int(self.max_iterations) < 1:
             raise ValueError(f'GateParams.max_iterations must be >= 1, got {self.max_iterations!r}')
         thr = self.chi2_threshold if self.chi2_threshold is not None else _chi2.ppf(self.quantile, self.dof)
@@ -155,27 +161,47 @@ def refractive_gate(cameras: Sequence[RefractiveCamera], pixels: np.ndarray, par
     if idx.size:
         # Shortcut: S at the ML point is at most S at any point, so a match whose closed-form
         # start (the rays' closest approach) already passes, in range and visible, is accepted;
-        # a few LM steps from there (LM only takes steps that lower S) give its point and S.
-        # Only the rest (mostly wrong matches, the slow ones) get the full LM.
+        # one Gauss-Newton step from there (kept where it lowers S) gives its point and S.
+        # Of the rest (mostly wrong matches, the slow ones), those whose Gauss-Newton predicted
+        # minimum S is hopeless are rejected at once; only the others get the full LM.
         x0 = initial_points(cameras, px[idx])
         s0 = np.zeros(len(idx))
+        info = np.zeros((len(idx), 3, 3))
+        grad = np.zeros((len(idx), 3))  # dS/dX / 2
         seen = np.ones(len(idx), dtype=bool)
         for v, cam in enumerate(cameras):
-            proj = cam.project(x0)
-            r = px[idx, v] - proj.pixels
-            s0 += np.einsum('ni,ij,nj->n', r, np.linalg.inv(params.covariances[v]), r)
+            proj = cam.project(x0, jacobian=True)
+            prec = np.linalg.inv(params.covariances[v])
+            r = proj.pixels - px[idx, v]
+            pj = np.einsum('ij,njk->nik', prec, proj.jacobian)
+            s0 += np.einsum('ni,ij,nj->n', r, prec, r)
+            info += np.einsum('nji,njk->nik', proj.jacobian, pj)
+            grad += np.einsum('nji,nj->ni', pj, r)
             seen &= proj.valid
+        with np.errstate(all='ignore'):
+            ok_info = np.isfinite(info).all(axis=(1, 2)) & (np.abs(np.linalg.det(info)) > 1e-300)
+            step = -np.linalg.solve(np.where(ok_info[:, None, None], info, np.eye(3)), grad[..., None])[..., 0]
+            predicted = np.where(ok_info, s0 + np.einsum('ni,ni->n', grad, step), s0)
         z0 = x0[:, 2]
         easy = seen & np.isfinite(s0) & (s0 <= params.threshold) & (z0 > surface) \
             & (z0 >= params.min_height) & (z0 <= params.max_height)
         if easy.any():
-            quick = ContinuousConfig(max_iterations=1, correct_correlation=False)
-            with np.errstate(all='ignore'):
-                sol, _ = solve(cameras, models, px[idx[easy], None], quick, x0=x0[easy])
-            better = np.isfinite(sol.cost) & (sol.cost <= s0[easy]) & np.isfinite(sol.points).all(axis=1)
-            points[idx[easy]] = np.where(better[:, None], sol.points, x0[easy])
-            cost[idx[easy]] = np.where(better, sol.cost, s0[easy])
-        idx = idx[~easy]
+            x1 = np.where(ok_info[easy, None], x0[easy] + step[easy], x0[easy])
+            s1 = np.zeros(int(easy.sum()))
+            for v, cam in enumerate(cameras):
+                proj = cam.project(x1)
+                r = proj.pixels - px[idx[easy], v]
+                s1 += np.einsum('ni,ij,nj->n', r, np.linalg.inv(params.covariances[v]), r)
+            better = np.isfinite(s1) & (s1 <= s0[easy]) & np.isfinite(x1).all(axis=1)
+            points[idx[easy]] = np.where(better[:, None], x1, x0[easy])
+            cost[idx[easy]] = np.where(better, s1, s0[easy])
+        # the rays' closest approach under the water: they diverge in air (a wrong match, or a point
+        # far beyond max_height); the LM from there never found a valid point (measured on the pool)
+        diverging = ~easy & np.isfinite(z0) & (z0 <= surface)
+        hopeless = ~easy & ~diverging & seen & ~(predicted <= params.hopeless_factor * params.threshold)
+        reason[idx[diverging]] |= GateReason.BELOW_SURFACE
+        reason[idx[hopeless]] |= GateReason.CHI2
+        idx = idx[~easy & ~hopeless & ~diverging]
     if idx.size:
         config = ContinuousConfig(max_iterations=int(params.max_iterations), correct_correlation=False)
         with np.errstate(all='ignore'):
