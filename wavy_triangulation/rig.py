@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from . import yaml_io
 from .estimation.distortion_model import DistortionModel
 from .geometry import FlatInterface, FlatPortHousing, LensModel, RefractiveCamera
 
@@ -136,7 +137,7 @@ def read_parameter_file(path: str | Path, *, node_name: str | None = None) -> di
     """The dotted ``ros__parameters`` of ``node_name`` (or of the only node) in a YAML file."""
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml_io.safe_load(path.read_text())
     except FileNotFoundError:
         raise FileNotFoundError(f'parameter file not found: {path}') from None
     except yaml.YAMLError as exc:

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .. import yaml_io
 from .errors import BagReadError, one_line
 from .msgtypes import ChannelDecoder, ChannelInfo, TypeResolver, is_service_event
 from .sources import RawMessage, iter_file, sniff
@@ -146,10 +147,8 @@ def _storage_files(path: Path) -> list[Path]:
 
 def _files_from_metadata(path: Path, meta: Path) -> list[Path] | None:
     """Files listed by metadata.yaml, or None (with the reason logged) when it is unusable."""
-    import yaml
-
     try:
-        info = yaml.safe_load(meta.read_text(encoding='utf-8', errors='replace'))['rosbag2_bagfile_information']
+        info = yaml_io.safe_load(meta.read_text(encoding='utf-8', errors='replace'))['rosbag2_bagfile_information']
         names = [str(n) for n in info.get('relative_file_paths') or []]
         compression = (str(info.get('compression_format') or ''), str(info.get('compression_mode') or ''))
     except Exception as exc:  # noqa: BLE001 - a damaged metadata.yaml is not fatal: look at the files

@@ -18,6 +18,7 @@ from typing import Any
 
 import yaml
 
+from .. import yaml_io
 from ..bag.stereo_frames import stereo_frames
 from ..rig import load_rig
 from ..vision.distortion_learning import describe, learn_distortion, track_table
@@ -69,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write(src: Path, dst: Path, node: str | None, covariances: dict[str, Any]) -> None:
-    doc = yaml.safe_load(src.read_text())
+    doc = yaml_io.safe_load(src.read_text())
     nodes = [k for k, v in doc.items() if isinstance(v, dict) and 'ros__parameters' in v]
     params = doc[node if node is not None else nodes[0]]['ros__parameters']
     for name, cov in covariances.items():

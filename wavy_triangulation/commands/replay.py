@@ -21,6 +21,7 @@ from pathlib import Path
 
 import yaml
 
+from .. import yaml_io
 from ..bag.output_messages import diagnostics, point_cloud, track_pixels
 from ..bag.reader import read_messages
 from ..bag.stereo_frames import stereo_frames
@@ -49,7 +50,7 @@ def _frame_count(bag: Path, topic: str) -> int:
     """Messages on ``topic`` from metadata.yaml (0 when unknown): sizes the progress bar only."""
     meta = bag / 'metadata.yaml'
     try:
-        info = yaml.safe_load(meta.read_text())['rosbag2_bagfile_information']
+        info = yaml_io.safe_load(meta.read_text())['rosbag2_bagfile_information']
         for t in info['topics_with_message_count']:
             if t['topic_metadata']['name'] == topic:
                 return int(t['message_count'])

@@ -31,6 +31,7 @@ import yaml
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from .. import yaml_io
 from ..bag.reader import BagReadError
 
 
@@ -66,7 +67,7 @@ def bag_topics(path: str | Path) -> dict[str, str]:
         raise FileNotFoundError(f'bag not found: {path}')
     if path.is_dir() and (path / 'metadata.yaml').exists():
         try:
-            info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+            info = yaml_io.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
             return {t['topic_metadata']['name']: t['topic_metadata']['type']
                     for t in info['topics_with_message_count']}
         except (KeyError, TypeError, yaml.YAMLError) as exc:

@@ -37,6 +37,7 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
+from .. import yaml_io
 from ..geometry import FlatInterface, FlatPortHousing, LensModel, RefractiveCamera
 from .ray_tracer import FlatSurface, HeightField
 from .scene import PlanarTarget, Scene, bundled_texture
@@ -188,7 +189,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         known = sorted(p.stem for p in SCENARIO_DIR.glob('*.yaml'))
         raise FileNotFoundError(f'scenario not found: {name_or_path} (known: {", ".join(known)})')
     try:
-        spec = yaml.safe_load(path.read_text())
+        spec = yaml_io.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise ValueError(f'{path}: not valid YAML ({exc})') from None
     try:
