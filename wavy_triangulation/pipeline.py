@@ -167,6 +167,8 @@ class Pipeline:
             self.accumulator.drop(out.lost.tolist())
         # the front end's points (the birth matcher's ML points) start new tracks' first solve
         batch = self.accumulator.update(out.ids, out.pixels, starts=self.front_end.points) if len(out.ids) else None
+        if batch is not None:  # the front end's stereo check follows the estimates (and stops refining its own)
+            self.front_end.set_estimates(batch.ids, batch.points, self.accumulator.predicted_pixels(batch.ids))
         t2 = time.perf_counter()
         timings = {**out.timings_ms, 'front_end': 1e3 * (t1 - t0), 'estimation': 1e3 * (t2 - t1)}
         if batch is None:

@@ -258,6 +258,23 @@ def test_jacobian_matches_central_differences(lens: LensModel) -> None:
         assert rel.max() < 1e-5, rel.max()
 
 
+@pytest.mark.parametrize('lens', [PINHOLE, PLUMB], ids=['pinhole', 'plumb_bob'])
+def test_forward_difference_jacobian_matches_the_exact_one(lens: LensModel) -> None:
+    rng = np.random.default_rng(8)
+    for _ in range(4):
+        cam, truth = random_rig(rng, lens=lens)
+        pts, _ = points_seen(rng, truth, 40)
+        exact = cam.project(pts, jacobian=True)
+        diff = cam.project(pts.reshape(4, 10, 3), jacobian=True, difference_step_m=1e-6)
+        assert diff.jacobian.shape == (4, 10, 2, 3) and diff.valid.all()
+        np.testing.assert_allclose(diff.pixels.reshape(40, 2), exact.pixels, atol=1e-9)
+        rel = np.linalg.norm(diff.jacobian.reshape(40, 2, 3) - exact.jacobian, axis=(1, 2)) \
+            / np.linalg.norm(exact.jacobian, axis=(1, 2))
+        assert rel.max() < 1e-5, rel.max()
+    with pytest.raises(ValueError, match='difference_step_m'):
+        cam.project(pts, jacobian=True, difference_step_m=0.0)
+
+
 # ------------------------------------------------------------------ exact pinhole limits
 @pytest.mark.parametrize('housing', [FlatPortHousing.none(1.0),
                                      FlatPortHousing(normal=np.array([0.04, -0.02, 1.0]), distances=(0.02, 0.01),

@@ -389,6 +389,15 @@ class TrackAccumulator:
         pts = self._points[rows]
         return TrackBatch(ids, pts.copy(), pts - half, pts + half, cov, self._frames[rows].copy(), status)
 
+    def predicted_pixels(self, track_ids: Sequence[int]) -> np.ndarray:
+        """``x_flat`` (M, V, 2) of the tracks' current estimates in every view, from each track's
+        linearisation (no projection); NaN where a view does not see the point or there is no estimate."""
+        ids = np.asarray(list(track_ids), dtype=np.int64)
+        rows = self._rows_of(ids, create=False)
+        flat = self._predicted_flat(rows)
+        ok = self._lin_vis[rows] & np.isfinite(self._points[rows]).all(axis=1)[:, None]
+        return np.where(ok[..., None], flat, np.nan)
+
     @property
     def autocorrelation(self) -> np.ndarray:
         """The pooled autocorrelation ``rho_0..`` currently used for the correction."""

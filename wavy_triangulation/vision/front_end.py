@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 
 from ..estimation.distortion_model import DistortionModel
+from ..estimation.gauss_newton import JACOBIAN_STEP_M
 from ..geometry import RefractiveCamera
 from .frame_check import FrameChecker, FrameCheckParams
 from .lk_tracker import Reason, TrackerParams, extract_templates, refresh_templates, track
@@ -155,6 +156,7 @@ class FrontEnd:
         self._d2 = np.zeros(0)  # last frame's stereo d2 per track (0 at birth)
         self._flat = np.zeros((0, v, 2))  # flat pixels of the tracks' points
         self._previous: list[np.ndarray] | None = None
+        self._estimates_fed = False  # set_estimates() supplies the points: no refinement of our own
         self._since_spawn = self.params.spawn_every
         self._births = None  # a match still running belongs to the old tracks' frames: dropped
         self._index = -1
@@ -218,10 +220,28 @@ class FrontEnd:
         for v, img in enumerate(images):
             self._templates[:, v] = refresh_templates(self._templates[:, v], img, self.pixels[:, v],
                                                       self._count - 1, every)
-        if self._index % self.params.refine_every == 0:
+        if not self._estimates_fed and self._index % self.params.refine_every == 0:
             self._refine(np.arange(len(self.ids)))
         timings['stereo'] = 1e3 * (time.perf_counter() - t0)
         return lost, names
+
+    def set_estimates(self, ids: np.ndarray, points: np.ndarray, flat: np.ndarray) -> None:
+        """Take tracks' 3D ``points`` (M, 3) and their flat pixels (M, V, 2) from an estimator.
+
+        The pipeline feeds the track accumulator's ML points (all frames, long-tail model) and
+        their ``x_flat`` from its linearisation back after every frame: the stereo check then
+        uses them and the front end stops refining points itself (it would repeat projections the
+        accumulator has made). Rows with a non-finite point or flat pixels, and unknown ids,
+        keep their own."""
+        ids = np.asarray(ids, dtype=np.int64)
+        self._estimates_fed = True
+        if not len(ids) or not len(self.ids):
+            return
+        pos = np.searchsorted(self.ids, ids)  # ids are kept in increasing order (births append)
+        pos = np.minimum(pos, max(len(self.ids) - 1, 0))
+        ok = (self.ids[pos] == ids) & np.isfinite(points).all(axis=1) & np.isfinite(flat).all(axis=(1, 2))
+        self._points[pos[ok]] = points[ok]
+        self._flat[pos[ok]] = flat[ok]
 
     def _stereo_d2(self, pixels: np.ndarray) -> np.ndarray:
         """Mahalanobis distance (N,) of ``pixels`` (N, V, 2) to the tracks' points' flat projections.
@@ -256,7 +276,7 @@ class FrontEnd:
         g = np.zeros((len(rows), 3))
         flat, jac = [], []
         for v, cam in enumerate(self.cameras):
-            proj = cam.project(x, jacobian=True)
+            proj = cam.project(x, jacobian=True, difference_step_m=JACOBIAN_STEP_M)
             r = mean[:, v] - proj.pixels
             ok = proj.valid & np.isfinite(r).all(axis=1)
             j = np.where(ok[:, None, None], proj.jacobian, 0.0)

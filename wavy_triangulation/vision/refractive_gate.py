@@ -28,7 +28,7 @@ import numpy as np
 from scipy.stats import chi2 as _chi2
 
 from ..estimation.continuous_ml import ContinuousConfig, solve
-from ..estimation.gauss_newton import initial_points
+from ..estimation.gauss_newton import JACOBIAN_STEP_M, initial_points
 from ..estimation.distortion_model import DistortionModel
 from ..geometry import RefractiveCamera
 
@@ -170,7 +170,7 @@ def refractive_gate(cameras: Sequence[RefractiveCamera], pixels: np.ndarray, par
         grad = np.zeros((len(idx), 3))  # dS/dX / 2
         seen = np.ones(len(idx), dtype=bool)
         for v, cam in enumerate(cameras):
-            proj = cam.project(x0, jacobian=True)
+            proj = cam.project(x0, jacobian=True, difference_step_m=JACOBIAN_STEP_M)
             prec = np.linalg.inv(params.covariances[v])
             r = proj.pixels - px[idx, v]
             pj = np.einsum('ij,njk->nik', prec, proj.jacobian)
