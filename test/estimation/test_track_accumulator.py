@@ -112,3 +112,18 @@ def test_a_start_near_the_optimum_gives_the_same_estimates() -> None:
         batch = seeded.update(ids, tracks.pixels[:, f], starts=np.full((len(pts), 3), np.nan))  # ignored: known
     spread = plain.box_max - plain.box_min
     assert np.all(np.abs(batch.points - plain.points) < 0.01 * spread)
+
+
+def test_predicted_pixels_are_the_flat_projections_of_the_estimates() -> None:
+    pts = random_points(np.random.default_rng(9), CAMS, 40)
+    tracks = make_tracks(np.random.default_rng(9), CAMS, pts, 10, GAUSS)
+    acc = TrackAccumulator(CAMS, MIXTURE)
+    batch = _feed(acc, tracks.pixels)
+    got = acc.predicted_pixels(batch.ids)
+    want = np.stack([cam.project(batch.points).pixels for cam in CAMS], axis=1)
+    # from each track's linearisation, refreshed within relinearize_distance_m of the point: a
+    # tenth of a pixel at worst, against several pixels of distortion per frame
+    err = np.abs(got - want)
+    assert np.median(err) < 0.02 and err.max() < 0.5, (np.median(err), err.max())
+    with pytest.raises(KeyError):
+        acc.predicted_pixels([10**6])

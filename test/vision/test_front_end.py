@@ -174,3 +174,21 @@ def test_asynchronous_births_are_adopted_later_and_still_correct(pool: tuple[lis
     assert born_frames and born_frames[0] >= 1  # nothing is born on the frame that asked for it
     ok = np.concatenate(correct)
     assert len(ok) >= 100 and ok.mean() >= 0.95, (len(ok), ok.mean())
+
+
+def test_fed_estimates_drive_the_stereo_check(pool: tuple[list, list]) -> None:
+    # the pipeline's estimator supplies the points: a track whose supplied flat pixels are
+    # 25 px off in one view no longer fits its point and is aborted; the others are untouched
+    cams, frames = pool
+    fe = _front(cams)
+    for f in frames[:3]:
+        fe.process(f.images)
+    flat = np.stack([cam.project(fe.points).pixels for cam in cams], axis=1)
+    victims = fe.ids[:20].copy()
+    flat[:20, 1] += [25.0, 0.0]
+    fe.set_estimates(np.r_[fe.ids, 10**9], np.r_[fe.points, [[0.0, 0.0, 1.0]]],
+                     np.r_[flat, np.zeros((1, 2, 2))])  # an unknown id is ignored
+    out = fe.process(frames[3].images)
+    assert np.isin(victims, out.lost).mean() >= 0.95
+    rest = np.setdiff1d(out.lost, victims)
+    assert len(rest) <= 0.05 * (len(fe.ids) + len(out.lost))
