@@ -152,13 +152,14 @@ def test_seeded_tracks_get_fresh_ids_and_are_followed(pool: tuple[list, list]) -
     assert np.median(np.linalg.norm(out.pixels[rows, 0] - true1, axis=1)) < 1.0
 
 
-def test_asynchronous_births_are_adopted_later_and_still_correct(pool: tuple[list, list]) -> None:
+@pytest.mark.parametrize('worker', ['process', 'thread'])
+def test_asynchronous_births_are_adopted_later_and_still_correct(pool: tuple[list, list], worker: str) -> None:
     import dataclasses
     import time as _time
 
     cams, frames = pool
     sc = load_scenario('pool')
-    params = dataclasses.replace(FrontEndParams(spawn_every=4), async_births=True)
+    params = dataclasses.replace(FrontEndParams(spawn_every=4), async_births=True, birth_worker=worker)
     correct, born_frames = [], []
     with FrontEnd(cams, [DistortionModel(covariance=np.diag([9.0, 6.0]))] * 2, params) as fe:
         for k, f in enumerate(frames):

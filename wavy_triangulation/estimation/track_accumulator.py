@@ -144,7 +144,12 @@ class TrackAccumulator:
             missing = ids[~hit]
             if not create:
                 raise KeyError(f'unknown track ids {missing[:5].tolist()}')
-            rows[~hit] = [self._row(int(t)) for t in missing]
+            while len(self._free) < len(missing):
+                self._allocate(2 * self._cap)
+            fresh = np.array([self._free.pop() for _ in range(len(missing))], dtype=np.int64)
+            self._rows.update(zip(missing.tolist(), fresh.tolist()))
+            self._reset_rows(fresh)
+            rows[~hit] = fresh
             self._reindex()
         return rows
 
@@ -154,26 +159,12 @@ class TrackAccumulator:
         order = np.argsort(ids)
         self._sorted_ids, self._sorted_rows = ids[order], rows[order]
 
-    def _row(self, track_id: int) -> int:
-        row = self._rows.get(track_id)
-        if row is None:
-            if not self._free:
-                self._allocate(2 * self._cap)
-            row = self._free.pop()
-            self._rows[track_id] = row
-            self._reset_row(row)
-        return row
-
-    def _reset_row(self, row: int) -> None:
+    def _reset_rows(self, rows: np.ndarray) -> None:
         for name in ('_stats_A', '_stats_b', '_stats_c', '_stats_n', '_info', '_cov', '_frames', '_status', '_lin_f',
-                     '_lin_J', '_lin_vis', '_lin_age'):
-            getattr(self, name)[row] = 0
-        self._ring[row] = np.nan
-        self._points[row] = np.nan
-        self._lin_x[row] = np.nan
-        self._jac_x[row] = np.nan
-        self._seed[row] = np.nan
-        self._lost[row] = False
+                     '_lin_J', '_lin_vis', '_lin_age', '_lost'):
+            getattr(self, name)[rows] = 0
+        for name in ('_ring', '_points', '_lin_x', '_jac_x', '_seed'):
+            getattr(self, name)[rows] = np.nan
 
     def __len__(self) -> int:
         return len(self._rows)
@@ -291,10 +282,10 @@ class TrackAccumulator:
         seen = (self._stats_n[rows] > 0).sum(axis=1) if not self._mixture else \
             np.isfinite(self._ring[rows]).all(axis=-1).any(axis=1).sum(axis=1) + (self._stats_n[rows] > 0).sum(axis=1)
         new = rows[fresh & (seen >= 2)]
+        converged = np.ones(len(new), dtype=bool)
         if len(new):
             seeded = np.isfinite(self._seed[new]).all(axis=1)
             start = self._seed[new].copy()
-            converged = np.ones(len(new), dtype=bool)
             cold = new[~seeded]
             if len(cold):  # no seed: closed-form start, then LM
                 x0 = initial_points(self.cameras, np.nanmean(self._ring[cold], axis=1))
@@ -307,10 +298,9 @@ class TrackAccumulator:
             # one linearisation there and the exact linearised step replace the LM, which would
             # spend ~3 projections with Jacobians per view confirming it
             self._points[new] = start
-            self._relinearize(new)
-            self._linear_step(new, self._window_stats(new))
-            self._store(new, converged)
         old = rows[~fresh]
+        redo = np.zeros(len(old), dtype=bool)  # old tracks to relinearise
+        jacobian = len(new) > 0
         if len(old):
             # O(views) per frame: solve the linearised problem, relinearise only
             # when the point has moved or the linearisation is old.
@@ -325,20 +315,27 @@ class TrackAccumulator:
             old_age = (self._lin_age[old] >= self.config.relinearize_interval) | ~(
                 jac_moved <= 2.0 * self.config.relinearize_distance_m)
             far = ~(moved <= self.config.relinearize_distance_m)
+            half = 0.5 * self.config.relinearize_distance_m
             if old_age.any():
                 # one projection call has a large fixed cost: relinearise every
                 # track that is half-way due together with the ones that must
-                half = 0.5 * self.config.relinearize_distance_m
-                due = old_age | (self._lin_age[old] >= self.config.relinearize_interval // 2) | ~(
+                redo = old_age | (self._lin_age[old] >= self.config.relinearize_interval // 2) | ~(
                     moved <= half) | ~(jac_moved <= 2.0 * half)
-                self._relinearize(old[due])
-                self._linear_step(old[due], stats.take(np.flatnonzero(due)))
-            elif far.any():
-                # the point moved: refresh the value of x_flat only (the Jacobian
-                # changes by O(move / range) and is refreshed on the age schedule)
-                redo = far | ~(moved <= 0.5 * self.config.relinearize_distance_m)
-                self._relinearize(old[redo], jacobian=False)
-                self._linear_step(old[redo], stats.take(np.flatnonzero(redo)))
+                jacobian = True
+            elif far.any() or jacobian:
+                # the point moved: refresh the value of x_flat (the Jacobian changes by
+                # O(move / range) and is refreshed on the age schedule, or with the new tracks')
+                redo = far | ~(moved <= half)
+        # one projection per view for everything relinearised this frame (new tracks included)
+        again = np.concatenate([new, old[redo]])
+        if len(again):
+            self._relinearize(again, jacobian=jacobian)
+        if len(new):
+            self._linear_step(new, self._window_stats(new))
+            self._store(new, converged)
+        if redo.any():
+            self._linear_step(old[redo], stats.take(np.flatnonzero(redo)))
+        if len(old):
             self._store(old, np.ones(len(old), dtype=bool))
         self._status[rows[seen < 2]] |= int(EstimateStatus.TOO_FEW_VIEWS)
 

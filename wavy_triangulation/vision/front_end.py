@@ -39,6 +39,7 @@ import numpy as np
 from ..estimation.distortion_model import DistortionModel
 from ..estimation.gauss_newton import JACOBIAN_STEP_M
 from ..geometry import RefractiveCamera
+from . import birth_worker
 from .frame_check import FrameChecker, FrameCheckParams
 from .lk_tracker import Reason, TrackerParams, extract_templates, refresh_templates, track
 from .feature_matching import FeatureParams
@@ -62,6 +63,9 @@ class FrontEndParams:
     # births matched in a background thread and adopted a few frames later (the live node: keeps the
     # matcher's ~100 ms off the frame that triggers it); off = every frame deterministic (replay)
     async_births: bool = False
+    # where asynchronous births are matched: 'process' (a low-priority worker process, no GIL
+    # shared with the frame loop: the live node) or 'thread'
+    birth_worker: str = 'process'
     tracker: TrackerParams = field(default_factory=TrackerParams)
     # births: ORB (binary, 3.5x faster than SIFT here at the same >= 99 % precision after the gates;
     # AKAZE is not in this OpenCV build); keypoints of the first pyramid levels only (size <= 48 px)
@@ -74,6 +78,8 @@ class FrontEndParams:
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
                 raise ValueError(f'FrontEndParams.{name} must be an integer >= 1, got {v!r}')
+        if self.birth_worker not in ('process', 'thread'):
+            raise ValueError(f"FrontEndParams.birth_worker must be 'process' or 'thread', got {self.birth_worker!r}")
         if not 0.0 <= self.respawn_below <= 1.0:
             raise ValueError(f'FrontEndParams.respawn_below must be in [0, 1], got {self.respawn_below!r}')
         for name in ('stereo_chi2', 'stereo_chi2_two_frames'):
@@ -119,6 +125,8 @@ class FrontEnd:
         self._pool = ThreadPoolExecutor(max_workers=len(cameras), thread_name_prefix='lk')
         self._birth_executor: ThreadPoolExecutor | None = None
         self._births: tuple = None  # type: ignore[assignment]  # (future, images it was matched on)
+        if params.async_births and params.birth_worker == 'process':
+            birth_worker.warm_up()
         self.reset()
 
     @property
@@ -308,7 +316,10 @@ class FrontEnd:
         if free > 0 and due and self._births is None:
             self._since_spawn = 0
             masks = [self._free_mask(v) for v in range(len(self.cameras))]
-            if p.async_births:
+            if p.async_births and p.birth_worker == 'process':
+                job = birth_worker.submit(self.matcher, images[0], images[1], masks[0], masks[1])
+                self._births = (job, list(images))
+            elif p.async_births:
                 job = self._birth_pool().submit(self.matcher.match, images[0], images[1], left_mask=masks[0],
                                                 right_mask=masks[1])
                 self._births = (job, list(images))
@@ -331,7 +342,8 @@ class FrontEnd:
         p = self.params
         left, right, points = np.asarray(m.left), np.asarray(m.right), np.asarray(m.points)
         if then is not None and len(left):
-            moved = [track(then[v], images[v], px, p.tracker) for v, px in enumerate((left, right))]
+            moved = list(self._pool.map(lambda job: track(*job), [(then[v], images[v], px, p.tracker)
+                                                                    for v, px in enumerate((left, right))]))
             ok = moved[0].ok & moved[1].ok
             left, right, points = moved[0].points[ok], moved[1].points[ok], points[ok]
             chi2 = np.asarray(m.chi2)[ok]
