@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 from pathlib import Path
 
 import numpy as np
@@ -47,8 +48,9 @@ def test_a_dead_worker_fails_the_job_and_a_new_one_starts(pool: tuple[list, list
     # the old worker is gone: the next job goes to a fresh process and succeeds
     out = birth_worker.submit(fe.matcher, *frames[0].images).result(timeout=60)
     assert len(out) > 50
-    job = birth_worker.submit(None, *frames[0].images)  # type: ignore[arg-type]  # raises in the worker
-    with pytest.raises(AttributeError):
+    # any picklable object with a .match: re's raises TypeError on these arguments, in the worker
+    job = birth_worker.submit(re.compile('x'), *frames[0].images)  # type: ignore[arg-type]
+    with pytest.raises(TypeError):
         job.result(timeout=60)
     fe.close()
 

@@ -160,6 +160,9 @@ def test_asynchronous_births_are_adopted_later_and_still_correct(pool: tuple[lis
     cams, frames = pool
     sc = load_scenario('pool')
     params = dataclasses.replace(FrontEndParams(spawn_every=4), async_births=True, birth_worker=worker)
+    if worker == 'process':
+        from wavy_triangulation.vision import birth_worker
+        assert birth_worker.warm_up().result(timeout=60) is True  # a live node starts it ~1 s before frames
     correct, born_frames = [], []
     with FrontEnd(cams, [DistortionModel(covariance=np.diag([9.0, 6.0]))] * 2, params) as fe:
         for k, f in enumerate(frames):

@@ -23,6 +23,7 @@ file: one error line, exit code 2) and on every change (rejected with the reason
 from __future__ import annotations
 
 import re
+import sys
 import threading
 import time
 from collections import deque
@@ -44,6 +45,7 @@ from ..bag.stereo_frames import StereoFrame
 from ..marker_cdr import MarkerArrayEncoder
 from ..pairing import ApproximateTimePairer
 from ..pipeline import Pipeline
+from ..vision import birth_worker
 from .conversions import (ImageDecodeError, attitude_from_imu, diagnostic_status, image_to_grey, lens_from_info,
                           point_cloud, stamp_ns, to_time)
 from .parameters import NodeSettings, ParameterError, declare_parameters, read_settings, unknown_overrides
@@ -91,6 +93,13 @@ class TriangulationNode(Node):
             self._warn('unknown:' + name, f'parameter {name} is not used by {NODE_NAME} (typo?)')
         s = self.settings
         self.pipeline = Pipeline(s.rig, s.pipeline_params())
+        # the executor thread (image callbacks) waits for the GIL while the worker runs numpy: at the
+        # default 5 ms switch interval an image callback could wait 10-20 ms under load; 1 ms
+        # hands the GIL over sooner (bench/live_latency.py p95)
+        sys.setswitchinterval(min(sys.getswitchinterval(), 0.001))
+        fe = self.pipeline.params.front_end
+        if fe.async_births and fe.birth_worker == 'process':
+            birth_worker.warm_up()  # ~1 s of imports, done before the first frame arrives
         self.pairer = ApproximateTimePairer(len(s.rig.cameras), s.slop_ns, s.queue_size)
         self._pair_counts = (0, 0, 0)
         self._lenses: dict[str, Any] = {}

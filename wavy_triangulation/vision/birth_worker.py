@@ -127,9 +127,11 @@ def _get() -> _Worker:
         return _worker
 
 
-def warm_up() -> None:
-    """Start the worker now (its imports take ~1 s): the first births then need not wait for them."""
-    _get()
+def warm_up() -> Future:
+    """Start the worker now (its imports take ~1 s): the first births then need not wait for them.
+
+    The future resolves (to True) once the worker answers."""
+    return _get().submit(None, (), ())  # type: ignore[arg-type]  # a ping
 
 
 def submit(matcher: StereoMatcher, left: np.ndarray, right: np.ndarray, left_mask: np.ndarray | None = None,
@@ -160,11 +162,12 @@ def _serve(nice: int) -> None:
         pass
     while True:
         try:
-            job, matcher, (left, right), (lm, rm) = _receive(sys.stdin.buffer)
+            job, matcher, images, masks = _receive(sys.stdin.buffer)
         except EOFError:
             return
+        (left, right), (lm, rm) = (images, masks) if matcher is not None else ((None, None), (None, None))
         try:
-            result = (job, True, matcher.match(left, right, left_mask=lm, right_mask=rm))
+            result = (job, True, True if matcher is None else matcher.match(left, right, left_mask=lm, right_mask=rm))
         except Exception as exc:  # noqa: BLE001 - delivered to the caller's future
             result = (job, False, exc)
         _send(out, result)

@@ -389,7 +389,9 @@ class FrontEnd:
         self._count = np.concatenate([self._count, np.ones(k, np.int64)])
         self._points = np.concatenate([self._points, points])
         self._d2 = np.concatenate([self._d2, np.zeros(k)])
-        self._flat = np.concatenate([self._flat, self._project(points)])
+        # fed by an estimator, the flat pixels of new tracks come with this frame's estimates
+        flat = np.full((k, len(self.cameras), 2), np.nan) if self._estimates_fed else self._project(points)
+        self._flat = np.concatenate([self._flat, flat])
         if self._previous is None:
             self._previous = list(images)
         return ids
