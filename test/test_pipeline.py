@@ -72,3 +72,23 @@ def test_pipeline_settings_are_validated() -> None:
     with pytest.raises(ValueError, match='min_frames'):
         PipelineParams(min_frames=0)
     assert np.isfinite(PipelineParams().depth_tolerance_m)
+
+
+def test_lookahead_tracking_gives_exactly_the_serial_results(rig_and_frames: tuple) -> None:
+    # the next frame's LK begun during this frame's estimation: the same tracks, bit for bit; a
+    # lookahead that is not the next frame processed (or a restart between) is discarded
+    rig, frames = rig_and_frames
+    with Pipeline(rig) as p:
+        serial = [p.process(f) for f in frames]
+    with Pipeline(rig) as p:
+        ahead = [p.process(f, lookahead=frames[k + 1] if k + 1 < len(frames) else None)
+                 for k, f in enumerate(frames)]
+    with Pipeline(rig) as p:  # told the wrong next frame (the one after it) every time
+        wrong = [p.process(f, lookahead=frames[min(k + 2, len(frames) - 1)]) for k, f in enumerate(frames)]
+    for a, b, c in zip(serial, ahead, wrong):
+        for got in (b, c):
+            np.testing.assert_array_equal(got.track_ids, a.track_ids)
+            np.testing.assert_array_equal(got.track_pixels, a.track_pixels)
+            np.testing.assert_array_equal(got.points, a.points)
+            np.testing.assert_array_equal(got.box_max, a.box_max)
+    assert len(serial[-1]) > 50

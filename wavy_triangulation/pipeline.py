@@ -137,8 +137,22 @@ class Pipeline:
         self._lenses, self._surface = lenses, surface
         return True
 
-    def process(self, frame: StereoFrame) -> FrameEstimates:
-        """One paired frame -> the estimates of the live tracks (module docstring)."""
+    def _continues(self, frame: StereoFrame, nxt: StereoFrame) -> bool:
+        """Will ``nxt`` be tracked from ``frame`` by the same front end (no restart, no rebuild)?"""
+        if nxt.stamp_ns <= frame.stamp_ns or any(im is None for im in nxt.images) or self._surface is None:
+            return False
+        names = [c.name for c in self.rig.cameras]
+        if any(nxt.lenses.get(n) != frame.lenses.get(n) for n in names):
+            return False
+        surface = nxt.surface_height if nxt.surface_height is not None else self.rig.water.surface_height
+        return abs(surface - self._surface) <= self.params.depth_tolerance_m
+
+    def process(self, frame: StereoFrame, lookahead: StereoFrame | None = None) -> FrameEstimates:
+        """One paired frame -> the estimates of the live tracks (module docstring).
+
+        ``lookahead``, optional: the frame that will be processed next (a bag replay has it). Its
+        tracking starts in the view threads while this frame's estimates are computed; the
+        results are identical to processing the frames one after the other."""
         t0 = time.perf_counter()
         self.frames += 1
         problems = list(frame.problems)
@@ -163,6 +177,8 @@ class Pipeline:
         out = self.front_end.process(frame.images)
         problems += out.problems
         t1 = time.perf_counter()
+        if lookahead is not None and self._continues(frame, lookahead):
+            self.front_end.begin_tracking(lookahead.images)
         if len(out.lost):
             self.accumulator.drop(out.lost.tolist())
         # the front end's points (the birth matcher's ML points) start new tracks' first solve

@@ -77,8 +77,18 @@ def run(args: argparse.Namespace) -> int:
             ProgressBar(total or 1, 'replay', enabled=not args.quiet and total > 0) as bar:
         try:
             frames_in = stereo_frames(bag, rig, slop_ns=pairing.slop_ns, queue_size=pairing.queue_size)
-            for frame in prefetch(frames_in, depth=4):  # reading and png decoding overlap the pipeline
-                est = pipeline.process(frame)
+            ahead = prefetch(frames_in, depth=4)  # reading and png decoding overlap the pipeline
+            following = next(ahead, None)
+            while following is not None:
+                frame = following
+                try:
+                    following = next(ahead, None)
+                except ValueError:  # a bag that breaks off: this frame is still processed
+                    following, broken = None, sys.exc_info()[1]
+                else:
+                    broken = None
+                # the next frame's tracking runs while this one's estimates are computed
+                est = pipeline.process(frame, lookahead=following)
                 frames += 1
                 published += len(est)
                 for p in est.problems:
@@ -93,6 +103,8 @@ def run(args: argparse.Namespace) -> int:
                     {'tracks_alive': est.tracks_alive, 'points_published': len(est),
                      **{f'{k}_ms': f'{v:.2f}' for k, v in est.timings_ms.items()}}))
                 bar.update()
+                if broken is not None:
+                    raise broken
         except ValueError as exc:  # a bag that breaks off: keep what was done, say why
             error = f'{bag}: input ended early after {frames} frames: {exc}'
         if args.with_inputs and error is None:

@@ -57,10 +57,13 @@ def pooled_autocorrelation(residuals: np.ndarray, *, max_lag: int, variance: np.
     # one contiguous sequence per track and axis: full reductions are fast
     seq = r.transpose(0, 2, 1).reshape(-1, n_frames) / np.sqrt(np.repeat(var[None], len(r), axis=0).reshape(-1, 1))
     both_ok = np.repeat(ok, 2, axis=0)
-    gamma = np.empty(max_lag + 1)
-    for k in range(max_lag + 1):  # loop over lags only
-        pairs = int(np.count_nonzero(both_ok[:, k:] & both_ok[:, :n_frames - k]))
-        gamma[k] = float(np.sum(seq[:, k:] * seq[:, :n_frames - k])) / max(pairs, 1)
+    # lagged products of every sequence at once, by FFT (Wiener-Khinchin): sum_t s_t s_{t+k}
+    # and the count of pairs where both frames exist, zero-padded against wrap-around
+    size = 1 << int(np.ceil(np.log2(2 * n_frames)))
+    spec = np.fft.rfft(np.stack([seq, both_ok.astype(np.float64)]), n=size, axis=-1)
+    lagged = np.fft.irfft(spec * spec.conj(), n=size, axis=-1)[..., :max_lag + 1].sum(axis=1)
+    pairs = np.rint(lagged[1])
+    gamma = lagged[0] / np.maximum(pairs, 1.0)
     raw = gamma / gamma[0] if variance is None else gamma
     mean_len = float(ok.sum(axis=1).mean()) if mean_length is None else float(mean_length)
     # Lags from the first non-positive raw estimate on are dropped (initial

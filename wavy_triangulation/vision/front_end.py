@@ -165,6 +165,7 @@ class FrontEnd:
         self._flat = np.zeros((0, v, 2))  # flat pixels of the tracks' points
         self._previous: list[np.ndarray] | None = None
         self._estimates_fed = False  # set_estimates() supplies the points: no refinement of our own
+        self._ahead: tuple | None = None  # (images, LK futures) from begin_tracking
         self._since_spawn = self.params.spawn_every
         self._births = None  # a match still running belongs to the old tracks' frames: dropped
         self._index = -1
@@ -205,9 +206,12 @@ class FrontEnd:
             return np.zeros(0, np.int64), []
         reason = np.zeros(n, np.int64)
         new = np.empty_like(self.pixels)
-        jobs = [(self._previous[v], img, self.pixels[:, v], self.params.tracker, self._templates[:, v])
-                for v, img in enumerate(images)]
-        for v, res in enumerate(self._pool.map(lambda job: track(*job), jobs)):
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and len(ahead[0]) == len(images) and all(a is b for a, b in zip(ahead[0], images)):
+            results = [f.result() for f in ahead[1]]  # begun by begin_tracking(images)
+        else:
+            results = list(self._pool.map(lambda job: track(*job), self._track_jobs(images)))
+        for v, res in enumerate(results):
             new[:, v] = res.points
             reason = np.where((reason == 0) & ~res.ok, res.reason.astype(np.int64), reason)
         timings['tracking'] = 1e3 * (time.perf_counter() - t0)
@@ -232,6 +236,26 @@ class FrontEnd:
             self._refine(np.arange(len(self.ids)))
         timings['stereo'] = 1e3 * (time.perf_counter() - t0)
         return lost, names
+
+    def _track_jobs(self, images: Sequence[np.ndarray]) -> list[tuple]:
+        return [(self._previous[v], img, self.pixels[:, v], self.params.tracker, self._templates[:, v])
+                for v, img in enumerate(images)]
+
+    def begin_tracking(self, images: Sequence[np.ndarray]) -> None:
+        """Start following the live tracks into the next frame's ``images`` now, in the view threads.
+
+        LK needs only the previous images and the tracks' pixels, both final once a frame has been
+        processed, so a caller holding the next frame (a bag replay) can run it while it does other
+        work (the estimator); the next :meth:`process` with these same image objects then uses the
+        result, which is identical to tracking them there. Anything else (other images, a reset)
+        discards it."""
+        self._ahead = None
+        if self._previous is None or not len(self.ids) or len(images) != len(self.cameras):
+            return
+        if any(not isinstance(im, np.ndarray) for im in images):
+            return
+        futures = [self._pool.submit(track, *job) for job in self._track_jobs(images)]
+        self._ahead = (list(images), futures)
 
     def set_estimates(self, ids: np.ndarray, points: np.ndarray, flat: np.ndarray) -> None:
         """Take tracks' 3D ``points`` (M, 3) and their flat pixels (M, V, 2) from an estimator.
