@@ -104,6 +104,19 @@ def test_short_backward_pass_agrees_with_the_full_pyramid(pool: dict) -> None:
     assert np.median(np.abs(short.fb_error[both] - full.fb_error[both])) < 0.02
 
 
+def test_patches_carried_over_give_the_same_result(pool: dict) -> None:
+    frames, truth = pool['frames'], pool['truth']
+    first = track(frames[0], frames[1], truth[0], TrackerParams())
+    keep = first.ok
+    again = track(frames[1], frames[2], first.points[keep], TrackerParams(), previous_patches=first.patches[keep])
+    fresh = track(frames[1], frames[2], first.points[keep], TrackerParams())
+    for name in ('points', 'ok', 'fb_error', 'ncc', 'reason', 'patches'):
+        np.testing.assert_array_equal(getattr(again, name), getattr(fresh, name))
+    np.testing.assert_allclose(first.patches[keep], sample_patches(frames[1], first.points[keep], 11))
+    with pytest.raises(ValueError, match='previous_patches'):
+        track(frames[1], frames[2], first.points[keep], TrackerParams(), previous_patches=first.patches)
+
+
 def test_unrelated_next_image_loses_the_tracks(pool: dict) -> None:
     frames, truth = pool['frames'], pool['truth']
     res = track(frames[0], cv2.flip(frames[5], -1), truth[0], TrackerParams(), extract_templates(frames[0], truth[0]))

@@ -158,6 +158,7 @@ class FrontEnd:
         self.ids = np.zeros(0, np.int64)
         self.pixels = np.zeros((0, v, 2))
         self._templates = np.zeros((0, v, s, s), np.float32)
+        self._patches = np.zeros((0, v, s, s), np.float32)  # each track's patch at its pixel in the last image
         self._sum = np.zeros((0, v, 2))
         self._count = np.zeros(0, np.int64)
         self._points = np.zeros((0, 3))
@@ -173,6 +174,7 @@ class FrontEnd:
 
     def _keep(self, mask: np.ndarray) -> None:
         self.ids, self.pixels, self._templates = self.ids[mask], self.pixels[mask], self._templates[mask]
+        self._patches = self._patches[mask]
         self._sum, self._count, self._points = self._sum[mask], self._count[mask], self._points[mask]
         self._d2, self._flat = self._d2[mask], self._flat[mask]
 
@@ -211,8 +213,10 @@ class FrontEnd:
             results = [f.result() for f in ahead[1]]  # begun by begin_tracking(images)
         else:
             results = list(self._pool.map(lambda job: track(*job), self._track_jobs(images)))
+        patches = np.empty_like(self._patches)
         for v, res in enumerate(results):
             new[:, v] = res.points
+            patches[:, v] = res.patches if res.patches is not None else 0.0
             reason = np.where((reason == 0) & ~res.ok, res.reason.astype(np.int64), reason)
         timings['tracking'] = 1e3 * (time.perf_counter() - t0)
         t0 = time.perf_counter()
@@ -225,6 +229,7 @@ class FrontEnd:
         lost = self.ids[~ok]
         names = [REASON_NAMES.get(int(r), str(int(r))) for r in reason[~ok]]
         self.pixels = np.where(ok[:, None, None], new, self.pixels)
+        self._patches = patches  # the kept tracks' patches at their new pixels
         self._keep(ok)
         self._sum += self.pixels
         self._count += 1
@@ -238,8 +243,8 @@ class FrontEnd:
         return lost, names
 
     def _track_jobs(self, images: Sequence[np.ndarray]) -> list[tuple]:
-        return [(self._previous[v], img, self.pixels[:, v], self.params.tracker, self._templates[:, v])
-                for v, img in enumerate(images)]
+        return [(self._previous[v], img, self.pixels[:, v], self.params.tracker, self._templates[:, v],
+                 self._patches[:, v]) for v, img in enumerate(images)]
 
     def begin_tracking(self, images: Sequence[np.ndarray]) -> None:
         """Start following the live tracks into the next frame's ``images`` now, in the view threads.
@@ -409,6 +414,7 @@ class FrontEnd:
         self.ids = np.concatenate([self.ids, ids])
         self.pixels = np.concatenate([self.pixels, pixels])
         self._templates = np.concatenate([self._templates, tpl])
+        self._patches = np.concatenate([self._patches, tpl])  # sampled alike, at the birth pixels
         self._sum = np.concatenate([self._sum, pixels])
         self._count = np.concatenate([self._count, np.ones(k, np.int64)])
         self._points = np.concatenate([self._points, points])

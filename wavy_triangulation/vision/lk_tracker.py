@@ -104,13 +104,16 @@ class TrackerParams:
 class TrackResult:
     """Per-point outcome of :func:`track`: ``points`` (N, 2) new positions (x, y) (NaN where
     lost), ``ok`` (N,) bool, ``fb_error`` (N,) px (inf where unknown), ``ncc`` (N,) the
-    lowest appearance similarity checked (-1 where unknown), ``reason`` (N,) uint8 :class:`Reason`."""
+    lowest appearance similarity checked (-1 where unknown), ``reason`` (N,) uint8 :class:`Reason`,
+    ``patches`` (N, s, s) the appearance patches at the new positions (flat where not inside):
+    the next call's ``previous_patches``."""
 
     points: np.ndarray
     ok: np.ndarray
     fb_error: np.ndarray
     ncc: np.ndarray
     reason: np.ndarray
+    patches: np.ndarray | None = None  # (N, s, s) the new patches (at ``points`` in the next image)
 
 
 def _valid_image(img: object) -> bool:
@@ -179,18 +182,23 @@ def _lost(n: int, reason: Reason) -> TrackResult:
 
 
 def track(prev_img: np.ndarray, next_img: np.ndarray, points: np.ndarray, params: TrackerParams = TrackerParams(),
-          templates: np.ndarray | None = None) -> TrackResult:
+          templates: np.ndarray | None = None, previous_patches: np.ndarray | None = None) -> TrackResult:
     """Track ``points`` (N, 2) (x, y) from ``prev_img`` to ``next_img`` (grey uint8, same size).
 
     Forward LK, backward LK from the result, then NCC of ``params.patch_size`` patches
     (new vs previous, and vs ``templates`` (N, s, s) from :func:`extract_templates` when
-    given). Invalid images mark every track ``BAD_INPUT``; malformed ``points`` raise
-    ValueError. The first failed check in the order of :class:`Reason` is reported.
+    given). ``previous_patches`` (N, s, s), optional: the patches at ``points`` in ``prev_img``
+    (the last call's ``patches``), which are then not sampled again. Invalid images mark every
+    track ``BAD_INPUT``; malformed ``points`` raise ValueError. The first failed check in the
+    order of :class:`Reason` is reported.
     """
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise ValueError(f'points must have shape (N, 2), got {pts.shape}')
     n = len(pts)
+    if previous_patches is not None and np.shape(previous_patches) != (n, params.patch_size, params.patch_size):
+        raise ValueError(f'previous_patches must have shape {(n, params.patch_size, params.patch_size)}, '
+                         f'got {np.shape(previous_patches)}')
     if templates is not None and np.shape(templates) != (n, params.patch_size, params.patch_size):
         raise ValueError(f'templates must have shape {(n, params.patch_size, params.patch_size)}, '
                          f'got {np.shape(templates)}')
@@ -221,9 +229,13 @@ def track(prev_img: np.ndarray, next_img: np.ndarray, points: np.ndarray, params
 
     similarity = np.full(n, -1.0, np.float32)
     appearance_ok = np.zeros(n, bool)
+    size = params.patch_size
+    patches = np.zeros((n, size, size), np.float32)
     if inside.any():
-        new = sample_patches(next_img, p1[inside], params.patch_size)
-        old = sample_patches(prev_img, pts[inside], params.patch_size)
+        new = sample_patches(next_img, p1[inside], size)
+        patches[inside] = new
+        old = sample_patches(prev_img, pts[inside], size) if previous_patches is None \
+            else np.asarray(previous_patches, np.float32)[inside]
         s = ncc(new, old)
         good = s >= params.min_ncc
         if templates is not None:
@@ -241,4 +253,4 @@ def track(prev_img: np.ndarray, next_img: np.ndarray, points: np.ndarray, params
         reason[failed] = int(why)
     ok = reason == int(Reason.OK)
     out = np.where(flow_ok[:, None], p1, np.nan)
-    return TrackResult(out, ok, fb, similarity, reason)
+    return TrackResult(out, ok, fb, similarity, reason, patches)
