@@ -55,6 +55,10 @@ def run(args: argparse.Namespace) -> int:
               f'{time.monotonic() - t0:.2f} s ({stats.loops} pass(es)), at most {stats.max_late_ms:.1f} ms late')
     except (KeyboardInterrupt, ExternalShutdownException):
         print('play: stopped', file=sys.stderr)
+    except Exception:  # noqa: BLE001 - SIGTERM shuts the context down under a publish: that is a stop too
+        if rclpy.ok():
+            raise
+        print('play: stopped', file=sys.stderr)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
