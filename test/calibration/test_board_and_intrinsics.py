@@ -1,0 +1,87 @@
+"""Checkerboard corners against the simulator's exact projections; intrinsics files of three formats."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wavy_triangulation.bag.image_decode import decode_image
+from wavy_triangulation.bag.reader import read_messages
+from wavy_triangulation.calibration.board import Board, BoardError, detect_corners
+from wavy_triangulation.calibration.intrinsics_io import IntrinsicsError, read_intrinsics
+from wavy_triangulation.sim.scenario import load_scenario
+
+REPO = Path(__file__).resolve().parents[2]
+EXTERNAL = REPO.parent / 'shared' / 'external'
+
+
+def test_board_points_and_parsing() -> None:
+    b = Board.parse('10x8', 0.03)
+    assert b.pattern == (9, 7) and b.points.shape == (63, 3)
+    np.testing.assert_allclose(b.points[1] - b.points[0], [0.03, 0.0, 0.0])
+    np.testing.assert_allclose(b.points[9] - b.points[0], [0.0, 0.03, 0.0])
+    for bad in ('10', '2x8', 'axb'):
+        with pytest.raises(BoardError):
+            Board.parse(bad, 0.03)
+    with pytest.raises(BoardError, match='square'):
+        Board.parse('10x8', -1.0)
+
+
+def test_detected_corners_sit_on_the_true_projections() -> None:
+    # bags/checkerboard: still water, so each inner corner's pixel is the flat projection
+    # through the port of the corner of the posed board (exact, from the scenario)
+    sc = load_scenario('checkerboard')
+    board = Board.parse('10x8', 0.03)
+    cams = {'/stereo/left/image_raw/compressed': sc.cameras[0], '/stereo/right/image_raw/compressed': sc.cameras[1]}
+    frames: dict[str, int] = {}
+    errors = []
+    for m in read_messages(REPO / 'bags' / 'checkerboard', topics=set(cams)):
+        f = frames.get(m.topic, 0)
+        frames[m.topic] = f + 1
+        target = sc.scene_at(f).targets[0]
+        w, h = target.size
+        a = -w / 2 + board.points[:, 0] + board.square_m
+        b = -h / 2 + board.points[:, 1] + board.square_m
+        truth = cams[m.topic].project(target.center + a[:, None] * target.u_axis + b[:, None] * target.v_axis).pixels
+        found = detect_corners(decode_image(m.message), board)
+        assert found is not None and found.shape == (63, 2), (m.topic, f)
+        d = np.linalg.norm(found[:, None] - truth[None], axis=-1).min(axis=1)  # order may be reversed
+        errors.append(d)
+    err = np.concatenate(errors)
+    assert sum(frames.values()) == 24
+    assert np.median(err) < 0.1 and err.max() < 0.5, (np.median(err), err.max())
+
+
+def test_no_board_gives_none() -> None:
+    assert detect_corners(np.full((120, 160), 128, np.uint8), Board.parse('10x8', 0.03)) is None
+    assert detect_corners(np.zeros((4, 4), np.float32), Board.parse('10x8', 0.03)) is None  # type: ignore[arg-type]
+
+
+def test_three_intrinsics_formats(tmp_path: Path) -> None:
+    ros = tmp_path / 'left.yaml'
+    ros.write_text('image_width: 640\nimage_height: 480\ncamera_name: left\n'
+                   'camera_matrix: {rows: 3, cols: 3, data: [500, 0, 320, 0, 501, 240, 0, 0, 1]}\n'
+                   'distortion_model: plumb_bob\n'
+                   'distortion_coefficients: {rows: 1, cols: 5, data: [0.1, -0.05, 0, 0, 0]}\n')
+    lens = read_intrinsics(ros)
+    assert lens.model == 'plumb_bob' and lens.K[1, 1] == 501 and lens.D[0] == 0.1 and lens.width == 640
+    pinax = EXTERNAL / 'refractive_flat' / 'pinax_flatport_underwater_frame' / 'camera_left_inair_kannala_brandt.yaml'
+    stereo = EXTERNAL / 'stereo_opencv_samples' / 'chessboard_stereo' / 'intrinsics.yml'
+    if pinax.exists():
+        kb = read_intrinsics(pinax)
+        assert kb.model == 'equidistant' and (kb.width, kb.height) == (1024, 768)
+        np.testing.assert_allclose(kb.D, [-6.1370454578352829e-02, 6.9425360935635935e-03,
+                                          -1.3696817533538066e-02, 7.5104868785324163e-03])
+        assert kb.K[0, 0] == pytest.approx(544.595, abs=1e-3) and kb.K[0, 2] == pytest.approx(502.808, abs=1e-3)
+    if stereo.exists():
+        m2 = read_intrinsics(stereo, key='2', width=640, height=480)
+        assert m2.K[0, 2] == pytest.approx(334.557, abs=1e-3) and m2.D[0] == pytest.approx(-0.16916, abs=1e-4)
+        with pytest.raises(IntrinsicsError, match='image size'):
+            read_intrinsics(stereo, key='1')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('camera_matrix: {data: [1, 2, 3]}\nimage_width: 10\nimage_height: 10\n')
+    with pytest.raises(IntrinsicsError, match='9 numbers'):
+        read_intrinsics(bad)
+    with pytest.raises(IntrinsicsError, match='cannot read'):
+        read_intrinsics(tmp_path / 'missing.yaml')
