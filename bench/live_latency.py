@@ -9,7 +9,10 @@ births, thread start-up) are left out of the steady-state figures and reported a
 The node runs as its ``main`` does: a single-threaded executor (a multi-threaded one
 spends the GIL the pipeline needs: 10x slower here) and the default ``processing_queue``
 of 1 (the newest frame always wins). Extra ``--ros-args`` may follow, e.g.
-``python bench/live_latency.py -p processing_queue:=4``. Target: p95 <= 50 ms at 30 Hz.
+``python bench/live_latency.py -p processing_queue:=4``. The player publishes the images raw
+(``play --decompress``: what a camera driver publishes); ``--compressed`` plays the bag's png
+CompressedImages as recorded (the node then decodes them, ~2.8 ms per image, one of them on
+the critical path). Target: p95 <= 50 ms at 30 Hz.
 
 Run: python bench/live_latency.py
 """
@@ -45,7 +48,9 @@ SECONDS, WARMUP = 12.0, 15
 
 def main() -> None:
     ctx = rclpy.Context()
-    extra = sys.argv[1:]  # e.g. -p processing_queue:=1
+    args = sys.argv[1:]
+    compressed = '--compressed' in args  # the bag's png images as recorded; default: raw, as a camera driver
+    extra = [a for a in args if a != '--compressed']  # e.g. -p processing_queue:=1
     rclpy.init(context=ctx, domain_id=DOMAIN, args=['bench', '--ros-args', '--params-file', str(PARAMS), *extra])
     node = TriangulationNode(context=ctx)
     executor = SingleThreadedExecutor(context=ctx)  # what rclpy.spin (the node's main) uses
@@ -53,8 +58,10 @@ def main() -> None:
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     env = {**os.environ, 'PYTHONPATH': str(REPO)}
+    transport = [] if compressed else ['--decompress']
     player = subprocess.Popen([sys.executable, '-m', 'wavy_triangulation.cli', 'play', str(BAG), '--loop',
-                               '--wait', '10'], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                               '--wait', '10', *transport], env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
     time.sleep(SECONDS)
     player.send_signal(signal.SIGINT)
     player.wait(timeout=10)
@@ -78,6 +85,7 @@ def main() -> None:
                'frames_offered': SECONDS * 30.0}
     for k, v in metrics.items():
         print(f'{k}: {v:.4g}')
+    metrics['compressed_transport'] = float(compressed)
     emit('live_latency', metrics, {'latency_p95_ms': (metrics['latency_p95_ms'], '<=', 50.0)})
 
 

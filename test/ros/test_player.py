@@ -93,3 +93,27 @@ def test_keep_stamps_and_loop(rig):
     stamps = [_stamp(m) for _, m in got[PRESSURE]]
     assert min(stamps) >= 1_700_000_000_000_000_000 and min(stamps) < 1_700_000_001_000_000_000
     assert any(b < a for a, b in zip(stamps, stamps[1:]))  # recorded stamps: a loop goes back in time
+
+
+def test_decompressed_images_are_the_decoded_pixels():
+    # png CompressedImage CDR -> raw Image CDR (what --decompress publishes), pixel for pixel
+    import numpy as np
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Image
+
+    from wavy_triangulation.bag.image_decode import decode_image
+    from wavy_triangulation.bag.reader import read_messages
+    from wavy_triangulation.ros.player import decompressed, raw_messages
+
+    topic = '/stereo/left/image_raw/compressed'
+    _, _, raw = next(iter(raw_messages(BAG, [topic])))
+    want = decode_image(next(iter(read_messages(BAG, topics={topic}))).message)
+    img = deserialize_message(decompressed(raw), Image)
+    assert (img.encoding, img.height, img.width, img.step) == ('mono8', 480, 640, 640)
+    np.testing.assert_array_equal(np.frombuffer(bytes(img.data), np.uint8).reshape(480, 640), want)
+    assert header_stamp(decompressed(raw)) == header_stamp(raw)
+    with pytest.raises(ValueError, match='decoded'):
+        from wavy_triangulation.bag.writer import TYPESTORE, compressed_image
+        bad = compressed_image(want, 5, 'left')
+        bad.data = bad.data[:100]
+        decompressed(bytes(TYPESTORE.serialize_cdr(bad, 'sensor_msgs/msg/CompressedImage')))

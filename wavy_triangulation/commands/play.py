@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--loop', action='store_true', help='play again and again until Ctrl-C')
     parser.add_argument('--keep-stamps', action='store_true', help='publish the recorded header stamps')
     parser.add_argument('--topics', nargs='+', default=None, help='only these topics (default: all)')
+    parser.add_argument('--decompress', action='store_true',
+                        help='publish .../compressed images as raw sensor_msgs/Image on the base topic, '
+                             'as a camera driver does (decoded once before playing)')
     parser.add_argument('--wait', type=float, default=2.0,
                         help='seconds to wait for image subscribers before playing (default %(default)s)')
 
@@ -44,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     node = Node('wavy_triangulation_player')
     try:
         player = BagPlayer(node, args.bag, rate=args.rate, loop=args.loop, keep_stamps=args.keep_stamps,
-                           topics=args.topics)
+                           topics=args.topics, decompress=args.decompress)
         images = [t for t in player.publishers if 'image' in t]
         if args.wait > 0 and not player.wait_for_subscribers(args.wait, images):
             print(f'play: no subscriber on {", ".join(images)} after {args.wait:.1f} s; playing anyway',

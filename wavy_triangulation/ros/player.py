@@ -15,6 +15,11 @@ CDR bytes: 4-byte encapsulation, then ``int32 sec``, ``uint32 nanosec``).
 
 QoS of the publishers: reliable, keep last ``depth`` (volatile) -- compatible with both
 reliable and best-effort (sensor-data) subscribers.
+
+``decompress`` republishes every ``.../compressed`` CompressedImage as a raw
+``sensor_msgs/Image`` on the base topic (what a camera driver publishes on a robot, and what
+``image_transport republish`` would make of a compressed recording); the images are decoded
+once before playing, as many as ``DECOMPRESSED_CACHE_BYTES`` hold (the rest when due).
 """
 from __future__ import annotations
 
@@ -27,6 +32,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
+import numpy as np
 import yaml
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -125,11 +132,35 @@ def header_stamp(raw: bytes) -> int:
     return sec * 1_000_000_000 + nsec
 
 
+DECOMPRESSED_CACHE_BYTES = 1 << 30
+COMPRESSED = 'sensor_msgs/msg/CompressedImage'
+
+
+def decompressed(raw: bytes) -> bytes:
+    """The CDR of a CompressedImage -> the CDR of the same picture as a raw Image (mono8/bgr8)."""
+    from ..bag.writer import TYPESTORE
+
+    msg = TYPESTORE.deserialize_cdr(raw, COMPRESSED)
+    img = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise ValueError(f'a CompressedImage ({msg.format!r}) could not be decoded')
+    if img.dtype != np.uint8:
+        img = (img >> 8).astype(np.uint8) if img.dtype == np.uint16 else img.astype(np.uint8)
+    if img.ndim == 3 and img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    channels = 1 if img.ndim == 2 else img.shape[2]
+    out = TYPESTORE.types['sensor_msgs/msg/Image'](
+        header=msg.header, height=img.shape[0], width=img.shape[1], encoding='mono8' if channels == 1 else 'bgr8',
+        is_bigendian=0, step=img.shape[1] * channels, data=np.ascontiguousarray(img).reshape(-1))
+    return bytes(TYPESTORE.serialize_cdr(out, 'sensor_msgs/msg/Image'))
+
+
 class BagPlayer:
     """Publishes one bag on ``node`` in real time (module docstring)."""
 
     def __init__(self, node: Node, bag: str | Path, *, rate: float = 1.0, loop: bool = False,
-                 keep_stamps: bool = False, topics: Iterable[str] | None = None, depth: int = 10) -> None:
+                 keep_stamps: bool = False, topics: Iterable[str] | None = None, depth: int = 10,
+                 decompress: bool = False) -> None:
         if not rate > 0:
             raise ValueError(f'--rate must be > 0, got {rate}')
         self.node, self.bag, self.rate, self.loop, self.keep_stamps = node, Path(bag), float(rate), loop, keep_stamps
@@ -140,6 +171,9 @@ class BagPlayer:
         qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
         self.publishers: dict[str, Any] = {}
         self._stamped: set[str] = set()
+        self._decompress: dict[str, str] = {}  # bag topic -> raw topic
+        self._cache: dict[tuple[str, int], bytes] = {}
+        self._cached_bytes = 0
         self.stats = PlayStats()
         for topic, msgtype in sorted(chosen.items()):
             try:
@@ -148,11 +182,22 @@ class BagPlayer:
                 node.get_logger().warning(f'{topic}: {exc}: not played')
                 self.stats.skipped_topics.append(topic)
                 continue
-            self.publishers[topic] = node.create_publisher(cls, topic, qos)
+            if decompress and msgtype == COMPRESSED and topic.endswith('/compressed'):
+                base = topic[:-len('/compressed')]
+                self._decompress[topic] = base
+                cls = message_class('sensor_msgs/msg/Image')
+                self.publishers[topic] = node.create_publisher(cls, base, qos)
+            else:
+                self.publishers[topic] = node.create_publisher(cls, topic, qos)
             if _has_header(cls):
                 self._stamped.add(topic)
         if not self.publishers:
             raise ValueError(f'{bag}: nothing to play')
+        if self._decompress:  # decode before playing: no image is late for its decoding
+            for topic, log_ns, raw in raw_messages(self.bag, self._decompress):
+                if self._cached_bytes >= DECOMPRESSED_CACHE_BYTES:
+                    break
+                self._raw_image(topic, log_ns, raw)
 
     def wait_for_subscribers(self, timeout_s: float, topics: Iterable[str] | None = None,
                              settle_s: float = 0.5) -> bool:
@@ -183,6 +228,8 @@ class BagPlayer:
                 if wait > 0 and stop.wait(wait):
                     break
                 self.stats.max_late_ms = max(self.stats.max_late_ms, -1e3 * wait)
+                if topic in self._decompress:
+                    raw = self._raw_image(topic, log_ns, raw)
                 if topic in self._stamped and not self.keep_stamps:
                     raw = restamp(raw, start_ns + int((header_stamp(raw) - t0) / self.rate))
                 self.publishers[topic].publish(raw)
@@ -195,6 +242,16 @@ class BagPlayer:
             busiest = max(self.stats.per_topic.values()) // self.stats.loops  # messages per pass
             gap_s = (last - t0) / 1e9 / self.rate / max(busiest - 1, 1)  # about one frame period
         return self.stats
+
+    def _raw_image(self, topic: str, log_ns: int, raw: bytes) -> bytes:
+        key = (topic, log_ns)
+        out = self._cache.get(key)
+        if out is None:
+            out = decompressed(raw)
+            if self._cached_bytes + len(out) <= DECOMPRESSED_CACHE_BYTES:
+                self._cache[key] = out
+                self._cached_bytes += len(out)
+        return out
 
     def destroy(self) -> None:
         for pub in self.publishers.values():
