@@ -18,7 +18,8 @@ point is what its birth pixel saw):
 * replay throughput in stereo pairs/s (wall time of the replay itself, best of 3) and the live
   tracks per frame (target >= 60 pairs/s with >= 200 tracks);
 * live latency from image stamp to PointCloud2 publish at 30 Hz, p95 (``bench/live_latency.py``
-  run in its own process; target <= 50 ms).
+  run in its own process; target <= 50 ms), with the images published raw as a camera driver
+  does, and (``_compressed``) as the bag's png CompressedImages.
 
 Run: python bench/end_to_end.py   (writes bench/out/end_to_end/ report plots)
 """
@@ -134,15 +135,16 @@ def main() -> None:
                'replay_pairs_per_s': len(frames.clouds) / seconds, 'tracks_per_frame': float(alive),
                'sigma_px_left_x': float(np.sqrt(sigma[0, 0, 0])), 'lag1': float(rho[1]),
                'vif_16': float(variance_inflation(rho, N))}
-    live = subprocess.run([sys.executable, str(Path(__file__).with_name('live_latency.py'))], capture_output=True,
-                          text=True, timeout=120)
-    try:
-        live_metrics = json.loads(live.stdout.strip().splitlines()[-1])['metrics']
-    except (IndexError, KeyError, ValueError):
-        live_metrics = {}
-    metrics['live_latency_p50_ms'] = live_metrics.get('latency_p50_ms') or float('nan')
-    metrics['live_latency_p95_ms'] = live_metrics.get('latency_p95_ms') or float('nan')
-    metrics['live_frames_processed_of_360'] = live_metrics.get('frames_processed') or float('nan')
+    for suffix, flags in (('', []), ('_compressed', ['--compressed'])):  # raw images as a driver sends, png
+        live = subprocess.run([sys.executable, str(Path(__file__).with_name('live_latency.py')), *flags],
+                              capture_output=True, text=True, timeout=120)
+        try:
+            live_metrics = json.loads(live.stdout.strip().splitlines()[-1])['metrics']
+        except (IndexError, KeyError, ValueError):
+            live_metrics = {}
+        metrics['live_latency_p50_ms' + suffix] = live_metrics.get('latency_p50_ms') or float('nan')
+        metrics['live_latency_p95_ms' + suffix] = live_metrics.get('latency_p95_ms') or float('nan')
+        metrics['live_frames_processed_of_360' + suffix] = live_metrics.get('frames_processed') or float('nan')
     for k, v in metrics.items():
         print(f'{k}: {v:.4g}')
     emit('end_to_end', metrics, {
