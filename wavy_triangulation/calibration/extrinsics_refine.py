@@ -1,0 +1,237 @@
+"""Non-linear refinement of flat-port rig extrinsics: refractive reprojection error in pixels.
+
+Parameters: rotation vector and ``T`` of camera 2 in camera 1 (``X_1 = R X_2 + T``)
+and the 3D points in the camera-1 frame. Each point is projected through each
+housing with the varifocal forward projection (``varifocal_project``, §4.3:
+recurrence start then Newton, exact to ~1e-15 in the invariant) and the lens
+(``LensModel.normalized_to_pixel``); ``scipy.optimize.least_squares`` (trf)
+with a sparse finite-difference Jacobian (each point touches only its own 4
+residuals, so a Jacobian costs ~10 projections of all points).
+
+Scale. Correspondences alone fix ``|T|`` only through the non-centrality of
+the ports (the spread of the virtual centres, ~1 mm for a 13 mm port), which
+is weak: at 0.5 px noise the baseline length is poorly determined (see the
+tests). A known distance between points (a checkerboard's squares) fixes it:
+``known_distances`` adds residuals ``(|X_i - X_j| - d_ij) / sigma``.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+from scipy.spatial.transform import Rotation
+
+from ..geometry.flat_port import FlatPortHousing
+from ..geometry.lens import LensModel
+from ..geometry.varifocal import VarifocalTable, varifocal_project
+from .extrinsics import (
+    MIN_CORRESPONDENCES,
+    ExtrinsicsInputError,
+    initial_extrinsics,
+    triangulate_pose,
+    varifocal_rays,
+)
+
+_INVALID_PX = 1e3  # residual of a point the housing cannot image (trial steps only)
+
+
+@dataclass(frozen=True)
+class ExtrinsicsResult:
+    """Calibrated pose of camera 2 in camera 1 (``X_1 = R X_2 + T``, metres).
+
+    Attributes:
+        R: (3, 3); T: (3,).
+        rms_px: (2,) rms reprojection error of the inliers in camera 1 and camera 2.
+        inliers: (N,) bool mask of the correspondences used.
+        points: (N, 3) triangulated points, camera-1 frame (NaN for outliers).
+        R_linear, T_linear: the linear (§5) start.
+        success: the optimiser's flag; nfev: residual evaluations.
+    """
+
+    R: np.ndarray
+    T: np.ndarray
+    rms_px: np.ndarray
+    inliers: np.ndarray
+    points: np.ndarray
+    R_linear: np.ndarray
+    T_linear: np.ndarray
+    success: bool
+    nfev: int
+
+    @property
+    def num_inliers(self) -> int:
+        return int(np.count_nonzero(self.inliers))
+
+    @property
+    def baseline(self) -> float:
+        return float(np.linalg.norm(self.T))
+
+
+def project_pixels(table: VarifocalTable, lens: LensModel, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame points in water (N, 3) -> pixels (N, 2) and validity (N,)."""
+    rays, valid, _ = varifocal_project(table, points)
+    z = np.where(valid, rays[:, 2], np.nan)
+    m = rays[:, :2] / z[:, None]
+    return lens.normalized_to_pixel(m), valid & np.isfinite(m).all(axis=1)
+
+
+def reprojection_residuals(R: np.ndarray, T: np.ndarray, points: np.ndarray, pixels_1: np.ndarray,
+                           pixels_2: np.ndarray, lens_1: LensModel, lens_2: LensModel,
+                           table_1: VarifocalTable, table_2: VarifocalTable) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel residuals (N, 2) in camera 1 and camera 2 (NaN where a point cannot be imaged)."""
+    u1, ok1 = project_pixels(table_1, lens_1, points)
+    u2, ok2 = project_pixels(table_2, lens_2, (points - T) @ R)
+    r1 = np.where(ok1[:, None], u1 - pixels_1, np.nan)
+    r2 = np.where(ok2[:, None], u2 - pixels_2, np.nan)
+    return r1, r2
+
+
+def _check_pixels(pixels_1: np.ndarray, pixels_2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = np.asarray(pixels_1, dtype=np.float64)
+    b = np.asarray(pixels_2, dtype=np.float64)
+    if a.ndim != 2 or b.ndim != 2 or a.shape[1] != 2 or b.shape[1] != 2 or len(a) != len(b):
+        raise ExtrinsicsInputError(f'pixels_1 and pixels_2 must both be (N, 2), got {a.shape} and {b.shape}')
+    if len(a) < MIN_CORRESPONDENCES:
+        raise ExtrinsicsInputError(f'too few correspondences: {len(a)} < {MIN_CORRESPONDENCES}')
+    bad = ~(np.isfinite(a).all(axis=1) & np.isfinite(b).all(axis=1))
+    if bad.any():
+        raise ExtrinsicsInputError(
+            f'{int(bad.sum())} correspondences are not finite (first index {int(np.argmax(bad))})')
+    return a, b
+
+
+def refine_extrinsics(
+    pixels_1: np.ndarray,
+    pixels_2: np.ndarray,
+    lens_1: LensModel,
+    lens_2: LensModel,
+    housing_1: FlatPortHousing,
+    housing_2: FlatPortHousing,
+    R0: np.ndarray,
+    T0: np.ndarray,
+    *,
+    points0: np.ndarray | None = None,
+    known_distances: Sequence[tuple[int, int, float]] = (),
+    distance_sigma_m: float = 1e-4,
+    loss: str = 'linear',
+    f_scale_px: float = 1.0,
+    max_nfev: int = 100,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
+    """Minimise the refractive reprojection error (pixels) in both cameras.
+
+    Args:
+        pixels_1, pixels_2: (N, 2) corresponding pixels.
+        lens_1, lens_2, housing_1, housing_2: the cameras' intrinsics and ports.
+        R0 (3, 3), T0 (3,): the start (e.g. :func:`linear_extrinsics_16pt`).
+        points0: (N, 3) start points in the camera-1 frame; default: triangulated.
+        known_distances: ``(i, j, d)`` point pairs ``|X_i - X_j| = d`` metres (board geometry).
+        distance_sigma_m: weight of those residuals (1 px residual per sigma).
+        loss, f_scale_px: robust loss of ``least_squares`` ('linear', 'huber', 'soft_l1', ...).
+
+    Returns:
+        ``(R, T, points (N, 3), scipy OptimizeResult)``.
+    """
+    u1, u2 = _check_pixels(pixels_1, pixels_2)
+    n = len(u1)
+    t1, t2 = VarifocalTable(housing_1), VarifocalTable(housing_2)
+    R0 = np.asarray(R0, dtype=np.float64)
+    T0 = np.asarray(T0, dtype=np.float64)
+    if points0 is None:
+        vr1 = varifocal_rays(lens_1.pixel_to_ray(u1), housing_1, name='pixels_1')
+        vr2 = varifocal_rays(lens_2.pixel_to_ray(u2), housing_2, name='pixels_2')
+        points0 = triangulate_pose(vr1, vr2, R0, T0)[0]
+    pairs = [(int(i), int(j), float(d)) for i, j, d in known_distances]
+    ii = np.array([p[0] for p in pairs], dtype=int)
+    jj = np.array([p[1] for p in pairs], dtype=int)
+    dd = np.array([p[2] for p in pairs], dtype=float)
+
+    def unpack(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6], x[6:].reshape(n, 3)
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        R, T, X = unpack(x)
+        r1, r2 = reprojection_residuals(R, T, X, u1, u2, lens_1, lens_2, t1, t2)
+        res = np.concatenate([r1, r2], axis=1)
+        res = np.where(np.isfinite(res), res, _INVALID_PX).ravel()
+        if len(pairs):
+            res = np.concatenate([res, (np.linalg.norm(X[ii] - X[jj], axis=1) - dd) / distance_sigma_m])
+        return res
+
+    sparsity = lil_matrix((4 * n + len(pairs), 6 + 3 * n), dtype=int)
+    for k in range(n):
+        sparsity[4 * k:4 * k + 2, 6 + 3 * k:9 + 3 * k] = 1
+        sparsity[4 * k + 2:4 * k + 4, :6] = 1
+        sparsity[4 * k + 2:4 * k + 4, 6 + 3 * k:9 + 3 * k] = 1
+    for row, (i, j) in enumerate(zip(ii, jj)):
+        sparsity[4 * n + row, 6 + 3 * i:9 + 3 * i] = 1
+        sparsity[4 * n + row, 6 + 3 * j:9 + 3 * j] = 1
+    x0 = np.concatenate([Rotation.from_matrix(R0).as_rotvec(), T0, np.asarray(points0, dtype=float).ravel()])
+    sol = least_squares(fun, x0, jac_sparsity=sparsity, method='trf', loss=loss, f_scale=f_scale_px,
+                        x_scale='jac', max_nfev=max_nfev, xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    R, T, X = unpack(sol.x)
+    return R, T, X, sol
+
+
+def calibrate_extrinsics(
+    pixels_1: np.ndarray,
+    pixels_2: np.ndarray,
+    lens_1: LensModel,
+    lens_2: LensModel,
+    housing_1: FlatPortHousing,
+    housing_2: FlatPortHousing,
+    *,
+    known_distances: Sequence[tuple[int, int, float]] = (),
+    ransac_iterations: int = 0,
+    ransac_sample: int = 24,
+    inlier_threshold_px: float = 5.0,
+    seed: int = 0,
+    **refine_options: object,
+) -> ExtrinsicsResult:
+    """:func:`initial_extrinsics` start (optionally RANSAC over ``ransac_sample``-point subsets), then
+    :func:`refine_extrinsics` on the inliers. Returns an :class:`ExtrinsicsResult`.
+
+    RANSAC scores each linear candidate by the refractive reprojection error of the
+    triangulated points (both cameras, max of the two) against ``inlier_threshold_px``.
+    """
+    u1, u2 = _check_pixels(pixels_1, pixels_2)
+    rays_1, rays_2 = lens_1.pixel_to_ray(u1), lens_2.pixel_to_ray(u2)
+    vr1 = varifocal_rays(rays_1, housing_1, name='pixels_1')
+    vr2 = varifocal_rays(rays_2, housing_2, name='pixels_2')
+    t1, t2 = VarifocalTable(housing_1), VarifocalTable(housing_2)
+
+    def score(R: np.ndarray, T: np.ndarray) -> np.ndarray:
+        X = triangulate_pose(vr1, vr2, R, T)[0]
+        r1, r2 = reprojection_residuals(R, T, X, u1, u2, lens_1, lens_2, t1, t2)
+        err = np.maximum(np.linalg.norm(r1, axis=1), np.linalg.norm(r2, axis=1))
+        return np.where(np.isfinite(err), err, np.inf)
+
+    R_lin, T_lin = initial_extrinsics(rays_1, rays_2, housing_1, housing_2, known_distances=known_distances)
+    inliers = score(R_lin, T_lin) <= inlier_threshold_px
+    if ransac_iterations > 0:
+        rng = np.random.default_rng(seed)
+        k = max(MIN_CORRESPONDENCES, min(ransac_sample, len(u1)))
+        for _ in range(ransac_iterations):
+            idx = rng.choice(len(u1), size=k, replace=False)
+            try:
+                R, T = initial_extrinsics(rays_1[idx], rays_2[idx], housing_1, housing_2)
+            except ExtrinsicsInputError:
+                continue
+            cand = score(R, T) <= inlier_threshold_px
+            if cand.sum() > inliers.sum():
+                inliers, R_lin, T_lin = cand, R, T
+    if inliers.sum() < MIN_CORRESPONDENCES:
+        inliers = np.ones(len(u1), dtype=bool)  # the linear start is poor: refine on everything
+    idx = np.flatnonzero(inliers)
+    remap = {int(j): k for k, j in enumerate(idx)}
+    dist = [(remap[i], remap[j], d) for i, j, d in known_distances if i in remap and j in remap]
+    R, T, X, sol = refine_extrinsics(u1[idx], u2[idx], lens_1, lens_2, housing_1, housing_2, R_lin, T_lin,
+                                     known_distances=dist, **refine_options)  # type: ignore[arg-type]
+    r1, r2 = reprojection_residuals(R, T, X, u1[idx], u2[idx], lens_1, lens_2, t1, t2)
+    rms = np.array([np.sqrt(np.nanmean(np.sum(r * r, axis=1))) for r in (r1, r2)])
+    points = np.full((len(u1), 3), np.nan)
+    points[idx] = X
+    return ExtrinsicsResult(R=R, T=T, rms_px=rms, inliers=inliers, points=points, R_linear=R_lin,
+                            T_linear=T_lin, success=bool(sol.success), nfev=int(sol.nfev))
