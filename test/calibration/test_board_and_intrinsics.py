@@ -85,3 +85,20 @@ def test_three_intrinsics_formats(tmp_path: Path) -> None:
         read_intrinsics(bad)
     with pytest.raises(IntrinsicsError, match='cannot read'):
         read_intrinsics(tmp_path / 'missing.yaml')
+
+
+def test_board_views_of_the_checkerboard_bag() -> None:
+    from wavy_triangulation.calibration.board_views import board_views, image_topics
+
+    topics = image_topics(['/stereo/left/image_raw/compressed', '/stereo/right/image_raw/compressed',
+                           '/stereo/left/camera_info', '/rig/imu'], ['left', 'right'])
+    assert topics == ['/stereo/left/image_raw/compressed', '/stereo/right/image_raw/compressed']
+    views = board_views(REPO / 'bags' / 'checkerboard', topics, Board.parse('10x8', 0.03), progress=False)
+    assert len(views) == 12 and all(c is not None and c.shape == (63, 2) for v in views for c in v.corners)
+    assert all(a.stamp_ns < b.stamp_ns for a, b in zip(views, views[1:]))
+    # the right camera's images paired with nothing: every pose keeps the left corners only
+    lonely = board_views(REPO / 'bags' / 'checkerboard', topics, Board.parse('10x8', 0.03), slop_ns=0,
+                         progress=False)
+    assert all(v.corners[0] is not None and v.corners[1] is None for v in lonely)
+    with pytest.raises(ValueError, match='middle'):
+        image_topics(['/stereo/left/image_raw'], ['middle'])

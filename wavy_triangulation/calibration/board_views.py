@@ -1,0 +1,73 @@
+"""Checkerboard views of a calibration bag: per board pose, each camera's corners.
+
+A calibration bag holds one image topic per camera (raw ``Image`` or ``.../compressed``), the
+cameras triggered together or nearly so. Images of the cameras are grouped by header stamp
+(within ``slop_ns`` of the first camera's), decoded, and the board's inner corners detected
+(:func:`board.detect_corners`), with a progress bar. A pose where a camera misses the board
+keeps ``None`` for it: per-camera calibration can still use the others' corners, the rig
+extrinsics only poses seen by both.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..bag.image_decode import ImageDecodeError, decode_image
+from ..bag.reader import read_messages
+from ..progress import ProgressBar
+from .board import Board, detect_corners
+
+
+@dataclass(frozen=True)
+class BoardView:
+    """One board pose: its ``stamp_ns`` and per camera the corners (N, 2) px, or None."""
+
+    stamp_ns: int
+    corners: tuple[np.ndarray | None, ...]
+
+
+def image_topics(available: Sequence[str], names: Sequence[str]) -> list[str]:
+    """Each camera's image topic among ``available``: ``/stereo/<name>/image_raw`` or its
+    ``/compressed``, else the only topic containing ``<name>`` and ``image``."""
+    chosen = []
+    for name in names:
+        for candidate in (f'/stereo/{name}/image_raw', f'/stereo/{name}/image_raw/compressed'):
+            if candidate in available:
+                chosen.append(candidate)
+                break
+        else:
+            hits = [t for t in available if name in t and 'image' in t and 'camera_info' not in t]
+            if len(hits) != 1:
+                raise ValueError(f'no single image topic for camera {name!r} in the bag (found {hits or "none"}; '
+                                 f'topics: {", ".join(sorted(available))})')
+            chosen.append(hits[0])
+    return chosen
+
+
+def board_views(bag: str | Path, topics: Sequence[str], board: Board, *, slop_ns: int = 20_000_000,
+                progress: bool = True) -> list[BoardView]:
+    """The board poses of ``bag`` seen on ``topics`` (one per camera), in stamp order."""
+    images: list[dict[int, np.ndarray | None]] = [{} for _ in topics]
+    index = {t: i for i, t in enumerate(topics)}
+    for item in read_messages(Path(bag), topics=set(topics)):
+        stamp = item.message.header.stamp
+        ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+        try:
+            images[index[item.topic]][ns] = decode_image(item.message)
+        except ImageDecodeError:
+            images[index[item.topic]][ns] = None
+    first = sorted(images[0])
+    views = []
+    with ProgressBar(len(first), 'corners', enabled=progress and len(first) > 0) as bar:
+        for ns in first:
+            corners = []
+            for cam in images:
+                near = min(cam, key=lambda s: abs(s - ns)) if cam else None
+                img = cam[near] if near is not None and abs(near - ns) <= slop_ns else None
+                corners.append(detect_corners(img, board) if img is not None else None)
+            views.append(BoardView(ns, tuple(corners)))
+            bar.update()
+    return views
