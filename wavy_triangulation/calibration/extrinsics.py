@@ -46,12 +46,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry.flat_port import FlatPortHousing
+from .errors import CalibrationError
 
 MIN_CORRESPONDENCES = 16
 _N_UNKNOWNS = 17
 
 
-class ExtrinsicsInputError(ValueError):
+class ExtrinsicsInputError(CalibrationError):
     """Correspondences the extrinsic calibration cannot use (the message names the cause)."""
 
 
@@ -285,6 +286,7 @@ def linear_extrinsics_16pt(
     housing_2: FlatPortHousing,
     *,
     normalize: bool = True,
+    rotation: str = 'paper',
     check_degenerate: bool = True,
     min_focal_spread: float = 1e-3,
     min_parallax_deg: float = 0.05,
@@ -298,6 +300,8 @@ def linear_extrinsics_16pt(
         normalize: divide the ``f x, f y`` entries of ``l`` by the mean focal
             length (column scaling of the design matrix, like Hartley's
             normalisation; the solution is the same for exact data).
+        rotation: ``'paper'`` (R from its 8 entries of E_v, §5) or ``'essential'``
+            (from the ``[T]x R`` block; see :func:`linear_extrinsics_varifocal`).
         check_degenerate: raise on the degenerate configurations below.
         min_focal_spread: least ``ptp(f) / mean(f)`` per camera (rays near the axis).
         min_parallax_deg: least rms angle a pure rotation leaves between the ray pairs.
@@ -311,19 +315,26 @@ def linear_extrinsics_16pt(
     vr_2 = varifocal_rays(rays_2, housing_2, name='rays_2')
     if check_degenerate:
         _check_geometry(vr_1, vr_2, min_focal_spread=min_focal_spread, min_parallax_deg=min_parallax_deg)
-    R_v, T_v = linear_extrinsics_varifocal(vr_1, vr_2, normalize=normalize)
+    R_v, T_v = linear_extrinsics_varifocal(vr_1, vr_2, normalize=normalize, rotation=rotation)
     return virtual_to_camera_pose(R_v, T_v, housing_1, housing_2)
 
 
 def linear_extrinsics_varifocal(vr_1: VarifocalRays, vr_2: VarifocalRays, *,
-                                normalize: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                                normalize: bool = True, rotation: str = 'paper') -> tuple[np.ndarray, np.ndarray]:
     """The §5 solve on back-projected rays: ``(R_v, T_v)`` between the *virtual* frames.
 
     With ``normalize`` the virtual frames are first shifted along their axes to
     the mean virtual centre (``f -> f - mean f``, the ``T`` of the shifted frames is
     mapped back exactly) and the ``f x, f y`` entries scaled by the rms of the
     centred ``f``; E_v keeps its form (eq. 21) in any frame with the centre on the axis.
+
+    ``rotation='paper'`` takes ``R`` from its 8 entries in ``E_v`` (§5);
+    ``'essential'`` from the 3x3 block ``[T]x R`` (an essential matrix of the
+    shifted frames, Hartley & Zisserman 9.6.2; the candidate nearest the §5 one),
+    which is far less noise-sensitive when the ports are thin.
     """
+    if rotation not in ('paper', 'essential'):
+        raise ValueError(f"rotation must be 'paper' or 'essential', got {rotation!r}")
     l1, l2 = vr_1.lines.copy(), vr_2.lines.copy()
     c1 = float(np.mean(vr_1.focal)) if normalize else 0.0
     c2 = float(np.mean(vr_2.focal)) if normalize else 0.0
@@ -337,10 +348,24 @@ def linear_extrinsics_varifocal(vr_1: VarifocalRays, vr_2: VarifocalRays, *,
     _, _, vt = np.linalg.svd(design / col, full_matrices=False)
     x = vt[-1] / col
     x[9:] /= s  # diag(1,1,1,s,s) E_v diag(1,1,1,s,s) carries s on every R entry
+    poses = _pose_from_unknowns(x)
+    if rotation == 'essential':
+        refined = []
+        for sign, (R_p, T_p) in zip((1.0, -1.0), poses):
+            rots = [R for R, _ in essential_decompose(x[:9].reshape(3, 3))[::2]]
+            R = min(rots, key=lambda r: float(np.linalg.norm(r - R_p)))
+            refined.append((R, T_p if not np.isfinite(T_p).all() else _skew_part(
+                sign * x[:9].reshape(3, 3) @ R.T / float(np.sqrt(0.5 * (x[9:12] @ x[9:12] + x[12:15] @ x[12:15]))))))
+        poses = refined
     # shifted frames: X_v = X_v~ - c e_3 (the centre (0,0,-f) becomes (0,0,-(f - c)))
     e3 = np.array([0.0, 0.0, 1.0])
-    cands = [(R, T - c1 * e3 + c2 * (R @ e3)) for R, T in _pose_from_unknowns(x)]
+    cands = [(R, T - c1 * e3 + c2 * (R @ e3)) for R, T in poses]
     return _pick_by_cheirality(cands, vr_1, vr_2)
+
+
+def _skew_part(s: np.ndarray) -> np.ndarray:
+    """``t`` minimising ``|[t]x - s|_F`` for a 3x3 ``s``."""
+    return 0.5 * np.array([s[2, 1] - s[1, 2], s[0, 2] - s[2, 0], s[1, 0] - s[0, 1]])
 
 
 def essential_decompose(G: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -405,7 +430,8 @@ def initial_extrinsics(
 ) -> tuple[np.ndarray, np.ndarray]:
     """A start for refinement that survives pixel noise: ``(R, T)`` camera 2 in camera 1.
 
-    Candidates: the §5 linear pose, and the central essential matrix
+    Candidates: the §5 linear pose with ``R`` from its entries (``rotation='paper'``) and
+    from the essential block (``'essential'``), and the central essential matrix
     (:func:`central_essential`) with the §5 ``|T|``. The one whose triangulated rays
     pass closest (median angular gap) wins. With ``known_distances`` ``(i, j, d)``
     the baseline is then rescaled so the triangulated distances match (median ratio).
@@ -416,6 +442,8 @@ def initial_extrinsics(
     if check_degenerate:
         _check_geometry(vr_1, vr_2, min_focal_spread=1e-3, min_parallax_deg=0.05)
     R_lin, T_lin = virtual_to_camera_pose(*linear_extrinsics_varifocal(vr_1, vr_2), housing_1, housing_2)
+    R_ess, T_ess = virtual_to_camera_pose(*linear_extrinsics_varifocal(vr_1, vr_2, rotation='essential'),
+                                          housing_1, housing_2)
     c1, c2 = float(np.mean(vr_1.focal)), float(np.mean(vr_2.focal))
     R_c, t_c = central_essential(vr_1, vr_2)
     e3 = np.array([0.0, 0.0, 1.0])
@@ -426,7 +454,7 @@ def initial_extrinsics(
         _, l1, l2, g = triangulate_pose(vr_1, vr_2, R, T)
         return float(np.median(g / np.maximum(np.abs(l1), 1e-9))) + float(np.mean((l1 <= 0) | (l2 <= 0)))
 
-    R, T = min(((R_lin, T_lin), (R_e, T_e)), key=lambda p: gap(*p))
+    R, T = min(((R_ess, T_ess), (R_lin, T_lin), (R_e, T_e)), key=lambda p: gap(*p))
     if known_distances:
         X = triangulate_pose(vr_1, vr_2, R, T)[0]
         ii, jj, dd = (np.array(v) for v in zip(*known_distances))
@@ -436,3 +464,70 @@ def initial_extrinsics(
         T_s = T_v + c1 * e3 - c2 * (R_v @ e3)
         T = virtual_to_camera_pose(R_v, ratio * T_s - c1 * e3 + c2 * (R_v @ e3), housing_1, housing_2)[1]
     return R, T
+
+
+def linear_extrinsics_plucker(
+    rays_1: np.ndarray,
+    rays_2: np.ndarray,
+    housing_1: FlatPortHousing,
+    housing_2: FlatPortHousing,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cross-check: generalised epipolar constraint in Pluecker form (Pless 2003), camera frames.
+
+    ``q_1^T E q_2 + q_1^T R m_2 + m_1^T R q_2 = 0`` with ``q`` the water direction,
+    ``m = o x q`` the moment, ``E = [T]x R``: 18 unknowns. For axial cameras the
+    null space also holds ``(0, n_1 n_2^T)`` (every moment is orthogonal to its axis;
+    Li, Hartley & Kim 2008), which is projected out; the remaining null vector is
+    ``s (E, R + beta n_1 n_2^T)``, i.e. only ``r_33`` of the virtual-frame rotation is
+    lost, exactly as in §5, and is restored the same way. Returns ``(R, T)`` as
+    :func:`linear_extrinsics_16pt` (no degeneracy checks beyond the input guards).
+    """
+    _check_pairs(rays_1, rays_2, MIN_CORRESPONDENCES + 1)
+    vr_1 = varifocal_rays(rays_1, housing_1, name='rays_1')
+    vr_2 = varifocal_rays(rays_2, housing_2, name='rays_2')
+    q1, q2 = vr_1.directions, vr_2.directions
+    m1, m2 = np.cross(vr_1.origins, q1), np.cross(vr_2.origins, q2)
+    n = len(q1)
+    design = np.concatenate([np.einsum('ni,nj->nij', q1, q2).reshape(n, 9),
+                             (np.einsum('ni,nj->nij', q1, m2) + np.einsum('ni,nj->nij', m1, q2)).reshape(n, 9)],
+                            axis=1)
+    spur = np.concatenate([np.zeros(9), np.outer(housing_1.normal, housing_2.normal).ravel()])
+    spur /= np.linalg.norm(spur)
+    basis = np.linalg.svd(np.eye(18) - np.outer(spur, spur))[0][:, :17]  # orthonormal complement of spur
+    y = np.linalg.svd(design @ basis, full_matrices=False)[2][-1]
+    x = basis @ y
+    E_c, R_c = x[:9].reshape(3, 3), x[9:].reshape(3, 3)
+    q1f, q2f = axis_frame(housing_1.normal), axis_frame(housing_2.normal)
+    R_v = q1f @ R_c @ q2f.T
+    cands = []
+    for sign in (1.0, -1.0):
+        r1, r2 = sign * R_v[0], sign * R_v[1]
+        scale = np.sqrt(0.5 * (r1 @ r1 + r2 @ r2))
+        m = np.stack([r1, r2, np.cross(r1, r2) / scale]) / scale
+        m[2, :2] = 0.5 * (m[2, :2] + sign * R_v[2, :2] / scale)
+        R = q1f.T @ nearest_rotation(m) @ q2f
+        s_ = sign * E_c @ R.T / scale
+        T = 0.5 * np.array([s_[2, 1] - s_[1, 2], s_[0, 2] - s_[2, 0], s_[1, 0] - s_[0, 1]])
+        cands.append((R, T))
+    return _pick_by_cheirality(cands, vr_1, vr_2)
+
+
+def pinhole_extrinsics(rays_1: np.ndarray, rays_2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Baseline ignoring the ports: 8-point essential matrix of the camera rays (N, 3) each.
+
+    Returns ``(R, t)`` with ``t`` a *unit* vector (a central camera has no scale).
+    """
+    _check_pairs(rays_1, rays_2, 8)
+    a = np.asarray(rays_1, dtype=np.float64)
+    b = np.asarray(rays_2, dtype=np.float64)
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise ExtrinsicsInputError('rays_1 / rays_2 are not finite')
+    G = np.linalg.svd(np.einsum('ni,nj->nij', a, b).reshape(len(a), 9), full_matrices=False)[2][-1].reshape(3, 3)
+    zero = np.zeros_like(a)
+    best, best_score = None, -1
+    for R, t in essential_decompose(G):
+        _, l1, l2, _ = triangulate(zero, a, zero + t, b @ R.T)
+        score = int(np.count_nonzero((l1 > 0) & (l2 > 0)))
+        if score > best_score:
+            best, best_score = (R, t), score
+    return best  # type: ignore[return-value]

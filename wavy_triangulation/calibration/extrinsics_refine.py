@@ -4,9 +4,10 @@ Parameters: rotation vector and ``T`` of camera 2 in camera 1 (``X_1 = R X_2 + T
 and the 3D points in the camera-1 frame. Each point is projected through each
 housing with the varifocal forward projection (``varifocal_project``, §4.3:
 recurrence start then Newton, exact to ~1e-15 in the invariant) and the lens
-(``LensModel.normalized_to_pixel``); ``scipy.optimize.least_squares`` (trf)
-with a sparse finite-difference Jacobian (each point touches only its own 4
-residuals, so a Jacobian costs ~10 projections of all points).
+(``LensModel.normalized_to_pixel``); ``scipy.optimize.least_squares`` (trf,
+exact trust-region solves) with a dense Jacobian by central differences in which
+the x (y, z) coordinates of all points are stepped at once (each point touches
+only its own 4 residuals), so a Jacobian costs 18 projections of all points.
 
 Scale. Correspondences alone fix ``|T|`` only through the non-centrality of
 the ports (the spread of the virtual centres, ~1 mm for a 13 mm port), which
@@ -21,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
 from scipy.spatial.transform import Rotation
 
 from ..geometry.flat_port import FlatPortHousing
@@ -36,6 +36,7 @@ from .extrinsics import (
 )
 
 _INVALID_PX = 1e3  # residual of a point the housing cannot image (trial steps only)
+_STEP = 1e-7  # central-difference step: radians and metres
 
 
 @dataclass(frozen=True)
@@ -160,17 +161,34 @@ def refine_extrinsics(
             res = np.concatenate([res, (np.linalg.norm(X[ii] - X[jj], axis=1) - dd) / distance_sigma_m])
         return res
 
-    sparsity = lil_matrix((4 * n + len(pairs), 6 + 3 * n), dtype=int)
-    for k in range(n):
-        sparsity[4 * k:4 * k + 2, 6 + 3 * k:9 + 3 * k] = 1
-        sparsity[4 * k + 2:4 * k + 4, :6] = 1
-        sparsity[4 * k + 2:4 * k + 4, 6 + 3 * k:9 + 3 * k] = 1
-    for row, (i, j) in enumerate(zip(ii, jj)):
-        sparsity[4 * n + row, 6 + 3 * i:9 + 3 * i] = 1
-        sparsity[4 * n + row, 6 + 3 * j:9 + 3 * j] = 1
+    m = 4 * n + len(pairs)
+    rows = np.arange(n)
+
+    def jac(x: np.ndarray) -> np.ndarray:
+        """Dense Jacobian: central differences, the 3 point coordinates of all points at once."""
+        J = np.zeros((m, x.size))
+        for k in range(6):
+            e = np.zeros_like(x)
+            e[k] = _STEP
+            J[:4 * n, k] = (fun(x + e)[:4 * n] - fun(x - e)[:4 * n]) / (2.0 * _STEP)
+        for c in range(3):
+            e = np.zeros_like(x)
+            e[6 + c::3] = _STEP
+            d = ((fun(x + e)[:4 * n] - fun(x - e)[:4 * n]) / (2.0 * _STEP)).reshape(n, 4)
+            J[4 * rows[:, None] + np.arange(4), 6 + 3 * rows[:, None] + c] = d
+        if len(pairs):
+            X = x[6:].reshape(n, 3)
+            diff = X[ii] - X[jj]
+            unit = diff / np.maximum(np.linalg.norm(diff, axis=1), 1e-12)[:, None] / distance_sigma_m
+            r = 4 * n + np.arange(len(pairs))
+            for c in range(3):
+                J[r, 6 + 3 * ii + c] += unit[:, c]
+                J[r, 6 + 3 * jj + c] -= unit[:, c]
+        return J
+
     x0 = np.concatenate([Rotation.from_matrix(R0).as_rotvec(), T0, np.asarray(points0, dtype=float).ravel()])
-    sol = least_squares(fun, x0, jac_sparsity=sparsity, method='trf', loss=loss, f_scale=f_scale_px,
-                        x_scale='jac', max_nfev=max_nfev, xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    sol = least_squares(fun, x0, jac=jac, method='trf', tr_solver='exact', loss=loss, f_scale=f_scale_px,
+                        x_scale='jac', max_nfev=max_nfev, xtol=1e-10, ftol=1e-10, gtol=1e-10)
     R, T, X = unpack(sol.x)
     return R, T, X, sol
 
