@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 from test_layers import AXIS, LENS, VIEW_POSE, housing_of, simulate_view, split
 
-from wavy_triangulation.calibration.layers import LayerError
 from wavy_triangulation.calibration.refractive_index import (
     RefractiveIndexError, index_polynomial, solve_index_case1)
 
@@ -64,7 +63,7 @@ def test_guards():
         solve_index_case1(view.rays[:3], view.points[:3], **kw)
     bad = view.points.copy()
     bad[0, 1] = np.nan
-    with pytest.raises(LayerError, match='NaN'):
+    with pytest.raises(RefractiveIndexError, match='NaN'):
         solve_index_case1(view.rays, bad, **kw)
     with pytest.raises(RefractiveIndexError, match='no physical root'):
         # the mirrored-board rotation candidate (R_A(pi) R, -t_perp) has no physical solution

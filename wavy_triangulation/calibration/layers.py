@@ -92,30 +92,30 @@ class RotationChoice:
     solutions: tuple[LayerSolution | None, ...]
 
 
-def _array(value: object, shape: tuple[int, ...], name: str) -> np.ndarray:
+def _array(value: object, shape: tuple[int, ...], name: str, error: type[ValueError] = LayerError) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise LayerError(f'{name} must be numeric, got {type(value).__name__}') from exc
+        raise error(f'{name} must be numeric, got {type(value).__name__}') from exc
     if arr.ndim != len(shape) or any(s not in (-1, a) for s, a in zip(shape, arr.shape)):
-        raise LayerError(f'{name} must have shape {shape}, got {arr.shape}')
+        raise error(f'{name} must have shape {shape}, got {arr.shape}')
     if not np.isfinite(arr).all():
-        raise LayerError(f'{name} contains NaN or inf')
+        raise error(f'{name} contains NaN or inf')
     return arr
 
 
-def _unit(value: object, name: str) -> np.ndarray:
-    vec = _array(value, (3,), name)
+def _unit(value: object, name: str, error: type[ValueError] = LayerError) -> np.ndarray:
+    vec = _array(value, (3,), name, error)
     norm = np.linalg.norm(vec)
     if norm < 1e-12:
-        raise LayerError(f'{name} must be a non-zero 3-vector')
+        raise error(f'{name} must be a non-zero 3-vector')
     return vec / norm
 
 
-def _rotation(value: object, name: str) -> np.ndarray:
-    mat = _array(value, (3, 3), name)
+def _rotation(value: object, name: str, error: type[ValueError] = LayerError) -> np.ndarray:
+    mat = _array(value, (3, 3), name, error)
     if not np.allclose(mat @ mat.T, np.eye(3), atol=1e-6) or np.linalg.det(mat) < 0:
-        raise LayerError(f'{name} must be a proper rotation matrix (orthonormal, det +1)')
+        raise error(f'{name} must be a proper rotation matrix (orthonormal, det +1)')
     return mat
 
 

@@ -132,15 +132,15 @@ def solve_index_case1(rays: np.ndarray, points: np.ndarray, *, axis: np.ndarray,
     Raises:
         RefractiveIndexError: malformed input, too few points, or no physical root.
     """
-    axis_u = _unit(axis, 'axis')
-    v = _array(rays, (-1, 3), 'rays')
-    P = _array(points, (v.shape[0], 3), 'points')
+    axis_u = _unit(axis, 'axis', RefractiveIndexError)
+    v = _array(rays, (-1, 3), 'rays', RefractiveIndexError)
+    P = _array(points, (v.shape[0], 3), 'points', RefractiveIndexError)
     if v.shape[0] < 4:
         raise RefractiveIndexError(f'too few points: {v.shape[0]} correspondences, the unknown-index solve needs >= 4')
     if not (np.isfinite(mu0) and mu0 >= 1.0):
         raise RefractiveIndexError(f'mu0 must be >= 1, got {mu0!r}')
-    tp = _array(t_perp, (3,), 't_perp')
-    pc = P @ _rotation(rotation, 'rotation').T + tp
+    tp = _array(t_perp, (3,), 't_perp', RefractiveIndexError)
+    pc = P @ _rotation(rotation, 'rotation', RefractiveIndexError).T + tp
     v = v / np.linalg.norm(v, axis=-1, keepdims=True)
     c = v @ axis_u
     if np.any(c <= 0.0):

@@ -1,0 +1,191 @@
+"""Non-linear refinement of a flat-port housing and board poses: Agrawal et al. 2012 §5.
+
+Minimises the reprojection error ``J = sqrt(1/K sum_i |p(i) - p^(i)|^2)`` with
+``p^(i) = AFP(x_c, R P(i) + t)`` (§5, "Iterative Refinement"): every board point is
+projected through the port exactly by the analytical forward projection
+(``geometry.agrawal_afp.afp_project``: 4th-degree equation for Cases 1-2, 12th for
+Case 3) and then through the lens (``LensModel.normalized_to_pixel``). Parameters:
+the axis (2 dof, a tangent step from the start axis), the observable layer
+thicknesses (a layer whose index equals the outer index, ``d_0`` in Case 2, leaves
+every camera ray unchanged and stays fixed) and one pose (rotation vector applied to
+the start rotation, translation) per board view; all views share the housing. The
+solver is ``scipy.optimize.least_squares`` (trust region, bounds keep thicknesses
+positive) with a block-sparse finite-difference Jacobian: a view's pose moves only
+that view's residuals.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+from scipy.spatial.transform import Rotation
+
+from ..geometry import FlatPortHousing, LensModel
+from ..geometry.agrawal_afp import afp_case, afp_project
+from .layers import LayerError, _array, _rotation
+
+_INVALID_PX = 100.0  # residual of a point the trial housing cannot project (behind the port)
+
+
+class RefineError(LayerError):
+    """Bad input to the §5 refinement."""
+
+
+@dataclass(frozen=True)
+class BoardPose:
+    """Board -> camera: ``X_cam = rotation (3, 3) @ P + translation (3,)``."""
+
+    rotation: np.ndarray
+    translation: np.ndarray
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """Result of :func:`refine_housing`.
+
+    Attributes:
+        housing: refined housing (indices unchanged).
+        poses: refined board poses, one per view.
+        rms_px: (V,) RMS reprojection error per view (pixels), valid points only.
+        cost: final ``0.5 * sum(residual^2)`` (px^2), as ``least_squares`` reports it.
+        n_invalid: points the refined housing cannot project (counted at 100 px each in ``cost``).
+        refined_layers: (k,) bool, which thicknesses were free.
+        success, message, nfev: from ``least_squares``.
+    """
+
+    housing: FlatPortHousing
+    poses: tuple[BoardPose, ...]
+    rms_px: np.ndarray
+    cost: float
+    n_invalid: int
+    refined_layers: np.ndarray
+    success: bool
+    message: str
+    nfev: int
+
+
+def _tangent_basis(axis: np.ndarray) -> np.ndarray:
+    """(2, 3) orthonormal directions perpendicular to ``axis``."""
+    e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(axis, e1)])
+
+
+def project_board(housing: FlatPortHousing, lens: LensModel, pose: BoardPose,
+                  points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (K, 2) and validity (K,) of board points (K, 3) seen through the port (§5 AFP)."""
+    pts = points @ pose.rotation.T + pose.translation
+    rays, valid = afp_project(housing, pts)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        m = rays[:, :2] / rays[:, 2:3]
+    return lens.normalized_to_pixel(m), valid & (rays[:, 2] > 0)
+
+
+def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray | Sequence[np.ndarray], *,
+                   lens: LensModel, housing: FlatPortHousing,
+                   poses: BoardPose | Sequence[BoardPose], refine_axis: bool = True,
+                   method: str = 'lm', loss: str = 'linear', f_scale_px: float = 1.0,
+                   max_nfev: int = 400) -> RefineResult:
+    """Refine axis, thicknesses and board poses by minimising pixel reprojection error (§5).
+
+    Args:
+        pixels: (K, 2) observed pixels of one view, or a sequence of (K_j, 2) per view.
+        points: (K, 3) board-frame points matching ``pixels`` (or a sequence).
+        lens: intrinsics (and distortion) of the camera.
+        housing: start housing (Agrawal Case 1, 2 or 3, e.g. from ``layers.solve_layers``).
+        poses: start pose per view (e.g. ``choose_rotation`` + ``solve_layers`` translations).
+        refine_axis: also refine the port axis (2 dof).
+        method: ``'lm'`` (Levenberg-Marquardt, dense Jacobian; best in the narrow
+            thickness valley of Case 3) or ``'trf'`` (block-sparse Jacobian, robust losses;
+            cheaper for many views).
+        loss, f_scale_px: robust loss of ``least_squares`` (``'trf'`` only) and its scale in pixels.
+        max_nfev: function evaluation budget.
+
+    Raises:
+        RefineError: malformed input, too few points, a start pose that sees no point,
+            or a housing outside Cases 1-3.
+    """
+    single = isinstance(poses, BoardPose)
+    pix_list = [pixels] if single else list(pixels)
+    pt_list = [points] if single else list(points)
+    pose_list = [poses] if single else list(poses)
+    if not pose_list or not (len(pix_list) == len(pt_list) == len(pose_list)):
+        raise RefineError('pixels, points and poses must list the same (non-zero) number of views')
+    try:
+        afp_case(housing)
+    except ValueError as exc:
+        raise RefineError(str(exc)) from exc
+    obs, pts, starts = [], [], []
+    for j, (u, p, pose) in enumerate(zip(pix_list, pt_list, pose_list)):
+        u = _array(u, (-1, 2), f'pixels[{j}]', RefineError)
+        obs.append(u)
+        pts.append(_array(p, (u.shape[0], 3), f'points[{j}]', RefineError))
+        starts.append(BoardPose(_rotation(pose.rotation, f'poses[{j}].rotation', RefineError),
+                                _array(pose.translation, (3,), f'poses[{j}].translation', RefineError)))
+        if not project_board(housing, lens, starts[j], pts[j])[1].any():
+            raise RefineError(f'view {j}: no board point projects through the start housing '
+                              '(board behind the port or wrong pose)')
+    mu = np.asarray(housing.indices)
+    free = np.abs(mu[:-1] - mu[-1]) > 1e-12
+    n_axis = 2 if refine_axis else 0
+    n_h = n_axis + int(free.sum())
+    n_views = len(starts)
+    n_res = 2 * sum(u.shape[0] for u in obs)
+    n_par = n_h + 6 * n_views
+    if n_res <= n_par:
+        raise RefineError(f'too few points: {n_res // 2} points for {n_par} parameters')
+    axis0 = housing.normal
+    basis = _tangent_basis(axis0)
+    dist0 = np.asarray(housing.distances)
+    centroids = [p.mean(axis=0) for p in pts]
+
+    def unpack(x: np.ndarray) -> tuple[FlatPortHousing, list[BoardPose]]:
+        axis = axis0 + (x[:2] @ basis if refine_axis else 0.0)
+        dists = dist0.copy()
+        dists[free] = np.exp(x[n_axis:n_h])  # log thicknesses: positive without bounds
+        h = FlatPortHousing(normal=axis, distances=tuple(dists), indices=housing.indices)
+        ps = []
+        for j, (start, c) in enumerate(zip(starts, centroids)):
+            # rotation about the board centroid, translation of the centroid: decoupled steps
+            rot = Rotation.from_rotvec(x[n_h + 6 * j:n_h + 6 * j + 3]).as_matrix() @ start.rotation
+            centre = start.rotation @ c + start.translation + x[n_h + 6 * j + 3:n_h + 6 * j + 6]
+            ps.append(BoardPose(rot, centre - rot @ c))
+        return h, ps
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        h, ps = unpack(x)
+        out = []
+        for u, p, pose in zip(obs, pts, ps):
+            proj, valid = project_board(h, lens, pose, p)
+            r = proj - u
+            r[~valid] = _INVALID_PX
+            out.append(r.reshape(-1))
+        return np.concatenate(out)
+
+    sparsity = lil_matrix((n_res, n_par), dtype=int)
+    sparsity[:, :n_h] = 1
+    row = 0
+    for j, u in enumerate(obs):
+        sparsity[row:row + 2 * u.shape[0], n_h + 6 * j:n_h + 6 * j + 6] = 1
+        row += 2 * u.shape[0]
+    x0 = np.concatenate([np.zeros(n_axis), np.log(dist0[free]), np.zeros(6 * n_views)])
+    # typical step sizes (rad, log m, m): x_scale='jac' lets a weakly observed axis (Case 2) run away
+    scale = np.concatenate([np.full(n_axis, 0.01), np.full(int(free.sum()), 0.1), np.full(6 * n_views, 0.01)])
+    if method == 'lm' and loss != 'linear':
+        raise RefineError(f"loss {loss!r} needs method='trf' (Levenberg-Marquardt is least squares only)")
+    extra = {} if method == 'lm' else {'jac_sparsity': sparsity, 'loss': loss, 'f_scale': f_scale_px}
+    res = least_squares(residuals, x0, method=method, x_scale=scale, max_nfev=max_nfev,
+                        xtol=1e-10, ftol=1e-10, gtol=1e-10, **extra)
+    h, ps = unpack(res.x)
+    rms, n_bad = [], 0
+    for u, p, pose in zip(obs, pts, ps):
+        proj, valid = project_board(h, lens, pose, p)
+        n_bad += int((~valid).sum())
+        err = np.sum((proj[valid] - u[valid]) ** 2, axis=-1)
+        rms.append(float(np.sqrt(np.mean(err))) if err.size else np.nan)
+    return RefineResult(housing=h, poses=tuple(ps), rms_px=np.array(rms), cost=float(res.cost), n_invalid=n_bad,
+                        refined_layers=free, success=bool(res.success), message=str(res.message),
+                        nfev=int(res.nfev))
