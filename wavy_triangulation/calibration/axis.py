@@ -99,6 +99,20 @@ def _unnormalise(e: np.ndarray, s: np.ndarray, centre: np.ndarray, spread: float
     return e, s - e[:, :centre.size] @ centre
 
 
+def _consistent(e: np.ndarray, s: np.ndarray) -> Hypothesis:
+    """Project ``E`` onto the essential-like matrices and ``s`` onto ``A^T s = 0`` (``s = A x t``).
+
+    The linear solve and the five-point system impose neither ``A^T s = 0`` nor (for
+    least squares) the equal singular values; after this projection the residual of
+    the hypothesis equals that of its decompositions. With 8 points it also singles
+    out the true root: the five-point system has up to 10 roots that fit 8 points, but
+    generically only one has ``s`` orthogonal to its axis (8 equations, 7 unknowns).
+    """
+    u, sv, vt = np.linalg.svd(e)
+    axis = u[:, 2]
+    return (0.5 * (sv[0] + sv[1])) * (u[:, :2] @ vt[:2]), s - (s @ axis) * axis
+
+
 def _system_3d(rays: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """Eq. 7: rows ``[P^T (x) v^T, v^T]`` (here row-major ``E``) on normalised, non-coplanar points."""
     q, centre, spread, sv = _normalised(points)
@@ -112,7 +126,7 @@ def _solve_11(rays: np.ndarray, points: np.ndarray) -> list[Hypothesis]:
     # Agrawal eq. 7: [E; s] is the right null vector of B (N x 12, rank 11).
     b, centre, spread = _system_3d(rays, points)
     x = _null_space(b, 1, 11)[:, 0]
-    return [_unnormalise(x[:9].reshape(3, 3), x[9:], centre, spread)]
+    return [_consistent(*_unnormalise(x[:9].reshape(3, 3), x[9:], centre, spread))]
 
 
 def _solve_8(rays: np.ndarray, points: np.ndarray) -> list[Hypothesis]:
@@ -123,7 +137,7 @@ def _solve_8(rays: np.ndarray, points: np.ndarray) -> list[Hypothesis]:
     out = []
     for coeffs in essential_in_span(basis[:9].T.reshape(4, 3, 3)):
         x = basis @ coeffs
-        out.append(_unnormalise(x[:9].reshape(3, 3), x[9:], centre, spread))
+        out.append(_consistent(*_unnormalise(x[:9].reshape(3, 3), x[9:], centre, spread)))
     return out
 
 
@@ -136,6 +150,10 @@ def _solve_planar(rays: np.ndarray, points: np.ndarray) -> list[Hypothesis]:
     b = np.concatenate([np.einsum('ni,nj->nij', rays, q).reshape(len(rays), 6), rays], axis=1)
     x = _null_space(b, 1, 8)[:, 0]
     cols, s = _unnormalise(x[:6].reshape(3, 2), x[6:], centre, spread)
+    axis = cross(cols[:, 0], cols[:, 1])
+    norm = np.linalg.norm(axis)
+    if norm > 0.0:
+        s = s - (s @ axis) * axis / norm ** 2  # s = A x t is orthogonal to A ~ c1 x c2
     return [(np.column_stack([cols, np.zeros(3)]), s)]
 
 
