@@ -260,10 +260,8 @@ def _pose_from_unknowns(x: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         m[2, :2] = 0.5 * (m[2, :2] + y[15:17] / scale)  # the measured r31, r32 with the cross product's
         R = nearest_rotation(m)
         E = y[:9].reshape(3, 3) / scale
-        # [T]x = E R^T in least squares: the three skew entries
-        s = E @ R.T
-        T = np.array([s[2, 1] - s[1, 2], s[0, 2] - s[2, 0], s[1, 0] - s[0, 1]]) * 0.5
-        out.append((R, T))
+        # [T]x = E R^T in least squares: its skew part
+        out.append((R, _skew_part(E @ R.T)))
     return out
 
 
@@ -330,7 +328,8 @@ def linear_extrinsics_varifocal(vr_1: VarifocalRays, vr_2: VarifocalRays, *,
 
     ``rotation='paper'`` takes ``R`` from its 8 entries in ``E_v`` (§5);
     ``'essential'`` from the 3x3 block ``[T]x R`` (an essential matrix of the
-    shifted frames, Hartley & Zisserman 9.6.2; the candidate nearest the §5 one),
+    shifted frames, Hartley & Zisserman 9.6.2; ``|T| = |G|_F / (sqrt 2 s)`` with ``s``
+    the scale of the R entries; the four candidates are decided by cheirality),
     which is far less noise-sensitive when the ports are thin.
     """
     if rotation not in ('paper', 'essential'):
@@ -345,18 +344,17 @@ def linear_extrinsics_varifocal(vr_1: VarifocalRays, vr_2: VarifocalRays, *,
     design = np.einsum('ni,nj->nij', l1, l2).reshape(len(l1), 25) @ _EV_BASIS
     col = np.linalg.norm(design, axis=0)
     col = np.where(col > 0.0, col, 1.0)
-    _, _, vt = np.linalg.svd(design / col, full_matrices=False)
+    _, _, vt = np.linalg.svd(design / col, full_matrices=True)
     x = vt[-1] / col
     x[9:] /= s  # diag(1,1,1,s,s) E_v diag(1,1,1,s,s) carries s on every R entry
-    poses = _pose_from_unknowns(x)
     if rotation == 'essential':
-        refined = []
-        for sign, (R_p, T_p) in zip((1.0, -1.0), poses):
-            rots = [R for R, _ in essential_decompose(x[:9].reshape(3, 3))[::2]]
-            R = min(rots, key=lambda r: float(np.linalg.norm(r - R_p)))
-            refined.append((R, T_p if not np.isfinite(T_p).all() else _skew_part(
-                sign * x[:9].reshape(3, 3) @ R.T / float(np.sqrt(0.5 * (x[9:12] @ x[9:12] + x[12:15] @ x[12:15]))))))
-        poses = refined
+        # G = [T]x R of the shifted frames; |T| from |G|_F = sqrt(2) |T| with the scale the R entries give
+        G = x[:9].reshape(3, 3)
+        scale = float(np.sqrt(0.5 * (x[9:12] @ x[9:12] + x[12:15] @ x[12:15])))
+        size = float(np.linalg.norm(G)) / (np.sqrt(2.0) * scale)
+        poses = [(R, size * t) for R, t in essential_decompose(G)]
+    else:
+        poses = _pose_from_unknowns(x)
     # shifted frames: X_v = X_v~ - c e_3 (the centre (0,0,-f) becomes (0,0,-(f - c)))
     e3 = np.array([0.0, 0.0, 1.0])
     cands = [(R, T - c1 * e3 + c2 * (R @ e3)) for R, T in poses]
@@ -408,7 +406,7 @@ def central_essential(vr_1: VarifocalRays, vr_2: VarifocalRays) -> tuple[np.ndar
     to ``|T|``. The frames are the virtual frames shifted to the mean centres.
     """
     a = np.einsum('ni,nj->nij', vr_1.lines[:, :3], vr_2.lines[:, :3]).reshape(-1, 9)
-    G = np.linalg.svd(a, full_matrices=False)[2][-1].reshape(3, 3)
+    G = np.linalg.svd(a, full_matrices=True)[2][-1].reshape(3, 3)
     best, best_score = None, -1
     c1, c2 = np.zeros_like(vr_1.lines[:, :3]), np.zeros_like(vr_2.lines[:, :3])
     for R, t in essential_decompose(G):
@@ -494,7 +492,7 @@ def linear_extrinsics_plucker(
     spur = np.concatenate([np.zeros(9), np.outer(housing_1.normal, housing_2.normal).ravel()])
     spur /= np.linalg.norm(spur)
     basis = np.linalg.svd(np.eye(18) - np.outer(spur, spur))[0][:, :17]  # orthonormal complement of spur
-    y = np.linalg.svd(design @ basis, full_matrices=False)[2][-1]
+    y = np.linalg.svd(design @ basis, full_matrices=True)[2][-1]
     x = basis @ y
     E_c, R_c = x[:9].reshape(3, 3), x[9:].reshape(3, 3)
     q1f, q2f = axis_frame(housing_1.normal), axis_frame(housing_2.normal)
@@ -522,7 +520,7 @@ def pinhole_extrinsics(rays_1: np.ndarray, rays_2: np.ndarray) -> tuple[np.ndarr
     b = np.asarray(rays_2, dtype=np.float64)
     if not (np.isfinite(a).all() and np.isfinite(b).all()):
         raise ExtrinsicsInputError('rays_1 / rays_2 are not finite')
-    G = np.linalg.svd(np.einsum('ni,nj->nij', a, b).reshape(len(a), 9), full_matrices=False)[2][-1].reshape(3, 3)
+    G = np.linalg.svd(np.einsum('ni,nj->nij', a, b).reshape(len(a), 9), full_matrices=True)[2][-1].reshape(3, 3)
     zero = np.zeros_like(a)
     best, best_score = None, -1
     for R, t in essential_decompose(G):

@@ -73,7 +73,8 @@ class ExtrinsicsResult:
 
 def project_pixels(table: VarifocalTable, lens: LensModel, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Camera-frame points in water (N, 3) -> pixels (N, 2) and validity (N,)."""
-    rays, valid, _ = varifocal_project(table, points)
+    with np.errstate(invalid='ignore', divide='ignore'):  # unreachable trial points come back invalid
+        rays, valid, _ = varifocal_project(table, points)
     z = np.where(valid, rays[:, 2], np.nan)
     m = rays[:, :2] / z[:, None]
     return lens.normalized_to_pixel(m), valid & np.isfinite(m).all(axis=1)
@@ -242,14 +243,24 @@ def calibrate_extrinsics(
                 inliers, R_lin, T_lin = cand, R, T
     if inliers.sum() < MIN_CORRESPONDENCES:
         inliers = np.ones(len(u1), dtype=bool)  # the linear start is poor: refine on everything
-    idx = np.flatnonzero(inliers)
-    remap = {int(j): k for k, j in enumerate(idx)}
-    dist = [(remap[i], remap[j], d) for i, j, d in known_distances if i in remap and j in remap]
-    R, T, X, sol = refine_extrinsics(u1[idx], u2[idx], lens_1, lens_2, housing_1, housing_2, R_lin, T_lin,
-                                     known_distances=dist, **refine_options)  # type: ignore[arg-type]
+    R, T = R_lin, T_lin
+    nfev = 0
+    for _ in range(3):  # refine on the inliers, re-classify with the refined pose, repeat if they changed
+        idx = np.flatnonzero(inliers)
+        remap = {int(j): k for k, j in enumerate(idx)}
+        dist = [(remap[i], remap[j], d) for i, j, d in known_distances if i in remap and j in remap]
+        R, T, X, sol = refine_extrinsics(u1[idx], u2[idx], lens_1, lens_2, housing_1, housing_2, R, T,
+                                         known_distances=dist, **refine_options)  # type: ignore[arg-type]
+        nfev += int(sol.nfev)
+        again = score(R, T) <= inlier_threshold_px
+        if np.array_equal(again, inliers) or again.sum() < MIN_CORRESPONDENCES:
+            break
+        inliers = again
+    inliers = np.zeros(len(u1), dtype=bool)
+    inliers[idx] = True
     r1, r2 = reprojection_residuals(R, T, X, u1[idx], u2[idx], lens_1, lens_2, t1, t2)
     rms = np.array([np.sqrt(np.nanmean(np.sum(r * r, axis=1))) for r in (r1, r2)])
     points = np.full((len(u1), 3), np.nan)
     points[idx] = X
     return ExtrinsicsResult(R=R, T=T, rms_px=rms, inliers=inliers, points=points, R_linear=R_lin,
-                            T_linear=T_lin, success=bool(sol.success), nfev=int(sol.nfev))
+                            T_linear=T_lin, success=bool(sol.success), nfev=nfev)
