@@ -9,10 +9,11 @@ import cv2
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from test_layers import AXIS, LENS, housing_of, simulate_view
 
 from wavy_triangulation.calibration.refine import BoardPose, RefineError, project_board, refine_housing
 from wavy_triangulation.geometry import FlatPortHousing
+
+from .test_layers import AXIS, LENS, housing_of, simulate_view
 
 POSES = [([0.2, -0.3, 0.1], [0.05, -0.03, 0.45]), ([-0.3, 0.1, -0.2], [-0.04, 0.02, 0.35]),
          ([0.1, 0.35, 0.0], [0.0, 0.05, 0.55])]
@@ -99,11 +100,11 @@ def test_central_approximation_puts_the_board_too_close():
     res = refine_housing(pixels[0], view.points, lens=LENS, housing=start, poses=poses[0])
     refr_err = float(np.linalg.norm(res.poses[0].translation - view.translation))
     tz_err = central_t[2] - view.translation[2]
-    # measured: central t_z 0.37 m for a true 0.45 m (-0.08 m, objects look closer through
-    # water), RMS ~ 10 px; the refractive model: ~1 mm and RMS 0.4 px
-    assert tz_err < -0.05
-    assert refr_err < 0.005 and refr_err < abs(tz_err) / 10
-    assert central_rms > 5 * res.rms_px[0]
+    # measured: central t_z 0.304 m for a true 0.45 m (-0.146 m: objects look closer through
+    # water), RMS 28.8 px; the refractive model: 0.2 mm and RMS 0.37 px
+    assert tz_err < -0.1
+    assert refr_err < 0.002 and refr_err < abs(tz_err) / 50
+    assert central_rms > 10.0 and central_rms > 20 * res.rms_px[0]
 
 
 def test_guards():
@@ -124,3 +125,31 @@ def test_guards():
     with pytest.raises(RefineError, match='no board point'):
         refine_housing(pixels[0], pts[0], lens=LENS, housing=start, poses=behind)
     assert issubclass(RefineError, ValueError)
+
+
+@pytest.mark.parametrize('case', [1, 3])
+def test_end_to_end_axis_step_layers_and_refinement(case):
+    """axis_planar (§6.1) per view -> choose_rotation (§4) -> shared solve_layers -> refine_housing (§5)."""
+    from wavy_triangulation.calibration import axis_planar
+    from wavy_triangulation.calibration.layers import choose_rotation, solve_layers
+    h = housing_of(case)
+    sims = [simulate_view(h, r, t, n=60, seed=10 + i) for i, (r, t) in enumerate(POSES)]
+    rng = np.random.default_rng(3)
+    pixels = [v.pixels + rng.normal(0.0, NOISE_PX, v.pixels.shape) for v in sims]
+    rays = [LENS.pixel_to_ray(u) for u in pixels]
+    choices = [choose_rotation(axis_planar(r, v.points[:, :2]).candidates, r, v.points, indices=h.indices)
+               for r, v in zip(rays, sims)]
+    axis = np.mean([c.axis for c in choices], axis=0)
+    axis /= np.linalg.norm(axis)
+    # t_perp of each view relative to the common axis
+    t_perps = [c.t_perp - (c.t_perp @ axis) * axis for c in choices]
+    layers = solve_layers(rays, [v.points for v in sims], axis=axis, rotation=[c.rotation for c in choices],
+                          t_perp=t_perps, indices=h.indices)
+    start = layers.housing(normal=axis, indices=h.indices)
+    poses = [BoardPose(c.rotation, t) for c, t in zip(choices, layers.translations)]
+    res = refine_housing(pixels, [v.points for v in sims], lens=LENS, housing=start, poses=poses)
+    assert _angle_deg(res.housing.normal, AXIS) < 0.5
+    assert abs(res.housing.distances[0] / h.distances[0] - 1.0) < 0.05
+    assert np.all(res.rms_px < 1.25 * NOISE_PX * np.sqrt(2.0))
+    for p, v in zip(res.poses, sims):
+        assert np.linalg.norm(p.translation - v.translation) < 0.003

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_layers import AXIS, LENS, VIEW_POSE, housing_of, simulate_view, split
 
-from wavy_triangulation.calibration.refractive_index import (
-    RefractiveIndexError, index_polynomial, solve_index_case1)
+from wavy_triangulation.calibration.refractive_index import RefractiveIndexError, index_polynomial, solve_index_case1
+
+from .test_layers import AXIS, LENS, VIEW_POSE, housing_of, simulate_view, split
 
 
 def _por(view, t_perp):

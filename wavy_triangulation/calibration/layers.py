@@ -29,9 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import FlatPortHousing
+from .errors import CalibrationError
 
 
-class LayerError(ValueError):
+class LayerError(CalibrationError):
     """Bad input to, or an infeasible result of, the §4 layer solve."""
 
 
@@ -83,9 +84,11 @@ class LayerSolution:
 @dataclass(frozen=True)
 class RotationChoice:
     """Result of :func:`choose_rotation`: the index of the chosen candidate, its
-    rotation (3, 3), ``t_perp`` (3,), layer solution, and every candidate's solution."""
+    axis (3,), rotation (3, 3), ``t_perp`` (3,), layer solution, and every candidate's
+    solution (None: a reflection or an axis pointing back at the camera)."""
 
     index: int
+    axis: np.ndarray
     rotation: np.ndarray
     t_perp: np.ndarray
     solution: LayerSolution
@@ -249,14 +252,17 @@ def solve_layers(rays: np.ndarray | Sequence[np.ndarray], points: np.ndarray | S
 
 
 def choose_rotation(candidates: Sequence[object], rays: np.ndarray, points: np.ndarray, *,
-                    axis: np.ndarray, indices: Sequence[float],
+                    indices: Sequence[float], axis: np.ndarray | None = None,
                     fixed_distances: Mapping[int, float] | None = None) -> RotationChoice:
     """Pick the axis step's rotation candidate with positive thicknesses (§3.1, §5.1).
 
     Args:
-        candidates: ``(rotation (3, 3), t_perp (3,))`` pairs, or objects with
-            ``rotation`` and ``t_perp`` attributes.
-        rays, points, axis, indices, fixed_distances: as in :func:`solve_layers` (one view).
+        candidates: ``axis.PoseCandidate`` objects (``axis``, ``rotation``, ``t_perp``;
+            e.g. ``AxisEstimate.candidates``), or ``(rotation (3, 3), t_perp (3,))`` pairs
+            that share ``axis``.
+        rays, points, indices, fixed_distances: as in :func:`solve_layers` (one view);
+            ``points`` (K, 3) board-frame points (``z = 0`` for a planar board).
+        axis: (3,) port axis for candidates without their own.
 
     Returns:
         The feasible candidate with the smallest FRC residual.
@@ -270,13 +276,16 @@ def choose_rotation(candidates: Sequence[object], rays: np.ndarray, points: np.n
     pairs = []
     for c in candidates:
         rot, tp = (c.rotation, c.t_perp) if hasattr(c, 'rotation') else c  # type: ignore[attr-defined]
+        cand_axis = getattr(c, 'axis', axis)
+        if cand_axis is None:
+            raise LayerError('choose_rotation: a (rotation, t_perp) candidate needs axis=')
         pairs.append((np.asarray(rot, float), np.asarray(tp, float)))
         try:
-            sols.append(solve_layers(rays, points, axis=axis, rotation=rot, t_perp=tp, indices=indices,
+            sols.append(solve_layers(rays, points, axis=cand_axis, rotation=rot, t_perp=tp, indices=indices,
                                      fixed_distances=fixed_distances, check=False))
         except LayerError as exc:
-            if 'rotation' in str(exc) and 'proper' in str(exc):
-                sols.append(None)  # a reflection (det -1) candidate
+            if ('rotation' in str(exc) and 'proper' in str(exc)) or 'point away' in str(exc):
+                sols.append(None)  # a reflection (det -1) or an axis pointing back at the camera
             else:
                 raise
     ok = [i for i, s in enumerate(sols) if s is not None and s.feasible]
@@ -285,5 +294,6 @@ def choose_rotation(candidates: Sequence[object], rays: np.ndarray, points: np.n
                          'wrong axis, wrong indices or degenerate data; thicknesses per candidate: '
                          f'{[None if s is None else s.distances.tolist() for s in sols]}')
     best = min(ok, key=lambda i: sols[i].rms_residual)  # type: ignore[union-attr]
-    return RotationChoice(index=best, rotation=pairs[best][0], t_perp=pairs[best][1],
-                          solution=sols[best], solutions=tuple(sols))  # type: ignore[arg-type]
+    best_axis = getattr(candidates[best], 'axis', axis)
+    return RotationChoice(index=best, axis=_unit(best_axis, 'axis'), rotation=pairs[best][0],
+                          t_perp=pairs[best][1], solution=sols[best], solutions=tuple(sols))  # type: ignore[arg-type]
