@@ -256,3 +256,36 @@ def test_degenerate_configurations():
     narrow = scene(402, n=40, axis=np.array([0.0, 0.0, 1.0]), pixel_box=(494.0, 506.0))
     with pytest.raises(CalibrationError, match='degenerate configuration.*axis'):
         axis_11_point(narrow['rays'], narrow['points'])
+
+
+# ------------------------------------------------------------------ refinement
+def test_refinement_keeps_exact_data_exact_and_cuts_the_noise_error():
+    truth = scene(600)
+    assert_exact(axis_11_point(truth['rays'], truth['points'], refine=True), truth, tol=1e-9)
+    planar = scene(601, n=60, planar=True)
+    est = axis_planar(planar['rays'], planar['points'], refine=True)
+    assert np.linalg.norm(est.axis - planar['axis']) < 1e-9
+    assert min(np.abs(c.rotation - planar['rotation']).max() for c in est.candidates) < 1e-9
+    plain, polished = [], []
+    for k in range(10):
+        t = scene(610 + k, n=80, noise_px=1.0)
+        plain.append(axis_error_deg(axis_11_point(t['rays'], t['points']), t))
+        est = axis_11_point(t['rays'], t['points'], refine=True)
+        polished.append(axis_error_deg(est, t))
+        assert len(est.candidates) == 2 and est.candidates[0].cheirality == 1.0
+        assert abs(est.t_perp @ est.axis) < 1e-12
+    assert np.mean(polished) < 0.5 * np.mean(plain), (np.mean(polished), np.mean(plain))
+
+
+def test_ransac_refine_with_outliers():
+    t = scene(620, n=100, noise_px=0.5)
+    rng = t['rng']
+    bad = rng.choice(100, size=20, replace=False)
+    rays = t['rays'].copy()
+    rays[bad] = LENS.pixel_to_ray(rng.uniform(0.0, 1000.0, size=(20, 2)))
+    thr = 2.0 / F_PX
+    rough = ransac_axis(rays, t['points'], method='8point', threshold=thr, iterations=100, rng=2)
+    fine = ransac_axis(rays, t['points'], method='8point', threshold=thr, iterations=100, rng=2, refine=True)
+    assert not fine.inliers[bad].any() and fine.inliers.sum() >= 78
+    assert axis_error_deg(fine, t) < axis_error_deg(rough, t)
+    assert fine.residual_rms <= rough.residual_rms

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .axis_refine import refine_axis
 from .errors import CalibrationError
 from .five_point import essential_in_span
 from .pose import (AxisEstimate, PoseCandidate, cheirality, coplanarity_residual, cross, decompose,
@@ -75,11 +76,13 @@ def _normalised(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, np.ndarra
     if spread == 0.0:
         raise CalibrationError('degenerate configuration: all target points coincide')
     q = (p - centre) / spread
-    return q, centre, spread, np.linalg.svd(q, compute_uv=False)
+    return q, centre, spread, np.sqrt(np.maximum(np.linalg.eigvalsh(q.T @ q)[::-1], 0.0))
 
 
 def _null_space(b: np.ndarray, dim: int, rank: int) -> np.ndarray:
     """(12 or 9, dim) right singular vectors of the ``dim`` smallest singular values of ``b``."""
+    if b.shape[0] > b.shape[1]:
+        b = np.linalg.qr(b, mode='r')  # same singular values and right vectors, a small SVD
     _, sv, vt = np.linalg.svd(b, full_matrices=True)
     if len(sv) < rank or sv[rank - 1] <= _RANK_TOL * sv[0]:
         raise CalibrationError(
@@ -191,20 +194,22 @@ def _finish(hyp: Hypothesis, rays: np.ndarray, p3: np.ndarray, inliers: np.ndarr
                         tuple(scored), method, essential)
 
 
-def _estimate(method: str, rays: object, points: object) -> AxisEstimate:
+def _estimate(method: str, rays: object, points: object, refine: bool) -> AxisEstimate:
     solver, minimum, dim = _SOLVERS[method]
     v = _rays(rays, minimum=minimum)
     p = _points(points, len(v), dim=dim)
     p3 = _pad(p)
-    return _finish(_best(solver(v, p), v, p3), v, p3, np.ones(len(v), dtype=bool), method)
+    est = _finish(_best(solver(v, p), v, p3), v, p3, np.ones(len(v), dtype=bool), method)
+    return _finish(refine_axis(v, p3, est), v, p3, est.inliers, method) if refine else est
 
 
-def axis_11_point(rays: np.ndarray, points: np.ndarray) -> AxisEstimate:
+def axis_11_point(rays: np.ndarray, points: np.ndarray, *, refine: bool = False) -> AxisEstimate:
     """11-point linear algorithm (Agrawal eq. 7), least squares for N > 11.
 
     Args:
         rays: (N, 3) unit camera rays, N >= 11.
         points: (N, 3) non-coplanar target points in the target frame.
+        refine: polish the result by least squares on the geometric residual (``axis_refine``).
 
     Returns:
         :class:`AxisEstimate` with ``E`` projected onto the essential-like matrices.
@@ -213,31 +218,35 @@ def axis_11_point(rays: np.ndarray, points: np.ndarray) -> AxisEstimate:
         CalibrationError: too few / non-finite / non-unit input, coplanar points, rank < 11,
             rays along the axis.
     """
-    return _estimate('11point', rays, points)
+    return _estimate('11point', rays, points, refine)
 
 
-def axis_8_point(rays: np.ndarray, points: np.ndarray) -> AxisEstimate:
+def axis_8_point(rays: np.ndarray, points: np.ndarray, *, refine: bool = False) -> AxisEstimate:
     """8-point algorithm (Agrawal eq. 8): five-point polynomial solver on the 4-D null space.
 
     For N > 8 the null space is spanned by the four smallest right singular vectors;
     of the (up to 10) real solutions the one with the smallest RMS residual is kept.
+    With many noisy points that 4-D least-squares space is a poor one (the method is
+    meant for minimal samples): use :func:`ransac_axis` or ``refine=True`` there.
 
     Args:
         rays: (N, 3) unit camera rays, N >= 8.
         points: (N, 3) non-coplanar target points in the target frame.
+        refine: polish the result by least squares on the geometric residual (``axis_refine``).
 
     Raises:
         CalibrationError: as :func:`axis_11_point` (rank < 8), or no real solution.
     """
-    return _estimate('8point', rays, points)
+    return _estimate('8point', rays, points, refine)
 
 
-def axis_planar(rays: np.ndarray, board_points_2d: np.ndarray) -> AxisEstimate:
+def axis_planar(rays: np.ndarray, board_points_2d: np.ndarray, *, refine: bool = False) -> AxisEstimate:
     """Planar-grid 8-point algorithm (Agrawal §6.1): one pose of a board with ``P_z = 0``.
 
     Args:
         rays: (N, 3) unit camera rays, N >= 8.
         board_points_2d: (N, 2) board coordinates ``(P_x, P_y)``, not collinear.
+        refine: polish the result by least squares on the geometric residual (``axis_refine``).
 
     Returns:
         An estimate whose four candidates are two mirror poses (the board reflected in a
@@ -250,13 +259,13 @@ def axis_planar(rays: np.ndarray, board_points_2d: np.ndarray) -> AxisEstimate:
     Raises:
         CalibrationError: too few / bad input, collinear board points, rank < 8.
     """
-    return _estimate('planar', rays, board_points_2d)
+    return _estimate('planar', rays, board_points_2d, refine)
 
 
 # -------------------------------------------------------------------- RANSAC
 def ransac_axis(rays: np.ndarray, points: np.ndarray, *, method: str = '8point', threshold: float = 2e-3,
                 iterations: int = 200, rng: np.random.Generator | int | None = None,
-                refit: bool = True) -> AxisEstimate:
+                refit: bool = True, refine: bool = False) -> AxisEstimate:
     """RANSAC around :func:`axis_8_point`, :func:`axis_11_point` or :func:`axis_planar` (Agrawal §3.2).
 
     Each iteration solves a minimal sample (8, 11 or 8 points); every real solution is
@@ -273,6 +282,8 @@ def ransac_axis(rays: np.ndarray, points: np.ndarray, *, method: str = '8point',
         iterations: number of minimal samples.
         rng: generator or seed; the result is deterministic for a given seed.
         refit: re-estimate on the inliers of the best hypothesis.
+        refine: then polish by least squares on the geometric residual over the inliers
+            (``axis_refine``; inliers re-selected once with the polished pose).
 
     Returns:
         :class:`AxisEstimate` with ``inliers`` and the RMS residual over them.
@@ -327,4 +338,14 @@ def ransac_axis(rays: np.ndarray, points: np.ndarray, *, method: str = '8point',
         count, cost, inl, hyp = c_count, c_cost, c_inl, cand
         if same:
             break
-    return _finish(hyp, v, p3, inl, method)
+    est = _finish(hyp, v, p3, inl, method)
+    for _ in range(2 if refine else 0):
+        hyp = refine_axis(v, p3, est)
+        new_inl = hypothesis_residual(hyp[0], hyp[1], v, p3) ** 2 < t2
+        if new_inl.sum() <= minimum:
+            break
+        same = np.array_equal(new_inl, est.inliers)
+        est = _finish(hyp, v, p3, new_inl, method)
+        if same:
+            break
+    return est
