@@ -33,10 +33,19 @@ frames, :func:`linear_extrinsics_plucker`, is a cross-check: for axial cameras
 its null space has the extra known vector ``(E, R) = (0, n_1 n_2^T)`` (Li,
 Hartley & Kim 2008), which is projected out.
 
-Conditioning. The translation *scale* is only seen through the spread of the
-virtual centres along the axis (a millimetre for a 13 mm port over a +-35 deg
-field): a central (pinhole) camera has none. The linear estimate is therefore
-noise-sensitive in ``|T|``; :mod:`extrinsics_refine` polishes it.
+Conditioning (measured in ``test/calibration/test_extrinsics.py``: 13 mm ports,
+80 points 0.5-2 m away, f = 800 px, 0.276 m baseline). The R and ``f`` columns of
+the design matrix differ only through the spread of the virtual centres along
+the axis (under a millimetre over a +-35 deg field): a central camera has none.
+So §5 as printed is exact on exact data (1e-11) but its ``R`` from the E_v
+entries degrades by a decade per decade of pixel noise: 0.025 deg at 1e-4 px,
+2.4 deg at 1e-2 px, tens of degrees at 0.1 px. ``rotation='essential'`` takes
+``R`` (and the direction of ``T``) from the 3x3 block instead, an ordinary
+essential matrix of the centred virtual frames: 0.02 / 0.09 / 0.18 deg at
+0.1 / 0.5 / 1 px. ``|T|`` itself stays weakly observable at any noise level
+(Cramer-Rao sigma > 10 % at 0.5 px from correspondences alone); a known
+distance between points fixes it (:func:`initial_extrinsics`,
+:mod:`extrinsics_refine`).
 """
 from __future__ import annotations
 
@@ -295,9 +304,10 @@ def linear_extrinsics_16pt(
         rays_1, rays_2: (N, 3) unit camera rays (optical frames) of N >= 16
             corresponding pixels, e.g. ``LensModel.pixel_to_ray``.
         housing_1, housing_2: the cameras' calibrated flat ports.
-        normalize: divide the ``f x, f y`` entries of ``l`` by the mean focal
-            length (column scaling of the design matrix, like Hartley's
-            normalisation; the solution is the same for exact data).
+        normalize: centre ``f`` on its mean (the virtual frames shifted along
+            their axes) and scale the ``f x, f y`` entries by the rms of the
+            centred ``f``, like Hartley's normalisation (the same solution on
+            exact data; see :func:`linear_extrinsics_varifocal`).
         rotation: ``'paper'`` (R from its 8 entries of E_v, §5) or ``'essential'``
             (from the ``[T]x R`` block; see :func:`linear_extrinsics_varifocal`).
         check_degenerate: raise on the degenerate configurations below.
