@@ -125,6 +125,8 @@ def test_decompose_returns_the_four_essential_decompositions():
     assert len(hits) == 1
     for c in cands:  # all four satisfy the coplanarity constraint
         assert np.abs(coplanarity_residual(truth['rays'], truth['points'], c.axis, c.rotation, c.t_perp)).max() < 1e-9
+    with pytest.raises(CalibrationError, match='rank < 2'):
+        decompose(np.outer(a, [1.0, 2.0, 3.0]), s)
 
 
 @pytest.mark.parametrize('seed', range(4))
