@@ -153,3 +153,18 @@ def test_end_to_end_axis_step_layers_and_refinement(case):
     assert np.all(res.rms_px < 1.25 * NOISE_PX * np.sqrt(2.0))
     for p, v in zip(res.poses, sims):
         assert np.linalg.norm(p.translation - v.translation) < 0.003
+
+
+def test_unknown_outer_index_is_refined_with_the_housing():
+    h, sims, pixels, start, poses = _setup(1, n=60, views=3, noise=NOISE_PX)
+    wrong_mu = FlatPortHousing(normal=start.normal, distances=start.distances, indices=(1.0, 1.25))
+    res = refine_housing(pixels, [v.points for v in sims], lens=LENS, housing=wrong_mu, poses=poses,
+                         refine_outer_index=True)
+    assert abs(res.housing.outer_index / 1.333 - 1.0) < 0.01
+    assert abs(res.housing.distances[0] / h.distances[0] - 1.0) < 0.05
+    assert np.all(res.rms_px < 1.25 * NOISE_PX * np.sqrt(2.0))
+    fixed = refine_housing(pixels, [v.points for v in sims], lens=LENS, housing=wrong_mu, poses=poses)
+    assert fixed.housing.outer_index == 1.25 and np.mean(fixed.rms_px) > np.mean(res.rms_px)
+    with pytest.raises(RefineError, match='Case 2'):
+        refine_housing(pixels, [v.points for v in sims], lens=LENS, housing=housing_of(2), poses=poses,
+                       refine_outer_index=True)

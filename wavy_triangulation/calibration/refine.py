@@ -8,10 +8,12 @@ Case 3) and then through the lens (``LensModel.normalized_to_pixel``). Parameter
 the axis (2 dof, a tangent step from the start axis), the observable layer
 thicknesses (a layer whose index equals the outer index, ``d_0`` in Case 2, leaves
 every camera ray unchanged and stays fixed) and one pose (rotation vector applied to
-the start rotation, translation) per board view; all views share the housing. The
-solver is ``scipy.optimize.least_squares`` (trust region, bounds keep thicknesses
-positive) with a block-sparse finite-difference Jacobian: a view's pose moves only
-that view's residuals.
+the start rotation about the board centroid, centroid translation) per board view;
+all views share the housing. Optionally the outer index ``mu_k`` too (§6.2 leaves it
+unknown). Thicknesses are refined as logarithms (positive without bounds), ``mu_k`` as
+``log(mu_k - 1)``. The solver is ``scipy.optimize.least_squares`` (Levenberg-Marquardt
+by default) with a block-sparse forward-difference Jacobian: a view's pose moves only
+that view's residuals, so ``n_housing + 6`` evaluations give it for any number of views.
 """
 from __future__ import annotations
 
@@ -20,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
 from scipy.spatial.transform import Rotation
 
 from ..geometry import FlatPortHousing, LensModel
@@ -28,6 +29,7 @@ from ..geometry.agrawal_afp import afp_case, afp_project
 from .layers import LayerError, _array, _rotation
 
 _INVALID_PX = 100.0  # residual of a point the trial housing cannot project (behind the port)
+_FD_STEP = 1e-7  # finite-difference step of every parameter (rad, log m, m); AFP is exact to ~1e-13
 
 
 class RefineError(LayerError):
@@ -47,7 +49,7 @@ class RefineResult:
     """Result of :func:`refine_housing`.
 
     Attributes:
-        housing: refined housing (indices unchanged).
+        housing: refined housing (indices unchanged unless ``refine_outer_index``).
         poses: refined board poses, one per view.
         rms_px: (V,) RMS reprojection error per view (pixels), valid points only.
         cost: final ``0.5 * sum(residual^2)`` (px^2), as ``least_squares`` reports it.
@@ -87,6 +89,7 @@ def project_board(housing: FlatPortHousing, lens: LensModel, pose: BoardPose,
 def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray | Sequence[np.ndarray], *,
                    lens: LensModel, housing: FlatPortHousing,
                    poses: BoardPose | Sequence[BoardPose], refine_axis: bool = True,
+                   refine_outer_index: bool = False,
                    method: str = 'lm', loss: str = 'linear', f_scale_px: float = 1.0,
                    max_nfev: int = 400) -> RefineResult:
     """Refine axis, thicknesses and board poses by minimising pixel reprojection error (§5).
@@ -98,9 +101,9 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
         housing: start housing (Agrawal Case 1, 2 or 3, e.g. from ``layers.solve_layers``).
         poses: start pose per view (e.g. ``choose_rotation`` + ``solve_layers`` translations).
         refine_axis: also refine the port axis (2 dof).
-        method: ``'lm'`` (Levenberg-Marquardt, dense Jacobian; best in the narrow
-            thickness valley of Case 3) or ``'trf'`` (block-sparse Jacobian, robust losses;
-            cheaper for many views).
+        refine_outer_index: also refine ``mu_k`` (e.g. after ``solve_index_case1``).
+        method: ``'lm'`` (Levenberg-Marquardt; best in the narrow thickness valley of
+            Case 3) or ``'trf'`` (trust region, allows robust losses).
         loss, f_scale_px: robust loss of ``least_squares`` (``'trf'`` only) and its scale in pixels.
         max_nfev: function evaluation budget.
 
@@ -130,8 +133,11 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
                               '(board behind the port or wrong pose)')
     mu = np.asarray(housing.indices)
     free = np.abs(mu[:-1] - mu[-1]) > 1e-12
+    if refine_outer_index and abs(mu[-1] - mu[0]) <= 1e-12:
+        raise RefineError('refine_outer_index: the outer index equals mu_0 (Case 2) and leaves no trace')
     n_axis = 2 if refine_axis else 0
-    n_h = n_axis + int(free.sum())
+    n_free = int(free.sum())
+    n_h = n_axis + n_free + int(refine_outer_index)
     n_views = len(starts)
     n_res = 2 * sum(u.shape[0] for u in obs)
     n_par = n_h + 6 * n_views
@@ -145,8 +151,11 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
     def unpack(x: np.ndarray) -> tuple[FlatPortHousing, list[BoardPose]]:
         axis = axis0 + (x[:2] @ basis if refine_axis else 0.0)
         dists = dist0.copy()
-        dists[free] = np.exp(x[n_axis:n_h])  # log thicknesses: positive without bounds
-        h = FlatPortHousing(normal=axis, distances=tuple(dists), indices=housing.indices)
+        dists[free] = np.exp(x[n_axis:n_axis + n_free])  # log thicknesses: positive without bounds
+        indices = list(housing.indices)
+        if refine_outer_index:
+            indices[-1] = 1.0 + float(np.exp(x[n_h - 1]))
+        h = FlatPortHousing(normal=axis, distances=tuple(dists), indices=tuple(indices))
         ps = []
         for j, (start, c) in enumerate(zip(starts, centroids)):
             # rotation about the board centroid, translation of the centroid: decoupled steps
@@ -165,19 +174,34 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
             out.append(r.reshape(-1))
         return np.concatenate(out)
 
-    sparsity = lil_matrix((n_res, n_par), dtype=int)
-    sparsity[:, :n_h] = 1
-    row = 0
-    for j, u in enumerate(obs):
-        sparsity[row:row + 2 * u.shape[0], n_h + 6 * j:n_h + 6 * j + 6] = 1
-        row += 2 * u.shape[0]
-    x0 = np.concatenate([np.zeros(n_axis), np.log(dist0[free]), np.zeros(6 * n_views)])
+    rows = np.repeat(np.arange(n_views), [2 * u.shape[0] for u in obs])  # view of each residual
+
+    def jacobian(x: np.ndarray) -> np.ndarray:
+        # Block-sparse forward differences: a view's pose moves only its own residuals, so
+        # pose column k of every view is stepped at once (n_h + 6 evaluations for any V).
+        f0 = residuals(x)
+        jac = np.zeros((n_res, n_par))
+        for i in range(n_h + 6):
+            cols = [i] if i < n_h else [n_h + 6 * j + i - n_h for j in range(n_views)]
+            xs = x.copy()
+            xs[cols] += _FD_STEP
+            diff = (residuals(xs) - f0) / _FD_STEP
+            if i < n_h:
+                jac[:, i] = diff
+            else:
+                jac[np.arange(n_res), np.asarray(cols)[rows]] = diff
+        return jac
+    if refine_outer_index and mu[-1] <= 1.0:
+        raise RefineError(f'refine_outer_index needs a start outer index > 1, got {mu[-1]}')
+    mu_start = [np.log(mu[-1] - 1.0)] if refine_outer_index else []
+    x0 = np.concatenate([np.zeros(n_axis), np.log(dist0[free]), mu_start, np.zeros(6 * n_views)])
     # typical step sizes (rad, log m, m): x_scale='jac' lets a weakly observed axis (Case 2) run away
-    scale = np.concatenate([np.full(n_axis, 0.01), np.full(int(free.sum()), 0.1), np.full(6 * n_views, 0.01)])
+    scale = np.concatenate([np.full(n_axis, 0.01), np.full(n_free + len(mu_start), 0.1),
+                            np.full(6 * n_views, 0.01)])
     if method == 'lm' and loss != 'linear':
         raise RefineError(f"loss {loss!r} needs method='trf' (Levenberg-Marquardt is least squares only)")
-    extra = {} if method == 'lm' else {'jac_sparsity': sparsity, 'loss': loss, 'f_scale': f_scale_px}
-    res = least_squares(residuals, x0, method=method, x_scale=scale, max_nfev=max_nfev,
+    extra = {} if method == 'lm' else {'loss': loss, 'f_scale': f_scale_px}
+    res = least_squares(residuals, x0, jac=jacobian, method=method, x_scale=scale, max_nfev=max_nfev,
                         xtol=1e-10, ftol=1e-10, gtol=1e-10, **extra)
     h, ps = unpack(res.x)
     rms, n_bad = [], 0
