@@ -291,3 +291,12 @@ def test_ransac_refine_with_outliers():
     assert not fine.inliers[bad].any() and fine.inliers.sum() >= 78
     assert axis_error_deg(fine, t) < axis_error_deg(rough, t)
     assert fine.residual_rms <= rough.residual_rms
+
+
+def test_8_point_refine_polishes_every_root():
+    # seed 218: the root with the smallest residual before the polish is 53 deg off (a local minimum)
+    t = scene(218, n=80, noise_px=0.5)
+    assert axis_error_deg(axis_8_point(t['rays'], t['points']), t) > 30.0
+    est = axis_8_point(t['rays'], t['points'], refine=True)
+    assert axis_error_deg(est, t) < 1.0
+    assert est.residual_rms < 2.0 * 0.5 / F_PX

@@ -199,8 +199,23 @@ def _estimate(method: str, rays: object, points: object, refine: bool) -> AxisEs
     v = _rays(rays, minimum=minimum)
     p = _points(points, len(v), dim=dim)
     p3 = _pad(p)
-    est = _finish(_best(solver(v, p), v, p3), v, p3, np.ones(len(v), dtype=bool), method)
-    return _finish(refine_axis(v, p3, est), v, p3, est.inliers, method) if refine else est
+    hyps = solver(v, p)
+    everyone = np.ones(len(v), dtype=bool)
+    if not refine:
+        return _finish(_best(hyps, v, p3), v, p3, everyone, method)
+    # polish every root (the 8-point method has up to 10): the smallest residual before the
+    # polish is not always the basin of the smallest residual after it
+    polished = []
+    for hyp in hyps:
+        try:
+            start = _finish(hyp, v, p3, everyone, method)
+            polished.append(_finish(refine_axis(v, p3, start), v, p3, everyone, method))
+        except CalibrationError:
+            continue
+    if not polished:
+        _best(hyps, v, p3)  # raises the reason
+        return _finish(hyps[0], v, p3, everyone, method)
+    return min(polished, key=lambda e: e.residual_rms)
 
 
 def axis_11_point(rays: np.ndarray, points: np.ndarray, *, refine: bool = False) -> AxisEstimate:
