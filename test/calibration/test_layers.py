@@ -150,3 +150,22 @@ def test_input_guards():
     with pytest.raises(LayerError, match='proper rotation'):
         solve_layers(view.rays, view.points, **{**kw, 'rotation': -view.rotation})
     assert issubclass(LayerError, ValueError)
+
+
+@pytest.mark.parametrize('case', [1, 2, 3])
+def test_choose_rotation_among_the_axis_step_candidates(case):
+    """axis_planar's four candidates (two mirror poses, each with its twisted pair) and
+    decompose's four (both axis signs): only the true pose has positive thicknesses."""
+    from wavy_triangulation.calibration import axis_planar, decompose
+    h = housing_of(case)
+    view = simulate_view(h, *VIEW_POSE, seed=20 + case)
+    est = axis_planar(view.rays, view.points[:, :2])
+    assert len(est.candidates) == 4
+    choice = choose_rotation(est.candidates, view.rays, view.points, indices=h.indices)
+    np.testing.assert_allclose(choice.rotation, view.rotation, atol=1e-6)
+    np.testing.assert_allclose(choice.solution.translation, view.translation, atol=1e-6)
+    assert sum(s is not None and s.feasible for s in choice.solutions) == 1
+    both_signs = decompose(est.essential, np.cross(est.axis, est.t_perp))
+    choice = choose_rotation(both_signs, view.rays, view.points, indices=h.indices)
+    assert sum(s is None for s in choice.solutions) == 2  # the axis pointing back at the camera
+    np.testing.assert_allclose(choice.rotation, view.rotation, atol=1e-6)

@@ -272,6 +272,7 @@ def choose_rotation(candidates: Sequence[object], rays: np.ndarray, points: np.n
     """
     if not candidates:
         raise LayerError('choose_rotation needs at least one rotation candidate')
+    v = _array(rays, (-1, 3), 'rays')
     sols: list[LayerSolution | None] = []
     pairs = []
     for c in candidates:
@@ -279,15 +280,13 @@ def choose_rotation(candidates: Sequence[object], rays: np.ndarray, points: np.n
         cand_axis = getattr(c, 'axis', axis)
         if cand_axis is None:
             raise LayerError('choose_rotation: a (rotation, t_perp) candidate needs axis=')
-        pairs.append((np.asarray(rot, float), np.asarray(tp, float)))
-        try:
-            sols.append(solve_layers(rays, points, axis=cand_axis, rotation=rot, t_perp=tp, indices=indices,
-                                     fixed_distances=fixed_distances, check=False))
-        except LayerError as exc:
-            if ('rotation' in str(exc) and 'proper' in str(exc)) or 'point away' in str(exc):
-                sols.append(None)  # a reflection (det -1) or an axis pointing back at the camera
-            else:
-                raise
+        rot = _array(rot, (3, 3), 'candidate rotation')
+        pairs.append((rot, _array(tp, (3,), 'candidate t_perp')))
+        if np.linalg.det(rot) < 0 or np.any(v @ _unit(cand_axis, 'candidate axis') <= 0.0):
+            sols.append(None)  # a reflection (det -1) or an axis pointing back at the camera
+            continue
+        sols.append(solve_layers(v, points, axis=cand_axis, rotation=rot, t_perp=tp, indices=indices,
+                                 fixed_distances=fixed_distances, check=False))
     ok = [i for i, s in enumerate(sols) if s is not None and s.feasible]
     if not ok:
         raise LayerError('no rotation candidate gives positive thicknesses with the board beyond the port: '
