@@ -276,6 +276,48 @@ def test_pure_rotation_is_degenerate():
         calibrate_extrinsics(px1, px2, LENS, LENS, H1, H2)
 
 
+def _board(rvec, centre):
+    """A 9 x 6 checkerboard of 4 cm squares (54 corners), camera-1 frame."""
+    g = np.stack(np.meshgrid(np.arange(9), np.arange(6)), -1).reshape(-1, 2) * 0.04
+    P = np.c_[g - g.mean(0), np.zeros(len(g))]
+    return P @ Rotation.from_rotvec(rvec).as_matrix().T + np.asarray(centre)
+
+
+def _image(X1, h1=H1, h2=H2, lens=LENS):
+    r1, ok1 = newton_project(h1, X1)
+    r2, ok2 = newton_project(h2, (X1 - T_TRUE) @ R_TRUE)
+    assert ok1.all() and ok2.all()
+    return lens.normalized_to_pixel(r1[:, :2] / r1[:, 2:]), lens.normalized_to_pixel(r2[:, :2] / r2[:, 2:])
+
+
+def test_one_board_is_degenerate_two_boards_are_not():
+    plane = _board([0.2, 0.3, 0.0], [0.1, 0.0, 1.0])
+    px1, px2 = _image(plane)
+    with pytest.raises(DegenerateConfigurationError, match='one plane'):
+        linear_extrinsics_16pt(rays(px1), rays(px2), H1, H2)
+    both = np.r_[plane, _board([-0.3, 0.1, 0.1], [-0.1, 0.05, 1.5])]
+    px1, px2 = _image(both)
+    R, T = linear_extrinsics_16pt(rays(px1), rays(px2), H1, H2)
+    assert rot_err_deg(R, R_TRUE) < 1e-6 and np.abs(T - T_TRUE).max() < 1e-8
+
+
+def test_exact_with_lens_distortion_and_strongly_tilted_ports():
+    lens = LensModel(np.array([[790.0, 0.0, 650.0], [0.0, 805.0, 470.0], [0.0, 0.0, 1.0]]),
+                     np.array([-0.12, 0.05, 0.001, -0.0005, 0.0]), 'plumb_bob', 1280, 960)
+    h1 = FlatPortHousing(normal=np.array([0.15, -0.1, 1.0]), distances=(0.005, 0.008), indices=(1.0, 1.49, 1.333))
+    h2 = FlatPortHousing(normal=np.array([-0.12, 0.2, 1.0]), distances=(0.004, 0.012), indices=(1.0, 1.52, 1.34))
+    X1, _, _ = make_scene(40, seed=9)
+    px1, px2 = _image(X1, h1, h2, lens)
+    r1, r2 = lens.pixel_to_ray(px1), lens.pixel_to_ray(px2)
+    for rotation in ('paper', 'essential'):
+        R, T = linear_extrinsics_16pt(r1, r2, h1, h2, rotation=rotation)
+        assert rot_err_deg(R, R_TRUE) < 1e-6 and np.abs(T - T_TRUE).max() < 1e-8
+    R, T = linear_extrinsics_plucker(r1, r2, h1, h2)
+    assert rot_err_deg(R, R_TRUE) < 1e-6 and np.abs(T - T_TRUE).max() < 1e-8
+    R, T, _, sol = refine_extrinsics(px1, px2, lens, lens, h1, h2, R_TRUE, T_TRUE)
+    assert np.sqrt(np.mean(sol.fun ** 2)) < 1e-6 and np.abs(T - T_TRUE).max() < 1e-7
+
+
 def test_errors_are_calibration_value_errors():
     assert issubclass(DegenerateConfigurationError, ExtrinsicsInputError)
     assert issubclass(ExtrinsicsInputError, CalibrationError)

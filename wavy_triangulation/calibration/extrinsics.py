@@ -209,8 +209,20 @@ def _check_pairs(rays_1: np.ndarray, rays_2: np.ndarray, minimum: int) -> None:
         raise ExtrinsicsInputError(f'too few correspondences: {a.shape[0]} < {minimum}')
 
 
+def homography_rms_deg(d1: np.ndarray, d2: np.ndarray) -> float:
+    """RMS angle (degrees) left by the DLT homography ``d1 ~ H d2`` between unit directions (N, 3)."""
+    z = np.zeros((len(d1), 3))
+    a = np.concatenate([np.concatenate([z, -d1[:, 2:3] * d2, d1[:, 1:2] * d2], axis=1),
+                        np.concatenate([d1[:, 2:3] * d2, z, -d1[:, 0:1] * d2], axis=1)])
+    H = np.linalg.svd(a, full_matrices=True)[2][-1].reshape(3, 3)
+    hd = d2 @ H.T
+    hd /= np.maximum(np.linalg.norm(hd, axis=1), 1e-300)[:, None]
+    cos = np.abs(np.einsum('ni,ni->n', hd, d1))
+    return float(np.degrees(np.sqrt(np.mean(np.arccos(np.clip(cos, -1.0, 1.0)) ** 2))))
+
+
 def _check_geometry(vr_1: VarifocalRays, vr_2: VarifocalRays, *, min_focal_spread: float,
-                    min_parallax_deg: float) -> None:
+                    min_parallax_deg: float, min_homography_deg: float) -> None:
     """Degenerate configurations named before solving (module docstring, 'Conditioning')."""
     for k, vr in ((1, vr_1), (2, vr_2)):
         spread = float(np.ptp(vr.focal) / np.mean(vr.focal))
@@ -229,6 +241,11 @@ def _check_geometry(vr_1: VarifocalRays, vr_2: VarifocalRays, *, min_focal_sprea
         raise DegenerateConfigurationError(
             f'degenerate: a pure rotation explains the ray pairs to {rms:.3g} deg rms (< {min_parallax_deg} deg): '
             'no baseline parallax (pure rotation or points too far)')
+    h_rms = homography_rms_deg(d1, d2)
+    if h_rms < min_homography_deg:
+        raise DegenerateConfigurationError(
+            f'degenerate: a homography explains the ray pairs to {h_rms:.3g} deg rms (< {min_homography_deg} deg): '
+            'the points lie on one plane (use several board poses) or the parallax is too small')
 
 
 # ------------------------------------------------------------ triangulation
@@ -297,6 +314,7 @@ def linear_extrinsics_16pt(
     check_degenerate: bool = True,
     min_focal_spread: float = 1e-3,
     min_parallax_deg: float = 0.05,
+    min_homography_deg: float = 0.2,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pose ``(R (3, 3), T (3,))`` of camera 2 in camera 1 (``X_1 = R X_2 + T``) by §5.
 
@@ -313,16 +331,21 @@ def linear_extrinsics_16pt(
         check_degenerate: raise on the degenerate configurations below.
         min_focal_spread: least ``ptp(f) / mean(f)`` per camera (rays near the axis).
         min_parallax_deg: least rms angle a pure rotation leaves between the ray pairs.
+        min_homography_deg: least rms angle a homography leaves (:func:`homography_rms_deg`):
+            the linear methods need points off one plane (a single board view is
+            degenerate for them, as for the pinhole 8-point; noise-free it is rank 16
+            but with singular values ~1e-10).
 
     Raises:
         ExtrinsicsInputError: too few / unpaired / non-finite rays, rays missing the port.
-        DegenerateConfigurationError: all rays near the axis, or pure rotation.
+        DegenerateConfigurationError: all rays near the axis, pure rotation, or one plane of points.
     """
     _check_pairs(rays_1, rays_2, MIN_CORRESPONDENCES)
     vr_1 = varifocal_rays(rays_1, housing_1, name='rays_1')
     vr_2 = varifocal_rays(rays_2, housing_2, name='rays_2')
     if check_degenerate:
-        _check_geometry(vr_1, vr_2, min_focal_spread=min_focal_spread, min_parallax_deg=min_parallax_deg)
+        _check_geometry(vr_1, vr_2, min_focal_spread=min_focal_spread, min_parallax_deg=min_parallax_deg,
+                        min_homography_deg=min_homography_deg)
     R_v, T_v = linear_extrinsics_varifocal(vr_1, vr_2, normalize=normalize, rotation=rotation)
     return virtual_to_camera_pose(R_v, T_v, housing_1, housing_2)
 
@@ -448,7 +471,7 @@ def initial_extrinsics(
     vr_1 = varifocal_rays(rays_1, housing_1, name='rays_1')
     vr_2 = varifocal_rays(rays_2, housing_2, name='rays_2')
     if check_degenerate:
-        _check_geometry(vr_1, vr_2, min_focal_spread=1e-3, min_parallax_deg=0.05)
+        _check_geometry(vr_1, vr_2, min_focal_spread=1e-3, min_parallax_deg=0.05, min_homography_deg=0.2)
     R_lin, T_lin = virtual_to_camera_pose(*linear_extrinsics_varifocal(vr_1, vr_2), housing_1, housing_2)
     R_ess, T_ess = virtual_to_camera_pose(*linear_extrinsics_varifocal(vr_1, vr_2, rotation='essential'),
                                           housing_1, housing_2)
