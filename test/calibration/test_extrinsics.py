@@ -214,13 +214,13 @@ def test_baseline_scale_is_weak_without_known_distances(scene):
     0.5 px is tens of percent (80 points, 13 mm ports), far from 1 %: hence known_distances."""
     X1, px1, px2 = scene
     _, _, _, sol = refine_extrinsics(px1, px2, LENS, LENS, H1, H2, R_TRUE, T_TRUE)
-    cov = np.linalg.pinv(sol.jac.T @ sol.jac) * 0.5 ** 2
+    cov = np.linalg.inv(sol.jac.T @ sol.jac) * 0.5 ** 2
     t_dir = T_TRUE / np.linalg.norm(T_TRUE)
     sigma_scale = float(np.sqrt(t_dir @ cov[3:6, 3:6] @ t_dir)) / np.linalg.norm(T_TRUE)
     assert sigma_scale > 0.1
     _, _, _, sol = refine_extrinsics(px1, px2, LENS, LENS, H1, H2, R_TRUE, T_TRUE,
                                      known_distances=board_pairs(X1, step=4))
-    cov = np.linalg.pinv(sol.jac.T @ sol.jac) * 0.5 ** 2
+    cov = np.linalg.inv(sol.jac.T @ sol.jac) * 0.5 ** 2
     assert float(np.sqrt(t_dir @ cov[3:6, 3:6] @ t_dir)) / np.linalg.norm(T_TRUE) < 0.004  # measured 0.26 %
 
 

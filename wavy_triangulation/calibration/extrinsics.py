@@ -191,6 +191,13 @@ def skew(t: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
 
 
+def null_vector(a: np.ndarray) -> np.ndarray:
+    """Unit right singular vector of the smallest singular value of ``a`` (M, K), also for M < K."""
+    if a.shape[0] < a.shape[1]:
+        a = np.concatenate([a, np.zeros((a.shape[1] - a.shape[0], a.shape[1]))])
+    return np.linalg.svd(a, full_matrices=False)[2][-1]
+
+
 def nearest_rotation(m: np.ndarray) -> np.ndarray:
     """The rotation closest to ``m`` (3, 3) in Frobenius norm."""
     u, _, vt = np.linalg.svd(m)
@@ -214,7 +221,7 @@ def homography_rms_deg(d1: np.ndarray, d2: np.ndarray) -> float:
     z = np.zeros((len(d1), 3))
     a = np.concatenate([np.concatenate([z, -d1[:, 2:3] * d2, d1[:, 1:2] * d2], axis=1),
                         np.concatenate([d1[:, 2:3] * d2, z, -d1[:, 0:1] * d2], axis=1)])
-    H = np.linalg.svd(a, full_matrices=True)[2][-1].reshape(3, 3)
+    H = null_vector(a).reshape(3, 3)
     hd = d2 @ H.T
     hd /= np.maximum(np.linalg.norm(hd, axis=1), 1e-300)[:, None]
     cos = np.abs(np.einsum('ni,ni->n', hd, d1))
@@ -377,8 +384,7 @@ def linear_extrinsics_varifocal(vr_1: VarifocalRays, vr_2: VarifocalRays, *,
     design = np.einsum('ni,nj->nij', l1, l2).reshape(len(l1), 25) @ _EV_BASIS
     col = np.linalg.norm(design, axis=0)
     col = np.where(col > 0.0, col, 1.0)
-    _, _, vt = np.linalg.svd(design / col, full_matrices=True)
-    x = vt[-1] / col
+    x = null_vector(design / col) / col
     x[9:] /= s  # diag(1,1,1,s,s) E_v diag(1,1,1,s,s) carries s on every R entry
     if rotation == 'essential':
         # G = [T]x R of the shifted frames; |T| from |G|_F = sqrt(2) |T| with the scale the R entries give
@@ -439,7 +445,7 @@ def central_essential(vr_1: VarifocalRays, vr_2: VarifocalRays) -> tuple[np.ndar
     to ``|T|``. The frames are the virtual frames shifted to the mean centres.
     """
     a = np.einsum('ni,nj->nij', vr_1.lines[:, :3], vr_2.lines[:, :3]).reshape(-1, 9)
-    G = np.linalg.svd(a, full_matrices=True)[2][-1].reshape(3, 3)
+    G = null_vector(a).reshape(3, 3)
     best, best_score = None, -1
     c1, c2 = np.zeros_like(vr_1.lines[:, :3]), np.zeros_like(vr_2.lines[:, :3])
     for R, t in essential_decompose(G):
@@ -525,7 +531,7 @@ def linear_extrinsics_plucker(
     spur = np.concatenate([np.zeros(9), np.outer(housing_1.normal, housing_2.normal).ravel()])
     spur /= np.linalg.norm(spur)
     basis = np.linalg.svd(np.eye(18) - np.outer(spur, spur))[0][:, :17]  # orthonormal complement of spur
-    y = np.linalg.svd(design @ basis, full_matrices=True)[2][-1]
+    y = null_vector(design @ basis)
     x = basis @ y
     E_c, R_c = x[:9].reshape(3, 3), x[9:].reshape(3, 3)
     q1f, q2f = axis_frame(housing_1.normal), axis_frame(housing_2.normal)
@@ -553,7 +559,7 @@ def pinhole_extrinsics(rays_1: np.ndarray, rays_2: np.ndarray) -> tuple[np.ndarr
     b = np.asarray(rays_2, dtype=np.float64)
     if not (np.isfinite(a).all() and np.isfinite(b).all()):
         raise ExtrinsicsInputError('rays_1 / rays_2 are not finite')
-    G = np.linalg.svd(np.einsum('ni,nj->nij', a, b).reshape(len(a), 9), full_matrices=True)[2][-1].reshape(3, 3)
+    G = null_vector(np.einsum('ni,nj->nij', a, b).reshape(len(a), 9)).reshape(3, 3)
     zero = np.zeros_like(a)
     best, best_score = None, -1
     for R, t in essential_decompose(G):

@@ -188,8 +188,12 @@ def refine_extrinsics(
         return J
 
     x0 = np.concatenate([Rotation.from_matrix(R0).as_rotvec(), T0, np.asarray(points0, dtype=float).ravel()])
-    sol = least_squares(fun, x0, jac=jac, method='trf', tr_solver='exact', loss=loss, f_scale=f_scale_px,
-                        x_scale='jac', max_nfev=max_nfev, xtol=1e-10, ftol=1e-10, gtol=1e-10)
+    if loss == 'linear':  # MINPACK's own QR: no BLAS threads (trf's dense SVDs crawl on a busy machine)
+        sol = least_squares(fun, x0, jac=jac, method='lm', x_scale='jac', max_nfev=max_nfev,
+                            xtol=1e-10, ftol=1e-10, gtol=1e-10)
+    else:
+        sol = least_squares(fun, x0, jac=jac, method='trf', tr_solver='exact', loss=loss, f_scale=f_scale_px,
+                            x_scale='jac', max_nfev=max_nfev, xtol=1e-10, ftol=1e-10, gtol=1e-10)
     R, T, X = unpack(sol.x)
     return R, T, X, sol
 
