@@ -261,6 +261,20 @@ def test_unpaired_and_nan(scene):
         calibrate_extrinsics(bad, px2, LENS, LENS, H1, H2)
 
 
+def test_refine_input_guards(scene):
+    X1, px1, px2 = scene
+    with pytest.raises(ExtrinsicsInputError, match='proper rotation'):
+        refine_extrinsics(px1, px2, LENS, LENS, H1, H2, -np.eye(3), T_TRUE)
+    with pytest.raises(ExtrinsicsInputError, match='T0'):
+        refine_extrinsics(px1, px2, LENS, LENS, H1, H2, R_TRUE, [0.1, np.nan, 0.0])
+    with pytest.raises(ExtrinsicsInputError, match='points0'):
+        refine_extrinsics(px1, px2, LENS, LENS, H1, H2, R_TRUE, T_TRUE, points0=X1[:-1])
+    with pytest.raises(ExtrinsicsInputError, match=r'known_distances\[0\]'):
+        refine_extrinsics(px1, px2, LENS, LENS, H1, H2, R_TRUE, T_TRUE, known_distances=[(0, 0, 0.1)])
+    with pytest.raises(ExtrinsicsInputError, match='two different point indices'):
+        refine_extrinsics(px1, px2, LENS, LENS, H1, H2, R_TRUE, T_TRUE, known_distances=[(0, 80, 0.1)])
+
+
 def test_points_near_the_axis_are_degenerate():
     """Rays within ~2 deg of the port axis: one virtual centre, a central camera."""
     _, px1, px2 = make_scene(30, half_fov=(0.03, 0.03), R=np.eye(3), T=np.array([0.01, 0.0, 0.0]), seed=4)

@@ -4,10 +4,13 @@ Parameters: rotation vector and ``T`` of camera 2 in camera 1 (``X_1 = R X_2 + T
 and the 3D points in the camera-1 frame. Each point is projected through each
 housing with the varifocal forward projection (``varifocal_project``, §4.3:
 recurrence start then Newton, exact to ~1e-15 in the invariant) and the lens
-(``LensModel.normalized_to_pixel``); ``scipy.optimize.least_squares`` (trf,
-exact trust-region solves) with a dense Jacobian by central differences in which
-the x (y, z) coordinates of all points are stepped at once (each point touches
-only its own 4 residuals), so a Jacobian costs 18 projections of all points.
+(``LensModel.normalized_to_pixel``); ``scipy.optimize.least_squares`` with a
+dense Jacobian by central differences in which the x (y, z) coordinates of all
+points are stepped at once (each point touches only its own 4 residuals), so a
+Jacobian costs 18 projections of all points. Plain least squares runs
+Levenberg-Marquardt (MINPACK, ~5 evaluations from the linear start); a robust
+``loss`` needs trf (exact trust-region solves: dense SVDs, slow when BLAS
+threads compete for the cores; ~300 x 250 for 60 points).
 
 Scale. Correspondences alone fix ``|T|`` only through the non-centrality of
 the ports (the spread of the virtual centres, ~1 mm for a 13 mm port), which
@@ -105,6 +108,31 @@ def _check_pixels(pixels_1: np.ndarray, pixels_2: np.ndarray) -> tuple[np.ndarra
     return a, b
 
 
+def _check_pose(R0: np.ndarray, T0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    R = np.asarray(R0, dtype=np.float64)
+    T = np.asarray(T0, dtype=np.float64)
+    if R.shape != (3, 3) or not np.isfinite(R).all() or not np.allclose(R @ R.T, np.eye(3), atol=1e-6) \
+            or np.linalg.det(R) < 0.0:
+        raise ExtrinsicsInputError(f'R0 must be a 3x3 proper rotation matrix, got {R.tolist()}')
+    if T.shape != (3,) or not np.isfinite(T).all():
+        raise ExtrinsicsInputError(f'T0 must be a finite 3-vector, got {T.tolist()}')
+    return R, T
+
+
+def _check_distances(known_distances: Sequence[tuple[int, int, float]], n: int) -> list[tuple[int, int, float]]:
+    pairs = []
+    for k, item in enumerate(known_distances):
+        try:
+            i, j, d = int(item[0]), int(item[1]), float(item[2])
+        except (TypeError, ValueError, IndexError) as exc:
+            raise ExtrinsicsInputError(f'known_distances[{k}] must be (i, j, metres), got {item!r}') from exc
+        if not (0 <= i < n and 0 <= j < n) or i == j or not (np.isfinite(d) and d > 0.0):
+            raise ExtrinsicsInputError(
+                f'known_distances[{k}] = {item!r}: needs two different point indices in [0, {n}) and a distance > 0')
+        pairs.append((i, j, d))
+    return pairs
+
+
 def refine_extrinsics(
     pixels_1: np.ndarray,
     pixels_2: np.ndarray,
@@ -139,13 +167,17 @@ def refine_extrinsics(
     u1, u2 = _check_pixels(pixels_1, pixels_2)
     n = len(u1)
     t1, t2 = VarifocalTable(housing_1), VarifocalTable(housing_2)
-    R0 = np.asarray(R0, dtype=np.float64)
-    T0 = np.asarray(T0, dtype=np.float64)
+    R0, T0 = _check_pose(R0, T0)
     if points0 is None:
         vr1 = varifocal_rays(lens_1.pixel_to_ray(u1), housing_1, name='pixels_1')
         vr2 = varifocal_rays(lens_2.pixel_to_ray(u2), housing_2, name='pixels_2')
         points0 = triangulate_pose(vr1, vr2, R0, T0)[0]
-    pairs = [(int(i), int(j), float(d)) for i, j, d in known_distances]
+    points0 = np.asarray(points0, dtype=np.float64)
+    if points0.shape != (n, 3) or not np.isfinite(points0).all():
+        raise ExtrinsicsInputError(f'points0 must be finite with shape ({n}, 3), got {points0.shape}')
+    if not (np.isfinite(distance_sigma_m) and distance_sigma_m > 0.0):
+        raise ExtrinsicsInputError(f'distance_sigma_m must be > 0 metres, got {distance_sigma_m!r}')
+    pairs = _check_distances(known_distances, n)
     ii = np.array([p[0] for p in pairs], dtype=int)
     jj = np.array([p[1] for p in pairs], dtype=int)
     dd = np.array([p[2] for p in pairs], dtype=float)
