@@ -238,6 +238,22 @@ def test_ransac_rejects_gross_outliers(scene):
     assert abs(res.baseline / np.linalg.norm(T_TRUE) - 1.0) < 0.01
 
 
+def test_robust_loss_refinement_shrugs_off_an_outlier():
+    """Huber by reweighted LM solves: one 25 px outlier among 30 points."""
+    X1, px1, px2 = make_scene(30, seed=12)
+    rng = np.random.default_rng(8)
+    n1, n2 = px1 + rng.normal(0, 0.3, px1.shape), px2 + rng.normal(0, 0.3, px2.shape)
+    n2[4] += (25.0, -20.0)
+    kd = board_pairs(X1, step=2)
+    R0, T0 = initial_extrinsics(rays(n1), rays(n2), H1, H2, known_distances=kd)
+    args = (n1, n2, LENS, LENS, H1, H2, R0, T0)
+    R_h, T_h, _, sol = refine_extrinsics(*args, known_distances=kd, loss='huber', f_scale_px=1.0)
+    R_l, T_l, _, _ = refine_extrinsics(*args, known_distances=kd)
+    assert sol.success
+    assert np.linalg.norm(T_h - T_TRUE) < np.linalg.norm(T_l - T_TRUE)
+    assert rot_err_deg(R_h, R_TRUE) < 0.2 and np.linalg.norm(T_h - T_TRUE) / np.linalg.norm(T_TRUE) < 0.01
+
+
 # ------------------------------------------------------------------ guards
 def test_too_few_correspondences(scene):
     _, px1, px2 = scene

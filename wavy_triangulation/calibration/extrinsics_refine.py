@@ -8,9 +8,8 @@ recurrence start then Newton, exact to ~1e-15 in the invariant) and the lens
 dense Jacobian by central differences in which the x (y, z) coordinates of all
 points are stepped at once (each point touches only its own 4 residuals), so a
 Jacobian costs 18 projections of all points. Plain least squares runs
-Levenberg-Marquardt (MINPACK, ~5 evaluations from the linear start); a robust
-``loss`` needs trf (exact trust-region solves: dense SVDs, slow when BLAS
-threads compete for the cores; ~300 x 250 for 60 points).
+Levenberg-Marquardt (MINPACK, ~5 evaluations from the linear start); robust
+losses (Huber, Cauchy) by iteratively reweighted LM solves.
 
 Scale. Correspondences alone fix ``|T|`` only through the non-centrality of
 the ports (the spread of the virtual centres, ~1 mm for a 13 mm port), which
@@ -148,6 +147,7 @@ def refine_extrinsics(
     distance_sigma_m: float = 1e-4,
     loss: str = 'linear',
     f_scale_px: float = 1.0,
+    irls_rounds: int = 8,
     max_nfev: int = 100,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
     """Minimise the refractive reprojection error (pixels) in both cameras.
@@ -159,7 +159,10 @@ def refine_extrinsics(
         points0: (N, 3) start points in the camera-1 frame; default: triangulated.
         known_distances: ``(i, j, d)`` point pairs ``|X_i - X_j| = d`` metres (board geometry).
         distance_sigma_m: weight of those residuals (1 px residual per sigma).
-        loss, f_scale_px: robust loss of ``least_squares`` ('linear', 'huber', 'soft_l1', ...).
+        loss, f_scale_px: ``'linear'``, or ``'huber'`` / ``'cauchy'`` on each camera's 2D
+            residual norm with scale ``f_scale_px``, by iteratively reweighted least squares
+            (at most ``irls_rounds`` LM solves; the distance residuals are not reweighted).
+        max_nfev: per LM solve.
 
     Returns:
         ``(R, T, points (N, 3), scipy OptimizeResult)``.
@@ -178,6 +181,10 @@ def refine_extrinsics(
     if not (np.isfinite(distance_sigma_m) and distance_sigma_m > 0.0):
         raise ExtrinsicsInputError(f'distance_sigma_m must be > 0 metres, got {distance_sigma_m!r}')
     pairs = _check_distances(known_distances, n)
+    if loss not in ('linear', 'huber', 'cauchy'):
+        raise ExtrinsicsInputError(f"loss must be 'linear', 'huber' or 'cauchy', got {loss!r}")
+    if not (np.isfinite(f_scale_px) and f_scale_px > 0.0):
+        raise ExtrinsicsInputError(f'f_scale_px must be > 0, got {f_scale_px!r}')
     ii = np.array([p[0] for p in pairs], dtype=int)
     jj = np.array([p[1] for p in pairs], dtype=int)
     dd = np.array([p[2] for p in pairs], dtype=float)
@@ -185,11 +192,17 @@ def refine_extrinsics(
     def unpack(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6], x[6:].reshape(n, 3)
 
-    def fun(x: np.ndarray) -> np.ndarray:
+    sqrt_w = np.ones(4 * n)  # IRLS weights of the reprojection residuals (robust losses)
+
+    def raw(x: np.ndarray) -> np.ndarray:
         R, T, X = unpack(x)
         r1, r2 = reprojection_residuals(R, T, X, u1, u2, lens_1, lens_2, t1, t2)
         res = np.concatenate([r1, r2], axis=1)
-        res = np.where(np.isfinite(res), res, _INVALID_PX).ravel()
+        return np.where(np.isfinite(res), res, _INVALID_PX).ravel()
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        X = x[6:].reshape(n, 3)
+        res = sqrt_w * raw(x)
         if len(pairs):
             res = np.concatenate([res, (np.linalg.norm(X[ii] - X[jj], axis=1) - dd) / distance_sigma_m])
         return res
@@ -220,12 +233,23 @@ def refine_extrinsics(
         return J
 
     x0 = np.concatenate([Rotation.from_matrix(R0).as_rotvec(), T0, np.asarray(points0, dtype=float).ravel()])
-    if loss == 'linear':  # MINPACK's own QR: no BLAS threads (trf's dense SVDs crawl on a busy machine)
-        sol = least_squares(fun, x0, jac=jac, method='lm', x_scale='jac', max_nfev=max_nfev,
+    # MINPACK's LM (own QR, no BLAS threads; scipy's trf stalled on this problem with robust losses and
+    # its dense SVDs crawl on a busy machine). Robust losses by iteratively reweighted least squares.
+    x = x0
+    for rnd in range(irls_rounds if loss != 'linear' else 1):
+        if loss != 'linear':
+            err = np.linalg.norm(raw(x).reshape(n, 2, 2), axis=2) / f_scale_px  # (n, camera)
+            if loss == 'huber':
+                w = np.where(err <= 1.0, 1.0, 1.0 / np.maximum(err, 1e-300))
+            else:
+                w = 1.0 / (1.0 + err * err)
+            new_w = np.repeat(np.sqrt(w).ravel(), 2)
+            if rnd > 0 and np.allclose(new_w, sqrt_w, atol=1e-4):
+                break
+            sqrt_w[:] = new_w
+        sol = least_squares(fun, x, jac=jac, method='lm', x_scale='jac', max_nfev=max_nfev,
                             xtol=1e-10, ftol=1e-10, gtol=1e-10)
-    else:
-        sol = least_squares(fun, x0, jac=jac, method='trf', tr_solver='exact', loss=loss, f_scale=f_scale_px,
-                            x_scale='jac', max_nfev=max_nfev, xtol=1e-10, ftol=1e-10, gtol=1e-10)
+        x = sol.x
     R, T, X = unpack(sol.x)
     return R, T, X, sol
 
