@@ -272,8 +272,25 @@ def calibrate_extrinsics(
     """:func:`initial_extrinsics` start (optionally RANSAC over ``ransac_sample``-point subsets), then
     :func:`refine_extrinsics` on the inliers. Returns an :class:`ExtrinsicsResult`.
 
+    Args:
+        pixels_1, pixels_2: (N, 2) corresponding pixels, N >= 16.
+        lens_1, lens_2, housing_1, housing_2: per-camera intrinsics and calibrated ports.
+        known_distances: ``(i, j, metres)`` between points (board squares); without
+            any the baseline length rests on the ports' non-centrality alone, which
+            is weak (module docstring): R and the direction of T are still fine.
+        ransac_iterations: 0 for none; else subsets of ``ransac_sample`` points.
+        inlier_threshold_px: a correspondence is an inlier when the larger of its two
+            reprojection errors (midpoint-triangulated point) is below this.
+        seed: RANSAC sampling.
+        refine_options: passed to :func:`refine_extrinsics` (``loss``, ``f_scale_px``, ...).
+
     RANSAC scores each linear candidate by the refractive reprojection error of the
-    triangulated points (both cameras, max of the two) against ``inlier_threshold_px``.
+    triangulated points (both cameras, max of the two) against ``inlier_threshold_px``;
+    after refinement the inliers are re-classified with the refined pose and the
+    refinement repeated if they changed (at most 3 passes).
+
+    Raises:
+        ExtrinsicsInputError / DegenerateConfigurationError: as :func:`linear_extrinsics_16pt`.
     """
     u1, u2 = _check_pixels(pixels_1, pixels_2)
     rays_1, rays_2 = lens_1.pixel_to_ray(u1), lens_2.pixel_to_ray(u2)
