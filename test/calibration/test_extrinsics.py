@@ -187,6 +187,17 @@ def test_refined_at_half_pixel_within_half_degree_and_one_percent(scene):
     np.testing.assert_allclose(res.points, X1, atol=0.02)
 
 
+def test_without_known_distances_rotation_and_direction_hold(scene):
+    """No board geometry: R and the direction of T are still right; |T| is not claimed."""
+    _, px1, px2 = scene
+    rng = np.random.default_rng(11)
+    n1, n2 = px1 + rng.normal(0, 0.5, px1.shape), px2 + rng.normal(0, 0.5, px2.shape)
+    res = calibrate_extrinsics(n1, n2, LENS, LENS, H1, H2)
+    assert rot_err_deg(res.R, R_TRUE) < 0.5
+    assert dir_err_deg(res.T, T_TRUE) < 1.0
+    assert res.rms_px.max() < 0.6
+
+
 def test_refined_error_grows_with_noise(scene):
     X1, px1, px2 = scene
     kd = board_pairs(X1, step=4)
