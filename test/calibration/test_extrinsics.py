@@ -24,6 +24,7 @@ from wavy_triangulation.calibration.extrinsics import (
     linear_extrinsics_16pt,
     linear_extrinsics_plucker,
     pinhole_extrinsics,
+    translation_given_rotation,
     varifocal_rays,
     virtual_to_camera_pose,
 )
@@ -104,6 +105,8 @@ def test_ev_of_the_true_pose_annihilates_every_pair(scene):
     np.testing.assert_allclose(E_v[:3, 4], R_v[:, 0])
     wrong = ev_matrix(ev_unknowns(R_v, T_v * 1.01))
     assert np.abs(np.einsum('ni,ij,nj->n', vr1.lines, wrong, vr2.lines)).max() > 1e-6
+    # T from eq. 20 given R is linear and, on exact data, exact (the virtual centres fix its scale)
+    np.testing.assert_allclose(translation_given_rotation(vr1, vr2, R_v), T_v, atol=1e-10)
     # and the virtual <-> camera pose maps are inverse
     R_c, T_c = virtual_to_camera_pose(R_v, T_v, H1, H2)
     np.testing.assert_allclose(R_c, R_TRUE, atol=1e-15)
