@@ -225,7 +225,7 @@ def test_refine_from_truth_with_exact_pixels_stays_put(scene):
 
 def test_baseline_scale_is_weak_without_known_distances(scene):
     """Measured, not wished: the Cramer-Rao sigma of |T| from correspondences alone at
-    0.5 px is tens of percent (80 points, 13 mm ports), far from 1 %: hence known_distances."""
+    0.5 px is 130 % (80 points, 13 mm ports), far from 1 %: hence known_distances."""
     X1, px1, px2 = scene
     _, _, _, sol = refine_extrinsics(px1, px2, LENS, LENS, H1, H2, R_TRUE, T_TRUE)
     cov = np.linalg.inv(sol.jac.T @ sol.jac) * 0.5 ** 2
@@ -235,7 +235,7 @@ def test_baseline_scale_is_weak_without_known_distances(scene):
     _, _, _, sol = refine_extrinsics(px1, px2, LENS, LENS, H1, H2, R_TRUE, T_TRUE,
                                      known_distances=board_pairs(X1, step=4))
     cov = np.linalg.inv(sol.jac.T @ sol.jac) * 0.5 ** 2
-    assert float(np.sqrt(t_dir @ cov[3:6, 3:6] @ t_dir)) / np.linalg.norm(T_TRUE) < 0.004  # measured 0.26 %
+    assert float(np.sqrt(t_dir @ cov[3:6, 3:6] @ t_dir)) / np.linalg.norm(T_TRUE) < 0.004  # measured 0.20 % (20 pairs)
 
 
 def test_ransac_rejects_gross_outliers(scene):
