@@ -25,6 +25,7 @@ COMMANDS = {
     'learn-distortion': ('learn_distortion', 'learn each camera\'s Sigma_x from a bag of a static scene'),
     'run': ('run', 'start the live triangulation node with a parameter file'),
     'play': ('play', 'publish a recorded bag to its topics in real time'),
+    'calibrate': ('calibrate', 'calibrate the cameras\' flat ports and the rig from checkerboard views'),
 }
 
 

@@ -47,18 +47,31 @@ def image_topics(available: Sequence[str], names: Sequence[str]) -> list[str]:
     return chosen
 
 
-def board_views(bag: str | Path, topics: Sequence[str], board: Board, *, slop_ns: int = 20_000_000,
+def board_views(bag: str | Path, topics: Sequence[str | Sequence[str]], board: Board, *, slop_ns: int = 20_000_000,
                 progress: bool = True) -> list[BoardView]:
-    """The board poses of ``bag`` seen on ``topics`` (one per camera), in stamp order."""
-    images: list[dict[int, np.ndarray | None]] = [{} for _ in topics]
-    index = {t: i for i, t in enumerate(topics)}
-    for item in read_messages(Path(bag), topics=set(topics)):
+    """The board poses of ``bag`` seen on ``topics`` (one per camera), in stamp order.
+
+    A camera's entry may list candidate topics (e.g. raw and ``/compressed``): the first of
+    them found in the bag is used (:func:`camera_topic_candidates`)."""
+    options = [[t] if isinstance(t, str) else list(t) for t in topics]
+    owner = {t: i for i, cands in enumerate(options) for t in cands}
+    chosen: list[str | None] = [None] * len(options)
+    images: list[dict[int, np.ndarray | None]] = [{} for _ in options]
+    for item in read_messages(Path(bag), topics=set(owner)):
+        cam = owner[item.topic]
+        if chosen[cam] is None:
+            chosen[cam] = item.topic
+        elif chosen[cam] != item.topic:
+            continue  # both transports recorded: keep the first one seen
         stamp = item.message.header.stamp
         ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
         try:
-            images[index[item.topic]][ns] = decode_image(item.message)
+            images[cam][ns] = decode_image(item.message)
         except ImageDecodeError:
-            images[index[item.topic]][ns] = None
+            images[cam][ns] = None
+    missing = [' or '.join(o) for o, c in zip(options, chosen) if c is None]
+    if missing:
+        raise ValueError(f'{bag}: no images on {"; ".join(missing)}')
     first = sorted(images[0])
     views = []
     with ProgressBar(len(first), 'corners', enabled=progress and len(first) > 0) as bar:
@@ -71,3 +84,8 @@ def board_views(bag: str | Path, topics: Sequence[str], board: Board, *, slop_ns
             views.append(BoardView(ns, tuple(corners)))
             bar.update()
     return views
+
+
+def camera_topic_candidates(name: str) -> tuple[str, str]:
+    """``/stereo/<name>/image_raw`` and its ``/compressed``: the rig's default image topics."""
+    return f'/stereo/{name}/image_raw', f'/stereo/{name}/image_raw/compressed'

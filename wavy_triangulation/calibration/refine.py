@@ -89,7 +89,7 @@ def project_board(housing: FlatPortHousing, lens: LensModel, pose: BoardPose,
 def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray | Sequence[np.ndarray], *,
                    lens: LensModel, housing: FlatPortHousing,
                    poses: BoardPose | Sequence[BoardPose], refine_axis: bool = True,
-                   refine_outer_index: bool = False,
+                   refine_outer_index: bool = False, fixed_layers: Sequence[int] = (),
                    method: str = 'lm', loss: str = 'linear', f_scale_px: float = 1.0,
                    max_nfev: int = 400) -> RefineResult:
     """Refine axis, thicknesses and board poses by minimising pixel reprojection error (§5).
@@ -102,6 +102,9 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
         poses: start pose per view (e.g. ``choose_rotation`` + ``solve_layers`` translations).
         refine_axis: also refine the port axis (2 dof).
         refine_outer_index: also refine ``mu_k`` (e.g. after ``solve_index_case1``).
+        fixed_layers: layer numbers whose thickness stays as given (e.g. the glass of a port
+            whose thickness the maker states: in Case 3 it trades off against the air gap
+            and is barely observable, §7).
         method: ``'lm'`` (Levenberg-Marquardt; best in the narrow thickness valley of
             Case 3) or ``'trf'`` (trust region, allows robust losses).
         loss, f_scale_px: robust loss of ``least_squares`` (``'trf'`` only) and its scale in pixels.
@@ -133,6 +136,9 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
                               '(board behind the port or wrong pose)')
     mu = np.asarray(housing.indices)
     free = np.abs(mu[:-1] - mu[-1]) > 1e-12
+    if any(not 0 <= int(i) < free.size for i in fixed_layers):
+        raise RefineError(f'fixed_layers must be layer numbers 0..{free.size - 1}, got {list(fixed_layers)}')
+    free[[int(i) for i in fixed_layers]] = False
     if refine_outer_index and abs(mu[-1] - mu[0]) <= 1e-12:
         raise RefineError('refine_outer_index: the outer index equals mu_0 (Case 2) and leaves no trace')
     n_axis = 2 if refine_axis else 0

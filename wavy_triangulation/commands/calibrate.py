@@ -1,0 +1,123 @@
+"""Calibrate a submerged rig from a bag of checkerboard views: each camera's flat port, then the rig.
+
+Corners are detected in every image (OpenCV, sub-pixel, with a progress bar). Per camera,
+from its in-air intrinsics, the port axis and layer thicknesses are estimated linearly per
+view (Agrawal et al. 2012 §6.1, §4) and refined with every board pose by the reprojection
+error (§5); the rig is the varifocal model's 16-point linear solve refined by the refractive
+reprojection error, scaled by the board (``--extrinsics varifocal``), or by default composed
+from the refined board poses of the views both cameras saw. Per-image reprojection errors are printed, and the
+result is written as a parameter file the triangulation node loads as is (rig frame on the
+first camera, see ``calibration.rig_file``). With every index 1 (no refraction, e.g. an
+in-air rig) the cameras are treated as pinholes and the rig comes from OpenCV's
+stereoCalibrate with the intrinsics fixed.
+
+--board counts squares (10x8 has 9x7 inner corners). The port layers are given by their
+indices, camera side first (default air gap, acrylic, water: 1.0 1.49 1.333); --distances
+gives their nominal thicknesses as a further start (recommended for thin ports, whose
+refractive signature is faint).
+
+example:
+  wavy-triangulation calibrate bags/checkerboard --board 10x8 --square 0.03 \\
+      --intrinsics left.yaml right.yaml --distances 0.005 0.008 --fix-layers 1 --refine-index \\
+      --output /tmp/rig.yaml
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..calibration.board import Board
+from ..calibration.board_views import board_views, camera_topic_candidates
+from ..calibration.intrinsics_io import read_intrinsics
+from ..calibration.rig_calibration import calibrate_rig
+from ..calibration.rig_file import CalibratedCamera, write_rig_file
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('bag', help='rosbag2 directory or .mcap file with one image topic per camera')
+    parser.add_argument('--board', required=True, help='COLSxROWS squares of the checkerboard, e.g. 10x8')
+    parser.add_argument('--square', required=True, type=float, help='side of a square (m)')
+    parser.add_argument('--intrinsics', required=True, nargs='+', metavar='YAML',
+                        help='in-air intrinsics per camera (ROS camera_calibration YAML, OpenCV or CamOdoCal)')
+    parser.add_argument('--cameras', nargs='+', default=['left', 'right'], help='camera names (default left right)')
+    parser.add_argument('--topics', nargs='+', default=None,
+                        help='image topic per camera (default /stereo/<camera>/image_raw[/compressed])')
+    parser.add_argument('--indices', nargs='+', type=float, default=[1.0, 1.49, 1.333],
+                        help='refractive indices of the port, camera medium first, outside last')
+    parser.add_argument('--distances', nargs='+', type=float, default=None,
+                        help='nominal layer thicknesses (m), camera side first: a start for the refinement')
+    parser.add_argument('--fix-layers', nargs='+', type=int, default=[], metavar='LAYER',
+                        help='layer numbers (0 = camera side) kept at their --distances (e.g. 1: the glass, '
+                             'whose stated thickness trades off against the air gap)')
+    parser.add_argument('--refine-index', action='store_true', help="also estimate the outside (water) index")
+    parser.add_argument('--extrinsics', choices=['board-poses', 'varifocal'], default='board-poses',
+                        help='rig extrinsics from the refined board poses (default), or the varifocal 16-point '
+                             'linear method refined by the refractive reprojection error (minutes)')
+    parser.add_argument('--max-poses', type=int, default=None, help='use only the first N board poses')
+    parser.add_argument('--surface-height', type=float, default=0.15,
+                        help='water surface above the rig origin for the parameter file (m; pressure replaces it)')
+    parser.add_argument('--output', required=True, help='parameter file to write')
+    parser.add_argument('--quiet', action='store_true', help='no progress bar')
+
+
+def run(args: argparse.Namespace) -> int:
+    board = Board.parse(args.board, args.square)
+    if len(args.intrinsics) != len(args.cameras):
+        raise ValueError(f'{len(args.intrinsics)} intrinsics files for {len(args.cameras)} cameras '
+                         f'({", ".join(args.cameras)})')
+    if args.distances is not None and len(args.distances) != len(args.indices) - 1:
+        raise ValueError(f'--distances needs {len(args.indices) - 1} thicknesses for {len(args.indices)} indices')
+    lenses = [read_intrinsics(p) for p in args.intrinsics]
+    candidates = [[t] for t in args.topics] if args.topics else [camera_topic_candidates(n) for n in args.cameras]
+    if len(candidates) != len(args.cameras):
+        raise ValueError(f'{len(candidates)} --topics for {len(args.cameras)} cameras')
+    views = board_views(Path(args.bag), candidates, board, progress=not args.quiet)
+    if args.max_poses is not None:
+        if args.max_poses < 1:
+            raise ValueError(f'--max-poses must be >= 1, got {args.max_poses}')
+        views = views[:args.max_poses]
+    topics = [c[0].removesuffix('/compressed') for c in candidates]  # the node subscribes raw and /compressed
+    found = np.array([[c is not None for c in v.corners] for v in views])
+    print(f'calibrate: {len(views)} board poses; board found in ' +
+          ', '.join(f'{n} {int(found[:, i].sum())}' for i, n in enumerate(args.cameras)), file=sys.stderr)
+    if args.fix_layers and args.distances is None:
+        raise ValueError('--fix-layers needs --distances (the thicknesses to keep)')
+    rig = calibrate_rig([v.corners for v in views], board, lenses, [tuple(args.indices)] * len(lenses),
+                        nominal_distances=[args.distances] * len(lenses), refine_index=args.refine_index,
+                        fixed_layers=tuple(args.fix_layers), extrinsics=args.extrinsics)
+    for name, cam in zip(args.cameras, rig.cameras):
+        h = cam.housing
+        tilt = np.degrees(np.arccos(np.clip(abs(h.normal[2]), -1.0, 1.0)))
+        print(f'{name}: port normal {np.round(h.normal, 5).tolist()} ({tilt:.2f} deg off the optical axis), '
+              f'distances {[round(d * 1e3, 3) for d in h.distances]} mm, indices {list(h.indices)}')
+        for view, rms in zip(cam.views, cam.rms_px):
+            print(f'  image {view:3d} ({views[view].stamp_ns / 1e9:.3f} s): reprojection RMS {rms:.3f} px')
+        print(f'  mean {float(np.mean(cam.rms_px)):.3f} px over {len(cam.views)} images')
+    # one water for the rig: each camera's estimate of its index (with --refine-index) averaged
+    water = float(np.mean([c.housing.indices[-1] for c in rig.cameras]))
+
+    def port(h: object) -> tuple:  # the housing's indices with the rig's water outside
+        return tuple(h.indices[:-1]) + (water,)  # type: ignore[attr-defined]
+
+    cams = [CalibratedCamera(args.cameras[0], topics[0], _info_topic(topics[0]), np.eye(3), np.zeros(3),
+                             rig.cameras[0].housing.normal, rig.cameras[0].housing.distances,
+                             port(rig.cameras[0].housing))]
+    for c, pose in enumerate(rig.extrinsics, start=1):
+        h = rig.cameras[c].housing
+        print(f'{args.cameras[c]} in {args.cameras[0]} ({pose.method}): baseline {np.linalg.norm(pose.T) * 1e3:.2f} mm,'
+              f' T {np.round(pose.T * 1e3, 3).tolist()} mm, RMS {np.round(pose.rms_px, 3).tolist()} px')
+        cams.append(CalibratedCamera(args.cameras[c], topics[c], _info_topic(topics[c]), pose.R, pose.T, h.normal,
+                                     h.distances, port(h)))
+    out = write_rig_file(args.output, cams, water_index=water, surface_height=args.surface_height,
+                         header=f'calibrated by wavy-triangulation calibrate from {args.bag} '
+                                f'({len(views)} poses, board {args.board} x {args.square} m)')
+    print(f'wrote {out}')
+    return 0
+
+
+def _info_topic(image_topic: str) -> str:
+    base = image_topic.removesuffix('/compressed')
+    return base.rsplit('/', 1)[0] + '/camera_info'
