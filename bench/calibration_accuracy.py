@@ -4,8 +4,8 @@ end on the simulator's checkerboard bag.
 Simulated (exact correspondences from ``FlatPortHousing.backproject``, pixel noise added; 30
 trials per noise level, pinhole 500 px, port tilted 3 deg, 5 mm air gap + 8 mm acrylic,
 targets 0.5-1.5 m away):
-* port axis error of the 11-point and the 8-point methods on a 3D target (Agrawal Fig. 2/4:
-  the 8-point one is better), and of the planar-board method (§6.1);
+* port axis error of the 11-point and the 8-point methods inside RANSAC on a 3D target
+  (Agrawal Fig. 2/4: the 8-point one is better), and of the planar-board method (§6.1);
 * layer thickness error of the linear §4 step given the 8-point axis;
 * the central approximation: a pinhole pose (OpenCV PnP, refraction ignored) of the same board
   views, its t_z error against the refractive truth (Agrawal Fig. 7's point);
@@ -31,7 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import emit  # noqa: E402
 
-from wavy_triangulation.calibration.axis import axis_8_point, axis_11_point, axis_planar  # noqa: E402
+from wavy_triangulation.calibration.axis import axis_planar, ransac_axis  # noqa: E402
 from wavy_triangulation.calibration.board import Board  # noqa: E402
 from wavy_triangulation.calibration.board_views import board_views  # noqa: E402
 from wavy_triangulation.calibration.extrinsics import linear_extrinsics_16pt  # noqa: E402
@@ -79,9 +79,10 @@ def simulated() -> dict[str, np.ndarray]:
         for _ in range(TRIALS):
             px, pts, rot, t = _views(rng, 60, planar=False)
             rays = LENS.pixel_to_ray(px + rng.normal(0.0, sigma, px.shape))
-            for name, solver in (('axis_11', axis_11_point), ('axis_8', axis_8_point)):
-                try:
-                    est = solver(rays, pts)
+            for name, method in (('axis_11', '11point'), ('axis_8', '8point')):
+                try:  # inside RANSAC, as the paper's §3.2 simulations (3 sigma inlier bound)
+                    est = ransac_axis(rays, pts, method=method, threshold=max(3.0 * sigma, 0.05) / 500.0,
+                                      iterations=40, rng=0)
                     acc[name].append(_angle(est.axis, HOUSING.normal))
                     if name == 'axis_8':
                         sol = solve_layers(rays, pts, axis=est.axis, rotation=est.rotation, t_perp=est.t_perp,
@@ -99,8 +100,9 @@ def simulated() -> dict[str, np.ndarray]:
                 acc['axis_planar'].append(np.nan)
             ok, _, tvec = cv2.solvePnP(bpts, noisy, LENS.K.copy(), np.zeros(5))
             acc['pinhole_tz'].append(abs(float(tvec[2, 0]) - bt[2]) if ok else np.nan)
-            # two cameras 27.5 cm apart see the same points
-            x_cam = bpts @ brot.T + bt
+            # two cameras 27.5 cm apart see the same (non-coplanar: one plane is degenerate) points
+            x_cam = pts @ rot.T + t
+            noisy_3d = px + rng.normal(0.0, sigma, px.shape)
             r2 = rotation_from_rpy(np.radians([1.0, -2.0, 0.5]))
             t2 = np.array([0.275, 0.01, -0.005])  # camera 2 in camera 1: X_1 = R X_2 + T
             x2 = (x_cam - t2) @ r2
@@ -108,7 +110,7 @@ def simulated() -> dict[str, np.ndarray]:
             px2 = LENS.normalized_to_pixel(ray2[:, :2] / ray2[:, 2:3])
             keep = ok2 & (px2[:, 0] > 0) & (px2[:, 0] < 640) & (px2[:, 1] > 0) & (px2[:, 1] < 480)
             try:
-                R, T = linear_extrinsics_16pt(LENS.pixel_to_ray(noisy[keep]),
+                R, T = linear_extrinsics_16pt(LENS.pixel_to_ray(noisy_3d[keep]),
                                               LENS.pixel_to_ray(px2[keep] + rng.normal(0.0, sigma, px2[keep].shape)),
                                               HOUSING, HOUSING)
                 acc['ext_rot'].append(float(np.degrees(np.arccos(np.clip((np.trace(R.T @ r2) - 1) / 2, -1, 1)))))
