@@ -154,10 +154,12 @@ def _pinhole_rms(lens: LensModel, pose: BoardPose, pts: np.ndarray, u: np.ndarra
 
 @dataclass(frozen=True)
 class RigPose:
-    """Camera ``c`` in camera 0: ``X_0 = R X_c + T`` (m), its per-camera RMS reprojection error
-    (2,) px over the shared views, the ``method`` (``'varifocal'``: §5 16-point start and
-    refractive refinement; ``'opencv'``: central cameras, ``cv2.stereoCalibrate`` with the
-    intrinsics fixed) and, for the varifocal method, the full result."""
+    """Camera ``c`` in camera 0: ``X_0 = R X_c + T`` (m); ``rms_px`` (2,): the reprojection
+    error of the rig's own fit per camera (``'varifocal'``, ``'opencv'``), or each camera's mean
+    board reprojection RMS (``'board-poses'``); ``method``: ``'board-poses'`` (the refined
+    board poses of the shared views composed), ``'varifocal'`` (§5 16-point start and
+    refractive refinement, with the full result in ``detail``) or ``'opencv'`` (central
+    cameras, ``cv2.stereoCalibrate`` with the intrinsics fixed)."""
 
     R: np.ndarray
     T: np.ndarray
