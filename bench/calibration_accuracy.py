@@ -10,7 +10,7 @@ targets 0.5-1.5 m away):
 * the central approximation: a pinhole pose (OpenCV PnP, refraction ignored) of the same board
   views, its t_z error against the refractive truth (Agrawal Fig. 7's point);
 * rig extrinsics by the varifocal 16-point linear method (rotation / translation error,
-  varifocal Fig. 9).
+  varifocal Fig. 9), with the rotation as §5 prints it and from the ``[T]x R`` block.
 End to end (``bags/checkerboard``: 12 poses, still water, corners detected by OpenCV): port
 normal error, thickness errors, extrinsics rotation and baseline errors, mean reprojection error
 of the ``calibrate`` pipeline: nominal 4 mm air gap start, the 8 mm glass held at its stated
@@ -73,7 +73,7 @@ def _views(rng: np.random.Generator, n: int, planar: bool) -> tuple[np.ndarray, 
 def simulated() -> dict[str, np.ndarray]:
     rng = np.random.default_rng(0)
     out = {k: np.zeros(len(NOISE)) for k in ('axis_11', 'axis_8', 'axis_planar', 'thickness', 'pinhole_tz',
-                                              'refractive_tz', 'ext_rot', 'ext_t')}
+                                              'refractive_tz', 'ext_rot', 'ext_t', 'ext_rot_essential')}
     for i, sigma in enumerate(NOISE):
         acc = {k: [] for k in out}
         for _ in range(TRIALS):
@@ -115,9 +115,15 @@ def simulated() -> dict[str, np.ndarray]:
                                               HOUSING, HOUSING)
                 acc['ext_rot'].append(float(np.degrees(np.arccos(np.clip((np.trace(R.T @ r2) - 1) / 2, -1, 1)))))
                 acc['ext_t'].append(float(np.linalg.norm(T - t2) / np.linalg.norm(t2)))
+                R_e, _ = linear_extrinsics_16pt(LENS.pixel_to_ray(noisy_3d[keep]),
+                                                LENS.pixel_to_ray(px2[keep] + rng.normal(0.0, sigma, px2[keep].shape)),
+                                                HOUSING, HOUSING, rotation='essential')
+                acc['ext_rot_essential'].append(
+                    float(np.degrees(np.arccos(np.clip((np.trace(R_e.T @ r2) - 1) / 2, -1, 1)))))
             except ValueError:
                 acc['ext_rot'].append(np.nan)
                 acc['ext_t'].append(np.nan)
+                acc['ext_rot_essential'].append(np.nan)
         for k in out:
             out[k][i] = float(np.nanmedian(acc[k])) if np.isfinite(acc[k]).any() else np.nan
     return out
@@ -165,7 +171,8 @@ def _plot(sim: dict[str, np.ndarray]) -> None:
     ax[1].plot(NOISE, 1e3 * sim['pinhole_tz'], 'o-', label='pinhole pose (central approx.)')
     ax[1].plot(NOISE, 1e3 * sim['refractive_tz'], 'o-', label='refractive (§4)')
     ax[1].set(xlabel='pixel noise σ (px)', ylabel='|t_z error| (mm)', yscale='log', title='board distance')
-    ax[2].plot(NOISE, sim['ext_rot'], 'o-', label='rotation (deg)')
+    ax[2].plot(NOISE, sim['ext_rot'], 'o-', label='rotation (deg), §5 as printed')
+    ax[2].plot(NOISE, sim['ext_rot_essential'], 'o-', label='rotation (deg), from the [T]xR block')
     ax[2].plot(NOISE, 100 * sim['ext_t'], 'o-', label='translation (% of baseline)')
     ax[2].set(xlabel='pixel noise σ (px)', title='rig extrinsics, varifocal 16-point (Fig. 9)')
     for a in ax:
