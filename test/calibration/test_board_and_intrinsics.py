@@ -102,3 +102,14 @@ def test_board_views_of_the_checkerboard_bag() -> None:
     assert all(v.corners[0] is not None and v.corners[1] is None for v in lonely)
     with pytest.raises(ValueError, match='middle'):
         image_topics(['/stereo/left/image_raw'], ['middle'])
+
+
+def test_align_orders_turns_reversed_labels() -> None:
+    from wavy_triangulation.calibration.board import align_orders
+
+    a = np.column_stack([np.arange(6.0) * 10, np.zeros(6)]) + [100.0, 50.0]
+    b = a + [200.0, 3.0]  # the other camera, the same labels
+    got = align_orders([a, b[::-1].copy(), None])
+    np.testing.assert_array_equal(got[1], b)
+    assert got[2] is None and got[0] is a
+    assert align_orders([None, None]) == [None, None]

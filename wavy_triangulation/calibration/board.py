@@ -59,8 +59,8 @@ class Board:
 def detect_corners(image: np.ndarray, board: Board) -> np.ndarray | None:
     """Sub-pixel inner corners (N, 2) of ``board`` in a grey uint8 ``image``, or None if not all found.
 
-    The order matches :attr:`Board.points`; a board seen rotated by 180 degrees comes back in
-    reversed order, which a pose fit absorbs (the board is symmetric under that rotation)."""
+    The order matches :attr:`Board.points` from one end of the board; OpenCV may start from
+    either end (a 180-degree turn of the labels): :func:`align_orders` makes cameras agree."""
     if not (isinstance(image, np.ndarray) and image.dtype == np.uint8 and image.ndim == 2 and image.size):
         return None
     pattern = board.pattern
@@ -75,3 +75,15 @@ def detect_corners(image: np.ndarray, board: Board) -> np.ndarray | None:
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
     corners = cv2.cornerSubPix(image, np.ascontiguousarray(corners, dtype=np.float32), (5, 5), (-1, -1), criteria)
     return np.asarray(corners, dtype=np.float64).reshape(-1, 2)
+
+
+def align_orders(corners: list[np.ndarray | None]) -> list[np.ndarray | None]:
+    """One view's corners per camera (N, 2) with every camera's labels turned to agree with the
+    first camera that found the board: reversed where its first-to-last corner vector points
+    against that camera's (cameras of a rig look the same way; a 180-degree turn of the labels
+    flips the vector). Correspondences and composed board poses depend on it."""
+    ref = next((c for c in corners if c is not None), None)
+    if ref is None:
+        return list(corners)
+    span = ref[-1] - ref[0]
+    return [None if c is None else (c[::-1].copy() if (c[-1] - c[0]) @ span < 0.0 else c) for c in corners]

@@ -11,7 +11,9 @@ Per camera (Agrawal et al. 2012), from the views in which it found the board:
    pose (§5, ``refine.refine_housing``).
 
 The rig: by default each shared board pose's two refined camera poses composed (chordal mean
-rotation, mean translation); or (``extrinsics='varifocal'``) the pixel-wise varifocal model's
+rotation, mean translation), then, for two cameras, both ports, the rig and every board pose
+refined together (``stereo_refine``: one board pose seen by both cameras pins the baseline);
+or (``extrinsics='varifocal'``) the pixel-wise varifocal model's
 §5: the board corners both cameras saw at the same pose as correspondences, the linear
 16-point solve as the start, the refractive reprojection error as the refinement and the
 board's square as the scale (``extrinsics_refine.calibrate_extrinsics``).
@@ -22,18 +24,19 @@ then come from OpenCV's PnP and the port is reported as none.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 
 from ..geometry import FlatPortHousing, LensModel
 from .axis import axis_planar
-from .board import Board
+from .board import Board, align_orders
 from .errors import CalibrationError
 from .extrinsics_refine import ExtrinsicsResult, calibrate_extrinsics
 from .layers import choose_rotation
 from .refine import BoardPose, RefineResult, refine_housing
+from .stereo_refine import refine_stereo
 
 
 @dataclass(frozen=True)
@@ -241,6 +244,7 @@ def calibrate_rig(corners: Sequence[Sequence[np.ndarray | None]], board: Board, 
                   extrinsics: str = 'board-poses') -> RigCalibration:
     """``corners[view][camera]`` -> each camera's port, and cameras 1.. in camera 0 (module docstring)."""
     n_cams = len(lenses)
+    corners = [align_orders(list(v)) for v in corners]  # the same corner labelled alike in every camera
     nominal = list(nominal_distances) if nominal_distances is not None else [None] * n_cams
     cams = tuple(calibrate_camera([v[c] for v in corners], board, lenses[c], indices[c],
                                   nominal_distances=nominal[c], refine_index=refine_index,
@@ -260,4 +264,22 @@ def calibrate_rig(corners: Sequence[Sequence[np.ndarray | None]], board: Board, 
             poses.append(_refractive_extrinsics(cams[0], cams[c], both, u0, uc, board, lenses[0], lenses[c],
                                                 method=extrinsics))
         shared.append(both)
+    if n_cams == 2 and extrinsics == 'board-poses' and not (_central(indices[0]) and _central(indices[1])):
+        cams, joint = _joint(cams, corners, board, lenses, poses[0], fixed_layers, refine_index)
+        poses = [joint]
     return RigCalibration(cams, tuple(poses), tuple(shared))
+
+
+def _joint(cams: tuple[CameraCalibration, ...], corners: Sequence[Sequence[np.ndarray | None]], board: Board,
+           lenses: Sequence[LensModel], start: RigPose, fixed_layers: Sequence[int], refine_index: bool
+           ) -> tuple[tuple[CameraCalibration, ...], RigPose]:
+    """Both ports, the rig and the board poses refined together (``stereo_refine``): a board
+    pose seen by both cameras is one pose, which pins the baseline."""
+    first = {v: p for v, p in zip(cams[0].views, cams[0].poses)}
+    views = [v for v in range(len(corners)) if v in first]
+    res = refine_stereo([(corners[v][0], corners[v][1]) for v in views], board.points,
+                        lenses=(lenses[0], lenses[1]), housings=(cams[0].housing, cams[1].housing),
+                        R=start.R, T=start.T, poses=[first[v] for v in views], fixed_layers=fixed_layers,
+                        refine_index=refine_index)
+    updated = tuple(replace(cam, housing=h) for cam, h in zip(cams, res.housings))
+    return updated, RigPose(res.R, res.T, res.rms_px, 'board-poses+joint')
