@@ -78,6 +78,6 @@ def test_calibrate_command_on_the_checkerboard_bag(tmp_path: Path, capsys: pytes
     r = rotation_from_rpy(right.rpy)
     assert np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))) < 0.5
     baseline = right.position - left.position
-    # the baseline's length inherits the board distances, which trade off against the barely
-    # observable air gap (bench/calibration_accuracy.py has the figures): loose here
-    assert abs(np.linalg.norm(baseline) - 0.275) < 0.07 and abs(baseline[0]) > 0.99 * np.linalg.norm(baseline)
+    # one board pose seen by both cameras pins the baseline (the joint refinement); the air gap
+    # itself stays barely observable (bench/calibration_accuracy.py has the figures)
+    assert abs(np.linalg.norm(baseline) - 0.275) < 0.003 and abs(baseline[0]) > 0.999 * np.linalg.norm(baseline)
