@@ -17,7 +17,7 @@ that view's residuals, so ``n_housing + 6`` evaluations give it for any number o
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,6 +84,28 @@ def project_board(housing: FlatPortHousing, lens: LensModel, pose: BoardPose,
     with np.errstate(invalid='ignore', divide='ignore'):
         m = rays[:, :2] / rays[:, 2:3]
     return lens.normalized_to_pixel(m), valid & (rays[:, 2] > 0)
+
+
+def block_sparse_jacobian(residuals: Callable[[np.ndarray], np.ndarray], x: np.ndarray, *, n_shared: int,
+                          n_views: int, view_of_residual: np.ndarray, step: float = _FD_STEP) -> np.ndarray:
+    """Forward-difference Jacobian of ``residuals`` at ``x`` = (``n_shared`` parameters every
+    residual depends on, then 6 pose parameters per view moving only that view's residuals).
+
+    Pose column k of every view is stepped at once, so it costs ``n_shared + 6`` evaluations
+    for any number of views; ``view_of_residual`` (M,) names each residual's view."""
+    f0 = residuals(x)
+    jac = np.zeros((len(f0), len(x)))
+    rows = np.arange(len(f0))
+    for i in range(n_shared + 6):
+        cols = [i] if i < n_shared else [n_shared + 6 * j + i - n_shared for j in range(n_views)]
+        xs = x.copy()
+        xs[cols] += step
+        diff = (residuals(xs) - f0) / step
+        if i < n_shared:
+            jac[:, i] = diff
+        else:
+            jac[rows, np.asarray(cols)[view_of_residual]] = diff
+    return jac
 
 
 def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray | Sequence[np.ndarray], *,
@@ -183,20 +205,8 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
     rows = np.repeat(np.arange(n_views), [2 * u.shape[0] for u in obs])  # view of each residual
 
     def jacobian(x: np.ndarray) -> np.ndarray:
-        # Block-sparse forward differences: a view's pose moves only its own residuals, so
-        # pose column k of every view is stepped at once (n_h + 6 evaluations for any V).
-        f0 = residuals(x)
-        jac = np.zeros((n_res, n_par))
-        for i in range(n_h + 6):
-            cols = [i] if i < n_h else [n_h + 6 * j + i - n_h for j in range(n_views)]
-            xs = x.copy()
-            xs[cols] += _FD_STEP
-            diff = (residuals(xs) - f0) / _FD_STEP
-            if i < n_h:
-                jac[:, i] = diff
-            else:
-                jac[np.arange(n_res), np.asarray(cols)[rows]] = diff
-        return jac
+        return block_sparse_jacobian(residuals, x, n_shared=n_h, n_views=n_views, view_of_residual=rows)
+
     if refine_outer_index and mu[-1] <= 1.0:
         raise RefineError(f'refine_outer_index needs a start outer index > 1, got {mu[-1]}')
     mu_start = [np.log(mu[-1] - 1.0)] if refine_outer_index else []

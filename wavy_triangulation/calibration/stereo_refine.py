@@ -25,9 +25,8 @@ from scipy.spatial.transform import Rotation
 
 from ..geometry import FlatPortHousing, LensModel
 from .errors import CalibrationError
-from .refine import BoardPose, project_board
+from .refine import BoardPose, block_sparse_jacobian, project_board
 
-_FD_STEP = 1e-7
 _INVALID_PX = 100.0
 
 
@@ -119,21 +118,9 @@ def refine_stereo(pixels: Sequence[tuple[np.ndarray | None, np.ndarray | None]],
     x0 = np.concatenate([np.concatenate([[0.0, 0.0], np.log(d0[f])]) for d0, f in zip(d0s, frees)]
                         + [[np.log(housings[0].indices[-1] - 1.0)] if refine_index else []]
                         + [np.zeros(6 + 6 * n_views)])
-    n_par = len(x0)
 
     def jacobian(x: np.ndarray) -> np.ndarray:
-        f0 = residuals(x)
-        jac = np.zeros((len(f0), n_par))
-        for i in range(n_glob + 6):
-            cols = [i] if i < n_glob else [n_glob + 6 * j + i - n_glob for j in range(n_views)]
-            xs = x.copy()
-            xs[cols] += _FD_STEP
-            diff = (residuals(xs) - f0) / _FD_STEP
-            if i < n_glob:
-                jac[:, i] = diff
-            else:
-                jac[np.arange(len(f0)), np.asarray(cols)[rows_view]] = diff
-        return jac
+        return block_sparse_jacobian(residuals, x, n_shared=n_glob, n_views=n_views, view_of_residual=rows_view)
 
     scale = np.concatenate([np.concatenate([[0.01, 0.01], np.full(n - 2, 0.1)]) for n in n_cam]
                            + [[0.1] if refine_index else []] + [np.full(6 + 6 * n_views, 0.01)])
