@@ -27,6 +27,7 @@ from scipy.spatial.transform import Rotation
 from ..geometry import FlatPortHousing, LensModel
 from ..geometry.agrawal_afp import afp_case, afp_project
 from .layers import LayerError, _array, _rotation
+from .uncertainty import PortUncertainty, parameter_covariance, port_uncertainty
 
 _INVALID_PX = 100.0  # residual of a point the trial housing cannot project (behind the port)
 _FD_STEP = 1e-7  # finite-difference step of every parameter (rad, log m, m); AFP is exact to ~1e-13
@@ -56,6 +57,8 @@ class RefineResult:
         n_invalid: points the refined housing cannot project (counted at 100 px each in ``cost``).
         refined_layers: (k,) bool, which thicknesses were free.
         success, message, nfev: from ``least_squares``.
+        uncertainty: standard errors of the refined port (``uncertainty.port_uncertainty``),
+            the pixel noise taken from the final residual.
     """
 
     housing: FlatPortHousing
@@ -67,6 +70,7 @@ class RefineResult:
     success: bool
     message: str
     nfev: int
+    uncertainty: PortUncertainty
 
 
 def _tangent_basis(axis: np.ndarray) -> np.ndarray:
@@ -226,6 +230,9 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
         n_bad += int((~valid).sum())
         err = np.sum((proj[valid] - u[valid]) ** 2, axis=-1)
         rms.append(float(np.sqrt(np.mean(err))) if err.size else np.nan)
+    cov = parameter_covariance(res.jac, res.fun)[:n_h, :n_h]
+    unc = port_uncertainty(cov, distances=np.asarray(h.distances), free=free, axis=refine_axis,
+                           outer_index=h.indices[-1] if refine_outer_index else None)
     return RefineResult(housing=h, poses=tuple(ps), rms_px=np.array(rms), cost=float(res.cost), n_invalid=n_bad,
                         refined_layers=free, success=bool(res.success), message=str(res.message),
-                        nfev=int(res.nfev))
+                        nfev=int(res.nfev), uncertainty=unc)

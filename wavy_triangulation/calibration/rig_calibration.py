@@ -37,13 +37,17 @@ from .extrinsics_refine import ExtrinsicsResult, calibrate_extrinsics
 from .layers import choose_rotation
 from .refine import BoardPose, RefineResult, refine_housing
 from .stereo_refine import refine_stereo
+from .uncertainty import PortUncertainty
 
 
 @dataclass(frozen=True)
 class CameraCalibration:
     """One camera's result: its ``housing``, the board ``poses`` of the ``views`` it used (view
-    indices), the per-view RMS reprojection error (px) and the per-view linear estimates
-    (``linear_axes`` (V, 3), ``linear_distances`` (V, k)) the refinement started from."""
+    indices), the per-view RMS reprojection error (px), the per-view linear estimates
+    (``linear_axes`` (V, 3), ``linear_distances`` (V, k)) the refinement started from, and
+    the standard errors of the port (``uncertainty``; None for a central camera). After the
+    joint two-camera refinement every field but the linear estimates and ``refine`` is the
+    joint result's."""
 
     housing: FlatPortHousing
     views: tuple[int, ...]
@@ -52,6 +56,7 @@ class CameraCalibration:
     linear_axes: np.ndarray
     linear_distances: np.ndarray
     refine: RefineResult | None
+    uncertainty: PortUncertainty | None = None
 
 
 def _central(indices: Sequence[float]) -> bool:
@@ -142,7 +147,8 @@ def calibrate_camera(corners: Sequence[np.ndarray | None], board: Board, lens: L
             best = result
     if best is None:
         raise CalibrationError('the non-linear refinement failed from every start')
-    return CameraCalibration(best.housing, views, best.poses, best.rms_px, axes_arr, dist_arr, best)
+    return CameraCalibration(best.housing, views, best.poses, best.rms_px, axes_arr, dist_arr, best,
+                             best.uncertainty)
 
 
 def _opencv_distortion(lens: LensModel) -> np.ndarray:
@@ -162,13 +168,17 @@ class RigPose:
     board reprojection RMS (``'board-poses'``); ``method``: ``'board-poses'`` (the refined
     board poses of the shared views composed), ``'varifocal'`` (§5 16-point start and
     refractive refinement, with the full result in ``detail``) or ``'opencv'`` (central
-    cameras, ``cv2.stereoCalibrate`` with the intrinsics fixed)."""
+    cameras, ``cv2.stereoCalibrate`` with the intrinsics fixed) or ``'board-poses+joint'``
+    (then refined with both ports, ``stereo_refine``: ``rms_px`` is that fit's, and
+    ``rotation_std_deg``, ``translation_std_m`` (3,) its standard errors; NaN / None otherwise)."""
 
     R: np.ndarray
     T: np.ndarray
     rms_px: np.ndarray
     method: str
     detail: ExtrinsicsResult | None = None
+    rotation_std_deg: float = float('nan')
+    translation_std_m: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -274,12 +284,24 @@ def _joint(cams: tuple[CameraCalibration, ...], corners: Sequence[Sequence[np.nd
            lenses: Sequence[LensModel], start: RigPose, fixed_layers: Sequence[int], refine_index: bool
            ) -> tuple[tuple[CameraCalibration, ...], RigPose]:
     """Both ports, the rig and the board poses refined together (``stereo_refine``): a board
-    pose seen by both cameras is one pose, which pins the baseline."""
-    first = {v: p for v, p in zip(cams[0].views, cams[0].poses)}
-    views = [v for v in range(len(corners)) if v in first]
+    pose seen by both cameras is one pose, which pins the baseline; a pose only one camera saw
+    (e.g. close to its port, filling its view) still constrains that camera's port."""
+    first = dict(zip(cams[0].views, cams[0].poses))
+    second = dict(zip(cams[1].views, cams[1].poses))
+    views = sorted(set(first) | set(second))
+    starts = [first[v] if v in first else
+              BoardPose(start.R @ second[v].rotation, start.R @ second[v].translation + start.T) for v in views]
     res = refine_stereo([(corners[v][0], corners[v][1]) for v in views], board.points,
                         lenses=(lenses[0], lenses[1]), housings=(cams[0].housing, cams[1].housing),
-                        R=start.R, T=start.T, poses=[first[v] for v in views], fixed_layers=fixed_layers,
+                        R=start.R, T=start.T, poses=starts, fixed_layers=fixed_layers,
                         refine_index=refine_index)
-    updated = tuple(replace(cam, housing=h) for cam, h in zip(cams, res.housings))
-    return updated, RigPose(res.R, res.T, res.rms_px, 'board-poses+joint')
+    updated = []
+    for c, cam in enumerate(cams[:2]):
+        idx = [j for j, v in enumerate(views) if corners[v][c] is not None]
+        poses = [res.poses[j] for j in idx]
+        if c == 1:  # board -> camera 1 from board -> camera 0 and camera 1 in camera 0
+            poses = [BoardPose(res.R.T @ p.rotation, res.R.T @ (p.translation - res.T)) for p in poses]
+        updated.append(replace(cam, housing=res.housings[c], views=tuple(views[j] for j in idx), poses=tuple(poses),
+                               rms_px=res.view_rms_px[c, idx], uncertainty=res.port_uncertainties[c]))
+    return tuple(updated), RigPose(res.R, res.T, res.rms_px, 'board-poses+joint',
+                                   rotation_std_deg=res.rotation_std_deg, translation_std_m=res.translation_std_m)

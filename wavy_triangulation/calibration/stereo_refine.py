@@ -26,6 +26,7 @@ from scipy.spatial.transform import Rotation
 from ..geometry import FlatPortHousing, LensModel
 from .errors import CalibrationError
 from .refine import BoardPose, block_sparse_jacobian, project_board
+from .uncertainty import PortUncertainty, parameter_covariance, port_uncertainty
 
 _INVALID_PX = 100.0
 
@@ -33,14 +34,21 @@ _INVALID_PX = 100.0
 @dataclass(frozen=True)
 class StereoRefinement:
     """Refined ports (2,), ``R`` (3, 3) and ``T`` (3,) of camera 1 in camera 0, board poses in
-    camera 0, RMS reprojection error (2,) px per camera, and the optimiser's flag."""
+    camera 0, RMS reprojection error (2,) px per camera and ``view_rms_px`` (2, V) per camera
+    and view (NaN where that camera did not see the board), the optimiser's flag, and the
+    standard errors (``uncertainty``): per port, and of the rig's rotation (deg, ``sqrt`` of
+    the trace of its rotation-vector covariance) and translation (3,) (m)."""
 
     housings: tuple[FlatPortHousing, FlatPortHousing]
     R: np.ndarray
     T: np.ndarray
     poses: tuple[BoardPose, ...]
     rms_px: np.ndarray
+    view_rms_px: np.ndarray
     success: bool
+    port_uncertainties: tuple[PortUncertainty, PortUncertainty]
+    rotation_std_deg: float
+    translation_std_m: np.ndarray
 
 
 def _basis(axis: np.ndarray) -> np.ndarray:
@@ -130,4 +138,26 @@ def refine_stereo(pixels: Sequence[tuple[np.ndarray | None, np.ndarray | None]],
     r = residuals(res.x).reshape(-1, 2)
     cam_of = np.concatenate([np.repeat([c for c, u in enumerate(pair) if u is not None], len(pts)) for pair in obs])
     rms = np.array([np.sqrt(np.mean(np.sum(r[cam_of == c] ** 2, axis=1))) for c in (0, 1)])
-    return StereoRefinement((hs[0], hs[1]), rot, trans, tuple(ps), rms, bool(res.success))
+    view_of = np.concatenate([np.full(len(pts) * sum(u is not None for u in pair), j) for j, pair in enumerate(obs)])
+    view_rms = np.full((2, n_views), np.nan)
+    sq = np.sum(r ** 2, axis=1)
+    for c in (0, 1):
+        sel = cam_of == c
+        counts = np.bincount(view_of[sel], minlength=n_views)
+        sums = np.bincount(view_of[sel], weights=sq[sel], minlength=n_views)
+        seen = counts > 0
+        view_rms[c, seen] = np.sqrt(sums[seen] / counts[seen])
+    cov = parameter_covariance(res.jac, res.fun)
+    k, uncs = 0, []
+    index = hs[0].indices[-1] if refine_index else None
+    idx_col = [sum(n_cam)] if refine_index else []
+    for h, free, n in zip(hs, frees, n_cam):
+        cols = list(range(k, k + n)) + idx_col
+        uncs.append(port_uncertainty(cov[np.ix_(cols, cols)], distances=np.asarray(h.distances), free=free,
+                                     axis=True, outer_index=index))
+        k += n
+    g = sum(n_cam) + int(refine_index)
+    sd = np.sqrt(np.diag(cov))
+    return StereoRefinement((hs[0], hs[1]), rot, trans, tuple(ps), rms, view_rms, bool(res.success),
+                            (uncs[0], uncs[1]), float(np.degrees(np.sqrt(np.sum(sd[g:g + 3] ** 2)))),
+                            sd[g + 3:g + 6].copy())
