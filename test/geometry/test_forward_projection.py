@@ -19,6 +19,7 @@ from raytrace_truth import (
 )
 
 from wavy_triangulation.geometry.agrawal_afp import (
+    WarmAfp,
     afp_case,
     afp_polynomial,
     afp_project,
@@ -66,6 +67,12 @@ def setup(dist: tuple[float, ...], idx: tuple[float, ...], seed: int, n: int = 3
 def run(method: str, housing: FlatPortHousing, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if method == 'afp':
         return afp_project(housing, pts)
+    if method == 'afp_warm':  # roots first solved for a port 3 % thicker and 0.6 deg off, then polished
+        warm = WarmAfp()
+        axis = housing.normal + np.array([0.01, 0.0, 0.0])
+        warm(FlatPortHousing(normal=axis, distances=tuple(1.03 * d for d in housing.distances),
+                             indices=housing.indices), pts)
+        return warm(housing, pts)
     if method == 'varifocal':
         rays, valid, _ = varifocal_project(VarifocalTable(housing), pts)
         return rays, valid
@@ -73,7 +80,7 @@ def run(method: str, housing: FlatPortHousing, pts: np.ndarray) -> tuple[np.ndar
 
 
 # ------------------------------------------------------------------ against the truth
-@pytest.mark.parametrize('method', ['afp', 'varifocal', 'newton'])
+@pytest.mark.parametrize('method', ['afp', 'afp_warm', 'varifocal', 'newton'])
 @pytest.mark.parametrize('name', sorted(CASES))
 def test_matches_bisection_truth(name: str, method: str) -> None:
     housing, truth, pts, rays = setup(*CASES[name], seed=len(name))
@@ -132,7 +139,7 @@ def test_afp_rejects_a_first_layer_without_refraction(dist: tuple, idx: tuple) -
         afp_case(FlatPortHousing(distances=dist, indices=idx))
 
 
-@pytest.mark.parametrize('method', ['afp', 'varifocal', 'newton'])
+@pytest.mark.parametrize('method', ['afp', 'afp_warm', 'varifocal', 'newton'])
 def test_point_on_the_axis(method: str) -> None:
     axis = np.array([0.05, -0.03, 1.0])
     axis /= np.linalg.norm(axis)
@@ -181,7 +188,7 @@ def _points_not_beyond_the_port(housing: FlatPortHousing) -> np.ndarray:
                      0.2 * side])                    # in the plane of the camera centre
 
 
-@pytest.mark.parametrize('method', ['afp', 'varifocal'])
+@pytest.mark.parametrize('method', ['afp', 'afp_warm', 'varifocal'])
 def test_points_not_beyond_the_port_are_invalid(method: str) -> None:
     housing = FlatPortHousing(normal=np.array([0.03, 0.02, 1.0]), distances=(0.02, 0.01),
                               indices=(1.0, 1.49, 1.333))
@@ -336,3 +343,15 @@ def test_varifocal_converges_in_a_few_newton_steps() -> None:
     fixed, valid3, steps3 = varifocal_project(VarifocalTable(housing), pts, newton_iterations=3)
     assert steps3 == 3 and valid3.all()
     assert np.abs(pixels(fixed) - pixels(truth.project(pts))).max() < TOL_PX
+
+
+def test_warm_afp_falls_back_to_the_polynomial_far_from_its_last_roots() -> None:
+    # a start from another point set (or a jump across the field) must not give a wrong root
+    housing, truth, pts, _ = setup(*CASES['case3_air_glass_water'], seed=7)
+    warm = WarmAfp()
+    warm(housing, pts[::-1].copy())  # every point's start is some other point's root
+    got, valid = warm(housing, pts)
+    assert valid.all()
+    assert np.abs(pixels(got) - pixels(truth.project(pts))).max() < TOL_PX
+    fewer, ok = warm(housing, pts[:10])  # a different count: solved afresh
+    assert ok.all() and np.allclose(fewer, got[:10], atol=1e-12)

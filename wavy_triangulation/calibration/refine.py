@@ -25,7 +25,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from ..geometry import FlatPortHousing, LensModel
-from ..geometry.agrawal_afp import afp_case, afp_project
+from ..geometry.agrawal_afp import WarmAfp, afp_case, afp_project
 from .layers import LayerError, _array, _rotation
 from .uncertainty import PortUncertainty, parameter_covariance, port_uncertainty
 
@@ -80,11 +80,13 @@ def _tangent_basis(axis: np.ndarray) -> np.ndarray:
     return np.stack([e1, np.cross(axis, e1)])
 
 
-def project_board(housing: FlatPortHousing, lens: LensModel, pose: BoardPose,
-                  points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (K, 2) and validity (K,) of board points (K, 3) seen through the port (§5 AFP)."""
+def project_board(housing: FlatPortHousing, lens: LensModel, pose: BoardPose, points: np.ndarray, *,
+                  afp: Callable[[FlatPortHousing, np.ndarray], tuple[np.ndarray, np.ndarray]] = afp_project
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (K, 2) and validity (K,) of board points (K, 3) seen through the port (§5 AFP;
+    ``afp`` a ``WarmAfp`` of these points inside a refinement)."""
     pts = points @ pose.rotation.T + pose.translation
-    rays, valid = afp_project(housing, pts)
+    rays, valid = afp(housing, pts)
     with np.errstate(invalid='ignore', divide='ignore'):
         m = rays[:, :2] / rays[:, 2:3]
     return lens.normalized_to_pixel(m), valid & (rays[:, 2] > 0)
@@ -196,11 +198,13 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
             ps.append(BoardPose(rot, centre - rot @ c))
         return h, ps
 
+    warm = [WarmAfp() for _ in obs]
+
     def residuals(x: np.ndarray) -> np.ndarray:
         h, ps = unpack(x)
         out = []
-        for u, p, pose in zip(obs, pts, ps):
-            proj, valid = project_board(h, lens, pose, p)
+        for u, p, pose, afp in zip(obs, pts, ps, warm):
+            proj, valid = project_board(h, lens, pose, p, afp=afp)
             r = proj - u
             r[~valid] = _INVALID_PX
             out.append(r.reshape(-1))

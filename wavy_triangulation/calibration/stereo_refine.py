@@ -24,6 +24,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from ..geometry import FlatPortHousing, LensModel
+from ..geometry.agrawal_afp import WarmAfp
 from .errors import CalibrationError
 from .refine import BoardPose, block_sparse_jacobian, project_board
 from .uncertainty import PortUncertainty, parameter_covariance, port_uncertainty
@@ -60,7 +61,7 @@ def _basis(axis: np.ndarray) -> np.ndarray:
 def refine_stereo(pixels: Sequence[tuple[np.ndarray | None, np.ndarray | None]], points: np.ndarray, *,
                   lenses: tuple[LensModel, LensModel], housings: tuple[FlatPortHousing, FlatPortHousing],
                   R: np.ndarray, T: np.ndarray, poses: Sequence[BoardPose], fixed_layers: Sequence[int] = (),
-                  refine_index: bool = False, max_nfev: int = 60) -> StereoRefinement:
+                  refine_index: bool = False, max_nfev: int = 200) -> StereoRefinement:
     """Refine the rig (module docstring) from a start.
 
     Args:
@@ -107,15 +108,17 @@ def refine_stereo(pixels: Sequence[tuple[np.ndarray | None, np.ndarray | None]],
             ps.append(BoardPose(r, centre - r @ centroid))
         return hs, rot, trans, ps
 
+    warm = [(WarmAfp(), WarmAfp()) for _ in obs]
+
     def residuals(x: np.ndarray) -> np.ndarray:
         hs, rot, trans, ps = unpack(x)
         out = []
-        for pair, pose in zip(obs, ps):
+        for pair, pose, afps in zip(obs, ps, warm):
             in1 = BoardPose(rot.T @ pose.rotation, rot.T @ (pose.translation - trans))
-            for u, h, lens, p in zip(pair, hs, lenses, (pose, in1)):
+            for u, h, lens, p, afp in zip(pair, hs, lenses, (pose, in1), afps):
                 if u is None:
                     continue
-                proj, valid = project_board(h, lens, p, pts)
+                proj, valid = project_board(h, lens, p, pts, afp=afp)
                 r = proj - u
                 r[~valid] = _INVALID_PX
                 out.append(r.reshape(-1))

@@ -148,3 +148,64 @@ def afp_project(housing: FlatPortHousing, points: np.ndarray) -> tuple[np.ndarra
     rays = housing.camera_ray(sin0, e_r)
     valid = ok.reshape(u_x.shape)
     return np.where(valid[..., None], rays, np.nan), valid
+
+
+_POLISH_ITERATIONS = 8
+_POLISH_TOL = 1e-12  # closure residual relative to d_0 + u_x: the polynomial root's own accuracy
+
+
+class WarmAfp:
+    """The AFP of one fixed point set under a slowly changing housing and pose.
+
+    A refinement projects the same board points hundreds of times through nearly the same
+    geometry (finite-difference steps, small Levenberg-Marquardt steps). The first call solves
+    the AFP polynomial (:func:`afp_project`, companion eigenvalues: ~60 us a point for the
+    degree-12 Case 3); later calls start from each point's previous root ``tan(theta_0)`` and
+    Newton-iterate the unsquared closure ``r(tan theta_0) = u_x`` (eq. 9,
+    ``FlatPortHousing.radial_reach``, monotone in ``tan theta_0``, so its root is the AFP's
+    physical root, without the squaring's spurious ones). A point whose Newton iteration
+    does not close to ``1e-12 (d_0 + u_x)``, or whose count of points changes, is solved by
+    the polynomial again. Same rays as :func:`afp_project` to ~1e-12.
+    """
+
+    def __init__(self) -> None:
+        self._tan0: np.ndarray | None = None
+
+    def __call__(self, housing: FlatPortHousing, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Camera-frame points (N, 3) -> unit camera rays (N, 3) and validity (N,), as :func:`afp_project`."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        n = pts.shape[0]
+        u_x, u_y, e_r = housing.por_coordinates(pts)
+        tan0, solved = self._polish(housing, self._tan0, u_x, u_y)
+        rest = ~solved
+        if rest.any():  # the polynomial, then the same polish: every call equally accurate
+            r_rays, r_ok = afp_project(housing, pts[rest])
+            cos0 = r_rays @ housing.normal
+            sin0 = np.linalg.norm(r_rays - cos0[:, None] * housing.normal, axis=-1)
+            start = np.full(n, np.nan)
+            start[rest] = np.where(r_ok, sin0 / np.where(r_ok, cos0, 1.0), np.nan)
+            t2, ok2 = self._polish(housing, start, u_x, u_y)
+            tan0 = np.where(rest, t2, tan0)
+            solved = solved | (rest & ok2)
+        self._tan0 = np.where(solved, tan0, np.nan)
+        rays = np.full((n, 3), np.nan)
+        t = tan0[solved]
+        rays[solved] = housing.camera_ray(t / np.sqrt(1.0 + t * t), e_r[solved])
+        return rays, solved
+
+    @staticmethod
+    def _polish(housing: FlatPortHousing, start: np.ndarray | None, u_x: np.ndarray, u_y: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Newton on the closure from ``start`` (N,) (NaN: no start); the roots and which closed."""
+        n = u_x.shape[0]
+        if start is None or start.shape != (n,):
+            return np.full(n, np.nan), np.zeros(n, dtype=bool)
+        d0 = housing.distances[0]
+        x = np.clip(np.nan_to_num(start, nan=0.0), 0.0, u_x / d0)
+        for _ in range(_POLISH_ITERATIONS):
+            reach, slope = housing.radial_reach(x, u_y)
+            x = x - (reach - u_x) / slope
+        reach, _ = housing.radial_reach(x, u_y)
+        ok = ((np.abs(reach - u_x) <= _POLISH_TOL * (d0 + u_x)) & (x >= 0.0)
+              & (u_y > housing.total_thickness) & np.isfinite(start))
+        return np.where(ok, x, np.nan), ok
