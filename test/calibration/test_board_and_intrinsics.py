@@ -45,11 +45,17 @@ def test_detected_corners_sit_on_the_true_projections() -> None:
         b = -h / 2 + board.points[:, 1] + board.square_m
         truth = cams[m.topic].project(target.center + a[:, None] * target.u_axis + b[:, None] * target.v_axis).pixels
         found = detect_corners(decode_image(m.message), board)
+        whole = cams[m.topic].project(target.center + np.array([[sx * w / 2, sy * h / 2] for sx in (-1, 1)
+                                                                for sy in (-1, 1)]) @ np.stack([target.u_axis,
+                                                                                                target.v_axis]))
+        if not whole.in_image.all():  # a pose close to the other camera's port: not in this view
+            assert found is None, (m.topic, f)
+            continue
         assert found is not None and found.shape == (63, 2), (m.topic, f)
         d = np.linalg.norm(found[:, None] - truth[None], axis=-1).min(axis=1)  # order may be reversed
         errors.append(d)
     err = np.concatenate(errors)
-    assert sum(frames.values()) == 24
+    assert sum(frames.values()) == 80 and len(errors) == 12 * 2 + 28  # 12 far poses in both, 14 close to each
     assert np.median(err) < 0.1 and err.max() < 0.5, (np.median(err), err.max())
 
 
@@ -94,12 +100,16 @@ def test_board_views_of_the_checkerboard_bag() -> None:
                            '/stereo/left/camera_info', '/rig/imu'], ['left', 'right'])
     assert topics == ['/stereo/left/image_raw/compressed', '/stereo/right/image_raw/compressed']
     views = board_views(REPO / 'bags' / 'checkerboard', topics, Board.parse('10x8', 0.03), progress=False)
-    assert len(views) == 12 and all(c is not None and c.shape == (63, 2) for v in views for c in v.corners)
+    # frames 0-11 far, seen by both; 12-25 close to the left port, 26-39 close to the right one
+    seen = [tuple(c is not None for c in v.corners) for v in views]
+    assert seen == [(True, True)] * 12 + [(True, False)] * 14 + [(False, True)] * 14
+    assert all(c.shape == (63, 2) for v in views for c in v.corners if c is not None)
     assert all(a.stamp_ns < b.stamp_ns for a, b in zip(views, views[1:]))
     # the right camera's images paired with nothing: every pose keeps the left corners only
     lonely = board_views(REPO / 'bags' / 'checkerboard', topics, Board.parse('10x8', 0.03), slop_ns=0,
                          progress=False)
-    assert all(v.corners[0] is not None and v.corners[1] is None for v in lonely)
+    assert [v.corners[0] is not None for v in lonely] == [s[0] for s in seen]
+    assert all(v.corners[1] is None for v in lonely)
     with pytest.raises(ValueError, match='middle'):
         image_topics(['/stereo/left/image_raw'], ['middle'])
 

@@ -66,8 +66,12 @@ def test_calibrate_command_on_the_checkerboard_bag(tmp_path: Path, capsys: pytes
     assert main(['calibrate', str(REPO / 'bags' / 'checkerboard'), '--board', '10x8', '--square', '0.03',
                  '--intrinsics', *intrinsics, '--distances', '0.005', '0.008', '--fix-layers', '1',
                  '--refine-index', '--max-poses', '5', '--quiet', '--output', str(out)]) == 0
-    printed = capsys.readouterr().out
+    captured = capsys.readouterr()
+    printed = captured.out
     assert printed.count('reprojection RMS') == 10 and 'wrote' in printed
+    # five poses ~0.9 m away do not determine the 5 mm air gap: said, with the standard error
+    assert captured.err.count("leave layer 0's thickness undetermined") == 2, captured.err
+    assert '(held)' in printed and out.read_text().startswith('# calibrated by') and '+-' in out.read_text()
     rig = load_rig(out)  # the node's parameter file, as is
     left, right = rig.cameras
     for cam in rig.cameras:

@@ -72,3 +72,48 @@ def test_refinement_standard_errors_match_the_spread_over_repeated_noise():
     # 40 draws: the sample spread is within about +-25 % of the truth at 2 sigma
     assert 0.7 < spread_d / pred_d < 1.4, (spread_d, pred_d)
     assert 0.7 < spread_axis / pred_axis < 1.4, (spread_axis, pred_axis)
+
+
+def _views(housing, lens, poses, noise, seed):
+    sims = [simulate_view(housing, r, t, n=60, seed=i, lens=lens) for i, (r, t) in enumerate(poses)]
+    rng = np.random.default_rng(seed)
+    return sims, [v.pixels + rng.normal(0.0, noise, v.pixels.shape) for v in sims]
+
+
+def test_a_thickness_the_views_do_not_determine_stays_near_its_nominal_and_says_so():
+    # a 5 mm air gap + 8 mm glass seen through a narrow (+-9 deg) lens from ~0.9 m: only a
+    # combination of air gap and board distance is seen (Agrawal §7). Started and centred at a
+    # nominal 4 mm, the estimate stays in the physical range, flagged as undetermined.
+    from wavy_triangulation.geometry import FlatPortHousing, LensModel
+
+    narrow = LensModel.pinhole(fx=2000.0, fy=2000.0, cx=320.0, cy=240.0, width=640, height=480)
+    truth = FlatPortHousing(normal=np.array([0.0, 0.0, 1.0]), distances=(0.005, 0.008), indices=(1.0, 1.49, 1.333))
+    poses = [([0.2, -0.1, 0.0], [0.0, 0.0, 0.9]), ([-0.2, 0.15, 0.3], [0.02, -0.01, 0.85])]
+    start = FlatPortHousing(normal=truth.normal, distances=(0.004, 0.008), indices=truth.indices)
+    for seed in range(4):
+        sims, pixels = _views(truth, narrow, poses, 0.05, seed)
+        kw = dict(lens=narrow, housing=start, poses=[BoardPose(v.rotation, v.translation) for v in sims],
+                  fixed_layers=(1,))
+        held = refine_housing(pixels, [v.points for v in sims], prior_distances=(0.004, 0.008), **kw)
+        free = refine_housing(pixels, [v.points for v in sims], **kw)
+        assert held.uncertainty.undetermined_layers() == [0] and held.uncertainty.distances_rel[0] > 0.5
+        assert free.uncertainty.undetermined_layers() == [0]
+        # the unregularised one wanders along the valley (measured 0.3-15 mm), the prior holds it
+        # within its own spread (a factor e) of the nominal; both fit the corners to the noise
+        off_held, off_free = (abs(np.log(r.housing.distances[0] / 0.004)) for r in (held, free))
+        assert off_held < 1.0 and off_held <= off_free, (seed, held.housing.distances, free.housing.distances)
+        assert np.all(held.rms_px < 0.1) and np.all(free.rms_px < 0.1)
+
+
+def test_the_prior_leaves_a_determined_thickness_where_the_views_put_it():
+    # Case 1, 3 cm air gap, close views over a wide field: the data determine d_0 to ~1 %; a
+    # prior 20 % off moves it by well under a tenth of its standard error
+    h = housing_of(1)
+    poses = [([0.2, -0.3, 0.1], [0.05, -0.03, 0.45]), ([-0.3, 0.1, -0.2], [-0.04, 0.02, 0.35])]
+    sims, pixels = _views(h, LENS, poses, 0.3, 4)
+    kw = dict(lens=LENS, housing=h, poses=[BoardPose(v.rotation, v.translation) for v in sims])
+    free = refine_housing(pixels, [v.points for v in sims], **kw)
+    held = refine_housing(pixels, [v.points for v in sims], prior_distances=(0.8 * h.distances[0],), **kw)
+    sd = free.uncertainty.distances_m[0]
+    assert sd < 0.05 * h.distances[0]
+    assert abs(held.housing.distances[0] - free.housing.distances[0]) < 0.1 * sd

@@ -31,6 +31,19 @@ from .uncertainty import PortUncertainty, parameter_covariance, port_uncertainty
 
 _INVALID_PX = 100.0  # residual of a point the trial housing cannot project (behind the port)
 _FD_STEP = 1e-7  # finite-difference step of every parameter (rad, log m, m); AFP is exact to ~1e-13
+# weak prior on a thickness with a nominal value: known to a factor e (log sd 1), weighed as a
+# residual of 0.03 px per sd. Where the views determine the thickness (sd of a few %) it moves
+# the estimate by < 1e-3 sd; where they do not (a thin port seen from far, Agrawal §7) it keeps
+# the estimate near the nominal instead of letting it drift along the flat valley towards 0.
+PRIOR_LOG_SD = 1.0
+PRIOR_PX = 0.03
+
+
+def thickness_prior(log_d: np.ndarray, prior_m: np.ndarray | None) -> np.ndarray:
+    """Prior residuals (k,) (px) of log thicknesses against nominal ones (empty without a prior)."""
+    if prior_m is None:
+        return np.zeros(0)
+    return (log_d - np.log(prior_m)) * (PRIOR_PX / PRIOR_LOG_SD)
 
 
 class RefineError(LayerError):
@@ -119,7 +132,7 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
                    poses: BoardPose | Sequence[BoardPose], refine_axis: bool = True,
                    refine_outer_index: bool = False, fixed_layers: Sequence[int] = (),
                    method: str = 'lm', loss: str = 'linear', f_scale_px: float = 1.0,
-                   max_nfev: int = 400) -> RefineResult:
+                   max_nfev: int = 400, prior_distances: Sequence[float] | None = None) -> RefineResult:
     """Refine axis, thicknesses and board poses by minimising pixel reprojection error (§5).
 
     Args:
@@ -137,6 +150,8 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
             Case 3) or ``'trf'`` (trust region, allows robust losses).
         loss, f_scale_px: robust loss of ``least_squares`` (``'trf'`` only) and its scale in pixels.
         max_nfev: function evaluation budget.
+        prior_distances: nominal thicknesses (m, one per layer): a weak prior on the free ones
+            (``PRIOR_LOG_SD``, ``PRIOR_PX``), part of the cost and of the standard errors.
 
     Raises:
         RefineError: malformed input, too few points, a start pose that sees no point,
@@ -200,6 +215,10 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
 
     warm = [WarmAfp() for _ in obs]
 
+    if prior_distances is not None and len(prior_distances) != free.size:
+        raise RefineError(f'prior_distances needs {free.size} thicknesses, got {len(prior_distances)}')
+    prior = None if prior_distances is None else np.asarray(prior_distances, dtype=np.float64)[free]
+
     def residuals(x: np.ndarray) -> np.ndarray:
         h, ps = unpack(x)
         out = []
@@ -208,9 +227,12 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
             r = proj - u
             r[~valid] = _INVALID_PX
             out.append(r.reshape(-1))
+        out.append(thickness_prior(x[n_axis:n_axis + n_free], prior))
         return np.concatenate(out)
 
-    rows = np.repeat(np.arange(n_views), [2 * u.shape[0] for u in obs])  # view of each residual
+    # view of each residual (the prior's rows move with no pose: any view will do)
+    rows = np.concatenate([np.repeat(np.arange(n_views), [2 * u.shape[0] for u in obs]),
+                           np.zeros(0 if prior is None else n_free, dtype=int)])
 
     def jacobian(x: np.ndarray) -> np.ndarray:
         return block_sparse_jacobian(residuals, x, n_shared=n_h, n_views=n_views, view_of_residual=rows)

@@ -86,7 +86,9 @@ def calibrate_camera(corners: Sequence[np.ndarray | None], board: Board, lens: L
     linear thickness step is then often infeasible under sub-pixel corner noise. With
     ``refine_index`` the outer medium's index (the water's) is refined too; ``fixed_layers``
     keep their nominal thickness (they must then be given): in a Case-3 port the glass
-    thickness trades off against the air gap and is barely observable (Agrawal §7).
+    thickness trades off against the air gap and is barely observable (Agrawal §7). Nominal
+    thicknesses are also a weak prior (``refine.PRIOR_LOG_SD``): a thickness the views do not
+    determine stays near its nominal value, with a standard error that says so.
     """
     views = tuple(i for i, c in enumerate(corners) if c is not None)
     if len(views) < 1:
@@ -140,7 +142,8 @@ def calibrate_camera(corners: Sequence[np.ndarray | None], board: Board, lens: L
                 d[list(fixed_layers)] = np.asarray(nominal_distances)[list(fixed_layers)]
                 housing = FlatPortHousing(normal=housing.normal, distances=tuple(d), indices=housing.indices)
             result = refine_housing(pixels, [pts] * len(pixels), lens=lens, housing=housing, poses=poses,
-                                    refine_outer_index=refine_index, fixed_layers=fixed_layers)
+                                    refine_outer_index=refine_index, fixed_layers=fixed_layers,
+                                    prior_distances=nominal_distances)
         except ValueError:
             continue
         if best is None or result.cost < best.cost:
@@ -275,14 +278,14 @@ def calibrate_rig(corners: Sequence[Sequence[np.ndarray | None]], board: Board, 
                                                 method=extrinsics))
         shared.append(both)
     if n_cams == 2 and extrinsics == 'board-poses' and not (_central(indices[0]) and _central(indices[1])):
-        cams, joint = _joint(cams, corners, board, lenses, poses[0], fixed_layers, refine_index)
+        cams, joint = _joint(cams, corners, board, lenses, poses[0], fixed_layers, refine_index, nominal)
         poses = [joint]
     return RigCalibration(cams, tuple(poses), tuple(shared))
 
 
 def _joint(cams: tuple[CameraCalibration, ...], corners: Sequence[Sequence[np.ndarray | None]], board: Board,
-           lenses: Sequence[LensModel], start: RigPose, fixed_layers: Sequence[int], refine_index: bool
-           ) -> tuple[tuple[CameraCalibration, ...], RigPose]:
+           lenses: Sequence[LensModel], start: RigPose, fixed_layers: Sequence[int], refine_index: bool,
+           nominal: Sequence[Sequence[float] | None]) -> tuple[tuple[CameraCalibration, ...], RigPose]:
     """Both ports, the rig and the board poses refined together (``stereo_refine``): a board
     pose seen by both cameras is one pose, which pins the baseline; a pose only one camera saw
     (e.g. close to its port, filling its view) still constrains that camera's port."""
@@ -294,7 +297,7 @@ def _joint(cams: tuple[CameraCalibration, ...], corners: Sequence[Sequence[np.nd
     res = refine_stereo([(corners[v][0], corners[v][1]) for v in views], board.points,
                         lenses=(lenses[0], lenses[1]), housings=(cams[0].housing, cams[1].housing),
                         R=start.R, T=start.T, poses=starts, fixed_layers=fixed_layers,
-                        refine_index=refine_index)
+                        refine_index=refine_index, prior_distances=(nominal[0], nominal[1]))
     updated = []
     for c, cam in enumerate(cams[:2]):
         idx = [j for j, v in enumerate(views) if corners[v][c] is not None]

@@ -26,7 +26,7 @@ from scipy.spatial.transform import Rotation
 from ..geometry import FlatPortHousing, LensModel
 from ..geometry.agrawal_afp import WarmAfp
 from .errors import CalibrationError
-from .refine import BoardPose, block_sparse_jacobian, project_board
+from .refine import BoardPose, block_sparse_jacobian, project_board, thickness_prior
 from .uncertainty import PortUncertainty, parameter_covariance, port_uncertainty
 
 _INVALID_PX = 100.0
@@ -61,7 +61,8 @@ def _basis(axis: np.ndarray) -> np.ndarray:
 def refine_stereo(pixels: Sequence[tuple[np.ndarray | None, np.ndarray | None]], points: np.ndarray, *,
                   lenses: tuple[LensModel, LensModel], housings: tuple[FlatPortHousing, FlatPortHousing],
                   R: np.ndarray, T: np.ndarray, poses: Sequence[BoardPose], fixed_layers: Sequence[int] = (),
-                  refine_index: bool = False, max_nfev: int = 200) -> StereoRefinement:
+                  refine_index: bool = False, max_nfev: int = 200,
+                  prior_distances: Sequence[Sequence[float] | None] = (None, None)) -> StereoRefinement:
     """Refine the rig (module docstring) from a start.
 
     Args:
@@ -70,6 +71,8 @@ def refine_stereo(pixels: Sequence[tuple[np.ndarray | None, np.ndarray | None]],
         R, T: start pose of camera 1 in camera 0. poses: start board poses in camera 0, per view.
         fixed_layers: layer numbers kept as given in both ports. refine_index: refine the
             (shared) outer index too.
+        prior_distances: per camera its nominal thicknesses (or None): the weak prior of
+            ``refine.refine_housing`` on its free layers.
     """
     if len(pixels) != len(poses) or not pixels:
         raise CalibrationError('refine_stereo needs one start board pose per view')
@@ -110,9 +113,12 @@ def refine_stereo(pixels: Sequence[tuple[np.ndarray | None, np.ndarray | None]],
 
     warm = [(WarmAfp(), WarmAfp()) for _ in obs]
 
+    priors = [None if p is None else np.asarray(p, dtype=np.float64)[f] for p, f in zip(prior_distances, frees)]
+    starts_at = np.cumsum([0] + n_cam[:-1])
+
     def residuals(x: np.ndarray) -> np.ndarray:
         hs, rot, trans, ps = unpack(x)
-        out = []
+        out = [thickness_prior(x[k + 2:k + n], prior) for k, n, prior in zip(starts_at, n_cam, priors)]
         for pair, pose, afps in zip(obs, ps, warm):
             in1 = BoardPose(rot.T @ pose.rotation, rot.T @ (pose.translation - trans))
             for u, h, lens, p, afp in zip(pair, hs, lenses, (pose, in1), afps):
@@ -125,7 +131,8 @@ def refine_stereo(pixels: Sequence[tuple[np.ndarray | None, np.ndarray | None]],
         return np.concatenate(out)
 
     sizes = [sum(2 * len(pts) for u in pair if u is not None) for pair in obs]
-    rows_view = np.repeat(np.arange(n_views), sizes)
+    n_prior = sum(0 if p is None else p.size for p in priors)  # the prior rows come first, moved by no pose
+    rows_view = np.concatenate([np.zeros(n_prior, dtype=int), np.repeat(np.arange(n_views), sizes)])
     x0 = np.concatenate([np.concatenate([[0.0, 0.0], np.log(d0[f])]) for d0, f in zip(d0s, frees)]
                         + [[np.log(housings[0].indices[-1] - 1.0)] if refine_index else []]
                         + [np.zeros(6 + 6 * n_views)])
@@ -138,7 +145,7 @@ def refine_stereo(pixels: Sequence[tuple[np.ndarray | None, np.ndarray | None]],
     res = least_squares(residuals, x0, jac=jacobian, method='lm', x_scale=scale, max_nfev=max_nfev,
                         xtol=1e-10, ftol=1e-10, gtol=1e-10)
     hs, rot, trans, ps = unpack(res.x)
-    r = residuals(res.x).reshape(-1, 2)
+    r = residuals(res.x)[n_prior:].reshape(-1, 2)
     cam_of = np.concatenate([np.repeat([c for c, u in enumerate(pair) if u is not None], len(pts)) for pair in obs])
     rms = np.array([np.sqrt(np.mean(np.sum(r[cam_of == c] ** 2, axis=1))) for c in (0, 1)])
     view_of = np.concatenate([np.full(len(pts) * sum(u is not None for u in pair), j) for j, pair in enumerate(obs)])

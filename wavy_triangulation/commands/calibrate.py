@@ -5,8 +5,10 @@ from its in-air intrinsics, the port axis and layer thicknesses are estimated li
 view (Agrawal et al. 2012 §6.1, §4) and refined with every board pose by the reprojection
 error (§5); the rig is the varifocal model's 16-point linear solve refined by the refractive
 reprojection error, scaled by the board (``--extrinsics varifocal``), or by default composed
-from the refined board poses of the views both cameras saw. Per-image reprojection errors are printed, and the
-result is written as a parameter file the triangulation node loads as is (rig frame on the
+from the refined board poses of the views both cameras saw and refined with both ports. Each
+port is printed with its standard errors (a thickness the views leave undetermined gets a
+warning: hold it at its stated value or add close board poses that fill the image), then the
+per-image reprojection errors, and the result is written as a parameter file the triangulation node loads as is (rig frame on the
 first camera, see ``calibration.rig_file``). With every index 1 (no refraction, e.g. an
 in-air rig) the cameras are treated as pinholes and the rig comes from OpenCV's
 stereoCalibrate with the intrinsics fixed.
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +37,10 @@ from ..calibration.board_views import board_views, camera_topic_candidates
 from ..calibration.intrinsics_io import read_intrinsics
 from ..calibration.rig_calibration import calibrate_rig
 from ..calibration.rig_file import CalibratedCamera, write_rig_file
+from ..calibration.uncertainty import PortUncertainty
+from ..geometry import FlatPortHousing
+
+_UNDETERMINED_REL = 0.1  # a thickness standard error above 10 % is worth a warning
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -89,13 +96,18 @@ def run(args: argparse.Namespace) -> int:
                         nominal_distances=[args.distances] * len(lenses), refine_index=args.refine_index,
                         fixed_layers=tuple(args.fix_layers), extrinsics=args.extrinsics)
     for name, cam in zip(args.cameras, rig.cameras):
-        h = cam.housing
-        tilt = np.degrees(np.arccos(np.clip(abs(h.normal[2]), -1.0, 1.0)))
-        print(f'{name}: port normal {np.round(h.normal, 5).tolist()} ({tilt:.2f} deg off the optical axis), '
-              f'distances {[round(d * 1e3, 3) for d in h.distances]} mm, indices {list(h.indices)}')
+        print(_port_line(name, cam.housing, cam.uncertainty, fixed=args.fix_layers))
         for view, rms in zip(cam.views, cam.rms_px):
             print(f'  image {view:3d} ({views[view].stamp_ns / 1e9:.3f} s): reprojection RMS {rms:.3f} px')
         print(f'  mean {float(np.mean(cam.rms_px)):.3f} px over {len(cam.views)} images')
+        if cam.uncertainty is not None:
+            for layer in cam.uncertainty.undetermined_layers(_UNDETERMINED_REL):
+                d, sd = cam.housing.distances[layer] * 1e3, cam.uncertainty.distances_m[layer] * 1e3
+                print(f'calibrate: warning: {name}: these views leave layer {layer}\'s thickness undetermined '
+                      f'({d:.2f} +- {sd:.2f} mm, {100 * cam.uncertainty.distances_rel[layer]:.0f} %): hold it at a '
+                      f'stated value (--fix-layers {layer}) or add board poses close to the port that fill the '
+                      'image (the wide ray angles at its edges are what tell the thickness, Agrawal et al. §7)',
+                      file=sys.stderr)
     # one water for the rig: each camera's estimate of its index (with --refine-index) averaged
     water = float(np.mean([c.housing.indices[-1] for c in rig.cameras]))
 
@@ -107,15 +119,34 @@ def run(args: argparse.Namespace) -> int:
                              port(rig.cameras[0].housing))]
     for c, pose in enumerate(rig.extrinsics, start=1):
         h = rig.cameras[c].housing
+        sd = '' if pose.translation_std_m is None else \
+            f' (+- {np.round(pose.translation_std_m * 1e3, 3).tolist()} mm, rotation +- {pose.rotation_std_deg:.4f} deg)'
         print(f'{args.cameras[c]} in {args.cameras[0]} ({pose.method}): baseline {np.linalg.norm(pose.T) * 1e3:.2f} mm,'
-              f' T {np.round(pose.T * 1e3, 3).tolist()} mm, RMS {np.round(pose.rms_px, 3).tolist()} px')
+              f' T {np.round(pose.T * 1e3, 3).tolist()} mm{sd}, RMS {np.round(pose.rms_px, 3).tolist()} px')
         cams.append(CalibratedCamera(args.cameras[c], topics[c], _info_topic(topics[c]), pose.R, pose.T, h.normal,
                                      h.distances, port(h)))
     out = write_rig_file(args.output, cams, water_index=water, surface_height=args.surface_height,
                          header=f'calibrated by wavy-triangulation calibrate from {args.bag} '
-                                f'({len(views)} poses, board {args.board} x {args.square} m)')
+                                f'({len(views)} poses, board {args.board} x {args.square} m); +- 1 sigma:\n'
+                                + '\n'.join(_port_line(n, c.housing, c.uncertainty, fixed=args.fix_layers)
+                                             for n, c in zip(args.cameras, rig.cameras)))
     print(f'wrote {out}')
     return 0
+
+
+def _port_line(name: str, h: FlatPortHousing, unc: PortUncertainty | None, *, fixed: Sequence[int]) -> str:
+    """One camera's port with its standard errors (+- 1 sigma)."""
+    tilt = np.degrees(np.arccos(np.clip(abs(h.normal[2]), -1.0, 1.0)))
+    if unc is None:  # a central camera: no port
+        return f'{name}: no refraction (pinhole), indices {list(h.indices)}'
+    dists = []
+    for i, d in enumerate(h.distances):
+        sd = unc.distances_m[i]
+        dists.append(f'{d * 1e3:.3f} (held)' if i in fixed else
+                     f'{d * 1e3:.3f}' + ('' if np.isnan(sd) else f' +- {sd * 1e3:.3f}'))
+    water = '' if np.isnan(unc.outer_index) else f' (outside +- {unc.outer_index:.5f})'
+    return (f'{name}: port normal {np.round(h.normal, 5).tolist()} ({tilt:.2f} +- {unc.axis_deg:.3f} deg off the '
+            f'optical axis), distances [{", ".join(dists)}] mm, indices {[round(i, 5) for i in h.indices]}{water}')
 
 
 def _info_topic(image_topic: str) -> str:
