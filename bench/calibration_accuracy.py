@@ -1,22 +1,30 @@
 """Refractive calibration accuracy: the papers' trends on simulated correspondences, and end to
 end on the simulator's checkerboard bag.
 
-Simulated (exact correspondences from ``FlatPortHousing.backproject``, pixel noise added; 30
+Agrawal Fig. 2's setting (§3.2: 45 deg field of view over 1000 px, Case 2 with d_0 = 300 and
+d_1 = 450 units, mu_1 = 1.5, the axis anywhere in a 45 deg cone, 100 points between d_0 and
+2 d_0 beyond the port, RANSAC with 200 samples): port axis error of the 11-point and the
+8-point methods (the paper: the 8-point one is better).
+
+Our pool rig's port (exact correspondences from ``FlatPortHousing.backproject``, pixel noise added; 30
 trials per noise level, pinhole 500 px, port tilted 3 deg, 5 mm air gap + 8 mm acrylic,
 targets 0.5-1.5 m away):
-* port axis error of the 11-point and the 8-point methods inside RANSAC on a 3D target
-  (Agrawal Fig. 2/4: the 8-point one is better), and of the planar-board method (§6.1);
+* port axis error of the 11-point and the 8-point methods inside RANSAC on a 3D target (on
+  this thin port seen from far the 8-point one is not better: its advantage needs the strong
+  refraction of Fig. 2's setting), and of the planar-board method (§6.1);
 * layer thickness error of the linear §4 step given the 8-point axis;
 * the central approximation: a pinhole pose (OpenCV PnP, refraction ignored) of the same board
   views, its t_z error against the refractive truth (Agrawal Fig. 7's point);
 * rig extrinsics by the varifocal 16-point linear method (rotation / translation error,
   varifocal Fig. 9), with the rotation as §5 prints it and from the ``[T]x R`` block.
-End to end (``bags/checkerboard``: 12 poses, still water, corners detected by OpenCV): port
-normal error, thickness errors, extrinsics rotation and baseline errors, mean reprojection error
-of the ``calibrate`` pipeline: nominal 4 mm air gap start, the 8 mm glass held at its stated
-thickness (in Case 3 it trades off against the air gap: nearly unobservable from boards ~0.9 m
-away), the water index refined with the port (§6.2's closed form is for Case 1), the rig from
-the refined board poses.
+End to end (``bags/checkerboard``: 12 poses ~0.9 m away seen by both cameras and 14 close to
+each port filling its view, still water, corners detected by OpenCV): port normal error, air
+gap error and its standard error (with the far poses only too: they do not determine it),
+water index, extrinsics rotation and baseline errors, mean reprojection error of the
+``calibrate`` pipeline: nominal 4 mm air gap start and prior (truth 5 mm), the 8 mm glass held
+at its stated thickness (in Case 3 it trades off against the air gap: its standard error is
+over 100 % even with the close poses), the water index refined with the port (§6.2's closed
+form is for Case 1), the rig from the refined board poses and the joint refinement.
 
 Run: python bench/calibration_accuracy.py   (writes bench/out/calibration_accuracy.png)
 """
@@ -36,7 +44,7 @@ from wavy_triangulation.calibration.board import Board  # noqa: E402
 from wavy_triangulation.calibration.board_views import board_views  # noqa: E402
 from wavy_triangulation.calibration.extrinsics import linear_extrinsics_16pt  # noqa: E402
 from wavy_triangulation.calibration.layers import solve_layers  # noqa: E402
-from wavy_triangulation.calibration.rig_calibration import calibrate_rig  # noqa: E402
+from wavy_triangulation.calibration.rig_calibration import calibrate_camera, calibrate_rig  # noqa: E402
 from wavy_triangulation.geometry import FlatPortHousing, LensModel  # noqa: E402
 from wavy_triangulation.geometry.agrawal_afp import afp_project  # noqa: E402
 from wavy_triangulation.rig import rotation_from_rpy  # noqa: E402
@@ -49,6 +57,9 @@ TILT = rotation_from_rpy(np.radians([3.0, -2.0, 0.0])) @ np.array([0.0, 0.0, 1.0
 HOUSING = FlatPortHousing(normal=TILT, distances=(0.005, 0.008), indices=(1.0, 1.49, 1.333))
 NOISE = (0.0, 0.1, 0.25, 0.5, 1.0)
 TRIALS = 30
+PAPER_F = 500.0 / np.tan(np.radians(22.5))  # 45 deg over 1000 px
+PAPER_LENS = LensModel.pinhole(fx=PAPER_F, fy=PAPER_F, cx=500.0, cy=500.0, width=1000, height=1000)
+FAR_POSES = 12  # bags/checkerboard frames 0-11: ~0.9 m away, both cameras
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> float:
@@ -68,6 +79,40 @@ def _views(rng: np.random.Generator, n: int, planar: bool) -> tuple[np.ndarray, 
         lam = rng.uniform(0.5, 1.5, n)
     x_cam = o + lam[:, None] * d
     return px, (x_cam - t) @ rot, rot, t
+
+
+def _paper_view(rng: np.random.Generator, n: int = 100) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Agrawal §3.2's simulation: pixels (n, 2), target points (n, 3) and the true axis."""
+    theta, phi = np.radians(45.0) * np.sqrt(rng.uniform()), rng.uniform(0.0, 2.0 * np.pi)
+    axis = np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
+    housing = FlatPortHousing(normal=axis, distances=(0.3, 0.45), indices=(1.0, 1.5, 1.0))
+    px = rng.uniform(0.0, 1000.0, (4 * n, 2))
+    o, d, ok = housing.backproject(PAPER_LENS.pixel_to_ray(px))
+    px, o, d = px[ok][:n], o[ok][:n], d[ok][:n]
+    lam = (housing.total_thickness + rng.uniform(0.3, 0.6, len(px)) - o @ axis) / (d @ axis)
+    rot = rotation_from_rpy(rng.uniform(-np.pi, np.pi, 3))
+    return px, (o + lam[:, None] * d - rng.normal(0.0, 0.3, 3)) @ rot, axis
+
+
+def paper_setting() -> dict[str, np.ndarray]:
+    """Axis error (deg, median over trials) of the 11- and 8-point methods in RANSAC, Fig. 2's setting."""
+    rng = np.random.default_rng(1)
+    out = {'paper_axis_11': np.zeros(len(NOISE)), 'paper_axis_8': np.zeros(len(NOISE))}
+    for i, sigma in enumerate(NOISE):
+        acc: dict[str, list[float]] = {k: [] for k in out}
+        for _ in range(TRIALS):
+            px, pts, axis = _paper_view(rng)
+            rays = PAPER_LENS.pixel_to_ray(px + rng.normal(0.0, sigma, px.shape))
+            for name, method in (('paper_axis_11', '11point'), ('paper_axis_8', '8point')):
+                try:
+                    est = ransac_axis(rays, pts, method=method, threshold=max(3.0 * sigma, 0.05) / PAPER_F,
+                                      iterations=200, rng=0)
+                    acc[name].append(_angle(est.axis, axis))
+                except ValueError:
+                    acc[name].append(np.nan)
+        for k in out:
+            out[k][i] = float(np.nanmedian(acc[k]))
+    return out
 
 
 def simulated() -> dict[str, np.ndarray]:
@@ -137,14 +182,22 @@ def end_to_end() -> dict[str, float]:
     views = board_views(REPO / 'bags' / 'checkerboard', topics, board, progress=False)
     lenses = [cam.lens for cam in sc.cameras]
     # the glass at its stated 8 mm (it trades off against the air gap, Agrawal §7), the water
-    # index estimated; the air gap started from a nominal 4 mm (truth 5 mm)
+    # index estimated; the air gap started from (and weakly held to) a nominal 4 mm (truth 5 mm)
+    nominal = (0.004, 0.008)
     rig = calibrate_rig([v.corners for v in views], board, lenses, [cam.housing.indices for cam in sc.cameras],
-                        nominal_distances=[(0.004, 0.008)] * 2, fixed_layers=(1,), refine_index=True)
+                        nominal_distances=[nominal] * 2, fixed_layers=(1,), refine_index=True)
     m: dict[str, float] = {}
     for c, (cal, cam) in enumerate(zip(rig.cameras, sc.cameras)):
         m[f'cam{c}_normal_error_deg'] = _angle(cal.housing.normal, cam.housing.normal)
+        m[f'cam{c}_normal_std_deg'] = cal.uncertainty.axis_deg
         rel = np.abs(np.array(cal.housing.distances) / np.array(cam.housing.distances) - 1.0)
         m[f'cam{c}_thickness_error_max'] = float(rel[0])  # the air gap; the glass is held at its stated value
+        m[f'cam{c}_air_gap_std_rel'] = float(cal.uncertainty.distances_rel[0])
+        # the far poses alone (what the bag held before the close ones): the air gap is not determined
+        far = calibrate_camera([v.corners[c] for v in views[:FAR_POSES]], board, lenses[c], cam.housing.indices,
+                               nominal_distances=nominal, fixed_layers=(1,), refine_index=True)
+        m[f'cam{c}_air_gap_std_rel_far_poses_only'] = float(far.uncertainty.distances_rel[0])
+        m[f'cam{c}_air_gap_error_rel_far_poses_only'] = abs(far.housing.distances[0] / cam.housing.distances[0] - 1)
         m[f'cam{c}_water_index_error_rel'] = abs(cal.housing.indices[-1] / cam.housing.indices[-1] - 1.0)
         m[f'cam{c}_reprojection_px_mean'] = float(np.mean(cal.rms_px))
     # truth: camera 1 in camera 0 from the rig poses (R_rig_cam, t_rig_cam)
@@ -165,8 +218,10 @@ def _plot(sim: dict[str, np.ndarray]) -> None:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
-    for k, label in (('axis_11', '11-point'), ('axis_8', '8-point'), ('axis_planar', 'planar (§6.1)')):
-        ax[0].plot(NOISE, sim[k], 'o-', label=label)
+    for k, label in (('paper_axis_11', '11-point, Fig. 2 setting'), ('paper_axis_8', '8-point, Fig. 2 setting'),
+                     ('axis_11', '11-point, our port'), ('axis_8', '8-point, our port'),
+                     ('axis_planar', 'planar (§6.1), our port')):
+        ax[0].plot(NOISE, sim[k], 'o--' if k.startswith('paper') else 'o-', label=label)
     ax[0].set(xlabel='pixel noise σ (px)', ylabel='axis error (deg)', title='port axis (Agrawal Fig. 2/4)')
     ax[1].plot(NOISE, 1e3 * sim['pinhole_tz'], 'o-', label='pinhole pose (central approx.)')
     ax[1].plot(NOISE, 1e3 * sim['refractive_tz'], 'o-', label='refractive (§4)')
@@ -184,7 +239,7 @@ def _plot(sim: dict[str, np.ndarray]) -> None:
 
 
 def main() -> None:
-    sim = simulated()
+    sim = {**paper_setting(), **simulated()}
     _plot(sim)
     metrics: dict[str, float] = {}
     for k, v in sim.items():
@@ -192,11 +247,13 @@ def main() -> None:
             metrics[f'sim_{k}_at_{sigma:g}px'] = float(x)
     e2e = end_to_end()
     metrics.update(e2e)
+    i = NOISE.index(0.5)
+    metrics['thin_port_eight_over_eleven_point_at_0.5px'] = float(sim['axis_8'][i] / sim['axis_11'][i])
     for k, v in metrics.items():
         print(f'{k}: {v:.4g}')
-    i = NOISE.index(0.5)
     emit('calibration_accuracy', metrics, {
-        'eight_point_over_eleven_point_axis_error_at_0.5px': (sim['axis_8'][i] / sim['axis_11'][i], '<=', 1.0),
+        'eight_point_over_eleven_point_axis_error_at_0.5px': (sim['paper_axis_8'][i] / sim['paper_axis_11'][i],
+                                                              '<=', 1.0),
         'normal_error_deg': (max(e2e['cam0_normal_error_deg'], e2e['cam1_normal_error_deg']), '<=', 0.5),
         'thickness_error_rel': (max(e2e['cam0_thickness_error_max'], e2e['cam1_thickness_error_max']), '<=', 0.05),
         'water_index_error_rel': (e2e['water_index_error_rel'], '<=', 0.02),

@@ -94,11 +94,9 @@ def test_three_intrinsics_formats(tmp_path: Path) -> None:
 
 
 def test_board_views_of_the_checkerboard_bag() -> None:
-    from wavy_triangulation.calibration.board_views import board_views, image_topics
+    from wavy_triangulation.calibration.board_views import board_views, camera_topic_candidates
 
-    topics = image_topics(['/stereo/left/image_raw/compressed', '/stereo/right/image_raw/compressed',
-                           '/stereo/left/camera_info', '/rig/imu'], ['left', 'right'])
-    assert topics == ['/stereo/left/image_raw/compressed', '/stereo/right/image_raw/compressed']
+    topics = [camera_topic_candidates(name) for name in ('left', 'right')]  # raw or compressed: the bag has these
     views = board_views(REPO / 'bags' / 'checkerboard', topics, Board.parse('10x8', 0.03), progress=False)
     # frames 0-11 far, seen by both; 12-25 close to the left port, 26-39 close to the right one
     seen = [tuple(c is not None for c in v.corners) for v in views]
@@ -110,8 +108,9 @@ def test_board_views_of_the_checkerboard_bag() -> None:
                          progress=False)
     assert [v.corners[0] is not None for v in lonely] == [s[0] for s in seen]
     assert all(v.corners[1] is None for v in lonely)
-    with pytest.raises(ValueError, match='middle'):
-        image_topics(['/stereo/left/image_raw'], ['middle'])
+    with pytest.raises(ValueError, match='no images on /stereo/middle/image_raw'):
+        board_views(REPO / 'bags' / 'checkerboard', [topics[0], camera_topic_candidates('middle')],
+                    Board.parse('10x8', 0.03), progress=False)
 
 
 def test_align_orders_turns_reversed_labels() -> None:

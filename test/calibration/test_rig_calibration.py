@@ -85,3 +85,36 @@ def test_calibrate_command_on_the_checkerboard_bag(tmp_path: Path, capsys: pytes
     # one board pose seen by both cameras pins the baseline (the joint refinement); the air gap
     # itself stays barely observable (bench/calibration_accuracy.py has the figures)
     assert abs(np.linalg.norm(baseline) - 0.275) < 0.003 and abs(baseline[0]) > 0.999 * np.linalg.norm(baseline)
+
+
+def _scenario_corners(frames: range, board: Board) -> tuple[list[list[np.ndarray]], list[LensModel], list[tuple]]:
+    """Exact pixels of a ``board``'s inner corners on the checkerboard scenario's poses (from its
+    corner), in both cameras (no rendering)."""
+    from wavy_triangulation.sim.scenario import load_scenario
+
+    sc = load_scenario('checkerboard')
+    views = []
+    for f in frames:
+        t = sc.scene_at(f).targets[0]
+        a = -t.size[0] / 2 + board.points[:, 0] + board.square_m
+        b = -t.size[1] / 2 + board.points[:, 1] + board.square_m
+        pts = t.center + a[:, None] * t.u_axis + b[:, None] * t.v_axis
+        views.append([cam.project(pts).pixels for cam in sc.cameras])
+    return views, [c.lens for c in sc.cameras], [c.housing.indices for c in sc.cameras]
+
+
+def test_degenerate_rigs_name_the_cause() -> None:
+    from wavy_triangulation.calibration.errors import CalibrationError
+
+    board = Board.parse('10x8', 0.03)
+    views, lenses, indices = _scenario_corners(range(4), board)
+    apart = [[v[0], None] if i < 2 else [None, v[1]] for i, v in enumerate(views)]
+    with pytest.raises(CalibrationError, match='no board pose was seen by both camera 0 and camera 1'):
+        calibrate_rig(apart, board, lenses, indices, nominal_distances=[(0.005, 0.008)] * 2, fixed_layers=(1,))
+    blind = [[v[0], None] for v in views]
+    with pytest.raises(CalibrationError, match='board was not found in any image'):
+        calibrate_rig(blind, board, lenses, indices, nominal_distances=[(0.005, 0.008)] * 2)
+    tiny = Board(3, 3, 0.03)  # 4 inner corners: 8 residuals for 6 pose + 4 port parameters (axis, 2 layers)
+    few, _, _ = _scenario_corners(range(1), tiny)
+    with pytest.raises(CalibrationError, match='too few points: 4 points for 10 parameters'):
+        calibrate_rig(few, tiny, lenses, indices, nominal_distances=[(0.005, 0.008)] * 2)

@@ -29,24 +29,6 @@ class BoardView:
     corners: tuple[np.ndarray | None, ...]
 
 
-def image_topics(available: Sequence[str], names: Sequence[str]) -> list[str]:
-    """Each camera's image topic among ``available``: ``/stereo/<name>/image_raw`` or its
-    ``/compressed``, else the only topic containing ``<name>`` and ``image``."""
-    chosen = []
-    for name in names:
-        for candidate in (f'/stereo/{name}/image_raw', f'/stereo/{name}/image_raw/compressed'):
-            if candidate in available:
-                chosen.append(candidate)
-                break
-        else:
-            hits = [t for t in available if name in t and 'image' in t and 'camera_info' not in t]
-            if len(hits) != 1:
-                raise ValueError(f'no single image topic for camera {name!r} in the bag (found {hits or "none"}; '
-                                 f'topics: {", ".join(sorted(available))})')
-            chosen.append(hits[0])
-    return chosen
-
-
 def board_views(bag: str | Path, topics: Sequence[str | Sequence[str]], board: Board, *, slop_ns: int = 20_000_000,
                 progress: bool = True) -> list[BoardView]:
     """The board poses of ``bag`` seen on ``topics`` (one per camera), in stamp order.

@@ -134,7 +134,7 @@ def calibrate_camera(corners: Sequence[np.ndarray | None], board: Board, lens: L
     if not starts:
         raise CalibrationError('no view gave a feasible linear port estimate (a thin port seen from far, or '
                                'corner noise): give the nominal layer distances as a start')
-    best = None
+    best, failure = None, ''
     for housing, poses in starts:
         try:
             if fixed_layers:  # a stated thickness holds whatever the start
@@ -144,12 +144,13 @@ def calibrate_camera(corners: Sequence[np.ndarray | None], board: Board, lens: L
             result = refine_housing(pixels, [pts] * len(pixels), lens=lens, housing=housing, poses=poses,
                                     refine_outer_index=refine_index, fixed_layers=fixed_layers,
                                     prior_distances=nominal_distances)
-        except ValueError:
+        except ValueError as exc:
+            failure = str(exc)
             continue
         if best is None or result.cost < best.cost:
             best = result
     if best is None:
-        raise CalibrationError('the non-linear refinement failed from every start')
+        raise CalibrationError(f'the non-linear refinement failed from every start: {failure}')
     return CameraCalibration(best.housing, views, best.poses, best.rms_px, axes_arr, dist_arr, best,
                              best.uncertainty)
 
