@@ -16,7 +16,11 @@ targets 0.5-1.5 m away):
 * the central approximation: a pinhole pose (OpenCV PnP, refraction ignored) of the same board
   views, its t_z error against the refractive truth (Agrawal Fig. 7's point);
 * rig extrinsics by the varifocal 16-point linear method (rotation / translation error,
-  varifocal Fig. 9), with the rotation as §5 prints it and from the ``[T]x R`` block.
+  varifocal Fig. 9), with the rotation as §5 prints it and, with the translation's direction,
+  from the ``[T]x R`` block. As printed, R from E_v's own R entries collapses at 0.1 px here
+  and also in a setting like the paper's (35 mm ports, cameras 45 deg apart, 16 points: ~90
+  deg at 0.1 px, measured while writing this); the block's errors grow smoothly with noise.
+  ``|T|`` is weakly observable from correspondences alone: the board's square fixes it.
 End to end (``bags/checkerboard``: 12 poses ~0.9 m away seen by both cameras and 14 close to
 each port filling its view, still water, corners detected by OpenCV): port normal error, air
 gap error and its standard error (with the far poses only too: they do not determine it),
@@ -118,7 +122,8 @@ def paper_setting() -> dict[str, np.ndarray]:
 def simulated() -> dict[str, np.ndarray]:
     rng = np.random.default_rng(0)
     out = {k: np.zeros(len(NOISE)) for k in ('axis_11', 'axis_8', 'axis_planar', 'thickness', 'pinhole_tz',
-                                              'refractive_tz', 'ext_rot', 'ext_t', 'ext_rot_essential')}
+                                              'refractive_tz', 'ext_rot', 'ext_t', 'ext_rot_essential',
+                                              'ext_t_direction_essential')}
     for i, sigma in enumerate(NOISE):
         acc = {k: [] for k in out}
         for _ in range(TRIALS):
@@ -160,15 +165,18 @@ def simulated() -> dict[str, np.ndarray]:
                                               HOUSING, HOUSING)
                 acc['ext_rot'].append(float(np.degrees(np.arccos(np.clip((np.trace(R.T @ r2) - 1) / 2, -1, 1)))))
                 acc['ext_t'].append(float(np.linalg.norm(T - t2) / np.linalg.norm(t2)))
-                R_e, _ = linear_extrinsics_16pt(LENS.pixel_to_ray(noisy_3d[keep]),
+                R_e, T_e = linear_extrinsics_16pt(LENS.pixel_to_ray(noisy_3d[keep]),
                                                 LENS.pixel_to_ray(px2[keep] + rng.normal(0.0, sigma, px2[keep].shape)),
                                                 HOUSING, HOUSING, rotation='essential')
                 acc['ext_rot_essential'].append(
                     float(np.degrees(np.arccos(np.clip((np.trace(R_e.T @ r2) - 1) / 2, -1, 1)))))
+                acc['ext_t_direction_essential'].append(
+                    float(np.degrees(np.arccos(np.clip(T_e @ t2 / np.linalg.norm(T_e) / np.linalg.norm(t2), -1, 1)))))
             except ValueError:
                 acc['ext_rot'].append(np.nan)
                 acc['ext_t'].append(np.nan)
                 acc['ext_rot_essential'].append(np.nan)
+                acc['ext_t_direction_essential'].append(np.nan)
         for k in out:
             out[k][i] = float(np.nanmedian(acc[k])) if np.isfinite(acc[k]).any() else np.nan
     return out
@@ -228,7 +236,8 @@ def _plot(sim: dict[str, np.ndarray]) -> None:
     ax[1].set(xlabel='pixel noise σ (px)', ylabel='|t_z error| (mm)', yscale='log', title='board distance')
     ax[2].plot(NOISE, sim['ext_rot'], 'o-', label='rotation (deg), §5 as printed')
     ax[2].plot(NOISE, sim['ext_rot_essential'], 'o-', label='rotation (deg), from the [T]xR block')
-    ax[2].plot(NOISE, 100 * sim['ext_t'], 'o-', label='translation (% of baseline)')
+    ax[2].plot(NOISE, 100 * sim['ext_t'], 'o-', label='translation (% of baseline), §5 as printed')
+    ax[2].plot(NOISE, sim['ext_t_direction_essential'], 'o-', label='translation direction (deg), [T]xR block')
     ax[2].set(xlabel='pixel noise σ (px)', title='rig extrinsics, varifocal 16-point (Fig. 9)')
     for a in ax:
         a.grid(alpha=0.3)
