@@ -1,6 +1,7 @@
 """Checkerboard corners against the simulator's exact projections; intrinsics files of three formats."""
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +37,10 @@ def test_detected_corners_sit_on_the_true_projections() -> None:
     cams = {'/stereo/left/image_raw/compressed': sc.cameras[0], '/stereo/right/image_raw/compressed': sc.cameras[1]}
     frames: dict[str, int] = {}
     errors = []
-    for m in read_messages(REPO / 'bags' / 'checkerboard', topics=set(cams)):
+    messages = list(read_messages(REPO / 'bags' / 'checkerboard', topics=set(cams)))
+    with ThreadPoolExecutor() as pool:  # OpenCV's detector releases the GIL
+        detected = list(pool.map(lambda m: detect_corners(decode_image(m.message), board), messages))
+    for m, found in zip(messages, detected):
         f = frames.get(m.topic, 0)
         frames[m.topic] = f + 1
         target = sc.scene_at(f).targets[0]
@@ -44,7 +48,6 @@ def test_detected_corners_sit_on_the_true_projections() -> None:
         a = -w / 2 + board.points[:, 0] + board.square_m
         b = -h / 2 + board.points[:, 1] + board.square_m
         truth = cams[m.topic].project(target.center + a[:, None] * target.u_axis + b[:, None] * target.v_axis).pixels
-        found = detect_corners(decode_image(m.message), board)
         whole = cams[m.topic].project(target.center + np.array([[sx * w / 2, sy * h / 2] for sx in (-1, 1)
                                                                 for sy in (-1, 1)]) @ np.stack([target.u_axis,
                                                                                                 target.v_axis]))
@@ -108,6 +111,10 @@ def test_board_views_of_the_checkerboard_bag() -> None:
                          progress=False)
     assert [v.corners[0] is not None for v in lonely] == [s[0] for s in seen]
     assert all(v.corners[1] is None for v in lonely)
+    first = board_views(REPO / 'bags' / 'checkerboard', topics, Board.parse('10x8', 0.03), progress=False,
+                        max_views=3, workers=1)
+    assert [v.stamp_ns for v in first] == [v.stamp_ns for v in views[:3]]
+    assert all(np.array_equal(a, b) for u, v in zip(first, views) for a, b in zip(u.corners, v.corners))
     with pytest.raises(ValueError, match='no images on /stereo/middle/image_raw'):
         board_views(REPO / 'bags' / 'checkerboard', [topics[0], camera_topic_candidates('middle')],
                     Board.parse('10x8', 0.03), progress=False)
@@ -122,3 +129,25 @@ def test_align_orders_turns_reversed_labels() -> None:
     np.testing.assert_array_equal(got[1], b)
     assert got[2] is None and got[0] is a
     assert align_orders([None, None]) == [None, None]
+
+
+def test_a_corrupt_image_is_named_and_its_pose_keeps_the_other_camera(tmp_path: Path) -> None:
+    import dataclasses
+
+    from wavy_triangulation.bag.writer import BagWriter
+    from wavy_triangulation.calibration.board_views import board_views, camera_topic_candidates
+
+    out = tmp_path / 'bad'
+    with BagWriter(out) as bag:
+        for k, it in enumerate(m for m in read_messages(REPO / 'bags' / 'checkerboard') if 'image' in m.topic):
+            if k >= 6:  # the first 3 poses, both cameras
+                break
+            msg = it.message
+            if k == 2 and it.topic.startswith('/stereo/left'):
+                msg = dataclasses.replace(msg, data=np.frombuffer(b'\x89PNG\r\n\x1a\nbroken', np.uint8))
+            bag.write(it.topic, it.log_time_ns, msg)
+    views = board_views(out, [camera_topic_candidates(n) for n in ('left', 'right')], Board.parse('10x8', 0.03),
+                        progress=False)
+    assert [tuple(c is not None for c in v.corners) for v in views] == [(True, True), (False, True), (True, True)]
+    assert len(views[1].problems) == 1 and '/stereo/left/image_raw/compressed image at' in views[1].problems[0]
+    assert not views[0].problems and not views[2].problems

@@ -81,11 +81,11 @@ def run(args: argparse.Namespace) -> int:
     candidates = [[t] for t in args.topics] if args.topics else [camera_topic_candidates(n) for n in args.cameras]
     if len(candidates) != len(args.cameras):
         raise ValueError(f'{len(candidates)} --topics for {len(args.cameras)} cameras')
-    views = board_views(Path(args.bag), candidates, board, progress=not args.quiet)
-    if args.max_poses is not None:
-        if args.max_poses < 1:
-            raise ValueError(f'--max-poses must be >= 1, got {args.max_poses}')
-        views = views[:args.max_poses]
+    if args.max_poses is not None and args.max_poses < 1:
+        raise ValueError(f'--max-poses must be >= 1, got {args.max_poses}')
+    views = board_views(Path(args.bag), candidates, board, progress=not args.quiet, max_views=args.max_poses)
+    for problem in (p for v in views for p in v.problems):
+        print(f'calibrate: {problem}', file=sys.stderr)
     topics = [c[0].removesuffix('/compressed') for c in candidates]  # the node subscribes raw and /compressed
     found = np.array([[c is not None for c in v.corners] for v in views])
     print(f'calibrate: {len(views)} board poses; board found in ' +
