@@ -4,7 +4,8 @@ end on the simulator's checkerboard bag.
 Agrawal Fig. 2's setting (§3.2: 45 deg field of view over 1000 px, Case 2 with d_0 = 300 and
 d_1 = 450 units, mu_1 = 1.5, the axis anywhere in a 45 deg cone, 100 points between d_0 and
 2 d_0 beyond the port, RANSAC with 200 samples): port axis error of the 11-point and the
-8-point methods (the paper: the 8-point one is better).
+8-point methods (the paper: the 8-point one is better), and the glass thickness d_1 by §4 from
+the 8-point axis (Fig. 4; d_0 leaves no trace in Case 2).
 
 Our pool rig's port (exact correspondences from ``FlatPortHousing.backproject``, pixel noise added; 30
 trials per noise level, pinhole 500 px, port tilted 3 deg, 5 mm air gap + 8 mm acrylic,
@@ -24,8 +25,8 @@ targets 0.5-1.5 m away):
 End to end (``bags/checkerboard``: 12 poses ~0.9 m away seen by both cameras and 14 close to
 each port filling its view, still water, corners detected by OpenCV): port normal error, air
 gap error and its standard error (with the far poses only too: they do not determine it),
-water index, extrinsics rotation and baseline errors, mean reprojection error of the
-``calibrate`` pipeline: nominal 4 mm air gap start and prior (truth 5 mm), the 8 mm glass held
+water index, extrinsics rotation and baseline errors (the default rig method, and the
+varifocal one), mean reprojection error of the ``calibrate`` pipeline: nominal 4 mm air gap start and prior (truth 5 mm), the 8 mm glass held
 at its stated thickness (in Case 3 it trades off against the air gap: its standard error is
 over 100 % even with the close poses), the water index refined with the port (§6.2's closed
 form is for Case 1), the rig from the refined board poses and the joint refinement.
@@ -101,7 +102,8 @@ def _paper_view(rng: np.random.Generator, n: int = 100) -> tuple[np.ndarray, np.
 def paper_setting() -> dict[str, np.ndarray]:
     """Axis error (deg, median over trials) of the 11- and 8-point methods in RANSAC, Fig. 2's setting."""
     rng = np.random.default_rng(1)
-    out = {'paper_axis_11': np.zeros(len(NOISE)), 'paper_axis_8': np.zeros(len(NOISE))}
+    out = {'paper_axis_11': np.zeros(len(NOISE)), 'paper_axis_8': np.zeros(len(NOISE)),
+           'paper_thickness': np.zeros(len(NOISE))}
     for i, sigma in enumerate(NOISE):
         acc: dict[str, list[float]] = {k: [] for k in out}
         for _ in range(TRIALS):
@@ -112,10 +114,14 @@ def paper_setting() -> dict[str, np.ndarray]:
                     est = ransac_axis(rays, pts, method=method, threshold=max(3.0 * sigma, 0.05) / PAPER_F,
                                       iterations=200, rng=0)
                     acc[name].append(_angle(est.axis, axis))
+                    if name == 'paper_axis_8':  # Fig. 4: d_1 by §4 from the 8-point axis (d_0 unobservable)
+                        sol = solve_layers(rays, pts, axis=est.axis, rotation=est.rotation, t_perp=est.t_perp,
+                                           indices=(1.0, 1.5, 1.0), check=False)
+                        acc['paper_thickness'].append(abs(float(sol.distances[1]) / 0.45 - 1.0))
                 except ValueError:
                     acc[name].append(np.nan)
         for k in out:
-            out[k][i] = float(np.nanmedian(acc[k]))
+            out[k][i] = float(np.nanmedian(acc[k])) if np.isfinite(acc[k]).any() else np.nan
     return out
 
 
@@ -217,6 +223,13 @@ def end_to_end() -> dict[str, float]:
                                                                             -1.0, 1.0))))
     m['extrinsics_translation_error_rel'] = float(np.linalg.norm(pose.T - t_true) / np.linalg.norm(t_true))
     m['reprojection_px_mean'] = float(np.mean([m['cam0_reprojection_px_mean'], m['cam1_reprojection_px_mean']]))
+    # the rig by the varifocal paper's §5 instead: 16-point linear start, refractive refinement
+    vf = calibrate_rig([v.corners for v in views], board, lenses, [cam.housing.indices for cam in sc.cameras],
+                       nominal_distances=[nominal] * 2, fixed_layers=(1,), refine_index=True,
+                       extrinsics='varifocal').extrinsics[0]
+    m['varifocal_rotation_error_deg'] = float(np.degrees(np.arccos(np.clip((np.trace(vf.R.T @ r_true) - 1) / 2,
+                                                                           -1.0, 1.0))))
+    m['varifocal_translation_error_rel'] = float(np.linalg.norm(vf.T - t_true) / np.linalg.norm(t_true))
     m['water_index_error_rel'] = max(m['cam0_water_index_error_rel'], m['cam1_water_index_error_rel'])
     return m
 
@@ -268,7 +281,9 @@ def main() -> None:
         'water_index_error_rel': (e2e['water_index_error_rel'], '<=', 0.02),
         'extrinsics_rotation_error_deg': (e2e['extrinsics_rotation_error_deg'], '<=', 0.5),
         'extrinsics_translation_error_rel': (e2e['extrinsics_translation_error_rel'], '<=', 0.01),
-        'reprojection_px_mean': (e2e['reprojection_px_mean'], '<=', 0.5)})
+        'reprojection_px_mean': (e2e['reprojection_px_mean'], '<=', 0.5),
+        'varifocal_extrinsics_rotation_error_deg': (e2e['varifocal_rotation_error_deg'], '<=', 0.5),
+        'varifocal_extrinsics_translation_error_rel': (e2e['varifocal_translation_error_rel'], '<=', 0.01)})
 
 
 if __name__ == '__main__':

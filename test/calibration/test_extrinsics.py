@@ -366,3 +366,31 @@ def test_errors_are_calibration_value_errors():
     assert issubclass(DegenerateConfigurationError, ExtrinsicsInputError)
     assert issubclass(ExtrinsicsInputError, CalibrationError)
     assert issubclass(ExtrinsicsInputError, ValueError)
+
+
+def test_initial_extrinsics_of_board_views_compares_the_candidates_at_the_board_scale():
+    # the simulator's 12 far board poses (nearly one depth, 0.8-1.05 m): the §5 |T| comes out
+    # near zero there, which made the central candidate's triangulation gaps meaningless and
+    # picked a 20-deg-off one; at the board's scale the right one wins
+    from wavy_triangulation.calibration.board import Board
+    from wavy_triangulation.calibration.rig_calibration import board_distances
+    from wavy_triangulation.sim.scenario import load_scenario
+
+    sc = load_scenario('checkerboard')
+    board = Board.parse('10x8', 0.03)
+    rng = np.random.default_rng(2)
+    pix = [[], []]
+    for f in range(12):
+        t = sc.scene_at(f).targets[0]
+        a = -t.size[0] / 2 + board.points[:, 0] + board.square_m
+        b = -t.size[1] / 2 + board.points[:, 1] + board.square_m
+        pts = t.center + a[:, None] * t.u_axis + b[:, None] * t.v_axis
+        for c, cam in enumerate(sc.cameras):
+            pix[c].append(cam.project(pts).pixels + rng.normal(0.0, 0.05, (len(pts), 2)))
+    c0, c1 = sc.cameras
+    rays = [cam.lens.pixel_to_ray(np.concatenate(p)) for cam, p in zip(sc.cameras, pix)]
+    R, T = initial_extrinsics(rays[0], rays[1], c0.housing, c1.housing, known_distances=board_distances(board, 12))
+    r_true = c0.R_rig_cam.T @ c1.R_rig_cam
+    t_true = c0.R_rig_cam.T @ (c1.t_rig_cam - c0.t_rig_cam)
+    assert np.degrees(np.arccos(np.clip((np.trace(R.T @ r_true) - 1) / 2, -1, 1))) < 0.5
+    assert np.linalg.norm(T - t_true) / np.linalg.norm(t_true) < 0.05  # measured 3.9 %: a start for the refinement

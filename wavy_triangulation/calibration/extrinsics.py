@@ -469,9 +469,10 @@ def initial_extrinsics(
 
     Candidates: the §5 linear pose with ``R`` from its entries (``rotation='paper'``) and
     from the essential block (``'essential'``), and the central essential matrix
-    (:func:`central_essential`) with the §5 ``|T|``. The one whose triangulated rays
-    pass closest (median angular gap) wins. With ``known_distances`` ``(i, j, d)``
-    the baseline is then rescaled so the triangulated distances match (median ratio).
+    (:func:`central_essential`) with the §5 ``|T|``. With ``known_distances`` ``(i, j, d)``
+    each candidate's baseline is first rescaled so the triangulated distances match (median
+    ratio): the §5 ``|T|`` can be far off (a near-zero one made every candidate's gap
+    meaningless). The one whose triangulated rays pass closest (median angular gap) wins.
     """
     _check_pairs(rays_1, rays_2, MIN_CORRESPONDENCES)
     vr_1 = varifocal_rays(rays_1, housing_1, name='rays_1')
@@ -491,16 +492,21 @@ def initial_extrinsics(
         _, l1, l2, g = triangulate_pose(vr_1, vr_2, R, T)
         return float(np.median(g / np.maximum(np.abs(l1), 1e-9))) + float(np.mean((l1 <= 0) | (l2 <= 0)))
 
-    R, T = min(((R_ess, T_ess), (R_lin, T_lin), (R_e, T_e)), key=lambda p: gap(*p))
-    if known_distances:
+    def scaled(R: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The baseline rescaled (about the virtual centres) so the triangulated distances match."""
         X = triangulate_pose(vr_1, vr_2, R, T)[0]
         ii, jj, dd = (np.array(v) for v in zip(*known_distances))
         ratio = np.median(dd / np.linalg.norm(X[ii.astype(int)] - X[jj.astype(int)], axis=1))
-        # scale about the virtual centres: scale the shifted-frame translation
+        if not np.isfinite(ratio) or ratio <= 0:
+            return R, T
         R_v, T_v = camera_to_virtual_pose(R, T, housing_1, housing_2)
         T_s = T_v + c1 * e3 - c2 * (R_v @ e3)
-        T = virtual_to_camera_pose(R_v, ratio * T_s - c1 * e3 + c2 * (R_v @ e3), housing_1, housing_2)[1]
-    return R, T
+        return R, virtual_to_camera_pose(R_v, ratio * T_s - c1 * e3 + c2 * (R_v @ e3), housing_1, housing_2)[1]
+
+    candidates = [(R_ess, T_ess), (R_lin, T_lin), (R_e, T_e)]
+    if known_distances:  # compare the candidates at the board's scale: the §5 |T| can be far off
+        candidates = [scaled(R, T) for R, T in candidates]
+    return min(candidates, key=lambda p: gap(*p))
 
 
 def linear_extrinsics_plucker(

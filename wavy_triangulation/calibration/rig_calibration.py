@@ -238,8 +238,9 @@ def _refractive_extrinsics(cam0: CameraCalibration, camc: CameraCalibration, bot
                            lensc: LensModel, *, method: str = 'board-poses') -> RigPose:
     """Camera c in camera 0 by ``method``: ``'board-poses'`` composes the refined board poses of
     the shared views (fast, robust); ``'varifocal'`` is the varifocal paper's 16-point linear
-    start refined by the refractive reprojection error with the board's scale (slow: minutes
-    for a dozen board poses, and on thin ports noise-sensitive, see the closing note)."""
+    start refined by the refractive reprojection error with the board's scale (~35 s for a
+    dozen shared board poses; its linear start is noise-sensitive on thin ports, see
+    ``extrinsics``, so RANSAC picks among candidates by the refractive reprojection error)."""
     if method == 'board-poses':
         rot, t = _from_board_poses(cam0, camc, both)
         return RigPose(rot, t, np.array([float(np.mean(cam0.rms_px)), float(np.mean(camc.rms_px))]), method)

@@ -62,7 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--refine-index', action='store_true', help="also estimate the outside (water) index")
     parser.add_argument('--extrinsics', choices=['board-poses', 'varifocal'], default='board-poses',
                         help='rig extrinsics from the refined board poses (default), or the varifocal 16-point '
-                             'linear method refined by the refractive reprojection error (minutes)')
+                             'linear method refined by the refractive reprojection error (~35 s for 12 shared poses)')
     parser.add_argument('--max-poses', type=int, default=None, help='use only the first N board poses')
     parser.add_argument('--surface-height', type=float, default=0.15,
                         help='water surface above the rig origin for the parameter file (m; pressure replaces it)')
