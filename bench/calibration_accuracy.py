@@ -212,6 +212,11 @@ def end_to_end() -> dict[str, float]:
                                nominal_distances=nominal, fixed_layers=(1,), refine_index=True)
         m[f'cam{c}_air_gap_std_rel_far_poses_only'] = float(far.uncertainty.distances_rel[0])
         m[f'cam{c}_air_gap_error_rel_far_poses_only'] = abs(far.housing.distances[0] / cam.housing.distances[0] - 1)
+    # why the glass is held: free, next to water, it and the air gap trade off (Agrawal §7)
+    free = calibrate_camera([v.corners[0] for v in views], board, lenses[0], sc.cameras[0].housing.indices,
+                            nominal_distances=nominal, refine_index=True)
+    m['cam0_glass_std_rel_if_free'] = float(free.uncertainty.distances_rel[1])
+    m['cam0_air_gap_std_rel_if_glass_free'] = float(free.uncertainty.distances_rel[0])
         m[f'cam{c}_water_index_error_rel'] = abs(cal.housing.indices[-1] / cam.housing.indices[-1] - 1.0)
         m[f'cam{c}_reprojection_px_mean'] = float(np.mean(cal.rms_px))
     # truth: camera 1 in camera 0 from the rig poses (R_rig_cam, t_rig_cam)

@@ -72,6 +72,8 @@ def main() -> None:
         'pinhole_rms_px': pinhole_rms, 'refractive_rms_px': float(res.rms_px[0]),
         'refractive_stated_port_rms_px': stated_rms, 'square_m': float(square),
         'recovered_d0_mm': 1e3 * h.distances[0], 'stated_d0_mm': 1e3 * STATED.distances[0],
+        'recovered_d0_std_mm': 1e3 * float(res.uncertainty.distances_m[0]),
+        'recovered_axis_std_deg': float(res.uncertainty.axis_deg),
         'recovered_axis_tilt_deg': float(np.degrees(np.arccos(abs(h.normal[2])))),
         'linear_planar_axis_tilt_deg': float(np.degrees(np.arccos(abs(linear.axis[2])))),
         'board_distance_m': float(np.linalg.norm(res.poses[0].translation)),
