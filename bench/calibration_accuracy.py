@@ -26,9 +26,9 @@ End to end (``bags/checkerboard``: 12 poses ~0.9 m away seen by both cameras and
 each port filling its view, still water, corners detected by OpenCV): port normal error, air
 gap error and its standard error (with the far poses only too: they do not determine it),
 water index, extrinsics rotation and baseline errors (the default rig method, and the
-varifocal one), mean reprojection error of the ``calibrate`` pipeline: nominal 4 mm air gap start and prior (truth 5 mm), the 8 mm glass held
-at its stated thickness (in Case 3 it trades off against the air gap: its standard error is
-over 100 % even with the close poses), the water index refined with the port (§6.2's closed
+varifocal one), mean reprojection error of the ``calibrate`` pipeline: nominal 4 mm air gap
+start and prior (truth 5 mm), the 8 mm glass held at its stated thickness (in Case 3 it trades
+off against the air gap: its standard error if free is printed), the water index refined with the port (§6.2's closed
 form is for Case 1), the rig from the refined board poses and the joint refinement.
 
 Run: python bench/calibration_accuracy.py   (writes bench/out/calibration_accuracy.png)
@@ -212,13 +212,13 @@ def end_to_end() -> dict[str, float]:
                                nominal_distances=nominal, fixed_layers=(1,), refine_index=True)
         m[f'cam{c}_air_gap_std_rel_far_poses_only'] = float(far.uncertainty.distances_rel[0])
         m[f'cam{c}_air_gap_error_rel_far_poses_only'] = abs(far.housing.distances[0] / cam.housing.distances[0] - 1)
+        m[f'cam{c}_water_index_error_rel'] = abs(cal.housing.indices[-1] / cam.housing.indices[-1] - 1.0)
+        m[f'cam{c}_reprojection_px_mean'] = float(np.mean(cal.rms_px))
     # why the glass is held: free, next to water, it and the air gap trade off (Agrawal §7)
     free = calibrate_camera([v.corners[0] for v in views], board, lenses[0], sc.cameras[0].housing.indices,
                             nominal_distances=nominal, refine_index=True)
     m['cam0_glass_std_rel_if_free'] = float(free.uncertainty.distances_rel[1])
     m['cam0_air_gap_std_rel_if_glass_free'] = float(free.uncertainty.distances_rel[0])
-        m[f'cam{c}_water_index_error_rel'] = abs(cal.housing.indices[-1] / cam.housing.indices[-1] - 1.0)
-        m[f'cam{c}_reprojection_px_mean'] = float(np.mean(cal.rms_px))
     # truth: camera 1 in camera 0 from the rig poses (R_rig_cam, t_rig_cam)
     c0, c1 = sc.cameras
     r_true = c0.R_rig_cam.T @ c1.R_rig_cam

@@ -37,6 +37,14 @@ _FD_STEP = 1e-7  # finite-difference step of every parameter (rad, log m, m); AF
 # the estimate near the nominal instead of letting it drift along the flat valley towards 0.
 PRIOR_LOG_SD = 1.0
 PRIOR_PX = 0.03
+# a trial step of Levenberg-Marquardt along an undetermined thickness may reach exp(x) = 0 or
+# inf: the thickness is held to 1 um .. 10 m (a flat residual beyond), so the port stays valid
+LOG_THICKNESS_RANGE = (float(np.log(1e-6)), float(np.log(10.0)))
+
+
+def thickness_from_log(x: np.ndarray) -> np.ndarray:
+    """Thicknesses (m) of log-thickness parameters, held to ``LOG_THICKNESS_RANGE``."""
+    return np.exp(np.clip(x, *LOG_THICKNESS_RANGE))
 
 
 def thickness_prior(log_d: np.ndarray, prior_m: np.ndarray | None) -> np.ndarray:
@@ -200,7 +208,7 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
     def unpack(x: np.ndarray) -> tuple[FlatPortHousing, list[BoardPose]]:
         axis = axis0 + (x[:2] @ basis if refine_axis else 0.0)
         dists = dist0.copy()
-        dists[free] = np.exp(x[n_axis:n_axis + n_free])  # log thicknesses: positive without bounds
+        dists[free] = thickness_from_log(x[n_axis:n_axis + n_free])  # log thicknesses: positive
         indices = list(housing.indices)
         if refine_outer_index:
             indices[-1] = 1.0 + float(np.exp(x[n_h - 1]))

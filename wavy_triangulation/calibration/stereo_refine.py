@@ -26,7 +26,7 @@ from scipy.spatial.transform import Rotation
 from ..geometry import FlatPortHousing, LensModel
 from ..geometry.agrawal_afp import WarmAfp
 from .errors import CalibrationError
-from .refine import BoardPose, block_sparse_jacobian, project_board, thickness_prior
+from .refine import BoardPose, block_sparse_jacobian, project_board, thickness_from_log, thickness_prior
 from .uncertainty import PortUncertainty, parameter_covariance, port_uncertainty
 
 _INVALID_PX = 100.0
@@ -96,7 +96,7 @@ def refine_stereo(pixels: Sequence[tuple[np.ndarray | None, np.ndarray | None]],
         index = 1.0 + float(np.exp(x[sum(n_cam)])) if refine_index else None
         for h, free, basis, d0, n in zip(housings, frees, bases, d0s, n_cam):
             d = d0.copy()
-            d[free] = np.exp(x[k + 2:k + n])
+            d[free] = thickness_from_log(x[k + 2:k + n])
             ind = list(h.indices) if index is None else list(h.indices[:-1]) + [index]
             hs.append(FlatPortHousing(normal=h.normal + x[k:k + 2] @ basis, distances=tuple(d), indices=tuple(ind)))
             k += n

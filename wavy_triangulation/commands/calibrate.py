@@ -8,15 +8,15 @@ reprojection error, scaled by the board (``--extrinsics varifocal``), or by defa
 from the refined board poses of the views both cameras saw and refined with both ports. Each
 port is printed with its standard errors (a thickness the views leave undetermined gets a
 warning: hold it at its stated value or add close board poses that fill the image), then the
-per-image reprojection errors, and the result is written as a parameter file the triangulation node loads as is (rig frame on the
-first camera, see ``calibration.rig_file``). With every index 1 (no refraction, e.g. an
-in-air rig) the cameras are treated as pinholes and the rig comes from OpenCV's
-stereoCalibrate with the intrinsics fixed.
+per-image reprojection errors, and the result is written as a parameter file the
+triangulation node loads as is (rig frame on the first camera, see ``calibration.rig_file``).
+With every index 1 (no refraction, e.g. an in-air rig) the cameras are treated as pinholes
+and the rig comes from OpenCV's stereoCalibrate with the intrinsics fixed.
 
 --board counts squares (10x8 has 9x7 inner corners). The port layers are given by their
 indices, camera side first (default air gap, acrylic, water: 1.0 1.49 1.333); --distances
-gives their nominal thicknesses as a further start (recommended for thin ports, whose
-refractive signature is faint).
+gives their nominal thicknesses as a further start and a weak prior (recommended for thin
+ports, whose refractive signature is faint).
 
 example:
   wavy-triangulation calibrate bags/checkerboard --board 10x8 --square 0.03 \\
@@ -119,8 +119,8 @@ def run(args: argparse.Namespace) -> int:
                              port(rig.cameras[0].housing))]
     for c, pose in enumerate(rig.extrinsics, start=1):
         h = rig.cameras[c].housing
-        sd = '' if pose.translation_std_m is None else \
-            f' (+- {np.round(pose.translation_std_m * 1e3, 3).tolist()} mm, rotation +- {pose.rotation_std_deg:.4f} deg)'
+        sd = '' if pose.translation_std_m is None else (f' (+- {np.round(pose.translation_std_m * 1e3, 3).tolist()} mm,'
+                                                        f' rotation +- {pose.rotation_std_deg:.4f} deg)')
         print(f'{args.cameras[c]} in {args.cameras[0]} ({pose.method}): baseline {np.linalg.norm(pose.T) * 1e3:.2f} mm,'
               f' T {np.round(pose.T * 1e3, 3).tolist()} mm{sd}, RMS {np.round(pose.rms_px, 3).tolist()} px')
         cams.append(CalibratedCamera(args.cameras[c], topics[c], _info_topic(topics[c]), pose.R, pose.T, h.normal,
