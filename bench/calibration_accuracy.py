@@ -22,7 +22,7 @@ targets 0.5-1.5 m away):
   and also in a setting like the paper's (35 mm ports, cameras 45 deg apart, 16 points: ~90
   deg at 0.1 px, measured while writing this); the block's errors grow smoothly with noise.
   ``|T|`` is weakly observable from correspondences alone: the board's square fixes it.
-End to end (``bags/checkerboard``: 12 poses ~0.9 m away seen by both cameras and 14 close to
+End to end (``bags/checkerboard``: 12 poses ~0.9 m away seen by both cameras and 12 close to
 each port filling its view, still water, corners detected by OpenCV): port normal error, air
 gap error and its standard error (with the far poses only too: they do not determine it),
 water index, extrinsics rotation and baseline errors (the default rig method, and the

@@ -3,15 +3,15 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 3980000000
+    nanoseconds: 3580000000
   files:
   - duration:
-      nanoseconds: 3980000000
-    message_count: 400
+      nanoseconds: 3580000000
+    message_count: 360
     path: checkerboard.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 400
+  message_count: 360
   relative_file_paths:
   - checkerboard.mcap
   ros_distro: rosbags
@@ -19,7 +19,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 1700000000000000000
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 40
+  - message_count: 36
     topic_metadata:
       name: /rig/pressure
       offered_qos_profiles: []
@@ -27,7 +27,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/FluidPressure
       type_description_hash: 
         RIHS01_22dfb2b145a0bd5a31a1ac3882a1b32148b51d9b2f3bab250290d66f3595bc32
-  - message_count: 200
+  - message_count: 180
     topic_metadata:
       name: /rig/imu
       offered_qos_profiles: []
@@ -35,7 +35,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 40
+  - message_count: 36
     topic_metadata:
       name: /stereo/left/image_raw/compressed
       offered_qos_profiles: []
@@ -43,7 +43,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CompressedImage
       type_description_hash: 
         RIHS01_15640771531571185e2efc8a100baf923961a4d15d5569652e6cb6691e8e371a
-  - message_count: 40
+  - message_count: 36
     topic_metadata:
       name: /stereo/left/camera_info
       offered_qos_profiles: []
@@ -51,7 +51,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 40
+  - message_count: 36
     topic_metadata:
       name: /stereo/right/image_raw/compressed
       offered_qos_profiles: []
@@ -59,7 +59,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CompressedImage
       type_description_hash: 
         RIHS01_15640771531571185e2efc8a100baf923961a4d15d5569652e6cb6691e8e371a
-  - message_count: 40
+  - message_count: 36
     topic_metadata:
       name: /stereo/right/camera_info
       offered_qos_profiles: []

@@ -58,7 +58,7 @@ def test_detected_corners_sit_on_the_true_projections() -> None:
         d = np.linalg.norm(found[:, None] - truth[None], axis=-1).min(axis=1)  # order may be reversed
         errors.append(d)
     err = np.concatenate(errors)
-    assert sum(frames.values()) == 80 and len(errors) == 12 * 2 + 28  # 12 far poses in both, 14 close to each
+    assert sum(frames.values()) == 72 and len(errors) == 12 * 2 + 24  # 12 far poses in both, 12 close to each
     assert np.median(err) < 0.1 and err.max() < 0.5, (np.median(err), err.max())
 
 
@@ -101,9 +101,9 @@ def test_board_views_of_the_checkerboard_bag() -> None:
 
     topics = [camera_topic_candidates(name) for name in ('left', 'right')]  # raw or compressed: the bag has these
     views = board_views(REPO / 'bags' / 'checkerboard', topics, Board.parse('10x8', 0.03), progress=False)
-    # frames 0-11 far, seen by both; 12-25 close to the left port, 26-39 close to the right one
+    # frames 0-11 far, seen by both; 12-23 close to the left port, 24-35 close to the right one
     seen = [tuple(c is not None for c in v.corners) for v in views]
-    assert seen == [(True, True)] * 12 + [(True, False)] * 14 + [(False, True)] * 14
+    assert seen == [(True, True)] * 12 + [(True, False)] * 12 + [(False, True)] * 12
     assert all(c.shape == (63, 2) for v in views for c in v.corners if c is not None)
     assert all(a.stamp_ns < b.stamp_ns for a, b in zip(views, views[1:]))
     # the right camera's images paired with nothing: every pose keeps the left corners only

@@ -130,16 +130,16 @@ def test_checkerboard_scenario_renders_a_detectable_board_at_its_projection() ->
 
 def test_targets_with_poses_move_between_frames() -> None:
     sc = load_scenario('checkerboard')
-    assert sc.frames == 40
+    assert sc.frames == 36
     a, b = sc.scene_at(0).targets[0], sc.scene_at(1).targets[0]
     assert not np.allclose(a.center, b.center) and not np.allclose(a.normal, b.normal)
-    np.testing.assert_allclose(sc.scene_at(40).targets[0].center, a.center)  # poses cycle
-    for f in range(sc.frames):  # the whole board in view of both cameras (0-11), of the left (12-25), the right
+    np.testing.assert_allclose(sc.scene_at(36).targets[0].center, a.center)  # poses cycle
+    for f in range(sc.frames):  # the whole board in view of both cameras (0-11), of the left (12-23), the right
         t = sc.scene_at(f).targets[0]
         corners = [t.center + sx * 0.5 * t.size[0] * t.u_axis + sy * 0.5 * t.size[1] * t.v_axis
                    for sx in (-1, 1) for sy in (-1, 1)]
         seen = [bool(cam.project(np.array(corners)).in_image.all()) for cam in sc.cameras]
-        assert seen == ([True, True] if f < 12 else [True, False] if f < 26 else [False, True]), f
+        assert seen == ([True, True] if f < 12 else [True, False] if f < 24 else [False, True]), f
 
 
 def test_the_mcap_log_is_written_in_stamp_order(tiny_bag: Path) -> None:

@@ -1,12 +1,12 @@
 # A 10x8-square board under water seen through the flat ports, no water surface in between
 # (air_index = water index), in many poses: for the calibration. Frames 0-11: ~0.9 m away,
-# seen by both cameras (the rig extrinsics). Frames 12-25 (left) and 26-39 (right): about
+# seen by both cameras (the rig extrinsics). Frames 12-23 (left) and 24-35 (right): about
 # 0.43 m from one port, tilted up to 35 deg, filling that camera's view: the wide ray angles
 # at the image's edges are what separate the air gap from the board distance (Agrawal §7;
-# with the far poses alone its standard error is 23-30 %, with these 4 %).
+# with the far poses alone its standard error is 24-35 %, with these 4 %).
 name: checkerboard
 fps: 10
-frames: 40
+frames: 36
 rig: {cameras: 2, baseline: 0.275, depth: 0.10, focal_px: 500.0, size: [640, 480], air_index: 1.333,
       housing: {distances: [0.005, 0.008], indices: [1.0, 1.49, 1.333]}}
 waves: {mode: flat}
@@ -40,8 +40,6 @@ targets:
       - [-0.136, 0.021, 0.434, 28, 10, 4]
       - [-0.14, -0.026, 0.411, -26, 20, 3]
       - [-0.132, -0.02, 0.419, -29, 3, 3]
-      - [-0.146, 0.002, 0.436, 24, 21, 8]
-      - [-0.123, 0.014, 0.439, 25, -23, 0]
       - [0.154, -0.005, 0.439, -23, -17, 6]
       - [0.12, -0.011, 0.433, 4, 1, 0]
       - [0.11, -0.02, 0.437, -18, -3, -8]
@@ -54,5 +52,3 @@ targets:
       - [0.133, 0.02, 0.419, 17, -9, 7]
       - [0.142, 0.012, 0.427, 25, -5, -6]
       - [0.142, 0.012, 0.439, 28, -27, 0]
-      - [0.148, -0.012, 0.43, -26, 25, -1]
-      - [0.142, 0.003, 0.438, -30, -11, 7]
