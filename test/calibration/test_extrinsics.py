@@ -376,17 +376,15 @@ def test_initial_extrinsics_of_board_views_compares_the_candidates_at_the_board_
     from wavy_triangulation.calibration.rig_calibration import board_distances
     from wavy_triangulation.sim.scenario import load_scenario
 
+    from .test_rig_calibration import _scenario_corners
+
     sc = load_scenario('checkerboard')
     board = Board.parse('10x8', 0.03)
     rng = np.random.default_rng(2)
     pix = [[], []]
-    for f in range(12):
-        t = sc.scene_at(f).targets[0]
-        a = -t.size[0] / 2 + board.points[:, 0] + board.square_m
-        b = -t.size[1] / 2 + board.points[:, 1] + board.square_m
-        pts = t.center + a[:, None] * t.u_axis + b[:, None] * t.v_axis
-        for c, cam in enumerate(sc.cameras):
-            pix[c].append(cam.project(pts).pixels + rng.normal(0.0, 0.05, (len(pts), 2)))
+    for view in _scenario_corners(range(12), board)[0]:
+        for c, exact in enumerate(view):
+            pix[c].append(exact + rng.normal(0.0, 0.05, exact.shape))
     c0, c1 = sc.cameras
     rays = [cam.lens.pixel_to_ray(np.concatenate(p)) for cam, p in zip(sc.cameras, pix)]
     R, T = initial_extrinsics(rays[0], rays[1], c0.housing, c1.housing, known_distances=board_distances(board, 12))

@@ -14,15 +14,9 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from ..geometry.ray_residual import plane_basis
 from .errors import CalibrationError
 from .pose import AxisEstimate, coplanarity_residual, cross
-
-
-def _tangent_basis(a: np.ndarray) -> np.ndarray:
-    """(3, 2) orthonormal basis of the plane orthogonal to the unit vector ``a``."""
-    e1 = cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    return np.column_stack([e1, cross(a, e1)])
 
 
 def refine_pose(rays: np.ndarray, points3: np.ndarray, axis: np.ndarray, rotation: np.ndarray,
@@ -39,7 +33,7 @@ def refine_pose(rays: np.ndarray, points3: np.ndarray, axis: np.ndarray, rotatio
     a0 = np.asarray(axis, dtype=np.float64)
     r0 = np.asarray(rotation, dtype=np.float64)
     t0 = np.asarray(t_perp, dtype=np.float64)
-    basis = _tangent_basis(a0)
+    basis = plane_basis(a0)
 
     def unpack(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         a = a0 + basis @ x[:2]

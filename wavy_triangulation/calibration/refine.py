@@ -26,10 +26,11 @@ from scipy.spatial.transform import Rotation
 
 from ..geometry import FlatPortHousing, LensModel
 from ..geometry.agrawal_afp import WarmAfp, afp_case, afp_project
+from ..geometry.ray_residual import plane_basis
 from .layers import LayerError, _array, _rotation
 from .uncertainty import PortUncertainty, parameter_covariance, port_uncertainty
 
-_INVALID_PX = 100.0  # residual of a point the trial housing cannot project (behind the port)
+INVALID_PX = 100.0  # residual of a point the trial housing cannot project (behind the port)
 _FD_STEP = 1e-7  # finite-difference step of every parameter (rad, log m, m); AFP is exact to ~1e-13
 # weak prior on a thickness with a nominal value: known to a factor e (log sd 1), weighed as a
 # residual of 0.03 px per sd. Where the views determine the thickness (sd of a few %) it moves
@@ -92,13 +93,6 @@ class RefineResult:
     message: str
     nfev: int
     uncertainty: PortUncertainty
-
-
-def _tangent_basis(axis: np.ndarray) -> np.ndarray:
-    """(2, 3) orthonormal directions perpendicular to ``axis``."""
-    e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    return np.stack([e1, np.cross(axis, e1)])
 
 
 def project_board(housing: FlatPortHousing, lens: LensModel, pose: BoardPose, points: np.ndarray, *,
@@ -201,7 +195,7 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
     if n_res <= n_par:
         raise RefineError(f'too few points: {n_res // 2} points for {n_par} parameters')
     axis0 = housing.normal
-    basis = _tangent_basis(axis0)
+    basis = plane_basis(axis0).T  # (2, 3): the axis steps
     dist0 = np.asarray(housing.distances)
     centroids = [p.mean(axis=0) for p in pts]
 
@@ -233,7 +227,7 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
         for u, p, pose, afp in zip(obs, pts, ps, warm):
             proj, valid = project_board(h, lens, pose, p, afp=afp)
             r = proj - u
-            r[~valid] = _INVALID_PX
+            r[~valid] = INVALID_PX
             out.append(r.reshape(-1))
         out.append(thickness_prior(x[n_axis:n_axis + n_free], prior))
         return np.concatenate(out)

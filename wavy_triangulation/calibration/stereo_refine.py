@@ -26,11 +26,10 @@ from scipy.spatial.transform import Rotation
 from ..geometry import FlatPortHousing, LensModel
 from ..geometry.agrawal_afp import WarmAfp
 from .errors import CalibrationError
-from .refine import BoardPose, block_sparse_jacobian, project_board, thickness_from_log, thickness_prior
+from ..geometry.ray_residual import plane_basis
+from .refine import (INVALID_PX, BoardPose, block_sparse_jacobian, project_board, thickness_from_log,
+                     thickness_prior)
 from .uncertainty import PortUncertainty, parameter_covariance, port_uncertainty
-
-_INVALID_PX = 100.0
-
 
 @dataclass(frozen=True)
 class StereoRefinement:
@@ -50,12 +49,6 @@ class StereoRefinement:
     port_uncertainties: tuple[PortUncertainty, PortUncertainty]
     rotation_std_deg: float
     translation_std_m: np.ndarray
-
-
-def _basis(axis: np.ndarray) -> np.ndarray:
-    e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    return np.stack([e1, np.cross(axis, e1)])
 
 
 def refine_stereo(pixels: Sequence[tuple[np.ndarray | None, np.ndarray | None]], points: np.ndarray, *,
@@ -84,7 +77,7 @@ def refine_stereo(pixels: Sequence[tuple[np.ndarray | None, np.ndarray | None]],
         free = np.abs(mu[:-1] - mu[-1]) > 1e-12
         free[[int(i) for i in fixed_layers]] = False
         frees.append(free)
-        bases.append(_basis(h.normal))
+        bases.append(plane_basis(h.normal).T)
         d0s.append(np.asarray(h.distances))
     n_cam = [2 + int(f.sum()) for f in frees]
     n_glob = sum(n_cam) + int(refine_index) + 6
@@ -126,7 +119,7 @@ def refine_stereo(pixels: Sequence[tuple[np.ndarray | None, np.ndarray | None]],
                     continue
                 proj, valid = project_board(h, lens, p, pts, afp=afp)
                 r = proj - u
-                r[~valid] = _INVALID_PX
+                r[~valid] = INVALID_PX
                 out.append(r.reshape(-1))
         return np.concatenate(out)
 
