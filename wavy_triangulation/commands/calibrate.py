@@ -18,10 +18,16 @@ indices, camera side first (default air gap, acrylic, water: 1.0 1.49 1.333); --
 gives their nominal thicknesses as a further start and a weak prior (recommended for thin
 ports, whose refractive signature is faint).
 
-example:
+The in-air intrinsics come from --intrinsics files, one per camera; without it, from the
+first CameraInfo the bag holds for each camera (<image topic's namespace>/camera_info, e.g.
+/stereo/left/camera_info): right when the cameras were calibrated in air beforehand and
+their driver publishes that calibration, as bags/checkerboard's simulated cameras do.
+
+examples:
   wavy-triangulation calibrate bags/checkerboard --board 10x8 --square 0.03 \\
-      --intrinsics left.yaml right.yaml --distances 0.005 0.008 --fix-layers 1 --refine-index \\
-      --output /tmp/rig.yaml
+      --distances 0.005 0.008 --fix-layers 1 --refine-index --output /tmp/rig.yaml
+  wavy-triangulation calibrate my_bag --board 10x8 --square 0.03 --intrinsics left.yaml right.yaml \\
+      --distances 0.005 0.008 --fix-layers 1 --output rig.yaml
 """
 from __future__ import annotations
 
@@ -32,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..calibration.bag_intrinsics import intrinsics_from_bag
 from ..calibration.board import Board
 from ..calibration.board_views import board_views, camera_topic_candidates
 from ..calibration.intrinsics_io import read_intrinsics
@@ -47,8 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('bag', help='rosbag2 directory or .mcap file with one image topic per camera')
     parser.add_argument('--board', required=True, help='COLSxROWS squares of the checkerboard, e.g. 10x8')
     parser.add_argument('--square', required=True, type=float, help='side of a square (m)')
-    parser.add_argument('--intrinsics', required=True, nargs='+', metavar='YAML',
-                        help='in-air intrinsics per camera (ROS camera_calibration YAML, OpenCV or CamOdoCal)')
+    parser.add_argument('--intrinsics', nargs='+', metavar='YAML', default=None,
+                        help='in-air intrinsics per camera (ROS camera_calibration YAML, OpenCV or CamOdoCal); '
+                             "default: each camera's first CameraInfo in the bag")
     parser.add_argument('--cameras', nargs='+', default=['left', 'right'], help='camera names (default left right)')
     parser.add_argument('--topics', nargs='+', default=None,
                         help='image topic per camera (default /stereo/<camera>/image_raw[/compressed])')
@@ -72,21 +80,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     board = Board.parse(args.board, args.square)
-    if len(args.intrinsics) != len(args.cameras):
+    if args.intrinsics is not None and len(args.intrinsics) != len(args.cameras):
         raise ValueError(f'{len(args.intrinsics)} intrinsics files for {len(args.cameras)} cameras '
                          f'({", ".join(args.cameras)})')
     if args.distances is not None and len(args.distances) != len(args.indices) - 1:
         raise ValueError(f'--distances needs {len(args.indices) - 1} thicknesses for {len(args.indices)} indices')
-    lenses = [read_intrinsics(p) for p in args.intrinsics]
     candidates = [[t] for t in args.topics] if args.topics else [camera_topic_candidates(n) for n in args.cameras]
     if len(candidates) != len(args.cameras):
         raise ValueError(f'{len(candidates)} --topics for {len(args.cameras)} cameras')
+    topics = [c[0].removesuffix('/compressed') for c in candidates]  # the node subscribes raw and /compressed
+    if args.intrinsics is not None:
+        lenses = [read_intrinsics(p) for p in args.intrinsics]
+    else:
+        lenses = intrinsics_from_bag(args.bag, [_info_topic(t) for t in topics])
+        print('calibrate: in-air intrinsics from the bag\'s CameraInfo on '
+              + ', '.join(_info_topic(t) for t in topics), file=sys.stderr)
     if args.max_poses is not None and args.max_poses < 1:
         raise ValueError(f'--max-poses must be >= 1, got {args.max_poses}')
     views = board_views(Path(args.bag), candidates, board, progress=not args.quiet, max_views=args.max_poses)
     for problem in (p for v in views for p in v.problems):
         print(f'calibrate: {problem}', file=sys.stderr)
-    topics = [c[0].removesuffix('/compressed') for c in candidates]  # the node subscribes raw and /compressed
     found = np.array([[c is not None for c in v.corners] for v in views])
     print(f'calibrate: {len(views)} board poses; board found in ' +
           ', '.join(f'{n} {int(found[:, i].sum())}' for i, n in enumerate(args.cameras)), file=sys.stderr)
