@@ -47,17 +47,78 @@ def test_depth_change_rebuilds_the_cameras_and_restarts_tracks(rig_and_frames: t
         assert not any('restarted' in m for m in p.process(small).problems)  # within the tolerance
 
 
-def test_stamps_going_backwards_restart_and_missing_images_skip(rig_and_frames: tuple) -> None:
+def _state(p: Pipeline) -> tuple:
+    """Everything a frame could change: live ids and pixels, and every estimate of the accumulator."""
+    b = p.accumulator.estimates()
+    return (p.front_end.ids.copy(), p.front_end.pixels.copy(), b.ids, b.points, b.box_min, b.box_max, b.n_frames)
+
+
+def _same(a: tuple, b: tuple) -> bool:
+    return all(np.array_equal(x, y, equal_nan=True) for x, y in zip(a, b))
+
+
+def _shifted(frame, dt_ns: int):
+    return dataclasses.replace(frame, stamps_ns=[s + dt_ns for s in frame.stamps_ns], problems=[])
+
+
+def test_duplicate_and_slightly_older_frames_are_dropped_without_a_restart(rig_and_frames: tuple) -> None:
     rig, frames = rig_and_frames
     with Pipeline(rig) as p:
         for f in frames[:4]:
             p.process(f)
-        out = p.process(frames[1])
-        assert any('not after the previous frame' in m for m in out.problems)
-        hole = dataclasses.replace(frames[5], images=[frames[5].images[0], None], problems=[])
+        before = _state(p)
+        out = p.process(frames[1])  # 67 ms older than the previous frame: reordered input, not a loop
+        assert out.skipped and not out.measured and any('older than the previous' in m for m in out.problems)
+        out = p.process(frames[3])  # the same stamp again
+        assert out.skipped and any('duplicate' in m for m in out.problems)
+        assert _same(before, _state(p)) and not any('restarted' in m for m in out.problems)
+        out = p.process(frames[4])  # the tracks go on
+        assert out.measured and set(before[0].tolist()) & set(out.track_ids.tolist())
+
+
+def test_a_jump_back_beyond_time_jump_restarts_and_a_gap_ends_stale_tracks(rig_and_frames: tuple) -> None:
+    rig, frames = rig_and_frames
+    with Pipeline(rig, PipelineParams(time_jump_s=1.0, max_gap_s=1.0)) as p:
+        for f in frames[:4]:
+            p.process(f)
+        ids = set(p.front_end.ids.tolist())
+        out = p.process(_shifted(frames[4], -5_000_000_000))  # a looped bag
+        assert any('before the previous frame' in m and 'restarted' in m for m in out.problems)
+        assert not ids & set(out.track_ids.tolist())
+        for f in frames[5:8]:
+            p.process(_shifted(f, -5_000_000_000))
+        ids = set(p.front_end.ids.tolist())
+        assert ids
+        out = p.process(_shifted(frames[8], -5_000_000_000 + 3_000_000_000))  # 3 s without input
+        assert any('stale tracks ended' in m for m in out.problems)
+        assert not ids & set(out.track_ids.tolist())
+
+
+def test_frames_without_a_new_measurement_change_nothing(rig_and_frames: tuple) -> None:
+    # black, frozen (the same images again) and undecodable frames: no estimate moves, n_frames stays
+    rig, frames = rig_and_frames
+    with Pipeline(rig) as p:
+        for f in frames[:6]:
+            p.process(f)
+        before = _state(p)
+        published = p.process(frames[6])
+        before = _state(p)
+        black = [np.zeros_like(im) for im in frames[7].images]
+        dt = frames[1].stamp_ns - frames[0].stamp_ns
+        for k in range(1, 11):
+            out = p.process(dataclasses.replace(_shifted(frames[6], k * dt), images=black))
+            assert not out.measured and any('black frame' in m for m in out.problems)
+        for k in range(11, 21):  # a frozen driver: frame 6's images, new stamps
+            out = p.process(_shifted(frames[6], k * dt))
+            assert not out.measured and any('frozen' in m for m in out.problems)
+        hole = dataclasses.replace(_shifted(frames[7], 21 * dt), images=[frames[7].images[0], None])
         out = p.process(hole)
-        assert len(out) == 0 and any('missing' in m for m in out.problems)
-        nolens = dataclasses.replace(frames[6], lenses={})
+        assert not out.measured and any('missing' in m for m in out.problems)
+        assert _same(before, _state(p))
+        # what is published meanwhile is the last measured frame's estimates, unchanged
+        assert np.array_equal(out.ids, published.ids) and np.array_equal(out.n_frames, published.n_frames)
+        assert np.array_equal(out.box_min, published.box_min) and np.array_equal(out.points, published.points)
+        nolens = dataclasses.replace(_shifted(frames[7], 22 * dt), lenses={})
         assert any('no CameraInfo' in m for m in p.process(nolens).problems)
 
 

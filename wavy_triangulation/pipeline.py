@@ -15,8 +15,14 @@ CameraInfo, the water-surface height from pressure):
 4. estimates of live tracks with at least ``min_frames`` frames and a usable status are
    returned (``FrameEstimates``), with the problems met on the way (one line each).
 
-Frames whose stamps go backwards restart the tracks (a looped bag): time order is what
-the temporal model assumes. Nothing already estimated is lost on a bad frame.
+Time order is what the temporal model assumes, so stamps are checked first: a duplicate
+stamp, or one less than ``time_jump_s`` behind the previous frame, is dropped (``skipped``:
+nothing changes, nothing to publish); a jump back by more than that (a looped bag) restarts
+the tracks; more than ``max_gap_s`` without a measured frame ends them (their pixels are
+stale). A frame that brings no new measurement -- a view rejected by the frame check (black,
+frozen, wrong size) or undecodable -- changes no estimate and no ``n_frames``: the current
+estimates are returned as they are (``measured`` False). Nothing already estimated is lost
+on a bad frame.
 """
 from __future__ import annotations
 
@@ -26,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bag.stereo_frames import StereoFrame
-from .estimation.track_accumulator import AccumulatorConfig, TrackAccumulator
+from .estimation.track_accumulator import AccumulatorConfig, TrackAccumulator, TrackBatch
 from .estimation.track_estimate import EstimateStatus
 from .geometry import LensModel
 from .rig import RigConfig
@@ -41,12 +47,18 @@ class PipelineParams:
     accumulator: AccumulatorConfig = field(default_factory=AccumulatorConfig)
     min_frames: int = 3              # publish a track's estimate from this many frames on
     depth_tolerance_m: float = 0.005  # water-height change that rebuilds the cameras
+    time_jump_s: float = 1.0         # stamps this far back restart the tracks; less far back: dropped
+    max_gap_s: float = 1.0           # this long without a measured frame ends the tracks
 
     def __post_init__(self) -> None:
         if not isinstance(self.min_frames, (int, np.integer)) or self.min_frames < 1:
             raise ValueError(f'PipelineParams.min_frames must be an integer >= 1, got {self.min_frames!r}')
         if not (np.isfinite(self.depth_tolerance_m) and self.depth_tolerance_m > 0):
             raise ValueError(f'PipelineParams.depth_tolerance_m must be > 0, got {self.depth_tolerance_m!r}')
+        for name in ('time_jump_s', 'max_gap_s'):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ValueError(f'PipelineParams.{name} must be > 0 s, got {v!r}')
 
 
 @dataclass
@@ -68,6 +80,8 @@ class FrameEstimates:
     timings_ms: dict[str, float] = field(default_factory=dict)
     track_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     track_pixels: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 2)))
+    measured: bool = True   # this frame's pixels were added to the estimates
+    skipped: bool = False   # the frame was dropped (duplicate or out-of-order stamp): nothing to publish
 
     @classmethod
     def empty(cls, stamp_ns: int, problems: list[str] | None = None) -> 'FrameEstimates':
@@ -92,6 +106,7 @@ class Pipeline:
         self._lenses: dict[str, LensModel] | None = None
         self._surface: float | None = None
         self._last_stamp: int | None = None
+        self._last_measured: int | None = None
         self.frames = 0
 
     def reset(self) -> None:
@@ -100,7 +115,19 @@ class Pipeline:
             self.front_end.reset()
         if self.front_end is not None and self.accumulator is not None:
             self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
-        self._last_stamp = None
+        self._last_stamp = self._last_measured = None
+
+    @property
+    def tracks_alive(self) -> int:
+        """Live tracks now."""
+        return 0 if self.front_end is None else len(self.front_end.ids)
+
+    def end_stale_tracks(self) -> int:
+        """End every live track because the input stopped: the pixels the tracker would resume from
+        are stale. Returns how many tracks ended."""
+        n = self.tracks_alive
+        self.reset()
+        return n
 
     def close(self) -> None:
         if self.front_end is not None:
@@ -115,8 +142,14 @@ class Pipeline:
     def _cameras_for(self, frame: StereoFrame, problems: list[str]) -> bool:
         names = [c.name for c in self.rig.cameras]
         missing = [n for n in names if n not in frame.lenses]
+        refused = [f'camera {n}: its CameraInfo was refused ({frame.lens_problems[n]})' for n in missing
+                   if n in frame.lens_problems]
+        never = [n for n in missing if n not in frame.lens_problems]
+        if refused:
+            problems.append('; '.join(refused) + ': frame skipped')
+        if never:
+            problems.append(f'no CameraInfo yet for camera(s) {", ".join(never)}: frame skipped')
         if missing:
-            problems.append(f'no CameraInfo yet for camera(s) {", ".join(missing)}: frame skipped')
             return False
         surface = frame.surface_height if frame.surface_height is not None else self.rig.water.surface_height
         lenses = {n: frame.lenses[n] for n in names}
@@ -147,6 +180,48 @@ class Pipeline:
         surface = nxt.surface_height if nxt.surface_height is not None else self.rig.water.surface_height
         return abs(surface - self._surface) <= self.params.depth_tolerance_m
 
+    def _in_order(self, stamp: int, problems: list[str]) -> bool:
+        """Check ``stamp`` against the previous frame's (module docstring); False: drop the frame."""
+        last, jump = self._last_stamp, int(self.params.time_jump_s * 1e9)
+        if last is not None and stamp == last:
+            problems.append(f'duplicate frame stamp {stamp / 1e9:.3f} s: frame dropped')
+            return False
+        if last is not None and last - jump < stamp < last:
+            problems.append(f'frame at {stamp / 1e9:.3f} s is {(last - stamp) / 1e6:.1f} ms older than the previous '
+                            'one: frame dropped')
+            return False
+        if last is not None and stamp < last:
+            problems.append(f'stamp {stamp / 1e9:.3f} s is {(last - stamp) / 1e9:.3f} s before the previous frame '
+                            f'({last / 1e9:.3f} s; a looped bag?): tracks restarted')
+            self.reset()
+            return True
+        measured = self._last_measured
+        if measured is not None and stamp - measured > self.params.max_gap_s * 1e9 and self.tracks_alive:
+            n = self.end_stale_tracks()
+            problems.append(f'no measured frame for {(stamp - measured) / 1e9:.3f} s (max_gap {self.params.max_gap_s:g}'
+                            f' s): {n} stale tracks ended')
+        return True
+
+    def _unchanged(self, stamp: int, problems: list[str], timings: dict[str, float] | None = None
+                   ) -> FrameEstimates:
+        """The current estimates, exactly as they were (a frame that brought no measurement)."""
+        if self.front_end is None or self.accumulator is None or not len(self.front_end.ids):
+            est = FrameEstimates.empty(stamp, problems)
+        else:
+            ids = self.front_end.ids
+            known = self.accumulator.known(ids)
+            est = self._published(stamp, self.accumulator.estimates(ids[known]), problems,
+                                  timings or {}, ids, self.front_end.pixels)
+        est.measured = False
+        return est
+
+    def _published(self, stamp: int, batch: TrackBatch, problems: list[str], timings: dict[str, float],
+                   track_ids: np.ndarray, track_pixels: np.ndarray) -> FrameEstimates:
+        usable = ((batch.status & ~int(EstimateStatus.NAN_INPUT)) == 0) & (batch.n_frames >= self.params.min_frames)
+        return FrameEstimates(stamp, batch.ids[usable], batch.points[usable], batch.box_min[usable],
+                              batch.box_max[usable], batch.covariance[usable], batch.n_frames[usable],
+                              len(track_ids), problems, timings, track_ids, track_pixels)
+
     def process(self, frame: StereoFrame, lookahead: StereoFrame | None = None) -> FrameEstimates:
         """One paired frame -> the estimates of the live tracks (module docstring).
 
@@ -157,10 +232,10 @@ class Pipeline:
         self.frames += 1
         problems = list(frame.problems)
         stamp = frame.stamp_ns
-        if self._last_stamp is not None and stamp <= self._last_stamp:
-            problems.append(f'stamp {stamp / 1e9:.3f} s is not after the previous frame '
-                            f'({self._last_stamp / 1e9:.3f} s): tracks restarted')
-            self.reset()
+        if not self._in_order(stamp, problems):
+            est = FrameEstimates.empty(stamp, problems)
+            est.measured, est.skipped = False, True
+            return est
         try:
             ready = self._cameras_for(frame, problems)
         except ValueError as exc:
@@ -171,11 +246,14 @@ class Pipeline:
         if any(im is None for im in frame.images):  # undecodable: the reader already said why
             if not frame.problems:
                 problems.append('a camera image is missing from this frame: frame skipped')
-            return FrameEstimates.empty(stamp, problems)
+            return self._unchanged(stamp, problems)
         self._last_stamp = stamp
         assert self.front_end is not None and self.accumulator is not None
         out = self.front_end.process(frame.images)
         problems += out.problems
+        if not out.measured:  # a view was rejected: no new measurement, nothing changes
+            return self._unchanged(stamp, problems, out.timings_ms)
+        self._last_measured = stamp
         t1 = time.perf_counter()
         if lookahead is not None and self._continues(frame, lookahead):
             self.front_end.begin_tracking(lookahead.images)
@@ -192,7 +270,4 @@ class Pipeline:
             est.timings_ms = timings
             est.track_ids, est.track_pixels = out.ids, out.pixels
             return est
-        usable = ((batch.status & ~int(EstimateStatus.NAN_INPUT)) == 0) & (batch.n_frames >= self.params.min_frames)
-        return FrameEstimates(stamp, batch.ids[usable], batch.points[usable], batch.box_min[usable],
-                              batch.box_max[usable], batch.covariance[usable], batch.n_frames[usable],
-                              len(out.ids), problems, timings, out.ids, out.pixels)
+        return self._published(stamp, batch, problems, timings, out.ids, out.pixels)

@@ -106,3 +106,32 @@ def test_bad_configuration_raises(pool: Scenario) -> None:
         StereoMatcher(pool.cameras, np.eye(2))
     with pytest.raises(ValueError, match='max_height'):
         StereoMatcher(pool.cameras, COV, StereoMatcherParams(min_height=2.0, max_height=1.0))
+
+
+def test_a_right_camera_of_half_the_resolution_still_matches(pool: Scenario, renders: dict) -> None:
+    # a rig whose cameras differ in resolution (consistent CameraInfo): matched at a common scale
+    import dataclasses
+    left_cam, right_cam = pool.cameras
+    lens = right_cam.lens
+    K = lens.K.copy()
+    K[:2] *= 0.5
+    K[:2, 2] = (lens.K[:2, 2] + 0.5) * 0.5 - 0.5  # pixel centres at integers in both grids
+    half = dataclasses.replace(right_cam, lens=dataclasses.replace(lens, K=K, width=lens.width // 2,
+                                                                    height=lens.height // 2))
+    left = renders[0][0]
+    right = render(half, pool.surface, pool.frame_time(0), pool.scene_at(0), RenderSettings(supersample=1),
+                   np.random.default_rng(1), RayCache())
+    res = StereoMatcher([left_cam, half], COV, PARAMS).match(left, right)
+    assert len(res) >= 30
+    rays = trace_camera(half, res.right[:, None, :] + _OFFSETS[None], pool.surface, pool.frame_time(0))
+    assert rays.valid.any()
+    pts_l = _truth_points(pool, 0, 0, res.left)
+    # the right pixels' truth through the half-resolution camera
+    best = np.full(rays.valid.shape, np.inf)
+    for target in pool.scene_at(0).targets:
+        lam, _, _ = target.hit(rays.origins, rays.directions)
+        best = np.minimum(best, np.where(rays.valid, lam, np.inf))
+    pts_r = rays.origins + np.where(np.isfinite(best), best, np.nan)[..., None] * rays.directions
+    pts_r = pts_r[np.arange(len(res)), np.argmax(np.isfinite(best), axis=1)]
+    correct = np.linalg.norm(pts_l - pts_r, axis=1) < 0.03
+    assert correct.mean() >= 0.95

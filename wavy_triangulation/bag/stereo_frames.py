@@ -3,9 +3,13 @@
 For each camera of the rig the image topic is read raw (``image_topic``) or
 compressed (``image_topic + '/compressed'``), whichever the bag has; CameraInfo
 and FluidPressure are kept current as they arrive. Images are paired across
-cameras by :class:`~wavy_triangulation.pairing.ApproximateTimePairer`. A frame
-whose image cannot be decoded is still yielded, with ``None`` for that view and
-the reason in ``problems``, so callers keep going and report it.
+cameras by :class:`~wavy_triangulation.pairing.ApproximateTimePairer` (duplicates,
+reordering, stray stamps and loops: see there). An image that cannot be decoded
+never reaches the pairer (its stamp may be as broken as its data): the reason goes
+into the next frame's ``problems``. An invalid CameraInfo is named in the frames'
+``lens_problems`` until a valid one arrives. ``report``, if given, is filled as the
+bag is read: what came in per topic and what became of it (``InputReport``), so a
+caller can say why nothing came out.
 """
 from __future__ import annotations
 
@@ -16,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import LensModel
-from ..pairing import ApproximateTimePairer
+from ..pairing import ApproximateTimePairer, PairingStats
 from ..rig import RigConfig
 from .image_decode import ImageDecodeError, decode_image
 from .reader import read_messages
@@ -31,14 +35,29 @@ class StereoFrame:
     lenses: dict[str, LensModel]
     surface_height: float | None
     problems: list[str] = field(default_factory=list)
+    lens_problems: dict[str, str] = field(default_factory=dict)  # camera -> why its CameraInfo was refused
 
     @property
     def stamp_ns(self) -> int:
         return self.stamps_ns[0]
 
 
+@dataclass
+class InputReport:
+    """What :func:`stereo_frames` read: messages per topic, images decoded or not per camera topic,
+    frames paired, the pairer's counters, and problem lines no frame carried (after the last one)."""
+
+    messages: dict[str, int] = field(default_factory=dict)
+    decoded: dict[str, int] = field(default_factory=dict)
+    undecodable: dict[str, int] = field(default_factory=dict)
+    frames: int = 0
+    pairing: PairingStats = field(default_factory=PairingStats)
+    problems: list[str] = field(default_factory=list)
+
+
 def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = 10_000_000, queue_size: int = 10,
-                  pressure_topic: str = '/rig/pressure') -> Iterator[StereoFrame]:
+                  jump_ns: int = 1_000_000_000, pressure_topic: str = '/rig/pressure',
+                  report: InputReport | None = None) -> Iterator[StereoFrame]:
     """Paired frames of ``bag`` in time order (see the module docstring)."""
     cams = rig.cameras
     image_topics = {}
@@ -46,15 +65,19 @@ def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = 10_000_000,
         image_topics[cam.image_topic] = i
         image_topics[cam.image_topic.rstrip('/') + '/compressed'] = i
     info_topics = {cam.camera_info_topic: cam.name for cam in cams}
-    pairer = ApproximateTimePairer(len(cams), slop_ns=slop_ns, queue_size=queue_size)
+    pairer = ApproximateTimePairer(len(cams), slop_ns=slop_ns, queue_size=queue_size, jump_ns=jump_ns)
+    report = report if report is not None else InputReport()
+    report.pairing = pairer.stats
     lenses: dict[str, LensModel] = {}
+    refused: dict[str, str] = {}
     surface: float | None = None
-    info_problems: list[str] = []
+    problems: list[str] = []  # for the next frame
     pending: StereoFrame | None = None  # held until the log moves past its stamp: CameraInfo logged
     # at the image's own stamp (after it) still belongs to that frame
     for item in read_messages(bag, topics=[*image_topics, *info_topics, pressure_topic]):
+        report.messages[item.topic] = report.messages.get(item.topic, 0) + 1
         if pending is not None and item.log_time_ns > max(pending.stamps_ns):
-            yield _finish(pending, lenses, surface)
+            yield _finish(pending, lenses, surface, refused, report)
             pending = None
         if item.topic == pressure_topic:
             p = float(item.message.fluid_pressure)
@@ -62,30 +85,36 @@ def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = 10_000_000,
                 surface = rig.water.surface_height_from_pressure(p)
             continue
         if item.topic in info_topics:
+            name = info_topics[item.topic]
             try:
-                lenses[info_topics[item.topic]] = LensModel.from_camera_info(item.message)
+                lenses[name] = LensModel.from_camera_info(item.message)
+                refused.pop(name, None)
             except ValueError as exc:
-                info_problems.append(f'{item.topic}: {exc}')
+                if refused.get(name) != str(exc):
+                    problems.append(f'{item.topic}: CameraInfo refused: {exc}')
+                refused[name] = str(exc)
             continue
         view = image_topics[item.topic]
         stamp = int(item.message.header.stamp.sec) * 1_000_000_000 + int(item.message.header.stamp.nanosec)
         try:
-            image: np.ndarray | str = decode_image(item.message)
+            image = decode_image(item.message)
         except ImageDecodeError as exc:
-            image = f'{item.topic} at {stamp / 1e9:.3f} s: {exc}'
-        for stamps, items in pairer.add(view, stamp, image):
+            report.undecodable[item.topic] = report.undecodable.get(item.topic, 0) + 1
+            problems.append(f'{item.topic} at {stamp / 1e9:.3f} s: {exc}: image skipped')
+            continue
+        report.decoded[item.topic] = report.decoded.get(item.topic, 0) + 1
+        for stamps, images in pairer.add(view, stamp, image):
             if pending is not None:
-                yield _finish(pending, lenses, surface)
-            problems = info_problems + [it for it in items if isinstance(it, str)]
-            info_problems = []
-            problems += pairer.stats.problems
-            pairer.stats.problems.clear()
-            pending = StereoFrame(stamps, [it if isinstance(it, np.ndarray) else None for it in items], {}, None,
-                                  problems)
+                yield _finish(pending, lenses, surface, refused, report)
+            pending = StereoFrame(stamps, list(images), {}, None, problems + pairer.take_problems())
+            problems = []
     if pending is not None:
-        yield _finish(pending, lenses, surface)
+        yield _finish(pending, lenses, surface, refused, report)
+    report.problems += problems + pairer.take_problems()
 
 
-def _finish(frame: StereoFrame, lenses: dict[str, LensModel], surface: float | None) -> StereoFrame:
-    frame.lenses, frame.surface_height = dict(lenses), surface
+def _finish(frame: StereoFrame, lenses: dict[str, LensModel], surface: float | None, refused: dict[str, str],
+            report: InputReport) -> StereoFrame:
+    frame.lenses, frame.surface_height, frame.lens_problems = dict(lenses), surface, dict(refused)
+    report.frames += 1
     return frame

@@ -169,6 +169,10 @@ class TrackAccumulator:
     def __len__(self) -> int:
         return len(self._rows)
 
+    def known(self, track_ids: Sequence[int]) -> np.ndarray:
+        """Mask (M,): which of ``track_ids`` have a row (were ever updated and not dropped)."""
+        return np.isin(np.asarray(track_ids, dtype=np.int64), self._sorted_ids)
+
     def mark_lost(self, track_ids: Sequence[int]) -> None:
         """The tracker lost these tracks: keep their estimates, stop updating them."""
         for tid in track_ids:

@@ -92,7 +92,8 @@ class FrontEndParams:
 class FrontEndFrame:
     """What one frame did: live ``ids`` (N,) with ``pixels`` (N, V, 2) after it, the ids
     ``born`` and ``lost`` (with ``lost_reasons`` names), ``problems`` (one line each) and
-    ``timings_ms`` (check, tracking, stereo, matching)."""
+    ``timings_ms`` (check, tracking, stereo, matching); ``measured`` is False when the frame
+    was rejected (a bad view): nothing moved, ``pixels`` are the previous frame's."""
 
     index: int
     ids: np.ndarray
@@ -102,6 +103,7 @@ class FrontEndFrame:
     lost_reasons: list[str]
     problems: list[str]
     timings_ms: dict[str, float]
+    measured: bool = True
 
 
 class FrontEnd:
@@ -186,7 +188,8 @@ class FrontEnd:
         n_views = len(self.cameras)
         empty = np.zeros(0, np.int64)
         if len(images) != n_views:
-            return self._report(empty, empty, [], [f'got {len(images)} images for {n_views} cameras'], {})
+            return self._report(empty, empty, [], [f'got {len(images)} images for {n_views} cameras'], {},
+                                measured=False)
         problems = []
         for v, img in enumerate(images):
             why = self._checker.check(v, img, self._sizes[v])
@@ -194,7 +197,7 @@ class FrontEnd:
                 problems.append(f'camera {v}: {why}')
         timings = {'check': 1e3 * (time.perf_counter() - t0)}
         if problems:
-            return self._report(empty, empty, [], problems, timings)
+            return self._report(empty, empty, [], problems, timings, measured=False)
         lost, reasons = self._track(images, timings)
         born = self._spawn(images, timings)
         self._previous = list(images)
@@ -442,6 +445,6 @@ class FrontEnd:
         return np.ascontiguousarray(mask[:h, :w])
 
     def _report(self, born: np.ndarray, lost: np.ndarray, reasons: list[str], problems: list[str],
-                timings: dict[str, float]) -> FrontEndFrame:
+                timings: dict[str, float], *, measured: bool = True) -> FrontEndFrame:
         return FrontEndFrame(self._index, self.ids.copy(), self.pixels.copy(), born, lost, reasons, problems,
-                             timings)
+                             timings, measured)

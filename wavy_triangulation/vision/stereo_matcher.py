@@ -8,9 +8,12 @@
     d. local geometric consistency, bounded distortion (``bounded_distortion``).
 
 The result holds the surviving pixel pairs, their single-frame ML points and
-``S`` values, and the count after every stage. Bad input never raises: an image
-that is not a non-empty 2-D uint8 array, images of different sizes or of a size
-other than the cameras', masks of the wrong shape, or images without features
+``S`` values, and the count after every stage. Cameras of different focal lengths
+(e.g. a right camera of half the resolution) are matched at a common scale: the
+images are resampled to the longest focal length for detection only, and the
+keypoints mapped back, since descriptors only match between alike scales.
+Bad input never raises: an image that is not a non-empty 2-D uint8 array or of a
+size other than its camera's, masks of the wrong shape, or images without features
 (all black) give an empty result with zero counts from the failing stage on.
 """
 from __future__ import annotations
@@ -18,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Sequence
 
+import cv2
 import numpy as np
 
 from ..geometry import RefractiveCamera
@@ -86,6 +90,9 @@ class StereoMatcher:
                                min_height=params.min_height, max_height=params.max_height,
                                max_iterations=params.gate_max_iterations)
         self.size = tuple((cam.lens.height, cam.lens.width) for cam in self.cameras)
+        focal = np.array([np.sqrt(cam.lens.K[0, 0] * cam.lens.K[1, 1]) for cam in self.cameras])
+        # detection scale per view: the same pixel size on the sky in both (1: as recorded)
+        self._scale = tuple(float(s) if abs(s - 1.0) > 0.05 else 1.0 for s in focal.max() / focal)
 
     def _mask_ok(self, mask: np.ndarray | None, image: np.ndarray) -> bool:
         return mask is None or (isinstance(mask, np.ndarray) and mask.shape == image.shape)
@@ -97,13 +104,13 @@ class StereoMatcher:
         Masks (H, W) restrict detection to their non-zero pixels. Never raises on bad
         images or masks (module docstring): the result is then empty.
         """
-        if not (valid_image(left_img) and valid_image(right_img)) or left_img.shape != right_img.shape \
+        if not (valid_image(left_img) and valid_image(right_img)) \
                 or left_img.shape != self.size[0] or right_img.shape != self.size[1] \
                 or not (self._mask_ok(left_mask, left_img) and self._mask_ok(right_mask, right_img)):
             return StereoMatches.empty()
         fp = self.params.features
-        pl, dl = detect(left_img, fp, left_mask)
-        pr, dr = detect(right_img, fp, right_mask)
+        pl, dl = self._detect(left_img, left_mask, self._scale[0])
+        pr, dr = self._detect(right_img, right_mask, self._scale[1])
         counts = {'left_features': len(pl), 'right_features': len(pr), 'raw': len(pl) if len(pr) >= 2 else 0}
         matches = match_descriptors(pl, dl, pr, dr, fp)
         counts['ratio_mutual'] = len(matches)
@@ -113,9 +120,24 @@ class StereoMatcher:
         passed = matches.take(gate.accepted)
         points, chi2 = gate.points[gate.accepted], gate.chi2[gate.accepted]
         counts['gate'] = len(passed)
-        keep = bounded_distortion_filter(passed.left, passed.right, self.gate.covariances, self.params.consistency)
+        # neighbours' disparities are compared at the common detection scale
+        scale = np.array(self._scale)
+        common = [px if s == 1.0 else (px + 0.5) * s - 0.5 for px, s in zip((passed.left, passed.right), scale)]
+        keep = bounded_distortion_filter(*common, self.gate.covariances * (scale ** 2)[:, None, None],
+                                         self.params.consistency)
         counts['consistency'] = int(keep.sum())
         return StereoMatches(passed.left[keep], passed.right[keep], points[keep], chi2[keep], counts)
+
+    def _detect(self, image: np.ndarray, mask: np.ndarray | None, scale: float) -> tuple[np.ndarray, np.ndarray]:
+        """``detect`` on the image resampled by ``scale``, keypoints in the original pixels."""
+        if scale == 1.0:
+            return detect(image, self.params.features, mask)
+        size = (int(round(image.shape[1] * scale)), int(round(image.shape[0] * scale)))
+        big = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
+        big_mask = None if mask is None else cv2.resize(np.asarray(mask, np.uint8), size,
+                                                        interpolation=cv2.INTER_NEAREST)
+        pts, desc = detect(big, self.params.features, big_mask)
+        return (pts + 0.5) / scale - 0.5, desc  # pixel centres at integers in both grids
 
     def match_pairs(self, left_img: np.ndarray, right_img: np.ndarray) -> Matches:
         """Only stages a-b (no geometry), for diagnostics; empty on bad input."""
