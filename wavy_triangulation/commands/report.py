@@ -3,8 +3,9 @@
 Prints a summary table (frames, points per frame, tracks, box sizes, frames per
 track) and writes PNG plots: the tracks' last estimates with their uncertainty
 boxes in 3D, and the uncertainty volume over time (Alterman Fig. 18, bottom). With
---truth (a simulated bag's ground_truth.json) also the 3D error and box coverage
-against frames accumulated, in a table and a plot.
+--truth (a simulated bag's ground_truth.json, checked to be the truth of this
+output: stamps, cameras, scene) also the 3D error and box coverage against frames
+accumulated, in a table and a plot.
 
 example:
   wavy-triangulation report /tmp/pool_out --truth bags/pool/ground_truth.json --output /tmp/pool_report
@@ -13,61 +14,51 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
-import numpy as np
-
 from ..report import plots
-from ..report.ground_truth import error_table, true_points
+from ..report.ground_truth import birth_truth, error_table
 from ..report.output_bag import read_output_bag
+from ..report.summary import NOMINAL_COVERAGE, Sources, build_report, stdout_text, summary_markdown
+from ..report.truth_file import load_truth
+from ..report.truth_match import camera_info_topics, check_truth_matches
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('bag', help='output bag (rosbag2 directory or .mcap) with /wavy_triangulation/points')
-    parser.add_argument('--truth', default=None, help='ground_truth.json of the simulated input bag')
+    parser.add_argument('--truth', default=None,
+                        help='ground_truth.json of the simulated input bag (refused if it does not match the output)')
+    parser.add_argument('--params', default=None,
+                        help='parameter file the output was made with (only named in summary.md)')
     parser.add_argument('--output', default=None, help='directory for summary.md, summary.json and the plots')
 
 
-def _summary(frames, table) -> tuple[list[str], dict[str, float]]:  # type: ignore[no-untyped-def]
-    last = frames.last_estimates()
-    size = np.stack([last['x_max'] - last['x_min'], last['y_max'] - last['y_min'],
-                     last['z_max'] - last['z_min']], axis=1) * 100
-    nums = {'frames': float(len(frames.clouds)), 'points_per_frame_mean': float(frames.n_points.mean()),
-            'points_per_frame_max': float(frames.n_points.max()), 'tracks': float(len(last)),
-            'frames_per_track_median': float(np.median(last['n_frames'])) if len(last) else 0.0}
-    for k, axis in enumerate('xyz'):
-        nums[f'box_{axis}_cm_median'] = float(np.median(size[:, k])) if len(last) else float('nan')
-    rows = ['| quantity | value |', '|---|---|'] + [f'| {k} | {v:.4g} |' for k, v in nums.items()]
-    if table is not None:
-        rows += ['', '| frames accumulated | estimates | median error (cm) | median relative error (%) | '
-                 'truth in box (%) |', '|---|---|---|---|---|']
-        for n in (1, 2, 4, 8, 16, 24, 32, 64):
-            t = table.at_frames(n)
-            if len(t.ids):
-                rows.append(f'| {n} | {len(t.ids)} | {100 * np.median(t.error_m):.2f} | '
-                            f'{100 * np.median(t.relative):.2f} | {100 * t.inside.mean():.1f} |')
-                nums[f'relative_error_median_at_{n}'] = float(np.median(t.relative))
-                nums[f'coverage_at_{n}'] = float(t.inside.mean())
-        nums['coverage_all'] = float(table.inside.mean())
-    return rows, nums
-
-
 def run(args: argparse.Namespace) -> int:
-    frames = read_output_bag(args.bag)
-    table = None
-    if args.truth:
-        truth = true_points(frames, args.truth)
-        table = error_table(frames, truth)
-    rows, nums = _summary(frames, table)
-    print('\n'.join(rows))
+    truth = load_truth(args.truth) if args.truth else None
+    frames = read_output_bag(args.bag, camera_info_topics(truth) if truth else ())
+    table = match = truth_points = None
+    if truth is not None:
+        births = birth_truth(frames, truth)
+        match = check_truth_matches(frames, truth, births, args.bag)
+        truth_points = {int(i): p for i, p in zip(births.ids, births.points) if (p == p).all()}
+        table = error_table(frames, truth_points)
+        for note in match.notes:
+            print(f'wavy-triangulation report: note: {note}', file=sys.stderr)
+    report = build_report(frames, table)
+    print(stdout_text(report))
     if args.output:
+        src = Sources.of(frames, str(args.bag), args.params, truth, match)
         out = Path(args.output)
         out.mkdir(parents=True, exist_ok=True)
-        (out / 'summary.md').write_text('\n'.join(rows) + '\n')
-        (out / 'summary.json').write_text(json.dumps(nums, indent=1))
-        plots.points_with_boxes(frames, out / 'points_and_boxes.png')
-        plots.uncertainty_over_time(frames, out / 'uncertainty_over_time.png')
+        plots.points_with_boxes(frames, out / 'points_and_boxes.png', src.name, truth, truth_points)
+        plots.uncertainty_over_time(frames, out / 'uncertainty_over_time.png', src.name)
+        written = ['points_and_boxes.png', 'uncertainty_over_time.png']
         if table is not None:
-            plots.error_vs_frames(table, out / 'error_vs_frames.png')
-        print(f'wrote {out}/summary.md, summary.json and plots')
+            plots.error_vs_frames(table, out / 'error_vs_frames.png', src.name,
+                                  truth.autocorrelation if truth else (), NOMINAL_COVERAGE)
+            written.append('error_vs_frames.png')
+        (out / 'summary.md').write_text(summary_markdown(report, src, frames, written), encoding='utf-8')
+        (out / 'summary.json').write_text(json.dumps(report.numbers, indent=1))
+        print(f'wrote {out}/summary.md, summary.json and {", ".join(written)}')
     return 0

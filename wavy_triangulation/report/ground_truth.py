@@ -6,15 +6,15 @@ the relative error of an estimate is ``|A_hat - A| / |A - O|``, ``O`` the rig or
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ..sim.distorted_projection import project_through_surface
 from ..sim.pixel_truth import points_seen
-from ..sim.scenario import scenario_from_spec
 from .output_bag import OutputFrames
+from .truth_file import GroundTruth, load_truth
 
 
 @dataclass
@@ -36,25 +36,53 @@ class ErrorTable:
                                               self.stamps_ns)))
 
 
-def true_points(frames: OutputFrames, sidecar: str | Path) -> dict[int, np.ndarray]:
-    """Track id -> true 3D point (tracks whose birth pixel sees no target are left out)."""
-    truth = json.loads(Path(sidecar).read_text())
-    sc = scenario_from_spec(truth['scenario'])
-    start, fps = int(truth['start_ns']), float(truth['fps'])
+@dataclass
+class BirthTruth:
+    """Per track (birth order): ``ids``, the true ``points`` (N, 3) its first left-view pixel saw
+    (NaN: no target there) and ``right_residual_px`` (N,): the distance of its first right-view
+    pixel from where the truth's scene puts that point in the right view (NaN where unknown)."""
+
+    ids: np.ndarray
+    points: np.ndarray
+    right_residual_px: np.ndarray
+
+
+def birth_truth(frames: OutputFrames, truth: GroundTruth) -> BirthTruth:
+    """The truth of every track's birth (see :class:`BirthTruth`), from the output's track pixels."""
     if not frames.tracks:
         raise ValueError('the output bag has no /wavy_triangulation/track_pixels (replay writes them)')
-    seen: dict[int, np.ndarray] = {}
+    sc = truth.scenario
+    seen: set[int] = set()
+    ids, pts, res = [], [], []
     for stamp in sorted(frames.tracks):
         rows = frames.tracks[stamp]
         new = np.array([int(i) not in seen for i in rows['id']], dtype=bool)
+        seen.update(int(i) for i in rows['id'])
         if not new.any():
             continue
-        f = int(round((stamp - start) * fps / 1e9))
+        f = int(round((stamp - truth.start_ns) * truth.fps / 1e9))
+        t = sc.frame_time(f)  # the simulator renders every view of frame f at this instant
         px = np.stack([rows['u0'][new], rows['v0'][new]], axis=1).astype(np.float64)
-        pts = points_seen(sc.cameras[0], sc.surface, (stamp - start) / 1e9, sc.scene_at(f), px)
-        for i, p in zip(rows['id'][new], pts):
-            seen[int(i)] = p
-    return {i: p for i, p in seen.items() if np.isfinite(p).all()}
+        p = points_seen(sc.cameras[0], sc.surface, t, sc.scene_at(f), px)
+        r = np.full(len(p), np.nan)
+        known = np.isfinite(p).all(axis=1)
+        if len(sc.cameras) > 1 and known.any():
+            right, _ = project_through_surface(sc.cameras[1], sc.surface, t, p[known])
+            tracked = np.stack([rows['u1'][new][known], rows['v1'][new][known]], axis=1).astype(np.float64)
+            r[known] = np.linalg.norm(right - tracked, axis=1)
+        ids.append(rows['id'][new].astype(np.int64))
+        pts.append(p)
+        res.append(r)
+    if not ids:
+        return BirthTruth(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0))
+    return BirthTruth(np.concatenate(ids), np.concatenate(pts), np.concatenate(res))
+
+
+def true_points(frames: OutputFrames, sidecar: str | Path | GroundTruth) -> dict[int, np.ndarray]:
+    """Track id -> true 3D point (tracks whose birth pixel sees no target are left out)."""
+    truth = sidecar if isinstance(sidecar, GroundTruth) else load_truth(sidecar)
+    births = birth_truth(frames, truth)
+    return {int(i): p for i, p in zip(births.ids, births.points) if np.isfinite(p).all()}
 
 
 def error_table(frames: OutputFrames, truth: dict[int, np.ndarray], origin: np.ndarray = np.zeros(3)) -> ErrorTable:
@@ -63,7 +91,10 @@ def error_table(frames: OutputFrames, truth: dict[int, np.ndarray], origin: np.n
         else np.zeros(0, np.int64)
     est = np.concatenate(rows) if rows else np.zeros(0)
     if not len(est):
-        raise ValueError('no estimate has a known true point')
+        total = sum(len(c) for c in frames.clouds)
+        raise ValueError(f'the output has no estimates ({len(frames.clouds)} frames) to compare with the truth'
+                         if total == 0 else f'none of the output\'s {total} estimates has a known true point '
+                         f'(their tracks\' birth pixels see no target of the truth\'s scene)')
     ids = est['id'].astype(np.int64)
     true = np.array([truth[int(i)] for i in ids])
     pts = np.stack([est['x'], est['y'], est['z']], axis=1).astype(np.float64)

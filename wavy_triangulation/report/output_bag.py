@@ -1,25 +1,34 @@
 """Read a replay's (or a recording of the node's) output bag back into arrays."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Iterable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 
+from .. import yaml_io
 from ..bag.reader import read_messages
 from ..output_layout import CLOUD_DTYPE, TRACK_DTYPE, decode_cloud
 
 POINTS, TRACKS = '/wavy_triangulation/points', '/wavy_triangulation/track_pixels'
+# keys of metadata.yaml's custom_data that name what the output was made from (written by replay, when it does)
+INPUT_BAG_KEY, PARAMS_KEY = 'wavy_triangulation.input_bag', 'wavy_triangulation.params'
 
 
 @dataclass
 class OutputFrames:
     """Per frame (stamp order): ``stamps_ns`` (F,), ``clouds`` list of CLOUD_DTYPE arrays and,
-    where the bag has them, ``tracks`` list of TRACK_DTYPE arrays (stamp -> array)."""
+    where the bag has them, ``tracks`` (stamp -> TRACK_DTYPE array), ``camera_infos`` (topic -> the
+    first CameraInfo of each camera-info topic asked for and present, e.g. with ``replay --with-inputs``)
+    and ``custom_data`` (metadata.yaml's ``custom_data``, string keys and values)."""
 
     stamps_ns: np.ndarray
     clouds: list[np.ndarray]
     tracks: dict[int, np.ndarray]
+    camera_infos: dict[str, object] = field(default_factory=dict)
+    custom_data: dict[str, str] = field(default_factory=dict)
 
     @property
     def n_points(self) -> np.ndarray:
@@ -39,17 +48,32 @@ def _stamp(msg: object) -> int:
     return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 
-def read_output_bag(path: str | Path) -> OutputFrames:
-    """The estimate clouds (and track pixels) of an output bag; ValueError if it has no estimates."""
-    stamps, clouds, tracks = [], [], {}
-    for item in read_messages(path, topics=[POINTS, TRACKS]):
+def custom_data(path: str | Path) -> dict[str, str]:
+    """``custom_data`` of a rosbag2 directory's metadata.yaml ({} for a bare file or none)."""
+    meta = Path(path) / 'metadata.yaml'
+    try:
+        info = yaml_io.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+        data = info.get('custom_data') or {}
+    except (OSError, KeyError, TypeError, AttributeError, ValueError, yaml.YAMLError):
+        return {}
+    return {str(k): str(v) for k, v in data.items()} if isinstance(data, dict) else {}
+
+
+def read_output_bag(path: str | Path, camera_info_topics: Iterable[str] = ()) -> OutputFrames:
+    """The estimate clouds (and track pixels, and the first message of each of ``camera_info_topics``
+    present) of an output bag; ValueError if it has no estimates."""
+    infos = set(camera_info_topics)
+    stamps, clouds, tracks, cams = [], [], {}, {}
+    for item in read_messages(path, topics=[POINTS, TRACKS, *infos]):
         m = item.message
         if item.topic == POINTS:
             stamps.append(_stamp(m))
             clouds.append(decode_cloud(m.data, int(m.point_step), int(m.width), CLOUD_DTYPE))
-        else:
+        elif item.topic == TRACKS:
             tracks[_stamp(m)] = decode_cloud(m.data, int(m.point_step), int(m.width), TRACK_DTYPE)
+        else:
+            cams.setdefault(item.topic, m)
     if not clouds:
         raise ValueError(f'{path}: no {POINTS} messages (not an output bag of wavy-triangulation?)')
     order = np.argsort(stamps, kind='stable')
-    return OutputFrames(np.asarray(stamps)[order], [clouds[i] for i in order], tracks)
+    return OutputFrames(np.asarray(stamps)[order], [clouds[i] for i in order], tracks, cams, custom_data(path))
