@@ -52,7 +52,7 @@ def replay() -> tuple[float, Path]:
     best, out = np.inf, OUT / 'replay'
     for _ in range(3):
         t0 = time.perf_counter()
-        assert cli(['replay', str(BAG), '--params', str(PARAMS), '--output', str(out), '--quiet']) == 0
+        assert cli(['replay', str(BAG), '--params', str(PARAMS), '--output', str(out), '--quiet', '--overwrite']) == 0
         best = min(best, time.perf_counter() - t0)
     return best, out
 

@@ -43,9 +43,9 @@ def _long_bags() -> tuple[Path, Path]:
     png, raw = CACHE / f'pool{FRAMES}', CACHE / f'pool{FRAMES}_raw'
     if not (png / 'metadata.yaml').exists():
         subprocess.run([sys.executable, '-m', 'wavy_triangulation.cli', 'simulate', 'pool', '--output', str(png),
-                        '--frames', str(FRAMES)], check=True)
+                        '--frames', str(FRAMES), '--overwrite'], check=True)
     if not (raw / 'metadata.yaml').exists():
-        with BagWriter(raw) as out:
+        with BagWriter(raw, overwrite=True) as out:
             for m in read_messages(png):
                 if m.topic.endswith('/compressed'):
                     topic = m.topic[:-len('/compressed')]
@@ -61,7 +61,8 @@ def _replay(bag: Path, params: Path, name: str) -> tuple[float, float]:
     best, out = 0.0, OUT / name
     for _ in range(3):
         run = subprocess.run([sys.executable, '-m', 'wavy_triangulation.cli', 'replay', str(bag), '--params',
-                              str(params), '--output', str(out), '--quiet'], capture_output=True, text=True, check=True)
+                              str(params), '--output', str(out), '--quiet', '--overwrite'], capture_output=True,
+                             text=True, check=True)
         best = max(best, float(re.search(r'\(([\d.]+) pairs/s\)', run.stdout).group(1)))
         time.sleep(0.5)
     tracks = read_output_bag(out).tracks

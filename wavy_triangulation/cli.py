@@ -1,16 +1,21 @@
 """The ``wavy-triangulation`` command line: one command, several subcommands.
 
 Bad input gets one clear line on stderr naming what is wrong (exit code 2),
-never a traceback.
+never a traceback. Ctrl-C exits 130 and SIGTERM 143 with one line, at any moment (also
+while the modules are still being imported); a closed output pipe (``... | head -1``)
+ends the command quietly (exit 141, as a process killed by SIGPIPE).
 """
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
 from collections.abc import Callable, Sequence
 
 from . import __version__
+from .stop import Terminated, exit_code, raise_on_sigterm, signal_name
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -51,8 +56,32 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``wavy-triangulation`` console script."""
+# commands that run a ROS node: rclpy handles SIGINT/SIGTERM itself
+_ROS_COMMANDS = {'run', 'play'}
+SIGPIPE_EXIT = 141
+
+
+def _command_named(argv: Sequence[str]) -> str | None:
+    return next((a for a in argv if a in COMMANDS), None)
+
+
+def _stderr(line: str) -> None:
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass  # stderr itself is gone: nothing to tell
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so the interpreter's last flush is silent."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
+def _run(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     handler: Handler | None = getattr(args, 'handler', None)
@@ -60,10 +89,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return handler(args)
+        code = handler(args)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        return code
+    except BrokenPipeError:
+        raise
     except (ValueError, FileNotFoundError, OSError) as exc:
-        print(f'wavy-triangulation {args.command}: error: {exc}', file=sys.stderr)
+        _stderr(f'wavy-triangulation {args.command}: error: {exc}')
         return 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``wavy-triangulation`` console script."""
+    words = list(sys.argv[1:] if argv is None else argv)
+    command = _command_named(words)
+    if command not in _ROS_COMMANDS:
+        raise_on_sigterm()
+    try:
+        return _run(argv)
+    except KeyboardInterrupt as exc:
+        signum = exc.signum if isinstance(exc, Terminated) else signal.SIGINT
+        _stderr(f'wavy-triangulation{" " + command if command else ""}: stopped by {signal_name(signum)}')
+        return exit_code(signum)
+    except BrokenPipeError:
+        _quiet_stdout()
+        return SIGPIPE_EXIT
 
 
 if __name__ == '__main__':

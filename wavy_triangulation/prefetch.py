@@ -16,7 +16,8 @@ def prefetch(items: Iterable[T], depth: int = 4) -> Iterator[T]:
 
     An exception raised by the source is re-raised here after the items before it, so a bag
     that breaks off still delivers everything up to the break. Closing the returned generator
-    early stops the thread at its next item."""
+    early (or leaving it by an exception) stops the thread at its next item and waits for it:
+    no thread is left inside OpenCV when the interpreter exits (that aborts the process)."""
     if depth < 1:
         raise ValueError(f'depth must be >= 1, got {depth}')
     q: queue.Queue = queue.Queue(maxsize=depth)
@@ -49,3 +50,9 @@ def prefetch(items: Iterable[T], depth: int = 4) -> Iterator[T]:
             yield item
     finally:
         stop.set()
+        while worker.is_alive():  # the producer may be blocked putting into the full queue
+            try:
+                q.get_nowait()
+            except queue.Empty:
+                pass
+            worker.join(timeout=0.05)

@@ -8,6 +8,10 @@ class BagReadError(ValueError):
     """A bag (or a part of it) that cannot be read; the message says why in one line."""
 
 
+class BagTruncatedError(BagReadError):
+    """A storage file that breaks off: every message before the cut has been read."""
+
+
 def one_line(exc: BaseException | str) -> str:
     """``exc`` as a single short line: its first non-empty line, prefixed by its type if it has no text."""
     text = exc if isinstance(exc, str) else str(exc)

@@ -21,11 +21,16 @@ Outcomes, each a single line:
 * a topic asked for by name that cannot be decoded raises :class:`BagReadError`;
   a topic asked for that the bag does not have simply yields nothing;
 * a file that breaks off (a recording cut short) or is damaged yields every
-  message before the break, then raises :class:`BagReadError` saying where;
+  message before the break, then raises :class:`BagReadError` saying where; but in
+  a bag directory without metadata.yaml (a recording whose writer never closed it:
+  killed, or the power went) an MCAP file that breaks off is what rosbag2 promises
+  to be readable: its messages up to the last complete chunk are yielded, the cut
+  is reported through ``on_problem`` and the iteration ends normally;
 * a message that does not decode raises :class:`BagReadError` naming topic and time.
 
 An empty bag yields nothing and is not an error. All reads are bounded by the
-file sizes: nothing retries or waits.
+file sizes: nothing retries or waits. :func:`check_bag` rejects a path that is
+not a bag before anything is read; :func:`bag_topics` lists a bag's topics.
 """
 from __future__ import annotations
 
@@ -38,11 +43,11 @@ from pathlib import Path
 from typing import Any
 
 from .. import yaml_io
-from .errors import BagReadError, one_line
+from .errors import BagReadError, BagTruncatedError, one_line
 from .msgtypes import ChannelDecoder, ChannelInfo, TypeResolver, is_service_event
 from .sources import RawMessage, iter_file, sniff
 
-__all__ = ['BagMessage', 'BagReadError', 'read_messages']
+__all__ = ['BagMessage', 'BagReadError', 'bag_topics', 'check_bag', 'read_messages']
 
 _log = logging.getLogger('wavy_triangulation.bag')
 
@@ -61,11 +66,11 @@ def read_messages(path: str | Path, *, topics: Iterable[str] | None = None,
     path = Path(path)
     wanted = None if topics is None else set(topics)
     report = on_problem if on_problem is not None else _log.warning
-    if not path.exists():
-        raise FileNotFoundError(f'bag not found: {path}')
-    files = _storage_files(path)
+    files = check_bag(path)
     selector = _Selector(path, wanted, report)
     streams = [iter_file(f, selector.accept) for f in files]
+    if path.is_dir() and not (path / 'metadata.yaml').is_file():
+        streams = [_up_to_the_cut(stream, report) for stream in streams]
     merged: Iterator[RawMessage] = streams[0] if len(streams) == 1 else heapq.merge(
         *streams, key=lambda m: m.log_time_ns)
     count = 0
@@ -80,6 +85,52 @@ def read_messages(path: str | Path, *, topics: Iterable[str] | None = None,
         yield BagMessage(raw.channel.topic, raw.channel.msgtype, raw.log_time_ns, message)
     if count == 0 and not selector.decoders and selector.skipped:
         raise BagReadError(f'{path}: no readable channel ({"; ".join(selector.skipped)})')
+
+
+def check_bag(path: str | Path) -> list[Path]:
+    """The storage files of the bag at ``path``; one-line errors when it is missing or not a bag.
+
+    Only names and first bytes are looked at (cheap): call it before anything else is done."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f'bag not found: {path}')
+    files = _storage_files(path)
+    for f in files:
+        try:
+            kind = sniff(f)
+        except OSError as exc:
+            raise BagReadError(f'{f}: cannot be read ({one_line(exc)})') from None
+        if not kind:
+            what = 'file' if f == path else 'storage file'
+            raise BagReadError(f'{f}: not a bag (this {what} is neither MCAP nor rosbag2 SQLite: '
+                               'unrecognised first bytes)')
+    return files
+
+
+def bag_topics(path: str | Path) -> dict[str, str]:
+    """Every topic of a bag and its message type (from the storage files' channels)."""
+    path = Path(path)
+    topics: dict[str, str] = {}
+
+    def record(channel: ChannelInfo) -> bool:
+        topics.setdefault(channel.topic, channel.msgtype)
+        return False
+
+    for f in check_bag(path):
+        try:
+            for _ in iter_file(f, record):
+                pass
+        except BagTruncatedError:
+            pass  # the channels before the cut are what the bag has
+    return topics
+
+
+def _up_to_the_cut(stream: Iterator[RawMessage], report: Callable[[str], None]) -> Iterator[RawMessage]:
+    """The messages of an unclosed recording's file; its cut is reported, not raised."""
+    try:
+        yield from stream
+    except BagTruncatedError as exc:
+        report(f'{exc} (an unfinished recording: the bag has no metadata.yaml)')
 
 
 class _Selector:

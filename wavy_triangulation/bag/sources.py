@@ -9,7 +9,7 @@ cut off, or an unindexed file) the file is streamed record by record: each
 chunk is sorted by log time and held until the next chunk starts later, so the
 order is exact for files whose chunks start in time order (as rosbag2 writes
 them). A stream that ends before the footer yields everything before the cut,
-then raises :class:`BagReadError` saying where the file ended.
+then raises :class:`BagTruncatedError` (a :class:`BagReadError`) saying where the file ended.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import NamedTuple
 
-from .errors import BagReadError, one_line
+from .errors import BagReadError, BagTruncatedError, one_line
 from .msgtypes import ChannelInfo, normalise_type_name
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
@@ -164,7 +164,7 @@ def _mcap_streamed(path: Path, stream: io.BufferedReader, size: int, accept: Acc
         yield heapq.heappop(held)[2]
     if damage:
         at = min(stream.tell(), size)
-        raise BagReadError(f'{path}: MCAP file breaks off or is damaged near byte {at} of {size} '
+        raise BagTruncatedError(f'{path}: MCAP file breaks off or is damaged near byte {at} of {size} '
                            f'({damage}); the {count} messages before it were read')
 
 

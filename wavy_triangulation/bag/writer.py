@@ -6,17 +6,21 @@ CompressedImage (png/jpeg via OpenCV) or raw Image (mono8), FluidPressure, Imu.
 """
 from __future__ import annotations
 
-import shutil
+import os
+from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
 import cv2
 import numpy as np
+import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from .. import __version__, yaml_io
 from ..geometry import LensModel
+from .output_dir import MARKER, OutputRefused, is_our_bag, marker_text, plan_output, remove_our_bag
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 _T = TYPESTORE.types
@@ -79,25 +83,76 @@ def imu(quaternion_xyzw: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
 class BagWriter:
     """A rosbag2 directory with MCAP storage; ``write(topic, stamp_ns, msg)`` in any topic order.
 
-    Use as a context manager; an existing directory is replaced when ``overwrite``.
+    Use as a context manager. The output is checked first (:func:`.output_dir.plan_output`:
+    an existing directory is replaced only if it is a bag of ours and ``overwrite``; never an
+    input, the current or the home directory) and nothing is deleted before the bag is
+    complete: it is written into ``<path>.partial`` (marked as ours from the start) and renamed
+    into place on a clean exit. :meth:`flush` ends the current MCAP chunk, so a process killed
+    later leaves a readable ``<path>.partial`` up to there (the reader recovers a bag whose
+    writer never closed it).
+
+    A run that ends by an exception, or that the caller marked :meth:`incomplete` (stopped by a
+    signal, input broken off), still closes the bag (readable); it is renamed to ``path`` only
+    if nothing is there, else it stays at ``<path>.partial`` and the previous output is kept.
+    :attr:`location` says where the bag is after the ``with`` block.
     """
 
-    def __init__(self, path: str | Path, *, overwrite: bool = True) -> None:
-        self.path = Path(path)
-        if self.path.exists():
-            if not overwrite:
-                raise FileExistsError(f'bag already exists: {self.path}')
-            shutil.rmtree(self.path)
-        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+    def __init__(self, path: str | Path, *, overwrite: bool = False, inputs: Iterable[str | Path] = (),
+                 command: str = '') -> None:
+        self.plan = plan_output(path, inputs=inputs, overwrite=overwrite)
+        self.path = self.plan.final
+        self.location = self.plan.final
+        self._command = command
+        self._complete = True
+        self._writer: Writer | None = None
         self._connections: dict[str, Any] = {}
 
+    @property
+    def directory(self) -> Path:
+        """The directory being written (sidecar files such as ground_truth.json go here)."""
+        return self.plan.staging
+
     def __enter__(self) -> 'BagWriter':
+        staging = self.plan.staging
+        remove_our_bag(staging)  # a leftover of ours, allowed by the plan (overwrite)
+        self._writer = Writer(staging, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.set_custom_data('wavy_triangulation', __version__)
         self._writer.open()
+        (staging / MARKER).write_text(marker_text(self._command))
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
+        assert self._writer is not None
         self._writer.close()  # flushed even on error: what was written stays readable
+        self._writer = None
+        self._name_storage_after(self.plan.final.name)
+        if exc_type is None and self._complete:
+            self._replace_final()
+        elif not os.path.lexists(self.plan.final):
+            self.plan.staging.rename(self.plan.final)
+            self.location = self.plan.final
+        else:
+            self.location = self.plan.staging
+
+    @property
+    def complete(self) -> bool:
+        """False once :meth:`incomplete` was called."""
+        return self._complete
+
+    def incomplete(self) -> None:
+        """The run did not finish: do not replace a previous output with this bag."""
+        self._complete = False
+
+    def flush(self) -> None:
+        """Write the pending MCAP chunk to the file now (it survives a kill from here on)."""
+        storage = getattr(self._writer, 'storage', None)
+        chunk = getattr(storage, 'chunk', None)
+        if chunk is None or not hasattr(storage, 'close_chunk'):
+            return
+        if chunk.bio.tell():
+            storage.close_chunk()
+        storage.bio.flush()
 
     def write(self, topic: str, stamp_ns: int, message: Any) -> None:
         self.write_serialized(topic, stamp_ns, message.__msgtype__, TYPESTORE.serialize_cdr(message,
@@ -105,8 +160,42 @@ class BagWriter:
 
     def write_serialized(self, topic: str, stamp_ns: int, msgtype: str, data: bytes | memoryview) -> None:
         """Write CDR bytes already serialised (e.g. by ``marker_cdr``) as a ``msgtype`` message."""
+        assert self._writer is not None, 'BagWriter is written inside its with block'
         conn = self._connections.get(topic)
         if conn is None:
             conn = self._writer.add_connection(topic, msgtype, typestore=TYPESTORE)
             self._connections[topic] = conn
         self._writer.write(conn, int(stamp_ns), data)
+
+    def _name_storage_after(self, name: str) -> None:
+        """``<name>.partial.mcap`` -> ``<name>.mcap``, and metadata.yaml to match."""
+        staging = self.plan.staging
+        old, new = staging / f'{staging.name}.mcap', staging / f'{name}.mcap'
+        if not old.is_file():
+            return
+        old.rename(new)
+        meta = staging / 'metadata.yaml'
+        info = yaml_io.safe_load(meta.read_text(encoding='utf-8'))
+        bag = info['rosbag2_bagfile_information']
+        bag['relative_file_paths'] = [new.name if p == old.name else p for p in bag.get('relative_file_paths', [])]
+        for entry in bag.get('files') or []:
+            if entry.get('path') == old.name:
+                entry['path'] = new.name
+        tmp = meta.with_suffix('.yaml.tmp')
+        tmp.write_text(yaml.safe_dump(info, sort_keys=False), encoding='utf-8')
+        tmp.replace(meta)
+
+    def _replace_final(self) -> None:
+        final, staging = self.plan.final, self.plan.staging
+        old = None
+        if os.path.lexists(final):
+            old = final.with_name(f'{final.name}.replaced-{os.getpid()}')
+            remove_our_bag(old)
+            if not is_our_bag(final):  # checked at the start; checked again right before it moves
+                raise OutputRefused(f'{final} is no longer a bag written by wavy-triangulation; '
+                                    f'the new bag is in {staging}')
+            final.rename(old)
+        staging.rename(final)
+        self.location = final
+        if old is not None:
+            remove_our_bag(old)

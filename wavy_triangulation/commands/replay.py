@@ -5,9 +5,23 @@ approximate time, processed as fast as the machine allows, deterministically, an
 the output topics are written to a rosbag2 (MCAP) bag: /wavy_triangulation/points
 (PointCloud2), /wavy_triangulation/boxes (MarkerArray), /diagnostics and
 /wavy_triangulation/track_pixels (every live track's pixels, for reports). With
---with-inputs the input topics are copied in too. A bad frame is reported in one
-line and skipped; if the input bag breaks off, everything up to there is in the
-output bag, which stays readable.
+--with-inputs the input topics are copied in too.
+
+Everything is checked before the output is touched: the parameter file, the input
+bag, its camera topics (a missing one is named, with the topics the bag has), and
+the output (an existing directory is replaced only if it is an output bag of
+wavy-triangulation and --overwrite is given; never the input, the current or the
+home directory). The bag is written into OUTPUT.partial and renamed to OUTPUT when
+the run completes.
+
+A bad frame is reported (the first few lines of each kind of problem, then counts)
+and skipped. If the input bag breaks off, everything up to there is in the output
+(exit 2, saying where). Ctrl-C or SIGTERM stops after the current frame, closes the
+bag (readable) and exits 130 / 143. A run that does not complete never replaces a
+previous output: its bag is renamed to OUTPUT only if nothing is there, else it
+stays in OUTPUT.partial. A killed run (SIGKILL) leaves OUTPUT.partial readable up
+to its last frame (`report` reads it). Exit 2 also when no frame at all could be
+processed (no pairs, every image invalid), naming the cause.
 
 example:
   wavy-triangulation replay bags/pool --params config/pool_rig.yaml --output /tmp/pool_out
@@ -17,21 +31,27 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections import Counter
+from contextlib import closing
+from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
 
 from .. import yaml_io
 from ..bag.output_messages import diagnostics, point_cloud, track_pixels
-from ..bag.reader import read_messages
+from ..bag.reader import bag_topics, check_bag, read_messages
 from ..bag.stereo_frames import stereo_frames
 from ..bag.writer import BagWriter
+from ..input_check import check_text_file
 from ..marker_cdr import MSGTYPE as MARKERS, MarkerArrayEncoder
-from ..pipeline import Pipeline
-from ..pipeline_config import pipeline_settings
+from ..pipeline import FrameEstimates, Pipeline, PipelineParams
+from ..pipeline_config import PairingSettings, pipeline_settings
 from ..prefetch import prefetch
+from ..problem_log import ProblemLog
 from ..progress import ProgressBar
-from ..rig import parse_rig, read_parameter_file
+from ..rig import RigConfig, parse_rig, read_parameter_file
+from ..stop import GracefulStop
 
 POINTS, BOXES, DIAG, TRACKS = '/wavy_triangulation/points', '/wavy_triangulation/boxes', '/diagnostics', \
     '/wavy_triangulation/track_pixels'
@@ -40,7 +60,10 @@ POINTS, BOXES, DIAG, TRACKS = '/wavy_triangulation/points', '/wavy_triangulation
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('bag', help='rosbag2 directory or .mcap file with the camera topics')
     parser.add_argument('--params', required=True, help='ROS 2 parameter file (rig and pipeline)')
-    parser.add_argument('--output', required=True, help='output bag directory (replaced if it exists)')
+    parser.add_argument('--output', required=True,
+                        help='output bag directory (an earlier output is replaced only with --overwrite)')
+    parser.add_argument('--overwrite', action='store_true',
+                        help='replace OUTPUT if it is an earlier output bag of wavy-triangulation')
     parser.add_argument('--node', default=None, help='node name in the parameter file (default: the only one)')
     parser.add_argument('--with-inputs', action='store_true', help='copy the input topics into the output bag')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
@@ -50,7 +73,7 @@ def _frame_count(bag: Path, topic: str) -> int:
     """Messages on ``topic`` from metadata.yaml (0 when unknown): sizes the progress bar only."""
     meta = bag / 'metadata.yaml'
     try:
-        info = yaml_io.safe_load(meta.read_text())['rosbag2_bagfile_information']
+        info = yaml_io.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
         for t in info['topics_with_message_count']:
             if t['topic_metadata']['name'] == topic:
                 return int(t['message_count'])
@@ -59,63 +82,145 @@ def _frame_count(bag: Path, topic: str) -> int:
     return 0
 
 
-def run(args: argparse.Namespace) -> int:
+def _listing(topics: dict[str, str]) -> str:
+    if not topics:
+        return 'the bag has no topics at all'
+    return 'the bag has ' + ', '.join(f'{t} [{m}]' for t, m in sorted(topics.items()))
+
+
+def image_topics(bag: Path, rig: RigConfig) -> dict[str, str]:
+    """Per camera the image topic the bag has (raw or compressed); ValueError naming what is missing."""
+    topics = bag_topics(bag)
+    found, missing = {}, []
+    for cam in rig.cameras:
+        raw, compressed = cam.image_topic, cam.image_topic.rstrip('/') + '/compressed'
+        have = [t for t in (raw, compressed) if t in topics]
+        if not have:
+            missing.append(f'images of camera {cam.name} ({raw} or {compressed})')
+        else:
+            found[cam.name] = have[0]
+        if cam.camera_info_topic not in topics:
+            missing.append(f'CameraInfo of camera {cam.name} ({cam.camera_info_topic})')
+    if missing:
+        raise ValueError(f'{bag}: nothing to replay: no {"; no ".join(missing)}; {_listing(topics)}')
+    return found
+
+
+def _why_no_frame(bag: Path, rig: RigConfig, topics: dict[str, str], slop_ns: int) -> str:
+    """Why the bag gave no frame at all: the image counts per camera (a second, cheap pass)."""
+    counts: Counter[str] = Counter()
+    try:
+        for item in read_messages(bag, topics=list(topics.values()), on_problem=lambda line: None):
+            counts[item.topic] += 1
+    except ValueError:
+        pass
+    parts = [f'{name}: {counts[topic]} images on {topic}' for name, topic in topics.items()]
+    empty = [name for name, topic in topics.items() if counts[topic] == 0]
+    if empty:
+        reason = f'camera(s) {", ".join(empty)} sent no image'
+    else:
+        reason = f'no images of the cameras were within the pairing slop ({slop_ns / 1e6:g} ms) of each other'
+    return f'{bag}: no stereo frame could be formed: {reason} ({"; ".join(parts)})'
+
+
+@dataclass
+class _Tally:
+    frames: int = 0      # frames processed
+    measured: int = 0    # frames whose pixels reached the estimates
+    published: int = 0   # estimates written
+
+
+def _load(args: argparse.Namespace) -> tuple[RigConfig, PipelineParams, PairingSettings]:
+    check_text_file(args.params, 'parameter file')
     params = read_parameter_file(args.params, node_name=args.node)
     try:
         rig = parse_rig(params)
         pipeline_params, pairing = pipeline_settings(params)
     except ValueError as exc:
         raise ValueError(f'{args.params}: {exc}') from None
+    return rig, pipeline_params, pairing
+
+
+def run(args: argparse.Namespace) -> int:
+    rig, pipeline_params, pairing = _load(args)
     bag = Path(args.bag)
+    check_bag(bag)
+    used_topics = image_topics(bag, rig)
+    writer = BagWriter(args.output, overwrite=args.overwrite, inputs=[bag], command='replay')
     first = rig.cameras[0]
     total = _frame_count(bag, first.image_topic + '/compressed') or _frame_count(bag, first.image_topic)
-    frames = published = 0
+    tally = _Tally()
     start = time.perf_counter()
     error: str | None = None
     boxes = MarkerArrayEncoder(rig.frame_id)
-    with BagWriter(args.output) as out, Pipeline(rig, pipeline_params) as pipeline, \
+    problems = ProblemLog('replay')
+    with GracefulStop() as stop, writer as out, Pipeline(rig, pipeline_params) as pipeline, \
             ProgressBar(total or 1, 'replay', enabled=not args.quiet and total > 0) as bar:
         try:
             frames_in = stereo_frames(bag, rig, slop_ns=pairing.slop_ns, queue_size=pairing.queue_size)
-            ahead = prefetch(frames_in, depth=4)  # reading and png decoding overlap the pipeline
-            following = next(ahead, None)
-            while following is not None:
-                frame = following
-                try:
-                    following = next(ahead, None)
-                except ValueError:  # a bag that breaks off: this frame is still processed
-                    following, broken = None, sys.exc_info()[1]
-                else:
-                    broken = None
-                # the next frame's tracking runs while this one's estimates are computed
-                est = pipeline.process(frame, lookahead=following)
-                frames += 1
-                published += len(est)
-                for p in est.problems:
-                    print(f'replay: {frame.stamp_ns / 1e9:.3f} s: {p}', file=sys.stderr)
-                stamp = est.stamp_ns
-                out.write(POINTS, stamp, point_cloud(est, rig.frame_id))
-                out.write_serialized(BOXES, stamp, MARKERS, boxes.encode(est))
-                out.write(TRACKS, stamp, track_pixels(est, rig.frame_id))
-                out.write(DIAG, stamp, diagnostics(
-                    stamp, 'wavy_triangulation: pipeline', 1 if est.problems else 0,
-                    '; '.join(est.problems) or 'ok',
-                    {'tracks_alive': est.tracks_alive, 'points_published': len(est),
-                     **{f'{k}_ms': f'{v:.2f}' for k, v in est.timings_ms.items()}}))
-                bar.update()
-                if broken is not None:
-                    raise broken
+            # reading and png decoding overlap the pipeline; closed (its thread joined) on any exit
+            with closing(prefetch(frames_in, depth=4)) as ahead:
+                following = next(ahead, None)
+                while following is not None and not stop.requested:
+                    frame = following
+                    try:
+                        following = next(ahead, None)
+                    except ValueError:  # a bag that breaks off: this frame is still processed
+                        following, broken = None, sys.exc_info()[1]
+                    else:
+                        broken = None
+                    # the next frame's tracking runs while this one's estimates are computed
+                    est = pipeline.process(frame, lookahead=following)
+                    tally.frames += 1
+                    for p in est.problems:
+                        problems.report(f'{frame.stamp_ns / 1e9:.3f} s', p)
+                    if not getattr(est, 'skipped', False):
+                        tally.measured += bool(getattr(est, 'measured', True))
+                        tally.published += len(est)
+                        _write_frame(out, est, rig, boxes)
+                    out.flush()  # a killed replay leaves everything up to this frame readable
+                    bar.update()
+                    if broken is not None:
+                        raise broken
         except ValueError as exc:  # a bag that breaks off: keep what was done, say why
-            error = f'{bag}: input ended early after {frames} frames: {exc}'
-        if args.with_inputs and error is None:
+            error = f'{bag}: input ended early after {tally.frames} frames: {exc}'
+        if stop.requested or error:
+            out.incomplete()
+        elif tally.frames == 0:
+            error = _why_no_frame(bag, rig, used_topics, pairing.slop_ns)
+        elif tally.measured == 0:
+            error = (f'{bag}: none of the {tally.frames} frames could be processed (every frame had a problem '
+                     'with its images, see above)')
+        if error:
+            out.incomplete()
+        if args.with_inputs and out.complete:
             wanted = {c.image_topic for c in rig.cameras} | {c.image_topic + '/compressed' for c in rig.cameras} \
                 | {c.camera_info_topic for c in rig.cameras} | {'/rig/pressure', '/rig/imu'}
             for item in read_messages(bag, topics=wanted):
                 out.write(item.topic, item.log_time_ns, item.message)
+    problems.finish()
     elapsed = time.perf_counter() - start
-    rate = frames / elapsed if elapsed > 0 else 0.0
-    print(f'replayed {frames} frames in {elapsed:.1f} s ({rate:.1f} pairs/s), {published} estimates published; '
-          f'wrote {args.output}')
+    rate = tally.frames / elapsed if elapsed > 0 else 0.0
+    print(f'replayed {tally.frames} frames in {elapsed:.1f} s ({rate:.1f} pairs/s), {tally.published} estimates '
+          f'published; wrote {writer.location}', flush=True)
+    if stop.requested:
+        kept = '' if writer.location == writer.plan.final else f' (the earlier output in {writer.plan.final} is kept)'
+        print(f'replay: stopped by {stop.name} after {tally.frames} frames; the bag in {writer.location} is '
+              f'closed and readable{kept}', file=sys.stderr, flush=True)
+        return stop.exit_code
     if error:
+        if writer.location != writer.plan.final:
+            error += f'; the output is in {writer.location} (the earlier output in {writer.plan.final} is kept)'
         raise ValueError(error)
     return 0
+
+
+def _write_frame(out: BagWriter, est: FrameEstimates, rig: RigConfig, boxes: MarkerArrayEncoder) -> None:
+    stamp = est.stamp_ns
+    out.write(POINTS, stamp, point_cloud(est, rig.frame_id))
+    out.write_serialized(BOXES, stamp, MARKERS, boxes.encode(est))
+    out.write(TRACKS, stamp, track_pixels(est, rig.frame_id))
+    out.write(DIAG, stamp, diagnostics(
+        stamp, 'wavy_triangulation: pipeline', 1 if est.problems else 0, '; '.join(est.problems) or 'ok',
+        {'tracks_alive': est.tracks_alive, 'points_published': len(est),
+         **{f'{k}_ms': f'{v:.2f}' for k, v in est.timings_ms.items()}}))

@@ -9,6 +9,13 @@ lag-1 autocorrelation and correlation time, from the exact true pixels of the
 sample points over --stats-frames frames (default 240, 8 s at 30 fps: the
 statistics need many wave periods, more than a short bag holds).
 
+The output is checked before anything is rendered: an existing directory is replaced
+only if it is a bag written by wavy-triangulation and --overwrite is given. The bag is
+written into OUTPUT.partial and renamed to OUTPUT when complete. Ctrl-C or SIGTERM
+finishes the frame in hand, closes the bag (readable, with the ground truth of the
+frames rendered) and exits 130 / 143; such a bag replaces no earlier output (it stays in
+OUTPUT.partial if OUTPUT exists).
+
 example:
   wavy-triangulation simulate pool --output /tmp/pool_bag --frames 10 --stats
 """
@@ -16,16 +23,25 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
+from pathlib import Path
 
+from ..bag.output_dir import plan_output
+from ..input_check import check_text_file
 from ..sim.distortion_statistics import measure
 from ..sim.renderer import RenderSettings
 from ..sim.scenario import load_scenario
-from ..sim.simulate import simulate
+from ..sim.simulate import simulate_bag, view_names
+from ..stop import GracefulStop
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('scenario', help='bundled scenario name or path to a scenario YAML')
-    parser.add_argument('--output', required=True, help='bag directory to write (replaced if it exists)')
+    parser.add_argument('--output', required=True,
+                        help='bag directory to write (an earlier output is replaced only with --overwrite)')
+    parser.add_argument('--overwrite', action='store_true',
+                        help='replace OUTPUT if it is an earlier bag written by wavy-triangulation')
+    parser.add_argument('--quiet', action='store_true', help='no progress bars')
     parser.add_argument('--frames', type=int, default=None, help='override the scenario frame count')
     parser.add_argument('--raw', action='store_true', help='raw sensor_msgs/Image instead of png CompressedImage')
     parser.add_argument('--supersample', type=int, default=2, help='rays per pixel side (default %(default)s)')
@@ -37,6 +53,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if Path(args.scenario).is_file():
+        check_text_file(args.scenario, 'scenario file')
     scenario = load_scenario(args.scenario)
     if args.frames is not None:
         if args.frames < 1:
@@ -44,11 +62,23 @@ def run(args: argparse.Namespace) -> int:
         scenario = dataclasses.replace(scenario, frames=args.frames)
     if args.stats and args.stats_frames < 3:
         raise ValueError(f'--stats-frames must be >= 3, got {args.stats_frames}')
+    if args.supersample < 1:
+        raise ValueError(f'--supersample must be >= 1, got {args.supersample}')
     settings = RenderSettings(supersample=args.supersample, noise_sigma=args.noise)
-    out, _ = simulate(scenario, args.output, raw_images=args.raw, settings=settings, seed=args.seed)
-    print(f'wrote {out} ({scenario.frames} frames, {len(scenario.cameras)} cameras) and {out / "ground_truth.json"}')
+    plan_output(args.output, overwrite=args.overwrite)  # refused before the scene is even set up
+    with GracefulStop() as stop:
+        bag, _ = simulate_bag(scenario, args.output, raw_images=args.raw, settings=settings, seed=args.seed,
+                              show_progress=not args.quiet, overwrite=args.overwrite,
+                              should_stop=lambda: stop.requested)
+    out = bag.path
+    print(f'wrote {out} ({bag.frames} frames, {len(scenario.cameras)} cameras) and {out / "ground_truth.json"}',
+          flush=True)
+    if stop.requested:
+        print(f'simulate: stopped by {stop.name} after {bag.frames} of {scenario.frames} frames; the bag in {out} '
+              'is closed and readable', file=sys.stderr, flush=True)
+        return stop.exit_code
     if args.stats:
-        stats = measure(scenario, frames=args.stats_frames, show_progress=True)
+        stats = measure(scenario, frames=args.stats_frames, show_progress=not args.quiet)
         print(f'distortion statistics of the {scenario.name} waves at the sample target points:')
-        print(stats.describe())
+        print(stats.describe(view_names(len(scenario.cameras))))
     return 0

@@ -17,6 +17,7 @@ autocorrelation is <= 0).
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,10 +46,13 @@ class DistortionStatistics:
     frames: int
     points: int
 
-    def describe(self) -> str:
+    def describe(self, names: Sequence[str] | None = None) -> str:
+        """Readable lines; ``names`` are the views' camera names (default ``view 0``, ``view 1``, ...)."""
+        labels = list(names) if names is not None else [f'view {i}' for i in range(len(self.sigma_px))]
         rows = [f'  over {self.frames} frames x {self.points} points']
-        rows += [f'  view {i}: sigma = {s[0]:.2f} px (x), {s[1]:.2f} px (y)' for i, s in enumerate(self.sigma_px)]
-        rows.append(f'  cross-view correlation: {self.cross_view[0]:.3f} (x, along the baseline), '
+        rows += [f'  {label}: sigma = {s[0]:.2f} px (x), {s[1]:.2f} px (y)' for label, s in zip(labels, self.sigma_px)]
+        pair = f' ({labels[0]}-{labels[1]})' if names is not None and len(labels) >= 2 else ''
+        rows.append(f'  cross-view correlation{pair}: {self.cross_view[0]:.3f} (x, along the baseline), '
                     f'{self.cross_view[1]:.3f} (y)')
         rows.append(f'  lag-1 autocorrelation: {self.lag1[0]:.3f} (x), {self.lag1[1]:.3f} (y)')
         rows.append(f'  correlation time: {self.correlation_time_frames:.0f} frames to 1/e, '

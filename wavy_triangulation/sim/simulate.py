@@ -13,6 +13,8 @@ frame (eq. 12), and every target's pose per frame.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,11 +49,38 @@ def view_names(n: int) -> list[str]:
     return ['left', 'right'] if n == 2 else [f'cam{i}' for i in range(n)]
 
 
+@dataclass(frozen=True)
+class SimulatedBag:
+    """Where the bag is (``path``), how many frames were rendered, and whether it is complete."""
+
+    path: Path
+    frames: int
+    complete: bool
+
+
 def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False, points_per_side: int = 4,
              settings: RenderSettings = RenderSettings(), seed: int = 0, show_progress: bool = True,
+             overwrite: bool = False, should_stop: Callable[[], bool] | None = None,
              ) -> tuple[Path, DistortionStatistics]:
-    """Render the scenario into a rosbag2 MCAP directory with its ground-truth sidecar."""
-    out = Path(output)
+    """Render the scenario into a rosbag2 MCAP directory with its ground-truth sidecar.
+
+    The output is checked before anything is rendered and is replaced only if it is a bag of
+    ours and ``overwrite`` (see :class:`~wavy_triangulation.bag.writer.BagWriter`). When
+    ``should_stop()`` turns true the frame in hand is finished and the bag (and its truth, for
+    the frames rendered) is closed early. Returns the bag's path and the statistics; see
+    :func:`simulate_bag` for whether it completed."""
+    bag, stats = simulate_bag(scenario, output, raw_images=raw_images, points_per_side=points_per_side,
+                              settings=settings, seed=seed, show_progress=show_progress, overwrite=overwrite,
+                              should_stop=should_stop)
+    return bag.path, stats
+
+
+def simulate_bag(scenario: Scenario, output: str | Path, *, raw_images: bool = False, points_per_side: int = 4,
+                 settings: RenderSettings = RenderSettings(), seed: int = 0, show_progress: bool = True,
+                 overwrite: bool = False, should_stop: Callable[[], bool] | None = None,
+                 ) -> tuple[SimulatedBag, DistortionStatistics]:
+    """:func:`simulate`, also saying how many frames were rendered and whether the bag is complete."""
+    writer = BagWriter(output, overwrite=overwrite, command='simulate')
     rng = np.random.default_rng(seed)
     cams = scenario.cameras
     names = view_names(len(cams))
@@ -66,9 +95,11 @@ def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False
     pending: list[tuple[int, str, Any]] = \
         [(s, '/rig/pressure', fluid_pressure(p_rig, s, 'rig')) for s in range(START_NS, end_ns, 100_000_000)] + \
         [(s, '/rig/imu', imu(np.array([0.0, 0.0, 0.0, 1.0]), s, 'rig')) for s in range(START_NS, end_ns, 20_000_000)]
-    with BagWriter(out) as bag, ProgressBar(scenario.frames, f'simulate {scenario.name}',
-                                            enabled=show_progress) as bar:
+    rendered = 0
+    with writer as bag, ProgressBar(scenario.frames, f'simulate {scenario.name}', enabled=show_progress) as bar:
         for f in range(scenario.frames):
+            if should_stop is not None and should_stop():
+                break
             t = scenario.frame_time(f)
             stamp = START_NS + int(round(f * period_ns))
             scene = scenario.scene_at(f)
@@ -89,9 +120,25 @@ def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False
             pending = [e for e in pending if e[0] >= horizon]
             for stamp_ns, topic, msg in ready:
                 bag.write(topic, stamp_ns, msg)
-    stats = distortion_statistics(flat, distorted)
-    truth = {
-        'scenario': scenario.spec, 'fps': scenario.fps, 'frames': scenario.frames, 'start_ns': START_NS,
+            bag.flush()  # a killed run leaves the frames so far readable
+            rendered = f + 1
+        if rendered < scenario.frames:
+            bag.incomplete()
+        n = rendered
+        pts, flat, distorted = pts[:n], flat[:n], distorted[:n]
+        stats = distortion_statistics(flat, distorted)
+        truth = _truth(scenario, names, pts, flat, distorted, stats)
+        (bag.directory / 'ground_truth.json').write_text(json.dumps(truth, allow_nan=False, default=float))
+    return SimulatedBag(writer.location, rendered, rendered == scenario.frames), stats
+
+
+def _truth(scenario: Scenario, names: list[str], pts: np.ndarray, flat: np.ndarray, distorted: np.ndarray,
+           stats: DistortionStatistics) -> dict[str, Any]:
+    """The ground-truth sidecar of the ``len(pts)`` frames rendered."""
+    cams = scenario.cameras
+    frames = len(pts)
+    return {
+        'scenario': scenario.spec, 'fps': scenario.fps, 'frames': frames, 'start_ns': START_NS,
         'right_delay_ns': RIGHT_DELAY_NS, 'views': names, 'mean_water_level': scenario.mean_level,
         'cameras': [{'K': cam.lens.K.tolist(), 'D': cam.lens.D.tolist(), 'size': [cam.lens.width, cam.lens.height],
                      'R_rig_cam': cam.R_rig_cam.tolist(), 't_rig_cam': cam.t_rig_cam.tolist(),
@@ -99,9 +146,7 @@ def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False
                                  'indices': list(cam.housing.indices)}} for cam in cams],
         'points': pts.tolist(), 'flat_pixels': flat.tolist(),
         'targets': [[{'center': tg.center.tolist(), 'normal': tg.normal.tolist(), 'u_axis': tg.u_axis.tolist(),
-                      'size': list(tg.size)} for tg in scenario.scene_at(f).targets] for f in range(scenario.frames)],
+                      'size': list(tg.size)} for tg in scenario.scene_at(f).targets] for f in range(frames)],
         'distorted_pixels': np.where(np.isfinite(distorted), distorted, None).tolist(),
         'statistics': stats.as_dict(),
     }
-    (out / 'ground_truth.json').write_text(json.dumps(truth, allow_nan=False, default=float))
-    return out, stats

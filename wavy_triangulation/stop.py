@@ -1,0 +1,83 @@
+"""SIGINT and SIGTERM as a request to stop cleanly, for the long offline commands.
+
+``cli.main`` turns SIGTERM into :class:`Terminated` (a ``KeyboardInterrupt``) so that every
+``with`` block closes what it opened and the process exits 143 without a traceback, as it
+exits 130 on Ctrl-C. Inside :class:`GracefulStop` (``replay``, ``simulate``) the first signal
+only sets a flag: the loop finishes its current frame, closes its bag and exits 130 / 143;
+a second signal stops at once (``KeyboardInterrupt`` / :class:`Terminated`).
+"""
+from __future__ import annotations
+
+import signal
+import threading
+from types import FrameType, TracebackType
+from typing import Any
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def exit_code(signum: int) -> int:
+    """The shell's exit status of a process stopped by ``signum`` (128 + signum)."""
+    return 128 + int(signum)
+
+
+def signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f'signal {signum}'
+
+
+class Terminated(KeyboardInterrupt):
+    """Raised in the main thread on SIGTERM (see :func:`raise_on_sigterm`)."""
+
+    signum = signal.SIGTERM
+
+
+def _raise_terminated(signum: int, frame: FrameType | None) -> None:
+    raise Terminated()
+
+
+def raise_on_sigterm() -> None:
+    """SIGTERM raises :class:`Terminated` from now on (main thread only; elsewhere a no-op)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _raise_terminated)
+
+
+class GracefulStop:
+    """``with GracefulStop() as stop: for ...: ...; if stop.requested: break``."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
+
+    @property
+    def exit_code(self) -> int:
+        assert self.signum is not None
+        return exit_code(self.signum)
+
+    @property
+    def name(self) -> str:
+        return signal_name(self.signum) if self.signum is not None else ''
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if self.signum is None:
+            self.signum = signum
+            return
+        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+    def __enter__(self) -> 'GracefulStop':
+        if threading.current_thread() is threading.main_thread():
+            for sig in STOP_SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
