@@ -9,7 +9,7 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*', 'bench']),
-    package_data={'wavy_triangulation.sim': ['scenarios/*.yaml']},
+    package_data={'wavy_triangulation.sim': ['scenarios/*.yaml'], 'wavy_triangulation.ros': ['fastdds_profile.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
@@ -26,8 +26,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'wavy-triangulation = wavy_triangulation.cli:main',
-            'triangulation_node = wavy_triangulation.ros.node:main',
+            'wavy-triangulation = wavy_triangulation.entry_points:wavy_triangulation',
+            'triangulation_node = wavy_triangulation.entry_points:triangulation_node',
         ],
     },
 )
