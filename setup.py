@@ -26,8 +26,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'wavy-triangulation = wavy_triangulation.cli:main',
-            'triangulation_node = wavy_triangulation.ros.node:main',
+            'wavy-triangulation = wavy_triangulation.entry_points:wavy_triangulation',
+            'triangulation_node = wavy_triangulation.entry_points:triangulation_node',
         ],
     },
 )
