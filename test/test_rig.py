@@ -142,3 +142,48 @@ def test_distortion_parameters_are_read_and_validated(tmp_path) -> None:
         parse_rig({**base, 'left.distortion.covariance': [1.0, 2.0, 2.0, 1.0]})  # not positive definite
     with pytest.raises(ValueError, match='distortion.kind'):
         parse_rig({**base, 'distortion.kind': 'cauchy'})
+
+
+@pytest.mark.parametrize(('text', 'named'), [
+    ('n:\n  ros__parameters:\n    a: &p [1.0, 2.0]\n    b: *p\n', r'anchor &p at n\.ros__parameters\.a'),
+    ('n:\n  ros__parameters:\n    base: {x: 1}\n    c:\n      <<: {y: 2}\n', r'merge key << at n\.ros__parameters\.c'),
+    ('n:\n  ros__parameters:\n    big: [' + ', '.join(['1'] * 10_001) + ']\n',
+     r'list at n\.ros__parameters\.big has more than 10000'),
+    ('n:\n  ros__parameters:\n    deep: ' + '[' * 70 + ']' * 70 + '\n', 'nested deeper'),
+    ('# ' + 'x' * (1 << 20) + '\nn:\n  ros__parameters:\n    a: 1\n', 'larger than 1 MB'),
+], ids=['list-alias', 'merge-key', 'long-list', 'deep', 'huge-file'])
+def test_parameter_files_that_would_eat_the_machine_are_refused(tmp_path: Path, text: str, named: str) -> None:
+    path = tmp_path / 'hostile.yaml'
+    path.write_text(text)
+    with pytest.raises(ValueError, match=named) as err:
+        read_parameter_file(path)
+    assert str(path) in str(err.value) and '\n' not in str(err.value)
+
+
+def test_limits_leave_ordinary_files_alone(tmp_path: Path) -> None:
+    path = tmp_path / 'ok.yaml'
+    path.write_text('n:\n  ros__parameters:\n    big: [' + ', '.join(['1'] * 10_000) + ']\n    "<<": 3\n')
+    params = read_parameter_file(path)
+    assert len(params['big']) == 10_000 and params['<<'] == 3
+
+
+def test_flatten_refuses_a_shared_mapping_instead_of_expanding_it() -> None:
+    from wavy_triangulation.rig import flatten_parameters
+
+    leaf = {'x': 1, 'y': 2}
+    assert flatten_parameters({'a': leaf, 'b': {'c': 3}}) == {'a.x': 1, 'a.y': 2, 'b.c': 3}
+    with pytest.raises(ValueError, match='appears twice'):
+        flatten_parameters({'a': leaf, 'b': leaf})
+
+
+def test_yaml_errors_and_non_utf8_are_one_line_naming_the_file(tmp_path: Path) -> None:
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('n:\n  ros__parameters:\n    a: [1, 2\n')
+    with pytest.raises(ValueError, match=r'not valid YAML .*line \d+') as err:
+        read_parameter_file(bad)
+    assert '\n' not in str(err.value)
+    latin = tmp_path / 'latin.yaml'
+    latin.write_bytes('n:\n  ros__parameters:\n    frame_id: caf\xe9\n'.encode('latin-1'))
+    with pytest.raises(ValueError, match='not UTF-8') as err:
+        read_parameter_file(latin)
+    assert str(latin) in str(err.value)

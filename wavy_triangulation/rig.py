@@ -122,26 +122,46 @@ def rotation_from_rpy(rpy: np.ndarray) -> np.ndarray:
 
 # ------------------------------------------------------------------ parsing
 def flatten_parameters(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
-    """Nested mappings -> ROS 2 dotted parameter names."""
+    """Nested mappings -> ROS 2 dotted parameter names.
+
+    ValueError for a mapping reached twice (YAML aliases share one object: walking them
+    again and again is what turns a 2 KB file into gigabytes) or nested absurdly deep."""
     flat: dict[str, Any] = {}
-    for key, value in tree.items():
-        name = f'{prefix}{key}'
-        if isinstance(value, Mapping):
-            flat.update(flatten_parameters(value, f'{name}.'))
-        else:
-            flat[name] = value
+    _flatten_into(flat, tree, prefix, set(), 0)
     return flat
 
 
+def _flatten_into(flat: dict[str, Any], tree: Mapping[str, Any], prefix: str, seen: set[int], depth: int) -> None:
+    if id(tree) in seen:
+        raise ValueError(f'parameter {prefix.rstrip(".") or "tree"}: the same mapping appears twice (a YAML alias)')
+    if depth > yaml_io.PARAMETER_LIMITS.max_depth:
+        raise ValueError(f'parameter {prefix.rstrip(".")}: nested deeper than '
+                         f'{yaml_io.PARAMETER_LIMITS.max_depth} levels')
+    seen.add(id(tree))
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            _flatten_into(flat, value, f'{name}.', seen, depth + 1)
+        else:
+            flat[name] = value
+
+
 def read_parameter_file(path: str | Path, *, node_name: str | None = None) -> dict[str, Any]:
-    """The dotted ``ros__parameters`` of ``node_name`` (or of the only node) in a YAML file."""
+    """The dotted ``ros__parameters`` of ``node_name`` (or of the only node) in a YAML file.
+
+    The file is refused (ValueError naming it and the key) before anything is built from it
+    if it is larger than 1 MB, uses YAML aliases, anchors or merge keys, or has a list longer
+    than 10 000 elements (see :mod:`.yaml_io`): every command reads parameter files here, and
+    ``run`` does before rcl parses the same file."""
     path = Path(path)
     try:
-        doc = yaml_io.safe_load(path.read_text())
+        doc = yaml_io.read_checked(path, yaml_io.PARAMETER_LIMITS)
     except FileNotFoundError:
         raise FileNotFoundError(f'parameter file not found: {path}') from None
+    except IsADirectoryError:
+        raise ValueError(f'{path}: is a directory, not a parameter file') from None
     except yaml.YAMLError as exc:
-        raise ValueError(f'{path}: not valid YAML ({exc})') from None
+        raise ValueError(f'{path}: not valid YAML ({_yaml_problem(exc)})') from None
     if not isinstance(doc, Mapping) or not doc:
         raise ValueError(f'{path}: expected a mapping of node names to ros__parameters')
     nodes = {k: v for k, v in doc.items() if isinstance(v, Mapping) and 'ros__parameters' in v}
@@ -152,6 +172,15 @@ def read_parameter_file(path: str | Path, *, node_name: str | None = None) -> di
     if node_name not in nodes:
         raise ValueError(f'{path}: no ros__parameters for node {node_name!r} (found {sorted(nodes)})')
     return flatten_parameters(nodes[node_name]['ros__parameters'])
+
+
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    """A YAML error in one line: what went wrong and where (``line L, column C``)."""
+    if isinstance(exc, yaml.MarkedYAMLError) and exc.problem:
+        mark = exc.problem_mark
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
+        return f'{exc.problem}{where}'
+    return next((line.strip() for line in str(exc).splitlines() if line.strip()), type(exc).__name__)
 
 
 def _get(params: Mapping[str, Any], name: str, kind: type, default: Any = None) -> Any:
