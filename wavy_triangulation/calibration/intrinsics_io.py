@@ -45,7 +45,9 @@ def read_intrinsics(path: str | Path, *, key: str = '', width: int | None = None
     if text.lstrip().startswith('%YAML:1.0') or p.suffix.lower() == '.xml':
         return _from_filestorage(p, key=key, width=width, height=height)
     try:
-        doc = yaml_io.safe_load(text)
+        doc = yaml_io.checked_load(text, str(p))  # no aliases: np.asarray would expand them
+    except yaml_io.YamlRejected as exc:
+        raise IntrinsicsError(str(exc)) from None
     except Exception as exc:  # noqa: BLE001 - any YAML error is one line
         raise IntrinsicsError(f'{p}: not YAML: {str(exc).splitlines()[0]}') from None
     if not isinstance(doc, dict) or 'camera_matrix' not in doc:
