@@ -69,7 +69,7 @@ def test_every_problem_is_one_line_and_the_replay_completes(bad_bag: Path, tmp_p
     err = capsys.readouterr().err.splitlines()
     expected = {'no CameraInfo': 'CameraInfo', 'corrupt png': 'could not be decoded',
                 'wrong encoding': "'yuv422'", 'mismatched size': 'CameraInfo says 640x480',
-                'looped bag': 'not after the previous frame', 'dropped right frame': 'no partner within'}
+                'looped bag': 'before the previous frame', 'dropped right frame': 'no partner within'}
     for what, text in expected.items():
         lines = [e for e in err if text in e]
         assert lines, f'{what}: no line with {text!r} in {err}'

@@ -13,7 +13,7 @@ What real inputs do to the stamps, and what happens:
 - a message *out of order* within ``jump`` of the stream (two publishers on one topic, a
   transport that reorders) is put in its place in the queue, or, if its stream has already
   been paired past it, dropped as *late* and counted;
-- a stamp more than ``jump`` away from the others (``jump_ns``, default 1 s) is held: a
+- a stamp more than ``jump`` away from the others (``jump_ns``, default 0.5 s) is held: a
   *stray* (an image stamped 0, or an hour ahead, among good ones) is dropped as soon as a
   message on the old timeline arrives; only when every stream has moved to the new time
   line (``CONFIRM`` messages each) is it a genuine jump: back (a looped bag, a restarted
@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 MAX_PROBLEMS = 1000
+DEFAULT_JUMP_NS = 500_000_000  # beyond this a stamp is on another time line (a loop, a stray, a gap)
 CONFIRM = 2  # messages per stream on a new time line before a jump is believed
 
 
@@ -67,7 +68,7 @@ class ApproximateTimePairer:
     n_views: int
     slop_ns: int = 10_000_000
     queue_size: int = 10
-    jump_ns: int = 1_000_000_000
+    jump_ns: int = DEFAULT_JUMP_NS
     stats: PairingStats = field(default_factory=PairingStats)
 
     def __post_init__(self) -> None:

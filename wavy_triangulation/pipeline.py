@@ -35,6 +35,7 @@ from .bag.stereo_frames import StereoFrame
 from .estimation.track_accumulator import AccumulatorConfig, TrackAccumulator, TrackBatch
 from .estimation.track_estimate import EstimateStatus
 from .geometry import LensModel
+from .pairing import DEFAULT_JUMP_NS
 from .rig import RigConfig
 from .vision.front_end import FrontEnd, FrontEndParams
 
@@ -47,7 +48,7 @@ class PipelineParams:
     accumulator: AccumulatorConfig = field(default_factory=AccumulatorConfig)
     min_frames: int = 3              # publish a track's estimate from this many frames on
     depth_tolerance_m: float = 0.005  # water-height change that rebuilds the cameras
-    time_jump_s: float = 1.0         # stamps this far back restart the tracks; less far back: dropped
+    time_jump_s: float = DEFAULT_JUMP_NS / 1e9  # stamps this far back restart the tracks; less: dropped
     max_gap_s: float = 1.0           # this long without a measured frame ends the tracks
 
     def __post_init__(self) -> None:

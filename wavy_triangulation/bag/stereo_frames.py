@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import LensModel
-from ..pairing import ApproximateTimePairer, PairingStats
+from ..pairing import DEFAULT_JUMP_NS, ApproximateTimePairer, PairingStats
 from ..rig import RigConfig
 from .image_decode import ImageDecodeError, decode_image
 from .reader import read_messages
@@ -56,7 +56,7 @@ class InputReport:
 
 
 def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = 10_000_000, queue_size: int = 10,
-                  jump_ns: int = 1_000_000_000, pressure_topic: str = '/rig/pressure',
+                  jump_ns: int = DEFAULT_JUMP_NS, pressure_topic: str = '/rig/pressure',
                   report: InputReport | None = None) -> Iterator[StereoFrame]:
     """Paired frames of ``bag`` in time order (see the module docstring)."""
     cams = rig.cameras
@@ -77,7 +77,7 @@ def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = 10_000_000,
     for item in read_messages(bag, topics=[*image_topics, *info_topics, pressure_topic]):
         report.messages[item.topic] = report.messages.get(item.topic, 0) + 1
         if pending is not None and item.log_time_ns > max(pending.stamps_ns):
-            yield _finish(pending, lenses, surface, refused, report)
+            yield _finish(pending, lenses, surface, refused, report, problems)
             pending = None
         if item.topic == pressure_topic:
             p = float(item.message.fluid_pressure)
@@ -103,18 +103,23 @@ def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = 10_000_000,
             problems.append(f'{item.topic} at {stamp / 1e9:.3f} s: {exc}: image skipped')
             continue
         report.decoded[item.topic] = report.decoded.get(item.topic, 0) + 1
-        for stamps, images in pairer.add(view, stamp, image):
+        sets = pairer.add(view, stamp, image)
+        problems += pairer.take_problems()
+        for stamps, images in sets:
             if pending is not None:
-                yield _finish(pending, lenses, surface, refused, report)
-            pending = StereoFrame(stamps, list(images), {}, None, problems + pairer.take_problems())
-            problems = []
+                yield _finish(pending, lenses, surface, refused, report, problems)
+            pending = StereoFrame(stamps, list(images), {}, None, [])
     if pending is not None:
-        yield _finish(pending, lenses, surface, refused, report)
+        yield _finish(pending, lenses, surface, refused, report, problems)
     report.problems += problems + pairer.take_problems()
 
 
 def _finish(frame: StereoFrame, lenses: dict[str, LensModel], surface: float | None, refused: dict[str, str],
-            report: InputReport) -> StereoFrame:
+            report: InputReport, problems: list[str]) -> StereoFrame:
+    """The frame with the current lenses, water height and refused CameraInfos, and the problems met
+    since the previous frame was finished (``problems`` is emptied)."""
     frame.lenses, frame.surface_height, frame.lens_problems = dict(lenses), surface, dict(refused)
+    frame.problems = problems[:]
+    problems.clear()
     report.frames += 1
     return frame

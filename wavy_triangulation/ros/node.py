@@ -15,9 +15,12 @@ that one worker thread processes in order and publishes on ``/wavy_triangulation
 latency (publish time - left image stamp, node clock), drops and errors every
 ``diagnostics_period``. ``~/reset`` (std_srvs/Trigger) restarts the tracks.
 
-Every bad input (undecodable image, unknown encoding, size mismatch, missing CameraInfo,
-a lost frame, stamps going backwards) is one warning line, the same kind at most once per
-``warn_period``; the node keeps running. Parameters are validated at start-up (a bad
+Every bad input (undecodable image, unknown encoding, size mismatch, missing or refused
+CameraInfo, a lost frame, duplicate, reordered or stray stamps, a loop back in time) is one
+warning line, the same kind at most once per ``warn_period``; the node keeps running. An
+undecodable image never reaches the pairer. When no frame has been processed for
+``max_frame_gap`` seconds, the live tracks are ended (their pixels are stale) and
+``tracks_alive`` drops to 0. Parameters are validated at start-up (a bad
 file: one error line, exit code 2) and on every change (rejected with the reason).
 """
 from __future__ import annotations
@@ -52,9 +55,8 @@ from .parameters import NodeSettings, ParameterError, declare_parameters, read_s
 
 NODE_NAME = 'triangulation_node'
 POINTS_TOPIC, BOXES_TOPIC, DIAGNOSTICS_TOPIC = '/wavy_triangulation/points', '/wavy_triangulation/boxes', '/diagnostics'
-_BAD = object()  # placeholder for an image that could not be decoded
 _NUMBER = re.compile(r'-?\d+(\.\d+)?')
-_LIVE_PARAMS = {'slop', 'queue_size', 'processing_queue', 'output_frame_id', 'box_color_scale', 'diagnostics_period',
+_LIVE_PARAMS = {'slop', 'queue_size', 'time_jump', 'processing_queue', 'output_frame_id', 'box_color_scale', 'diagnostics_period',
                 'warn_period'}
 _RESTART_PARAMS = {'image_transport', 'pressure_topic', 'imu_topic', 'use_pressure', 'use_imu'}
 
@@ -100,15 +102,17 @@ class TriangulationNode(Node):
         fe = self.pipeline.params.front_end
         if fe.async_births and fe.birth_worker == 'process':
             birth_worker.warm_up()  # ~1 s of imports, done before the first frame arrives
-        self.pairer = ApproximateTimePairer(len(s.rig.cameras), s.slop_ns, s.queue_size)
-        self._pair_counts = (0, 0, 0)
+        self.pairer = self._make_pairer(s)
         self._lenses: dict[str, Any] = {}
+        self._refused: dict[str, str] = {}  # camera -> why its latest CameraInfo was refused
         self._info_keys: dict[str, tuple] = {}
+        self._last_frame_at: float | None = None  # monotonic time of the last processed frame
         self.surface_height: float | None = None
         self.attitude: tuple[float, float, float] | None = None
         self._transport: list[str | None] = [None] * len(s.rig.cameras)
-        self._window = (time.monotonic(), 0, 0)  # start, clouds, input errors at the last diagnostics
-        self._pending: deque[tuple[list[int], list[Any], dict[str, Any], float | None]] = deque()
+        self._window = (time.monotonic(), 0, 0, 0)  # start, clouds, input errors, drops at the last diagnostics
+        self._pending: deque[tuple[list[int], list[Any], dict[str, Any], float | None, dict[str, str]]] = deque()
+        self._jumps_seen = 0
         self._wake = threading.Condition(self._lock)
         self._busy = False
         self._reset_pending = False
@@ -128,6 +132,10 @@ class TriangulationNode(Node):
                                f'frame {s.frame_id!r}, slop {s.slop * 1e3:.1f} ms, transport {s.image_transport}')
 
     # ------------------------------------------------------------ set-up
+    @staticmethod
+    def _make_pairer(s: NodeSettings) -> ApproximateTimePairer:
+        return ApproximateTimePairer(len(s.rig.cameras), s.slop_ns, s.queue_size, int(round(s.time_jump * 1e9)))
+
     def _subscribe(self) -> None:
         s, qos = self.settings, qos_profile_sensor_data
         for view, cam in enumerate(s.rig.cameras):
@@ -170,10 +178,13 @@ class TriangulationNode(Node):
         try:
             lens = lens_from_info(msg)
         except ValueError as exc:
+            with self._lock:
+                self._refused[name] = str(exc)
             self._input_error('info:' + name, f'camera {name}: bad CameraInfo ignored: {exc}')
             return
         with self._lock:
             self._lenses[name], self._info_keys[name] = lens, key
+            self._refused.pop(name, None)
 
     def on_pressure(self, msg: FluidPressure) -> None:
         try:
@@ -199,19 +210,17 @@ class TriangulationNode(Node):
             cam = self.settings.rig.cameras[view].name
             try:
                 image: Any = image_to_grey(msg)
-            except ImageDecodeError as exc:
+            except ImageDecodeError as exc:  # never fed to the pairer: its stamp may be as broken
                 self.stats.decode_errors += 1
+                self.stats.frames_skipped += 1
                 self._input_error('decode:' + _NUMBER.sub('#', str(exc)),
-                                  f'camera {cam} image at {stamp / 1e9:.3f} s: {exc}: frame skipped')
-                image = _BAD
+                                  f'camera {cam} image at {stamp / 1e9:.3f} s: {exc}: image skipped')
+                return
             sets = self.pairer.add(view, stamp, image)
             self._check_pairing()
             for stamps, items in sets:
-                if any(it is _BAD for it in items):
-                    self.stats.frames_skipped += 1
-                    continue
                 surface = self.surface_height if self.settings.use_pressure else None
-                self._pending.append((stamps, items, dict(self._lenses), surface))
+                self._pending.append((stamps, items, dict(self._lenses), surface, dict(self._refused)))
                 if len(self._pending) > self.settings.processing_queue:
                     self._pending.popleft()
                     self.stats.frames_dropped_busy += 1
@@ -220,20 +229,13 @@ class TriangulationNode(Node):
                 self._wake.notify()
 
     def _check_pairing(self) -> None:
-        st = self.pairer.stats
-        jumps, dropped, overflowed = (st.time_jumps - self._pair_counts[0], st.dropped - self._pair_counts[1],
-                                      st.overflowed - self._pair_counts[2])
-        self._pair_counts = (st.time_jumps, st.dropped, st.overflowed)
-        if jumps:
-            self._pending.clear()
-            self._reset_pending = True
-            self._input_error('jump', f'{st.last_problem}; tracks restarted')
-        if dropped:
-            self._input_error('drop', f'{dropped} image(s) dropped without a partner within the slop '
-                              f'({self.settings.slop * 1e3:.1f} ms): a frame of another camera was lost')
-        if overflowed:
-            self._input_error('overflow', f'{overflowed} image(s) dropped: pairing queue full '
-                              f'(queue_size {self.settings.queue_size})')
+        """Report what the pairer dropped or decided (its problem lines, drained: one warning per kind)."""
+        jumps = self.pairer.stats.time_jumps
+        for line in self.pairer.take_problems():
+            if 'went back' in line and jumps != self._jumps_seen:
+                self._pending.clear()  # frames of the old time line: the tracks restart with the new one
+            self._warn('pair:' + _NUMBER.sub('#', line), line)  # counted as drops, not as bad input
+        self._jumps_seen = jumps
 
     def _work(self) -> None:
         """The worker thread: process queued frames in order until the node is destroyed."""
@@ -270,12 +272,17 @@ class TriangulationNode(Node):
                 self._wake.wait(left)
         return True
 
-    def _process(self, stamps: list[int], items: list[Any], lenses: dict[str, Any], surface: float | None) -> None:
+    def _process(self, stamps: list[int], items: list[Any], lenses: dict[str, Any], surface: float | None,
+                 refused: dict[str, str]) -> None:
         t0 = time.perf_counter()
-        est = self.pipeline.process(StereoFrame(stamps, list(items), lenses, surface, []))
+        est = self.pipeline.process(StereoFrame(stamps, list(items), lenses, surface, [], refused))
         for problem in est.problems:
             self.stats.problems += 1
             self._warn('pipeline:' + _NUMBER.sub('#', problem), problem)
+        self._last_frame_at = time.monotonic()
+        if est.skipped:  # a duplicate or out-of-order frame: nothing new to publish
+            self.stats.frames_skipped += 1
+            return
         frame_id = self.settings.frame_id
         self.points_pub.publish(point_cloud(est, frame_id))
         now = self.get_clock().now().nanoseconds  # latency: image stamp -> PointCloud2 published
@@ -320,9 +327,9 @@ class TriangulationNode(Node):
                 self.pipeline.close()
                 self.pipeline = Pipeline(new.rig, new.pipeline_params())
                 self.get_logger().info(f'rebuilt the pipeline for {", ".join(sorted(changed))}: tracks restarted')
-            if changed & {'slop', 'queue_size'}:
-                self.pairer = ApproximateTimePairer(len(new.rig.cameras), new.slop_ns, new.queue_size)
-                self._pair_counts = (0, 0, 0)
+            if changed & {'slop', 'queue_size', 'time_jump'}:
+                self.pairer = self._make_pairer(new)
+                self._jumps_seen = 0
             if 'diagnostics_period' in changed:
                 self.destroy_timer(self._diag_timer)
                 self._diag_timer = self.create_timer(new.diagnostics_period, self.publish_diagnostics)
@@ -334,7 +341,7 @@ class TriangulationNode(Node):
     def diagnostics_values(self) -> dict[str, Any]:
         """The numbers /diagnostics reports (also handy for tests and benchmarks)."""
         lat, proc = np.asarray(self.latencies_ms), np.asarray(self.processing_ms)
-        start, clouds, errors = self._window
+        start, clouds, errors, _ = self._window
         now = time.monotonic()
         st, ps = self.stats, self.pairer.stats
         values: dict[str, Any] = {
@@ -345,8 +352,9 @@ class TriangulationNode(Node):
             'latency_p95_ms': float(np.percentile(lat, 95)) if lat.size else float('nan'),
             'latency_max_ms': float(lat.max()) if lat.size else float('nan'),
             'processing_p95_ms': float(np.percentile(proc, 95)) if proc.size else float('nan'),
-            'drops': ps.dropped + ps.overflowed + st.frames_dropped_busy, 'decode_errors': st.decode_errors,
-            'time_jumps': ps.time_jumps,
+            'drops': ps.lost + st.frames_dropped_busy, 'pairing_drops': ps.lost,
+            'duplicates': ps.duplicates, 'late': ps.late, 'strays': ps.strays, 'busy_drops': st.frames_dropped_busy,
+            'decode_errors': st.decode_errors, 'time_jumps': ps.time_jumps, 'gaps': ps.gaps,
             'input_errors': st.input_errors, 'pipeline_problems': st.problems,
             'surface_height_m': self.surface_height if self.surface_height is not None
             else self.settings.rig.water.surface_height,
@@ -356,15 +364,32 @@ class TriangulationNode(Node):
             values['imu_roll_deg'], values['imu_pitch_deg'] = (float(np.degrees(a)) for a in self.attitude[:2])
         return values
 
+    def end_stale_tracks(self) -> None:
+        """End the tracks when no frame has been processed for ``max_frame_gap`` s (input stopped)."""
+        since = self._last_frame_at
+        if since is None or time.monotonic() - since <= self.settings.max_frame_gap:
+            return
+        with self._pipeline_lock:
+            n = self.pipeline.end_stale_tracks()
+            self.stats.tracks_alive = 0
+        if n:
+            self._warn('stale', f'no frame for {time.monotonic() - since:.1f} s (max_frame_gap '
+                       f'{self.settings.max_frame_gap:g} s): {n} stale tracks ended')
+
     def publish_diagnostics(self) -> None:
+        self.end_stale_tracks()
         values = self.diagnostics_values()
         st = self.stats
         new_errors = st.input_errors - self._window[2]
-        self._window = (time.monotonic(), st.clouds_published, st.input_errors)
+        new_drops = values['pairing_drops'] + values['busy_drops'] - self._window[3]
+        self._window = (time.monotonic(), st.clouds_published, st.input_errors,
+                        values['pairing_drops'] + values['busy_drops'])
         if st.clouds_published == 0 or values['rate_hz'] == 0.0:
             level, message = 'warn', 'no paired frames'
-        elif new_errors:
-            level, message = 'warn', f'{new_errors} bad input(s) in the last period'
+        elif new_errors or new_drops:
+            parts = ([f'{new_errors} bad input(s)'] if new_errors else []) + \
+                ([f'{new_drops} image(s) dropped unpaired (duplicate, late, stray or partnerless)'] if new_drops else [])
+            level, message = 'warn', ' and '.join(parts) + ' in the last period'
         else:
             level, message = 'ok', f'{values["rate_hz"]:.1f} Hz, {st.tracks_alive} tracks'
         msg = DiagnosticArray()

@@ -22,6 +22,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from ..pairing import DEFAULT_JUMP_NS
 from ..pipeline import PipelineParams
 from ..rig import RigConfig, parse_rig
 from ..vision.front_end import FrontEndParams
@@ -83,6 +84,10 @@ class Spec:
 NODE_SPECS = (
     Spec('slop', 0.01, 'approximate-time pairing: max stamp difference within a frame (s)', float, 0.0, 1.0),
     Spec('queue_size', 10, 'approximate-time pairing: images kept per camera while waiting', int, 1, 100),
+    Spec('time_jump', DEFAULT_JUMP_NS / 1e9, 'stamps this far from the others are another time line: a jump back '
+         'by more restarts the tracks (a looped bag), less far back is reordering (s)', float, 0.05, 3600.0),
+    Spec('max_frame_gap', 1.0, 'this long without a frame ends the live tracks: their pixels are stale (s)',
+         float, 0.01, 3600.0),
     Spec('processing_queue', 1, 'paired frames waiting for the worker; beyond it the oldest is dropped '
          '(1: always the newest frame, the lowest latency)', int, 1, 100),
     Spec('image_transport', 'auto', "subscribe to raw Image, CompressedImage ('<image_topic>/compressed') or both",
@@ -156,7 +161,8 @@ class NodeSettings:
     def pipeline_params(self) -> PipelineParams:
         # live: births matched in the background, so no frame waits for the matcher
         return PipelineParams(front_end=FrontEndParams(max_tracks=self.values['max_tracks'], async_births=True),
-                              min_frames=self.values['min_frames'])
+                              min_frames=self.values['min_frames'], time_jump_s=self.values['time_jump'],
+                              max_gap_s=self.values['max_frame_gap'])
 
 
 def settings_from_dotted(dotted: Mapping[str, Any]) -> NodeSettings:
