@@ -1,12 +1,23 @@
-"""Shared test fixtures: paths to the repository, its bags and the shared external data."""
+"""Shared test fixtures: paths to the repository, its bags and the shared external data.
+
+The third-party test data (rosbag2's own bags, real through-water video, refractive data sets,
+OpenCV's stereo samples) is read in place from ``../shared/external`` beside the checkout, or
+from the directory named by ``WAVY_TRIANGULATION_EXTERNAL``; its README there gives each item's
+source and licence. Without it those tests skip, and the run ends with one line per reason
+saying how many skipped and why (:func:`pytest_terminal_summary`).
+"""
 from __future__ import annotations
 
+import os
+from collections import Counter
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-EXTERNAL = REPO.parent / 'shared' / 'external'
+EXTERNAL = Path(os.environ.get('WAVY_TRIANGULATION_EXTERNAL') or REPO.parent / 'shared' / 'external')
+EXTERNAL_ABSENT = (f'third-party test data not found at {EXTERNAL} (../shared/external beside the checkout, '
+                   'or WAVY_TRIANGULATION_EXTERNAL; README: "Test data")')
 
 
 @pytest.fixture
@@ -17,5 +28,22 @@ def repo() -> Path:
 @pytest.fixture
 def external() -> Path:
     if not EXTERNAL.is_dir():
-        pytest.skip(f'third-party test data not present at {EXTERNAL}')
+        pytest.skip(EXTERNAL_ABSENT)
     return EXTERNAL
+
+
+def skip_reason(report: pytest.TestReport) -> str:
+    """The reason of a skipped test's report, the external-data ones as one group."""
+    longrepr = report.longrepr
+    reason = longrepr[2] if isinstance(longrepr, tuple) and len(longrepr) == 3 else str(longrepr)
+    reason = str(reason).removeprefix('Skipped: ')
+    if str(EXTERNAL) in reason or 'shared/external' in reason:
+        return EXTERNAL_ABSENT
+    return reason
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """One line per skip reason: '<n> skipped: <reason>' (a silent skip hides missing test data)."""
+    reasons = Counter(skip_reason(r) for r in terminalreporter.stats.get('skipped', []))
+    for reason, count in reasons.most_common():
+        terminalreporter.write_line(f'{count} skipped: {reason}')

@@ -14,7 +14,7 @@ from wavy_triangulation.calibration.intrinsics_io import IntrinsicsError, read_i
 from wavy_triangulation.sim.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
-EXTERNAL = REPO.parent / 'shared' / 'external'
+from conftest import EXTERNAL  # noqa: E402 - ../shared/external or WAVY_TRIANGULATION_EXTERNAL
 
 
 def test_board_points_and_parsing() -> None:

@@ -13,10 +13,11 @@ from wavy_triangulation.calibration.rig_calibration import calibrate_rig
 from wavy_triangulation.geometry import LensModel
 
 REPO = Path(__file__).resolve().parents[2]
-STEREO = REPO.parent / 'shared' / 'external' / 'stereo_opencv_samples' / 'chessboard_stereo'
+from conftest import EXTERNAL  # noqa: E402 - ../shared/external or WAVY_TRIANGULATION_EXTERNAL
+STEREO = EXTERNAL / 'stereo_opencv_samples' / 'chessboard_stereo'
 
 
-@pytest.mark.skipif(not STEREO.exists(), reason='OpenCV stereo samples not available')
+@pytest.mark.skipif(not STEREO.exists(), reason=f'OpenCV stereo samples not present: {STEREO}')
 def test_all_indices_one_gives_the_opencv_stereo_result() -> None:
     # Bouguet's Caltech example (9x6 inner corners, 30 mm): in-air intrinsics from a mono
     # calibration of the same images, then the rig with every index 1 (no port)

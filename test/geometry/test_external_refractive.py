@@ -35,7 +35,7 @@ from wavy_triangulation.geometry.refractive_camera import RefractiveCamera
 from wavy_triangulation.geometry.varifocal import VarifocalTable, varifocal_project
 
 REPO = Path(__file__).resolve().parents[2]
-EXTERNAL = REPO.parent / 'shared' / 'external'
+from conftest import EXTERNAL  # noqa: E402 - ../shared/external or WAVY_TRIANGULATION_EXTERNAL
 AQUACAL_DIR = EXTERNAL / 'refractive_flat' / 'aquacal_small_synthetic'
 TANK_DIR = EXTERNAL / 'refractive_flat' / 'glass_tank_two_view_zzz3375'
 

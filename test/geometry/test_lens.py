@@ -12,7 +12,7 @@ import pytest
 from wavy_triangulation.geometry.lens import LensModel
 
 REPO = Path(__file__).resolve().parents[2]
-EXTERNAL = REPO.parent / 'shared' / 'external'
+from conftest import EXTERNAL  # noqa: E402 - ../shared/external or WAVY_TRIANGULATION_EXTERNAL
 BAG_DIR = EXTERNAL / 'mcap_rosbag2' / 'rosbags-rs' / 'test_bag_mcap'
 KB_YAML = EXTERNAL / 'refractive_flat' / 'pinax_flatport_underwater_frame' / 'camera_left_inair_kannala_brandt.yaml'
 
