@@ -137,3 +137,17 @@ def test_shipped_pool_bag_reads_as_paired_frames_matching_its_sidecar() -> None:
     assert f.stamps_ns[1] - f.stamps_ns[0] == truth['right_delay_ns']
     assert np.allclose(f.lenses['left'].K, truth['cameras'][0]['K'])
     assert f.surface_height == pytest.approx(truth['mean_water_level'], abs=1e-3)
+
+
+def test_a_damaged_png_is_one_line_and_libpng_prints_nothing(capfd: pytest.CaptureFixture[str]) -> None:
+    import cv2
+    img = (np.random.default_rng(0).random((48, 64)) * 255).astype(np.uint8)
+    good = cv2.imencode('.png', img)[1].tobytes()
+    flipped = bytearray(good)
+    flipped[60] ^= 0xFF  # inside the IDAT chunk: zlib's check (and the chunk CRC) fail
+    for data, why in ((bytes(flipped), 'CRC'), (good[:len(good) // 2], 'cut short')):
+        with pytest.raises(ImageDecodeError, match=why):
+            decode_image(SimpleNamespace(format='png', data=np.frombuffer(data, np.uint8)))
+    assert np.array_equal(decode_image(SimpleNamespace(format='png', data=np.frombuffer(good, np.uint8))), img)
+    out, err = capfd.readouterr()
+    assert 'libpng' not in err + out, err

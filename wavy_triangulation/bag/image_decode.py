@@ -7,6 +7,8 @@ wrong (unknown encoding, data shorter than height x step, undecodable bytes).
 """
 from __future__ import annotations
 
+import struct
+import zlib
 from typing import Any
 
 import cv2
@@ -32,10 +34,41 @@ def _decode_compressed(msg: Any) -> np.ndarray:
         else msg.data.astype(np.uint8, copy=False).reshape(-1)
     if data.size == 0:
         raise ImageDecodeError(f'CompressedImage ({msg.format!r}) has no data')
+    broken = png_damage(data)
+    if broken:
+        raise ImageDecodeError(f'CompressedImage ({msg.format!r}, {data.size} bytes) could not be decoded: {broken}')
     img = _quiet_imdecode(data)
     if img is None:
         raise ImageDecodeError(f'CompressedImage ({msg.format!r}, {data.size} bytes) could not be decoded')
     return _to_grey(img)
+
+
+_PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
+
+
+def png_damage(data: np.ndarray) -> str | None:
+    """Why PNG bytes are damaged (a chunk cut short or failing its CRC, no IHDR first, no IEND), or None.
+
+    libpng prints its own line on stderr for such data before OpenCV gives up, which no log level
+    silences; checking the chunk CRCs (PNG spec §5.3) first keeps that line out. Not PNG: None."""
+    raw = data.tobytes() if isinstance(data, np.ndarray) else bytes(data)
+    if not raw.startswith(_PNG_SIGNATURE):
+        return None
+    pos, first = len(_PNG_SIGNATURE), True
+    while pos + 12 <= len(raw):
+        length, kind = struct.unpack_from('>I4s', raw, pos)
+        end = pos + 12 + length
+        if end > len(raw):
+            return f'png chunk {kind.decode("latin-1")} cut short ({len(raw) - pos - 12} of {length} bytes)'
+        (crc,) = struct.unpack_from('>I', raw, end - 4)
+        if zlib.crc32(raw[pos + 4:end - 4]) != crc:
+            return f'png chunk {kind.decode("latin-1")} fails its CRC (corrupt data)'
+        if first and kind != b'IHDR':
+            return 'png does not start with an IHDR chunk'
+        if kind == b'IEND':
+            return None
+        pos, first = end, False
+    return 'png data cut short (no IEND chunk)'
 
 
 def _quiet_imdecode(data: np.ndarray) -> np.ndarray | None:
