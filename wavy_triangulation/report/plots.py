@@ -71,13 +71,14 @@ def points_with_boxes(frames: OutputFrames, path: Path, name: str, truth: Ground
         fig.colorbar(sc, ax=ax, shrink=0.55, pad=0.02, label='largest box side, full width (cm)')
         order = np.argsort(size.max(axis=1))
         shown = order[np.unique(np.linspace(0, len(order) - 1, min(max_boxes, len(order))).round().astype(int))]
+        box_label = f'uncertainty box ({len(shown)} of {len(last)}, evenly spread in size)'
         for j, row in enumerate(last[shown]):
             lo = np.array([row['x_min'], row['y_min'], row['z_min']], dtype=np.float64)
             hi = np.array([row['x_max'], row['y_max'], row['z_max']], dtype=np.float64)
             for e, (p, q) in enumerate(_box_edges(lo, hi)):
                 first = j == 0 and e == 0
                 ax.plot(*zip(p, q), color='0.35', lw=0.5,
-                        label=f'uncertainty box ({len(shown)} of {len(last)}, evenly spread in size)' if first else None)
+                        label=box_label if first else None)
     if truth is not None:
         frame = min(truth.frames - 1, int(round((frames.stamps_ns[-1] - truth.start_ns) * truth.fps / 1e9)))
         for i, target in enumerate(truth.scenario.scene_at(max(frame, 0)).targets):

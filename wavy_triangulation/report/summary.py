@@ -55,9 +55,9 @@ OUTPUT_SENTENCE = ('Counts are over the whole output bag. Box sides are full wid
                    'of each track\'s last published box, in cm, median over the tracks; frames per track is the '
                    'number of frames in each track\'s last estimate, median over the tracks.')
 TRUTH_SENTENCE = ('Each row takes the estimates published when their track had accumulated that many frames '
-                  '(about one per track). Error is the 3D distance from the estimate to the true point its first left-view '
-                  'pixel saw; relative error is that distance over the true point\'s range from the rig origin; '
-                  'both are medians over the row\'s estimates. Truth in box is the share of them whose box '
+                  '(about one per track). Error is the 3D distance from the estimate to the true point its first '
+                  'left-view pixel saw; relative error is that distance over the true point\'s range from the rig '
+                  'origin; both are medians over the row\'s estimates. Truth in box is the share of them whose box '
                   f'contains the true point (nominal {100 * NOMINAL_COVERAGE:.0f} %).')
 
 

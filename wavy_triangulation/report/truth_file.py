@@ -62,8 +62,10 @@ def _number(data: dict[str, Any], key: str, integer: bool = False) -> int | floa
     want = 'an integer' if integer else 'a finite number'
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f'{key!r} must be {want}, got {_kind(value)}')
-    if not np.isfinite(value) or (integer and float(value) != int(value)):
+    if isinstance(value, float) and (not np.isfinite(value) or (integer and not value.is_integer())):
         raise ValueError(f'{key!r} must be {want}, got {float(value):g}')
+    if abs(value) > 2 ** 62:
+        raise ValueError(f'{key!r} is out of range')
     return int(value) if integer else float(value)  # int: a stamp in ns does not fit a float exactly
 
 

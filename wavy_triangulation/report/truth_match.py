@@ -8,8 +8,8 @@ errors of decimetres), so three things are checked before any error is computed:
 * the cameras, where the output bag carries their CameraInfo (``replay --with-inputs``):
   size, K and D as the truth states them;
 * the scene: at its birth, a track's right-view pixel must lie where the truth's waves and
-  targets put the point its left-view pixel sees (they do to a pixel on the right truth,
-  tens of pixels off on another scene's).
+  targets put the point its left-view pixel sees (they do to a pixel or two on the right truth;
+  tens of pixels off on another scene's, several on the same scene under other waves).
 
 A mismatch is one ``ValueError`` line saying what differs.
 """
@@ -25,8 +25,9 @@ from .output_bag import OutputFrames
 from .truth_file import GroundTruth
 
 STAMP_TOLERANCE_NS = 1_000_000
-MATCH_RADIUS_PX = 5.0       # a right-view birth pixel this close to the truth's is "explained"
-MIN_EXPLAINED = 0.5         # the right truth explains ~99 % of births on the shipped bags, another scene's < 20 %
+MATCH_RADIUS_PX = 3.0       # a right-view birth pixel this close to the truth's is "explained" (90 % are < 1.7 px)
+MIN_EXPLAINED = 0.5         # the right truth explains > 95 % of births on the shipped bags; another scene's, or
+                            # the pool's with other waves (another seed, calm), 0-40 %
 MIN_BIRTHS = 10             # fewer births than this say nothing either way
 
 
@@ -120,7 +121,8 @@ def _check_scene(births: BirthTruth, truth: GroundTruth) -> int:
     if explained < MIN_EXPLAINED:
         raise ValueError(f'the truth\'s scene ({truth.name}) explains only {100 * explained:.0f} % of the '
                          f'output\'s {len(res)} track births (right-view pixel within {MATCH_RADIUS_PX:g} px of the '
-                         f'true one; median {float(np.median(res)):.1f} px off): another scene\'s ground truth?')
+                         f'true one; median {float(np.median(res)):.1f} px off): the truth of another scene '
+                         f'or other waves?')
     return len(res)
 
 
