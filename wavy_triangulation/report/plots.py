@@ -149,7 +149,7 @@ def error_vs_frames(table: ErrorTable, path: Path, name: str, autocorrelation: t
     """Median and 10-90 % relative error with a 1/sqrt(N_eff) reference, and box coverage with its nominal
     level, against frames accumulated."""
     plt = _plt()
-    from matplotlib.ticker import FormatStrFormatter, ScalarFormatter
+    from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter, ScalarFormatter
     ns = np.unique(table.n_frames)
     med = np.array([np.median(table.relative[table.n_frames == n]) for n in ns]) * 100
     lo = np.array([np.percentile(table.relative[table.n_frames == n], 10) for n in ns]) * 100
@@ -182,8 +182,9 @@ def error_vs_frames(table: ErrorTable, path: Path, name: str, autocorrelation: t
         a.xaxis.set_major_formatter(ScalarFormatter())
         a.xaxis.set_minor_formatter(ScalarFormatter())
         a.grid(alpha=0.3, which='both')
+    ax[0].yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
     ax[0].yaxis.set_major_formatter(FormatStrFormatter('%g'))
-    ax[0].yaxis.set_minor_formatter(FormatStrFormatter('%g'))
+    ax[0].yaxis.set_minor_formatter(NullFormatter())
     fig.suptitle(f'{name}: against the ground truth', fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
