@@ -86,3 +86,20 @@ def test_the_3d_view_has_one_scale_on_every_axis() -> None:
     for lim, lo, hi in zip((ax.get_xlim(), ax.get_ylim(), ax.get_zlim()), pts[0], pts[1]):
         assert lim[0] <= lo and hi <= lim[1]
     plt.close(fig)
+
+
+def test_summary_names_the_input_bag_and_parameters_the_output_records(pool_out: Path, tmp_path: Path,
+                                                                       run_cli: Callable) -> None:
+    import shutil
+
+    import yaml
+    bag = tmp_path / 'recorded'
+    shutil.copytree(pool_out, bag)
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())
+    meta['rosbag2_bagfile_information']['custom_data'] = {
+        'wavy_triangulation.input_bag': 'bags/pool', 'wavy_triangulation.params': 'config/pool_rig.yaml'}
+    (bag / 'metadata.yaml').write_text(yaml.safe_dump(meta))
+    md = _report(run_cli, bag, tmp_path / 'report')
+    assert 'input bag: `bags/pool`' in md and 'parameter file: `config/pool_rig.yaml`' in md
+    md = _report(run_cli, bag, tmp_path / 'report2', '--params', 'mine.yaml')  # the command line wins
+    assert 'parameter file: `mine.yaml`' in md
