@@ -4,7 +4,8 @@ The rig and the scene must hold still (paper §3.1, §7.1): points are tracked
 in every view for the length of the bag, and the scatter of each track about
 its mean is the refractive distortion. The fitted Sigma_x of every camera is
 written into a copy of the parameter file as <camera>.distortion.covariance
-(px^2, row-major 2x2); everything else in the file is kept.
+(px^2, row-major 2x2): the value replaced where the file has it, a line added
+where it has none; everything else in the file (comments, layout) is kept as is.
 
 example:
   wavy-triangulation learn-distortion bags/static --params config/pool_rig.yaml --output /tmp/pool_learned.yaml
@@ -16,10 +17,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from .. import yaml_io
 from ..bag.stereo_frames import stereo_frames
+from ..param_file_edit import set_parameters
 from ..rig import load_rig
 from ..vision.distortion_learning import describe, learn_distortion, track_table
 from ..vision.front_end import FrontEnd
@@ -70,12 +69,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write(src: Path, dst: Path, node: str | None, covariances: dict[str, Any]) -> None:
-    doc = yaml_io.safe_load(src.read_text())
-    nodes = [k for k, v in doc.items() if isinstance(v, dict) and 'ros__parameters' in v]
-    params = doc[node if node is not None else nodes[0]]['ros__parameters']
-    for name, cov in covariances.items():
-        params.pop(f'{name}.distortion.covariance', None)
-        cam = params.setdefault(name, {})
-        cam.setdefault('distortion', {})['covariance'] = [round(float(v), 4) for v in cov.reshape(-1)]
-    dst.write_text(f'# {src.name} with Sigma_x learned by wavy-triangulation learn-distortion\n'
-                   + yaml.safe_dump(doc, sort_keys=False))
+    """``src`` with each camera's <camera>.distortion.covariance set in its text (comments,
+    layout and every other line kept), written to ``dst``."""
+    text = src.read_text(encoding='utf-8')
+    values = {f'{name}.distortion.covariance': [round(float(v), 4) for v in cov.reshape(-1)]
+              for name, cov in covariances.items()}
+    try:
+        text = set_parameters(text, values, node=node)
+    except ValueError as exc:
+        raise ValueError(f'{src}: {exc}') from None
+    dst.write_text(text, encoding='utf-8')

@@ -1,0 +1,45 @@
+"""``learn-distortion`` writes Sigma_x into the parameter file's own text: every comment and
+every other line survive byte for byte, and the file loads with the learned values."""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wavy_triangulation.cli import main
+from wavy_triangulation.rig import load_rig
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_comments_and_other_lines_survive(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    original = (REPO / 'config' / 'pool_rig.yaml').read_text()
+    # the left camera already has a (commented) guess; the right one has none
+    anchor = '      image_topic: /stereo/left/image_raw\n'
+    params = tmp_path / 'rig.yaml'
+    params.write_text(original.replace(anchor, anchor + '      distortion:  # learned below\n'
+                                       '        covariance: [4.0, 0.0, 0.0, 4.0]   # px^2, a first guess\n'))
+    before = params.read_text()
+    out = tmp_path / 'learned.yaml'
+    assert main(['learn-distortion', str(REPO / 'bags' / 'static'), '--params', str(params),
+                 '--output', str(out)]) == 0
+    printed = capsys.readouterr().out
+    after = out.read_text()
+    old_lines, new_lines = before.splitlines(keepends=True), after.splitlines(keepends=True)
+    changed = [ln for ln in old_lines if ln not in new_lines]
+    assert changed == ['        covariance: [4.0, 0.0, 0.0, 4.0]   # px^2, a first guess\n'], changed
+    added = [ln for ln in new_lines if ln not in old_lines]
+    assert len(added) == 2 and added[0].endswith('   # px^2, a first guess\n'), added
+    assert added[1].startswith('      distortion.covariance: [')  # right: a new line in its own block
+    # everything else, in order and byte for byte
+    assert [ln for ln in new_lines if ln not in added] == [ln for ln in old_lines if ln not in changed]
+    rig = load_rig(out)
+    for cam in rig.cameras:  # the loaded Sigma_x is the one printed (sigma to 2 decimals) ...
+        sx, sy = map(float, re.search(rf'{cam.name}: sigma = ([\d.]+) px \(x\), ([\d.]+) px', printed).groups())
+        assert cam.distortion.sigma == pytest.approx([sx, sy], abs=0.006)
+    truth = json.loads((REPO / 'bags' / 'static' / 'ground_truth.json').read_text())['statistics']['sigma_px']
+    learned = np.array([c.distortion.sigma for c in rig.cameras])
+    assert learned == pytest.approx(np.array(truth), rel=0.2)  # ... and near the simulated one
