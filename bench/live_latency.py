@@ -31,7 +31,8 @@ import numpy as np
 DOMAIN = 150 + os.getpid() % 50
 os.environ['ROS_DOMAIN_ID'] = str(DOMAIN)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', 'LARGE_DATA')
+from wavy_triangulation.ros.dds_profile import apply_profile  # noqa: E402
+apply_profile()  # as run and play do (ros/dds_profile.py): before any participant exists
 
 import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402

@@ -4,8 +4,10 @@ The file is checked first (rig, ranges, types: one clear line on an error, exit 
 then the node runs exactly as ``ros2 run wavy_triangulation triangulation_node --ros-args
 --params-file PARAMS`` would, until Ctrl-C. Extra ROS arguments go after ``--``.
 
-Unless FASTDDS_BUILTIN_TRANSPORTS is already set, it is set to LARGE_DATA: with Fast DDS'
-default transports, best-effort (sensor-data) subscriptions lose most 640x480 images.
+Fast DDS: unless you configured it (a profile file, FASTDDS_BUILTIN_TRANSPORTS), the node uses
+the package's profile (ros/fastdds_profile.xml): the default UDPv4 + shared-memory transports,
+so participants on default settings on any host talk to it, with buffers large enough for
+30 Hz 640x480 images (raise net.core.rmem_max to 4 MiB for images from other hosts).
 
 example:
   wavy-triangulation run --params config/pool_rig.yaml
@@ -14,7 +16,6 @@ example:
 from __future__ import annotations
 
 import argparse
-import os
 
 from ..rig import read_parameter_file
 
@@ -40,7 +41,6 @@ def check_parameter_file(path: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_parameter_file(args.params)
-    os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', 'LARGE_DATA')
-    from ..ros.node import main
+    from ..ros.node import main  # applies the Fast DDS profile (ros/dds_profile.py) before rclpy.init
     extra = [a for a in args.ros_args if a != '--']
     return main(['wavy-triangulation', '--ros-args', '--params-file', str(args.params), *extra])

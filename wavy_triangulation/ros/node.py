@@ -49,6 +49,7 @@ from ..marker_cdr import MarkerArrayEncoder
 from ..pairing import ApproximateTimePairer
 from ..pipeline import Pipeline
 from ..vision import birth_worker
+from . import dds_profile, graph_check, node_args
 from .conversions import (ImageDecodeError, attitude_from_imu, diagnostic_status, image_to_grey, lens_from_info,
                           point_cloud, stamp_ns, to_time)
 from .parameters import NodeSettings, ParameterError, declare_parameters, read_settings, unknown_overrides
@@ -127,6 +128,8 @@ class TriangulationNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_timer = self.create_timer(s.diagnostics_period, self.publish_diagnostics)
+        # a second instance or another publisher on our topics: warned, rarely (graph_check)
+        graph_check.watch(self, (self.points_pub.topic_name, self.boxes_pub.topic_name), self.log_lines)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f'{len(s.rig.cameras)} cameras ({", ".join(c.name for c in s.rig.cameras)}), '
                                f'frame {s.frame_id!r}, slop {s.slop * 1e3:.1f} ms, transport {s.image_transport}')
@@ -410,19 +413,44 @@ class TriangulationNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """``ros2 run wavy_triangulation triangulation_node --ros-args --params-file P``."""
-    rclpy.init(args=args)
+    """``ros2 run wavy_triangulation triangulation_node --ros-args --params-file P`` (``args``: argv).
+
+    ``--help`` prints the usage (exit 0); no parameter file, a bad one or bad arguments: one line,
+    exit 2. Fast DDS gets the package's transport profile unless the user set one (dds_profile).
+    Ctrl-C or SIGTERM at any moment, even while the node starts, stops it quietly (exit 0)."""
+    argv = list(sys.argv if args is None else args)
+    parsed = node_args.split_arguments(argv)
+    if parsed.wants_help:
+        print(node_args.USAGE, end='')
+        return 0
+    problem = node_args.argument_problem(parsed)
+    if problem:
+        print(f'{node_args.PROG}: error: {problem}', file=sys.stderr)
+        return 2
+    dds_profile.apply_profile()
     node, code = None, 0
     try:
+        try:
+            rclpy.init(args=argv)
+        except Exception as exc:  # noqa: BLE001 - rcl's own argument errors (e.g. an unreadable --params-file)
+            print(f'{node_args.PROG}: error: {str(exc).strip().splitlines()[0]}', file=sys.stderr)
+            return 2
         node = TriangulationNode()
         rclpy.spin(node)
     except ValueError as exc:  # ParameterError, or a rig the pipeline cannot use
-        rclpy.logging.get_logger(NODE_NAME).error(f'invalid parameters: {exc}')
-        code = 2
+        if rclpy.ok():
+            rclpy.logging.get_logger(NODE_NAME).error(f'invalid parameters: {exc}')
+            code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001 - a signal shut the context down under the node's construction: a stop
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
+            stats = node.stats  # on stderr: the context (and so rosout) may be shut down already
+            print(f'{NODE_NAME}: stopped: {stats.images} images received, {stats.frames_processed} frames '
+                  f'processed, {stats.clouds_published} clouds published', file=sys.stderr, flush=True)
             node.destroy_node()
         rclpy.try_shutdown()
     return code

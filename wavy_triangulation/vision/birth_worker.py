@@ -8,7 +8,8 @@ loop leaves idle. One worker serves every front end of the interpreter (a front 
 after a camera change does not start another); it is started on first use and stopped at exit.
 
 The worker is ``python -m wavy_triangulation.vision.birth_worker`` talking pickles over its
-stdin/stdout (length-prefixed), not ``multiprocessing``: that would re-import the caller's
+stdin/stdout (length-prefixed), in a process group of its own and ignoring SIGINT (Ctrl-C is
+for the caller, which stops it by closing its stdin), not ``multiprocessing``: that would re-import the caller's
 ``__main__`` in the child, which a user's unguarded script does not survive. Each job
 carries its matcher (cameras and parameters, a few kB), so the worker keeps no state.
 """
@@ -19,16 +20,18 @@ import itertools
 import os
 import pickle
 import queue
+import signal
 import struct
 import subprocess
 import sys
 import threading
 from concurrent.futures import Future
-from typing import Any, BinaryIO
+from typing import TYPE_CHECKING, Any, BinaryIO
 
-import numpy as np
+if TYPE_CHECKING:  # the worker imports only the standard library before it ignores SIGINT
+    import numpy as np
 
-from .stereo_matcher import StereoMatcher
+    from .stereo_matcher import StereoMatcher
 
 NICE = 10  # the worker's niceness increment: the frame loop always runs first
 _HEADER = struct.Struct('<Q')
@@ -53,8 +56,10 @@ def _receive(stream: BinaryIO) -> Any:
 
 class _Worker:
     def __init__(self) -> None:
+        # a process group of its own: Ctrl-C in a terminal (SIGINT to the foreground group) is for
+        # the caller, which stops the worker by closing its stdin
         self._proc = subprocess.Popen([sys.executable, '-m', __name__, str(NICE)], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE)
+                                      stdout=subprocess.PIPE, process_group=0)
         self._ids = itertools.count()
         self._pending: dict[int, Future] = {}
         self._lock = threading.Lock()
@@ -173,5 +178,14 @@ def _serve(nice: int) -> None:
         _send(out, result)
 
 
+def _main() -> None:
+    """The worker process: SIGINT ignored (the caller decides, by closing stdin), a quiet exit."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        _serve(int(sys.argv[1]) if len(sys.argv) > 1 else NICE)
+    except BrokenPipeError:  # the caller is gone
+        os._exit(0)
+
+
 if __name__ == '__main__':
-    _serve(int(sys.argv[1]) if len(sys.argv) > 1 else NICE)
+    _main()
