@@ -15,7 +15,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from . import __version__
-from .stop import Terminated, exit_code, raise_on_sigterm, signal_name
+from .stop import GracefulStop, Terminated, exit_code, raise_on_sigterm, signal_name
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -81,8 +81,15 @@ def _quiet_stdout() -> None:
         pass
 
 
-def _run(argv: Sequence[str] | None) -> int:
-    parser = build_parser()
+def _run(argv: Sequence[str] | None, command: str | None) -> int:
+    # the commands' imports take a second or two; a signal then stops right after them (a
+    # KeyboardInterrupt inside an extension module's import can leave the interpreter set to
+    # kill itself with SIGINT at exit, whatever exit code main returns)
+    with GracefulStop() as early:
+        parser = build_parser()
+    if early.requested:
+        _stderr(f'wavy-triangulation{" " + command if command else ""}: stopped by {early.name}')
+        return early.exit_code
     args = parser.parse_args(argv)
     handler: Handler | None = getattr(args, 'handler', None)
     if handler is None:
@@ -106,7 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if command not in _ROS_COMMANDS:
         raise_on_sigterm()
     try:
-        return _run(argv)
+        return _run(argv, command)
     except KeyboardInterrupt as exc:
         signum = exc.signum if isinstance(exc, Terminated) else signal.SIGINT
         _stderr(f'wavy-triangulation{" " + command if command else ""}: stopped by {signal_name(signum)}')

@@ -41,7 +41,7 @@ import yaml
 from .. import yaml_io
 from ..bag.output_messages import diagnostics, point_cloud, track_pixels
 from ..bag.reader import bag_topics, check_bag, read_messages
-from ..bag.stereo_frames import stereo_frames
+from ..bag.stereo_frames import InputReport, stereo_frames
 from ..bag.writer import BagWriter
 from ..input_check import check_text_file
 from ..marker_cdr import MSGTYPE as MARKERS, MarkerArrayEncoder
@@ -106,20 +106,23 @@ def image_topics(bag: Path, rig: RigConfig) -> dict[str, str]:
     return found
 
 
-def _why_no_frame(bag: Path, rig: RigConfig, topics: dict[str, str], slop_ns: int) -> str:
-    """Why the bag gave no frame at all: the image counts per camera (a second, cheap pass)."""
-    counts: Counter[str] = Counter()
-    try:
-        for item in read_messages(bag, topics=list(topics.values()), on_problem=lambda line: None):
-            counts[item.topic] += 1
-    except ValueError:
-        pass
-    parts = [f'{name}: {counts[topic]} images on {topic}' for name, topic in topics.items()]
-    empty = [name for name, topic in topics.items() if counts[topic] == 0]
+def _why_no_frame(bag: Path, topics: dict[str, str], seen: InputReport, slop_ns: int) -> str:
+    """Why the bag gave no frame at all, from what :func:`stereo_frames` read."""
+    parts, empty, undecodable = [], [], []
+    for name, topic in topics.items():
+        n, bad = seen.messages.get(topic, 0), seen.undecodable.get(topic, 0)
+        parts.append(f'{name}: {n} images on {topic}' + (f', {bad} undecodable' if bad else ''))
+        if n == 0:
+            empty.append(name)
+        elif bad == n:
+            undecodable.append(name)
     if empty:
         reason = f'camera(s) {", ".join(empty)} sent no image'
+    elif undecodable:
+        reason = f'no image of camera(s) {", ".join(undecodable)} could be decoded'
     else:
-        reason = f'no images of the cameras were within the pairing slop ({slop_ns / 1e6:g} ms) of each other'
+        reason = (f'no images of the cameras were within the pairing slop ({slop_ns / 1e6:g} ms) of each other '
+                  f'({seen.pairing.lost} images paired with nothing)')
     return f'{bag}: no stereo frame could be formed: {reason} ({"; ".join(parts)})'
 
 
@@ -142,6 +145,11 @@ def _load(args: argparse.Namespace) -> tuple[RigConfig, PipelineParams, PairingS
 
 
 def run(args: argparse.Namespace) -> int:
+    with GracefulStop() as stop:  # from the start: a signal while checking the inputs stops before the output
+        return _replay(args, stop)
+
+
+def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     rig, pipeline_params, pairing = _load(args)
     bag = Path(args.bag)
     check_bag(bag)
@@ -154,10 +162,15 @@ def run(args: argparse.Namespace) -> int:
     error: str | None = None
     boxes = MarkerArrayEncoder(rig.frame_id)
     problems = ProblemLog('replay')
-    with GracefulStop() as stop, writer as out, Pipeline(rig, pipeline_params) as pipeline, \
+    seen = InputReport()
+    if stop.requested:
+        print(f'replay: stopped by {stop.name} before the first frame; nothing written', file=sys.stderr)
+        return stop.exit_code
+    with writer as out, Pipeline(rig, pipeline_params) as pipeline, \
             ProgressBar(total or 1, 'replay', enabled=not args.quiet and total > 0) as bar:
         try:
-            frames_in = stereo_frames(bag, rig, slop_ns=pairing.slop_ns, queue_size=pairing.queue_size)
+            frames_in = stereo_frames(bag, rig, slop_ns=pairing.slop_ns, queue_size=pairing.queue_size,
+                                      jump_ns=pairing.jump_ns, report=seen)
             # reading and png decoding overlap the pipeline; closed (its thread joined) on any exit
             with closing(prefetch(frames_in, depth=4)) as ahead:
                 following = next(ahead, None)
@@ -174,8 +187,8 @@ def run(args: argparse.Namespace) -> int:
                     tally.frames += 1
                     for p in est.problems:
                         problems.report(f'{frame.stamp_ns / 1e9:.3f} s', p)
-                    if not getattr(est, 'skipped', False):
-                        tally.measured += bool(getattr(est, 'measured', True))
+                    if not est.skipped:  # a dropped duplicate / older stamp: nothing to publish
+                        tally.measured += est.measured
                         tally.published += len(est)
                         _write_frame(out, est, rig, boxes)
                     out.flush()  # a killed replay leaves everything up to this frame readable
@@ -184,10 +197,12 @@ def run(args: argparse.Namespace) -> int:
                         raise broken
         except ValueError as exc:  # a bag that breaks off: keep what was done, say why
             error = f'{bag}: input ended early after {tally.frames} frames: {exc}'
+        for line in seen.problems:  # met after the last frame
+            problems.report('end of the bag', line)
         if stop.requested or error:
             out.incomplete()
         elif tally.frames == 0:
-            error = _why_no_frame(bag, rig, used_topics, pairing.slop_ns)
+            error = _why_no_frame(bag, used_topics, seen, pairing.slop_ns)
         elif tally.measured == 0:
             error = (f'{bag}: none of the {tally.frames} frames could be processed (every frame had a problem '
                      'with its images, see above)')

@@ -30,8 +30,8 @@ from ..bag.output_dir import plan_output
 from ..input_check import check_text_file
 from ..sim.distortion_statistics import measure
 from ..sim.renderer import RenderSettings
-from ..sim.scenario import load_scenario
-from ..sim.simulate import simulate_bag, view_names
+from ..sim.scenario import Scenario, load_scenario
+from ..sim.simulate import SimulatedBag, simulate_bag, view_names
 from ..stop import GracefulStop
 
 
@@ -52,7 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='frames the statistics are measured over (default %(default)s; nothing is rendered)')
 
 
-def run(args: argparse.Namespace) -> int:
+def _render(args: argparse.Namespace, stop: GracefulStop) -> tuple[Scenario, SimulatedBag | None]:
+    """Check every argument and the output, then render (None when stopped before the first frame)."""
     if Path(args.scenario).is_file():
         check_text_file(args.scenario, 'scenario file')
     scenario = load_scenario(args.scenario)
@@ -66,18 +67,29 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f'--supersample must be >= 1, got {args.supersample}')
     settings = RenderSettings(supersample=args.supersample, noise_sigma=args.noise)
     plan_output(args.output, overwrite=args.overwrite)  # refused before the scene is even set up
-    with GracefulStop() as stop:
-        bag, _ = simulate_bag(scenario, args.output, raw_images=args.raw, settings=settings, seed=args.seed,
-                              show_progress=not args.quiet, overwrite=args.overwrite,
-                              should_stop=lambda: stop.requested)
+    if stop.requested:
+        return scenario, None
+    bag, _ = simulate_bag(scenario, args.output, raw_images=args.raw, settings=settings, seed=args.seed,
+                          show_progress=not args.quiet, overwrite=args.overwrite, should_stop=lambda: stop.requested)
+    return scenario, bag
+
+
+def run(args: argparse.Namespace) -> int:
+    with GracefulStop() as stop:  # a signal finishes the frame in hand and closes the bag
+        scenario, bag = _render(args, stop)
+    if bag is None:
+        print(f'simulate: stopped by {stop.name} before the first frame; nothing written', file=sys.stderr)
+        return stop.exit_code
     out = bag.path
     print(f'wrote {out} ({bag.frames} frames, {len(scenario.cameras)} cameras) and {out / "ground_truth.json"}',
           flush=True)
     if stop.requested:
+        final = Path(args.output).expanduser().resolve()
+        kept = '' if out == final else f' (the earlier output in {final} is kept)'
         print(f'simulate: stopped by {stop.name} after {bag.frames} of {scenario.frames} frames; the bag in {out} '
-              'is closed and readable', file=sys.stderr, flush=True)
+              f'is closed and readable{kept}', file=sys.stderr, flush=True)
         return stop.exit_code
-    if args.stats:
+    if args.stats:  # not under GracefulStop: Ctrl-C stops the statistics at once
         stats = measure(scenario, frames=args.stats_frames, show_progress=not args.quiet)
         print(f'distortion statistics of the {scenario.name} waves at the sample target points:')
         print(stats.describe(view_names(len(scenario.cameras))))
