@@ -50,6 +50,7 @@ from .sources import RawMessage, iter_file, sniff
 __all__ = ['BagMessage', 'BagReadError', 'bag_topics', 'check_bag', 'read_messages']
 
 _log = logging.getLogger('wavy_triangulation.bag')
+_warned: set[str] = set()
 
 
 @dataclass(frozen=True)
@@ -199,11 +200,17 @@ def _storage_files(path: Path) -> list[Path]:
 def _files_from_metadata(path: Path, meta: Path) -> list[Path] | None:
     """Files listed by metadata.yaml, or None (with the reason logged) when it is unusable."""
     try:
-        info = yaml_io.safe_load(meta.read_text(encoding='utf-8', errors='replace'))['rosbag2_bagfile_information']
+        doc = yaml_io.safe_load(meta.read_text(encoding='utf-8', errors='replace'))
+        info = doc.get('rosbag2_bagfile_information') if isinstance(doc, dict) else None
+        if not isinstance(info, dict):
+            raise ValueError('no rosbag2_bagfile_information mapping')
         names = [str(n) for n in info.get('relative_file_paths') or []]
         compression = (str(info.get('compression_format') or ''), str(info.get('compression_mode') or ''))
     except Exception as exc:  # noqa: BLE001 - a damaged metadata.yaml is not fatal: look at the files
-        _log.warning('%s: ignoring unreadable metadata.yaml (%s)', path, one_line(exc))
+        line = f'{path}: ignoring unreadable metadata.yaml ({one_line(exc)})'
+        if line not in _warned:  # a bag is opened several times (checked, listed, read): said once
+            _warned.add(line)
+            _log.warning('%s', line)
         return None
     if compression[0] and compression[1].lower() not in ('', 'none'):
         raise BagReadError(f'{path}: compressed bag ({compression[0]}, mode {compression[1]}) is not supported; '
