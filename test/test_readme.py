@@ -20,6 +20,7 @@ fails it, so a new kind of README command needs a decision here.
 from __future__ import annotations
 
 import os
+import re
 import shlex
 import signal
 import subprocess
@@ -72,6 +73,14 @@ class Command:
     def text(self) -> str:
         return ' '.join(self.tokens)
 
+    @property
+    def argv(self) -> tuple[str, ...]:
+        """The tokens after any leading ``VAR=value`` environment assignments."""
+        i = 0
+        while i < len(self.tokens) and re.fullmatch(r'[A-Za-z_][A-Za-z0-9_]*=.*', self.tokens[i]):
+            i += 1
+        return self.tokens[i:]
+
 
 def bash_blocks(readme: str) -> list[str]:
     """The bodies of the ```bash fenced blocks, in order."""
@@ -108,8 +117,8 @@ def commands(readme: str) -> Iterator[Command]:
 
 def kind(cmd: Command) -> str:
     """'cli', 'python' (a script or module run by the venv's Python) or a key of SKIPPED."""
-    t = cmd.tokens
-    prog = Path(t[0]).name
+    t = cmd.argv
+    prog = Path(t[0]).name if t else ''
     if prog.startswith('python') and t[1:3] == ('-m', 'venv'):
         return 'venv'
     if prog in ('pip', 'pip3') or (prog.startswith('python') and t[1:3] == ('-m', 'pip')):
@@ -129,22 +138,27 @@ def kind(cmd: Command) -> str:
 
 def long_running(cmd: Command) -> bool:
     """``run`` (the node, until Ctrl-C) and ``play --loop``."""
-    args = cmd.tokens[1:]
+    args = cmd.argv[1:]
     return bool(args) and (args[0] == 'run' or (args[0] == 'play' and '--loop' in args))
 
 
 def shell_line(cmd: Command, tmp: Path) -> str:
     """The command for bash, with this Python and the /tmp paths moved under ``tmp``."""
     out: list[str] = []
+    first = len(cmd.tokens) - len(cmd.argv)  # the program, after any VAR=value
     for i, token in enumerate(cmd.tokens):
-        if i == 0 and Path(token).name == 'wavy-triangulation':
+        if i == first and Path(token).name == 'wavy-triangulation':
             out += [shlex.quote(p) for p in CLI]
-        elif i == 0 and Path(token).name.startswith('python'):
+        elif i == first and Path(token).name.startswith('python'):
             out.append(shlex.quote(sys.executable))
         elif token in OPERATORS:
             out.append(token)
         elif token.startswith('/tmp/'):
             out.append(shlex.quote(str(tmp / token.removeprefix('/tmp/'))))
+        elif i < first:  # VAR=value: the value may be a /tmp path too
+            var, _, value = token.partition('=')
+            value = str(tmp / value.removeprefix('/tmp/')) if value.startswith('/tmp/') else value
+            out.append(f'{var}={shlex.quote(value)}')
         else:
             out.append(shlex.quote(token))
     return ' '.join(out)
@@ -167,7 +181,7 @@ def _run_live(group: list[Command], tmp: Path) -> None:
         time.sleep(1.0)  # in README order: the node first, then what feeds it
     try:
         probe = None
-        if any(c.tokens[1] == 'run' for c in group) and any(c.tokens[1] == 'play' for c in group):
+        if any(c.argv[1] == 'run' for c in group) and any(c.argv[1] == 'play' for c in group):
             probe = subprocess.run([sys.executable, '-c', PROBE, str(CLOUD_WAIT_S)], cwd=REPO, env=_env(),
                                    capture_output=True, text=True, timeout=CLOUD_WAIT_S + 30)
         else:
@@ -202,13 +216,16 @@ def test_commands_are_parsed_in_order() -> None:
     readme = ('x\n```bash\npython3 -m venv .venv && .venv/bin/pip install -e . && .venv/bin/wavy-triangulation '
               'replay a --output /tmp/o\n```\n```python\nnot shell\n```\n```bash\n.venv/bin/wavy-triangulation '
               'calibrate b \\\n    --output /tmp/r.yaml   # a comment\n.venv/bin/python bench/x.py  # c\n'
-              '.venv/bin/python bench/y.py\n```\n')
+              '.venv/bin/python bench/y.py\nA=/tmp/b .venv/bin/wavy-triangulation describe-rig x | head -1\n```\n')
     cmds = list(commands(readme))
     assert [c.tokens[0] for c in cmds] == ['python3', '.venv/bin/pip', '.venv/bin/wavy-triangulation',
-                                           '.venv/bin/wavy-triangulation', '.venv/bin/python', '.venv/bin/python']
-    assert [kind(c) for c in cmds] == ['venv', 'pip', 'cli', 'cli', 'bench', 'bench']
+                                           '.venv/bin/wavy-triangulation', '.venv/bin/python', '.venv/bin/python', 'A=/tmp/b']
+    assert [kind(c) for c in cmds] == ['venv', 'pip', 'cli', 'cli', 'bench', 'bench', 'cli']
     assert cmds[3].tokens == ('.venv/bin/wavy-triangulation', 'calibrate', 'b', '--output', '/tmp/r.yaml')
     assert shell_line(cmds[3], Path('/x')).endswith("--output /x/r.yaml")
+    piped = cmds[-1]
+    assert kind(piped) == 'cli' and piped.argv[:2] == ('.venv/bin/wavy-triangulation', 'describe-rig')
+    assert shell_line(piped, Path('/x')) == f"A=/x/b {shlex.join(CLI)} describe-rig x | head -1"
 
 
 def test_every_readme_command_runs(tmp_path: Path) -> None:
@@ -236,5 +253,5 @@ def test_every_readme_command_runs(tmp_path: Path) -> None:
         _run_live(live, tmp_path)
     print('\nran:', *ran, *(c.text for c in cmds if kind(c) == 'cli' and long_running(c)), sep='\n  ')
     print('skipped:', *skipped, sep='\n  ')
-    subcommands = {c.tokens[1] for c in cmds if kind(c) == 'cli'}
+    subcommands = {c.argv[1] for c in cmds if kind(c) == 'cli' and len(c.argv) > 1}
     assert {'replay', 'report', 'calibrate', 'run', 'play'} <= subcommands, subcommands  # the parse found them
