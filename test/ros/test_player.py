@@ -118,3 +118,165 @@ def test_decompressed_images_are_the_decoded_pixels():
         bad = compressed_image(want, 5, 'left')
         bad.data = bad.data[:100]
         decompressed(bytes(TYPESTORE.serialize_cdr(bad, 'sensor_msgs/msg/CompressedImage')))
+
+
+# ---------------------------------------------------------------- hostile and broken bags (issue 13)
+REPO = Path(__file__).resolve().parents[2]
+STRING_DEF = b'string data'
+
+
+def _mcap(path: Path, channels: list[tuple[str, str]], messages: int = 3) -> Path:
+    """A bare MCAP file: one channel per (topic, schema name), ``messages`` std_msgs/String CDRs on each."""
+    from mcap.writer import Writer
+    from std_msgs.msg import String
+
+    raw = serialize_message(String(data='hello'))
+    with path.open('wb') as stream:
+        writer = Writer(stream)
+        writer.start(profile='ros2', library='test')
+        for k, (topic, schema) in enumerate(channels):
+            sid = writer.register_schema(name=schema, encoding='ros2msg', data=STRING_DEF)
+            cid = writer.register_channel(topic=topic, message_encoding='cdr', schema_id=sid)
+            for i in range(messages):
+                t = 1_700_000_000_000_000_000 + i * 10_000_000 + k
+                writer.add_message(channel_id=cid, log_time=t, publish_time=t, data=raw)
+        writer.finish()
+    return path
+
+
+def _sentinel_package(root: Path) -> Path:
+    """A package ``evilpkg`` on sys.path whose import would write ``root/imported``."""
+    pkg = root / 'evilpkg'
+    pkg.mkdir()
+    flag = root / 'imported'
+    code = f'open({str(flag)!r}, "w").write("imported")\n'
+    (pkg / '__init__.py').write_text(code)
+    (pkg / 'msg.py').write_text(code + 'class X:\n    pass\n')
+    return flag
+
+
+def test_message_types_named_by_a_bag_are_never_imported(rig, tmp_path, monkeypatch):
+    import sys
+
+    node, _ = rig
+    flag = _sentinel_package(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    bag = _mcap(tmp_path / 'crafted.mcap', [
+        ('/a/evil', 'evilpkg/msg/X'), ('/b/evil_legacy', 'evilpkg/X'), ('/c/os', 'os/msg/System'),
+        ('/d/traversal', 'std_msgs/msg/../X'), ('/e/not_a_message', 'std_msgs/msg/Metaclass_String'),
+        ('/z/ok', 'std_msgs/msg/String')])
+    player = BagPlayer(node, bag)
+    assert sorted(player.publishers) == ['/z/ok']
+    assert player.stats.skipped_topics == ['/a/evil', '/b/evil_legacy', '/c/os', '/d/traversal', '/e/not_a_message']
+    assert not flag.exists() and 'evilpkg' not in sys.modules and 'evilpkg.msg' not in sys.modules
+    assert player.play().per_topic == {'/z/ok': 3}
+
+
+def _play_cli(*args: str, timeout: float = 60.0):
+    import subprocess
+    import sys
+
+    env = {**os.environ, 'PYTHONPATH': str(REPO), 'ROS_DOMAIN_ID': str(DOMAIN)}
+    return subprocess.run([sys.executable, '-m', 'wavy_triangulation.cli', 'play', *args], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_play_does_not_run_a_module_a_bag_names(tmp_path):
+    # importing unittest.__main__ runs unittest's command line
+    bag = _mcap(tmp_path / 'unittest.mcap', [('/a/unittest', 'unittest/__main__/X'), ('/z/ok', 'std_msgs/msg/String')])
+    proc = _play_cli(str(bag), '--wait', '0')
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    assert 'Ran 0 tests' not in out and 'usage: python -m unittest' not in out and 'Traceback' not in out, out
+    skipped = [line for line in proc.stderr.splitlines() if '/a/unittest' in line]
+    assert len(skipped) == 1 and 'not played' in skipped[0], proc.stderr
+    assert 'play: 3 messages on 1 topics' in proc.stdout, out
+
+
+@pytest.mark.parametrize('kind', ['random', 'truncated', 'directory', 'metadata'])
+def test_play_refuses_broken_bags_in_one_line(tmp_path, kind):
+    import random
+
+    if kind == 'random':
+        bag = tmp_path / 'random.mcap'
+        bag.write_bytes(random.Random(3).randbytes(5000))
+    elif kind == 'truncated':  # the magic and the first chunk's start: the chunk breaks off
+        bag = tmp_path / 'cut.mcap'
+        bag.write_bytes((REPO / 'bags' / 'pool_rig_info' / 'pool_rig_info.mcap').read_bytes()[:30_000])
+    elif kind == 'directory':
+        bag = tmp_path / 'notabag'
+        bag.mkdir()
+        (bag / 'readme.txt').write_text('hello')
+    else:
+        bag = tmp_path / 'badmeta'
+        bag.mkdir()
+        (bag / 'metadata.yaml').write_text('rosbag2_bagfile_information: [unclosed\n')
+    proc = _play_cli(str(bag), '--wait', '0')
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert proc.returncode == 2, proc.stderr
+    assert 'Traceback' not in proc.stderr and lines and lines[-1].startswith('wavy-triangulation play: error: ')
+    assert str(bag) in lines[-1], lines
+
+
+def test_a_bag_that_breaks_off_is_played_up_to_the_break(tmp_path):
+    data = (REPO / 'bags' / 'pool_rig_info' / 'pool_rig_info.mcap').read_bytes()
+    bag = tmp_path / 'cut.mcap'
+    bag.write_bytes(data[:52_000])  # every chunk but the summary
+    proc = _play_cli(str(bag), '--wait', '0', '--rate', '8')
+    assert proc.returncode == 2 and 'Traceback' not in proc.stderr, proc.stderr
+    assert 'play: 140 messages on 3 topics' in proc.stderr and 'breaks off' in proc.stderr.splitlines()[-1]
+
+
+def test_decompress_lists_and_names_the_raw_topics_it_publishes():
+    left = '/stereo/left/image_raw'
+    proc = _play_cli(str(BAG), '--decompress', '--topics', left + '/compressed', '--wait', '0.5')
+    assert proc.returncode == 0, proc.stderr
+    assert f'{left} (Image, decoded from {left}/compressed)' in proc.stdout
+    warning = [line for line in proc.stderr.splitlines() if 'no subscriber' in line]
+    assert len(warning) == 1 and f'on {left} after' in warning[0] and '/compressed' not in warning[0], proc.stderr
+
+
+def test_no_subscriber_names_the_other_transport(rig):
+    from sensor_msgs.msg import CompressedImage
+
+    from wavy_triangulation.commands.play import _no_subscriber
+
+    node, _ = rig
+    left = '/stereo/left/image_raw'
+    node.create_subscription(CompressedImage, left + '/compressed', lambda m: None, qos_profile_sensor_data)
+    player = BagPlayer(node, BAG, topics=[left + '/compressed'], decompress=True)
+    assert not player.wait_for_subscribers(0.3, player.image_topics())
+    line = _no_subscriber(player, player.image_topics(), 0.3)
+    assert f'on {left} after' in line and f'a subscriber is on {left}/compressed: play without --decompress' in line
+
+
+def test_play_waits_for_a_subscriber_that_comes_late(rig):
+    # Matching a participant takes up to ~3 s with Fast DDS here (measured 0-3.6 s), so a node
+    # started with (or shortly after) play subscribes seconds into play's wait: the default
+    # wait must cover that instead of warning "no subscriber" and playing into the void
+    import subprocess
+    import sys
+
+    from sensor_msgs.msg import CompressedImage
+
+    node, _ = rig
+    images = ['/stereo/left/image_raw/compressed', '/stereo/right/image_raw/compressed']
+    env = {**os.environ, 'PYTHONPATH': str(REPO), 'ROS_DOMAIN_ID': str(DOMAIN)}
+    proc = subprocess.Popen([sys.executable, '-m', 'wavy_triangulation.cli', 'play', str(BAG), '--topics', *images],
+                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        while not all(node.count_publishers(t) for t in images) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert all(node.count_publishers(t) for t in images), 'play never created its publishers'
+        time.sleep(2.2)  # play has been waiting longer than this already
+        for topic in images:
+            node.create_subscription(CompressedImage, topic, lambda m: None, qos_profile_sensor_data)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert 'no subscriber' not in err, err
+    assert 'play: 60 messages on 2 topics' in out

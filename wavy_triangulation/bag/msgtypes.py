@@ -22,6 +22,19 @@ if TYPE_CHECKING:
 _IDL_SEPARATOR = '=' * 80 + '\n'
 _SERVICE_EVENT_TYPE = re.compile(r'[^/]+/srv/[^/]+_Event')
 
+# The ROS 2 interface packages whose Python modules may be imported to publish a bag's
+# messages: the core and common_interfaces packages (and tf2_msgs where installed). A type
+# name comes from the bag (metadata.yaml, MCAP schema), so it is never imported unless its
+# package is one of these: importing an arbitrary module name runs that module's code.
+ROS_MESSAGE_PACKAGES = frozenset({
+    'action_msgs', 'actionlib_msgs', 'builtin_interfaces', 'diagnostic_msgs', 'geometry_msgs',
+    'lifecycle_msgs', 'nav_msgs', 'rcl_interfaces', 'rosgraph_msgs', 'sensor_msgs', 'service_msgs',
+    'shape_msgs', 'statistics_msgs', 'std_msgs', 'stereo_msgs', 'tf2_msgs', 'trajectory_msgs',
+    'type_description_interfaces', 'unique_identifier_msgs', 'visualization_msgs',
+})
+_MESSAGE_TYPE = re.compile(r'([a-z][a-z0-9_]*)/msg/([A-Z][A-Za-z0-9]*)')
+_MAX_SHOWN = 80
+
 
 def normalise_type_name(name: str) -> str:
     """``pkg/Type`` (legacy, no interface kind) -> ``pkg/msg/Type``; other names unchanged."""
@@ -30,6 +43,26 @@ def normalise_type_name(name: str) -> str:
     if len(parts) == 2 and all(parts):
         return f'{parts[0]}/msg/{parts[1]}'
     return name
+
+
+def known_message_type(msgtype: str) -> tuple[str, str]:
+    """``(package, Name)`` of ``pkg/msg/Name`` (or legacy ``pkg/Name``) in :data:`ROS_MESSAGE_PACKAGES`.
+
+    ValueError (one line, the name shown safely) for any other name: wrong syntax, a
+    service or action, or a package outside the allow-list. Nothing is imported here."""
+    name = normalise_type_name(msgtype) if isinstance(msgtype, str) else ''
+    match = _MESSAGE_TYPE.fullmatch(name)
+    if match is None:
+        raise ValueError(f'message type {shown_type(msgtype)} is not a ROS 2 message name (package/msg/Name)')
+    if match.group(1) not in ROS_MESSAGE_PACKAGES:
+        raise ValueError(f'message type {shown_type(msgtype)} is not from a known ROS 2 message package')
+    return match.group(1), match.group(2)
+
+
+def shown_type(msgtype: object) -> str:
+    """A type name from a bag, quoted for a one-line message (control characters escaped, shortened)."""
+    text = repr(str(msgtype))
+    return text if len(text) <= _MAX_SHOWN else text[:_MAX_SHOWN - 4] + "...'"
 
 
 def is_service_event(topic: str, msgtype: str) -> bool:

@@ -19,10 +19,19 @@ reliable and best-effort (sensor-data) subscribers.
 ``decompress`` republishes every ``.../compressed`` CompressedImage as a raw
 ``sensor_msgs/Image`` on the base topic (what a camera driver publishes on a robot, and what
 ``image_transport republish`` would make of a compressed recording); the images are decoded
-once before playing, as many as ``DECOMPRESSED_CACHE_BYTES`` hold (the rest when due).
+once before playing, as many as ``DECOMPRESSED_CACHE_BYTES`` hold (the rest when due);
+:attr:`BagPlayer.output_topics` says what is really published.
+
+The bag is read by the bag layer (:mod:`..bag.reader`, :mod:`..bag.sources`): a file that is
+not a bag is refused in one line; a file that breaks off or is damaged is played up to the
+break, then a one-line :class:`BagReadError` says where. Message classes are imported only for
+type names of the known ROS 2 message packages (:func:`message_class`): a bag names its types,
+and importing a module a bag names would run that module. A channel with another type, another
+encoding than CDR or an invalid topic name is skipped with one line.
 """
 from __future__ import annotations
 
+import heapq
 import importlib
 import struct
 import threading
@@ -34,32 +43,47 @@ from typing import Any
 
 import cv2
 import numpy as np
-import yaml
+from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from .. import yaml_io
-from ..bag.reader import BagReadError
+from ..bag.errors import BagReadError, BagTruncatedError, one_line
+from ..bag.msgtypes import ChannelInfo, known_message_type, shown_type
+from ..bag.reader import check_bag
+from ..bag.sources import iter_file
 
 
 @dataclass
 class PlayStats:
-    """What a :meth:`BagPlayer.play` call sent."""
+    """What a :meth:`BagPlayer.play` call sent (``per_topic`` by published topic)."""
 
     published: int = 0
     per_topic: dict[str, int] = field(default_factory=dict)
     loops: int = 0
     max_late_ms: float = 0.0
     skipped_topics: list[str] = field(default_factory=list)
+    undecodable: int = 0  # --decompress: CompressedImages that could not be decoded (not published)
+
+
+IMAGE_TYPES = ('sensor_msgs/msg/Image', 'sensor_msgs/msg/CompressedImage')
 
 
 def message_class(msgtype: str) -> Any:
-    """The rclpy class of ``pkg/msg/Type`` (ValueError if not installed)."""
+    """The rclpy class of ``pkg/msg/Type`` from a known ROS 2 message package (ValueError otherwise).
+
+    Only ``<pkg>.msg`` of a package in :data:`~..bag.msgtypes.ROS_MESSAGE_PACKAGES` is ever
+    imported, and the attribute must be a generated ROS message class."""
+    pkg, name = known_message_type(msgtype)
     try:
-        pkg, kind, name = msgtype.split('/')
-        return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
-    except (ValueError, ImportError, AttributeError):
-        raise ValueError(f'message type {msgtype!r} is not available in this ROS installation') from None
+        module = importlib.import_module(f'{pkg}.msg')
+    except ImportError:
+        raise ValueError(f'message type {pkg}/msg/{name}: package {pkg} is not installed') from None
+    cls = getattr(module, name, None)
+    meta = type(cls)
+    if not (isinstance(cls, type) and getattr(cls, '__module__', '').startswith(f'{pkg}.msg.')
+            and hasattr(meta, '_TYPE_SUPPORT') and hasattr(meta, '__import_type_support__')):
+        raise ValueError(f'message type {pkg}/msg/{name} is not available in this ROS installation')
+    return cls
 
 
 def _has_header(cls: Any) -> bool:
@@ -67,53 +91,48 @@ def _has_header(cls: Any) -> bool:
     return bool(fields) and fields[0] == ('header', 'std_msgs/Header')
 
 
+def bag_channels(path: str | Path) -> dict[str, ChannelInfo]:
+    """Topic -> its (first) channel, from the storage files of a bag (directory, .mcap or .db3).
+
+    FileNotFoundError / one-line BagReadError for what is not a bag; a file that breaks off
+    lists the channels before the break (BagReadError saying where if there are none)."""
+    channels: dict[str, ChannelInfo] = {}
+
+    def record(channel: ChannelInfo) -> bool:
+        channels.setdefault(channel.topic, channel)
+        return False
+
+    broken: BagTruncatedError | None = None
+    for f in check_bag(Path(path)):
+        try:
+            for _ in iter_file(f, record):
+                pass
+        except BagTruncatedError as exc:
+            broken = broken or exc  # the channels before the break are what the bag has
+    if broken is not None and not channels:
+        raise broken
+    return channels
+
+
 def bag_topics(path: str | Path) -> dict[str, str]:
-    """Topic -> message type of a rosbag2 directory (metadata.yaml) or a bare .mcap file."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f'bag not found: {path}')
-    if path.is_dir() and (path / 'metadata.yaml').exists():
-        try:
-            info = yaml_io.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-            return {t['topic_metadata']['name']: t['topic_metadata']['type']
-                    for t in info['topics_with_message_count']}
-        except (KeyError, TypeError, yaml.YAMLError) as exc:
-            raise BagReadError(f'{path}/metadata.yaml: not a rosbag2 metadata file ({exc})') from None
-    mcap = _bare_mcap(path)
-    from mcap.reader import make_reader
-    with mcap.open('rb') as stream:
-        summary = make_reader(stream).get_summary()
-    if summary is None:
-        raise BagReadError(f'{mcap}: MCAP file has no summary')
-    return {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
+    """Topic -> message type of a bag (see :func:`bag_channels`)."""
+    return {topic: ch.msgtype for topic, ch in bag_channels(path).items()}
 
 
-def _bare_mcap(path: Path) -> Path:
-    if path.is_file() and path.suffix == '.mcap':
-        return path
-    found = sorted(path.glob('*.mcap')) if path.is_dir() else []
-    if len(found) != 1:
-        raise BagReadError(f'{path}: not a rosbag2 directory or .mcap file')
-    return found[0]
+def raw_messages(path: str | Path, topics: Iterable[str] | dict[str, ChannelInfo]) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, log time ns, serialized CDR) in log-time order; a dict of channels keeps only those channels.
 
+    A file that breaks off yields the messages before the break, then raises BagReadError."""
+    chosen = topics if isinstance(topics, dict) else None
+    wanted = set(topics)
 
-def raw_messages(path: str | Path, topics: Iterable[str]) -> Iterator[tuple[str, int, bytes]]:
-    """(topic, log time ns, serialized CDR) in log-time order."""
-    path, wanted = Path(path), set(topics)
-    if path.is_dir() and (path / 'metadata.yaml').exists():
-        from rosbags.highlevel import AnyReader, AnyReaderError
-        try:
-            with AnyReader([path]) as reader:
-                conns = [c for c in reader.connections if c.topic in wanted]
-                for conn, stamp, raw in reader.messages(connections=conns):
-                    yield conn.topic, int(stamp), bytes(raw)
-        except AnyReaderError as exc:
-            raise BagReadError(f'{path}: cannot read bag ({exc})') from None
-        return
-    from mcap.reader import make_reader
-    with _bare_mcap(path).open('rb') as stream:
-        for _, channel, message in make_reader(stream).iter_messages(topics=sorted(wanted), log_time_order=True):
-            yield channel.topic, int(message.log_time), bytes(message.data)
+    def accept(channel: ChannelInfo) -> bool:
+        return channel.topic in wanted and (chosen is None or chosen[channel.topic] == channel)
+
+    streams = [iter_file(f, accept) for f in check_bag(Path(path))]
+    merged = streams[0] if len(streams) == 1 else heapq.merge(*streams, key=lambda m: m.log_time_ns)
+    for message in merged:
+        yield message.channel.topic, int(message.log_time_ns), bytes(message.data)
 
 
 def restamp(raw: bytes, new_stamp_ns: int) -> bytes:
@@ -126,7 +145,9 @@ def restamp(raw: bytes, new_stamp_ns: int) -> bytes:
 
 
 def header_stamp(raw: bytes) -> int:
-    """Integer ns of the leading header stamp of a CDR message."""
+    """Integer ns of the leading header stamp of a CDR message (ValueError if too short)."""
+    if len(raw) < 12:
+        raise ValueError(f'a {len(raw)}-byte message has no header stamp')
     order = '>' if raw[1] in (0, 2) else '<'
     sec, nsec = struct.unpack_from(order + 'iI', raw, 4)
     return sec * 1_000_000_000 + nsec
@@ -140,7 +161,10 @@ def decompressed(raw: bytes) -> bytes:
     """The CDR of a CompressedImage -> the CDR of the same picture as a raw Image (mono8/bgr8)."""
     from ..bag.writer import TYPESTORE
 
-    msg = TYPESTORE.deserialize_cdr(raw, COMPRESSED)
+    try:
+        msg = TYPESTORE.deserialize_cdr(raw, COMPRESSED)
+    except Exception as exc:  # noqa: BLE001 - rosbags raises several types for damaged CDR
+        raise ValueError(f'a CompressedImage does not deserialize ({one_line(exc)})') from None
     img = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise ValueError(f'a CompressedImage ({msg.format!r}) could not be decoded')
@@ -164,64 +188,116 @@ class BagPlayer:
         if not rate > 0:
             raise ValueError(f'--rate must be > 0, got {rate}')
         self.node, self.bag, self.rate, self.loop, self.keep_stamps = node, Path(bag), float(rate), loop, keep_stamps
-        available = bag_topics(self.bag)
-        chosen = available if topics is None else {t: available[t] for t in topics if t in available}
+        available = bag_channels(self.bag)
         if topics is not None and (missing := sorted(set(topics) - set(available))):
-            raise ValueError(f'{bag}: no topic(s) {", ".join(missing)} (has {", ".join(sorted(available))})')
+            has = ', '.join(sorted(available)) or 'no topics'
+            raise ValueError(f'{bag}: no topic(s) {", ".join(missing)} (has {has})')
+        chosen = available if topics is None else {t: available[t] for t in topics}
         qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
-        self.publishers: dict[str, Any] = {}
+        self.publishers: dict[str, Any] = {}  # bag topic -> its publisher
+        self.output_topics: dict[str, str] = {}  # bag topic -> the topic it is published on
+        self.output_types: dict[str, str] = {}  # bag topic -> the type published
+        self._channels: dict[str, ChannelInfo] = {}
         self._stamped: set[str] = set()
         self._decompress: dict[str, str] = {}  # bag topic -> raw topic
         self._cache: dict[tuple[str, int], bytes] = {}
         self._cached_bytes = 0
+        self._warned_undecodable: set[str] = set()
         self.stats = PlayStats()
-        for topic, msgtype in sorted(chosen.items()):
+        for topic, channel in sorted(chosen.items()):
             try:
-                cls = message_class(msgtype)
+                self._add_publisher(topic, channel, qos, decompress)
             except ValueError as exc:
-                node.get_logger().warning(f'{topic}: {exc}: not played')
+                node.get_logger().warning(f'{self.bag}: {topic}: {exc}: not played')
                 self.stats.skipped_topics.append(topic)
-                continue
-            if decompress and msgtype == COMPRESSED and topic.endswith('/compressed'):
-                base = topic[:-len('/compressed')]
-                self._decompress[topic] = base
-                cls = message_class('sensor_msgs/msg/Image')
-                self.publishers[topic] = node.create_publisher(cls, base, qos)
-            else:
-                self.publishers[topic] = node.create_publisher(cls, topic, qos)
-            if _has_header(cls):
-                self._stamped.add(topic)
         if not self.publishers:
-            raise ValueError(f'{bag}: nothing to play')
+            raise ValueError(f'{bag}: nothing to play' + (f' (skipped {", ".join(self.stats.skipped_topics)})'
+                                                        if self.stats.skipped_topics else ' (the bag has no topics)'))
         if self._decompress:  # decode before playing: no image is late for its decoding
-            for topic, log_ns, raw in raw_messages(self.bag, self._decompress):
-                if self._cached_bytes >= DECOMPRESSED_CACHE_BYTES:
-                    break
-                self._raw_image(topic, log_ns, raw)
+            try:
+                for topic, log_ns, raw in raw_messages(self.bag, {t: self._channels[t] for t in self._decompress}):
+                    if self._cached_bytes >= DECOMPRESSED_CACHE_BYTES:
+                        break
+                    try:
+                        self._raw_image(topic, log_ns, raw)
+                    except ValueError:
+                        pass  # named when it is due
+            except BagReadError:
+                pass  # a bag that breaks off: played up to the break, where play() raises this again
+
+    def _add_publisher(self, topic: str, channel: ChannelInfo, qos: QoSProfile, decompress: bool) -> None:
+        if channel.message_encoding != 'cdr':
+            raise ValueError(f'message encoding {shown_type(channel.message_encoding)} is not CDR')
+        cls = message_class(channel.msgtype)
+        out_topic, out_type = topic, channel.msgtype
+        if decompress and channel.msgtype == COMPRESSED and topic.endswith('/compressed'):
+            out_topic, out_type = topic[:-len('/compressed')], 'sensor_msgs/msg/Image'
+            cls = message_class(out_type)
+        try:
+            self.publishers[topic] = self.node.create_publisher(cls, out_topic, qos)
+        except NameValidationException as exc:
+            raise ValueError(f'not a valid ROS topic name ({one_line(exc)})') from None
+        if out_topic != topic:
+            self._decompress[topic] = out_topic
+        self.output_topics[topic], self.output_types[topic] = out_topic, out_type
+        self._channels[topic] = channel
+        if _has_header(cls):
+            self._stamped.add(topic)
+
+    def image_topics(self) -> list[str]:
+        """The bag topics published as Image or CompressedImage."""
+        return [t for t in self.publishers if self.output_types[t] in IMAGE_TYPES]
+
+    def describe(self) -> str:
+        """One line: what is published, on which topic and as what."""
+        parts = []
+        for topic in sorted(self.publishers, key=lambda t: self.output_topics[t]):
+            kind = self.output_types[topic].rsplit('/', 1)[-1]
+            source = f', decoded from {topic}' if topic in self._decompress else ''
+            parts.append(f'{self.output_topics[topic]} ({kind}{source})')
+        return f'{len(parts)} topic(s): ' + ', '.join(parts)
+
+    def unmatched(self, topics: Iterable[str] | None = None) -> list[str]:
+        """The published topics (of the bag topics ``topics``, default all) that no subscriber matched yet."""
+        chosen = [t for t in (self.publishers if topics is None else topics) if t in self.publishers]
+        return [self.output_topics[t] for t in chosen if self.publishers[t].get_subscription_count() == 0]
+
+    def subscribed_elsewhere(self, topics: Iterable[str]) -> dict[str, str]:
+        """Published image topic -> the other transport's topic (raw <-> ``/compressed``) that has a
+        subscriber in the ROS graph: a node that takes the other kind of image."""
+        out = {}
+        for published in topics:
+            other = published[:-len('/compressed')] if published.endswith('/compressed') else published + '/compressed'
+            if self.node.count_subscribers(other) > 0:
+                out[published] = other
+        return out
 
     def wait_for_subscribers(self, timeout_s: float, topics: Iterable[str] | None = None,
                              settle_s: float = 0.5) -> bool:
-        """Wait until every publisher of ``topics`` (default: all) has a subscriber, at most ``timeout_s``,
-        then ``settle_s`` more: discovery reports a match before the data channel (e.g. Fast DDS'
-        LARGE_DATA TCP connection) can carry best-effort samples, which would otherwise be lost."""
-        pubs = [self.publishers[t] for t in (topics or self.publishers) if t in self.publishers]
+        """Wait until every publisher of ``topics`` (bag topics, default: all) has a subscriber, at most
+        ``timeout_s``, then ``settle_s`` more: discovery reports a match before the data channel (e.g.
+        Fast DDS' TCP connection) can carry best-effort samples, which would otherwise be lost. Matching a
+        node that is already up takes 1.5-2.5 s here with Fast DDS (LARGE_DATA), so allow several seconds."""
+        chosen = list(self.publishers if topics is None else topics)
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and not all(p.get_subscription_count() > 0 for p in pubs):
+        while time.monotonic() < deadline and self.unmatched(chosen):
             time.sleep(0.02)
-        matched = all(p.get_subscription_count() > 0 for p in pubs)
+        matched = not self.unmatched(chosen)
         if matched and settle_s > 0:
             time.sleep(settle_s)
         return matched
 
     def play(self, stop: threading.Event | None = None) -> PlayStats:
-        """Publish the bag (once, or until ``stop`` when looping); returns the counts."""
+        """Publish the bag (once, or until ``stop`` when looping); returns the counts.
+
+        A bag that breaks off is played up to the break, then BagReadError (one line) is raised."""
         stop = stop or threading.Event()
         gap_s = 0.0
         while not stop.is_set():
             t0, last = None, None
             start_mono = time.monotonic() + gap_s
             start_ns = self.node.get_clock().now().nanoseconds + int(gap_s * 1e9)
-            for topic, log_ns, raw in raw_messages(self.bag, self.publishers):
+            for topic, log_ns, raw in raw_messages(self.bag, self._channels):
                 t0 = log_ns if t0 is None else t0
                 offset_s = (log_ns - t0) / 1e9 / self.rate
                 wait = start_mono + offset_s - time.monotonic()
@@ -229,19 +305,31 @@ class BagPlayer:
                     break
                 self.stats.max_late_ms = max(self.stats.max_late_ms, -1e3 * wait)
                 if topic in self._decompress:
-                    raw = self._raw_image(topic, log_ns, raw)
-                if topic in self._stamped and not self.keep_stamps:
+                    try:
+                        raw = self._raw_image(topic, log_ns, raw)
+                    except ValueError as exc:
+                        self._undecodable(topic, log_ns, exc)
+                        continue
+                if topic in self._stamped and not self.keep_stamps and len(raw) >= 12:
                     raw = restamp(raw, start_ns + int((header_stamp(raw) - t0) / self.rate))
                 self.publishers[topic].publish(raw)
+                out = self.output_topics[topic]
                 self.stats.published += 1
-                self.stats.per_topic[topic] = self.stats.per_topic.get(topic, 0) + 1
+                self.stats.per_topic[out] = self.stats.per_topic.get(out, 0) + 1
                 last = log_ns
             self.stats.loops += 1
             if not self.loop or t0 is None:
                 break
-            busiest = max(self.stats.per_topic.values()) // self.stats.loops  # messages per pass
+            busiest = max(self.stats.per_topic.values(), default=1) // self.stats.loops  # messages per pass
             gap_s = (last - t0) / 1e9 / self.rate / max(busiest - 1, 1)  # about one frame period
         return self.stats
+
+    def _undecodable(self, topic: str, log_ns: int, exc: ValueError) -> None:
+        self.stats.undecodable += 1
+        if topic not in self._warned_undecodable:  # once per topic: the count is in the stats
+            self._warned_undecodable.add(topic)
+            self.node.get_logger().warning(f'{self.bag}: {topic} at log time {log_ns} ns: {exc}: not published '
+                                           '(further ones on this topic are counted, not logged)')
 
     def _raw_image(self, topic: str, log_ns: int, raw: bytes) -> bytes:
         key = (topic, log_ns)
