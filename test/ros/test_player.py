@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import sys
 import threading
 import time
 from pathlib import Path
@@ -156,7 +157,6 @@ def _sentinel_package(root: Path) -> Path:
 
 
 def test_message_types_named_by_a_bag_are_never_imported(rig, tmp_path, monkeypatch):
-    import sys
 
     node, _ = rig
     flag = _sentinel_package(tmp_path)
@@ -174,7 +174,6 @@ def test_message_types_named_by_a_bag_are_never_imported(rig, tmp_path, monkeypa
 
 def _play_cli(*args: str, timeout: float = 60.0):
     import subprocess
-    import sys
 
     env = {**os.environ, 'PYTHONPATH': str(REPO), 'ROS_DOMAIN_ID': str(DOMAIN)}
     return subprocess.run([sys.executable, '-m', 'wavy_triangulation.cli', 'play', *args], cwd=REPO, env=env,
@@ -255,7 +254,6 @@ def test_play_waits_for_a_subscriber_that_comes_late(rig):
     # started with (or shortly after) play subscribes seconds into play's wait: the default
     # wait must cover that instead of warning "no subscriber" and playing into the void
     import subprocess
-    import sys
 
     from sensor_msgs.msg import CompressedImage
 
@@ -280,3 +278,32 @@ def test_play_waits_for_a_subscriber_that_comes_late(rig):
     assert proc.returncode == 0, err
     assert 'no subscriber' not in err, err
     assert 'play: 60 messages on 2 topics' in out
+
+
+def test_a_metadata_yaml_of_nested_aliases_is_not_expanded(tmp_path):
+    # a 1 KB metadata.yaml whose file list expands to 10^9 names: refused, the storage file found by name
+    import resource
+    import subprocess
+
+    bag = tmp_path / 'laughs'
+    bag.mkdir()
+    (bag / 'pool_rig_info.mcap').write_bytes((REPO / 'bags' / 'pool_rig_info' / 'pool_rig_info.mcap').read_bytes())
+    lines = ['l0: &l0 [a, b, c, d, e, f, g, h, i, j]']
+    lines += [f'l{n}: &l{n} [' + ', '.join([f'*l{n - 1}'] * 10) + ']' for n in range(1, 9)]
+    lines += ['rosbag2_bagfile_information:', '  version: 9', '  storage_identifier: mcap',
+              '  relative_file_paths: [*l8]']
+    (bag / 'metadata.yaml').write_text('\n'.join(lines) + '\n')
+
+    def cap_memory() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
+
+    env = {**os.environ, 'PYTHONPATH': str(REPO), 'ROS_DOMAIN_ID': str(DOMAIN)}
+    try:
+        proc = subprocess.run([sys.executable, '-m', 'wavy_triangulation.cli', 'play', str(bag), '--wait', '0',
+                               '--rate', '4'], cwd=REPO, env=env, capture_output=True, text=True, timeout=45,
+                              preexec_fn=cap_memory)
+    except subprocess.TimeoutExpired:
+        pytest.fail('play did not return within 45 s (the aliases were expanded)')
+    assert proc.returncode == 0 and 'Traceback' not in proc.stderr, proc.stderr
+    assert 'ignoring unreadable metadata.yaml' in proc.stderr and 'anchor' in proc.stderr
+    assert 'play: 140 messages on 3 topics' in proc.stdout

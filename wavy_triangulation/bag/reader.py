@@ -200,7 +200,8 @@ def _storage_files(path: Path) -> list[Path]:
 def _files_from_metadata(path: Path, meta: Path) -> list[Path] | None:
     """Files listed by metadata.yaml, or None (with the reason logged) when it is unusable."""
     try:
-        doc = yaml_io.safe_load(meta.read_text(encoding='utf-8', errors='replace'))
+        doc = yaml_io.checked_load(meta.read_text(encoding='utf-8', errors='replace'), str(meta),
+                                   yaml_io.METADATA_LIMITS)  # aliases refused: str() would expand them
         info = doc.get('rosbag2_bagfile_information') if isinstance(doc, dict) else None
         if not isinstance(info, dict):
             raise ValueError('no rosbag2_bagfile_information mapping')
