@@ -160,3 +160,12 @@ def test_wave_keys_are_checked_and_wind_direction_is_in_degrees(tmp_path: Path) 
     bad.write_text(good.read_text().replace('spreading', 'spread'))
     with pytest.raises(ValueError, match=r"unknown keys \['spread'\]"):
         load_scenario(bad)
+
+
+def test_a_scenario_file_with_yaml_aliases_is_refused_before_expanding(tmp_path) -> None:
+    from wavy_triangulation.sim.scenario import load_scenario
+    bomb = tmp_path / 'bomb.yaml'
+    bomb.write_text('a: &a [1, 2, 3]\n' + ''.join(f'l{i}: &l{i} [*{"a" if i == 0 else f"l{i - 1}"}]\n'
+                                                  for i in range(30)))
+    with pytest.raises(ValueError, match='anchor'):
+        load_scenario(bomb)

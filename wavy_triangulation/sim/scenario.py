@@ -189,7 +189,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         known = sorted(p.stem for p in SCENARIO_DIR.glob('*.yaml'))
         raise FileNotFoundError(f'scenario not found: {name_or_path} (known: {", ".join(known)})')
     try:
-        spec = yaml_io.safe_load(path.read_text())
+        spec = yaml_io.read_checked(path)  # no aliases, no huge lists: nothing expands
     except yaml.YAMLError as exc:
         raise ValueError(f'{path}: not valid YAML ({exc})') from None
     try:
