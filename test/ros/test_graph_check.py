@@ -58,7 +58,7 @@ def test_two_instances_and_a_foreign_publisher_are_warned():
     try:
         time.sleep(4.5)  # two graph checks alone: nothing to say
         assert _graph_lines(node) == []
-        env = {**os.environ, 'PYTHONPATH': str(REPO)}
+        env = {**os.environ, 'PYTHONPATH': str(REPO), 'ROS_DOMAIN_ID': str(DOMAIN)}  # other test modules set theirs
         other = subprocess.Popen([sys.executable, '-m', 'wavy_triangulation.cli', 'run', '--params', str(PARAMS)],
                                  cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         assert _wait_for(lambda: any(DUPLICATE in line for line in _graph_lines(node)), 30.0), \
