@@ -28,6 +28,8 @@ def triangulation_node() -> int:
 def _call(prog: str, module: str) -> int:
     try:
         return importlib.import_module(module).main() or 0
+    except KeyboardInterrupt:  # Ctrl-C during the imports (about a second): a stop, not a crash
+        return 130
     except ModuleNotFoundError as exc:
         missing = (exc.name or '').partition('.')[0]
         if not missing or missing == _PACKAGE:

@@ -82,6 +82,19 @@ def test_ctrl_c_while_run_starts_prints_no_traceback(delay_s):
     assert proc.returncode in (0, 130), (proc.returncode, err)
 
 
+@pytest.mark.parametrize('delay_s', [0.2, 0.7])
+def test_ctrl_c_while_the_console_script_starts_prints_no_traceback(delay_s):
+    """``triangulation_node`` as ``ros2 run`` starts it (the console script's entry point)."""
+    script = 'import sys; from wavy_triangulation.entry_points import triangulation_node; sys.exit(triangulation_node())'
+    proc = subprocess.Popen([sys.executable, '-c', script, '--ros-args', '--params-file', str(PARAMS)], cwd=REPO,
+                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    time.sleep(delay_s)
+    out, err = _ctrl_c(proc)
+    assert 'Traceback' not in out + err, err
+    assert proc.returncode in (0, 130), (proc.returncode, err)
+
+
 def _birth_workers_of(pid: int) -> list[int]:
     found = []
     for entry in Path('/proc').iterdir():
