@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import threading
 import time
 
@@ -61,7 +62,8 @@ def main() -> None:
                              qos_profile_sensor_data)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
     t0 = time.monotonic()
     while (any(p.get_subscription_count() == 0 for p in images.values())
            and time.monotonic() - t0 < args.wait):
@@ -93,9 +95,13 @@ def main() -> None:
     with open(args.out, 'w') as f:
         json.dump(result, f)
     executor.shutdown()
+    spinner.join(timeout=5.0)
     node.destroy_node()
     rclpy.try_shutdown()
 
 
 if __name__ == '__main__':
     main()
+    # the results are written: skip the interpreter's teardown, where rclpy's threads
+    # sometimes abort ("terminate called without an active exception"); that is not under test
+    os._exit(0)

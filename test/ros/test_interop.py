@@ -8,8 +8,9 @@ node's PointCloud2 with a best-effort subscription. Discovery is Fast DDS's defa
 multicast) on a domain id of this test process.
 
 Tolerances (best effort: a sample may be lost where a buffer is full, nothing is resent):
-the node receives at least 90 % of the images (100 % measured here, idle or under load; the
-former LARGE_DATA setting received none from a stock publisher); it processes what its worker
+the node receives at least 85 % of the images (93-100 % measured here with five other jobs on
+the two cores, where its executor thread may fall behind a best-effort history of 5; the former
+LARGE_DATA setting received none from a stock publisher); it processes what its worker
 can (at 30 Hz on a shared 2-core machine it drops the older of two waiting frames by design),
 at least 10 frames; the stock subscriber receives at least 90 % of the clouds the node
 published (clouds are small: 100 % measured).
@@ -38,7 +39,7 @@ BAG, PARAMS = REPO / 'bags' / 'pool', REPO / 'config' / 'pool_rig.yaml'
 STOCK = Path(__file__).with_name('stock_participant.py')
 DOMAIN = 20 + os.getpid() % 70
 FRAMES = 90  # 3 s of 30 Hz stereo
-MIN_RECEIVED, MIN_PROCESSED = 0.9, 10
+MIN_IMAGES, MIN_CLOUDS, MIN_PROCESSED = 0.85, 0.9, 10
 _STOPPED = re.compile(r'stopped: (\d+) images received, (\d+) frames processed, (\d+) clouds published')
 _FASTDDS_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE', 'FASTDDS_BUILTIN_TRANSPORTS',
                       'RMW_FASTRTPS_USE_QOS_FROM_XML', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS')
@@ -110,10 +111,10 @@ def _exchange(frames: Path, tmp_path: Path, node_prefix: list[str], stock_prefix
 
 def _check(counts: dict, seen: dict) -> None:
     offered = 2 * FRAMES
-    assert counts['images'] >= MIN_RECEIVED * offered, (counts, seen['node_log'][-1500:])
+    assert counts['images'] >= MIN_IMAGES * offered, (counts, seen['node_log'][-1500:])
     assert counts['processed'] >= MIN_PROCESSED, (counts, seen['node_log'][-1500:])
     assert counts['clouds'] >= counts['processed'] and counts['clouds'] > 0
-    assert seen['clouds_received'] >= MIN_RECEIVED * counts['clouds'], (counts, seen)
+    assert seen['clouds_received'] >= MIN_CLOUDS * counts['clouds'], (counts, seen)
 
 
 def test_stock_participant_on_this_host(frames, tmp_path):
