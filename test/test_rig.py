@@ -187,3 +187,14 @@ def test_yaml_errors_and_non_utf8_are_one_line_naming_the_file(tmp_path: Path) -
     with pytest.raises(ValueError, match='not UTF-8') as err:
         read_parameter_file(latin)
     assert str(latin) in str(err.value)
+
+
+def test_a_namespaced_node_key_is_found_as_rcl_would_match_it(tmp_path: Path, repo: Path) -> None:
+    # '/**/triangulation_node' (any namespace) or '/rig1/triangulation_node': the node's parameters
+    from wavy_triangulation.rig import read_parameter_file
+    base = (repo / 'config' / 'pool_rig.yaml').read_text()
+    plain = read_parameter_file(repo / 'config' / 'pool_rig.yaml', node_name='triangulation_node')
+    for key in ('/**/triangulation_node', '/rig1/triangulation_node'):
+        f = tmp_path / 'p.yaml'
+        f.write_text(base.replace('\ntriangulation_node:', f'\n{key}:'))
+        assert read_parameter_file(f, node_name='triangulation_node') == plain

@@ -169,9 +169,20 @@ def read_parameter_file(path: str | Path, *, node_name: str | None = None) -> di
         node_name = '/**' if '/**' in nodes else (next(iter(nodes)) if len(nodes) == 1 else None)
         if node_name is None:
             raise ValueError(f'{path}: {len(nodes)} nodes with ros__parameters; name one of {sorted(nodes)}')
-    if node_name not in nodes:
-        raise ValueError(f'{path}: no ros__parameters for node {node_name!r} (found {sorted(nodes)})')
-    return flatten_parameters(nodes[node_name]['ros__parameters'])
+    key = _node_key(nodes, node_name)
+    if key is None:
+        raise ValueError(f'{path}: no ros__parameters for node {node_name!r} (found {", ".join(sorted(nodes))})')
+    return flatten_parameters(nodes[key]['ros__parameters'])
+
+
+def _node_key(nodes: Mapping[str, Any], node_name: str) -> str | None:
+    """The key of ``nodes`` that holds ``node_name``'s parameters: the name itself, or as rcl matches a
+    node in any namespace (``/name``, ``/**/name``, ``/ns/name``)."""
+    if node_name in nodes:
+        return node_name
+    base = node_name.rsplit('/', 1)[-1]
+    matches = [k for k in nodes if k.rsplit('/', 1)[-1] == base]
+    return matches[0] if len(matches) == 1 else None
 
 
 def _yaml_problem(exc: yaml.YAMLError) -> str:

@@ -76,7 +76,7 @@ def test_two_instances_and_a_foreign_publisher_are_warned():
     executor.add_node(impostor)
     impostor.create_publisher(PointCloud2, POINTS_TOPIC, 10)
     try:
-        foreign = f'another publisher on {POINTS_TOPIC}: /impostor'
+        foreign = f'another publisher on /{POINTS_TOPIC}: /impostor'
         assert _wait_for(lambda: any(line.startswith(foreign) for line in _graph_lines(node)), 15.0), \
             _graph_lines(node)
     finally:

@@ -56,6 +56,21 @@ def test_bad_arguments_one_line():
     assert 'unexpected argument' in res.stderr and '--ros-args' in res.stderr
 
 
+def test_a_parameter_file_that_would_expand_is_refused_before_rcl_reads_it(tmp_path):
+    # rcl expands aliases (a 2 KB billion-laughs file eats the machine) and hangs on a 50 MB list;
+    # `ros2 run ... --params-file` goes straight to the node, so the node checks the file first
+    bomb = tmp_path / 'bomb.yaml'
+    lines = ['triangulation_node:', '  ros__parameters:', '    a0: &a0 [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]']
+    lines += [f'    a{i}: &a{i} [*a{i - 1}, *a{i - 1}, *a{i - 1}, *a{i - 1}, *a{i - 1}, *a{i - 1}]' for i in range(1, 12)]
+    bomb.write_text('\n'.join(lines) + '\n')
+    try:
+        res = _node('--ros-args', '--params-file', str(bomb))
+    except subprocess.TimeoutExpired:
+        pytest.fail('the node expanded the aliases')
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert 'anchor' in res.stderr and str(bomb) in res.stderr and 'Traceback' not in res.stderr
+
+
 def _start_run() -> subprocess.Popen:
     return subprocess.Popen(RUN, cwd=REPO, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)

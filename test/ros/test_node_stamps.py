@@ -105,3 +105,21 @@ def test_a_stopped_input_ends_the_tracks_by_time() -> None:
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_outputs_follow_the_nodes_namespace(tmp_path: Path) -> None:
+    # one node per rig: under /rig1 its clouds and boxes are /rig1/wavy_triangulation/... (the file's
+    # node key must then match the namespaced name: '/**/triangulation_node' matches any namespace)
+    params = tmp_path / 'rig1.yaml'
+    params.write_text(PARAMS.read_text().replace('\ntriangulation_node:', '\n/**/triangulation_node:'))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN, args=['test', '--ros-args', '--params-file', str(params),
+                                                    '-r', '__ns:=/rig1'])
+    node = TriangulationNode(context=ctx)
+    try:
+        assert node.points_pub.topic_name == '/rig1/wavy_triangulation/points'
+        assert node.boxes_pub.topic_name == '/rig1/wavy_triangulation/boxes'
+        assert node.diag_pub.topic_name == '/diagnostics'
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

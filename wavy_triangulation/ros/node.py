@@ -55,7 +55,9 @@ from .conversions import (ImageDecodeError, attitude_from_imu, diagnostic_status
 from .parameters import NodeSettings, ParameterError, declare_parameters, read_settings, unknown_overrides
 
 NODE_NAME = 'triangulation_node'
-POINTS_TOPIC, BOXES_TOPIC, DIAGNOSTICS_TOPIC = '/wavy_triangulation/points', '/wavy_triangulation/boxes', '/diagnostics'
+# relative to the node's namespace (DESIGN.md): one node per rig under /rig1, /rig2 keeps its own outputs;
+# /diagnostics is the one topic every diagnostics aggregator listens on
+POINTS_TOPIC, BOXES_TOPIC, DIAGNOSTICS_TOPIC = 'wavy_triangulation/points', 'wavy_triangulation/boxes', '/diagnostics'
 _NUMBER = re.compile(r'-?\d+(\.\d+)?')
 _LIVE_PARAMS = {'slop', 'queue_size', 'time_jump', 'processing_queue', 'output_frame_id', 'box_color_scale', 'diagnostics_period',
                 'warn_period'}

@@ -11,6 +11,10 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import yaml
+
+from .. import yaml_io
+
 PROG = 'triangulation_node'
 USAGE = f"""usage: {PROG} [-h] --ros-args --params-file PARAMS [-p NAME:=VALUE ...] [-r FROM:=TO ...]
 
@@ -83,4 +87,10 @@ def argument_problem(args: NodeArguments) -> str | None:
     for path in args.parameter_files:
         if not os.path.isfile(path):
             return f'parameter file {path} not found'
+        try:  # before rcl parses it: rcl expands aliases and hangs on huge lists (yaml_io)
+            yaml_io.read_checked(path)
+        except yaml.YAMLError:
+            return f'parameter file {path} is not valid YAML'
+        except (ValueError, OSError) as exc:
+            return str(exc).splitlines()[0]
     return None
