@@ -73,7 +73,7 @@ def _frame_count(bag: Path, topic: str) -> int:
     """Messages on ``topic`` from metadata.yaml (0 when unknown): sizes the progress bar only."""
     meta = bag / 'metadata.yaml'
     try:
-        info = yaml_io.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+        info = yaml_io.read_checked(meta, yaml_io.METADATA_LIMITS)['rosbag2_bagfile_information']
         for t in info['topics_with_message_count']:
             if t['topic_metadata']['name'] == topic:
                 return int(t['message_count'])

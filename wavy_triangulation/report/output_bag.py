@@ -52,7 +52,7 @@ def custom_data(path: str | Path) -> dict[str, str]:
     """``custom_data`` of a rosbag2 directory's metadata.yaml ({} for a bare file or none)."""
     meta = Path(path) / 'metadata.yaml'
     try:
-        info = yaml_io.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+        info = yaml_io.read_checked(meta, yaml_io.METADATA_LIMITS)['rosbag2_bagfile_information']
         data = info.get('custom_data') or {}
     except (OSError, KeyError, TypeError, AttributeError, ValueError, yaml.YAMLError):
         return {}
