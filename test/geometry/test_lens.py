@@ -369,3 +369,15 @@ def test_stored_arrays_are_read_only_copies() -> None:
     assert lens == LensModel(K_TEST, PLUMB_BOB, 'plumb_bob', 640, 480)
     assert lens == LensModel(K_TEST, np.array([PLUMB_BOB]), 'plumb_bob', 640, 480)  # OpenCV's (1, 5)
     assert hash(lens) == hash(LensModel(K_TEST, PLUMB_BOB, 'plumb_bob', 640, 480))
+
+
+def test_camera_info_errors_show_plain_numbers() -> None:
+    # CameraInfo fields come as numpy values: a message must not read "np.float64(-500.0)"
+    from types import SimpleNamespace
+    info = SimpleNamespace(k=np.array([-500.0, 0, 320, 0, 500, 240, 0, 0, 1]), d=np.zeros(5),
+                           distortion_model='plumb_bob', width=np.uint32(640), height=np.uint32(480))
+    for bad, text in (({}, 'fx must be > 0, got -500'), ({'k': np.array([500.0, 0, 320, 0, 500, 240, 0, 0, 1]),
+                                                          'width': np.int64(-3)}, 'got -3')):
+        with pytest.raises(ValueError) as err:
+            LensModel.from_camera_info(SimpleNamespace(**{**vars(info), **bad}))
+        assert text in str(err.value) and 'np.' not in str(err.value), str(err.value)

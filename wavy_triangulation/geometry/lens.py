@@ -53,7 +53,7 @@ def _validated(K: Any, D: Any, model: Any, width: Any, height: Any,
     K = finite_array(K, name=nk, shape=(3, 3)).copy()
     for label, f in (('fx', K[0, 0]), ('fy', K[1, 1])):
         if not f > 0:
-            raise ValueError(f'{nk}: {label} must be > 0, got {f!r}')
+            raise ValueError(f'{nk}: {label} must be > 0, got {float(f):g}')
     if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
         raise ValueError(f'{nk}: must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}')
     if np.ndim(D) == 2 and 1 in np.shape(D):
@@ -65,7 +65,8 @@ def _validated(K: Any, D: Any, model: Any, width: Any, height: Any,
     D = np.concatenate([D, np.zeros(_PADDED[model] - D.size)])
     for name, value in ((nw, width), (nh, height)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-            raise ValueError(f'{name}: must be a positive integer, got {value!r}')
+            shown = value.item() if isinstance(value, np.generic) else value  # no np.int64(...) in messages
+            raise ValueError(f'{name}: must be a positive integer, got {shown!r}')
     K.flags.writeable = False
     D.flags.writeable = False
     return K, D, model, int(width), int(height)
@@ -110,7 +111,8 @@ class LensModel(ValueEquality):
         values = {}
         for field in ('k', 'd', 'distortion_model', 'width', 'height'):
             if not hasattr(info, field):
-                raise ValueError(f'CameraInfo.{field} missing (not a sensor_msgs/CameraInfo?): {info!r}')
+                raise ValueError(f'CameraInfo.{field} missing (not a sensor_msgs/CameraInfo? got a '
+                                 f'{type(info).__name__})')
             values[field] = getattr(info, field)
         try:
             k, d = list(values['k']), list(values['d'])
