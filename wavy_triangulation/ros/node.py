@@ -445,8 +445,8 @@ def main(args: list[str] | None = None) -> int:
             code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception:  # noqa: BLE001 - a signal shut the context down under the node's construction: a stop
-        if rclpy.ok():
+    except Exception:  # noqa: BLE001 - a signal shut the context down under the node or the executor: a stop
+        if not _shutting_down():
             raise
     finally:
         if node is not None:
@@ -454,8 +454,26 @@ def main(args: list[str] | None = None) -> int:
             print(f'{NODE_NAME}: stopped: {stats.images} images received, {stats.frames_processed} frames '
                   f'processed, {stats.clouds_published} clouds published', file=sys.stderr, flush=True)
             node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            rclpy.try_shutdown()
+        except Exception:  # noqa: BLE001 - rclpy's signal handler shut it down between the check and ours
+            if rclpy.ok():
+                raise
     return code
+
+
+def _shutting_down(wait_s: float = 0.5) -> bool:
+    """Is the default context being shut down (by rclpy's SIGINT/SIGTERM handler)?
+
+    An exception raised inside ``spin`` while the handler tears the context down (e.g. a
+    subscription's ``take_message`` failing) can reach us a moment before ``rclpy.ok()`` turns
+    False: give it that moment before calling the exception a bug."""
+    deadline = time.monotonic() + wait_s
+    while rclpy.ok():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 if __name__ == '__main__':
