@@ -132,6 +132,10 @@ def test_pipeline_settings_are_validated() -> None:
             pipeline_settings(bad)
     with pytest.raises(ValueError, match='min_frames'):
         PipelineParams(min_frames=0)
+    with pytest.raises(ValueError, match='time_jump .* larger than slop'):
+        pipeline_settings({'slop': 0.2, 'time_jump': 0.1})
+    params, pairing = pipeline_settings({'time_jump': 2.0, 'max_frame_gap': 5.0})
+    assert params.time_jump_s == 2.0 and pairing.jump_ns == 2_000_000_000 and params.max_gap_s == 5.0
     assert np.isfinite(PipelineParams().depth_tolerance_m)
 
 

@@ -47,6 +47,8 @@ def pipeline_settings(params: Mapping[str, Any]) -> tuple[PipelineParams, Pairin
     max_tracks = int(_number(params, 'max_tracks', 300, 1, 100_000, integer=True))
     jump = _number(params, 'time_jump', DEFAULT_JUMP_NS / 1e9, 0.05, 3600.0)
     gap = _number(params, 'max_frame_gap', 1.0, 0.01, 3600.0)
+    if not jump > slop:
+        raise ValueError(f'parameter time_jump ({jump:g} s) must be larger than slop ({slop:g} s)')
     base = PipelineParams()
     pipeline = replace(base, min_frames=min_frames, front_end=replace(base.front_end, max_tracks=max_tracks),
                        time_jump_s=float(jump), max_gap_s=float(gap))

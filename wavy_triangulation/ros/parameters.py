@@ -175,6 +175,9 @@ def settings_from_dotted(dotted: Mapping[str, Any]) -> NodeSettings:
             values[spec.name] = spec.check(dotted[spec.name])
         elif spec.default is not None:
             values[spec.name] = spec.default
+    if not values['time_jump'] > values['slop']:
+        raise ParameterError(f"parameter time_jump ({values['time_jump']:g} s) must be larger than slop "
+                             f"({values['slop']:g} s)")
     try:
         rig = parse_rig(values)
         settings = NodeSettings(rig, values)
