@@ -27,3 +27,26 @@ def test_a_truncated_input_still_gives_a_readable_output_up_to_the_break(tmp_pat
     if code != 0:
         assert 'replay: error:' in err or 'error' in err.splitlines()[-1]
         assert len(err.strip().splitlines()[-1]) < 400
+
+
+def test_the_frame_in_hand_when_the_bag_breaks_off_is_still_yielded(tmp_path: Path) -> None:
+    # a bag with its metadata, cut: every stereo pair read whole before the cut is a frame
+    import shutil
+
+    from wavy_triangulation.bag import BagReadError, read_messages
+    from wavy_triangulation.bag.stereo_frames import stereo_frames
+    from wavy_triangulation.rig import load_rig
+    src = REPO / 'bags' / 'pool'
+    cut = tmp_path / 'pool'
+    shutil.copytree(src, cut)
+    mcap = next(cut.glob('*.mcap'))
+    mcap.write_bytes(mcap.read_bytes()[:6 << 20])
+    rights = 0
+    with pytest.raises(BagReadError):
+        for item in read_messages(cut, topics=['/stereo/right/image_raw/compressed']):
+            rights += 1
+    frames = []
+    with pytest.raises(BagReadError):
+        for f in stereo_frames(cut, load_rig(PARAMS)):
+            frames.append(f)
+    assert rights >= 5 and len(frames) == rights  # each right image read completes a pair

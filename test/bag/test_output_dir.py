@@ -130,6 +130,16 @@ def test_the_current_and_home_directories_are_refused(tmp_path: Path, monkeypatc
     assert (work / 'keep.txt').exists()
 
 
+def test_the_staging_directory_is_never_the_input(tmp_path: Path) -> None:
+    # replaying a killed run's leftover OUT.partial into OUT (with --overwrite) must not delete it
+    leftover = tmp_path / 'out.partial'
+    _write(tmp_path / 'out', [1.0])
+    (tmp_path / 'out').rename(leftover)
+    with pytest.raises(OutputRefused, match='input'):
+        BagWriter(tmp_path / 'out', inputs=[leftover], overwrite=True)
+    assert _values(leftover) == [1.0]
+
+
 def test_a_symbolic_link_is_refused(tmp_path: Path) -> None:
     real = tmp_path / 'real'
     _write(real, [1.0])

@@ -51,7 +51,9 @@ def test_summary_without_truth_says_so_and_links_only_its_plots(pool_out: Path, 
     out = tmp_path / 'report'
     md = _report(run_cli, pool_out, out)
     assert md.startswith('# wavy-triangulation report: ')
-    assert 'ground truth: none given' in md and 'parameter file: not recorded' in md
+    assert 'ground truth: none given' in md
+    # replay records what it was made from in the output's metadata
+    assert 'config/pool_rig.yaml' in md and 'bags/pool' in md and 'not recorded' not in md
     assert sorted(_linked_plots(md)) == ['points_and_boxes.png', 'uncertainty_over_time.png']
     assert not (out / 'error_vs_frames.png').exists()
 

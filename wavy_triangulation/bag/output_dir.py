@@ -100,17 +100,19 @@ def plan_output(output: str | Path, *, inputs: Iterable[str | Path] = (), overwr
         if _inside(special, final):
             how = 'is' if special == final else 'contains'
             raise OutputRefused(f'refusing to write an output bag to {shown}: it {how} {name}')
+    staging = final.with_name(final.name + PARTIAL_SUFFIX)
     for item in inputs:
         source = Path(os.path.abspath(Path(item).expanduser())).resolve()
-        if _inside(source, final):
-            how = 'is' if source == final else 'contains'
-            raise OutputRefused(f'refusing to write the output bag to {shown}: it {how} the input {item}')
-        if source.is_dir() and _inside(final, source):
-            raise OutputRefused(f'refusing to write the output bag to {shown}: it is inside the input bag {item}')
+        for target, where in ((final, shown), (staging, str(staging))):  # both are written, then replaced
+            if _inside(source, target):
+                how = 'is' if source == target else 'contains'
+                raise OutputRefused(f'refusing to write the output bag to {where}: it {how} the input {item}')
+            if source.is_dir() and _inside(target, source):
+                raise OutputRefused(f'refusing to write the output bag to {where}: it is inside the input bag '
+                                    f'{item}')
     if final.exists() and not final.is_dir():
         raise OutputRefused(f'{shown} exists and is not a directory; refusing to replace it')
     replaces = _check_replaceable(final, shown, overwrite, 'an earlier output')
-    staging = final.with_name(final.name + PARTIAL_SUFFIX)
     _check_replaceable(staging, str(staging), overwrite, 'the bag of an unfinished earlier run (it is readable)')
     return OutputPlan(final, staging, replaces)
 

@@ -17,6 +17,12 @@ from .writer import TYPESTORE, header
 
 _T = TYPESTORE.types
 
+# the output bag's topics (the node publishes the first three under its namespace)
+POINTS, BOXES, DIAGNOSTICS, TRACKS = '/wavy_triangulation/points', '/wavy_triangulation/boxes', '/diagnostics', \
+    '/wavy_triangulation/track_pixels'
+# keys of metadata.yaml's custom_data naming what the output was made from (replay writes them)
+INPUT_BAG_KEY, PARAMS_KEY = 'wavy_triangulation.input_bag', 'wavy_triangulation.params'
+
 
 def _cloud(data: np.ndarray, dtype: np.dtype, stamp_ns: int, frame_id: str) -> Any:
     fields = [_T['sensor_msgs/msg/PointField'](name=f.name, offset=f.offset, datatype=f.datatype, count=f.count)

@@ -23,7 +23,7 @@ from ..geometry import LensModel
 from ..pairing import DEFAULT_JUMP_NS, ApproximateTimePairer, PairingStats
 from ..rig import RigConfig
 from .image_decode import ImageDecodeError, decode_image
-from .reader import read_messages
+from .reader import BagReadError, read_messages
 
 
 @dataclass
@@ -74,7 +74,16 @@ def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = 10_000_000,
     problems: list[str] = []  # for the next frame
     pending: StereoFrame | None = None  # held until the log moves past its stamp: CameraInfo logged
     # at the image's own stamp (after it) still belongs to that frame
-    for item in read_messages(bag, topics=[*image_topics, *info_topics, pressure_topic]):
+    messages = read_messages(bag, topics=[*image_topics, *info_topics, pressure_topic])
+    while True:
+        try:
+            item = next(messages, None)
+        except BagReadError:  # the bag breaks off: the frame in hand is complete, then say why
+            if pending is not None:
+                yield _finish(pending, lenses, surface, refused, report, problems)
+            raise
+        if item is None:
+            break
         report.messages[item.topic] = report.messages.get(item.topic, 0) + 1
         if pending is not None and item.log_time_ns > max(pending.stamps_ns):
             yield _finish(pending, lenses, surface, refused, report, problems)

@@ -7,7 +7,7 @@ CompressedImage (png/jpeg via OpenCV) or raw Image (mono8), FluidPressure, Imu.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -98,11 +98,12 @@ class BagWriter:
     """
 
     def __init__(self, path: str | Path, *, overwrite: bool = False, inputs: Iterable[str | Path] = (),
-                 command: str = '') -> None:
+                 command: str = '', custom_data: Mapping[str, str] | None = None) -> None:
         self.plan = plan_output(path, inputs=inputs, overwrite=overwrite)
         self.path = self.plan.final
         self.location = self.plan.final
         self._command = command
+        self._custom_data = dict(custom_data or {})  # into metadata.yaml (what a report shows of the run)
         self._complete = True
         self._writer: Writer | None = None
         self._connections: dict[str, Any] = {}
@@ -117,6 +118,8 @@ class BagWriter:
         remove_our_bag(staging)  # a leftover of ours, allowed by the plan (overwrite)
         self._writer = Writer(staging, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.set_custom_data('wavy_triangulation', __version__)
+        for key, value in self._custom_data.items():
+            self._writer.set_custom_data(key, str(value))
         self._writer.open()
         (staging / MARKER).write_text(marker_text(self._command))
         return self

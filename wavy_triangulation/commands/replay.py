@@ -39,11 +39,11 @@ from pathlib import Path
 import yaml
 
 from .. import yaml_io
-from ..bag.output_messages import diagnostics, point_cloud, track_pixels
-from ..bag.reader import bag_topics, check_bag, read_messages
+from ..bag.output_messages import (BOXES, DIAGNOSTICS as DIAG, INPUT_BAG_KEY, PARAMS_KEY, POINTS, TRACKS,
+                                   diagnostics, point_cloud, track_pixels)
+from ..bag.reader import BagReadError, bag_topics, check_bag, read_messages
 from ..bag.stereo_frames import InputReport, stereo_frames
 from ..bag.writer import BagWriter
-from ..input_check import check_text_file
 from ..marker_cdr import MSGTYPE as MARKERS, MarkerArrayEncoder
 from ..pipeline import FrameEstimates, Pipeline, PipelineParams
 from ..pipeline_config import PairingSettings, pipeline_settings
@@ -53,8 +53,6 @@ from ..progress import ProgressBar
 from ..rig import RigConfig, parse_rig, read_parameter_file
 from ..stop import GracefulStop
 
-POINTS, BOXES, DIAG, TRACKS = '/wavy_triangulation/points', '/wavy_triangulation/boxes', '/diagnostics', \
-    '/wavy_triangulation/track_pixels'
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -134,7 +132,6 @@ class _Tally:
 
 
 def _load(args: argparse.Namespace) -> tuple[RigConfig, PipelineParams, PairingSettings]:
-    check_text_file(args.params, 'parameter file')
     params = read_parameter_file(args.params, node_name=args.node)
     try:
         rig = parse_rig(params)
@@ -154,7 +151,8 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     bag = Path(args.bag)
     check_bag(bag)
     used_topics = image_topics(bag, rig)
-    writer = BagWriter(args.output, overwrite=args.overwrite, inputs=[bag], command='replay')
+    writer = BagWriter(args.output, overwrite=args.overwrite, inputs=[bag], command='replay',
+                       custom_data={INPUT_BAG_KEY: str(bag.resolve()), PARAMS_KEY: str(Path(args.params).resolve())})
     first = rig.cameras[0]
     total = _frame_count(bag, first.image_topic + '/compressed') or _frame_count(bag, first.image_topic)
     tally = _Tally()
@@ -177,11 +175,9 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
                 while following is not None and not stop.requested:
                     frame = following
                     try:
-                        following = next(ahead, None)
-                    except ValueError:  # a bag that breaks off: this frame is still processed
-                        following, broken = None, sys.exc_info()[1]
-                    else:
-                        broken = None
+                        following, broken = next(ahead, None), None
+                    except BagReadError as exc:  # a bag that breaks off: this frame is still processed
+                        following, broken = None, exc
                     # the next frame's tracking runs while this one's estimates are computed
                     est = pipeline.process(frame, lookahead=following)
                     tally.frames += 1
@@ -195,7 +191,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
                     bar.update()
                     if broken is not None:
                         raise broken
-        except ValueError as exc:  # a bag that breaks off: keep what was done, say why
+        except BagReadError as exc:  # a bag that breaks off: keep what was done, say why
             error = f'{bag}: input ended early after {tally.frames} frames: {exc}'
         for line in seen.problems:  # met after the last frame
             problems.report('end of the bag', line)
@@ -212,6 +208,9 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
             wanted = {c.image_topic for c in rig.cameras} | {c.image_topic + '/compressed' for c in rig.cameras} \
                 | {c.camera_info_topic for c in rig.cameras} | {'/rig/pressure', '/rig/imu'}
             for item in read_messages(bag, topics=wanted):
+                if stop.requested:  # the copy is part of the run: stopped, it is incomplete
+                    out.incomplete()
+                    break
                 out.write(item.topic, item.log_time_ns, item.message)
     problems.finish()
     elapsed = time.perf_counter() - start

@@ -27,7 +27,6 @@ import sys
 from pathlib import Path
 
 from ..bag.output_dir import plan_output
-from ..input_check import check_text_file
 from ..sim.distortion_statistics import measure
 from ..sim.renderer import RenderSettings
 from ..sim.scenario import Scenario, load_scenario
@@ -54,9 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _render(args: argparse.Namespace, stop: GracefulStop) -> tuple[Scenario, SimulatedBag | None]:
     """Check every argument and the output, then render (None when stopped before the first frame)."""
-    if Path(args.scenario).is_file():
-        check_text_file(args.scenario, 'scenario file')
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario)  # size, UTF-8 and YAML checked by yaml_io.read_checked
     if args.frames is not None:
         if args.frames < 1:
             raise ValueError(f'--frames must be >= 1, got {args.frames}')

@@ -12,9 +12,7 @@ from .. import yaml_io
 from ..bag.reader import read_messages
 from ..output_layout import CLOUD_DTYPE, TRACK_DTYPE, decode_cloud
 
-POINTS, TRACKS = '/wavy_triangulation/points', '/wavy_triangulation/track_pixels'
-# keys of metadata.yaml's custom_data that name what the output was made from (written by replay, when it does)
-INPUT_BAG_KEY, PARAMS_KEY = 'wavy_triangulation.input_bag', 'wavy_triangulation.params'
+from ..bag.output_messages import INPUT_BAG_KEY, PARAMS_KEY, POINTS, TRACKS  # noqa: F401 - re-exported
 
 
 @dataclass
