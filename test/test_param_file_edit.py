@@ -80,5 +80,13 @@ def test_crlf_and_a_missing_final_newline_are_kept() -> None:
 
 
 def test_no_such_node_is_one_line() -> None:
-    with pytest.raises(ValueError, match="no block of ros__parameters for node 'x'"):
+    with pytest.raises(ValueError, match="no ros__parameters for node 'x'"):
         set_parameters(FILE, {'a': 1}, node='x')
+
+
+def test_the_block_is_found_as_every_reader_finds_it() -> None:
+    # a key rcl matches in any namespace: learn-distortion writes where load_rig read
+    text = FILE.replace('\ntriangulation_node:', '\n/**/triangulation_node:') if '\ntriangulation_node:' in FILE \
+        else FILE.replace('triangulation_node:', '/**/triangulation_node:', 1)
+    out = set_parameters(text, NEW, node='triangulation_node')
+    assert _params(out, '/**/triangulation_node') == {**_params(text, '/**/triangulation_node'), **NEW}

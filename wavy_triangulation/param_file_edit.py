@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import yaml
 
+from .rig import node_key
+
 Value = float | int | str | bool | Sequence[float]
 
 
@@ -67,11 +69,7 @@ def _parameters_node(root: yaml.Node | None, node: str | None) -> yaml.MappingNo
             for k, v in value.value:
                 if k.value == 'ros__parameters' and isinstance(v, yaml.MappingNode):
                     nodes[key.value] = v
-    if node is None:
-        node = '/**' if '/**' in nodes else (next(iter(nodes)) if len(nodes) == 1 else None)
-    if node not in nodes:
-        raise ValueError(f'no block of ros__parameters for node {node!r} (found {sorted(nodes)})')
-    return nodes[node]
+    return nodes[node_key(nodes, node)]  # the block every reader of the file picks
 
 
 def _find(mapping: yaml.MappingNode, parts: list[str]) -> list[yaml.Node]:

@@ -29,7 +29,7 @@ is validated when read; errors name the parameter.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -165,24 +165,31 @@ def read_parameter_file(path: str | Path, *, node_name: str | None = None) -> di
     if not isinstance(doc, Mapping) or not doc:
         raise ValueError(f'{path}: expected a mapping of node names to ros__parameters')
     nodes = {k: v for k, v in doc.items() if isinstance(v, Mapping) and 'ros__parameters' in v}
-    if node_name is None:
-        node_name = '/**' if '/**' in nodes else (next(iter(nodes)) if len(nodes) == 1 else None)
-        if node_name is None:
-            raise ValueError(f'{path}: {len(nodes)} nodes with ros__parameters; name one of {sorted(nodes)}')
-    key = _node_key(nodes, node_name)
-    if key is None:
-        raise ValueError(f'{path}: no ros__parameters for node {node_name!r} (found {", ".join(sorted(nodes))})')
+    try:
+        key = node_key(nodes, node_name)
+    except ValueError as exc:
+        raise ValueError(f'{path}: {exc}') from None
     return flatten_parameters(nodes[key]['ros__parameters'])
 
 
-def _node_key(nodes: Mapping[str, Any], node_name: str) -> str | None:
-    """The key of ``nodes`` that holds ``node_name``'s parameters: the name itself, or as rcl matches a
-    node in any namespace (``/name``, ``/**/name``, ``/ns/name``)."""
-    if node_name in nodes:
+def node_key(keys: Iterable[str], node_name: str | None) -> str:
+    """The key of a parameter file's node blocks ``keys`` that holds ``node_name``'s parameters.
+
+    ``node_name`` None: ``/**`` if there is one, else the only block. Otherwise the name itself, or
+    a key rcl matches for that node in some namespace (``/name``, ``/**/name``, ``/ns/name``) if
+    exactly one does. ValueError naming what is there when none fits."""
+    keys = list(keys)
+    if node_name is None:
+        if '/**' in keys or len(keys) == 1:
+            return '/**' if '/**' in keys else keys[0]
+        raise ValueError(f'{len(keys)} nodes with ros__parameters; name one of {", ".join(sorted(keys)) or "(none)"}')
+    if node_name in keys:
         return node_name
     base = node_name.rsplit('/', 1)[-1]
-    matches = [k for k in nodes if k.rsplit('/', 1)[-1] == base]
-    return matches[0] if len(matches) == 1 else None
+    matches = [k for k in keys if k.rsplit('/', 1)[-1] == base]
+    if len(matches) == 1:
+        return matches[0]
+    raise ValueError(f'no ros__parameters for node {node_name!r} (found {", ".join(sorted(keys)) or "none"})')
 
 
 def _yaml_problem(exc: yaml.YAMLError) -> str:

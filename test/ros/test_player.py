@@ -7,6 +7,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 DOMAIN = 100 + (os.getpid() + 71) % 100
@@ -307,3 +308,22 @@ def test_a_metadata_yaml_of_nested_aliases_is_not_expanded(tmp_path):
     assert proc.returncode == 0 and 'Traceback' not in proc.stderr, proc.stderr
     assert 'ignoring unreadable metadata.yaml' in proc.stderr and 'anchor' in proc.stderr
     assert 'play: 140 messages on 3 topics' in proc.stdout
+
+
+def test_decompressing_a_damaged_png_is_one_error_and_libpng_prints_nothing(capfd) -> None:
+    import cv2
+
+    from wavy_triangulation.bag.image_decode import ImageDecodeError
+    from wavy_triangulation.bag.writer import TYPESTORE, compressed_image
+    from wavy_triangulation.ros.player import decompressed
+    img = (np.random.default_rng(1).random((48, 64)) * 255).astype(np.uint8)
+    msg = compressed_image(img, 1000, 'left_optical')
+    good = bytes(TYPESTORE.serialize_cdr(msg, 'sensor_msgs/msg/CompressedImage'))
+    back = TYPESTORE.deserialize_cdr(decompressed(good), 'sensor_msgs/msg/Image')
+    assert np.array_equal(np.asarray(back.data).reshape(48, 64), img)
+    data = bytearray(cv2.imencode('.png', img)[1].tobytes())
+    data[60] ^= 0xFF
+    msg.data = np.frombuffer(bytes(data), np.uint8)
+    with pytest.raises(ImageDecodeError, match='CRC'):
+        decompressed(bytes(TYPESTORE.serialize_cdr(msg, 'sensor_msgs/msg/CompressedImage')))
+    assert 'libpng' not in ''.join(capfd.readouterr())

@@ -63,10 +63,15 @@ def test_pool_file_is_valid_and_declared_with_ranges(ctx_factory):
     ('index: 1.333\n', 'index: 7.5\n', 'parameter water.index = 7.5 is out of range [1.0, 2.0]'),
     ('cameras: [left, right]', 'cameras: [left, right]\n    queue_size: 0', 'parameter queue_size = 0 is out of range'),
     ('cameras: [left, right]', 'cameras: [left, right]\n    image_transport: magic', 'image_transport must be one of'),
+    ('cameras: [left, right]', 'cameras: [left, right]\n    pressure_topic: /rig/pres sure',
+     'pressure_topic = .* is not a valid topic name'),
+    ('cameras: [left, right]', 'cameras: [left, right]\n    time_jump: 0.05\n    slop: 0.1',
+     'time_jump .* must be larger than slop'),
 ])
 def test_bad_file_is_one_clear_error(tmp_path, ctx_factory, old, new, message):
     path = _bad_file(tmp_path, old, new)
-    with pytest.raises(ParameterError, match=message.replace('[', r'\[').replace(']', r'\]')):
+    pattern = message if '.*' in message else message.replace('[', r'\[').replace(']', r'\]')
+    with pytest.raises(ParameterError, match=pattern):
         settings_from_dotted(read_parameter_file(path))
     with pytest.raises(ParameterError, match='parameter '):
         TriangulationNode(context=ctx_factory(['--params-file', str(path)]))
@@ -93,5 +98,12 @@ def test_changes_are_validated(ctx_factory):
         assert node.pairer.slop_ns == 20_000_000
         assert node.set_parameters([Parameter('min_frames', value=5)])[0].successful
         assert node.pipeline.params.min_frames == 5
+        # the time rules reach the pairer and the pipeline alike, without restarting the tracks
+        pipeline, drops = node.pipeline, node.pairer.stats
+        assert node.set_parameters([Parameter('time_jump', value=0.1), Parameter('max_frame_gap', value=3.0)])[
+            0].successful
+        assert node.pipeline is pipeline and node.pipeline.params.time_jump_s == 0.1
+        assert node.pipeline.params.max_gap_s == 3.0 and node.pairer.jump_ns == 100_000_000
+        assert node.pairer.stats is drops  # the diagnostics' counters go on, never backwards
     finally:
         node.destroy_node()

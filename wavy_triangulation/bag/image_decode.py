@@ -32,15 +32,21 @@ def decode_image(msg: Any) -> np.ndarray:
 def _decode_compressed(msg: Any) -> np.ndarray:
     data = np.frombuffer(bytes(msg.data), dtype=np.uint8) if not isinstance(msg.data, np.ndarray) \
         else msg.data.astype(np.uint8, copy=False).reshape(-1)
+    return _to_grey(decode_compressed_pixels(data, msg.format))
+
+
+def decode_compressed_pixels(data: np.ndarray, fmt: str) -> np.ndarray:
+    """The pixels of a CompressedImage's ``data`` (1-D uint8) as OpenCV decodes them (grey, BGR or BGRA,
+    8 or 16 bit), with nothing on stderr; ImageDecodeError in one line otherwise."""
     if data.size == 0:
-        raise ImageDecodeError(f'CompressedImage ({msg.format!r}) has no data')
+        raise ImageDecodeError(f'CompressedImage ({fmt!r}) has no data')
     broken = png_damage(data)
     if broken:
-        raise ImageDecodeError(f'CompressedImage ({msg.format!r}, {data.size} bytes) could not be decoded: {broken}')
+        raise ImageDecodeError(f'CompressedImage ({fmt!r}, {data.size} bytes) could not be decoded: {broken}')
     img = _quiet_imdecode(data)
     if img is None:
-        raise ImageDecodeError(f'CompressedImage ({msg.format!r}, {data.size} bytes) could not be decoded')
-    return _to_grey(img)
+        raise ImageDecodeError(f'CompressedImage ({fmt!r}, {data.size} bytes) could not be decoded')
+    return img
 
 
 _PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'

@@ -25,6 +25,7 @@ file: one error line, exit code 2) and on every change (rejected with the reason
 """
 from __future__ import annotations
 
+import dataclasses
 import re
 import sys
 import threading
@@ -37,6 +38,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import NameValidationException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -59,7 +61,7 @@ NODE_NAME = 'triangulation_node'
 # /diagnostics is the one topic every diagnostics aggregator listens on
 POINTS_TOPIC, BOXES_TOPIC, DIAGNOSTICS_TOPIC = 'wavy_triangulation/points', 'wavy_triangulation/boxes', '/diagnostics'
 _NUMBER = re.compile(r'-?\d+(\.\d+)?')
-_LIVE_PARAMS = {'slop', 'queue_size', 'time_jump', 'processing_queue', 'output_frame_id', 'box_color_scale', 'diagnostics_period',
+_LIVE_PARAMS = {'slop', 'queue_size', 'time_jump', 'max_frame_gap', 'processing_queue', 'output_frame_id', 'box_color_scale', 'diagnostics_period',
                 'warn_period'}
 _RESTART_PARAMS = {'image_transport', 'pressure_topic', 'imu_topic', 'use_pressure', 'use_imu'}
 
@@ -137,9 +139,11 @@ class TriangulationNode(Node):
                                f'frame {s.frame_id!r}, slop {s.slop * 1e3:.1f} ms, transport {s.image_transport}')
 
     # ------------------------------------------------------------ set-up
-    @staticmethod
-    def _make_pairer(s: NodeSettings) -> ApproximateTimePairer:
-        return ApproximateTimePairer(len(s.rig.cameras), s.slop_ns, s.queue_size, int(round(s.time_jump * 1e9)))
+    def _make_pairer(self, s: NodeSettings) -> ApproximateTimePairer:
+        """A pairer for settings ``s``; a rebuilt one keeps counting where the old one was (diagnostics)."""
+        old = getattr(self, 'pairer', None)
+        return ApproximateTimePairer(len(s.rig.cameras), s.slop_ns, s.queue_size, int(round(s.time_jump * 1e9)),
+                                     **({'stats': old.stats} if old is not None else {}))
 
     def _subscribe(self) -> None:
         s, qos = self.settings, qos_profile_sensor_data
@@ -236,18 +240,20 @@ class TriangulationNode(Node):
     def _check_pairing(self) -> None:
         """Report what the pairer dropped or decided (its problem lines, drained: one warning per kind)."""
         jumps = self.pairer.stats.time_jumps
+        if jumps != self._jumps_seen:  # a loop back in time: the tracks restart with the new time line
+            self._pending.clear()
+            self._reset_pending = True
+            self._jumps_seen = jumps
         for line in self.pairer.take_problems():
-            if 'went back' in line and jumps != self._jumps_seen:
-                self._pending.clear()  # frames of the old time line: the tracks restart with the new one
             self._warn('pair:' + _NUMBER.sub('#', line), line)  # counted as drops, not as bad input
-        self._jumps_seen = jumps
 
     def _work(self) -> None:
         """The worker thread: process queued frames in order until the node is destroyed."""
         while True:
             with self._lock:
                 while not self._pending and not self._stopping:
-                    self._wake.wait()
+                    if not self._wake.wait(timeout=self.settings.max_frame_gap / 4):
+                        self._end_stale_tracks()
                 if self._stopping:
                     return
                 job, self._busy = self._pending.popleft(), True
@@ -286,7 +292,8 @@ class TriangulationNode(Node):
             self._warn('pipeline:' + _NUMBER.sub('#', problem), problem)
         self._last_frame_at = time.monotonic()
         if est.skipped:  # a duplicate or out-of-order frame: nothing new to publish
-            self.stats.frames_skipped += 1
+            with self._lock:
+                self.stats.frames_skipped += 1
             return
         frame_id = self.settings.frame_id
         self.points_pub.publish(point_cloud(est, frame_id))
@@ -334,7 +341,10 @@ class TriangulationNode(Node):
                 self.get_logger().info(f'rebuilt the pipeline for {", ".join(sorted(changed))}: tracks restarted')
             if changed & {'slop', 'queue_size', 'time_jump'}:
                 self.pairer = self._make_pairer(new)
-                self._jumps_seen = 0
+            if changed & {'time_jump', 'max_frame_gap'}:  # the pipeline's own time rules, kept in step
+                p = new.pipeline_params()
+                self.pipeline.params = dataclasses.replace(self.pipeline.params, time_jump_s=p.time_jump_s,
+                                                           max_gap_s=p.max_gap_s)
             if 'diagnostics_period' in changed:
                 self.destroy_timer(self._diag_timer)
                 self._diag_timer = self.create_timer(new.diagnostics_period, self.publish_diagnostics)
@@ -369,11 +379,15 @@ class TriangulationNode(Node):
             values['imu_roll_deg'], values['imu_pitch_deg'] = (float(np.degrees(a)) for a in self.attitude[:2])
         return values
 
-    def end_stale_tracks(self) -> None:
-        """End the tracks when no frame has been processed for ``max_frame_gap`` s (input stopped)."""
+    def _end_stale_tracks(self) -> None:
+        """End the tracks when no frame has been processed for ``max_frame_gap`` s (the input stopped).
+
+        Called by the worker (holding ``_lock``, with no frame queued) when it has waited a quarter
+        of that long for one."""
         since = self._last_frame_at
         if since is None or time.monotonic() - since <= self.settings.max_frame_gap:
             return
+        self._last_frame_at = None  # once per stop of the input
         with self._pipeline_lock:
             n = self.pipeline.end_stale_tracks()
             self.stats.tracks_alive = 0
@@ -382,13 +396,11 @@ class TriangulationNode(Node):
                        f'{self.settings.max_frame_gap:g} s): {n} stale tracks ended')
 
     def publish_diagnostics(self) -> None:
-        self.end_stale_tracks()
         values = self.diagnostics_values()
         st = self.stats
         new_errors = st.input_errors - self._window[2]
-        new_drops = values['pairing_drops'] + values['busy_drops'] - self._window[3]
-        self._window = (time.monotonic(), st.clouds_published, st.input_errors,
-                        values['pairing_drops'] + values['busy_drops'])
+        new_drops = values['drops'] - self._window[3]
+        self._window = (time.monotonic(), st.clouds_published, st.input_errors, values['drops'])
         if st.clouds_published == 0 or values['rate_hz'] == 0.0:
             level, message = 'warn', 'no paired frames'
         elif new_errors or new_drops:
@@ -437,12 +449,14 @@ def main(args: list[str] | None = None) -> int:
         except Exception as exc:  # noqa: BLE001 - rcl's own argument errors (e.g. an unreadable --params-file)
             print(f'{node_args.PROG}: error: {str(exc).strip().splitlines()[0]}', file=sys.stderr)
             return 2
-        node = TriangulationNode()
+        try:
+            node = TriangulationNode()
+        except (ValueError, NameValidationException) as exc:  # ParameterError, a rig the pipeline cannot use
+            if rclpy.ok():
+                rclpy.logging.get_logger(NODE_NAME).error(f'invalid parameters: {exc}')
+                return 2
+            raise
         rclpy.spin(node)
-    except ValueError as exc:  # ParameterError, or a rig the pipeline cannot use
-        if rclpy.ok():
-            rclpy.logging.get_logger(NODE_NAME).error(f'invalid parameters: {exc}')
-            code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # noqa: BLE001 - a signal shut the context down under the node or the executor: a stop

@@ -18,9 +18,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, InvalidTopicNameException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.validate_topic_name import validate_topic_name
 
 from ..pairing import DEFAULT_JUMP_NS
 from ..pipeline import PipelineParams
@@ -44,6 +45,7 @@ class Spec:
     high: float | None = None
     choices: tuple[str, ...] = ()
     read_only: bool = False
+    topic: bool = False  # a ROS topic name: checked as rcl will (a bad one must not end in a traceback)
 
     @property
     def type(self) -> Parameter.Type:
@@ -78,6 +80,12 @@ class Spec:
             raise ParameterError(f'parameter {self.name} = {value!r} is out of range [{self.low}, {self.high}]')
         if self.choices and value not in self.choices:
             raise ParameterError(f"parameter {self.name} must be one of {', '.join(self.choices)}, got {value!r}")
+        if self.topic:
+            try:
+                validate_topic_name(value)
+            except InvalidTopicNameException as exc:
+                reason = str(exc).splitlines()[0].removeprefix('Invalid topic name: ').rstrip(':')
+                raise ParameterError(f'parameter {self.name} = {value!r} is not a valid topic name: {reason}') from None
         return value
 
 
@@ -92,8 +100,9 @@ NODE_SPECS = (
          '(1: always the newest frame, the lowest latency)', int, 1, 100),
     Spec('image_transport', 'auto', "subscribe to raw Image, CompressedImage ('<image_topic>/compressed') or both",
          str, choices=('raw', 'compressed', 'auto')),
-    Spec('pressure_topic', '/rig/pressure', 'sensor_msgs/FluidPressure (absolute Pa) -> water height', str),
-    Spec('imu_topic', '/rig/imu', 'sensor_msgs/Imu -> rig attitude (reported in diagnostics)', str),
+    Spec('pressure_topic', '/rig/pressure', 'sensor_msgs/FluidPressure (absolute Pa) -> water height', str,
+         topic=True),
+    Spec('imu_topic', '/rig/imu', 'sensor_msgs/Imu -> rig attitude (reported in diagnostics)', str, topic=True),
     Spec('use_pressure', True, 'take the water-surface height from the pressure sensor', bool),
     Spec('use_imu', False, 'subscribe to the IMU and report the rig attitude', bool),
     Spec('min_frames', 3, 'publish a track from this many frames on', int, 1, 1000),
@@ -122,8 +131,9 @@ def camera_specs(cam: str) -> tuple[Spec, ...]:
     """The per-camera parameters ``<cam>.*`` (see ``rig.py``)."""
     p = f'{cam}.'
     return (
-        Spec(p + 'camera_info_topic', f'/stereo/{cam}/camera_info', 'sensor_msgs/CameraInfo topic', str),
-        Spec(p + 'image_topic', f'/stereo/{cam}/image_raw', 'raw image topic (compressed: + /compressed)', str),
+        Spec(p + 'camera_info_topic', f'/stereo/{cam}/camera_info', 'sensor_msgs/CameraInfo topic', str, topic=True),
+        Spec(p + 'image_topic', f'/stereo/{cam}/image_raw', 'raw image topic (compressed: + /compressed)', str,
+             topic=True),
         Spec(p + 'position', None, 'camera centre in the rig frame (m), required', list),
         Spec(p + 'rpy', [0.0, 0.0, 0.0], 'R_rig_cam = Rz(yaw) Ry(pitch) Rx(roll) (rad)', list),
         Spec(p + 'housing.normal', [0.0, 0.0, 1.0], 'port normal in the camera optical frame', list),

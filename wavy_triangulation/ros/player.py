@@ -48,6 +48,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from ..bag.errors import BagReadError, BagTruncatedError, one_line
+from ..bag.image_decode import decode_compressed_pixels
 from ..bag.msgtypes import ChannelInfo, known_message_type, shown_type
 from ..bag.reader import check_bag
 from ..bag.sources import iter_file
@@ -165,9 +166,7 @@ def decompressed(raw: bytes) -> bytes:
         msg = TYPESTORE.deserialize_cdr(raw, COMPRESSED)
     except Exception as exc:  # noqa: BLE001 - rosbags raises several types for damaged CDR
         raise ValueError(f'a CompressedImage does not deserialize ({one_line(exc)})') from None
-    img = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise ValueError(f'a CompressedImage ({msg.format!r}) could not be decoded')
+    img = decode_compressed_pixels(np.frombuffer(bytes(msg.data), np.uint8), msg.format)  # ImageDecodeError
     if img.dtype != np.uint8:
         img = (img >> 8).astype(np.uint8) if img.dtype == np.uint16 else img.astype(np.uint8)
     if img.ndim == 3 and img.shape[2] == 4:
