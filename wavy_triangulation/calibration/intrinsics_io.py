@@ -39,6 +39,9 @@ def read_intrinsics(path: str | Path, *, key: str = '', width: int | None = None
     supply the image size where the file has none (OpenCV stereo samples)."""
     p = Path(path)
     try:
+        if p.stat().st_size > yaml_io.PARAMETER_LIMITS.max_bytes:  # before reading it whole
+            raise IntrinsicsError(f'{p}: larger than {yaml_io.PARAMETER_LIMITS.max_bytes >> 20} MB: not an '
+                                  'intrinsics file')
         text = p.read_text(encoding='utf-8', errors='replace')
     except OSError as exc:
         raise IntrinsicsError(f'{p}: cannot read intrinsics: {exc.strerror or exc}') from None
