@@ -100,7 +100,6 @@ def test_frames_without_a_new_measurement_change_nothing(rig_and_frames: tuple) 
     with Pipeline(rig) as p:
         for f in frames[:6]:
             p.process(f)
-        before = _state(p)
         published = p.process(frames[6])
         before = _state(p)
         black = [np.zeros_like(im) for im in frames[7].images]
