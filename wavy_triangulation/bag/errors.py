@@ -1,11 +1,11 @@
-"""The bag layer's one error type, and the helper that keeps its messages to one line."""
+"""The bag layer's errors (``BagReadError`` from the package root, and its truncated case), and the helper that keeps its messages to one line."""
 from __future__ import annotations
 
+from ..errors import BagReadError
+
+__all__ = ['BagReadError', 'BagTruncatedError', 'one_line']
+
 _MAX_REASON = 240
-
-
-class BagReadError(ValueError):
-    """A bag (or a part of it) that cannot be read; the message says why in one line."""
 
 
 class BagTruncatedError(BagReadError):

@@ -14,9 +14,10 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ..errors import ImageDecodeError
 
-class ImageDecodeError(ValueError):
-    """An image message that cannot be turned into pixels."""
+
+__all__ = ['ImageDecodeError', 'decode_image', 'decode_compressed_pixels', 'png_damage']
 
 
 _CHANNELS = {'mono8': 1, '8uc1': 1, 'mono16': 1, '16uc1': 1, 'rgb8': 3, 'bgr8': 3, 'rgba8': 4, 'bgra8': 4}

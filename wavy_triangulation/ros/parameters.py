@@ -23,14 +23,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.validate_topic_name import validate_topic_name
 
+from ..errors import ParameterError
 from ..pairing import DEFAULT_JUMP_NS
 from ..pipeline import PipelineParams
 from ..rig import RigConfig, parse_rig
 from ..vision.front_end import FrontEndParams
-
-
-class ParameterError(ValueError):
-    """A parameter with a wrong type or value; the message names it."""
 
 
 @dataclass(frozen=True)
