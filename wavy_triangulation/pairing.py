@@ -31,8 +31,12 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+from .settings.table import default
+
 MAX_PROBLEMS = 1000
-DEFAULT_JUMP_NS = 500_000_000  # beyond this a stamp is on another time line (a loop, a stray, a gap)
+DEFAULT_SLOP_NS = int(round(default('slop') * 1e9))
+# beyond this a stamp is on another time line (a loop, a stray, a gap)
+DEFAULT_JUMP_NS = int(round(default('time_jump') * 1e9))
 CONFIRM = 2  # messages per stream on a new time line before a jump is believed
 
 
@@ -66,8 +70,8 @@ class ApproximateTimePairer:
     """``add(view, stamp_ns, item)`` -> list of completed sets ``(stamps, items)`` (one entry per view)."""
 
     n_views: int
-    slop_ns: int = 10_000_000
-    queue_size: int = 10
+    slop_ns: int = DEFAULT_SLOP_NS
+    queue_size: int = default('queue_size')
     jump_ns: int = DEFAULT_JUMP_NS
     stats: PairingStats = field(default_factory=PairingStats)
 

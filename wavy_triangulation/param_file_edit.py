@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import yaml
 
-from .rig import node_key
+from .settings.parameter_file import node_key
 
 Value = float | int | str | bool | Sequence[float]
 

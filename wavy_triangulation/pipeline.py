@@ -35,8 +35,8 @@ from .bag.stereo_frames import StereoFrame
 from .estimation.track_accumulator import AccumulatorConfig, TrackAccumulator, TrackBatch
 from .estimation.track_estimate import EstimateStatus
 from .geometry import LensModel
-from .pairing import DEFAULT_JUMP_NS
 from .rig import RigConfig
+from .settings.table import default
 from .vision.front_end import FrontEnd, FrontEndParams
 
 
@@ -46,10 +46,10 @@ class PipelineParams:
 
     front_end: FrontEndParams = field(default_factory=FrontEndParams)
     accumulator: AccumulatorConfig = field(default_factory=AccumulatorConfig)
-    min_frames: int = 3              # publish a track's estimate from this many frames on
+    min_frames: int = default('min_frames')  # publish a track's estimate from this many frames on
     depth_tolerance_m: float = 0.005  # water-height change that rebuilds the cameras
-    time_jump_s: float = DEFAULT_JUMP_NS / 1e9  # stamps this far back restart the tracks; less: dropped
-    max_gap_s: float = 1.0           # this long without a measured frame ends the tracks
+    time_jump_s: float = default('time_jump')  # stamps this far back restart the tracks; less: dropped
+    max_gap_s: float = default('max_frame_gap')  # this long without a measured frame ends the tracks
 
     def __post_init__(self) -> None:
         if not isinstance(self.min_frames, (int, np.integer)) or self.min_frames < 1:

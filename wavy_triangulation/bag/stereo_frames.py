@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import LensModel
-from ..pairing import DEFAULT_JUMP_NS, ApproximateTimePairer, PairingStats
+from ..pairing import DEFAULT_JUMP_NS, DEFAULT_SLOP_NS, ApproximateTimePairer, PairingStats
 from ..rig import RigConfig
+from ..settings.table import default
 from .image_decode import ImageDecodeError, decode_image
 from .reader import BagReadError, read_messages
 
@@ -55,10 +56,12 @@ class InputReport:
     problems: list[str] = field(default_factory=list)
 
 
-def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = 10_000_000, queue_size: int = 10,
-                  jump_ns: int = DEFAULT_JUMP_NS, pressure_topic: str = '/rig/pressure',
+def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = DEFAULT_SLOP_NS,
+                  queue_size: int = default('queue_size'), jump_ns: int = DEFAULT_JUMP_NS,
+                  pressure_topic: str | None = default('pressure_topic'),
                   report: InputReport | None = None) -> Iterator[StereoFrame]:
-    """Paired frames of ``bag`` in time order (see the module docstring)."""
+    """Paired frames of ``bag`` in time order (see the module docstring); ``pressure_topic`` None: no
+    pressure is read (the water height stays the parameter's)."""
     cams = rig.cameras
     image_topics = {}
     for i, cam in enumerate(cams):
@@ -74,7 +77,7 @@ def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = 10_000_000,
     problems: list[str] = []  # for the next frame
     pending: StereoFrame | None = None  # held until the log moves past its stamp: CameraInfo logged
     # at the image's own stamp (after it) still belongs to that frame
-    messages = read_messages(bag, topics=[*image_topics, *info_topics, pressure_topic])
+    messages = read_messages(bag, topics=[*image_topics, *info_topics, *([pressure_topic] if pressure_topic else [])])
     while True:
         try:
             item = next(messages, None)

@@ -17,7 +17,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..rig import flatten_parameters, parse_rig, rotation_from_rpy
+from ..rig import rotation_from_rpy
+from ..settings.parameter_file import flatten_parameters
+from ..settings.settings import settings_from_dotted
 
 
 @dataclass(frozen=True)
@@ -49,7 +51,7 @@ def rpy_from_rotation(rot: np.ndarray) -> np.ndarray:
 
 def rig_parameters(cameras: Sequence[CalibratedCamera], *, water_index: float, surface_height: float,
                    frame_id: str = 'rig', node: str = 'triangulation_node', air_index: float = 1.0) -> dict:
-    """The parameter tree (module docstring), checked by :func:`rig.parse_rig`."""
+    """The parameter tree (module docstring), checked by :func:`settings.settings.settings_from_dotted`."""
     centres = np.array([c.centre for c in cameras], dtype=np.float64)
     origin = centres.mean(axis=0)
     params: dict = {'frame_id': frame_id, 'cameras': [c.name for c in cameras],
@@ -65,7 +67,7 @@ def rig_parameters(cameras: Sequence[CalibratedCamera], *, water_index: float, s
                         'distances': [round(float(v), 9) for v in cam.distances],
                         'indices': [round(float(v), 9) for v in cam.indices]},
         }
-    parse_rig(flatten_parameters(params))  # the node must load it as is: fail here, naming the parameter
+    settings_from_dotted(flatten_parameters(params))  # the node must load it as is: fail here, naming the parameter
     return {node: {'ros__parameters': params}}
 
 

@@ -21,7 +21,8 @@ import numpy as np
 
 from ..bag import read_messages
 from ..geometry import LensModel, RefractiveCamera
-from ..rig import RigConfig, load_rig
+from ..rig import RigConfig
+from ..settings.settings import load_settings
 
 _GRID = (64, 48)
 
@@ -30,16 +31,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('bag', help='rosbag2 directory or .mcap file with the CameraInfo topics')
     parser.add_argument('--params', required=True, help='ROS 2 parameter file describing the rig')
     parser.add_argument('--node', default=None, help='node name in the parameter file (default: the only one)')
-    parser.add_argument('--pressure-topic', default='/rig/pressure', help='FluidPressure topic (default %(default)s)')
+    parser.add_argument('--pressure-topic', default=None,
+                        help="FluidPressure topic (default: the parameter file's pressure_topic, if use_pressure)")
     parser.add_argument('--heights', type=float, nargs='+', default=[1.0, 1.5, 2.0],
                         help='heights above the rig origin (m) for footprints (default %(default)s)')
 
 
-def _first_messages(bag: str, rig: RigConfig, pressure_topic: str) -> tuple[dict[str, LensModel], float | None]:
+def _first_messages(bag: str, rig: RigConfig, pressure_topic: str | None,
+                    ) -> tuple[dict[str, LensModel], float | None]:
     by_topic = {cam.camera_info_topic: cam.name for cam in rig.cameras}
     lenses: dict[str, LensModel] = {}
     pressure = None
-    for item in read_messages(bag, topics=[*by_topic, pressure_topic]):
+    for item in read_messages(bag, topics=[*by_topic, *([pressure_topic] if pressure_topic else [])]):
         if item.topic == pressure_topic:
             if pressure is None:
                 pressure = float(item.message.fluid_pressure)
@@ -48,7 +51,7 @@ def _first_messages(bag: str, rig: RigConfig, pressure_topic: str) -> tuple[dict
                 lenses[by_topic[item.topic]] = LensModel.from_camera_info(item.message)
             except ValueError as exc:
                 raise ValueError(f'{item.topic}: {exc}') from None
-        if len(lenses) == len(by_topic) and pressure is not None:
+        if len(lenses) == len(by_topic) and (pressure is not None or pressure_topic is None):
             break
     missing = [f'{name} ({topic})' for topic, name in by_topic.items() if name not in lenses]
     if missing:
@@ -98,13 +101,15 @@ def describe_camera(cam: RefractiveCamera, other: RefractiveCamera | None, heigh
 
 
 def run(args: argparse.Namespace) -> int:
-    rig = load_rig(args.params, node_name=args.node)
+    settings = load_settings(args.params, node_name=args.node)
+    rig = settings.rig
+    pressure_topic = args.pressure_topic or settings.pressure_topic
     for h in args.heights:
         if not np.isfinite(h) or h <= rig.water.surface_height:
             raise ValueError(f'--heights: {h} m is not above the water surface ({rig.water.surface_height} m)')
-    lenses, surface = _first_messages(args.bag, rig, args.pressure_topic)
+    lenses, surface = _first_messages(args.bag, rig, pressure_topic)
     cameras = rig.build_cameras(lenses, surface_height=surface)
-    source = f'from {args.pressure_topic}' if surface is not None else 'from the parameters'
+    source = f'from {pressure_topic}' if surface is not None else 'from the parameters'
     height = cameras[rig.cameras[0].name].interface.offset
     print(f'rig frame {rig.frame_id!r}: {len(cameras)} cameras, water surface at z = {height:.4f} m ({source}), '
           f'water index {rig.water.index}')

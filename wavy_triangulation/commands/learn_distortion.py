@@ -19,7 +19,7 @@ from typing import Any
 
 from ..bag.stereo_frames import stereo_frames
 from ..param_file_edit import set_parameters
-from ..rig import load_rig
+from ..settings.settings import load_settings
 from ..vision.distortion_learning import describe, learn_distortion, track_table
 from ..vision.front_end import FrontEnd
 
@@ -33,11 +33,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    rig = load_rig(args.params, node_name=args.node)
+    settings = load_settings(args.params, node_name=args.node)
+    rig, pairing = settings.rig, settings.pairing
     front: FrontEnd | None = None
     outputs = []
     reported = 0
-    for frame in stereo_frames(args.bag, rig):
+    for frame in stereo_frames(args.bag, rig, slop_ns=pairing.slop_ns, queue_size=pairing.queue_size,
+                               jump_ns=pairing.jump_ns, pressure_topic=settings.pressure_topic):
         for p in frame.problems:
             print(f'learn-distortion: {p}', file=sys.stderr)
         if front is None:

@@ -45,12 +45,12 @@ from ..bag.reader import BagReadError, bag_topics, check_bag, read_messages
 from ..bag.stereo_frames import InputReport, stereo_frames
 from ..bag.writer import BagWriter
 from ..marker_cdr import MSGTYPE as MARKERS, MarkerArrayEncoder
-from ..pipeline import FrameEstimates, Pipeline, PipelineParams
-from ..pipeline_config import PairingSettings, pipeline_settings
+from ..pipeline import FrameEstimates, Pipeline
 from ..prefetch import prefetch
 from ..problem_log import ProblemLog
 from ..progress import ProgressBar
-from ..rig import RigConfig, parse_rig, read_parameter_file
+from ..rig import RigConfig
+from ..settings.settings import Settings, load_settings
 from ..stop import GracefulStop
 
 
@@ -131,14 +131,8 @@ class _Tally:
     published: int = 0   # estimates written
 
 
-def _load(args: argparse.Namespace) -> tuple[RigConfig, PipelineParams, PairingSettings]:
-    params = read_parameter_file(args.params, node_name=args.node)
-    try:
-        rig = parse_rig(params)
-        pipeline_params, pairing = pipeline_settings(params)
-    except ValueError as exc:
-        raise ValueError(f'{args.params}: {exc}') from None
-    return rig, pipeline_params, pairing
+def _load(args: argparse.Namespace) -> Settings:
+    return load_settings(args.params, node_name=args.node)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -147,7 +141,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
-    rig, pipeline_params, pairing = _load(args)
+    settings = _load(args)
+    rig, pipeline_params, pairing = settings.rig, settings.pipeline, settings.pairing
     bag = Path(args.bag)
     check_bag(bag)
     used_topics = image_topics(bag, rig)
@@ -168,7 +163,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
             ProgressBar(total or 1, 'replay', enabled=not args.quiet and total > 0) as bar:
         try:
             frames_in = stereo_frames(bag, rig, slop_ns=pairing.slop_ns, queue_size=pairing.queue_size,
-                                      jump_ns=pairing.jump_ns, report=seen)
+                                      jump_ns=pairing.jump_ns, pressure_topic=settings.pressure_topic, report=seen)
             # reading and png decoding overlap the pipeline; closed (its thread joined) on any exit
             with closing(prefetch(frames_in, depth=4)) as ahead:
                 following = next(ahead, None)
@@ -206,7 +201,8 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
             out.incomplete()
         if args.with_inputs and out.complete:
             wanted = {c.image_topic for c in rig.cameras} | {c.image_topic + '/compressed' for c in rig.cameras} \
-                | {c.camera_info_topic for c in rig.cameras} | {'/rig/pressure', '/rig/imu'}
+                | {c.camera_info_topic for c in rig.cameras} \
+                | {settings.inputs.pressure_topic, settings.inputs.imu_topic}
             for item in read_messages(bag, topics=wanted):
                 if stop.requested:  # the copy is part of the run: stopped, it is incomplete
                     out.incomplete()

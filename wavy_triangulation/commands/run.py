@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import argparse
 
-from ..rig import read_parameter_file
+from ..errors import ParameterError
+from ..settings.parameter_file import read_parameter_file
+from ..settings.settings import load_settings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,17 +28,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def check_parameter_file(path: str) -> None:
-    """ValueError naming the file and the parameter if the node could not run with it."""
+    """ParameterError naming the file and the parameter if the node could not run with it."""
     from ..ros.node import NODE_NAME
-    from ..ros.parameters import settings_from_dotted
     try:
-        dotted = read_parameter_file(path, node_name=NODE_NAME)
-    except ValueError:
-        dotted = read_parameter_file(path, node_name='/**')
-    try:
-        settings_from_dotted(dotted)
-    except ValueError as exc:
-        raise ValueError(f'{path}: {exc}') from None
+        read_parameter_file(path, node_name=NODE_NAME)
+        node = NODE_NAME
+    except ParameterError:
+        node = '/**'
+    load_settings(path, node_name=node)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -54,7 +54,9 @@ from ..vision import birth_worker
 from . import dds_profile, graph_check, node_args
 from .conversions import (ImageDecodeError, attitude_from_imu, diagnostic_status, image_to_grey, lens_from_info,
                           point_cloud, stamp_ns, to_time)
-from .parameters import NodeSettings, ParameterError, declare_parameters, read_settings, unknown_overrides
+from ..errors import ParameterError
+from ..settings.settings import Settings
+from .parameters import declare_parameters, live_pipeline_params, read_settings
 
 NODE_NAME = 'triangulation_node'
 # relative to the node's namespace (DESIGN.md): one node per rig under /rig1, /rig2 keeps its own outputs;
@@ -95,11 +97,9 @@ class TriangulationNode(Node):
         self.stats = NodeStats()
         self.latencies_ms: deque[float] = deque(maxlen=900)
         self.processing_ms: deque[float] = deque(maxlen=900)
-        self.settings: NodeSettings = declare_parameters(self)
-        for name in unknown_overrides(self):
-            self._warn('unknown:' + name, f'parameter {name} is not used by {NODE_NAME} (typo?)')
+        self.settings: Settings = declare_parameters(self)  # an unknown name too: ParameterError
         s = self.settings
-        self.pipeline = Pipeline(s.rig, s.pipeline_params())
+        self.pipeline = Pipeline(s.rig, live_pipeline_params(s))
         # the executor thread (image callbacks) waits for the GIL while the worker runs numpy: at the
         # default 5 ms switch interval an image callback could wait 10-20 ms under load; 1 ms
         # hands the GIL over sooner (bench/live_latency.py p95)
@@ -131,23 +131,24 @@ class TriangulationNode(Node):
         self._boxes_encoder: tuple[tuple[str, float], MarkerArrayEncoder] | None = None
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self._diag_timer = self.create_timer(s.diagnostics_period, self.publish_diagnostics)
+        self._diag_timer = self.create_timer(s.outputs.diagnostics_period, self.publish_diagnostics)
         # a second instance or another publisher on our topics: warned, rarely (graph_check)
         graph_check.watch(self, (self.points_pub.topic_name, self.boxes_pub.topic_name), self.log_lines)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f'{len(s.rig.cameras)} cameras ({", ".join(c.name for c in s.rig.cameras)}), '
-                               f'frame {s.frame_id!r}, slop {s.slop * 1e3:.1f} ms, transport {s.image_transport}')
+                               f'frame {s.frame_id!r}, slop {s.pairing.slop_ns / 1e6:.1f} ms, '
+                               f'transport {s.inputs.image_transport}')
 
     # ------------------------------------------------------------ set-up
-    def _make_pairer(self, s: NodeSettings) -> ApproximateTimePairer:
+    def _make_pairer(self, s: Settings) -> ApproximateTimePairer:
         """A pairer for settings ``s``; a rebuilt one keeps counting where the old one was (diagnostics)."""
         old = getattr(self, 'pairer', None)
-        return ApproximateTimePairer(len(s.rig.cameras), s.slop_ns, s.queue_size, int(round(s.time_jump * 1e9)),
+        return ApproximateTimePairer(len(s.rig.cameras), s.pairing.slop_ns, s.pairing.queue_size, s.pairing.jump_ns,
                                      **({'stats': old.stats} if old is not None else {}))
 
     def _subscribe(self) -> None:
-        s, qos = self.settings, qos_profile_sensor_data
-        for view, cam in enumerate(s.rig.cameras):
+        s, qos = self.settings.inputs, qos_profile_sensor_data
+        for view, cam in enumerate(self.settings.rig.cameras):
             if s.image_transport in ('raw', 'auto'):
                 self.create_subscription(Image, cam.image_topic,
                                          lambda m, v=view: self.on_image(m, v, 'raw'), qos)
@@ -165,7 +166,7 @@ class TriangulationNode(Node):
         """Log ``text`` unless the same kind was logged less than ``warn_period`` ago."""
         self.stats.warnings += 1
         now = time.monotonic()
-        period = self.settings.warn_period if hasattr(self, 'settings') else 1.0
+        period = self.settings.node.warn_period if hasattr(self, 'settings') else 1.0
         if now - self._last_warn.get(key, -1e18) < period:
             self._suppressed[key] = self._suppressed.get(key, 0) + 1
             return
@@ -199,13 +200,14 @@ class TriangulationNode(Node):
         try:
             self.surface_height = self.settings.rig.water.surface_height_from_pressure(float(msg.fluid_pressure))
         except ValueError as exc:
-            self._input_error('pressure', f'{self.settings.pressure_topic}: {exc}: kept the previous water height')
+            self._input_error('pressure',
+                              f'{self.settings.inputs.pressure_topic}: {exc}: kept the previous water height')
 
     def on_imu(self, msg: Imu) -> None:
         try:
             self.attitude = attitude_from_imu(msg)
         except ValueError as exc:
-            self._input_error('imu', f'{self.settings.imu_topic}: {exc}')
+            self._input_error('imu', f'{self.settings.inputs.imu_topic}: {exc}')
 
     def on_image(self, msg: Image | CompressedImage, view: int, transport: str) -> None:
         """Decode one camera image and feed the pairer; process every completed set."""
@@ -228,13 +230,13 @@ class TriangulationNode(Node):
             sets = self.pairer.add(view, stamp, image)
             self._check_pairing()
             for stamps, items in sets:
-                surface = self.surface_height if self.settings.use_pressure else None
+                surface = self.surface_height if self.settings.inputs.use_pressure else None
                 self._pending.append((stamps, items, dict(self._lenses), surface, dict(self._refused)))
-                if len(self._pending) > self.settings.processing_queue:
+                if len(self._pending) > self.settings.node.processing_queue:
                     self._pending.popleft()
                     self.stats.frames_dropped_busy += 1
                     self._warn('busy', 'processing is falling behind: oldest paired frame dropped '
-                               f'(processing_queue {self.settings.processing_queue})')
+                               f'(processing_queue {self.settings.node.processing_queue})')
                 self._wake.notify()
 
     def _check_pairing(self) -> None:
@@ -252,7 +254,7 @@ class TriangulationNode(Node):
         while True:
             with self._lock:
                 while not self._pending and not self._stopping:
-                    if not self._wake.wait(timeout=self.settings.max_frame_gap / 4):
+                    if not self._wake.wait(timeout=self.settings.pipeline.max_gap_s / 4):
                         self._end_stale_tracks()
                 if self._stopping:
                     return
@@ -298,7 +300,7 @@ class TriangulationNode(Node):
         frame_id = self.settings.frame_id
         self.points_pub.publish(point_cloud(est, frame_id))
         now = self.get_clock().now().nanoseconds  # latency: image stamp -> PointCloud2 published
-        key = (frame_id, self.settings.box_color_scale)
+        key = (frame_id, self.settings.outputs.box_color_scale)
         if self._boxes_encoder is None or self._boxes_encoder[0] != key:
             self._boxes_encoder = (key, MarkerArrayEncoder(*key))
         # serialised with numpy: rclpy's own conversion of 200 markers costs ~50 ms (marker_cdr)
@@ -337,17 +339,17 @@ class TriangulationNode(Node):
             if changed - _LIVE_PARAMS - _RESTART_PARAMS:  # the rig or the pipeline settings
                 self._pending.clear()
                 self.pipeline.close()
-                self.pipeline = Pipeline(new.rig, new.pipeline_params())
+                self.pipeline = Pipeline(new.rig, live_pipeline_params(new))
                 self.get_logger().info(f'rebuilt the pipeline for {", ".join(sorted(changed))}: tracks restarted')
             if changed & {'slop', 'queue_size', 'time_jump'}:
                 self.pairer = self._make_pairer(new)
             if changed & {'time_jump', 'max_frame_gap'}:  # the pipeline's own time rules, kept in step
-                p = new.pipeline_params()
+                p = new.pipeline
                 self.pipeline.params = dataclasses.replace(self.pipeline.params, time_jump_s=p.time_jump_s,
                                                            max_gap_s=p.max_gap_s)
             if 'diagnostics_period' in changed:
                 self.destroy_timer(self._diag_timer)
-                self._diag_timer = self.create_timer(new.diagnostics_period, self.publish_diagnostics)
+                self._diag_timer = self.create_timer(new.outputs.diagnostics_period, self.publish_diagnostics)
             if changed & _RESTART_PARAMS:
                 self.get_logger().warning(f'{", ".join(sorted(changed & _RESTART_PARAMS))}: '
                                           'takes effect when the node restarts')
@@ -385,7 +387,7 @@ class TriangulationNode(Node):
         Called by the worker (holding ``_lock``, with no frame queued) when it has waited a quarter
         of that long for one."""
         since = self._last_frame_at
-        if since is None or time.monotonic() - since <= self.settings.max_frame_gap:
+        if since is None or time.monotonic() - since <= self.settings.pipeline.max_gap_s:
             return
         self._last_frame_at = None  # once per stop of the input
         with self._pipeline_lock:
@@ -393,7 +395,7 @@ class TriangulationNode(Node):
             self.stats.tracks_alive = 0
         if n:
             self._warn('stale', f'no frame for {time.monotonic() - since:.1f} s (max_frame_gap '
-                       f'{self.settings.max_frame_gap:g} s): {n} stale tracks ended')
+                       f'{self.settings.pipeline.max_gap_s:g} s): {n} stale tracks ended')
 
     def publish_diagnostics(self) -> None:
         values = self.diagnostics_values()

@@ -39,6 +39,7 @@ import numpy as np
 from ..estimation.distortion_model import DistortionModel
 from ..estimation.gauss_newton import JACOBIAN_STEP_M
 from ..geometry import RefractiveCamera
+from ..settings.table import default
 from . import birth_worker
 from .frame_check import FrameChecker, FrameCheckParams
 from .lk_tracker import Reason, TrackerParams, extract_templates, refresh_templates, track
@@ -53,7 +54,7 @@ REASON_NAMES = {**{int(r): r.name.lower() for r in Reason}, STEREO: 'stereo'}
 class FrontEndParams:
     """Track management (validated on construction)."""
 
-    max_tracks: int = 300
+    max_tracks: int = default('max_tracks')
     spawn_every: int = 20
     respawn_below: float = 0.5      # below this share of max_tracks, match 4x as often
     cell_px: int = 10               # an image cell with a live track gets no new one

@@ -1,0 +1,167 @@
+"""The one table of every parameter of ``wavy_triangulation`` (a ``ros__parameters`` file, the node).
+
+Each :class:`Parameter` says its name, type, default, range, unit, description and the group
+it configures. Camera parameters (group ``camera``) exist once per name in ``cameras``, as
+``<camera>.<name>``; a ``{camera}`` in their default is that camera's name. This module is
+plain data: the settings module validates a file's values against it, the node declares its
+ROS parameters (descriptors with these ranges) from it, and the documentation's settings
+table is generated from it (:mod:`.docs`). It imports nothing of the package, so every module
+may take its defaults from here (:func:`default`).
+"""
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Any
+
+
+class Kind(enum.Enum):
+    """A parameter's type (the ROS parameter types the table uses)."""
+
+    DOUBLE = 'double'
+    INTEGER = 'integer'
+    BOOL = 'bool'
+    STRING = 'string'
+    DOUBLE_ARRAY = 'double[]'
+    STRING_ARRAY = 'string[]'
+
+
+class Group(enum.Enum):
+    """What a parameter configures (the settings dataclass that holds it)."""
+
+    RIG = 'rig'
+    CAMERA = 'camera'
+    PIPELINE = 'pipeline'
+    PAIRING = 'pairing'
+    INPUTS = 'inputs'
+    OUTPUTS = 'outputs'
+    NODE = 'node'
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One parameter. ``default`` None: required, unless ``default_text`` says what stands in for it
+    (a value that depends on others). ``low``/``high``: the closed range ``[low, high]`` of a number
+    (``low_open``: ``(low, high]``); ``length``: the number of elements of a ``double[]``."""
+
+    name: str
+    group: Group
+    kind: Kind
+    default: Any
+    description: str
+    unit: str = ''
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    length: int | None = None
+    choices: tuple[str, ...] = ()
+    read_only: bool = False
+    topic: bool = False  # a ROS topic name (checked by rcl's rules)
+    default_text: str = ''
+
+    @property
+    def required(self) -> bool:
+        return self.default is None and not self.default_text
+
+    def range_text(self) -> str:
+        """The range as written in messages and the docs: ``[1, 100]``, ``(0.0, 1.0]``, or ''."""
+        if self.low is None:
+            return ''
+        return f"{'(' if self.low_open else '['}{self.low!r}, {self.high!r}]"
+
+    def default_for(self, camera: str) -> Any:
+        """The default of ``<camera>.<name>`` (``{camera}`` replaced)."""
+        if isinstance(self.default, str):
+            return self.default.replace('{camera}', camera)
+        return self.default
+
+
+_R, _C, _P, _Q, _I, _O, _N = (Group.RIG, Group.CAMERA, Group.PIPELINE, Group.PAIRING, Group.INPUTS,
+                              Group.OUTPUTS, Group.NODE)
+_D, _INT, _B, _S, _DA, _SA = (Kind.DOUBLE, Kind.INTEGER, Kind.BOOL, Kind.STRING, Kind.DOUBLE_ARRAY,
+                              Kind.STRING_ARRAY)
+
+PARAMETERS: tuple[Parameter, ...] = (
+    # the rig: frame, water, distortion model, cameras
+    Parameter('frame_id', _R, _S, 'rig', 'gravity-aligned rig frame (+z to the zenith) of the outputs'),
+    Parameter('water.index', _R, _D, 1.333, 'refractive index of the water', low=1.0, high=2.0),
+    Parameter('water.air_index', _R, _D, 1.0, 'refractive index of the air', low=1.0, high=2.0),
+    Parameter('water.surface_height', _R, _D, 0.15, 'z of the flat water surface in the rig frame (replaced by '
+              'the pressure sensor when use_pressure)', 'm', -100.0, 100.0),
+    Parameter('water.density', _R, _D, 1000.0, 'water density, for pressure -> depth', 'kg/m^3', 500.0, 2000.0),
+    Parameter('water.atmospheric_pressure', _R, _D, 101325.0, 'air pressure at the surface', 'Pa', 0.0, 2e5),
+    Parameter('water.pressure_sensor_z', _R, _D, 0.0, 'z of the pressure sensor in the rig frame', 'm',
+              -100.0, 100.0),
+    Parameter('distortion.kind', _R, _S, 'mixture', 'distortion model: Gaussian (eq. 13) or mixture (eq. 40)',
+              choices=('gaussian', 'mixture')),
+    Parameter('distortion.alpha', _R, _D, 0.98, 'core weight of the mixture', low=0.0, high=1.0, low_open=True),
+    Parameter('distortion.tail_scale', _R, _D, 7.0, 'tail sigma / core sigma of the mixture', low=1.0,
+              high=100.0, low_open=True),
+    Parameter('cameras', _R, _SA, ['left', 'right'], 'camera names, in view order (restart to change)',
+              read_only=True),
+    # per camera: <camera>.<name>
+    Parameter('camera_info_topic', _C, _S, '/stereo/{camera}/camera_info', 'sensor_msgs/CameraInfo topic',
+              topic=True),
+    Parameter('image_topic', _C, _S, '/stereo/{camera}/image_raw',
+              "image topic (sensor_msgs/Image; CompressedImage on '<image_topic>/compressed')", topic=True),
+    Parameter('position', _C, _DA, None, 'camera centre in the rig frame', 'm', length=3),
+    Parameter('rpy', _C, _DA, [0.0, 0.0, 0.0], 'R_rig_cam = Rz(yaw) Ry(pitch) Rx(roll); 0: looking straight '
+              'up, image right = rig +x', 'rad', length=3),
+    Parameter('housing.normal', _C, _DA, [0.0, 0.0, 1.0], 'port normal in the camera optical frame', length=3),
+    Parameter('housing.distances', _C, _DA, None, 'd0 (centre to port), then the layer thicknesses', 'm',
+              default_text='[] (the lens in the water)'),
+    Parameter('housing.indices', _C, _DA, None, 'refractive indices, inside ... water (ends with water.index)',
+              default_text='[water.index]'),
+    Parameter('distortion.covariance', _C, _DA, [9.0, 0.0, 0.0, 9.0], 'Sigma_x, row-major 2x2 (learn-distortion '
+              'measures it)', 'px^2', length=4),
+    # the pipeline
+    Parameter('min_frames', _P, _INT, 3, 'publish a track from this many frames on', low=1, high=1000),
+    Parameter('max_tracks', _P, _INT, 300, 'most tracks kept at once', low=1, high=5000),
+    Parameter('max_frame_gap', _P, _D, 1.0, 'this long without a frame ends the live tracks (their pixels are '
+              'stale)', 's', 0.01, 3600.0),
+    # pairing of the cameras' images (time_jump: the pipeline's too)
+    Parameter('slop', _Q, _D, 0.01, 'approximate-time pairing: most stamp difference within a frame', 's',
+              0.0, 1.0),
+    Parameter('queue_size', _Q, _INT, 10, 'approximate-time pairing: images kept per camera while waiting',
+              low=1, high=100),
+    Parameter('time_jump', _Q, _D, 0.5, 'stamps this far from the others are another time line: a jump back by '
+              'more restarts the tracks (a looped bag), less far back is reordering; larger than slop', 's',
+              0.05, 3600.0),
+    # inputs
+    Parameter('image_transport', _I, _S, 'auto', "subscribe to raw Image, CompressedImage "
+              "('<image_topic>/compressed') or both (the node)", choices=('raw', 'compressed', 'auto')),
+    Parameter('pressure_topic', _I, _S, '/rig/pressure', 'sensor_msgs/FluidPressure (absolute) -> water height',
+              topic=True),
+    Parameter('use_pressure', _I, _B, True, 'take the water-surface height from the pressure sensor'),
+    Parameter('imu_topic', _I, _S, '/rig/imu', 'sensor_msgs/Imu -> rig attitude (reported in diagnostics)',
+              topic=True),
+    Parameter('use_imu', _I, _B, False, 'subscribe to the IMU and report the rig attitude'),
+    # outputs
+    Parameter('output_frame_id', _O, _S, '', 'frame_id of the outputs (empty: frame_id)'),
+    Parameter('box_color_scale', _O, _D, 0.2, 'box side drawn fully red in the MarkerArray', 'm', 1e-3, 10.0),
+    Parameter('diagnostics_period', _O, _D, 1.0, 'time between /diagnostics messages (the node)', 's',
+              0.05, 60.0),
+    # the node
+    Parameter('processing_queue', _N, _INT, 1, 'paired frames waiting for the worker; beyond it the oldest is '
+              'dropped (1: always the newest frame)', low=1, high=100),
+    Parameter('warn_period', _N, _D, 1.0, 'the same kind of warning is logged at most once per this long', 's',
+              0.0, 3600.0),
+)
+
+BY_NAME: dict[str, Parameter] = {p.name: p for p in PARAMETERS if p.group is not Group.CAMERA}
+CAMERA_PARAMETERS: dict[str, Parameter] = {p.name: p for p in PARAMETERS if p.group is Group.CAMERA}
+
+# parameters rclpy declares on every node (time source, type description service) or on request
+# (QoS overrides of publishers and subscriptions): a parameter file may set them
+ROS_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+ROS_PARAMETER_PREFIXES = ('qos_overrides.',)
+
+
+def default(name: str) -> Any:
+    """The table's default of the (non-camera) parameter ``name``: the one source of every default."""
+    return BY_NAME[name].default
+
+
+def is_ros_parameter(name: str) -> bool:
+    """Is ``name`` one of rclpy's own node parameters (not the package's)?"""
+    return name in ROS_PARAMETERS or name.startswith(ROS_PARAMETER_PREFIXES)
