@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from wavy_triangulation.param_file_edit import set_parameters
-from wavy_triangulation.rig import flatten_parameters
+from wavy_triangulation.settings.parameter_file import flatten_parameters
 
 FILE = """\
 # my rig: measured 2024-05-02   (a comment the user wrote)
@@ -85,7 +85,7 @@ def test_no_such_node_is_one_line() -> None:
 
 
 def test_the_block_is_found_as_every_reader_finds_it() -> None:
-    # a key rcl matches in any namespace: learn-distortion writes where load_rig read
+    # a key rcl matches in any namespace: learn-distortion writes where load_settings read
     text = FILE.replace('\ntriangulation_node:', '\n/**/triangulation_node:') if '\ntriangulation_node:' in FILE \
         else FILE.replace('triangulation_node:', '/**/triangulation_node:', 1)
     out = set_parameters(text, NEW, node='triangulation_node')

@@ -9,15 +9,14 @@ import pytest
 
 from wavy_triangulation.bag.stereo_frames import stereo_frames
 from wavy_triangulation.pipeline import Pipeline, PipelineParams
-from wavy_triangulation.pipeline_config import pipeline_settings
-from wavy_triangulation.rig import load_rig
+from wavy_triangulation.settings.settings import load_settings
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope='module')
 def rig_and_frames() -> tuple:
-    rig = load_rig(REPO / 'config' / 'pool_rig.yaml')
+    rig = load_settings(REPO / 'config' / 'pool_rig.yaml').rig
     return rig, list(stereo_frames(REPO / 'bags' / 'pool', rig))[:12]
 
 
@@ -121,20 +120,10 @@ def test_frames_without_a_new_measurement_change_nothing(rig_and_frames: tuple) 
         assert any('no CameraInfo' in m for m in p.process(nolens).problems)
 
 
-def test_pipeline_settings_are_validated() -> None:
-    params, pairing = pipeline_settings({'slop': 0.02, 'queue_size': 5, 'min_frames': 2, 'max_tracks': 100})
-    assert pairing.slop_ns == 20_000_000 and pairing.queue_size == 5
-    assert params.min_frames == 2 and params.front_end.max_tracks == 100
-    for bad, name in (({'slop': 'x'}, 'slop'), ({'queue_size': 0}, 'queue_size'), ({'min_frames': 1.5}, 'min_frames'),
-                      ({'max_tracks': True}, 'max_tracks'), ({'slop': 2.0}, 'slop')):
-        with pytest.raises(ValueError, match=name):
-            pipeline_settings(bad)
+def test_pipeline_params_are_validated() -> None:
+    # (the parameter file's values: test/settings/test_settings.py)
     with pytest.raises(ValueError, match='min_frames'):
         PipelineParams(min_frames=0)
-    with pytest.raises(ValueError, match='time_jump .* larger than slop'):
-        pipeline_settings({'slop': 0.2, 'time_jump': 0.1})
-    params, pairing = pipeline_settings({'time_jump': 2.0, 'max_frame_gap': 5.0})
-    assert params.time_jump_s == 2.0 and pairing.jump_ns == 2_000_000_000 and params.max_gap_s == 5.0
     assert np.isfinite(PipelineParams().depth_tolerance_m)
 
 

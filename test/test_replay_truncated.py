@@ -35,7 +35,7 @@ def test_the_frame_in_hand_when_the_bag_breaks_off_is_still_yielded(tmp_path: Pa
 
     from wavy_triangulation.bag import BagReadError, read_messages
     from wavy_triangulation.bag.stereo_frames import stereo_frames
-    from wavy_triangulation.rig import load_rig
+    from wavy_triangulation.settings.settings import load_settings
     src = REPO / 'bags' / 'pool'
     cut = tmp_path / 'pool'
     shutil.copytree(src, cut)
@@ -47,6 +47,6 @@ def test_the_frame_in_hand_when_the_bag_breaks_off_is_still_yielded(tmp_path: Pa
             rights += 1
     frames = []
     with pytest.raises(BagReadError):
-        for f in stereo_frames(cut, load_rig(PARAMS)):
+        for f in stereo_frames(cut, load_settings(PARAMS).rig):
             frames.append(f)
     assert rights >= 5 and len(frames) == rights  # each right image read completes a pair

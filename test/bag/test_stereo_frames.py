@@ -11,7 +11,7 @@ import pytest
 from wavy_triangulation.bag.image_decode import ImageDecodeError, decode_image
 from wavy_triangulation.bag.stereo_frames import stereo_frames
 from wavy_triangulation.pairing import ApproximateTimePairer
-from wavy_triangulation.rig import load_rig
+from wavy_triangulation.settings.settings import load_settings
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -127,7 +127,7 @@ def test_pairer_follows_a_genuine_gap_ahead() -> None:
 
 
 def test_shipped_pool_bag_reads_as_paired_frames_matching_its_sidecar() -> None:
-    rig = load_rig(REPO / 'config' / 'pool_rig.yaml')
+    rig = load_settings(REPO / 'config' / 'pool_rig.yaml').rig
     frames = list(stereo_frames(REPO / 'bags' / 'pool', rig))
     truth = json.loads((REPO / 'bags' / 'pool' / 'ground_truth.json').read_text())
     assert len(frames) == truth['frames']

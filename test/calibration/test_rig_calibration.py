@@ -50,7 +50,8 @@ def test_calibrate_command_on_the_checkerboard_bag(tmp_path: Path, capsys: pytes
     # axis, water 1.333, right camera 27.5 cm along x); 5 poses, the glass at its stated thickness
     from wavy_triangulation.bag.reader import read_messages
     from wavy_triangulation.cli import main
-    from wavy_triangulation.rig import load_rig, rotation_from_rpy
+    from wavy_triangulation.rig import rotation_from_rpy
+    from wavy_triangulation.settings.settings import load_settings
 
     intrinsics = []
     for name in ('left', 'right'):
@@ -73,7 +74,7 @@ def test_calibrate_command_on_the_checkerboard_bag(tmp_path: Path, capsys: pytes
     # five poses ~0.9 m away do not determine the 5 mm air gap: said, with the standard error
     assert captured.err.count("leave layer 0's thickness undetermined") == 2, captured.err
     assert '(held)' in printed and out.read_text().startswith('# calibrated by') and '+-' in out.read_text()
-    rig = load_rig(out)  # the node's parameter file, as is
+    rig = load_settings(out).rig  # the node's parameter file, as is
     left, right = rig.cameras
     for cam in rig.cameras:
         normal = cam.housing.normal / np.linalg.norm(cam.housing.normal)

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from wavy_triangulation.calibration.rig_file import CalibratedCamera, rpy_from_rotation, write_rig_file
-from wavy_triangulation.rig import load_rig, rotation_from_rpy
+from wavy_triangulation.rig import rotation_from_rpy
+from wavy_triangulation.settings.settings import load_settings
 
 
 @pytest.mark.parametrize('rpy', [[0.1, -0.2, 0.3], [0.0, 0.0, 0.0], [-1.0, 1.2, 2.9], [0.3, np.pi / 2, 0.1]])
@@ -26,7 +27,7 @@ def test_written_rig_loads_as_is(tmp_path: Path) -> None:
     path = write_rig_file(tmp_path / 'rig.yaml', cams, water_index=1.333, surface_height=0.15,
                           header='made by a test\nsecond line')
     assert path.read_text().startswith('# made by a test\n# second line\n')
-    rig = load_rig(path)
+    rig = load_settings(path).rig
     left, right = rig.cameras
     np.testing.assert_allclose(right.position - left.position, [0.275, 0.002, -0.001], atol=1e-9)
     np.testing.assert_allclose(left.position + right.position, [0.0, 0.0, 0.0], atol=1e-9)  # origin midway

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from wavy_triangulation.cli import main
-from wavy_triangulation.rig import load_rig
+from wavy_triangulation.settings.settings import load_settings
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -36,7 +36,7 @@ def test_comments_and_other_lines_survive(tmp_path: Path, capsys: pytest.Capture
     assert added[1].startswith('      distortion.covariance: [')  # right: a new line in its own block
     # everything else, in order and byte for byte
     assert [ln for ln in new_lines if ln not in added] == [ln for ln in old_lines if ln not in changed]
-    rig = load_rig(out)
+    rig = load_settings(out).rig
     for cam in rig.cameras:  # the loaded Sigma_x is the one printed (sigma to 2 decimals) ...
         sx, sy = map(float, re.search(rf'{cam.name}: sigma = ([\d.]+) px \(x\), ([\d.]+) px', printed).groups())
         assert cam.distortion.sigma == pytest.approx([sx, sy], abs=0.006)

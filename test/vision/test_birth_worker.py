@@ -10,7 +10,7 @@ import pytest
 
 from wavy_triangulation.bag.stereo_frames import stereo_frames
 from wavy_triangulation.estimation.distortion_model import DistortionModel
-from wavy_triangulation.rig import load_rig
+from wavy_triangulation.settings.settings import load_settings
 from wavy_triangulation.vision import birth_worker
 from wavy_triangulation.vision.front_end import FrontEnd, FrontEndParams
 
@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 @pytest.fixture(scope='module')
 def pool() -> tuple[list, list]:
-    rig = load_rig(REPO / 'config' / 'pool_rig.yaml')
+    rig = load_settings(REPO / 'config' / 'pool_rig.yaml').rig
     frames = [f for f in stereo_frames(REPO / 'bags' / 'pool', rig) if len(f.lenses) == 2][:4]
     cams = rig.build_cameras(frames[0].lenses, surface_height=frames[0].surface_height)
     return [cams['left'], cams['right']], frames

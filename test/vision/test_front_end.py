@@ -9,7 +9,7 @@ import pytest
 from wavy_triangulation.bag.stereo_frames import stereo_frames
 from wavy_triangulation.cli import main
 from wavy_triangulation.estimation.distortion_model import DistortionModel
-from wavy_triangulation.rig import load_rig
+from wavy_triangulation.settings.settings import load_settings
 from wavy_triangulation.sim.distorted_projection import project_through_surface
 from wavy_triangulation.sim.pixel_truth import points_seen
 from wavy_triangulation.sim.scenario import load_scenario
@@ -21,7 +21,7 @@ FRAMES = 10
 
 @pytest.fixture(scope='module')
 def pool() -> tuple[list, list]:
-    rig = load_rig(REPO / 'config' / 'pool_rig.yaml')
+    rig = load_settings(REPO / 'config' / 'pool_rig.yaml').rig
     frames = [f for f in stereo_frames(REPO / 'bags' / 'pool', rig) if len(f.lenses) == 2][:FRAMES]
     cams = rig.build_cameras(frames[0].lenses, surface_height=frames[0].surface_height)
     return [cams['left'], cams['right']], frames
@@ -125,7 +125,7 @@ def test_learn_distortion_recovers_the_simulated_sigma(tmp_path: Path, capsys: p
     out = tmp_path / 'learned.yaml'
     assert main(['learn-distortion', str(REPO / 'bags' / 'static'), '--params', str(REPO / 'config' / 'pool_rig.yaml'),
                  '--output', str(out)]) == 0
-    rig = load_rig(out)
+    rig = load_settings(out).rig
     truth = np.array(json.loads((REPO / 'bags' / 'static' / 'ground_truth.json').read_text())['statistics']['sigma_px'])
     learned = np.array([c.distortion.sigma for c in rig.cameras])
     assert learned == pytest.approx(truth, rel=0.2), (learned, truth)
