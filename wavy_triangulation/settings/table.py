@@ -103,7 +103,7 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter('camera_info_topic', _C, _S, '/stereo/{camera}/camera_info', 'sensor_msgs/CameraInfo topic',
               topic=True),
     Parameter('image_topic', _C, _S, '/stereo/{camera}/image_raw',
-              "image topic (sensor_msgs/Image; CompressedImage on '<image_topic>/compressed')", topic=True),
+              "image topic (sensor_msgs/Image; CompressedImage on `<image_topic>/compressed`)", topic=True),
     Parameter('position', _C, _DA, None, 'camera centre in the rig frame', 'm', length=3),
     Parameter('rpy', _C, _DA, [0.0, 0.0, 0.0], 'R_rig_cam = Rz(yaw) Ry(pitch) Rx(roll); 0: looking straight '
               'up, image right = rig +x', 'rad', length=3),
@@ -129,7 +129,7 @@ PARAMETERS: tuple[Parameter, ...] = (
               0.05, 3600.0),
     # inputs
     Parameter('image_transport', _I, _S, 'auto', "subscribe to raw Image, CompressedImage "
-              "('<image_topic>/compressed') or both (the node)", choices=('raw', 'compressed', 'auto')),
+              "(`<image_topic>/compressed`) or both (the node)", choices=('raw', 'compressed', 'auto')),
     Parameter('pressure_topic', _I, _S, '/rig/pressure', 'sensor_msgs/FluidPressure (absolute) -> water height',
               topic=True),
     Parameter('use_pressure', _I, _B, True, 'take the water-surface height from the pressure sensor'),
