@@ -1,4 +1,4 @@
-"""Parameters of triangulation_node: descriptors with ranges, params files, validation, changes."""
+"""Parameters of triangulation_node: descriptors with the table's ranges, params files, validation, changes."""
 from __future__ import annotations
 
 import os
@@ -15,9 +15,12 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 import rclpy  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
-from wavy_triangulation.rig import read_parameter_file  # noqa: E402
+from wavy_triangulation.errors import ParameterError  # noqa: E402
 from wavy_triangulation.ros.node import TriangulationNode  # noqa: E402
-from wavy_triangulation.ros.parameters import ParameterError, settings_from_dotted  # noqa: E402
+from wavy_triangulation.ros.parameters import ROS_TYPES  # noqa: E402
+from wavy_triangulation.settings.parameter_file import read_parameter_file  # noqa: E402
+from wavy_triangulation.settings.settings import describe, parameter_names, settings_from_dotted  # noqa: E402
+from wavy_triangulation.settings.table import Kind, is_ros_parameter  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 PARAMS = REPO / 'config' / 'pool_rig.yaml'
@@ -47,7 +50,7 @@ def ctx_factory():
 
 def test_pool_file_is_valid_and_declared_with_ranges(ctx_factory):
     settings = settings_from_dotted(read_parameter_file(PARAMS))
-    assert [c.name for c in settings.rig.cameras] == ['left', 'right'] and settings.slop_ns == 10_000_000
+    assert [c.name for c in settings.rig.cameras] == ['left', 'right'] and settings.pairing.slop_ns == 10_000_000
     node = TriangulationNode(context=ctx_factory(['--params-file', str(PARAMS)]))
     try:
         assert node.get_parameter('left.position').value == pytest.approx([-0.1375, 0.0, 0.0])
@@ -105,5 +108,62 @@ def test_changes_are_validated(ctx_factory):
         assert node.pipeline is pipeline and node.pipeline.params.time_jump_s == 0.1
         assert node.pipeline.params.max_gap_s == 3.0 and node.pairer.jump_ns == 100_000_000
         assert node.pairer.stats is drops  # the diagnostics' counters go on, never backwards
+    finally:
+        node.destroy_node()
+
+
+def test_every_parameter_is_declared_with_the_tables_type_range_and_default(ctx_factory):
+    node = TriangulationNode(context=ctx_factory(['--params-file', str(PARAMS)]))
+    try:
+        cameras = ['left', 'right']
+        names = parameter_names(cameras)
+        declared = set(node.get_parameters_by_prefix(''))
+        # nothing declared beyond the table but rclpy's own parameters
+        assert {n for n in declared if not is_ros_parameter(n)} == set(names)
+        file_values = read_parameter_file(PARAMS)
+        for name in names:
+            entry = describe(name, cameras)
+            d = node.describe_parameter(name)
+            assert d.type == ROS_TYPES[entry.kind].value and d.read_only == entry.read_only, name
+            assert d.description.startswith(entry.description), name
+            if entry.low is not None and entry.kind is Kind.DOUBLE:
+                r = d.floating_point_range[0]
+                assert (r.from_value, r.to_value) == (entry.low, entry.high), name
+            elif entry.low is not None:
+                r = d.integer_range[0]
+                assert (r.from_value, r.to_value, r.step) == (entry.low, entry.high, 1), name
+            else:
+                assert not d.floating_point_range and not d.integer_range, name
+            value = node.get_parameter(name).value
+            expected = file_values.get(name, entry.default_for(name.partition('.')[0]))
+            if expected is not None:
+                assert list(value) == expected if isinstance(expected, list) else value == expected, name
+        assert node.describe_parameter('max_tracks').integer_range[0].to_value == 5000
+        assert node.describe_parameter('water.index').floating_point_range[0].to_value == 2.0
+    finally:
+        node.destroy_node()
+
+
+def test_an_unknown_override_stops_the_node_with_the_settings_wording(tmp_path, ctx_factory):
+    path = _bad_file(tmp_path, 'surface_height:', 'surface_hieght:')
+    expected = ('parameter water.surface_hieght is not a parameter of wavy_triangulation '
+                '(did you mean water.surface_height?)')
+    with pytest.raises(ParameterError) as err:
+        TriangulationNode(context=ctx_factory(['--params-file', str(path)]))
+    assert str(err.value) == expected
+    with pytest.raises(ParameterError, match=r'parameter max_trakcs is not a parameter .*did you mean max_tracks\?'):
+        TriangulationNode(context=ctx_factory(['--params-file', str(PARAMS), '-p', 'max_trakcs:=10']))
+    env = {**os.environ, 'PYTHONPATH': str(REPO)}
+    out = subprocess.run([sys.executable, '-m', 'wavy_triangulation.ros.node', '--ros-args', '--params-file', str(path)],
+                         env=env, capture_output=True, text=True, timeout=60)
+    lines = [ln for ln in (out.stdout + out.stderr).splitlines() if ln.strip()]
+    assert out.returncode == 2 and len(lines) == 1 and lines[0].endswith(expected), out
+    assert 'Traceback' not in out.stderr
+
+
+def test_rclpys_own_parameters_may_be_set(ctx_factory):
+    node = TriangulationNode(context=ctx_factory(['--params-file', str(PARAMS), '-p', 'use_sim_time:=true']))
+    try:
+        assert node.get_parameter('use_sim_time').value is True
     finally:
         node.destroy_node()
