@@ -27,7 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import emit  # noqa: E402
 
-from wavy_triangulation.bag.image_decode import decode_image  # noqa: E402
+from wavy_triangulation.frames.image_decode import decode_image  # noqa: E402
 from wavy_triangulation.bag.reader import read_messages  # noqa: E402
 from wavy_triangulation.bag.writer import BagWriter, raw_image  # noqa: E402
 from wavy_triangulation.report.output_bag import read_output_bag  # noqa: E402

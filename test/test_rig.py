@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
+from wavy_triangulation.errors import InputError
 from wavy_triangulation.geometry import LensModel
 from wavy_triangulation.rig import (
     GRAVITY,
@@ -100,9 +101,9 @@ def test_pressure_gives_the_surface_height(repo: Path) -> None:
     water = load_rig(repo / 'config' / 'pool_rig.yaml').water
     p = water.atmospheric_pressure + water.density * GRAVITY * 0.2
     assert water.surface_height_from_pressure(p) == pytest.approx(0.2)
-    with pytest.raises(ValueError, match='not under water'):
+    with pytest.raises(InputError, match='not under water'):
         water.surface_height_from_pressure(water.atmospheric_pressure - 10.0)
-    with pytest.raises(ValueError, match='FluidPressure'):
+    with pytest.raises(InputError, match='FluidPressure'):
         water.surface_height_from_pressure(float('nan'))
 
 

@@ -35,7 +35,7 @@ from .bag.stereo_frames import StereoFrame
 from .estimation.track_accumulator import AccumulatorConfig, TrackAccumulator, TrackBatch
 from .estimation.track_estimate import EstimateStatus
 from .geometry import LensModel
-from .pairing import DEFAULT_JUMP_NS
+from .frames.pairing import DEFAULT_JUMP_NS
 from .rig import RigConfig
 from .vision.front_end import FrontEnd, FrontEndParams
 

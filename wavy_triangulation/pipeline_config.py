@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
-from .pairing import DEFAULT_JUMP_NS
+from .frames.pairing import DEFAULT_JUMP_NS
 from .pipeline import PipelineParams
 
 

@@ -38,6 +38,7 @@ import numpy as np
 import yaml
 
 from . import yaml_io
+from .errors import InputError
 from .estimation.distortion_model import DistortionModel
 from .geometry import FlatInterface, FlatPortHousing, LensModel, RefractiveCamera
 
@@ -73,12 +74,14 @@ class WaterConfig:
     pressure_sensor_z: float = 0.0
 
     def surface_height_from_pressure(self, pressure_pa: float) -> float:
-        """WAI height in the rig frame from an absolute pressure reading (Pa)."""
+        """WAI height in the rig frame from an absolute pressure reading (Pa): the sensor's z plus its depth
+        ``(p - p_atm) / (rho g)``; :class:`~wavy_triangulation.errors.InputError` for a reading that is
+        not a positive number or not under water."""
         if not np.isfinite(pressure_pa) or pressure_pa <= 0.0:
-            raise ValueError(f'FluidPressure: pressure must be a positive number of Pa, got {pressure_pa}')
+            raise InputError(f'FluidPressure: pressure must be a positive number of Pa, got {pressure_pa}')
         depth = (pressure_pa - self.atmospheric_pressure) / (self.density * GRAVITY)
         if depth <= 0.0:
-            raise ValueError(f'FluidPressure: {pressure_pa} Pa is at or above the atmospheric pressure '
+            raise InputError(f'FluidPressure: {pressure_pa} Pa is at or above the atmospheric pressure '
                              f'{self.atmospheric_pressure} Pa: the sensor is not under water')
         return self.pressure_sensor_z + depth
 

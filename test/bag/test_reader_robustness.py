@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from wavy_triangulation.bag import BagReadError, read_messages
-from wavy_triangulation.bag.image_decode import ImageDecodeError, decode_image
+from wavy_triangulation.frames.image_decode import ImageDecodeError, decode_image
 
 MCAP_BAGS = 'mcap_rosbag2/rosbag2/rosbag2_py/test/resources/mcap'
 

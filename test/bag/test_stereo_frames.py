@@ -8,9 +8,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from wavy_triangulation.bag.image_decode import ImageDecodeError, decode_image
+from wavy_triangulation.frames.image_decode import ImageDecodeError, decode_image
 from wavy_triangulation.bag.stereo_frames import stereo_frames
-from wavy_triangulation.pairing import ApproximateTimePairer
+from wavy_triangulation.frames.pairing import ApproximateTimePairer
 from wavy_triangulation.rig import load_rig
 
 REPO = Path(__file__).resolve().parents[2]

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wavy_triangulation.bag.image_decode import decode_image
+from wavy_triangulation.frames.image_decode import decode_image
 from wavy_triangulation.bag.reader import read_messages
 from wavy_triangulation.calibration.board import Board, BoardError, detect_corners
 from wavy_triangulation.calibration.intrinsics_io import IntrinsicsError, read_intrinsics

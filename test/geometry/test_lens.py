@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from wavy_triangulation.errors import InputError
 from wavy_triangulation.geometry.lens import LensModel
 
 REPO = Path(__file__).resolve().parents[2]
@@ -235,14 +236,14 @@ def test_from_rclpy_camera_info() -> None:
     assert np.max(np.abs(lens.normalized_to_pixel(lens.pixel_to_normalized(u)) - u)) < 1e-9
 
     pin = CameraInfo()  # default message: empty distortion_model and d -> pinhole, but K all zero
-    with pytest.raises(ValueError, match=r'CameraInfo\.k: fx must be > 0'):
+    with pytest.raises(InputError, match=r'CameraInfo\.k: fx must be > 0'):
         LensModel.from_camera_info(pin)
     pin.k = [500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0]
     pin.width, pin.height = 640, 480
     lens = LensModel.from_camera_info(pin)
     assert not lens.has_distortion
     pin.d = [0.1, 0.0, 0.0, 0.0, 0.0]
-    with pytest.raises(ValueError, match=r'CameraInfo\.distortion_model'):
+    with pytest.raises(InputError, match=r'CameraInfo\.distortion_model'):
         LensModel.from_camera_info(pin)
 
 
@@ -258,12 +259,12 @@ def test_from_camera_info_bad_fields_name_the_field() -> None:
         'height': (-3, r'CameraInfo\.height'),
     }
     for field, (value, pattern) in cases.items():
-        with pytest.raises(ValueError, match=pattern):
+        with pytest.raises(InputError, match=pattern):
             LensModel.from_camera_info(SimpleNamespace(**{**good, field: value}))
     missing = {key: v for key, v in good.items() if key != 'd'}
-    with pytest.raises(ValueError, match=r'CameraInfo\.d missing'):
+    with pytest.raises(InputError, match=r'CameraInfo\.d missing'):
         LensModel.from_camera_info(SimpleNamespace(**missing))
-    with pytest.raises(ValueError, match=r'CameraInfo\.d'):
+    with pytest.raises(InputError, match=r'CameraInfo\.d'):
         LensModel.from_camera_info(SimpleNamespace(**{**good, 'd': None}))
 
 
@@ -378,6 +379,6 @@ def test_camera_info_errors_show_plain_numbers() -> None:
                            distortion_model='plumb_bob', width=np.uint32(640), height=np.uint32(480))
     for bad, text in (({}, 'fx must be > 0, got -500'), ({'k': np.array([500.0, 0, 320, 0, 500, 240, 0, 0, 1]),
                                                           'width': np.int64(-3)}, 'got -3')):
-        with pytest.raises(ValueError) as err:
+        with pytest.raises(InputError) as err:
             LensModel.from_camera_info(SimpleNamespace(**{**vars(info), **bad}))
         assert text in str(err.value) and 'np.' not in str(err.value), str(err.value)

@@ -104,7 +104,7 @@ def test_decompressed_images_are_the_decoded_pixels():
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import Image
 
-    from wavy_triangulation.bag.image_decode import decode_image
+    from wavy_triangulation.frames.image_decode import decode_image
     from wavy_triangulation.bag.reader import read_messages
     from wavy_triangulation.ros.player import decompressed, raw_messages
 
@@ -313,7 +313,7 @@ def test_a_metadata_yaml_of_nested_aliases_is_not_expanded(tmp_path):
 def test_decompressing_a_damaged_png_is_one_error_and_libpng_prints_nothing(capfd) -> None:
     import cv2
 
-    from wavy_triangulation.bag.image_decode import ImageDecodeError
+    from wavy_triangulation.frames.image_decode import ImageDecodeError
     from wavy_triangulation.bag.writer import TYPESTORE, compressed_image
     from wavy_triangulation.ros.player import decompressed
     img = (np.random.default_rng(1).random((48, 64)) * 255).astype(np.uint8)

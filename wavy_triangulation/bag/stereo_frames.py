@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import LensModel
-from ..pairing import DEFAULT_JUMP_NS, ApproximateTimePairer, PairingStats
+from ..frames.pairing import DEFAULT_JUMP_NS, ApproximateTimePairer, PairingStats
 from ..rig import RigConfig
-from .image_decode import ImageDecodeError, decode_image
+from ..frames.image_decode import ImageDecodeError, decode_image
 from .reader import BagReadError, read_messages
 
 

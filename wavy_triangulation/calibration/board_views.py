@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bag.image_decode import ImageDecodeError, decode_image
+from ..frames.image_decode import ImageDecodeError, decode_image
 from ..bag.reader import read_messages
 from ..progress import ProgressBar
 from .board import Board, detect_corners

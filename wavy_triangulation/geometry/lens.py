@@ -31,6 +31,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ..errors import GeometryError, InputError
 from ._checks import ValueEquality, finite_array
 
 MODELS: dict[str, tuple[int, ...]] = {
@@ -72,6 +73,27 @@ def _validated(K: Any, D: Any, model: Any, width: Any, height: Any,
     return K, D, model, int(width), int(height)
 
 
+def _camera_info_fields(info: Any) -> tuple[np.ndarray, np.ndarray, str, int, int]:
+    """The validated ``K, D, model, width, height`` of a CameraInfo (ValueError names the field)."""
+    values = {}
+    for field in ('k', 'd', 'distortion_model', 'width', 'height'):
+        if not hasattr(info, field):
+            raise ValueError(f'CameraInfo.{field} missing (not a sensor_msgs/CameraInfo? got a '
+                             f'{type(info).__name__})')
+        values[field] = getattr(info, field)
+    try:
+        k, d = list(values['k']), list(values['d'])
+    except TypeError as exc:
+        raise ValueError(f'CameraInfo.k and CameraInfo.d must be sequences: {exc}') from exc
+    k = finite_array(k, name='CameraInfo.k', shape=(9,)).reshape(3, 3)
+    model = values['distortion_model']
+    if model == '' and len(d) == 0:
+        model = 'plumb_bob'
+    return _validated(k, d, model, values['width'], values['height'],
+                      ('CameraInfo.k', 'CameraInfo.d', 'CameraInfo.distortion_model',
+                       'CameraInfo.width', 'CameraInfo.height'))
+
+
 def _points(value: Any, *, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim < 1 or arr.shape[-1] != 2:
@@ -106,26 +128,14 @@ class LensModel(ValueEquality):
         """Build from a ``sensor_msgs/msg/CameraInfo`` (rclpy, rosbags or mcap_ros2; duck-typed).
 
         Uses ``k`` (9 values, row-major), ``d``, ``distortion_model``, ``width``,
-        ``height``. An empty ``distortion_model`` with an empty ``d`` is a pinhole.
+        ``height``. An empty ``distortion_model`` with an empty ``d`` is a pinhole. A message
+        that does not describe a camera is an :class:`~wavy_triangulation.errors.InputError`
+        naming the field.
         """
-        values = {}
-        for field in ('k', 'd', 'distortion_model', 'width', 'height'):
-            if not hasattr(info, field):
-                raise ValueError(f'CameraInfo.{field} missing (not a sensor_msgs/CameraInfo? got a '
-                                 f'{type(info).__name__})')
-            values[field] = getattr(info, field)
         try:
-            k, d = list(values['k']), list(values['d'])
-        except TypeError as exc:
-            raise ValueError(f'CameraInfo.k and CameraInfo.d must be sequences: {exc}') from exc
-        k = finite_array(k, name='CameraInfo.k', shape=(9,)).reshape(3, 3)
-        model = values['distortion_model']
-        if model == '' and len(d) == 0:
-            model = 'plumb_bob'
-        fields = _validated(k, d, model, values['width'], values['height'],
-                            ('CameraInfo.k', 'CameraInfo.d', 'CameraInfo.distortion_model',
-                             'CameraInfo.width', 'CameraInfo.height'))
-        return cls(*fields)
+            return cls(*_camera_info_fields(info))
+        except (ValueError, GeometryError) as exc:  # the field checks' kinds: here, a bad message
+            raise InputError(str(exc)) from None
 
     @classmethod
     def pinhole(cls, *, fx: float, fy: float, cx: float, cy: float, width: int, height: int) -> LensModel:

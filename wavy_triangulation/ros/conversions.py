@@ -19,7 +19,7 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
-from ..bag.image_decode import ImageDecodeError, decode_image
+from ..frames.image_decode import ImageDecodeError, decode_image
 from ..geometry import LensModel
 from ..output_layout import CLOUD_DTYPE, cloud_array, cloud_fields
 from ..pipeline import FrameEstimates

@@ -48,7 +48,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ..bag.stereo_frames import StereoFrame
 from ..marker_cdr import MarkerArrayEncoder
-from ..pairing import ApproximateTimePairer
+from ..frames.pairing import ApproximateTimePairer
 from ..pipeline import Pipeline
 from ..vision import birth_worker
 from . import dds_profile, graph_check, node_args

@@ -24,7 +24,7 @@ from rclpy.parameter import Parameter
 from rclpy.validate_topic_name import validate_topic_name
 
 from ..errors import ParameterError
-from ..pairing import DEFAULT_JUMP_NS
+from ..frames.pairing import DEFAULT_JUMP_NS
 from ..pipeline import PipelineParams
 from ..rig import RigConfig, parse_rig
 from ..vision.front_end import FrontEndParams

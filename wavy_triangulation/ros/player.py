@@ -48,7 +48,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from ..bag.errors import BagReadError, BagTruncatedError, one_line
-from ..bag.image_decode import decode_compressed_pixels
+from ..frames.image_decode import decode_compressed_pixels
 from ..bag.msgtypes import ChannelInfo, known_message_type, shown_type
 from ..bag.reader import check_bag
 from ..bag.sources import iter_file
