@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bag.stereo_frames import StereoFrame
+from .frames.stereo_frame import StereoFrame
 from .estimation.track_accumulator import AccumulatorConfig, TrackAccumulator, TrackBatch
 from .estimation.track_estimate import EstimateStatus
 from .geometry import LensModel

@@ -42,8 +42,9 @@ from .. import yaml_io
 from ..bag.output_messages import (BOXES, DIAGNOSTICS as DIAG, INPUT_BAG_KEY, PARAMS_KEY, POINTS, TRACKS,
                                    diagnostics, point_cloud, track_pixels)
 from ..bag.reader import BagReadError, bag_topics, check_bag, read_messages
-from ..bag.stereo_frames import InputReport, stereo_frames
+from ..bag.stereo_frames import stereo_frames
 from ..bag.writer import BagWriter
+from ..frames import InputReport
 from ..marker_cdr import MSGTYPE as MARKERS, MarkerArrayEncoder
 from ..pipeline import FrameEstimates, Pipeline, PipelineParams
 from ..pipeline_config import PairingSettings, pipeline_settings

@@ -1,1 +1,9 @@
-"""Input messages -> paired multi-camera frames (no ROS): decoding, pairing, lenses, water height."""
+"""Input messages -> paired multi-camera frames (no ROS): decoding, pairing, lenses, water height, attitude.
+
+:class:`FrameAssembler` is the one place frames are made; the bag reader (``bag.stereo_frames``)
+and the live node (``ros.node``) both feed it.
+"""
+from .frame_assembler import FrameAssembler, InputProblem, InputReport
+from .stereo_frame import StereoFrame
+
+__all__ = ['FrameAssembler', 'InputProblem', 'InputReport', 'StereoFrame']

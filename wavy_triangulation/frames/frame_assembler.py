@@ -1,0 +1,282 @@
+"""Input messages -> paired multi-camera frames with their problems (no ROS; the bag reader and the node feed it).
+
+In: per camera of the rig (``view``, rig order) its images -- sensor_msgs/Image or
+CompressedImage (decoded here, :mod:`~wavy_triangulation.frames.image_decode`) or pixels
+already decoded -- and its CameraInfo; the water pressure in Pa (FluidPressure -> water
+height, unless pressure is disabled); the Imu (the rig's attitude, kept for the caller).
+Messages are duck-typed (rclpy, rosbags or test doubles alike).
+
+Out: :class:`StereoFrame`\\ s, from the ``add_*`` calls. Images are paired across cameras by
+:class:`~wavy_triangulation.frames.pairing.ApproximateTimePairer` (duplicates, reordering,
+stray stamps and loops: see there). An image that cannot be decoded never reaches the pairer
+(its stamp may be as broken as its data). Each frame carries the lenses, water height and
+refused CameraInfos current when it comes out. With ``hold_frames`` (a bag) a paired frame is
+held until a message logged after its newest stamp arrives -- a CameraInfo logged at the
+image's own stamp, after it, still belongs to that frame -- and :meth:`FrameAssembler.finish`
+releases the last; without (the live node) each frame comes out as soon as it is paired.
+
+Problems are one line each (:class:`InputProblem`): given ``on_problem``, each goes there as it
+is met (the node warns at once); otherwise each goes into the next frame's ``problems``, and
+those after the last frame into ``report.problems``. A CameraInfo refused for the same reason
+as the previous one is said once (``repeated`` for ``on_problem``). ``report``
+(:class:`InputReport`) counts what came in per topic and what became of it.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from ..errors import ImageDecodeError, InputError
+from ..geometry import LensModel
+from ..rig import RigConfig
+from .image_decode import decode_image
+from .imu import attitude_from_imu
+from .pairing import DEFAULT_JUMP_NS, ApproximateTimePairer, PairingStats
+from .stamps import stamp_ns as header_stamp_ns
+from .stereo_frame import StereoFrame
+
+ProblemKind = Literal['image', 'camera_info', 'pressure', 'imu', 'pairing']
+Transport = Literal['raw', 'compressed']
+
+
+@dataclass(frozen=True)
+class InputProblem:
+    """One problem with the input: its ``kind``, the line to report (``text``: what, where, when) and
+    ``reason`` (what was wrong, without where and when: problems of one sort share it)."""
+
+    kind: ProblemKind
+    text: str
+    reason: str
+    camera: str | None = None  # the camera whose image or CameraInfo it was
+    repeated: bool = False     # a CameraInfo refused for the same reason as the previous one
+
+
+@dataclass
+class InputReport:
+    """What a :class:`FrameAssembler` was given: messages per topic, images decoded or not per camera
+    topic, frames paired, the pairer's counters, and problem lines no frame carried (after the last one)."""
+
+    messages: dict[str, int] = field(default_factory=dict)
+    decoded: dict[str, int] = field(default_factory=dict)
+    undecodable: dict[str, int] = field(default_factory=dict)
+    frames: int = 0
+    pairing: PairingStats = field(default_factory=PairingStats)
+    problems: list[str] = field(default_factory=list)
+
+
+def _count(counts: dict[str, int], topic: str) -> None:
+    counts[topic] = counts.get(topic, 0) + 1
+
+
+def compressed_topic(image_topic: str) -> str:
+    """The image_transport topic of the compressed images of ``image_topic``."""
+    return image_topic.rstrip('/') + '/compressed'
+
+
+class FrameAssembler:
+    """Messages in, paired :class:`StereoFrame` s out (module docstring).
+
+    ``slop_ns``, ``queue_size``, ``jump_ns``: the pairing (see ``ApproximateTimePairer``).
+    ``pressure_topic`` None: no water height from pressure (frames carry None). ``imu_topic``
+    names the Imu in counts and problem lines. ``hold_frames``: hold each frame until the log
+    passes its stamp (a bag, which gives ``log_time_ns``) rather than emit it when paired.
+    """
+
+    def __init__(self, rig: RigConfig, *, hold_frames: bool, slop_ns: int = 10_000_000, queue_size: int = 10,
+                 jump_ns: int = DEFAULT_JUMP_NS, pressure_topic: str | None = '/rig/pressure',
+                 imu_topic: str | None = None, on_problem: Callable[[InputProblem], None] | None = None,
+                 report: InputReport | None = None) -> None:
+        self.rig = rig
+        self.hold_frames = hold_frames
+        self.pressure_topic = pressure_topic
+        self.imu_topic = imu_topic
+        self.report = report if report is not None else InputReport()
+        self._on_problem = on_problem
+        cams = rig.cameras
+        self._image_topics = [{'raw': c.image_topic, 'compressed': compressed_topic(c.image_topic)} for c in cams]
+        self._info_topics = {c.name: c.camera_info_topic for c in cams}
+        self._names = [c.name for c in cams]
+        self._pairer = ApproximateTimePairer(len(cams), slop_ns=slop_ns, queue_size=queue_size, jump_ns=jump_ns,
+                                             stats=self.report.pairing)
+        self._lenses: dict[str, LensModel] = {}
+        self._info_keys: dict[str, tuple] = {}    # camera -> the fields of its current lens's CameraInfo
+        self._refused: dict[str, str] = {}        # camera -> why its latest CameraInfo was refused
+        self.surface_height: float | None = None  # from the latest valid pressure reading
+        self.attitude: tuple[float, float, float] | None = None  # roll, pitch, yaw of the latest valid Imu
+        # odometry (next): an add_odometry keeping the rig's latest pose, as add_imu keeps its attitude
+        self._problems: list[str] = []            # for the next frame (without on_problem)
+        self._held: StereoFrame | None = None
+        self._routes: dict[str, tuple[str, Any]] = {}
+        for view, topics in enumerate(self._image_topics):
+            for transport, topic in topics.items():
+                self._routes[topic] = ('image', (view, transport))
+        for name, topic in self._info_topics.items():
+            self._routes[topic] = ('camera_info', name)
+        if pressure_topic is not None:
+            self._routes[pressure_topic] = ('pressure', None)
+        if imu_topic is not None:
+            self._routes[imu_topic] = ('imu', None)
+
+    # ------------------------------------------------------------ state
+    @property
+    def pairer(self) -> ApproximateTimePairer:
+        """The approximate-time pairer (its ``stats`` survive :meth:`set_pairing` and :meth:`reset`)."""
+        return self._pairer
+
+    @property
+    def topics(self) -> list[str]:
+        """Every topic :meth:`add` takes: each camera's raw and compressed images and CameraInfo, then the
+        pressure and Imu topics (when given)."""
+        return list(self._routes)
+
+    def set_pairing(self, *, slop_ns: int, queue_size: int, jump_ns: int) -> None:
+        """Pair with new settings from now on (the images waiting for a partner are forgotten; the counters go on)."""
+        self._pairer = ApproximateTimePairer(len(self._names), slop_ns=slop_ns, queue_size=queue_size,
+                                             jump_ns=jump_ns, stats=self._pairer.stats)
+
+    def reset(self) -> None:
+        """Forget every image waiting for its partner and the held frame (lenses and water height stay)."""
+        self._pairer.reset()
+        self._held = None
+
+    # ------------------------------------------------------------ input
+    def add(self, topic: str, message: Any, *, log_time_ns: int | None = None) -> list[StereoFrame]:
+        """Feed a message of one of :attr:`topics` (a bag's); the frames it completes."""
+        kind, target = self._routes[topic]
+        if kind == 'image':
+            view, transport = target
+            return self.add_image(view, message, transport=transport, log_time_ns=log_time_ns)
+        if kind == 'camera_info':
+            return self.add_camera_info(target, message, log_time_ns=log_time_ns)
+        if kind == 'pressure':
+            return self.add_pressure(float(message.fluid_pressure), log_time_ns=log_time_ns)
+        return self.add_imu(message, log_time_ns=log_time_ns)
+
+    def add_image(self, view: int, image: Any, *, transport: Transport = 'raw', stamp_ns: int | None = None,
+                  log_time_ns: int | None = None) -> list[StereoFrame]:
+        """Feed camera ``view``'s image: a message of ``transport`` (stamped by its header unless ``stamp_ns``
+        is given) or its (H, W) uint8 grey pixels (``stamp_ns`` then required); the frames it completes."""
+        topic = self._image_topics[view][transport]
+        out = self._arrive(topic, log_time_ns)
+        if isinstance(image, np.ndarray):
+            if stamp_ns is None:
+                raise TypeError('add_image: decoded pixels need their stamp_ns')
+            pixels, stamp = image, int(stamp_ns)
+        else:
+            stamp = header_stamp_ns(image.header) if stamp_ns is None else int(stamp_ns)
+            try:
+                pixels = decode_image(image)
+            except ImageDecodeError as exc:
+                _count(self.report.undecodable, topic)
+                self._problem(InputProblem('image', f'{topic} at {stamp / 1e9:.3f} s: {exc}: image skipped', str(exc),
+                                           camera=self._names[view]))
+                return out
+        _count(self.report.decoded, topic)
+        sets = self._pairer.add(view, stamp, pixels)
+        self._pairing_problems()
+        for stamps, images in sets:
+            out += self._paired(StereoFrame(stamps, list(images), {}, None, []))
+        return out
+
+    def add_camera_info(self, camera: str, message: Any, *, log_time_ns: int | None = None) -> list[StereoFrame]:
+        """Feed ``camera``'s CameraInfo: its lens from now on, or the reason it was refused; the frames released."""
+        topic = self._info_topics[camera]
+        out = self._arrive(topic, log_time_ns)
+        key = _camera_info_key(message)
+        if key is not None and key == self._info_keys.get(camera) and camera not in self._refused:
+            return out  # the usual case: the same CameraInfo with every image
+        try:
+            lens = LensModel.from_camera_info(message)
+        except InputError as exc:
+            reason = str(exc)
+            self._problem(InputProblem('camera_info', f'{topic}: CameraInfo refused: {reason}', reason,
+                                       camera=camera, repeated=self._refused.get(camera) == reason))
+            self._refused[camera] = reason
+            return out
+        self._lenses[camera] = lens
+        self._refused.pop(camera, None)
+        if key is not None:
+            self._info_keys[camera] = key
+        return out
+
+    def add_pressure(self, pressure_pa: float, *, log_time_ns: int | None = None) -> list[StereoFrame]:
+        """Feed a water pressure reading (Pa): the water height from now on (ignored when pressure is
+        disabled); the frames released."""
+        if self.pressure_topic is None:
+            return []
+        out = self._arrive(self.pressure_topic, log_time_ns)
+        try:
+            self.surface_height = self.rig.water.surface_height_from_pressure(float(pressure_pa))
+        except InputError as exc:
+            self._problem(InputProblem('pressure', f'{self.pressure_topic}: {exc}: kept the previous water height',
+                                       str(exc)))
+        return out
+
+    def add_imu(self, message: Any, *, log_time_ns: int | None = None) -> list[StereoFrame]:
+        """Feed an Imu: the rig's attitude (:attr:`attitude`) from its orientation; the frames released."""
+        topic = self.imu_topic or 'Imu'
+        out = self._arrive(topic, log_time_ns)
+        try:
+            self.attitude = attitude_from_imu(message)
+        except InputError as exc:
+            self._problem(InputProblem('imu', f'{topic}: {exc}', str(exc)))
+        return out
+
+    def release_held(self) -> list[StereoFrame]:
+        """The held frame, complete as it is (the input broke off)."""
+        held, self._held = self._held, None
+        return [self._finish(held)] if held is not None else []
+
+    def finish(self) -> list[StereoFrame]:
+        """The end of the input: the held frame; the problems no frame carried go to ``report.problems``."""
+        out = self.release_held()
+        self._pairing_problems()
+        self.report.problems += self._problems
+        self._problems = []
+        return out
+
+    # ------------------------------------------------------------ inside
+    def _arrive(self, topic: str, log_time_ns: int | None) -> list[StereoFrame]:
+        """Count a message; the held frame if the log has moved past its stamps."""
+        _count(self.report.messages, topic)
+        if self._held is not None and log_time_ns is not None and log_time_ns > max(self._held.stamps_ns):
+            return self.release_held()
+        return []
+
+    def _paired(self, frame: StereoFrame) -> list[StereoFrame]:
+        if not self.hold_frames:
+            return [self._finish(frame)]
+        out = self.release_held()
+        self._held = frame
+        return out
+
+    def _finish(self, frame: StereoFrame) -> StereoFrame:
+        """The frame with the current lenses, water height and refused CameraInfos, and the problems met
+        since the previous frame was finished."""
+        frame.lenses, frame.surface_height, frame.lens_problems = dict(self._lenses), self.surface_height, \
+            dict(self._refused)
+        frame.problems, self._problems = self._problems, []
+        self.report.frames += 1
+        return frame
+
+    def _problem(self, problem: InputProblem) -> None:
+        if self._on_problem is not None:
+            self._on_problem(problem)
+        elif not problem.repeated:
+            self._problems.append(problem.text)
+
+    def _pairing_problems(self) -> None:
+        for line in self._pairer.take_problems():
+            self._problem(InputProblem('pairing', line, line))
+
+
+def _camera_info_key(message: Any) -> tuple | None:
+    """The fields of a CameraInfo that make its lens (None if it has not got them)."""
+    try:
+        return (tuple(map(float, message.k)), tuple(map(float, message.d)), message.distortion_model,
+                message.width, message.height)
+    except (AttributeError, TypeError, ValueError):
+        return None
