@@ -222,15 +222,15 @@ def test_bad_inputs_give_one_line_each_and_the_node_keeps_publishing():
         small.data = cv2.imencode('.png', cv2.resize(grey, (320, 240)))[1].tobytes()
         lines = feed(6, rmsg=small)  # (the right images of frames 4-5 lost their undecodable partners)
         assert [x for x in lines if 'no partner' not in x] and all('no partner' in x or '320' in x for x in lines)
-        dropped = node.pairer.stats.dropped
+        dropped = node.frames.pairer.stats.dropped
         lines = feed(7, rmsg=False) + feed(8)   # right frame 7 lost (the line may be rate-limited: same kind)
-        assert node.pairer.stats.dropped == dropped + 1 and all('has no partner within' in x for x in lines), lines
+        assert node.frames.pairer.stats.dropped == dropped + 1 and all('has no partner within' in x for x in lines), lines
         assert feed.published == 1
-        ids, jumps = node.pipeline.front_end.ids.copy(), node.pairer.stats.time_jumps
+        ids, jumps = node.pipeline.front_end.ids.copy(), node.frames.pairer.stats.time_jumps
         lines = feed(2)                         # one frame from 0.2 s ago, out of order: dropped, no restart
         assert lines and all('arrived after its time had been paired' in x for x in lines), lines
         assert feed.published == 0 and np.array_equal(node.pipeline.front_end.ids, ids)
-        assert node.pairer.stats.time_jumps == jumps
+        assert node.frames.pairer.stats.time_jumps == jumps
         for i in (9, 10, 11):
             assert feed(i) == [] and feed.published == 1
         assert node.stats.input_errors == 2 and node.stats.problems >= 2 and node.stats.frames_processed >= 9

@@ -73,7 +73,7 @@ def test_duplicates_and_stray_stamps_do_not_restart_the_tracks() -> None:
             assert node.wait_idle(10.0)
             time.sleep(3.0 if i == 0 else 0.03)  # asynchronous births come back (the first: a process starts)
             ids_at[i] = set(node.pipeline.front_end.ids.tolist())
-        st = node.pairer.stats
+        st = node.frames.pairer.stats
         assert st.time_jumps == 0 and st.duplicates == 60 and st.strays == 5
         assert node.stats.frames_processed == 30 and node.stats.clouds_published == 30
         assert ids_at[8] and ids_at[8] & ids_at[29]  # tracks born early are still alive at the end

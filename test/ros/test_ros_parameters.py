@@ -95,15 +95,15 @@ def test_changes_are_validated(ctx_factory):
         bad = node.set_parameters([Parameter('water.index', value=1.2)])[0]  # housings end in 1.333
         assert not bad.successful and 'housing.indices' in bad.reason
         assert node.set_parameters([Parameter('slop', value=0.02)])[0].successful
-        assert node.pairer.slop_ns == 20_000_000
+        assert node.frames.pairer.slop_ns == 20_000_000
         assert node.set_parameters([Parameter('min_frames', value=5)])[0].successful
         assert node.pipeline.params.min_frames == 5
         # the time rules reach the pairer and the pipeline alike, without restarting the tracks
-        pipeline, drops = node.pipeline, node.pairer.stats
+        pipeline, drops = node.pipeline, node.frames.pairer.stats
         assert node.set_parameters([Parameter('time_jump', value=0.1), Parameter('max_frame_gap', value=3.0)])[
             0].successful
         assert node.pipeline is pipeline and node.pipeline.params.time_jump_s == 0.1
-        assert node.pipeline.params.max_gap_s == 3.0 and node.pairer.jump_ns == 100_000_000
-        assert node.pairer.stats is drops  # the diagnostics' counters go on, never backwards
+        assert node.pipeline.params.max_gap_s == 3.0 and node.frames.pairer.jump_ns == 100_000_000
+        assert node.frames.pairer.stats is drops  # the diagnostics' counters go on, never backwards
     finally:
         node.destroy_node()

@@ -7,8 +7,9 @@ that delivers), its ``camera_info_topic``; ``pressure_topic`` (FluidPressure -> 
 height) if ``use_pressure``; ``imu_topic`` (Imu -> rig attitude, reported in diagnostics
 only: the cameras are not re-posed) if ``use_imu``.
 
-Image callbacks only decode and feed the approximate-time pairer (``slop``, ``queue_size``),
-so they return within milliseconds; completed sets go to a short queue
+The input callbacks only feed the frame assembler (``frames.FrameAssembler``: decoding,
+approximate-time pairing with ``slop``, ``queue_size``, lenses, water height, attitude), so they
+return within milliseconds; each frame paired goes at once to a short queue
 (``processing_queue``; when the worker falls behind the oldest set is dropped and counted)
 that one worker thread processes in order and publishes on ``/wavy_triangulation/points`` (PointCloud2) and
 ``/wavy_triangulation/boxes`` (MarkerArray). ``/diagnostics`` reports rate, tracks alive,
@@ -46,14 +47,12 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, FluidPressure, Image, I
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from ..bag.stereo_frames import StereoFrame
+from ..frames import FrameAssembler, InputProblem, StereoFrame
 from ..marker_cdr import MarkerArrayEncoder
-from ..frames.pairing import ApproximateTimePairer
 from ..pipeline import Pipeline
 from ..vision import birth_worker
 from . import dds_profile, graph_check, node_args
-from .conversions import (ImageDecodeError, attitude_from_imu, diagnostic_status, image_to_grey, lens_from_info,
-                          point_cloud, stamp_ns, to_time)
+from .conversions import diagnostic_status, point_cloud, to_time
 from .parameters import NodeSettings, ParameterError, declare_parameters, read_settings, unknown_overrides
 
 NODE_NAME = 'triangulation_node'
@@ -107,16 +106,15 @@ class TriangulationNode(Node):
         fe = self.pipeline.params.front_end
         if fe.async_births and fe.birth_worker == 'process':
             birth_worker.warm_up()  # ~1 s of imports, done before the first frame arrives
-        self.pairer = self._make_pairer(s)
-        self._lenses: dict[str, Any] = {}
-        self._refused: dict[str, str] = {}  # camera -> why its latest CameraInfo was refused
-        self._info_keys: dict[str, tuple] = {}
+        # each frame out as soon as it is paired (latency); every input problem warned as it is met
+        self.frames = FrameAssembler(s.rig, hold_frames=False, slop_ns=s.slop_ns, queue_size=s.queue_size,
+                                     jump_ns=int(round(s.time_jump * 1e9)),
+                                     pressure_topic=s.pressure_topic if s.use_pressure else None,
+                                     imu_topic=s.imu_topic, on_problem=self._on_input_problem)
         self._last_frame_at: float | None = None  # monotonic time of the last processed frame
-        self.surface_height: float | None = None
-        self.attitude: tuple[float, float, float] | None = None
         self._transport: list[str | None] = [None] * len(s.rig.cameras)
         self._window = (time.monotonic(), 0, 0, 0)  # start, clouds, input errors, drops at the last diagnostics
-        self._pending: deque[tuple[list[int], list[Any], dict[str, Any], float | None, dict[str, str]]] = deque()
+        self._pending: deque[StereoFrame] = deque()
         self._jumps_seen = 0
         self._wake = threading.Condition(self._lock)
         self._busy = False
@@ -139,12 +137,6 @@ class TriangulationNode(Node):
                                f'frame {s.frame_id!r}, slop {s.slop * 1e3:.1f} ms, transport {s.image_transport}')
 
     # ------------------------------------------------------------ set-up
-    def _make_pairer(self, s: NodeSettings) -> ApproximateTimePairer:
-        """A pairer for settings ``s``; a rebuilt one keeps counting where the old one was (diagnostics)."""
-        old = getattr(self, 'pairer', None)
-        return ApproximateTimePairer(len(s.rig.cameras), s.slop_ns, s.queue_size, int(round(s.time_jump * 1e9)),
-                                     **({'stats': old.stats} if old is not None else {}))
-
     def _subscribe(self) -> None:
         s, qos = self.settings, qos_profile_sensor_data
         for view, cam in enumerate(s.rig.cameras):
@@ -181,71 +173,57 @@ class TriangulationNode(Node):
 
     # ------------------------------------------------------------ inputs
     def on_camera_info(self, msg: CameraInfo, name: str) -> None:
-        key = (tuple(msg.k), tuple(msg.d), msg.distortion_model, msg.width, msg.height)
-        if self._info_keys.get(name) == key:
-            return
-        try:
-            lens = lens_from_info(msg)
-        except ValueError as exc:
-            with self._lock:
-                self._refused[name] = str(exc)
-            self._input_error('info:' + name, f'camera {name}: bad CameraInfo ignored: {exc}')
-            return
         with self._lock:
-            self._lenses[name], self._info_keys[name] = lens, key
-            self._refused.pop(name, None)
+            self._queue(self.frames.add_camera_info(name, msg))
 
     def on_pressure(self, msg: FluidPressure) -> None:
-        try:
-            self.surface_height = self.settings.rig.water.surface_height_from_pressure(float(msg.fluid_pressure))
-        except ValueError as exc:
-            self._input_error('pressure', f'{self.settings.pressure_topic}: {exc}: kept the previous water height')
+        with self._lock:
+            self._queue(self.frames.add_pressure(float(msg.fluid_pressure)))
 
     def on_imu(self, msg: Imu) -> None:
-        try:
-            self.attitude = attitude_from_imu(msg)
-        except ValueError as exc:
-            self._input_error('imu', f'{self.settings.imu_topic}: {exc}')
+        with self._lock:
+            self._queue(self.frames.add_imu(msg))
 
     def on_image(self, msg: Image | CompressedImage, view: int, transport: str) -> None:
-        """Decode one camera image and feed the pairer; process every completed set."""
+        """Feed one camera image to the assembler; queue every frame it completes."""
         with self._lock:
             if self._transport[view] is None:
                 self._transport[view] = transport
             elif self._transport[view] != transport:
                 return  # 'auto' with both transports published: keep the first one
             self.stats.images += 1
-            stamp = stamp_ns(msg.header)
-            cam = self.settings.rig.cameras[view].name
-            try:
-                image: Any = image_to_grey(msg)
-            except ImageDecodeError as exc:  # never fed to the pairer: its stamp may be as broken
-                self.stats.decode_errors += 1
-                self.stats.frames_skipped += 1
-                self._input_error('decode:' + _NUMBER.sub('#', str(exc)),
-                                  f'camera {cam} image at {stamp / 1e9:.3f} s: {exc}: image skipped')
-                return
-            sets = self.pairer.add(view, stamp, image)
-            self._check_pairing()
-            for stamps, items in sets:
-                surface = self.surface_height if self.settings.use_pressure else None
-                self._pending.append((stamps, items, dict(self._lenses), surface, dict(self._refused)))
-                if len(self._pending) > self.settings.processing_queue:
-                    self._pending.popleft()
-                    self.stats.frames_dropped_busy += 1
-                    self._warn('busy', 'processing is falling behind: oldest paired frame dropped '
-                               f'(processing_queue {self.settings.processing_queue})')
-                self._wake.notify()
+            frames = self.frames.add_image(view, msg, transport='compressed' if transport == 'compressed' else 'raw')
+            jumps = self.frames.pairer.stats.time_jumps
+            if jumps != self._jumps_seen:  # a loop back in time: the tracks restart with the new time line
+                self._pending.clear()
+                self._reset_pending = True
+                self._jumps_seen = jumps
+            self._queue(frames)
 
-    def _check_pairing(self) -> None:
-        """Report what the pairer dropped or decided (its problem lines, drained: one warning per kind)."""
-        jumps = self.pairer.stats.time_jumps
-        if jumps != self._jumps_seen:  # a loop back in time: the tracks restart with the new time line
-            self._pending.clear()
-            self._reset_pending = True
-            self._jumps_seen = jumps
-        for line in self.pairer.take_problems():
-            self._warn('pair:' + _NUMBER.sub('#', line), line)  # counted as drops, not as bad input
+    def _queue(self, frames: list[StereoFrame]) -> None:
+        """Queue paired frames for the worker (holding ``_lock``), dropping the oldest beyond ``processing_queue``."""
+        for frame in frames:
+            self._pending.append(frame)
+            if len(self._pending) > self.settings.processing_queue:
+                self._pending.popleft()
+                self.stats.frames_dropped_busy += 1
+                self._warn('busy', 'processing is falling behind: oldest paired frame dropped '
+                           f'(processing_queue {self.settings.processing_queue})')
+            self._wake.notify()
+
+    def _on_input_problem(self, problem: InputProblem) -> None:
+        """One warning per kind of input problem (the assembler's lines); the pairer's are counted as drops,
+        not as bad input."""
+        if problem.kind == 'pairing':
+            self._warn('pair:' + _NUMBER.sub('#', problem.text), problem.text)
+            return
+        if problem.kind == 'image':  # never fed to the pairer: its stamp may be as broken
+            self.stats.decode_errors += 1
+            self.stats.frames_skipped += 1
+            key = 'decode:' + _NUMBER.sub('#', problem.reason)
+        else:
+            key = f'info:{problem.camera}' if problem.kind == 'camera_info' else problem.kind
+        self._input_error(key, problem.text)
 
     def _work(self) -> None:
         """The worker thread: process queued frames in order until the node is destroyed."""
@@ -256,17 +234,17 @@ class TriangulationNode(Node):
                         self._end_stale_tracks()
                 if self._stopping:
                     return
-                job, self._busy = self._pending.popleft(), True
+                frame, self._busy = self._pending.popleft(), True
                 reset, self._reset_pending = self._reset_pending, False
             try:
                 with self._pipeline_lock:
                     if reset:
                         self.pipeline.reset()
-                    self._process(*job)
+                    self._process(frame)
             except Exception as exc:  # noqa: BLE001 - a bug must not stop the node; say what it was
                 if self._stopping or not self.context.ok():
                     return  # shutting down (SIGINT): the frame in hand is abandoned
-                self.get_logger().error(f'frame at {job[0][0] / 1e9:.3f} s failed: {type(exc).__name__}: {exc}')
+                self.get_logger().error(f'frame at {frame.stamp_ns / 1e9:.3f} s failed: {type(exc).__name__}: {exc}')
             finally:
                 with self._lock:
                     self._busy = False
@@ -283,10 +261,9 @@ class TriangulationNode(Node):
                 self._wake.wait(left)
         return True
 
-    def _process(self, stamps: list[int], items: list[Any], lenses: dict[str, Any], surface: float | None,
-                 refused: dict[str, str]) -> None:
+    def _process(self, frame: StereoFrame) -> None:
         t0 = time.perf_counter()
-        est = self.pipeline.process(StereoFrame(stamps, list(items), lenses, surface, [], refused))
+        est = self.pipeline.process(frame)
         for problem in est.problems:
             self.stats.problems += 1
             self._warn('pipeline:' + _NUMBER.sub('#', problem), problem)
@@ -315,7 +292,7 @@ class TriangulationNode(Node):
         """Forget every track and every image waiting for its partner."""
         with self._lock:
             self._pending.clear()
-            self.pairer.reset()
+            self.frames.reset()
             self._reset_pending = True
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -339,8 +316,9 @@ class TriangulationNode(Node):
                 self.pipeline.close()
                 self.pipeline = Pipeline(new.rig, new.pipeline_params())
                 self.get_logger().info(f'rebuilt the pipeline for {", ".join(sorted(changed))}: tracks restarted')
-            if changed & {'slop', 'queue_size', 'time_jump'}:
-                self.pairer = self._make_pairer(new)
+            if changed & {'slop', 'queue_size', 'time_jump'}:  # the counters go on (diagnostics)
+                self.frames.set_pairing(slop_ns=new.slop_ns, queue_size=new.queue_size,
+                                        jump_ns=int(round(new.time_jump * 1e9)))
             if changed & {'time_jump', 'max_frame_gap'}:  # the pipeline's own time rules, kept in step
                 p = new.pipeline_params()
                 self.pipeline.params = dataclasses.replace(self.pipeline.params, time_jump_s=p.time_jump_s,
@@ -358,7 +336,7 @@ class TriangulationNode(Node):
         lat, proc = np.asarray(self.latencies_ms), np.asarray(self.processing_ms)
         start, clouds, errors, _ = self._window
         now = time.monotonic()
-        st, ps = self.stats, self.pairer.stats
+        st, ps, surface = self.stats, self.frames.pairer.stats, self.frames.surface_height
         values: dict[str, Any] = {
             'rate_hz': (st.clouds_published - clouds) / max(now - start, 1e-9),
             'tracks_alive': st.tracks_alive, 'frames_processed': st.frames_processed,
@@ -371,12 +349,11 @@ class TriangulationNode(Node):
             'duplicates': ps.duplicates, 'late': ps.late, 'strays': ps.strays, 'busy_drops': st.frames_dropped_busy,
             'decode_errors': st.decode_errors, 'time_jumps': ps.time_jumps, 'gaps': ps.gaps,
             'input_errors': st.input_errors, 'pipeline_problems': st.problems,
-            'surface_height_m': self.surface_height if self.surface_height is not None
-            else self.settings.rig.water.surface_height,
-            'surface_source': 'pressure' if self.surface_height is not None else 'parameter',
+            'surface_height_m': surface if surface is not None else self.settings.rig.water.surface_height,
+            'surface_source': 'pressure' if surface is not None else 'parameter',
         }
-        if self.attitude is not None:
-            values['imu_roll_deg'], values['imu_pitch_deg'] = (float(np.degrees(a)) for a in self.attitude[:2])
+        if self.frames.attitude is not None:
+            values['imu_roll_deg'], values['imu_pitch_deg'] = (float(np.degrees(a)) for a in self.frames.attitude[:2])
         return values
 
     def _end_stale_tracks(self) -> None:
