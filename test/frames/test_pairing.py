@@ -85,3 +85,13 @@ def test_pairer_follows_a_genuine_gap_ahead() -> None:
     msgs = _stream(5) + [(v, s + 20_000 * MS) for v, s in _stream(5)]
     sets = _pair_all(p, msgs)
     assert len(sets) == 10 and p.stats.gaps == 1 and p.stats.time_jumps == 0 and p.stats.strays == 0
+
+
+def test_bad_pairing_settings_are_parameter_errors() -> None:
+    import pytest
+
+    from wavy_triangulation.errors import ParameterError
+    for kw, text in (({'slop_ns': -1}, 'slop'), ({'queue_size': 0}, 'queue_size'),
+                     ({'slop_ns': 10, 'jump_ns': 10}, 'larger than the slop')):
+        with pytest.raises(ParameterError, match=text):
+            ApproximateTimePairer(2, **kw)

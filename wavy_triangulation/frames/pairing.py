@@ -1,4 +1,4 @@
-"""Approximate-time pairing of N camera streams (no ROS; the node and the replay share it).
+"""Approximate-time pairing of N camera streams (no ROS; the frame assembler's).
 
 Semantics follow message_filters' ApproximateTimeSynchronizer: each stream has a bounded
 queue; a set is emitted when the heads of all queues lie within ``slop`` of each other;
@@ -30,6 +30,8 @@ import bisect
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
+
+from ..errors import ParameterError
 
 MAX_PROBLEMS = 1000
 DEFAULT_JUMP_NS = 500_000_000  # beyond this a stamp is on another time line (a loop, a stray, a gap)
@@ -75,11 +77,11 @@ class ApproximateTimePairer:
         if self.n_views < 1:
             raise ValueError(f'n_views must be >= 1, got {self.n_views}')
         if self.slop_ns < 0:
-            raise ValueError(f'slop must be >= 0, got {self.slop_ns} ns')
+            raise ParameterError(f'slop must be >= 0, got {self.slop_ns} ns')
         if self.queue_size < 1:
-            raise ValueError(f'queue_size must be >= 1, got {self.queue_size}')
+            raise ParameterError(f'queue_size must be >= 1, got {self.queue_size}')
         if self.jump_ns <= self.slop_ns:
-            raise ValueError(f'jump ({self.jump_ns} ns) must be larger than the slop ({self.slop_ns} ns)')
+            raise ParameterError(f'jump ({self.jump_ns} ns) must be larger than the slop ({self.slop_ns} ns)')
         self._queues: list[deque[tuple[int, Any]]] = [deque() for _ in range(self.n_views)]
         self._last: list[int | None] = [None] * self.n_views      # newest stamp seen per stream
         self._paired: list[int | None] = [None] * self.n_views    # stream consumed up to here
