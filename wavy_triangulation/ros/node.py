@@ -192,7 +192,7 @@ class TriangulationNode(Node):
             elif self._transport[view] != transport:
                 return  # 'auto' with both transports published: keep the first one
             self.stats.images += 1
-            frames = self.frames.add_image(view, msg, transport='compressed' if transport == 'compressed' else 'raw')
+            frames = self.frames.add_image(view, msg, transport=transport)
             jumps = self.frames.pairer.stats.time_jumps
             if jumps != self._jumps_seen:  # a loop back in time: the tracks restart with the new time line
                 self._pending.clear()
