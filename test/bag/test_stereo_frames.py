@@ -27,7 +27,7 @@ def test_shipped_pool_bag_reads_as_paired_frames_matching_its_sidecar() -> None:
 
 
 def test_no_pressure_topic_means_the_water_height_of_the_parameters() -> None:
-    rig = load_rig(REPO / 'config' / 'pool_rig.yaml')
+    rig = load_settings(REPO / 'config' / 'pool_rig.yaml').rig
     with_pressure = list(stereo_frames(REPO / 'bags' / 'pool', rig))
     frames = list(stereo_frames(REPO / 'bags' / 'pool', rig, pressure_topic=None))
     assert all(f.surface_height is None for f in frames) and all(f.surface_height for f in with_pressure)

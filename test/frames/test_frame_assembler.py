@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from wavy_triangulation.frames import FrameAssembler, InputProblem
-from wavy_triangulation.rig import load_rig
+from wavy_triangulation.settings.settings import load_settings
 
 REPO = Path(__file__).resolve().parents[2]
-RIG = load_rig(REPO / 'config' / 'pool_rig.yaml')  # cameras left, right; water 1000 kg/m^3, 101325 Pa, sensor at z 0
+RIG = load_settings(REPO / 'config' / 'pool_rig.yaml').rig  # cameras left, right; water 1000 kg/m^3, 101325 Pa, sensor at z 0
 MS = 1_000_000
 T0 = 1_700_000_000 * 1_000_000_000
 K = [500.0, 0.0, 32.0, 0.0, 500.0, 24.0, 0.0, 0.0, 1.0]

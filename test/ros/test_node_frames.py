@@ -23,7 +23,7 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 from wavy_triangulation.bag.reader import read_messages  # noqa: E402
 from wavy_triangulation.bag.stereo_frames import stereo_frames  # noqa: E402
 from wavy_triangulation.bag.writer import TYPESTORE, BagWriter  # noqa: E402
-from wavy_triangulation.rig import load_rig  # noqa: E402
+from wavy_triangulation.settings.settings import load_settings  # noqa: E402
 from wavy_triangulation.ros.node import TriangulationNode  # noqa: E402
 from wavy_triangulation.ros.player import message_class  # noqa: E402
 
@@ -66,7 +66,7 @@ def test_the_node_and_the_bag_reader_make_the_same_frames(tmp_path: Path) -> Non
     with BagWriter(bag) as out:
         for topic, log_time, msg in messages:
             out.write(topic, log_time, msg)
-    from_bag = list(stereo_frames(bag, load_rig(PARAMS)))
+    from_bag = list(stereo_frames(bag, load_settings(PARAMS).rig))
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=DOMAIN, args=['test', '--ros-args', '--params-file', str(PARAMS)])

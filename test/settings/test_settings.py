@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from wavy_triangulation.errors import ParameterError
-from wavy_triangulation.pairing import ApproximateTimePairer
+from wavy_triangulation.frames.pairing import ApproximateTimePairer
 from wavy_triangulation.pipeline import PipelineParams
 from wavy_triangulation.settings.parameter_file import read_parameter_file
 from wavy_triangulation.settings.settings import load_settings, parameter_names, settings_from_dotted
