@@ -26,7 +26,8 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 
-from wavy_triangulation.ros.node import POINTS_TOPIC, TriangulationNode  # noqa: E402
+from wavy_triangulation.outputs.topics import POINTS  # noqa: E402
+from wavy_triangulation.ros.node import TriangulationNode  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 PARAMS = REPO / 'config' / 'pool_rig.yaml'
@@ -74,9 +75,9 @@ def test_two_instances_and_a_foreign_publisher_are_warned():
 
     impostor = Node('impostor', context=ctx)
     executor.add_node(impostor)
-    impostor.create_publisher(PointCloud2, POINTS_TOPIC, 10)
+    impostor.create_publisher(PointCloud2, POINTS.name, 10)
     try:
-        foreign = f'another publisher on /{POINTS_TOPIC}: /impostor'
+        foreign = f'another publisher on {POINTS.bag_name}: /impostor'
         assert _wait_for(lambda: any(line.startswith(foreign) for line in _graph_lines(node)), 15.0), \
             _graph_lines(node)
     finally:

@@ -32,7 +32,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
-from wavy_triangulation.output_layout import decode_cloud  # noqa: E402
+from wavy_triangulation.outputs.layout import decode_cloud  # noqa: E402
 from wavy_triangulation.ros.node import TriangulationNode  # noqa: E402
 from wavy_triangulation.ros.player import BagPlayer  # noqa: E402
 

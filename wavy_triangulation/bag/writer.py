@@ -16,20 +16,13 @@ import cv2
 import numpy as np
 import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
 
 from .. import __version__, yaml_io
 from ..geometry import LensModel
+from ..outputs.typestore import TYPESTORE, header
 from .output_dir import MARKER, OutputRefused, is_our_bag, marker_text, plan_output, remove_our_bag
 
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 _T = TYPESTORE.types
-
-
-def header(stamp_ns: int, frame_id: str) -> Any:
-    return _T['std_msgs/msg/Header'](
-        stamp=_T['builtin_interfaces/msg/Time'](sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000),
-        frame_id=frame_id)
 
 
 def camera_info(lens: LensModel, stamp_ns: int, frame_id: str) -> Any:
@@ -162,7 +155,7 @@ class BagWriter:
                                                                                          message.__msgtype__))
 
     def write_serialized(self, topic: str, stamp_ns: int, msgtype: str, data: bytes | memoryview) -> None:
-        """Write CDR bytes already serialised (e.g. by ``marker_cdr``) as a ``msgtype`` message."""
+        """Write CDR bytes already serialised (e.g. by ``outputs.encoders``) as a ``msgtype`` message."""
         assert self._writer is not None, 'BagWriter is written inside its with block'
         conn = self._connections.get(topic)
         if conn is None:

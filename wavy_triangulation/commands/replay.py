@@ -39,12 +39,11 @@ from pathlib import Path
 import yaml
 
 from .. import yaml_io
-from ..bag.output_messages import (BOXES, DIAGNOSTICS as DIAG, INPUT_BAG_KEY, PARAMS_KEY, POINTS, TRACKS,
-                                   diagnostics, point_cloud, track_pixels)
 from ..bag.reader import BagReadError, bag_topics, check_bag, read_messages
 from ..bag.stereo_frames import InputReport, stereo_frames
 from ..bag.writer import BagWriter
-from ..marker_cdr import MSGTYPE as MARKERS, MarkerArrayEncoder
+from ..outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics
+from ..outputs.topics import DIAGNOSTICS, INPUT_BAG_KEY, PARAMS_KEY
 from ..pipeline import FrameEstimates, Pipeline, PipelineParams
 from ..pipeline_config import PairingSettings, pipeline_settings
 from ..prefetch import prefetch
@@ -158,7 +157,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     tally = _Tally()
     start = time.perf_counter()
     error: str | None = None
-    boxes = MarkerArrayEncoder(rig.frame_id)
+    encoder = OutputEncoder(frame_id=rig.frame_id)
     problems = ProblemLog('replay')
     seen = InputReport()
     if stop.requested:
@@ -186,7 +185,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
                     if not est.skipped:  # a dropped duplicate / older stamp: nothing to publish
                         tally.measured += est.measured
                         tally.published += len(est)
-                        _write_frame(out, est, rig, boxes)
+                        _write_frame(out, est, encoder)
                     out.flush()  # a killed replay leaves everything up to this frame readable
                     bar.update()
                     if broken is not None:
@@ -229,12 +228,14 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     return 0
 
 
-def _write_frame(out: BagWriter, est: FrameEstimates, rig: RigConfig, boxes: MarkerArrayEncoder) -> None:
+def _write_frame(out: BagWriter, est: FrameEstimates, encoder: OutputEncoder) -> None:
+    """A frame's outputs into the bag: the bytes the node publishes, under the topics' bag names."""
     stamp = est.stamp_ns
-    out.write(POINTS, stamp, point_cloud(est, rig.frame_id))
-    out.write_serialized(BOXES, stamp, MARKERS, boxes.encode(est))
-    out.write(TRACKS, stamp, track_pixels(est, rig.frame_id))
-    out.write(DIAG, stamp, diagnostics(
-        stamp, 'wavy_triangulation: pipeline', 1 if est.problems else 0, '; '.join(est.problems) or 'ok',
-        {'tracks_alive': est.tracks_alive, 'points_published': len(est),
-         **{f'{k}_ms': f'{v:.2f}' for k, v in est.timings_ms.items()}}))
+    for topic, data in encoder.frame(est).items():
+        out.write_serialized(topic.bag_name, stamp, topic.msgtype, data)
+    out.write_serialized(DIAGNOSTICS.bag_name, stamp, DIAGNOSTICS.msgtype, diagnostics(
+        stamp_ns=stamp, level=DiagnosticLevel.WARN if est.problems else DiagnosticLevel.OK,
+        name='wavy_triangulation: pipeline', message='; '.join(est.problems) or 'ok',
+        hardware_id='wavy_triangulation',
+        values={'tracks_alive': est.tracks_alive, 'points_published': len(est),
+                **{f'{k}_ms': f'{v:.2f}' for k, v in est.timings_ms.items()}}))

@@ -10,9 +10,8 @@ import yaml
 
 from .. import yaml_io
 from ..bag.reader import read_messages
-from ..output_layout import CLOUD_DTYPE, TRACK_DTYPE, decode_cloud
-
-from ..bag.output_messages import INPUT_BAG_KEY, PARAMS_KEY, POINTS, TRACKS  # noqa: F401 - re-exported
+from ..outputs.layout import CLOUD_DTYPE, TRACK_DTYPE, decode_cloud
+from ..outputs.topics import POINTS, TRACK_PIXELS
 
 
 @dataclass
@@ -62,16 +61,16 @@ def read_output_bag(path: str | Path, camera_info_topics: Iterable[str] = ()) ->
     present) of an output bag; ValueError if it has no estimates."""
     infos = set(camera_info_topics)
     stamps, clouds, tracks, cams = [], [], {}, {}
-    for item in read_messages(path, topics=[POINTS, TRACKS, *infos]):
+    for item in read_messages(path, topics=[POINTS.bag_name, TRACK_PIXELS.bag_name, *infos]):
         m = item.message
-        if item.topic == POINTS:
+        if item.topic == POINTS.bag_name:
             stamps.append(_stamp(m))
             clouds.append(decode_cloud(m.data, int(m.point_step), int(m.width), CLOUD_DTYPE))
-        elif item.topic == TRACKS:
+        elif item.topic == TRACK_PIXELS.bag_name:
             tracks[_stamp(m)] = decode_cloud(m.data, int(m.point_step), int(m.width), TRACK_DTYPE)
         else:
             cams.setdefault(item.topic, m)
     if not clouds:
-        raise ValueError(f'{path}: no {POINTS} messages (not an output bag of wavy-triangulation?)')
+        raise ValueError(f'{path}: no {POINTS.bag_name} messages (not an output bag of wavy-triangulation?)')
     order = np.argsort(stamps, kind='stable')
     return OutputFrames(np.asarray(stamps)[order], [clouds[i] for i in order], tracks, cams, custom_data(path))

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..outputs.topics import INPUT_BAG_KEY, PARAMS_KEY
 from .ground_truth import ErrorTable
-from .output_bag import INPUT_BAG_KEY, PARAMS_KEY, OutputFrames
+from .output_bag import OutputFrames
 from .truth_file import GroundTruth
 from .truth_match import TruthMatch
 

@@ -10,10 +10,14 @@ only: the cameras are not re-posed) if ``use_imu``.
 Image callbacks only decode and feed the approximate-time pairer (``slop``, ``queue_size``),
 so they return within milliseconds; completed sets go to a short queue
 (``processing_queue``; when the worker falls behind the oldest set is dropped and counted)
-that one worker thread processes in order and publishes on ``/wavy_triangulation/points`` (PointCloud2) and
-``/wavy_triangulation/boxes`` (MarkerArray). ``/diagnostics`` reports rate, tracks alive,
+that one worker thread processes in order and publishes on ``wavy_triangulation/points`` (PointCloud2),
+``wavy_triangulation/boxes`` (MarkerArray) and ``wavy_triangulation/track_pixels`` (PointCloud2 of every
+live track's pixels: a few bytes per track, cheap). ``/diagnostics`` reports rate, tracks alive,
 latency (publish time - left image stamp, node clock), drops and errors every
-``diagnostics_period``. ``~/reset`` (std_srvs/Trigger) restarts the tracks.
+``diagnostics_period``. ``~/reset`` (std_srvs/Trigger) restarts the tracks. The output topics
+(``outputs.topics``) are relative to the node's namespace (``-r __ns:=/rig1`` publishes
+``/rig1/wavy_triangulation/points``), except ``/diagnostics``; every message is serialised by
+``outputs.encoders`` and published as bytes, the bytes ``replay`` writes.
 
 Every bad input (undecodable image, unknown encoding, size mismatch, missing or refused
 CameraInfo, a lost frame, duplicate, reordered or stray stamps, a loop back in time) is one
@@ -36,30 +40,26 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import NameValidationException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
-from sensor_msgs.msg import CameraInfo, CompressedImage, FluidPressure, Image, Imu, PointCloud2
+from sensor_msgs.msg import CameraInfo, CompressedImage, FluidPressure, Image, Imu
 from std_srvs.srv import Trigger
-from visualization_msgs.msg import MarkerArray
 
 from ..bag.stereo_frames import StereoFrame
-from ..marker_cdr import MarkerArrayEncoder
+from ..outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics
+from ..outputs.topics import BOXES, DIAGNOSTICS, OUTPUT_TOPICS, POINTS, TRACK_PIXELS
 from ..pairing import ApproximateTimePairer
-from ..pipeline import Pipeline
+from ..pipeline import FrameEstimates, Pipeline
 from ..vision import birth_worker
 from . import dds_profile, graph_check, node_args
-from .conversions import (ImageDecodeError, attitude_from_imu, diagnostic_status, image_to_grey, lens_from_info,
-                          point_cloud, stamp_ns, to_time)
+from .conversions import ImageDecodeError, attitude_from_imu, image_to_grey, lens_from_info, stamp_ns
 from .parameters import NodeSettings, ParameterError, declare_parameters, read_settings, unknown_overrides
+from .player import message_class
 
 NODE_NAME = 'triangulation_node'
-# relative to the node's namespace (DESIGN.md): one node per rig under /rig1, /rig2 keeps its own outputs;
-# /diagnostics is the one topic every diagnostics aggregator listens on
-POINTS_TOPIC, BOXES_TOPIC, DIAGNOSTICS_TOPIC = 'wavy_triangulation/points', 'wavy_triangulation/boxes', '/diagnostics'
 _NUMBER = re.compile(r'-?\d+(\.\d+)?')
 _LIVE_PARAMS = {'slop', 'queue_size', 'time_jump', 'max_frame_gap', 'processing_queue', 'output_frame_id', 'box_color_scale', 'diagnostics_period',
                 'warn_period'}
@@ -126,14 +126,16 @@ class TriangulationNode(Node):
         self._worker = threading.Thread(target=self._work, name='triangulation_worker', daemon=True)
         self._worker.start()
         self._subscribe()
-        self.points_pub = self.create_publisher(PointCloud2, POINTS_TOPIC, 10)
-        self.boxes_pub = self.create_publisher(MarkerArray, BOXES_TOPIC, 10)
-        self._boxes_encoder: tuple[tuple[str, float], MarkerArrayEncoder] | None = None
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        # names relative to the namespace (outputs.topics): one node per rig under /rig1, /rig2 keeps its own
+        self.output_pubs = {t: self.create_publisher(message_class(t.msgtype), t.name, 10) for t in OUTPUT_TOPICS}
+        self.points_pub, self.boxes_pub = self.output_pubs[POINTS], self.output_pubs[BOXES]
+        self.tracks_pub, self.diag_pub = self.output_pubs[TRACK_PIXELS], self.output_pubs[DIAGNOSTICS]
+        self._encoder: OutputEncoder | None = None
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_timer = self.create_timer(s.diagnostics_period, self.publish_diagnostics)
         # a second instance or another publisher on our topics: warned, rarely (graph_check)
-        graph_check.watch(self, (self.points_pub.topic_name, self.boxes_pub.topic_name), self.log_lines)
+        graph_check.watch(self, tuple(self.output_pubs[t].topic_name for t in (POINTS, BOXES, TRACK_PIXELS)),
+                          self.log_lines)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f'{len(s.rig.cameras)} cameras ({", ".join(c.name for c in s.rig.cameras)}), '
                                f'frame {s.frame_id!r}, slop {s.slop * 1e3:.1f} ms, transport {s.image_transport}')
@@ -295,20 +297,27 @@ class TriangulationNode(Node):
             with self._lock:
                 self.stats.frames_skipped += 1
             return
-        frame_id = self.settings.frame_id
-        self.points_pub.publish(point_cloud(est, frame_id))
-        now = self.get_clock().now().nanoseconds  # latency: image stamp -> PointCloud2 published
-        key = (frame_id, self.settings.box_color_scale)
-        if self._boxes_encoder is None or self._boxes_encoder[0] != key:
-            self._boxes_encoder = (key, MarkerArrayEncoder(*key))
-        # serialised with numpy: rclpy's own conversion of 200 markers costs ~50 ms (marker_cdr)
-        self.boxes_pub.publish(self._boxes_encoder[1].encode(est))
+        now = self.publish_estimates(est)  # latency: image stamp -> PointCloud2 published
         self.processing_ms.append(1e3 * (time.perf_counter() - t0))
         self.latencies_ms.append((now - est.stamp_ns) / 1e6)
         self.stats.frames_processed += 1
         self.stats.clouds_published += 1
         self.stats.points_published += len(est)
         self.stats.tracks_alive = est.tracks_alive
+
+    def publish_estimates(self, est: FrameEstimates) -> int:
+        """Publish a frame's outputs: the bytes of ``outputs.encoders`` (those ``replay`` writes), points
+        first. Returns the node-clock time (ns) right after the points went out."""
+        s = self.settings
+        enc = self._encoder
+        if enc is None or (enc.frame_id, enc.box_color_scale_m) != (s.frame_id, s.box_color_scale):
+            enc = self._encoder = OutputEncoder(frame_id=s.frame_id, box_color_scale_m=s.box_color_scale)
+        sent_ns = 0
+        for topic, data in enc.frame(est).items():
+            self.output_pubs[topic].publish(data)
+            if topic is POINTS:
+                sent_ns = self.get_clock().now().nanoseconds
+        return sent_ns
 
     # ------------------------------------------------------------ control and reporting
     def reset_tracks(self) -> None:
@@ -402,17 +411,16 @@ class TriangulationNode(Node):
         new_drops = values['drops'] - self._window[3]
         self._window = (time.monotonic(), st.clouds_published, st.input_errors, values['drops'])
         if st.clouds_published == 0 or values['rate_hz'] == 0.0:
-            level, message = 'warn', 'no paired frames'
+            level, message = DiagnosticLevel.WARN, 'no paired frames'
         elif new_errors or new_drops:
             parts = ([f'{new_errors} bad input(s)'] if new_errors else []) + \
                 ([f'{new_drops} image(s) dropped unpaired (duplicate, late, stray or partnerless)'] if new_drops else [])
-            level, message = 'warn', ' and '.join(parts) + ' in the last period'
+            level, message = DiagnosticLevel.WARN, ' and '.join(parts) + ' in the last period'
         else:
-            level, message = 'ok', f'{values["rate_hz"]:.1f} Hz, {st.tracks_alive} tracks'
-        msg = DiagnosticArray()
-        msg.header.stamp = to_time(self.get_clock().now().nanoseconds)
-        msg.status = [diagnostic_status(f'{NODE_NAME}: triangulation', self.settings.frame_id, level, message, values)]
-        self.diag_pub.publish(msg)
+            level, message = DiagnosticLevel.OK, f'{values["rate_hz"]:.1f} Hz, {st.tracks_alive} tracks'
+        self.output_pubs[DIAGNOSTICS].publish(diagnostics(
+            stamp_ns=self.get_clock().now().nanoseconds, level=level, name=f'{NODE_NAME}: triangulation',
+            message=message, hardware_id=self.settings.frame_id, values=values))
 
     def destroy_node(self) -> None:
         """Stop the worker (the frame in hand is finished), close the pipeline, destroy the node."""

@@ -1,12 +1,13 @@
 """The layout of the published estimates, shared by the ROS node and the bag replay (no ROS).
 
-``/wavy_triangulation/points`` (sensor_msgs/PointCloud2, DESIGN.md): one point per
-published track, little-endian, float32 ``x y z x_min x_max y_min y_max z_min z_max``
-then uint32 ``n_frames id`` (44 bytes per point), packed from a numpy structured array
-(never byte by byte). ``/wavy_triangulation/boxes`` (visualization_msgs/MarkerArray):
-one CUBE per track at the box centre with the box size, coloured from green (small
-box) to red (``box_color_scale_m`` or larger, the largest box side), plus a
-DELETEALL marker first so boxes of tracks that ended disappear.
+``points`` (sensor_msgs/PointCloud2): one point per published track, little-endian, float32
+``x y z x_min x_max y_min y_max z_min z_max`` then uint32 ``n_frames id`` (44 bytes per
+point), packed from a numpy structured array (never byte by byte). ``track_pixels``
+(PointCloud2): every live track's uint32 ``id`` and float32 pixels ``u0 v0 u1 v1`` in views 0
+and 1. ``boxes`` (visualization_msgs/MarkerArray): one CUBE per track at the box centre with the
+box size, coloured from green (small box) to red (``box_color_scale_m`` or larger, the largest
+box side), plus a DELETEALL marker first so boxes of tracks that ended disappear. Topic names:
+``topics``.
 """
 from __future__ import annotations
 
@@ -14,15 +15,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .pipeline import FrameEstimates
+from ..errors import InputError
+from ..pipeline import FrameEstimates
 
 FLOAT32, UINT32 = 7, 6  # sensor_msgs/PointField datatypes
 FIELD_NAMES = ('x', 'y', 'z', 'x_min', 'x_max', 'y_min', 'y_max', 'z_min', 'z_max', 'n_frames', 'id')
 CLOUD_DTYPE = np.dtype([(n, '<f4') for n in FIELD_NAMES[:9]] + [('n_frames', '<u4'), ('id', '<u4')])
 
 
-# ``/wavy_triangulation/track_pixels`` (PointCloud2, replay only, for reports and debugging):
-# every live track's id and current pixel in views 0 and 1
+# track pixels (for reports and debugging): every live track's id and current pixel in views 0 and 1
 TRACK_DTYPE = np.dtype([('id', '<u4'), ('u0', '<f4'), ('v0', '<f4'), ('u1', '<f4'), ('v1', '<f4')])
 
 
@@ -63,23 +64,14 @@ def cloud_array(est: FrameEstimates) -> np.ndarray:
 
 
 def decode_cloud(data: bytes | np.ndarray, point_step: int, width: int, dtype: np.dtype = CLOUD_DTYPE) -> np.ndarray:
-    """The inverse of :func:`cloud_array` (or :func:`track_array`) for a received cloud (checks the layout)."""
+    """The inverse of :func:`cloud_array` (or :func:`track_array`) for a received cloud (checks the layout:
+    ``InputError`` when it is not ours)."""
     if point_step != dtype.itemsize:
-        raise ValueError(f'point_step {point_step} is not {dtype.itemsize}: not a wavy_triangulation cloud')
+        raise InputError(f'point_step {point_step} is not {dtype.itemsize}: not a wavy_triangulation cloud')
     buf = np.asarray(data, dtype=np.uint8).reshape(-1) if not isinstance(data, bytes) else np.frombuffer(data, np.uint8)
     if buf.size < width * point_step:
-        raise ValueError(f'cloud data is {buf.size} bytes, shorter than {width} points x {point_step}')
+        raise InputError(f'cloud data is {buf.size} bytes, shorter than {width} points x {point_step}')
     return buf[:width * point_step].view(dtype).copy()
-
-
-@dataclass(frozen=True)
-class BoxMarker:
-    """One box of the MarkerArray: centre (3,), size (3,) in m, colour RGBA in [0, 1]."""
-
-    id: int
-    center: np.ndarray
-    size: np.ndarray
-    rgba: tuple[float, float, float, float]
 
 
 def box_arrays(est: FrameEstimates, box_color_scale_m: float = 0.2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -91,8 +83,3 @@ def box_arrays(est: FrameEstimates, box_color_scale_m: float = 0.2) -> tuple[np.
     rgba = np.stack([u, 1.0 - u, np.zeros_like(u), np.full_like(u, 0.6)], axis=1)
     return centre, size, rgba
 
-
-def box_markers(est: FrameEstimates, box_color_scale_m: float = 0.2) -> list[BoxMarker]:
-    """Boxes coloured by uncertainty (see :func:`box_arrays`), one object per box."""
-    centre, size, rgba = box_arrays(est, box_color_scale_m)
-    return [BoxMarker(int(i), c, s, tuple(float(v) for v in col)) for i, c, s, col in zip(est.ids, centre, size, rgba)]

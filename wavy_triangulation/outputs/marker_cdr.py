@@ -16,11 +16,13 @@ The result is what ``rosbags`` ``serialize_cdr`` produces for the same message
 from __future__ import annotations
 
 import struct
+from typing import Any
 
 import numpy as np
 
-from .output_layout import box_arrays
-from .pipeline import FrameEstimates
+from ..pipeline import FrameEstimates
+from .layout import box_arrays
+from .typestore import TYPESTORE, header
 
 MSGTYPE = 'visualization_msgs/msg/MarkerArray'
 _ID = 0x5A5A1234
@@ -29,8 +31,39 @@ _SCALE = (404.125, 505.0625, 606.03125)
 _SEC, _NSEC = 0x1234567, 0x7654321
 
 
+def marker_array_message(stamp_ns: int, frame_id: str, ids: np.ndarray, centre: np.ndarray, size: np.ndarray,
+                         rgba: np.ndarray) -> Any:
+    """visualization_msgs/MarkerArray (typestore message): DELETEALL, then one CUBE per box.
+
+    ``ids`` (M,), box ``centre`` (M, 3) and ``size`` (M, 3) in m, colour ``rgba`` (M, 4) in [0, 1]
+    (:func:`.layout.box_arrays`). The general, slow builder: :class:`MarkerArrayEncoder` gives its bytes."""
+    t = TYPESTORE.types
+    marker = t['visualization_msgs/msg/Marker']
+    vec3, quat = t['geometry_msgs/msg/Vector3'], t['geometry_msgs/msg/Quaternion']
+    point, pose = t['geometry_msgs/msg/Point'], t['geometry_msgs/msg/Pose']
+    color, duration = t['std_msgs/msg/ColorRGBA'], t['builtin_interfaces/msg/Duration']
+    texture = t['sensor_msgs/msg/CompressedImage'](header=header(0, ''), format='', data=np.zeros(0, np.uint8))
+    mesh = t['visualization_msgs/msg/MeshFile'](filename='', data=np.zeros(0, np.uint8))
+
+    def make(mid: int, action: int, c: np.ndarray, s: np.ndarray, col: tuple[float, ...]) -> Any:
+        return marker(header=header(stamp_ns, frame_id), ns='wavy_triangulation', id=mid, type=marker.CUBE,
+                      action=action, pose=pose(position=point(x=float(c[0]), y=float(c[1]), z=float(c[2])),
+                                               orientation=quat(x=0.0, y=0.0, z=0.0, w=1.0)),
+                      scale=vec3(x=float(s[0]), y=float(s[1]), z=float(s[2])),
+                      color=color(r=col[0], g=col[1], b=col[2], a=col[3]), lifetime=duration(sec=0, nanosec=0),
+                      frame_locked=False, points=[], colors=[], texture_resource='', texture=texture,
+                      uv_coordinates=[], text='', mesh_resource='', mesh_file=mesh,
+                      mesh_use_embedded_materials=False)
+
+    zero = np.zeros(3)
+    markers = [make(0, marker.DELETEALL, zero, zero, (0.0, 0.0, 0.0, 0.0))]
+    markers += [make(int(i), marker.ADD, c, s, tuple(float(v) for v in col))
+                for i, c, s, col in zip(ids, centre, size, rgba)]
+    return t['visualization_msgs/msg/MarkerArray'](markers=markers)
+
+
 class MarkerArrayEncoder:
-    """``encode(est)`` -> CDR bytes of the MarkerArray that ``bag.output_messages.marker_array`` builds."""
+    """``encode(est)`` -> CDR bytes of the MarkerArray of ``est``'s boxes (:func:`marker_array_message`'s)."""
 
     def __init__(self, frame_id: str, box_color_scale_m: float = 0.2) -> None:
         self.frame_id, self.scale_m = frame_id, box_color_scale_m
@@ -47,19 +80,15 @@ class MarkerArrayEncoder:
         self._head_stamps = self._find_all(head0, struct.pack('<iI', _SEC, _NSEC))  # the DELETEALL marker's
 
     # ---------------------------------------------------------------- templates
-    def _message(self, n: int, stamp_ns: int | None = None, est: FrameEstimates | None = None) -> object:
-        from .bag.output_messages import marker_array
-        if est is None:
-            z = np.zeros((n, 3))
-            lo = np.tile(np.array(_POS) - 0.5 * np.array(_SCALE), (n, 1))
-            hi = np.tile(np.array(_POS) + 0.5 * np.array(_SCALE), (n, 1))
-            est = FrameEstimates(_SEC * 1_000_000_000 + _NSEC, np.full(n, _ID), z, lo, hi, np.zeros((n, 3, 3)),
-                                 np.zeros(n, np.int64))
-        return marker_array(est, self.frame_id, self.scale_m)
+    def _message(self, est: FrameEstimates) -> Any:
+        return marker_array_message(est.stamp_ns, self.frame_id, est.ids, *box_arrays(est, self.scale_m))
 
     def _template(self, n: int) -> bytes:
-        from .bag.writer import TYPESTORE
-        return bytes(TYPESTORE.serialize_cdr(self._message(n), MSGTYPE))
+        """The serialised array of ``n`` boxes holding the sentinel id, position, scale and stamp."""
+        rgba = np.tile([1.0, 0.0, 0.0, 0.6], (n, 1))
+        msg = marker_array_message(_SEC * 1_000_000_000 + _NSEC, self.frame_id, np.full(n, _ID),
+                                   np.tile(_POS, (n, 1)), np.tile(_SCALE, (n, 1)), rgba)
+        return bytes(TYPESTORE.serialize_cdr(msg, MSGTYPE))
 
     @staticmethod
     def _find_all(buf: bytes, pattern: bytes) -> list[int]:
@@ -85,8 +114,7 @@ class MarkerArrayEncoder:
     def encode(self, est: FrameEstimates) -> bytes:
         n = len(est)
         if self._offsets is None:  # no fixed tiling for this frame_id: the slow, general path
-            from .bag.writer import TYPESTORE
-            return bytes(TYPESTORE.serialize_cdr(self._message(n, est=est), MSGTYPE))
+            return bytes(TYPESTORE.serialize_cdr(self._message(est), MSGTYPE))
         centre, size, rgba = box_arrays(est, self.scale_m)
         sec, nsec = est.stamp_ns // 1_000_000_000, est.stamp_ns % 1_000_000_000
         head = bytearray(self._head)

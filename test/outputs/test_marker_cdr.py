@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wavy_triangulation.bag.output_messages import marker_array
-from wavy_triangulation.bag.writer import TYPESTORE
-from wavy_triangulation.marker_cdr import MSGTYPE, MarkerArrayEncoder
+from wavy_triangulation.outputs.layout import box_arrays
+from wavy_triangulation.outputs.marker_cdr import MSGTYPE, MarkerArrayEncoder, marker_array_message
+from wavy_triangulation.outputs.typestore import TYPESTORE
 from wavy_triangulation.pipeline import FrameEstimates
 
 
@@ -22,7 +22,8 @@ def _estimates(n: int, seed: int = 0) -> FrameEstimates:
 @pytest.mark.parametrize('n', [0, 1, 7, 200])
 def test_bytes_equal_the_typestore_serialiser(frame_id: str, n: int) -> None:
     est = _estimates(n, seed=n)
-    expected = bytes(TYPESTORE.serialize_cdr(marker_array(est, frame_id), MSGTYPE))
+    message = marker_array_message(est.stamp_ns, frame_id, est.ids, *box_arrays(est))
+    expected = bytes(TYPESTORE.serialize_cdr(message, MSGTYPE))
     assert MarkerArrayEncoder(frame_id).encode(est) == expected
 
 

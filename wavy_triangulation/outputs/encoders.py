@@ -1,0 +1,92 @@
+"""One encoder per output: a frame's estimates -> the serialised (CDR) message of each topic.
+
+The live node publishes these bytes (rclpy ``Publisher.publish(bytes)`` sends them as they
+are) and the replay writes them into its output bag (``BagWriter.write_serialized``): live and
+replay outputs are byte-identical by construction. Messages are serialised with the Jazzy
+typestore of rosbags (no rclpy); the MarkerArray with numpy (``marker_cdr``: rclpy's own
+conversion of 200 markers costs ~50 ms).
+
+:class:`OutputEncoder` gives a frame's ``points``, ``boxes`` and ``track_pixels``;
+:func:`diagnostics` a DiagnosticArray of one status (the node's or the replay's).
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from enum import IntEnum
+
+import numpy as np
+
+from ..pipeline import FrameEstimates
+from .layout import cloud_array, cloud_fields, track_array
+from .marker_cdr import MarkerArrayEncoder
+from .topics import BOXES, DIAGNOSTICS, POINTS, TRACK_PIXELS, OutputTopic
+from .typestore import TYPESTORE, header
+
+
+_CLOUD = 'sensor_msgs/msg/PointCloud2'
+
+
+class DiagnosticLevel(IntEnum):
+    """``diagnostic_msgs/DiagnosticStatus`` levels."""
+
+    OK = 0
+    WARN = 1
+    ERROR = 2
+    STALE = 3
+
+
+def encode_cloud(data: np.ndarray, *, stamp_ns: int, frame_id: str) -> bytes:
+    """CDR bytes of a ``sensor_msgs/PointCloud2`` of one row of points: ``data`` (N,) is a structured
+    array of little-endian float32 / uint32 fields (``layout.CLOUD_DTYPE``, ``TRACK_DTYPE``)."""
+    types = TYPESTORE.types
+    dtype = data.dtype
+    fields = [types['sensor_msgs/msg/PointField'](name=f.name, offset=f.offset, datatype=f.datatype, count=f.count)
+              for f in cloud_fields(dtype)]
+    msg = types[_CLOUD](
+        header=header(stamp_ns, frame_id), height=1, width=len(data), fields=fields, is_bigendian=False,
+        point_step=dtype.itemsize, row_step=dtype.itemsize * len(data),
+        data=np.frombuffer(data.tobytes(), dtype=np.uint8), is_dense=True)
+    return bytes(TYPESTORE.serialize_cdr(msg, _CLOUD))
+
+
+class OutputEncoder:
+    """The serialised outputs of a frame, in the frame ``frame_id``; boxes are fully red from a side of
+    ``box_color_scale_m`` (m) up."""
+
+    def __init__(self, *, frame_id: str, box_color_scale_m: float = 0.2) -> None:
+        self.frame_id, self.box_color_scale_m = frame_id, box_color_scale_m
+        self._boxes = MarkerArrayEncoder(frame_id, box_color_scale_m)
+
+    def points(self, est: FrameEstimates) -> bytes:
+        """PointCloud2 of the published estimates (``layout.CLOUD_DTYPE``, one point per track)."""
+        return encode_cloud(cloud_array(est), stamp_ns=est.stamp_ns, frame_id=self.frame_id)
+
+    def boxes(self, est: FrameEstimates) -> bytes:
+        """MarkerArray: DELETEALL, then one CUBE per published estimate's uncertainty box."""
+        return self._boxes.encode(est)
+
+    def track_pixels(self, est: FrameEstimates) -> bytes:
+        """PointCloud2 of every live track's id and pixels in views 0 and 1 (``layout.TRACK_DTYPE``)."""
+        return encode_cloud(track_array(est), stamp_ns=est.stamp_ns, frame_id=self.frame_id)
+
+    def frame(self, est: FrameEstimates) -> dict[OutputTopic, bytes]:
+        """Every per-frame output of ``est``: topic -> CDR bytes (points, boxes, track pixels, in that order)."""
+        return {POINTS: self.points(est), BOXES: self.boxes(est), TRACK_PIXELS: self.track_pixels(est)}
+
+
+def _value_text(value: object) -> str:
+    """A diagnostics value as text: floats with 4 significant digits, anything else as ``str``."""
+    return f'{value:.4g}' if isinstance(value, float) else str(value)
+
+
+def diagnostics(*, stamp_ns: int, level: DiagnosticLevel, name: str, message: str, hardware_id: str,
+                values: Mapping[str, object]) -> bytes:
+    """CDR bytes of a ``diagnostic_msgs/DiagnosticArray`` with one status; ``values`` become its
+    key/value pairs in order (floats printed with 4 significant digits, strings as they are)."""
+    types = TYPESTORE.types
+    kv = types['diagnostic_msgs/msg/KeyValue']
+    status = types['diagnostic_msgs/msg/DiagnosticStatus'](
+        level=int(level), name=name, message=message, hardware_id=hardware_id,
+        values=[kv(key=str(k), value=_value_text(v)) for k, v in values.items()])
+    msg = types[DIAGNOSTICS.msgtype](header=header(stamp_ns, ''), status=[status])
+    return bytes(TYPESTORE.serialize_cdr(msg, DIAGNOSTICS.msgtype))
