@@ -119,6 +119,7 @@ def test_outputs_follow_the_nodes_namespace(tmp_path: Path) -> None:
     try:
         assert node.points_pub.topic_name == '/rig1/wavy_triangulation/points'
         assert node.boxes_pub.topic_name == '/rig1/wavy_triangulation/boxes'
+        assert node.tracks_pub.topic_name == '/rig1/wavy_triangulation/track_pixels'
         assert node.diag_pub.topic_name == '/diagnostics'
     finally:
         node.destroy_node()

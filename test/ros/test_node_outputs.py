@@ -1,0 +1,139 @@
+"""The node publishes the bytes replay writes, under its namespace; received messages decode to the estimates.
+
+The node runs in this process (its own context and domain id). Its publishing path
+(``publish_estimates``) and replay's writer (``commands.replay._write_frame``) are given the same
+frame estimates; what the node publishes is recorded at its publishers, what replay writes is
+read back raw from its bag, and the two must be the same bytes per topic.
+"""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+DOMAIN = 100 + (os.getpid() + 71) % 100
+os.environ['ROS_DOMAIN_ID'] = str(DOMAIN)
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+import rclpy  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rosbags.rosbag2 import Reader  # noqa: E402
+
+from output_estimates import sample_estimates  # noqa: E402
+from wavy_triangulation.bag.writer import BagWriter  # noqa: E402
+from wavy_triangulation.commands.replay import _write_frame  # noqa: E402
+from wavy_triangulation.outputs.encoders import OutputEncoder  # noqa: E402
+from wavy_triangulation.outputs.layout import TRACK_DTYPE, decode_cloud  # noqa: E402
+from wavy_triangulation.outputs.topics import BOXES, DIAGNOSTICS, POINTS, TRACK_PIXELS  # noqa: E402
+from wavy_triangulation.ros.node import TriangulationNode  # noqa: E402
+from wavy_triangulation.ros.player import message_class  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+PARAMS = REPO / 'config' / 'pool_rig.yaml'
+FRAME_TOPICS = (POINTS, BOXES, TRACK_PIXELS)
+
+
+class _Recorder:
+    """Stands in for a publisher: keeps what ``publish`` is given."""
+
+    def __init__(self) -> None:
+        self.sent: list[bytes] = []
+
+    def publish(self, data: bytes) -> None:
+        assert isinstance(data, bytes)  # rclpy publishes bytes as a serialised message, as they are
+        self.sent.append(data)
+
+
+def _frames() -> list:
+    stamps = 1_700_000_000_000_000_000 + np.arange(6) * 33_333_333
+    sizes = [0, 1, 5, 40, 200, 3]
+    return [sample_estimates(n, seed=k, stamp_ns=int(s)) for k, (n, s) in enumerate(zip(sizes, stamps))]
+
+
+def test_live_and_replay_outputs_are_the_same_bytes(tmp_path: Path) -> None:
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN, args=['test', '--ros-args', '--params-file', str(PARAMS)])
+    node = TriangulationNode(context=ctx)
+    try:
+        recorders = {t: _Recorder() for t in node.output_pubs}
+        node.output_pubs = dict(recorders)
+        frames = _frames()
+        for est in frames:
+            node.publish_estimates(est)
+        node.publish_diagnostics()
+        rig = node.settings.rig
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+    encoder = OutputEncoder(frame_id=rig.frame_id)  # as replay builds it
+    with BagWriter(tmp_path / 'out', command='test') as out:
+        for est in frames:
+            _write_frame(out, est, encoder)
+    written: dict[str, list[tuple[int, bytes]]] = {}
+    with Reader(tmp_path / 'out') as reader:
+        msgtypes = {c.topic: c.msgtype for c in reader.connections}
+        for conn, stamp, raw in reader.messages():
+            written.setdefault(conn.topic, []).append((stamp, bytes(raw)))
+    for topic in FRAME_TOPICS:
+        assert msgtypes[topic.bag_name] == topic.msgtype
+        assert [stamp for stamp, _ in written[topic.bag_name]] == [e.stamp_ns for e in frames]
+        assert [raw for _, raw in written[topic.bag_name]] == recorders[topic].sent, topic.key
+    assert len(recorders[DIAGNOSTICS].sent) == 1  # the node's own diagnostics, through the same encoder
+    assert len(written[DIAGNOSTICS.bag_name]) == len(frames)  # replay's: the pipeline's, per frame
+
+
+def test_under_a_namespace_the_outputs_move_and_diagnostics_stay(tmp_path: Path) -> None:
+    params = tmp_path / 'rig1.yaml'
+    params.write_text(PARAMS.read_text().replace('\ntriangulation_node:', '\n/**/triangulation_node:'))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN, args=['test', '--ros-args', '--params-file', str(params)])
+    node = TriangulationNode(context=ctx, namespace='/rig1')
+    listener = Node('listener', context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    names = {POINTS: '/rig1/wavy_triangulation/points', BOXES: '/rig1/wavy_triangulation/boxes',
+             TRACK_PIXELS: '/rig1/wavy_triangulation/track_pixels', DIAGNOSTICS: '/diagnostics'}
+    got: dict = {t: [] for t in names}
+    raw: dict = {t: [] for t in names}
+    try:
+        assert {t: node.output_pubs[t].topic_name for t in names} == names
+        for t, name in names.items():
+            listener.create_subscription(message_class(t.msgtype), name, got[t].append, 10)
+            listener.create_subscription(message_class(t.msgtype), name, raw[t].append, 10, raw=True)
+        executor.add_node(listener)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not all(node.output_pubs[t].get_subscription_count() >= 2
+                                                        for t in names):
+            executor.spin_once(timeout_sec=0.05)
+        est = sample_estimates(12, seed=9)
+        sent = OutputEncoder(frame_id='rig').frame(est)
+        node.publish_estimates(est)
+        node.publish_diagnostics()
+        while time.monotonic() < deadline and not all(got[t] and raw[t] for t in names):
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.shutdown()
+        listener.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert all(got[t] for t in names), {t.key: len(v) for t, v in got.items()}
+    for t in FRAME_TOPICS:  # through the middleware byte for byte as they were encoded
+        assert raw[t][0] == sent[t], t.key
+    cloud = got[POINTS][0]
+    assert cloud.header.frame_id == 'rig' and cloud.width == 12
+    assert decode_cloud(bytes(cloud.data), cloud.point_step, cloud.width)['id'].tolist() == est.ids.tolist()
+    pixels = got[TRACK_PIXELS][0]
+    np.testing.assert_array_equal(decode_cloud(bytes(pixels.data), pixels.point_step, pixels.width,
+                                               TRACK_DTYPE)['u1'], est.track_pixels[:, 1, 0].astype(np.float32))
+    assert [m.id for m in got[BOXES][0].markers[1:]] == est.ids.tolist()
+    status = got[DIAGNOSTICS][0].status[0]
+    assert status.name == 'triangulation_node: triangulation' and status.hardware_id == 'rig'
+    assert {kv.key for kv in status.values} >= {'rate_hz', 'tracks_alive', 'drops'}
+
+
+if __name__ == '__main__':
+    raise SystemExit(pytest.main([__file__, '-q']))
