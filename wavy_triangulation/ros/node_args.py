@@ -20,8 +20,9 @@ USAGE = f"""usage: {PROG} [-h] --ros-args --params-file PARAMS [-p NAME:=VALUE .
 
 The live wavy_triangulation node: pairs the rig's camera images, tracks and triangulates
 points through the wavy water surface, and publishes /wavy_triangulation/points
-(PointCloud2 with uncertainty boxes), /wavy_triangulation/boxes (MarkerArray) and
-/diagnostics. The parameter file (ros__parameters of {PROG}) describes the rig: see
+(PointCloud2 with uncertainty boxes), /wavy_triangulation/boxes (MarkerArray),
+/wavy_triangulation/track_pixels (PointCloud2) and /diagnostics; all but /diagnostics
+follow the node's namespace (-r __ns:=/rig1). The parameter file (ros__parameters of {PROG}) describes the rig: see
 config/pool_rig.yaml, or write one with `wavy-triangulation calibrate`.
 
 options:
