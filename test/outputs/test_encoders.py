@@ -4,7 +4,6 @@ from __future__ import annotations
 import math
 import struct
 
-import numpy as np
 import pytest
 
 from output_estimates import sample_estimates
