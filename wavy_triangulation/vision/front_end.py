@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from ..column_table import Column, ColumnTable
 from ..estimation.distortion_model import DistortionModel
 from ..estimation.gauss_newton import JACOBIAN_STEP_M
 from ..geometry import RefractiveCamera
@@ -47,6 +48,20 @@ from .stereo_matcher import StereoMatcher, StereoMatcherParams, StereoMatches
 
 STEREO = 100  # loss reason code beyond lk_tracker.Reason: the views no longer agree on one 3D point
 REASON_NAMES = {**{int(r): r.name.lower() for r in Reason}, STEREO: 'stereo'}
+
+# Per-track state, one row per live track in increasing id order (births append); sizes: 'views' V,
+# 'patch' the tracker's patch side. A birth gives each column its row (or the fill below).
+TRACK_COLUMNS = (
+    Column('ids', (), np.int64, -1),
+    Column('pixels', ('views', 2), np.float64, np.nan),       # current pixel in every view
+    Column('templates', ('views', 'patch', 'patch'), np.float32, 0.0),  # appearance reference (lk_tracker)
+    Column('patches', ('views', 'patch', 'patch'), np.float32, 0.0),    # patch at the pixel in the last image
+    Column('sum', ('views', 2), np.float64, 0.0),             # sum of the pixels so far (for their mean)
+    Column('count', (), np.int64, 1),                         # frames so far (1 at birth)
+    Column('points', (3,), np.float64, np.nan),               # 3D point (birth ML point, then refined/fed)
+    Column('d2', (), np.float64, 0.0),                        # last frame's stereo d2 (0 at birth)
+    Column('flat', ('views', 2), np.float64, np.nan),         # flat pixels of the point in every view
+)
 
 
 @dataclass(frozen=True)
@@ -125,6 +140,7 @@ class FrontEnd:
         # OpenCV's LK releases the GIL: one thread per view is 20 % faster on 2 cores than its own
         # parallel loop over points (bench/frontend_speed.py); results do not depend on it
         self._pool = ThreadPoolExecutor(max_workers=len(cameras), thread_name_prefix='lk')
+        self._tracks = ColumnTable(TRACK_COLUMNS, sizes={'views': len(cameras), 'patch': params.tracker.patch_size})
         self._birth_executor: ThreadPoolExecutor | None = None
         self._births: tuple = None  # type: ignore[assignment]  # (future, images it was matched on)
         if params.async_births and params.birth_worker == 'process':
@@ -132,9 +148,19 @@ class FrontEnd:
         self.reset()
 
     @property
+    def ids(self) -> np.ndarray:
+        """The live tracks' ids (N,), increasing."""
+        return self._tracks.ids
+
+    @property
+    def pixels(self) -> np.ndarray:
+        """The live tracks' current pixels (N, V, 2), in the order of ``ids`` (the stored array)."""
+        return self._tracks.pixels
+
+    @property
     def points(self) -> np.ndarray:
         """The live tracks' current 3D points (N, 3), in the order of ``ids`` (birth ML point, then refreshed)."""
-        return self._points.copy()
+        return self._tracks.points.copy()
 
     @property
     def next_id(self) -> int:
@@ -156,16 +182,7 @@ class FrontEnd:
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Forget every track and image (ids keep counting up)."""
-        v, s = len(self.cameras), self.params.tracker.patch_size
-        self.ids = np.zeros(0, np.int64)
-        self.pixels = np.zeros((0, v, 2))
-        self._templates = np.zeros((0, v, s, s), np.float32)
-        self._patches = np.zeros((0, v, s, s), np.float32)  # each track's patch at its pixel in the last image
-        self._sum = np.zeros((0, v, 2))
-        self._count = np.zeros(0, np.int64)
-        self._points = np.zeros((0, 3))
-        self._d2 = np.zeros(0)  # last frame's stereo d2 per track (0 at birth)
-        self._flat = np.zeros((0, v, 2))  # flat pixels of the tracks' points
+        self._tracks.reset()
         self._previous: list[np.ndarray] | None = None
         self._estimates_fed = False  # set_estimates() supplies the points: no refinement of our own
         self._ahead: tuple | None = None  # (images, LK futures) from begin_tracking
@@ -173,12 +190,6 @@ class FrontEnd:
         self._births = None  # a match still running belongs to the old tracks' frames: dropped
         self._index = -1
         self._checker.reset()
-
-    def _keep(self, mask: np.ndarray) -> None:
-        self.ids, self.pixels, self._templates = self.ids[mask], self.pixels[mask], self._templates[mask]
-        self._patches = self._patches[mask]
-        self._sum, self._count, self._points = self._sum[mask], self._count[mask], self._points[mask]
-        self._d2, self._flat = self._d2[mask], self._flat[mask]
 
     # ------------------------------------------------------------------ per frame
     def process(self, images: Sequence[np.ndarray | None]) -> FrontEndFrame:
@@ -216,7 +227,8 @@ class FrontEnd:
             results = [f.result() for f in ahead[1]]  # begun by begin_tracking(images)
         else:
             results = list(self._pool.map(lambda job: track(*job), self._track_jobs(images)))
-        patches = np.empty_like(self._patches)
+        tr = self._tracks
+        patches = np.empty_like(tr.patches)
         for v, res in enumerate(results):
             new[:, v] = res.points
             patches[:, v] = res.patches if res.patches is not None else 0.0
@@ -225,29 +237,29 @@ class FrontEnd:
         t0 = time.perf_counter()
         ok = reason == 0
         d2 = self._stereo_d2(new)
-        bad = ok & ~((d2 <= self.params.stereo_chi2) & (d2 + self._d2 <= self.params.stereo_chi2_two_frames))
-        self._d2 = d2
+        bad = ok & ~((d2 <= self.params.stereo_chi2) & (d2 + tr.d2 <= self.params.stereo_chi2_two_frames))
+        tr.d2 = d2
         reason[bad] = STEREO
         ok &= ~bad
-        lost = self.ids[~ok]
+        lost = tr.ids[~ok]
         names = [REASON_NAMES.get(int(r), str(int(r))) for r in reason[~ok]]
-        self.pixels = np.where(ok[:, None, None], new, self.pixels)
-        self._patches = patches  # the kept tracks' patches at their new pixels
-        self._keep(ok)
-        self._sum += self.pixels
-        self._count += 1
+        tr.pixels = np.where(ok[:, None, None], new, tr.pixels)
+        tr.patches = patches  # the kept tracks' patches at their new pixels
+        tr.keep(ok)
+        tr.sum += tr.pixels
+        tr.count += 1
         every = self.params.tracker.template_refresh
         for v, img in enumerate(images):
-            self._templates[:, v] = refresh_templates(self._templates[:, v], img, self.pixels[:, v],
-                                                      self._count - 1, every)
+            tr.templates[:, v] = refresh_templates(tr.templates[:, v], img, tr.pixels[:, v], tr.count - 1, every)
         if not self._estimates_fed and self._index % self.params.refine_every == 0:
-            self._refine(np.arange(len(self.ids)))
+            self._refine(np.arange(len(tr)))
         timings['stereo'] = 1e3 * (time.perf_counter() - t0)
         return lost, names
 
     def _track_jobs(self, images: Sequence[np.ndarray]) -> list[tuple]:
-        return [(self._previous[v], img, self.pixels[:, v], self.params.tracker, self._templates[:, v],
-                 self._patches[:, v]) for v, img in enumerate(images)]
+        tr = self._tracks
+        return [(self._previous[v], img, tr.pixels[:, v], self.params.tracker, tr.templates[:, v], tr.patches[:, v])
+                for v, img in enumerate(images)]
 
     def begin_tracking(self, images: Sequence[np.ndarray]) -> None:
         """Start following the live tracks into the next frame's ``images`` now, in the view threads.
@@ -280,15 +292,15 @@ class FrontEnd:
         pos = np.searchsorted(self.ids, ids)  # ids are kept in increasing order (births append)
         pos = np.minimum(pos, max(len(self.ids) - 1, 0))
         ok = (self.ids[pos] == ids) & np.isfinite(points).all(axis=1) & np.isfinite(flat).all(axis=(1, 2))
-        self._points[pos[ok]] = points[ok]
-        self._flat[pos[ok]] = flat[ok]
+        self._tracks.points[pos[ok]] = points[ok]
+        self._tracks.flat[pos[ok]] = flat[ok]
 
     def _stereo_d2(self, pixels: np.ndarray) -> np.ndarray:
         """Mahalanobis distance (N,) of ``pixels`` (N, V, 2) to the tracks' points' flat projections.
 
-        The flat projections are cached (``_flat``): the points only move when refined."""
-        inflate = 1.0 / (1.0 + 1.0 / np.maximum(self._count, 1))
-        r = pixels - self._flat  # (N, V, 2)
+        The flat projections are cached (column ``flat``): the points only move when refined."""
+        inflate = 1.0 / (1.0 + 1.0 / np.maximum(self._tracks.count, 1))
+        r = pixels - self._tracks.flat  # (N, V, 2)
         d2 = np.einsum('nvi,vij,nvj->n', r, self._precision, r) * inflate
         return np.where(np.isfinite(d2), d2, np.inf)
 
@@ -310,8 +322,9 @@ class FrontEnd:
         """
         if rows.size == 0:
             return
-        mean = self._sum[rows] / self._count[rows, None, None]  # (T, V, 2)
-        x = self._points[rows]
+        tr = self._tracks
+        mean = tr.sum[rows] / tr.count[rows, None, None]  # (T, V, 2)
+        x = tr.points[rows]
         h = np.zeros((len(rows), 3, 3))
         g = np.zeros((len(rows), 3))
         flat, jac = [], []
@@ -329,8 +342,8 @@ class FrontEnd:
         step = np.zeros_like(x)
         step[good] = np.linalg.solve(h[good], g[good][..., None])[..., 0]
         moved = np.isfinite(x + step).all(axis=1)
-        self._points[rows[moved]] = (x + step)[moved]
-        self._flat[rows] = np.stack([f + np.einsum('tij,tj->ti', j, np.where(moved[:, None], step, 0.0))
+        tr.points[rows[moved]] = (x + step)[moved]
+        tr.flat[rows] = np.stack([f + np.einsum('tij,tj->ti', j, np.where(moved[:, None], step, 0.0))
                                      for f, j in zip(flat, jac)], axis=1)
 
     def _spawn(self, images: Sequence[np.ndarray], timings: dict[str, float]) -> np.ndarray:
@@ -413,18 +426,13 @@ class FrontEnd:
         self._next_id += k
         size = self.params.tracker.patch_size
         tpl = np.stack([extract_templates(images[v], pixels[:, v], size) for v in range(len(self.cameras))],
-                       axis=1) if k else self._templates[:0]
-        self.ids = np.concatenate([self.ids, ids])
-        self.pixels = np.concatenate([self.pixels, pixels])
-        self._templates = np.concatenate([self._templates, tpl])
-        self._patches = np.concatenate([self._patches, tpl])  # sampled alike, at the birth pixels
-        self._sum = np.concatenate([self._sum, pixels])
-        self._count = np.concatenate([self._count, np.ones(k, np.int64)])
-        self._points = np.concatenate([self._points, points])
-        self._d2 = np.concatenate([self._d2, np.zeros(k)])
-        # fed by an estimator, the flat pixels of new tracks come with this frame's estimates
-        flat = np.full((k, len(self.cameras), 2), np.nan) if self._estimates_fed else self._project(points)
-        self._flat = np.concatenate([self._flat, flat])
+                       axis=1) if k else self._tracks.templates[:0]
+        # the patches are sampled alike, at the birth pixels; count and d2 start at their fills;
+        # fed by an estimator, the flat pixels of new tracks come with this frame's estimates (fill: NaN)
+        born = dict(ids=ids, pixels=pixels, templates=tpl, patches=tpl, sum=pixels, points=points)
+        if not self._estimates_fed:
+            born['flat'] = self._project(points)
+        self._tracks.append(**born)
         if self._previous is None:
             self._previous = list(images)
         return ids
