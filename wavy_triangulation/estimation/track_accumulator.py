@@ -28,12 +28,40 @@ from typing import Sequence
 
 import numpy as np
 
+from ..column_table import Column, ColumnTable
 from ..geometry import RefractiveCamera
 from ..geometry._small_linalg import inv3
 from .autocorrelation import pooled_autocorrelation, variance_inflation
 from .distortion_model import DistortionKind, DistortionModel, uncertainty_threshold
 from .gauss_newton import QuadraticStats, _normal_equations, initial_points, levenberg_marquardt, project_views
 from .track_estimate import EstimateStatus, TrackEstimate
+
+
+# Per-track state, one row per storage slot (``_rows`` maps track ids to slots; free slots are
+# reused after a fill). Sizes: 'views' V, 'window' the ring length K.
+STATE_COLUMNS = (
+    # the quadratic form of S per view (gauss_newton.QuadraticStats)
+    Column('stats_A', ('views', 2, 2), np.float64, 0.0),
+    Column('stats_b', ('views', 2), np.float64, 0.0),
+    Column('stats_c', ('views',), np.float64, 0.0),
+    Column('stats_n', ('views',), np.float64, 0.0),
+    Column('ring', ('window', 'views', 2), np.float64, np.nan),  # the last K frames' pixels (NaN: none)
+    Column('points', (3,), np.float64, np.nan),                  # current estimate (NaN: none yet)
+    Column('info', (3, 3), np.float64, 0.0),                     # Fisher information at the estimate
+    Column('cov', (3, 3), np.float64, 0.0),                      # its inverse
+    Column('frames', (), np.int64, 0),                           # frames with a measurement
+    Column('status', (), np.int64, 0),                           # EstimateStatus flags
+    Column('lost', (), bool, False),                             # the tracker lost it: no more updates
+    # the linearisation of x_flat: at point lin_x value lin_f, Jacobian lin_J (taken at jac_x,
+    # lin_age frames ago), visibility lin_vis per view
+    Column('lin_x', (3,), np.float64, np.nan),
+    Column('jac_x', (3,), np.float64, np.nan),
+    Column('lin_f', ('views', 2), np.float64, 0.0),
+    Column('lin_J', ('views', 2, 3), np.float64, 0.0),
+    Column('lin_vis', ('views',), bool, False),
+    Column('lin_age', (), np.int64, 0),
+    Column('seed', (3,), np.float64, np.nan),                    # a start for the first solve (birth ML point)
+)
 
 
 @dataclass(frozen=True)
@@ -109,30 +137,15 @@ class TrackAccumulator:
         self._free: list[int] = []
         self._rho = np.array([1.0])
         self._updates = 0
+        self._state = ColumnTable(STATE_COLUMNS, sizes={'views': len(self.cameras), 'window': config.window})
         self._allocate(config.capacity)
 
     # ------------------------------------------------------------ storage
     def _allocate(self, capacity: int) -> None:
-        v, k = len(self.cameras), self.config.window
-        old = getattr(self, '_cap', 0)
-        grow = {
-            '_stats_A': (capacity, v, 2, 2), '_stats_b': (capacity, v, 2), '_stats_c': (capacity, v),
-            '_stats_n': (capacity, v), '_ring': (capacity, k, v, 2), '_points': (capacity, 3),
-            '_info': (capacity, 3, 3), '_cov': (capacity, 3, 3), '_frames': (capacity,), '_status': (capacity,),
-            '_lost': (capacity,),
-            '_lin_x': (capacity, 3), '_jac_x': (capacity, 3), '_lin_f': (capacity, v, 2), '_lin_J': (capacity, v, 2, 3),
-            '_lin_vis': (capacity, v), '_lin_age': (capacity,), '_seed': (capacity, 3),
-        }
-        for name, shape in grow.items():
-            fill = np.nan if name in ('_ring', '_points', '_lin_x', '_jac_x', '_seed') else 0
-            dtype = bool if name in ('_lost', '_lin_vis') else (
-                np.int64 if name in ('_frames', '_status', '_lin_age') else float)
-            arr = np.full(shape, fill, dtype=dtype)
-            if old:
-                arr[:old] = getattr(self, name)
-            setattr(self, name, arr)
+        """Grow the storage to ``capacity`` slots (fill values), the new ones free."""
+        old = len(self._state)
+        self._state.grow(capacity - old)
         self._free.extend(range(capacity - 1, old - 1, -1))
-        self._cap = capacity
 
     def _rows_of(self, ids: np.ndarray, *, create: bool) -> np.ndarray:
         """Rows (M,) of track ids (M,); unknown ids get fresh rows when ``create``, else KeyError."""
@@ -145,10 +158,10 @@ class TrackAccumulator:
             if not create:
                 raise KeyError(f'unknown track ids {missing[:5].tolist()}')
             while len(self._free) < len(missing):
-                self._allocate(2 * self._cap)
+                self._allocate(2 * len(self._state))
             fresh = np.array([self._free.pop() for _ in range(len(missing))], dtype=np.int64)
             self._rows.update(zip(missing.tolist(), fresh.tolist()))
-            self._reset_rows(fresh)
+            self._state.fill(fresh)
             rows[~hit] = fresh
             self._reindex()
         return rows
@@ -158,13 +171,6 @@ class TrackAccumulator:
         rows = np.fromiter(self._rows.values(), dtype=np.int64, count=len(self._rows))
         order = np.argsort(ids)
         self._sorted_ids, self._sorted_rows = ids[order], rows[order]
-
-    def _reset_rows(self, rows: np.ndarray) -> None:
-        for name in ('_stats_A', '_stats_b', '_stats_c', '_stats_n', '_info', '_cov', '_frames', '_status', '_lin_f',
-                     '_lin_J', '_lin_vis', '_lin_age', '_lost'):
-            getattr(self, name)[rows] = 0
-        for name in ('_ring', '_points', '_lin_x', '_jac_x', '_seed'):
-            getattr(self, name)[rows] = np.nan
 
     def __len__(self) -> int:
         return len(self._rows)
@@ -178,8 +184,8 @@ class TrackAccumulator:
         for tid in track_ids:
             if tid in self._rows:
                 row = self._rows[tid]
-                self._lost[row] = True
-                self._status[row] |= int(EstimateStatus.LOST)
+                self._state.lost[row] = True
+                self._state.status[row] |= int(EstimateStatus.LOST)
 
     def drop(self, track_ids: Sequence[int]) -> None:
         """Forget these tracks entirely (their rows are reused)."""
@@ -205,17 +211,17 @@ class TrackAccumulator:
         rows = self._rows_of(ids, create=True)
         if starts is not None:
             st = np.asarray(starts, dtype=np.float64).reshape(len(ids), 3)
-            fresh = ~np.isfinite(self._points[rows]).all(axis=1)
-            self._seed[rows[fresh]] = st[fresh]
-        live = ~self._lost[rows]
+            fresh = ~np.isfinite(self._state.points[rows]).all(axis=1)
+            self._state.seed[rows[fresh]] = st[fresh]
+        live = ~self._state.lost[rows]
         rows, px = rows[live], px[live]
         ok = np.isfinite(px).all(axis=-1)  # (M, V)
         px = np.where(ok[..., None], px, np.nan)
-        self._status[rows[~ok.all(axis=1)]] |= int(EstimateStatus.NAN_INPUT)
-        slot = self._frames[rows] % self.config.window
-        leaving = self._ring[rows, slot]  # (M, V, 2) frame that drops out of the window
-        self._ring[rows, slot] = px
-        self._frames[rows] += ok.any(axis=1)
+        self._state.status[rows[~ok.all(axis=1)]] |= int(EstimateStatus.NAN_INPUT)
+        slot = self._state.frames[rows] % self.config.window
+        leaving = self._state.ring[rows, slot]  # (M, V, 2) frame that drops out of the window
+        self._state.ring[rows, slot] = px
+        self._state.frames[rows] += ok.any(axis=1)
         self._fold(rows, px if not self._mixture else leaving, mixture_fold=self._mixture)
         self._solve(rows)
         self._updates += 1
@@ -234,10 +240,10 @@ class TrackAccumulator:
             add = QuadraticStats.from_mixture(px[:, None], g, self._precision, self._tail)
         else:
             add = QuadraticStats.from_pixels(px[:, None], self._precision)
-        self._stats_A[rows] += add.A
-        self._stats_b[rows] += add.b
-        self._stats_c[rows] += add.c
-        self._stats_n[rows] += add.n
+        self._state.stats_A[rows] += add.A
+        self._state.stats_b[rows] += add.b
+        self._state.stats_c[rows] += add.c
+        self._state.stats_n[rows] += add.n
 
     def _core_weights(self, flat: np.ndarray, pixels: np.ndarray) -> np.ndarray:
         """Core responsibilities (M, F, V) of pixels (M, F, V, 2) around flat pixels (M, 1, V, 2)."""
@@ -245,63 +251,66 @@ class TrackAccumulator:
         return np.stack([m.core_responsibility(resid[:, :, i]) for i, m in enumerate(self.models)], axis=2)
 
     def _window_stats(self, rows: np.ndarray) -> QuadraticStats:
-        base = QuadraticStats(self._stats_A[rows].copy(), self._stats_b[rows].copy(), self._stats_c[rows].copy(),
-                              self._stats_n[rows].copy())
+        st = self._state
+        base = QuadraticStats(st.stats_A[rows].copy(), st.stats_b[rows].copy(), st.stats_c[rows].copy(),
+                              st.stats_n[rows].copy())
         if not self._mixture:
             return base
-        ring = self._ring[rows]  # (M, K, V, 2)
+        ring = self._state.ring[rows]  # (M, K, V, 2)
         g = self._core_weights(self._predicted_flat(rows)[:, None], ring)
         win = QuadraticStats.from_mixture(ring, g, self._precision, self._tail)
         return QuadraticStats(base.A + win.A, base.b + win.b, base.c + win.c, base.n + win.n)
 
     def _predicted_flat(self, rows: np.ndarray) -> np.ndarray:
         """``x_flat`` (M, V, 2) at the current points, from each track's linearisation."""
-        d = np.nan_to_num(self._points[rows] - self._lin_x[rows])
-        return self._lin_f[rows] + np.einsum('mvij,mj->mvi', self._lin_J[rows], d)
+        d = np.nan_to_num(self._state.points[rows] - self._state.lin_x[rows])
+        return self._state.lin_f[rows] + np.einsum('mvij,mj->mvi', self._state.lin_J[rows], d)
 
     def _relinearize(self, rows: np.ndarray, *, jacobian: bool = True) -> None:
-        flat, jac, vis = project_views(self.cameras, self._points[rows], jacobian=jacobian)
+        flat, jac, vis = project_views(self.cameras, self._state.points[rows], jacobian=jacobian)
         if not jacobian:  # keep J, move the linearisation point to where x_flat is exact
-            jac = self._lin_J[rows]
-        self._lin_x[rows] = self._points[rows]
-        self._lin_f[rows] = np.nan_to_num(flat)
-        self._lin_J[rows] = np.nan_to_num(jac)
-        self._lin_vis[rows] = vis
+            jac = self._state.lin_J[rows]
+        self._state.lin_x[rows] = self._state.points[rows]
+        self._state.lin_f[rows] = np.nan_to_num(flat)
+        self._state.lin_J[rows] = np.nan_to_num(jac)
+        self._state.lin_vis[rows] = vis
         if jacobian:
-            self._lin_age[rows] = 0
-            self._jac_x[rows] = self._points[rows]
+            self._state.lin_age[rows] = 0
+            self._state.jac_x[rows] = self._state.points[rows]
 
     def _linear_step(self, rows: np.ndarray, stats: QuadraticStats) -> None:
         """Exact minimiser of S with x_flat linearised at each track's linearisation point."""
-        info, grad = _normal_equations(self._lin_J[rows], stats, self._lin_f[rows], self._lin_vis[rows])
+        st = self._state
+        info, grad = _normal_equations(st.lin_J[rows], stats, st.lin_f[rows], st.lin_vis[rows])
         cov, det = inv3(info)
         ok = np.isfinite(cov).all(axis=(1, 2)) & (np.abs(det) > 1e-300)
         step = -np.einsum('mij,mj->mi', np.where(ok[:, None, None], cov, 0.0), grad)
-        self._points[rows] = np.where(ok[:, None], self._lin_x[rows] + step, self._points[rows])
-        self._info[rows] = info
-        self._cov[rows] = np.where(ok[:, None, None], cov, np.nan)
+        self._state.points[rows] = np.where(ok[:, None], self._state.lin_x[rows] + step, self._state.points[rows])
+        self._state.info[rows] = info
+        self._state.cov[rows] = np.where(ok[:, None, None], cov, np.nan)
 
     def _solve(self, rows: np.ndarray) -> None:
-        fresh = ~np.isfinite(self._points[rows]).all(axis=1)
-        seen = (self._stats_n[rows] > 0).sum(axis=1) if not self._mixture else \
-            np.isfinite(self._ring[rows]).all(axis=-1).any(axis=1).sum(axis=1) + (self._stats_n[rows] > 0).sum(axis=1)
+        st = self._state
+        fresh = ~np.isfinite(st.points[rows]).all(axis=1)
+        seen = (st.stats_n[rows] > 0).sum(axis=1) if not self._mixture else \
+            np.isfinite(st.ring[rows]).all(axis=-1).any(axis=1).sum(axis=1) + (st.stats_n[rows] > 0).sum(axis=1)
         new = rows[fresh & (seen >= 2)]
         converged = np.ones(len(new), dtype=bool)
         if len(new):
-            seeded = np.isfinite(self._seed[new]).all(axis=1)
-            start = self._seed[new].copy()
+            seeded = np.isfinite(self._state.seed[new]).all(axis=1)
+            start = self._state.seed[new].copy()
             cold = new[~seeded]
             if len(cold):  # no seed: closed-form start, then LM
-                x0 = initial_points(self.cameras, np.nanmean(self._ring[cold], axis=1))
-                self._points[cold] = x0
-                self._lin_x[cold] = x0
+                x0 = initial_points(self.cameras, np.nanmean(self._state.ring[cold], axis=1))
+                self._state.points[cold] = x0
+                self._state.lin_x[cold] = x0
                 sol = levenberg_marquardt(self.cameras, self._window_stats(cold), x0,
                                           max_iterations=self.config.initial_iterations)
                 start[~seeded], converged[~seeded] = sol.points, sol.converged
             # a seed (the birth matcher's ML point of these pixels) is at or next to the optimum:
             # one linearisation there and the exact linearised step replace the LM, which would
             # spend ~3 projections with Jacobians per view confirming it
-            self._points[new] = start
+            self._state.points[new] = start
         old = rows[~fresh]
         redo = np.zeros(len(old), dtype=bool)  # old tracks to relinearise
         jacobian = len(new) > 0
@@ -311,19 +320,19 @@ class TrackAccumulator:
             # the IRLS weights of this frame serve the relinearised step below too (one fixed point)
             stats = self._window_stats(old)
             self._linear_step(old, stats)
-            self._lin_age[old] += 1
-            moved = np.linalg.norm(self._points[old] - self._lin_x[old], axis=-1)
+            self._state.lin_age[old] += 1
+            moved = np.linalg.norm(self._state.points[old] - self._state.lin_x[old], axis=-1)
             # the Jacobian is refreshed on schedule, or once the point has left
             # the region where it was computed (it sets the box's shape)
-            jac_moved = np.linalg.norm(self._points[old] - self._jac_x[old], axis=-1)
-            old_age = (self._lin_age[old] >= self.config.relinearize_interval) | ~(
+            jac_moved = np.linalg.norm(self._state.points[old] - self._state.jac_x[old], axis=-1)
+            old_age = (self._state.lin_age[old] >= self.config.relinearize_interval) | ~(
                 jac_moved <= 2.0 * self.config.relinearize_distance_m)
             far = ~(moved <= self.config.relinearize_distance_m)
             half = 0.5 * self.config.relinearize_distance_m
             if old_age.any():
                 # one projection call has a large fixed cost: relinearise every
                 # track that is half-way due together with the ones that must
-                redo = old_age | (self._lin_age[old] >= self.config.relinearize_interval // 2) | ~(
+                redo = old_age | (self._state.lin_age[old] >= self.config.relinearize_interval // 2) | ~(
                     moved <= half) | ~(jac_moved <= 2.0 * half)
                 jacobian = True
             elif far.any() or jacobian:
@@ -341,35 +350,35 @@ class TrackAccumulator:
             self._linear_step(old[redo], stats.take(np.flatnonzero(redo)))
         if len(old):
             self._store(old, np.ones(len(old), dtype=bool))
-        self._status[rows[seen < 2]] |= int(EstimateStatus.TOO_FEW_VIEWS)
+        self._state.status[rows[seen < 2]] |= int(EstimateStatus.TOO_FEW_VIEWS)
 
     def _store(self, rows: np.ndarray, converged: np.ndarray) -> None:
-        points = self._points[rows]
+        points = self._state.points[rows]
         keep = int(EstimateStatus.NAN_INPUT | EstimateStatus.LOST)
-        flags = self._status[rows] & keep
+        flags = self._state.status[rows] & keep
         surface = max(cam.interface.offset for cam in self.cameras)
         flags |= np.where(~np.isfinite(points).all(axis=1) | (points[:, 2] <= surface),
                           int(EstimateStatus.BELOW_SURFACE), 0)
-        flags |= np.where(~self._lin_vis[rows].all(axis=1), int(EstimateStatus.NOT_VISIBLE), 0)
+        flags |= np.where(~self._state.lin_vis[rows].all(axis=1), int(EstimateStatus.NOT_VISIBLE), 0)
         flags |= np.where(~converged, int(EstimateStatus.NOT_CONVERGED), 0)
-        self._status[rows] = flags
+        self._state.status[rows] = flags
 
     def _refresh_correlation(self) -> None:
-        rows = np.array([r for r in self._rows.values() if not self._lost[r]], dtype=np.int64)
-        rows = rows[np.isfinite(self._points[rows]).all(axis=1)] if len(rows) else rows
+        rows = np.array([r for r in self._rows.values() if not self._state.lost[r]], dtype=np.int64)
+        rows = rows[np.isfinite(self._state.points[rows]).all(axis=1)] if len(rows) else rows
         if len(rows) < 1:
             return
         flat = self._predicted_flat(rows)
         k = self.config.window
         # the ring in time order, oldest first
-        order = (self._frames[rows, None] + np.arange(k)[None]) % k
-        ring = np.take_along_axis(self._ring[rows], order[:, :, None, None], axis=1)
+        order = (self._state.frames[rows, None] + np.arange(k)[None]) % k
+        ring = np.take_along_axis(self._state.ring[rows], order[:, :, None, None], axis=1)
         d = ring - flat[:, None]
         ic = self._inv_chol  # lower triangular (V, 2, 2)
         white = np.stack([ic[:, 0, 0] * d[..., 0], ic[:, 1, 0] * d[..., 0] + ic[:, 1, 1] * d[..., 1]], axis=-1)
         seq = white.transpose(0, 2, 1, 3).reshape(-1, k, 2)
         seq = np.where((np.abs(seq) < 5.0).all(axis=-1)[..., None], seq, np.nan)
-        mean_len = float(np.clip(self._frames[rows].mean(), 2.0, None))
+        mean_len = float(np.clip(self._state.frames[rows].mean(), 2.0, None))
         self._rho, _ = pooled_autocorrelation(seq, max_lag=k - 1, variance=1.0, mean_length=mean_len)
 
     # ----------------------------------------------------------- results
@@ -379,16 +388,16 @@ class TrackAccumulator:
         return self._batch(ids, self._rows_of(ids, create=False))
 
     def _batch(self, ids: np.ndarray, rows: np.ndarray) -> TrackBatch:
-        cov = self._cov[rows]
+        cov = self._state.cov[rows]
         if self.config.correct_correlation:
-            cov = cov * variance_inflation(self._rho, self._frames[rows])[:, None, None]
+            cov = cov * variance_inflation(self._rho, self._state.frames[rows])[:, None, None]
         with np.errstate(invalid='ignore'):
             half = np.sqrt(self._threshold * np.maximum(np.einsum('mii->mi', cov), 0.0))
-        status = self._status[rows].copy()
-        status[self._frames[rows] == 0] |= int(EstimateStatus.NO_FRAMES)
+        status = self._state.status[rows].copy()
+        status[self._state.frames[rows] == 0] |= int(EstimateStatus.NO_FRAMES)
         status[~np.isfinite(cov).all(axis=(1, 2))] |= int(EstimateStatus.NOT_CONVERGED)
-        pts = self._points[rows]
-        return TrackBatch(ids, pts.copy(), pts - half, pts + half, cov, self._frames[rows].copy(), status)
+        pts = self._state.points[rows]
+        return TrackBatch(ids, pts.copy(), pts - half, pts + half, cov, self._state.frames[rows].copy(), status)
 
     def predicted_pixels(self, track_ids: Sequence[int]) -> np.ndarray:
         """``x_flat`` (M, V, 2) of the tracks' current estimates in every view, from each track's
@@ -396,7 +405,7 @@ class TrackAccumulator:
         ids = np.asarray(list(track_ids), dtype=np.int64)
         rows = self._rows_of(ids, create=False)
         flat = self._predicted_flat(rows)
-        ok = self._lin_vis[rows] & np.isfinite(self._points[rows]).all(axis=1)[:, None]
+        ok = self._state.lin_vis[rows] & np.isfinite(self._state.points[rows]).all(axis=1)[:, None]
         return np.where(ok[..., None], flat, np.nan)
 
     @property
