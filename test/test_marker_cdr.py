@@ -14,8 +14,8 @@ def _estimates(n: int, seed: int = 0) -> FrameEstimates:
     rng = np.random.default_rng(seed)
     pts = rng.uniform(-1, 2, (n, 3))
     half = rng.uniform(0.001, 0.3, (n, 3))
-    return FrameEstimates(1_700_000_001_234_567_891, rng.choice(10_000, n, replace=False), pts, pts - half,
-                          pts + half, np.zeros((n, 3, 3)), rng.integers(1, 50, n))
+    return FrameEstimates.from_arrays(1_700_000_001_234_567_891, rng.choice(10_000, n, replace=False), pts,
+                                      pts - half, pts + half, np.zeros((n, 3, 3)), rng.integers(1, 50, n))
 
 
 @pytest.mark.parametrize('frame_id', ['rig', 'world', 'left_camera_optical_frame', 'a', 'rig12'])

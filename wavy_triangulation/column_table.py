@@ -64,8 +64,8 @@ class ColumnTable:
     """Rows of the declared ``columns``, kept in step (module docstring).
 
     ``sizes`` resolves the size names in the columns' shapes; the table starts with ``rows``
-    rows of fill values, or with ``values`` (column name -> array with one row per row; columns
-    not given are filled), which must all have the same number of rows."""
+    rows of fill values, or with non-empty ``values`` (column name -> array with one row per row;
+    columns not given are filled), which must all have the same number of rows."""
 
     def __init__(self, columns: Sequence[Column], *, sizes: Mapping[str, int] | None = None, rows: int = 0,
                  values: Mapping[str, object] | None = None) -> None:
@@ -73,6 +73,9 @@ class ColumnTable:
         names = [c.name for c in columns]
         if len(set(names)) != len(names):
             raise ValueError(f'column names must be unique, got {names}')
+        clash = [n for n in names if hasattr(type(self), n)]
+        if clash:
+            raise ValueError(f'column names {clash} are taken by {type(self).__name__} attributes')
         shapes = {}
         for c in columns:
             unknown = [d for d in c.shape if isinstance(d, str) and d not in sizes]
@@ -82,7 +85,7 @@ class ColumnTable:
         object.__setattr__(self, '_columns', {c.name: c for c in columns})
         object.__setattr__(self, '_shapes', shapes)
         object.__setattr__(self, '_n', 0)
-        if values is None:
+        if not values:
             for c in columns:
                 object.__setattr__(self, c.name, self._filled(c, int(rows)))
             object.__setattr__(self, '_n', int(rows))

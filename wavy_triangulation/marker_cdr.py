@@ -53,8 +53,8 @@ class MarkerArrayEncoder:
             z = np.zeros((n, 3))
             lo = np.tile(np.array(_POS) - 0.5 * np.array(_SCALE), (n, 1))
             hi = np.tile(np.array(_POS) + 0.5 * np.array(_SCALE), (n, 1))
-            est = FrameEstimates(_SEC * 1_000_000_000 + _NSEC, np.full(n, _ID), z, lo, hi, np.zeros((n, 3, 3)),
-                                 np.zeros(n, np.int64))
+            est = FrameEstimates.from_arrays(_SEC * 1_000_000_000 + _NSEC, np.full(n, _ID), z, lo, hi,
+                                             np.zeros((n, 3, 3)), np.zeros(n, np.int64))
         return marker_array(est, self.frame_id, self.scale_m)
 
     def _template(self, n: int) -> bytes:

@@ -28,11 +28,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
 from .bag.stereo_frames import StereoFrame
-from .estimation.track_accumulator import AccumulatorConfig, TrackAccumulator, TrackBatch
+from .estimation.track_accumulator import BATCH_COLUMNS, AccumulatorConfig, TrackAccumulator, TrackBatch
 from .estimation.track_estimate import EstimateStatus
 from .geometry import LensModel
 from .pairing import DEFAULT_JUMP_NS
@@ -62,20 +63,24 @@ class PipelineParams:
                 raise ValueError(f'PipelineParams.{name} must be > 0 s, got {v!r}')
 
 
+_BATCH_NAMES = frozenset(c.name for c in BATCH_COLUMNS)
+
+
 @dataclass
 class FrameEstimates:
-    """What one frame produced: per published track ``ids`` (M,), ``points``, ``box_min``,
-    ``box_max`` (M, 3) in the rig frame (m), ``covariance`` (M, 3, 3), ``n_frames`` (M,);
-    ``tracks_alive``, ``problems`` (one line each), ``timings_ms`` per stage; every live
-    track's ``track_ids`` (N,) and current ``track_pixels`` (N, V, 2) (published or not)."""
+    """What one frame produced: the estimates of its tracks, ``batch`` (a ``TrackBatch``), and
+    which of its rows are published, ``published`` (mask (M,); None: every row).
+
+    The published rows' columns read as attributes: ``ids`` (P,), ``points``, ``box_min``,
+    ``box_max`` (P, 3) in the rig frame (m), ``covariance`` (P, 3, 3), ``n_frames`` (P,),
+    ``status`` (P,) -- every column of the batch; ``len()`` is P. Also ``tracks_alive``,
+    ``problems`` (one line each), ``timings_ms`` per stage, every live track's ``track_ids`` (N,)
+    and current ``track_pixels`` (N, V, 2) (published or not). ``batch`` and ``published`` are
+    set once, when the frame is made."""
 
     stamp_ns: int
-    ids: np.ndarray
-    points: np.ndarray
-    box_min: np.ndarray
-    box_max: np.ndarray
-    covariance: np.ndarray
-    n_frames: np.ndarray
+    batch: TrackBatch = field(default_factory=TrackBatch)
+    published: np.ndarray | None = None
     tracks_alive: int = 0
     problems: list[str] = field(default_factory=list)
     timings_ms: dict[str, float] = field(default_factory=dict)
@@ -86,12 +91,37 @@ class FrameEstimates:
 
     @classmethod
     def empty(cls, stamp_ns: int, problems: list[str] | None = None) -> 'FrameEstimates':
-        z3 = np.zeros((0, 3))
-        return cls(stamp_ns, np.zeros(0, np.int64), z3, z3.copy(), z3.copy(), np.zeros((0, 3, 3)),
-                   np.zeros(0, np.int64), 0, list(problems or []))
+        return cls(stamp_ns, problems=list(problems or []))
+
+    @classmethod
+    def from_arrays(cls, stamp_ns: int, ids: np.ndarray, points: np.ndarray, box_min: np.ndarray,
+                    box_max: np.ndarray, covariance: np.ndarray, n_frames: np.ndarray) -> 'FrameEstimates':
+        """Every row published: ``ids`` (M,), ``points``, ``box_min``, ``box_max`` (M, 3), ``covariance``
+        (M, 3, 3), ``n_frames`` (M,) made elsewhere (a message template, a test)."""
+        batch = TrackBatch(ids=ids, points=points, box_min=box_min, box_max=box_max, covariance=covariance,
+                           n_frames=n_frames, status=np.full(len(ids), int(EstimateStatus.OK)))
+        return cls(stamp_ns, batch)
+
+    @cached_property
+    def estimates(self) -> TrackBatch:
+        """The published rows of ``batch`` (selected once, on first use)."""
+        return self.batch if self.published is None else self.batch.take(self.published)
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        # reached only for names that are not fields: the published rows' columns
+        if name in _BATCH_NAMES:
+            return getattr(self.estimates, name)
+        raise AttributeError(f'{type(self).__name__} has no attribute {name!r}')
 
     def __len__(self) -> int:
-        return len(self.ids)
+        return len(self.estimates)
+
+
+def published_rows(batch: TrackBatch, *, min_frames: int) -> np.ndarray:
+    """The rows of ``batch`` the pipeline publishes (mask (M,)): usable estimates
+    (``track_estimate.usable``) of live tracks (not LOST) from at least ``min_frames`` frames."""
+    live = (batch.status & int(EstimateStatus.LOST)) == 0
+    return batch.usable & live & (batch.n_frames >= min_frames)
 
 
 class Pipeline:
@@ -218,9 +248,7 @@ class Pipeline:
 
     def _published(self, stamp: int, batch: TrackBatch, problems: list[str], timings: dict[str, float],
                    track_ids: np.ndarray, track_pixels: np.ndarray) -> FrameEstimates:
-        usable = ((batch.status & ~int(EstimateStatus.NAN_INPUT)) == 0) & (batch.n_frames >= self.params.min_frames)
-        return FrameEstimates(stamp, batch.ids[usable], batch.points[usable], batch.box_min[usable],
-                              batch.box_max[usable], batch.covariance[usable], batch.n_frames[usable],
+        return FrameEstimates(stamp, batch, published_rows(batch, min_frames=self.params.min_frames),
                               len(track_ids), problems, timings, track_ids, track_pixels)
 
     def process(self, frame: StereoFrame, lookahead: StereoFrame | None = None) -> FrameEstimates:

@@ -34,7 +34,7 @@ from ..geometry._small_linalg import inv3
 from .autocorrelation import pooled_autocorrelation, variance_inflation
 from .distortion_model import DistortionKind, DistortionModel, uncertainty_threshold
 from .gauss_newton import QuadraticStats, _normal_equations, initial_points, levenberg_marquardt, project_views
-from .track_estimate import EstimateStatus, TrackEstimate
+from .track_estimate import EstimateStatus, TrackEstimate, usable
 
 
 # Per-track state, one row per storage slot (``_rows`` maps track ids to slots; free slots are
@@ -88,27 +88,31 @@ class AccumulatorConfig:
             raise ValueError(f'AccumulatorConfig.window must be >= 4, got {self.window}')
 
 
-@dataclass(frozen=True)
-class TrackBatch:
-    """Estimates of several tracks: ``ids`` (M,), ``points``/``box_min``/``box_max``
-    (M, 3), ``covariance`` (M, 3, 3), ``n_frames`` (M,), ``status`` (M,) ints of
-    :class:`EstimateStatus`."""
+# The columns of a TrackBatch (a column added here is carried by FrameEstimates and its readers too).
+BATCH_COLUMNS = (
+    Column('ids', (), np.int64, -1),
+    Column('points', (3,), np.float64, np.nan),       # ML point (rig frame, m)
+    Column('box_min', (3,), np.float64, np.nan),      # the uncertainty box (Alterman eq. 33)
+    Column('box_max', (3,), np.float64, np.nan),
+    Column('covariance', (3, 3), np.float64, np.nan),
+    Column('n_frames', (), np.int64, 0),
+    Column('status', (), np.int64, int(EstimateStatus.NO_FRAMES)),  # EstimateStatus flags
+)
 
-    ids: np.ndarray
-    points: np.ndarray
-    box_min: np.ndarray
-    box_max: np.ndarray
-    covariance: np.ndarray
-    n_frames: np.ndarray
-    status: np.ndarray
 
-    def __len__(self) -> int:
-        return len(self.ids)
+class TrackBatch(ColumnTable):
+    """Estimates of several tracks, one row each (the columns of ``BATCH_COLUMNS``): ``ids`` (M,),
+    ``points``/``box_min``/``box_max`` (M, 3), ``covariance`` (M, 3, 3), ``n_frames`` (M,), ``status`` (M,)
+    ints of :class:`EstimateStatus`. Made from keyword arrays of M rows each (omitted columns: their fill;
+    none at all: an empty batch)."""
+
+    def __init__(self, **columns: object) -> None:
+        super().__init__(BATCH_COLUMNS, values=columns)
 
     @property
     def usable(self) -> np.ndarray:
-        benign = int(EstimateStatus.NAN_INPUT | EstimateStatus.LOST)
-        return (self.status & ~benign) == 0
+        """Mask (M,): the rows whose estimate is usable (``track_estimate.usable``)."""
+        return usable(self.status)
 
     def estimate(self, k: int) -> TrackEstimate:
         return TrackEstimate(self.points[k], self.box_min[k], self.box_max[k], self.covariance[k],
@@ -397,7 +401,8 @@ class TrackAccumulator:
         status[self._state.frames[rows] == 0] |= int(EstimateStatus.NO_FRAMES)
         status[~np.isfinite(cov).all(axis=(1, 2))] |= int(EstimateStatus.NOT_CONVERGED)
         pts = self._state.points[rows]
-        return TrackBatch(ids, pts.copy(), pts - half, pts + half, cov, self._state.frames[rows].copy(), status)
+        return TrackBatch(ids=ids, points=pts.copy(), box_min=pts - half, box_max=pts + half, covariance=cov,
+                          n_frames=self._state.frames[rows].copy(), status=status)
 
     def predicted_pixels(self, track_ids: Sequence[int]) -> np.ndarray:
         """``x_flat`` (M, V, 2) of the tracks' current estimates in every view, from each track's

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -22,8 +23,21 @@ class EstimateStatus(enum.IntFlag):
 
     @property
     def usable(self) -> bool:
-        """True when the point and box can be published (NaN pixels that were skipped are fine)."""
-        return not (self & ~(EstimateStatus.NAN_INPUT | EstimateStatus.LOST))
+        """True when the point and box can be published (:func:`usable`)."""
+        return bool(usable(int(self)))
+
+
+# the flags an estimate can carry and still be usable: non-finite pixels that were skipped, and a
+# loss reported by the tracker (updates stopped; what was estimated before the loss is kept)
+_BENIGN = int(EstimateStatus.NAN_INPUT | EstimateStatus.LOST)
+_Status = TypeVar('_Status', int, np.ndarray)
+
+
+def usable(status: _Status) -> _Status:
+    """The one rule for a usable estimate: its point and box mean what they say, i.e. ``status`` carries no
+    flag but ``NAN_INPUT`` and ``LOST``. ``status``: an :class:`EstimateStatus` or int (-> bool), or an
+    int array of any shape (-> bool array of that shape)."""
+    return (status & ~_BENIGN) == 0
 
 
 @dataclass(frozen=True)
