@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from wavy_triangulation.bag.stereo_frames import stereo_frames
-from wavy_triangulation.pipeline import Pipeline, PipelineParams
+from wavy_triangulation.estimation.track_accumulator import TrackBatch
+from wavy_triangulation.estimation.track_estimate import EstimateStatus
+from wavy_triangulation.pipeline import FrameEstimates, Pipeline, PipelineParams, published_rows
 from wavy_triangulation.pipeline_config import pipeline_settings
 from wavy_triangulation.rig import load_rig
 
@@ -156,3 +158,48 @@ def test_lookahead_tracking_gives_exactly_the_serial_results(rig_and_frames: tup
             np.testing.assert_array_equal(got.points, a.points)
             np.testing.assert_array_equal(got.box_max, a.box_max)
     assert len(serial[-1]) > 50
+
+
+def test_published_rows_are_the_usable_live_estimates_with_enough_frames() -> None:
+    # every combination of the status flags and n_frames around min_frames, against the rule spelled
+    # out: nothing flagged but skipped NaN pixels, and at least min_frames frames
+    status = np.repeat(np.arange(256, dtype=np.int64), 3)
+    n_frames = np.tile(np.array([2, 3, 4], np.int64), 256)
+    batch = TrackBatch(ids=np.arange(len(status)), n_frames=n_frames, status=status)
+    expected = [(s & ~int(EstimateStatus.NAN_INPUT)) == 0 and n >= 3 for s, n in zip(status, n_frames)]
+    assert np.array_equal(published_rows(batch, min_frames=3), expected)
+    assert sum(expected) == 4  # OK and NAN_INPUT alone, at 3 and 4 frames
+
+
+def test_frame_estimates_wrap_the_batch_and_read_its_published_rows() -> None:
+    rng = np.random.default_rng(5)
+    pts = rng.normal(size=(5, 3))
+    batch = TrackBatch(ids=np.array([3, 5, 8, 9, 12]), points=pts, box_min=pts - 0.1, box_max=pts + 0.2,
+                       covariance=rng.normal(size=(5, 3, 3)), n_frames=np.array([1, 4, 5, 6, 2]),
+                       status=np.zeros(5, np.int64))
+    mask = np.array([False, True, True, False, True])
+    est = FrameEstimates(7, batch, mask, tracks_alive=6)
+    assert est.batch is batch and len(est) == 3 and est.tracks_alive == 6
+    for name in ('ids', 'points', 'box_min', 'box_max', 'covariance', 'n_frames', 'status'):
+        assert np.array_equal(getattr(est, name), getattr(batch, name)[mask]), name
+    assert est.estimates is est.estimates  # selected once
+    with pytest.raises(AttributeError, match='nope'):
+        _ = est.nope
+    whole = FrameEstimates.from_arrays(8, batch.ids, pts, pts - 0.1, pts + 0.2, batch.covariance, batch.n_frames)
+    assert len(whole) == 5 and np.array_equal(whole.points, pts) and (whole.status == 0).all()
+    empty = FrameEstimates.empty(9, ['why'])
+    assert len(empty) == 0 and empty.points.shape == (0, 3) and empty.covariance.shape == (0, 3, 3)
+    assert empty.ids.dtype == np.int64 and empty.problems == ['why'] and empty.track_pixels.shape == (0, 2, 2)
+
+
+def test_a_frame_publishes_the_batch_rows_of_the_publish_rule(rig_and_frames: tuple) -> None:
+    rig, frames = rig_and_frames
+    with Pipeline(rig, PipelineParams(min_frames=4)) as p:
+        outs = [p.process(f) for f in frames]
+    for out in outs:
+        b = out.batch
+        rule = ((b.status & ~int(EstimateStatus.NAN_INPUT)) == 0) & (b.n_frames >= 4)
+        assert len(b) == len(out.track_ids) and len(out) == rule.sum()
+        assert np.array_equal(out.ids, b.ids[rule]) and np.array_equal(out.points, b.points[rule])
+        assert np.array_equal(out.box_min, b.box_min[rule]) and np.array_equal(out.n_frames, b.n_frames[rule])
+    assert len(outs[2].batch) > 50 and len(outs[2]) == 0 and len(outs[-1]) > 50  # some published, some not
