@@ -344,7 +344,7 @@ class FrontEnd:
         moved = np.isfinite(x + step).all(axis=1)
         tr.points[rows[moved]] = (x + step)[moved]
         tr.flat[rows] = np.stack([f + np.einsum('tij,tj->ti', j, np.where(moved[:, None], step, 0.0))
-                                     for f, j in zip(flat, jac)], axis=1)
+                                  for f, j in zip(flat, jac)], axis=1)
 
     def _spawn(self, images: Sequence[np.ndarray], timings: dict[str, float]) -> np.ndarray:
         p = self.params
