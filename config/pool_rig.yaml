@@ -2,7 +2,7 @@
 # baseline 27.5 cm, looking up through flat acrylic ports.
 # Frame: "rig", gravity-aligned, +z to the zenith, origin midway between the cameras.
 # rpy = 0 means the camera looks straight up (image right = rig +x, image down = rig +y).
-triangulation_node:
+/**/triangulation_node:  # any namespace: `run ... -- -r __ns:=/rig1` reads it too
   ros__parameters:
     frame_id: rig
     water:

@@ -155,3 +155,34 @@ def _state(pid: int) -> str:
         return Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
     except OSError:
         return 'Z'
+
+
+_PROBE = '''
+import time, rclpy
+rclpy.init()
+node = rclpy.create_node('namespace_probe')
+deadline = time.monotonic() + 40
+while time.monotonic() < deadline:
+    names = dict(node.get_topic_names_and_types())
+    if '/rig1/wavy_triangulation/points' in names:
+        print('\\n'.join(sorted(names)))
+        break
+    time.sleep(0.2)
+rclpy.shutdown()
+'''
+
+
+def test_run_in_a_namespace_with_the_shipped_parameter_file():
+    """``run --params config/pool_rig.yaml -- -r __ns:=/rig1`` (the ``run`` docstring's example): the
+    shipped file's key matches the node in any namespace, the outputs move under /rig1."""
+    proc = subprocess.Popen([*RUN, '--', '-r', '__ns:=/rig1'], cwd=REPO, env=_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        probe = subprocess.run([sys.executable, '-c', _PROBE], env=_env(), capture_output=True, text=True,
+                               timeout=90)
+    finally:
+        out, err = _ctrl_c(proc)
+    topics = probe.stdout.split()
+    assert '/rig1/wavy_triangulation/points' in topics, (probe.stdout, probe.stderr, err)
+    assert '/rig1/wavy_triangulation/boxes' in topics and '/diagnostics' in topics
+    assert '/wavy_triangulation/points' not in topics
