@@ -18,12 +18,16 @@ from typing import Any
 
 import yaml
 
+from .errors import InputError
+
 _LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 _MERGE_TAG = 'tag:yaml.org,2002:merge'
 
 
-class YamlRejected(ValueError):
-    """A YAML file refused before loading (too large, aliases, ...); the message names the file and key."""
+class YamlRejected(InputError):
+    """A YAML file refused before loading (too large, aliases, ...); the message names the file and key.
+
+    A parameter file refused here is reported like any other unusable input file."""
 
 
 @dataclass(frozen=True)
@@ -54,8 +58,9 @@ def checked_load(text: str, source: str, limits: YamlLimits = PARAMETER_LIMITS) 
 def read_checked(path: str | Path, limits: YamlLimits = PARAMETER_LIMITS) -> Any:
     """The checked YAML content of a file; the size is checked before the file is read whole.
 
-    OSError (FileNotFoundError, ...) as raised; YamlRejected; ValueError naming the file for
-    text that is not UTF-8; yaml.YAMLError for text that is not YAML."""
+    OSError (FileNotFoundError, ...) as raised, for the caller to name what the file is;
+    YamlRejected; InputError naming the file for text that is not UTF-8; yaml.YAMLError for
+    text that is not YAML."""
     path = Path(path)
     with path.open('rb') as stream:
         data = stream.read(limits.max_bytes + 1)
@@ -64,7 +69,7 @@ def read_checked(path: str | Path, limits: YamlLimits = PARAMETER_LIMITS) -> Any
     try:
         text = data.decode('utf-8')
     except UnicodeDecodeError as exc:
-        raise ValueError(f'{path}: not UTF-8 text (byte {exc.start})') from None
+        raise InputError(f'{path}: not UTF-8 text (byte {exc.start})') from None
     return checked_load(text, str(path), limits)
 
 

@@ -39,7 +39,7 @@ def test_bare_mcap_file_from_rosbag2(external: Path) -> None:
 
 
 def test_missing_and_broken_bags(tmp_path: Path) -> None:
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(BagReadError, match="bag not found"):
         list(read_messages(tmp_path / 'nope'))
     broken = tmp_path / 'broken.mcap'
     broken.write_bytes(b'not an mcap file at all')

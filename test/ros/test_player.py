@@ -23,6 +23,7 @@ from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import CameraInfo, FluidPressure  # noqa: E402
 
+from wavy_triangulation.errors import BagReadError  # noqa: E402
 from wavy_triangulation.ros.player import BagPlayer, bag_topics, header_stamp, restamp  # noqa: E402
 
 BAG = Path(__file__).resolve().parents[2] / 'bags' / 'pool'
@@ -41,7 +42,7 @@ def test_restamp_patches_only_the_header_stamp():
 def test_bag_topics():
     topics = bag_topics(BAG)
     assert topics[INFO] == 'sensor_msgs/msg/CameraInfo' and len(topics) == 6
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(BagReadError, match="bag not found"):
         bag_topics(BAG / 'nope')
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import TYPE_CHECKING
 
-from .errors import one_line
+from .errors import BagReadError, one_line
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
@@ -48,14 +48,14 @@ def normalise_type_name(name: str) -> str:
 def known_message_type(msgtype: str) -> tuple[str, str]:
     """``(package, Name)`` of ``pkg/msg/Name`` (or legacy ``pkg/Name``) in :data:`ROS_MESSAGE_PACKAGES`.
 
-    ValueError (one line, the name shown safely) for any other name: wrong syntax, a
+    BagReadError (one line, the name shown safely) for any other name: wrong syntax, a
     service or action, or a package outside the allow-list. Nothing is imported here."""
     name = normalise_type_name(msgtype) if isinstance(msgtype, str) else ''
     match = _MESSAGE_TYPE.fullmatch(name)
     if match is None:
-        raise ValueError(f'message type {shown_type(msgtype)} is not a ROS 2 message name (package/msg/Name)')
+        raise BagReadError(f'message type {shown_type(msgtype)} is not a ROS 2 message name (package/msg/Name)')
     if match.group(1) not in ROS_MESSAGE_PACKAGES:
-        raise ValueError(f'message type {shown_type(msgtype)} is not from a known ROS 2 message package')
+        raise BagReadError(f'message type {shown_type(msgtype)} is not from a known ROS 2 message package')
     return match.group(1), match.group(2)
 
 
@@ -97,12 +97,12 @@ class ChannelDecoder:
         self._chosen: Typestore | None = None
 
     def decode(self, raw: bytes) -> object:
-        """The message object; raises ValueError with a one-line reason when no candidate decodes it."""
+        """The message object; raises BagReadError with a one-line reason when no candidate decodes it."""
         if self._chosen is not None:
             try:
                 return self._chosen.deserialize_cdr(raw, self.msgtype)
             except Exception as exc:  # noqa: BLE001 - rosbags raises several types for bad data
-                raise ValueError(one_line(exc)) from None
+                raise BagReadError(one_line(exc)) from None
         failures = []
         for label, store in self._candidates:
             try:
@@ -112,7 +112,7 @@ class ChannelDecoder:
                 continue
             self._chosen = store
             return message
-        raise ValueError('; '.join(failures))
+        raise BagReadError('; '.join(failures))
 
 
 class TypeResolver:

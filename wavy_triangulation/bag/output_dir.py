@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .. import __version__
+from ..errors import OutputError
 
 MARKER = '.wavy_triangulation'
 PARTIAL_SUFFIX = '.partial'
@@ -29,7 +30,7 @@ _SIDECARS = {MARKER, 'metadata.yaml', 'ground_truth.json'}
 _STORAGE_SUFFIXES = ('.mcap', '.db3')
 
 
-class OutputRefused(ValueError):
+class OutputRefused(OutputError):
     """An output path that must not be written; the message says why in one line."""
 
 

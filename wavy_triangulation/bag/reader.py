@@ -79,7 +79,7 @@ def read_messages(path: str | Path, *, topics: Iterable[str] | None = None,
         decoder = selector.decoders[raw.channel]
         try:
             message = decoder.decode(raw.data)
-        except ValueError as exc:
+        except BagReadError as exc:
             raise BagReadError(f'{path}: message on {raw.channel.topic} at log time {raw.log_time_ns} ns does '
                                f'not decode as {raw.channel.msgtype} ({exc})') from None
         count += 1
@@ -94,7 +94,7 @@ def check_bag(path: str | Path) -> list[Path]:
     Only names and first bytes are looked at (cheap): call it before anything else is done."""
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f'bag not found: {path}')
+        raise BagReadError(f'bag not found: {path}')
     files = _storage_files(path)
     for f in files:
         try:
@@ -204,7 +204,7 @@ def _files_from_metadata(path: Path, meta: Path) -> list[Path] | None:
                                    yaml_io.METADATA_LIMITS)  # aliases refused: str() would expand them
         info = doc.get('rosbag2_bagfile_information') if isinstance(doc, dict) else None
         if not isinstance(info, dict):
-            raise ValueError('no rosbag2_bagfile_information mapping')
+            raise BagReadError('no rosbag2_bagfile_information mapping')
         names = [str(n) for n in info.get('relative_file_paths') or []]
         compression = (str(info.get('compression_format') or ''), str(info.get('compression_mode') or ''))
     except Exception as exc:  # noqa: BLE001 - a damaged metadata.yaml is not fatal: look at the files

@@ -19,6 +19,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from .. import __version__, yaml_io
+from ..errors import OutputError
 from ..geometry import LensModel
 from .output_dir import MARKER, OutputRefused, is_our_bag, marker_text, plan_output, remove_our_bag
 
@@ -115,28 +116,35 @@ class BagWriter:
 
     def __enter__(self) -> 'BagWriter':
         staging = self.plan.staging
-        remove_our_bag(staging)  # a leftover of ours, allowed by the plan (overwrite)
-        self._writer = Writer(staging, version=9, storage_plugin=StoragePlugin.MCAP)
-        self._writer.set_custom_data('wavy_triangulation', __version__)
-        for key, value in self._custom_data.items():
-            self._writer.set_custom_data(key, str(value))
-        self._writer.open()
-        (staging / MARKER).write_text(marker_text(self._command))
+        try:
+            remove_our_bag(staging)  # a leftover of ours, allowed by the plan (overwrite)
+            self._writer = Writer(staging, version=9, storage_plugin=StoragePlugin.MCAP)
+            self._writer.set_custom_data('wavy_triangulation', __version__)
+            for key, value in self._custom_data.items():
+                self._writer.set_custom_data(key, str(value))
+            self._writer.open()
+            (staging / MARKER).write_text(marker_text(self._command))
+        except OSError as exc:
+            raise _cannot_write(staging, exc) from None
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         assert self._writer is not None
-        self._writer.close()  # flushed even on error: what was written stays readable
-        self._writer = None
-        self._name_storage_after(self.plan.final.name)
-        if exc_type is None and self._complete:
-            self._replace_final()
-        elif not os.path.lexists(self.plan.final):
-            self.plan.staging.rename(self.plan.final)
-            self.location = self.plan.final
-        else:
-            self.location = self.plan.staging
+        try:
+            self._writer.close()  # flushed even on error: what was written stays readable
+            self._writer = None
+            self._name_storage_after(self.plan.final.name)
+            if exc_type is None and self._complete:
+                self._replace_final()
+            elif not os.path.lexists(self.plan.final):
+                self.plan.staging.rename(self.plan.final)
+                self.location = self.plan.final
+            else:
+                self.location = self.plan.staging
+        except OSError as failed:
+            if exc is None:  # else the run's own error is the one to report
+                raise _cannot_write(self.plan.staging, failed) from None
 
     @property
     def complete(self) -> bool:
@@ -153,9 +161,12 @@ class BagWriter:
         chunk = getattr(storage, 'chunk', None)
         if chunk is None or not hasattr(storage, 'close_chunk'):
             return
-        if chunk.bio.tell():
-            storage.close_chunk()
-        storage.bio.flush()
+        try:
+            if chunk.bio.tell():
+                storage.close_chunk()
+            storage.bio.flush()
+        except OSError as exc:
+            raise _cannot_write(self.plan.staging, exc) from None
 
     def write(self, topic: str, stamp_ns: int, message: Any) -> None:
         self.write_serialized(topic, stamp_ns, message.__msgtype__, TYPESTORE.serialize_cdr(message,
@@ -168,7 +179,10 @@ class BagWriter:
         if conn is None:
             conn = self._writer.add_connection(topic, msgtype, typestore=TYPESTORE)
             self._connections[topic] = conn
-        self._writer.write(conn, int(stamp_ns), data)
+        try:
+            self._writer.write(conn, int(stamp_ns), data)
+        except OSError as exc:
+            raise _cannot_write(self.plan.staging, exc) from None
 
     def _name_storage_after(self, name: str) -> None:
         """``<name>.partial.mcap`` -> ``<name>.mcap``, and metadata.yaml to match."""
@@ -202,3 +216,8 @@ class BagWriter:
         self.location = final
         if old is not None:
             remove_our_bag(old)
+
+
+def _cannot_write(where: Path, exc: OSError) -> OutputError:
+    """A file-system failure while writing the bag (disk full, permission denied, ...), in one line."""
+    return OutputError(f'{where}: the output bag cannot be written ({exc.strerror or exc})')

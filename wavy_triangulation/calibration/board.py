@@ -16,8 +16,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..errors import ParameterError
 
-class BoardError(ValueError):
+
+class BoardError(ParameterError):
     """A malformed board description."""
 
 

@@ -1,8 +1,10 @@
 """The one exception of the calibration package."""
 from __future__ import annotations
 
+from ..errors import InputError
 
-class CalibrationError(ValueError):
+
+class CalibrationError(InputError):
     """Calibration input or configuration that cannot give an answer.
 
     The message is one line naming the cause: too few correspondences, NaN or

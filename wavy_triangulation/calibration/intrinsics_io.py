@@ -24,10 +24,11 @@ import cv2
 import numpy as np
 
 from .. import yaml_io
+from ..errors import InputError
 from ..geometry import LensModel
 
 
-class IntrinsicsError(ValueError):
+class IntrinsicsError(InputError):
     """An intrinsics file that cannot be read as a camera calibration."""
 
 

@@ -24,6 +24,8 @@ import sys
 import time
 from typing import TYPE_CHECKING
 
+from ..errors import ParameterError
+
 if TYPE_CHECKING:
     from ..ros.player import BagPlayer, PlayStats
 
@@ -44,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if not args.rate > 0:
-        raise ValueError(f'--rate must be > 0, got {args.rate}')
+        raise ParameterError(f'--rate must be > 0, got {args.rate}')
     from ..ros.dds_profile import apply_profile
     apply_profile()  # before rclpy.init: Fast DDS reads it when the participant is made
     import rclpy

@@ -52,6 +52,7 @@ from ..bag.image_decode import decode_compressed_pixels
 from ..bag.msgtypes import ChannelInfo, known_message_type, shown_type
 from ..bag.reader import check_bag
 from ..bag.sources import iter_file
+from ..errors import ImageDecodeError, InputError, ParameterError
 
 
 @dataclass
@@ -70,7 +71,7 @@ IMAGE_TYPES = ('sensor_msgs/msg/Image', 'sensor_msgs/msg/CompressedImage')
 
 
 def message_class(msgtype: str) -> Any:
-    """The rclpy class of ``pkg/msg/Type`` from a known ROS 2 message package (ValueError otherwise).
+    """The rclpy class of ``pkg/msg/Type`` from a known ROS 2 message package (InputError otherwise).
 
     Only ``<pkg>.msg`` of a package in :data:`~..bag.msgtypes.ROS_MESSAGE_PACKAGES` is ever
     imported, and the attribute must be a generated ROS message class."""
@@ -78,12 +79,12 @@ def message_class(msgtype: str) -> Any:
     try:
         module = importlib.import_module(f'{pkg}.msg')
     except ImportError:
-        raise ValueError(f'message type {pkg}/msg/{name}: package {pkg} is not installed') from None
+        raise InputError(f'message type {pkg}/msg/{name}: package {pkg} is not installed') from None
     cls = getattr(module, name, None)
     meta = type(cls)
     if not (isinstance(cls, type) and getattr(cls, '__module__', '').startswith(f'{pkg}.msg.')
             and hasattr(meta, '_TYPE_SUPPORT') and hasattr(meta, '__import_type_support__')):
-        raise ValueError(f'message type {pkg}/msg/{name} is not available in this ROS installation')
+        raise InputError(f'message type {pkg}/msg/{name} is not available in this ROS installation')
     return cls
 
 
@@ -95,7 +96,7 @@ def _has_header(cls: Any) -> bool:
 def bag_channels(path: str | Path) -> dict[str, ChannelInfo]:
     """Topic -> its (first) channel, from the storage files of a bag (directory, .mcap or .db3).
 
-    FileNotFoundError / one-line BagReadError for what is not a bag; a file that breaks off
+    One-line BagReadError for what is missing or not a bag; a file that breaks off
     lists the channels before the break (BagReadError saying where if there are none)."""
     channels: dict[str, ChannelInfo] = {}
 
@@ -146,9 +147,9 @@ def restamp(raw: bytes, new_stamp_ns: int) -> bytes:
 
 
 def header_stamp(raw: bytes) -> int:
-    """Integer ns of the leading header stamp of a CDR message (ValueError if too short)."""
+    """Integer ns of the leading header stamp of a CDR message (InputError if too short)."""
     if len(raw) < 12:
-        raise ValueError(f'a {len(raw)}-byte message has no header stamp')
+        raise InputError(f'a {len(raw)}-byte message has no header stamp')
     order = '>' if raw[1] in (0, 2) else '<'
     sec, nsec = struct.unpack_from(order + 'iI', raw, 4)
     return sec * 1_000_000_000 + nsec
@@ -165,7 +166,7 @@ def decompressed(raw: bytes) -> bytes:
     try:
         msg = TYPESTORE.deserialize_cdr(raw, COMPRESSED)
     except Exception as exc:  # noqa: BLE001 - rosbags raises several types for damaged CDR
-        raise ValueError(f'a CompressedImage does not deserialize ({one_line(exc)})') from None
+        raise ImageDecodeError(f'a CompressedImage does not deserialize ({one_line(exc)})') from None
     img = decode_compressed_pixels(np.frombuffer(bytes(msg.data), np.uint8), msg.format)  # ImageDecodeError
     if img.dtype != np.uint8:
         img = (img >> 8).astype(np.uint8) if img.dtype == np.uint16 else img.astype(np.uint8)
@@ -185,12 +186,12 @@ class BagPlayer:
                  keep_stamps: bool = False, topics: Iterable[str] | None = None, depth: int = 10,
                  decompress: bool = False) -> None:
         if not rate > 0:
-            raise ValueError(f'--rate must be > 0, got {rate}')
+            raise ParameterError(f'--rate must be > 0, got {rate}')
         self.node, self.bag, self.rate, self.loop, self.keep_stamps = node, Path(bag), float(rate), loop, keep_stamps
         available = bag_channels(self.bag)
         if topics is not None and (missing := sorted(set(topics) - set(available))):
             has = ', '.join(sorted(available)) or 'no topics'
-            raise ValueError(f'{bag}: no topic(s) {", ".join(missing)} (has {has})')
+            raise InputError(f'{bag}: no topic(s) {", ".join(missing)} (has {has})')
         chosen = available if topics is None else {t: available[t] for t in topics}
         qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
         self.publishers: dict[str, Any] = {}  # bag topic -> its publisher
@@ -206,11 +207,11 @@ class BagPlayer:
         for topic, channel in sorted(chosen.items()):
             try:
                 self._add_publisher(topic, channel, qos, decompress)
-            except ValueError as exc:
+            except InputError as exc:
                 node.get_logger().warning(f'{self.bag}: {topic}: {exc}: not played')
                 self.stats.skipped_topics.append(topic)
         if not self.publishers:
-            raise ValueError(f'{bag}: nothing to play' + (f' (skipped {", ".join(self.stats.skipped_topics)})'
+            raise InputError(f'{bag}: nothing to play' + (f' (skipped {", ".join(self.stats.skipped_topics)})'
                                                         if self.stats.skipped_topics else ' (the bag has no topics)'))
         if self._decompress:  # decode before playing: no image is late for its decoding
             try:
@@ -219,14 +220,14 @@ class BagPlayer:
                         break
                     try:
                         self._raw_image(topic, log_ns, raw)
-                    except ValueError:
+                    except ImageDecodeError:
                         pass  # named when it is due
             except BagReadError:
                 pass  # a bag that breaks off: played up to the break, where play() raises this again
 
     def _add_publisher(self, topic: str, channel: ChannelInfo, qos: QoSProfile, decompress: bool) -> None:
         if channel.message_encoding != 'cdr':
-            raise ValueError(f'message encoding {shown_type(channel.message_encoding)} is not CDR')
+            raise InputError(f'message encoding {shown_type(channel.message_encoding)} is not CDR')
         cls = message_class(channel.msgtype)
         out_topic, out_type = topic, channel.msgtype
         if decompress and channel.msgtype == COMPRESSED and topic.endswith('/compressed'):
@@ -235,7 +236,7 @@ class BagPlayer:
         try:
             self.publishers[topic] = self.node.create_publisher(cls, out_topic, qos)
         except NameValidationException as exc:
-            raise ValueError(f'not a valid ROS topic name ({one_line(exc)})') from None
+            raise InputError(f'not a valid ROS topic name ({one_line(exc)})') from None
         if out_topic != topic:
             self._decompress[topic] = out_topic
         self.output_topics[topic], self.output_types[topic] = out_topic, out_type
@@ -306,7 +307,7 @@ class BagPlayer:
                 if topic in self._decompress:
                     try:
                         raw = self._raw_image(topic, log_ns, raw)
-                    except ValueError as exc:
+                    except ImageDecodeError as exc:
                         self._undecodable(topic, log_ns, exc)
                         continue
                 if topic in self._stamped and not self.keep_stamps and len(raw) >= 12:
@@ -323,7 +324,7 @@ class BagPlayer:
             gap_s = (last - t0) / 1e9 / self.rate / max(busiest - 1, 1)  # about one frame period
         return self.stats
 
-    def _undecodable(self, topic: str, log_ns: int, exc: ValueError) -> None:
+    def _undecodable(self, topic: str, log_ns: int, exc: ImageDecodeError) -> None:
         self.stats.undecodable += 1
         if topic not in self._warned_undecodable:  # once per topic: the count is in the stats
             self._warned_undecodable.add(topic)

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ParameterError
+
 from ..progress import ProgressBar
 from .distorted_projection import project_through_surface
 from .scenario import Scenario
@@ -108,7 +110,7 @@ def measure(scenario: Scenario, *, frames: int, points_per_side: int = 5,
     from .simulate import sample_points  # simulate imports this module
 
     if frames < 3:
-        raise ValueError(f'statistics need at least 3 frames, got {frames}')
+        raise ParameterError(f'statistics need at least 3 frames, got {frames}')
     pts = sample_points(scenario, points_per_side)
     flat = np.stack([cam.project(pts).pixels for cam in scenario.cameras])
     distorted = np.empty((frames,) + flat.shape)

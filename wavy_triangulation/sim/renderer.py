@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ParameterError
+
 from ..geometry import RefractiveCamera
 from .ray_field import interpolated_rays, lattice_pixels
 from .ray_tracer import HeightField, trace_water_rays
@@ -31,11 +33,11 @@ class RenderSettings:
 
     def __post_init__(self) -> None:
         if int(self.trace_step) < 1:
-            raise ValueError(f'RenderSettings.trace_step must be >= 1, got {self.trace_step}')
+            raise ParameterError(f'RenderSettings.trace_step must be >= 1, got {self.trace_step}')
         if int(self.supersample) < 1:
-            raise ValueError(f'RenderSettings.supersample must be >= 1, got {self.supersample}')
+            raise ParameterError(f'RenderSettings.supersample must be >= 1, got {self.supersample}')
         if not 0.0 <= float(self.noise_sigma) < 1.0:
-            raise ValueError(f'RenderSettings.noise_sigma must be in [0, 1), got {self.noise_sigma}')
+            raise ParameterError(f'RenderSettings.noise_sigma must be in [0, 1), got {self.noise_sigma}')
 
 
 class RayCache:

@@ -38,6 +38,7 @@ import numpy as np
 import yaml
 
 from .. import yaml_io
+from ..errors import InputError, WavyError
 from ..geometry import FlatInterface, FlatPortHousing, LensModel, RefractiveCamera
 from .ray_tracer import FlatSurface, HeightField
 from .scene import PlanarTarget, Scene, bundled_texture
@@ -76,7 +77,7 @@ class Scenario:
 def _number(spec: Mapping[str, Any], key: str, where: str, default: float | None = None) -> float:
     value = spec.get(key, default)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-        raise ValueError(f'scenario {where}.{key} must be a finite number, got {value!r}')
+        raise InputError(f'scenario {where}.{key} must be a finite number, got {value!r}')
     return float(value)
 
 
@@ -84,18 +85,18 @@ def _vector(spec: Mapping[str, Any], key: str, where: str, length: int, default:
     value = spec.get(key, default)
     arr = np.asarray(value, dtype=float) if isinstance(value, (list, tuple)) else None
     if arr is None or arr.shape != (length,) or not np.isfinite(arr).all():
-        raise ValueError(f'scenario {where}.{key} must be a list of {length} numbers, got {value!r}')
+        raise InputError(f'scenario {where}.{key} must be a list of {length} numbers, got {value!r}')
     return arr
 
 
 def _cameras(rig: Mapping[str, Any]) -> tuple[RefractiveCamera, ...]:
     n = int(_number(rig, 'cameras', 'rig', 2))
     if n < 1:
-        raise ValueError(f'scenario rig.cameras must be >= 1, got {n}')
+        raise InputError(f'scenario rig.cameras must be >= 1, got {n}')
     baseline = _number(rig, 'baseline', 'rig', 0.275)
     depth = _number(rig, 'depth', 'rig', 0.15)
     if depth <= 0:
-        raise ValueError(f'scenario rig.depth must be > 0, got {depth}')
+        raise InputError(f'scenario rig.depth must be > 0, got {depth}')
     tilt = np.radians(_number(rig, 'tilt_deg', 'rig', 0.0))
     f = _number(rig, 'focal_px', 'rig', 500.0)
     width, height = (int(v) for v in _vector(rig, 'size', 'rig', 2, [640, 480]))
@@ -128,16 +129,16 @@ def _surface(waves: Mapping[str, Any]) -> HeightField:
     if mode == 'lab':
         ripples = waves.get('ripples')
         if not isinstance(ripples, list) or not ripples:
-            raise ValueError('scenario waves.ripples must be a non-empty list for mode: lab')
+            raise InputError('scenario waves.ripples must be a non-empty list for mode: lab')
         return WaveSurface.lab(ripples=[(float(a), float(w), np.radians(float(d)), float(p))
                                         for a, w, d, p in ripples])
     if mode != 'spectral':
-        raise ValueError(f"scenario waves.mode must be 'spectral', 'lab' or 'flat', got {mode!r}")
+        raise InputError(f"scenario waves.mode must be 'spectral', 'lab' or 'flat', got {mode!r}")
     keys = ('wind_speed', 'peak_to_peak', 'seed', 'domain', 'grid', 'capillary', 'capillary_gain', 'spreading',
             'wind_direction')
     unknown = sorted(set(waves) - set(keys) - {'mode'})
     if unknown:
-        raise ValueError(f'scenario waves has unknown keys {unknown} (known: mode, {", ".join(keys)})')
+        raise InputError(f'scenario waves has unknown keys {unknown} (known: mode, {", ".join(keys)})')
     params = {k: waves[k] for k in keys if k in waves}
     if 'wind_direction' in params:  # degrees in the file, like every other scenario angle
         params['wind_direction'] = np.radians(float(params['wind_direction']))
@@ -150,14 +151,14 @@ def _poses(item: Mapping[str, Any], where: str) -> np.ndarray | None:
         return None
     arr = np.asarray(poses, dtype=float) if isinstance(poses, list) else None
     if arr is None or arr.ndim != 2 or arr.shape[1] != 6 or not len(arr) or not np.isfinite(arr).all():
-        raise ValueError(f'scenario {where}.poses must be a list of [x, y, z, roll, pitch, yaw] '
+        raise InputError(f'scenario {where}.poses must be a list of [x, y, z, roll, pitch, yaw] '
                          f'(metres, degrees), got {poses!r}')
     return arr
 
 
 def _targets(items: Any) -> Scene:
     if not isinstance(items, list) or not items:
-        raise ValueError('scenario targets must be a non-empty list')
+        raise InputError('scenario targets must be a non-empty list')
     targets = []
     for i, item in enumerate(items):
         where = f'targets[{i}]'
@@ -173,9 +174,9 @@ def checkerboard_texture(spec: str, where: str = 'texture', square_px: int = 32)
     try:
         cols, rows = (int(v) for v in spec.split()[1].lower().split('x'))
     except (IndexError, ValueError):
-        raise ValueError(f"scenario {where}.texture: expected 'checkerboard COLSxROWS', got {spec!r}") from None
+        raise InputError(f"scenario {where}.texture: expected 'checkerboard COLSxROWS', got {spec!r}") from None
     if cols < 2 or rows < 2:
-        raise ValueError(f'scenario {where}.texture: a checkerboard needs at least 2x2 squares, got {spec!r}')
+        raise InputError(f'scenario {where}.texture: a checkerboard needs at least 2x2 squares, got {spec!r}')
     board = np.add.outer(np.arange(rows * square_px) // square_px, np.arange(cols * square_px) // square_px) % 2
     return (0.1 + 0.8 * board).astype(np.float32)
 
@@ -187,25 +188,27 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         path = SCENARIO_DIR / f'{name_or_path}.yaml'
     if not path.is_file():
         known = sorted(p.stem for p in SCENARIO_DIR.glob('*.yaml'))
-        raise FileNotFoundError(f'scenario not found: {name_or_path} (known: {", ".join(known)})')
+        raise InputError(f'scenario not found: {name_or_path} (known: {", ".join(known)})')
     try:
         spec = yaml_io.read_checked(path)  # no aliases, no huge lists: nothing expands
+    except OSError as exc:
+        raise InputError(f'{path}: cannot be read ({exc.strerror or exc})') from None
     except yaml.YAMLError as exc:
-        raise ValueError(f'{path}: not valid YAML ({exc})') from None
+        raise InputError(f'{path}: not valid YAML ({exc})') from None
     try:
         return scenario_from_spec(spec, default_name=path.stem)
-    except ValueError as exc:
-        raise ValueError(f'{path}: {exc}') from None
+    except WavyError as exc:  # a value of the file: an InputError, or a GeometryError of its rig
+        raise type(exc)(f'{path}: {exc}') from None
 
 
 def scenario_from_spec(spec: object, *, default_name: str = 'scenario') -> Scenario:
     """A scenario from its parsed YAML mapping (also the ``scenario`` entry of a bag's ground-truth sidecar)."""
     if not isinstance(spec, Mapping):
-        raise ValueError('a scenario must be a mapping')
+        raise InputError('a scenario must be a mapping')
     fps = _number(spec, 'fps', 'scenario', 30.0)
     frames = int(_number(spec, 'frames', 'scenario', 30))
     if fps <= 0 or frames < 1:
-        raise ValueError(f'scenario fps must be > 0 and frames >= 1, got {fps}, {frames}')
+        raise InputError(f'scenario fps must be > 0 and frames >= 1, got {fps}, {frames}')
     return Scenario(name=str(spec.get('name', default_name)), fps=fps, frames=frames,
                     cameras=_cameras(spec.get('rig', {}) or {}), surface=_surface(spec.get('waves', {}) or {}),
                     scene=_targets(spec.get('targets')), spec=spec,

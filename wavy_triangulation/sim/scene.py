@@ -14,6 +14,8 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from ..errors import InputError
+
 from ..geometry._checks import finite_array, unit_vector
 
 
@@ -25,7 +27,7 @@ def bundled_texture(name: str = 'grace_hopper.jpg') -> np.ndarray:
         data = np.frombuffer(handle.read(), dtype=np.uint8)
     image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE)
     if image is None:
-        raise ValueError(f'bundled texture {name!r} could not be decoded')
+        raise InputError(f'bundled texture {name!r} could not be decoded')
     return image.astype(np.float32) / 255.0
 
 
@@ -51,16 +53,16 @@ class PlanarTarget:
         u = finite_array(self.u_axis, name='PlanarTarget.u_axis', shape=(3,))
         u = u - (u @ n) * n
         if np.linalg.norm(u) < 1e-9:
-            raise ValueError('PlanarTarget.u_axis must not be parallel to the normal')
+            raise InputError('PlanarTarget.u_axis must not be parallel to the normal')
         object.__setattr__(self, 'normal', n)
         object.__setattr__(self, 'u_axis', u / np.linalg.norm(u))
         w, h = (float(v) for v in self.size)
         if not (w > 0 and h > 0):
-            raise ValueError(f'PlanarTarget.size must be two positive lengths, got {self.size}')
+            raise InputError(f'PlanarTarget.size must be two positive lengths, got {self.size}')
         object.__setattr__(self, 'size', (w, h))
         tex = np.asarray(self.texture, dtype=np.float32)
         if tex.ndim != 2 or min(tex.shape) < 2 or not np.isfinite(tex).all():
-            raise ValueError(f'PlanarTarget.texture must be a finite 2-D grey image, got shape {tex.shape}')
+            raise InputError(f'PlanarTarget.texture must be a finite 2-D grey image, got shape {tex.shape}')
         object.__setattr__(self, 'texture', tex)
 
     def placed(self, pose: np.ndarray) -> 'PlanarTarget':

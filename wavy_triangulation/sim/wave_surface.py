@@ -46,6 +46,8 @@ from typing import Sequence
 
 import numpy as np
 
+from ..errors import InputError
+
 CAPILLARY_LOG_WIDTH = 0.5
 _CACHE_SIZE = 8
 
@@ -70,19 +72,19 @@ def _positive(name: str, value: object, allow_zero: bool = False) -> float:
     ok = isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
     if not ok or value < 0 or (value == 0 and not allow_zero):
         bound = 'non-negative' if allow_zero else 'positive'
-        raise ValueError(f'{name} must be a {bound} finite number, got {value!r}')
+        raise InputError(f'{name} must be a {bound} finite number, got {value!r}')
     return float(value)
 
 
 def _finite(name: str, value: object) -> float:
     if not (isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)):
-        raise ValueError(f'{name} must be a finite number, got {value!r}')
+        raise InputError(f'{name} must be a finite number, got {value!r}')
     return float(value)
 
 
 def _grid_size(value: object) -> int:
     if not isinstance(value, Integral) or isinstance(value, bool) or value < 8 or value % 2:
-        raise ValueError(f'grid must be an even integer >= 8, got {value!r}')
+        raise InputError(f'grid must be an even integer >= 8, got {value!r}')
     return int(value)
 
 
@@ -112,9 +114,9 @@ class WaveParameters:
         _finite('wind_direction', self.wind_direction)
         _grid_size(self.grid)
         if not isinstance(self.capillary, (bool, np.bool_)):
-            raise ValueError(f'capillary must be a bool, got {self.capillary!r}')
+            raise InputError(f'capillary must be a bool, got {self.capillary!r}')
         if not isinstance(self.seed, Integral) or isinstance(self.seed, bool) or self.seed < 0:
-            raise ValueError(f'seed must be a non-negative integer, got {self.seed!r}')
+            raise InputError(f'seed must be a non-negative integer, got {self.seed!r}')
 
 
 @dataclass(frozen=True)
@@ -158,7 +160,7 @@ class WaveSurface:
     def from_parameters(cls, p: WaveParameters = WaveParameters()) -> 'WaveSurface':
         """Random wind sea (see module docstring), normalised to ``p.peak_to_peak`` at t = 0."""
         if not isinstance(p, WaveParameters):
-            raise ValueError(f'parameters must be a WaveParameters, got {type(p).__name__}')
+            raise TypeError(f'parameters must be a WaveParameters, got {type(p).__name__}')
         gamma = p.surface_tension if p.capillary else 0.0
         k1 = -2.0 * np.pi * np.fft.fftfreq(p.grid, d=p.domain / p.grid)
         kx, ky = k1[:, None], k1[None, :]  # -k: h0(k) carries P(-k)
@@ -181,7 +183,7 @@ class WaveSurface:
         eta = surf.height_grid(0.0)
         span = float(eta.max() - eta.min())
         if not span > 0:
-            raise ValueError('parameters give an empty spectrum (check wind_speed, domain, grid)')
+            raise InputError('parameters give an empty spectrum (check wind_speed, domain, grid)')
         return cls(p.domain, p.grid, (p.gravity, gamma, p.density), h0=h0 * (p.peak_to_peak / span), parameters=p)
 
     @classmethod
@@ -196,12 +198,12 @@ class WaveSurface:
         rows = []
         for n, r in enumerate(ripples):
             if len(r) != 4:
-                raise ValueError(f'ripples[{n}] must be (amplitude, wavelength, direction, phase), got {r!r}')
+                raise InputError(f'ripples[{n}] must be (amplitude, wavelength, direction, phase), got {r!r}')
             rows.append((_positive(f'ripples[{n}].amplitude', r[0], allow_zero=True),
                          _positive(f'ripples[{n}].wavelength', r[1]),
                          _finite(f'ripples[{n}].direction', r[2]), _finite(f'ripples[{n}].phase', r[3])))
         if not rows:
-            raise ValueError('ripples must contain at least one (amplitude, wavelength, direction, phase)')
+            raise InputError('ripples must contain at least one (amplitude, wavelength, direction, phase)')
         scale = (_positive('gravity', gravity), _positive('surface_tension', surface_tension, allow_zero=True),
                  _positive('density', density))
         return cls(domain, grid, scale, ripples=np.array(rows, dtype=np.float64))
