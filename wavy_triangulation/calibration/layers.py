@@ -95,7 +95,9 @@ class RotationChoice:
     solutions: tuple[LayerSolution | None, ...]
 
 
-def _array(value: object, shape: tuple[int, ...], name: str, error: type[ValueError] = LayerError) -> np.ndarray:
+def checked_array(value: object, shape: tuple[int, ...], name: str,
+                  error: type[CalibrationError] = LayerError) -> np.ndarray:
+    """``value`` as a finite float64 array of ``shape`` (-1 matches any length), else ``error`` naming ``name``."""
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -107,23 +109,25 @@ def _array(value: object, shape: tuple[int, ...], name: str, error: type[ValueEr
     return arr
 
 
-def _unit(value: object, name: str, error: type[ValueError] = LayerError) -> np.ndarray:
-    vec = _array(value, (3,), name, error)
+def checked_unit_vector(value: object, name: str, error: type[CalibrationError] = LayerError) -> np.ndarray:
+    """The 3-vector ``value`` normalised to unit length, else ``error`` naming ``name``."""
+    vec = checked_array(value, (3,), name, error)
     norm = np.linalg.norm(vec)
     if norm < 1e-12:
         raise error(f'{name} must be a non-zero 3-vector')
     return vec / norm
 
 
-def _rotation(value: object, name: str, error: type[ValueError] = LayerError) -> np.ndarray:
-    mat = _array(value, (3, 3), name, error)
+def checked_rotation(value: object, name: str, error: type[CalibrationError] = LayerError) -> np.ndarray:
+    """``value`` as a proper 3x3 rotation matrix (orthonormal, det +1), else ``error`` naming ``name``."""
+    mat = checked_array(value, (3, 3), name, error)
     if not np.allclose(mat @ mat.T, np.eye(3), atol=1e-6) or np.linalg.det(mat) < 0:
         raise error(f'{name} must be a proper rotation matrix (orthonormal, det +1)')
     return mat
 
 
 def _indices(indices: Sequence[float]) -> np.ndarray:
-    mu = _array(indices, (-1,), 'indices')
+    mu = checked_array(indices, (-1,), 'indices')
     if mu.size < 2 or np.any(mu < 1.0):
         raise LayerError(f'indices must be >= 1 with at least mu_0 and mu_1, got {mu.tolist()}')
     return mu
@@ -184,7 +188,7 @@ def solve_layers(rays: np.ndarray | Sequence[np.ndarray], points: np.ndarray | S
             result: a negative thickness or a board not beyond the port, which means
             the wrong rotation candidate or degenerate data.
     """
-    axis_u = _unit(axis, 'axis')
+    axis_u = checked_unit_vector(axis, 'axis')
     mu = _indices(indices)
     k = mu.size - 1
     single = np.ndim(rotation) == 2
@@ -206,9 +210,9 @@ def solve_layers(rays: np.ndarray | Sequence[np.ndarray], points: np.ndarray | S
     n_views = len(ray_list)
     blocks, rhs_all, pcs = [], [], []
     for j, (r, pt, rot, tp) in enumerate(zip(ray_list, pt_list, rot_list, tp_list)):
-        v = _array(r, (-1, 3), f'rays[{j}]')
-        P = _array(pt, (v.shape[0], 3), f'points[{j}]')
-        pc = P @ _rotation(rot, f'rotation[{j}]').T + _array(tp, (3,), f't_perp[{j}]')
+        v = checked_array(r, (-1, 3), f'rays[{j}]')
+        P = checked_array(pt, (v.shape[0], 3), f'points[{j}]')
+        pc = P @ checked_rotation(rot, f'rotation[{j}]').T + checked_array(tp, (3,), f't_perp[{j}]')
         mat, rhs = frc_rows(v, pc, axis=axis_u, indices=mu)
         for i, d in fixed.items():
             rhs = rhs - mat[:, i] * float(d)
@@ -241,7 +245,7 @@ def solve_layers(rays: np.ndarray | Sequence[np.ndarray], points: np.ndarray | S
     feasible = bool(np.all(dists[known] > 0.0) and beyond)
     resid = A @ x - b
     sol = LayerSolution(distances=dists, observable=observable, alphas=alphas,
-                        translations=np.array([_array(tp, (3,), 't_perp') for tp in tp_list])
+                        translations=np.array([checked_array(tp, (3,), 't_perp') for tp in tp_list])
                         + alphas[:, None] * axis_u,
                         rms_residual=float(np.sqrt(np.mean(resid * resid))), feasible=feasible)
     if check and not feasible:
@@ -272,7 +276,7 @@ def choose_rotation(candidates: Sequence[object], rays: np.ndarray, points: np.n
     """
     if not candidates:
         raise LayerError('choose_rotation needs at least one rotation candidate')
-    v = _array(rays, (-1, 3), 'rays')
+    v = checked_array(rays, (-1, 3), 'rays')
     sols: list[LayerSolution | None] = []
     pairs = []
     for c in candidates:
@@ -280,9 +284,9 @@ def choose_rotation(candidates: Sequence[object], rays: np.ndarray, points: np.n
         cand_axis = getattr(c, 'axis', axis)
         if cand_axis is None:
             raise LayerError('choose_rotation: a (rotation, t_perp) candidate needs axis=')
-        rot = _array(rot, (3, 3), 'candidate rotation')
-        pairs.append((rot, _array(tp, (3,), 'candidate t_perp')))
-        if np.linalg.det(rot) < 0 or np.any(v @ _unit(cand_axis, 'candidate axis') <= 0.0):
+        rot = checked_array(rot, (3, 3), 'candidate rotation')
+        pairs.append((rot, checked_array(tp, (3,), 'candidate t_perp')))
+        if np.linalg.det(rot) < 0 or np.any(v @ checked_unit_vector(cand_axis, 'candidate axis') <= 0.0):
             sols.append(None)  # a reflection (det -1) or an axis pointing back at the camera
             continue
         sols.append(solve_layers(v, points, axis=cand_axis, rotation=rot, t_perp=tp, indices=indices,
@@ -294,5 +298,5 @@ def choose_rotation(candidates: Sequence[object], rays: np.ndarray, points: np.n
                          f'{[None if s is None else s.distances.tolist() for s in sols]}')
     best = min(ok, key=lambda i: sols[i].rms_residual)  # type: ignore[union-attr]
     best_axis = getattr(candidates[best], 'axis', axis)
-    return RotationChoice(index=best, axis=_unit(best_axis, 'axis'), rotation=pairs[best][0],
+    return RotationChoice(index=best, axis=checked_unit_vector(best_axis, 'axis'), rotation=pairs[best][0],
                           t_perp=pairs[best][1], solution=sols[best], solutions=tuple(sols))  # type: ignore[arg-type]

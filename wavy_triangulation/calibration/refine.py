@@ -27,7 +27,7 @@ from scipy.spatial.transform import Rotation
 from ..geometry import FlatPortHousing, LensModel
 from ..geometry.agrawal_afp import WarmAfp, afp_case, afp_project
 from ..geometry.ray_residual import plane_basis
-from .layers import LayerError, _array, _rotation
+from .layers import LayerError, checked_array, checked_rotation
 from .uncertainty import PortUncertainty, parameter_covariance, port_uncertainty
 
 INVALID_PX = 100.0  # residual of a point the trial housing cannot project (behind the port)
@@ -171,11 +171,11 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
         raise RefineError(str(exc)) from exc
     obs, pts, starts = [], [], []
     for j, (u, p, pose) in enumerate(zip(pix_list, pt_list, pose_list)):
-        u = _array(u, (-1, 2), f'pixels[{j}]', RefineError)
+        u = checked_array(u, (-1, 2), f'pixels[{j}]', RefineError)
         obs.append(u)
-        pts.append(_array(p, (u.shape[0], 3), f'points[{j}]', RefineError))
-        starts.append(BoardPose(_rotation(pose.rotation, f'poses[{j}].rotation', RefineError),
-                                _array(pose.translation, (3,), f'poses[{j}].translation', RefineError)))
+        pts.append(checked_array(p, (u.shape[0], 3), f'points[{j}]', RefineError))
+        starts.append(BoardPose(checked_rotation(pose.rotation, f'poses[{j}].rotation', RefineError),
+                                checked_array(pose.translation, (3,), f'poses[{j}].translation', RefineError)))
         if not project_board(housing, lens, starts[j], pts[j])[1].any():
             raise RefineError(f'view {j}: no board point projects through the start housing '
                               '(board behind the port or wrong pose)')

@@ -32,7 +32,7 @@ import numpy as np
 from numpy.polynomial import Polynomial
 from scipy.optimize import least_squares
 
-from .layers import LayerError, _array, _rotation, _unit
+from .layers import LayerError, checked_array, checked_rotation, checked_unit_vector
 
 
 class RefractiveIndexError(LayerError):
@@ -132,15 +132,15 @@ def solve_index_case1(rays: np.ndarray, points: np.ndarray, *, axis: np.ndarray,
     Raises:
         RefractiveIndexError: malformed input, too few points, or no physical root.
     """
-    axis_u = _unit(axis, 'axis', RefractiveIndexError)
-    v = _array(rays, (-1, 3), 'rays', RefractiveIndexError)
-    P = _array(points, (v.shape[0], 3), 'points', RefractiveIndexError)
+    axis_u = checked_unit_vector(axis, 'axis', RefractiveIndexError)
+    v = checked_array(rays, (-1, 3), 'rays', RefractiveIndexError)
+    P = checked_array(points, (v.shape[0], 3), 'points', RefractiveIndexError)
     if v.shape[0] < 4:
         raise RefractiveIndexError(f'too few points: {v.shape[0]} correspondences, the unknown-index solve needs >= 4')
     if not (np.isfinite(mu0) and mu0 >= 1.0):
         raise RefractiveIndexError(f'mu0 must be >= 1, got {mu0!r}')
-    tp = _array(t_perp, (3,), 't_perp', RefractiveIndexError)
-    pc = P @ _rotation(rotation, 'rotation', RefractiveIndexError).T + tp
+    tp = checked_array(t_perp, (3,), 't_perp', RefractiveIndexError)
+    pc = P @ checked_rotation(rotation, 'rotation', RefractiveIndexError).T + tp
     v = v / np.linalg.norm(v, axis=-1, keepdims=True)
     c = v @ axis_u
     if np.any(c <= 0.0):

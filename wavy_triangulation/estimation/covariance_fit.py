@@ -65,7 +65,7 @@ from typing import Literal
 
 import numpy as np
 
-from ..geometry._checks import ValueEquality
+from ..geometry.checks import ValueEquality
 from .distortion_model import DistortionKind, DistortionModel
 
 Temporal = Literal['independent', 'ar1']
@@ -119,7 +119,7 @@ class FitResult(ValueEquality):
 
 
 # --------------------------------------------------------------------------- validation
-def _as_tracks(value: object, *, name: str) -> tuple[np.ndarray, np.ndarray]:
+def as_tracks(value: object, *, name: str) -> tuple[np.ndarray, np.ndarray]:
     """(P, F, 2) float copy with a frame NaN in both coordinates if in either; and the (P, F) valid mask."""
     try:
         arr = np.array(value, dtype=np.float64)
@@ -220,7 +220,7 @@ def _chi2_even_quantile(q: float, dof: int) -> float:
     return 0.5 * (lo + hi)
 
 
-def _joint_trimmed_covariance(z: np.ndarray, valid: np.ndarray, mask: np.ndarray, inlier_probability: float,
+def joint_trimmed_covariance(z: np.ndarray, valid: np.ndarray, mask: np.ndarray, inlier_probability: float,
                               max_iter: int = 50) -> tuple[np.ndarray, np.ndarray]:
     """Trimmed second-moment matrix (D, D) of stacked zero-mean residuals ``z`` (P, F, D)
     (two views, or two consecutive frames), and the (P, F) mask of the samples kept.
@@ -252,7 +252,7 @@ def _lag1_correlation(r: np.ndarray, valid: np.ndarray, mask: np.ndarray,
     (P, F-1) mask of the pairs used.
 
     The pairs ``(r_t, r_{t+1})`` are trimmed jointly (4-D ellipsoid, see
-    :func:`_joint_trimmed_covariance`, started from the pairs of inliers), so
+    :func:`joint_trimmed_covariance`, started from the pairs of inliers), so
     the trimming does not bias the correlation; mean removal still does.
     """
     pair_valid = valid[:, :-1] & valid[:, 1:]
@@ -261,7 +261,7 @@ def _lag1_correlation(r: np.ndarray, valid: np.ndarray, mask: np.ndarray,
         return np.full(2, np.nan), pair
     z = np.concatenate([r[:, :-1], r[:, 1:]], axis=2)
     z = np.where(pair_valid[..., None], z, 0.0)
-    cov, pair = _joint_trimmed_covariance(z, pair_valid, pair, inlier_probability)
+    cov, pair = joint_trimmed_covariance(z, pair_valid, pair, inlier_probability)
     sd = np.sqrt(np.diag(cov))
     with np.errstate(invalid='ignore', divide='ignore'):
         return np.array([cov[0, 2] / (sd[0] * sd[2]), cov[1, 3] / (sd[1] * sd[3])]), pair
@@ -349,7 +349,7 @@ def fit_distortion(
     """
     name = _name
     cutoff = _check_options(kind, alpha, tail_scale, min_samples, inlier_probability, temporal, max_iter)
-    x, valid = _as_tracks(tracks, name=name)
+    x, valid = as_tracks(tracks, name=name)
     n_frames = x.shape[1]
     counts = valid.sum(axis=1)
     usable = counts >= 2

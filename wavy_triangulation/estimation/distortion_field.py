@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry._checks import ValueEquality, finite_array
-from .covariance_fit import Temporal, _as_tracks, _joint_trimmed_covariance, fit_distortion
+from ..geometry.checks import ValueEquality, finite_array
+from .covariance_fit import Temporal, as_tracks, fit_distortion, joint_trimmed_covariance
 from .distortion_model import DistortionKind, DistortionModel
 
 
@@ -156,7 +156,7 @@ def fit_distortion_field(
     opts = {'kind': kind, 'alpha': alpha, 'tail_scale': tail_scale, 'inlier_probability': inlier_probability,
                 'temporal': temporal}
     glob = fit_distortion(tracks, min_samples=min_samples, **opts)  # type: ignore[arg-type]
-    x, valid = _as_tracks(tracks, name='tracks')
+    x, valid = as_tracks(tracks, name='tracks')
     usable = valid.sum(axis=1) >= 2
     n_valid = np.where(usable, valid.sum(axis=1), 0)
     flat = np.where(usable[:, None], glob.flat, 0.0)
@@ -207,8 +207,8 @@ def cross_view_correlation(
         ValueError: shapes differ, or too few joint inlier samples, or as for
             :func:`fit_distortion`.
     """
-    xl, _ = _as_tracks(tracks_left, name='tracks_left')
-    xr, _ = _as_tracks(tracks_right, name='tracks_right')
+    xl, _ = as_tracks(tracks_left, name='tracks_left')
+    xr, _ = as_tracks(tracks_right, name='tracks_right')
     if xl.shape != xr.shape:
         raise ValueError(f'tracks_left and tracks_right must have the same shape, got {xl.shape} and {xr.shape}')
     left = fit_distortion(xl, min_samples=min_samples, inlier_probability=inlier_probability,
@@ -224,6 +224,6 @@ def cross_view_correlation(
     both = ok_l & ok_r & (ok_l.sum(axis=1) >= 2)[:, None] & (ok_r.sum(axis=1) >= 2)[:, None]
     z = np.concatenate([xl - left.flat[:, None, :], xr - right.flat[:, None, :]], axis=2)  # (P, F, 4)
     z = np.where(both[..., None], z, 0.0)
-    cov, _ = _joint_trimmed_covariance(z, both, joint, inlier_probability)
+    cov, _ = joint_trimmed_covariance(z, both, joint, inlier_probability)
     sd = np.sqrt(np.diag(cov))
     return np.array([cov[0, 2] / (sd[0] * sd[2]), cov[1, 3] / (sd[1] * sd[3])])

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..geometry._checks import ValueEquality, finite_array
+from ..geometry.checks import ValueEquality, finite_array
 
 
 class DistortionKind(str, enum.Enum):

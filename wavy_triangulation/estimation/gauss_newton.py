@@ -153,7 +153,7 @@ class Solution:
     iterations: int
 
 
-def _normal_equations(jac: np.ndarray, stats: QuadraticStats, flat: np.ndarray, visible: np.ndarray
+def normal_equations(jac: np.ndarray, stats: QuadraticStats, flat: np.ndarray, visible: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:
     """``H = sum_i J_i^T A_i J_i`` (T, 3, 3) and ``grad/2 = sum_i J_i^T (A_i f_i - b_i)`` (T, 3).
 
@@ -197,7 +197,7 @@ def levenberg_marquardt(
         keep[has, fixed_axis[has]] = 0.0
     flat, jac, visible = project_views(cameras, x, jacobian=True)
     cost = stats.cost(np.where(visible[..., None], flat, 0.0))
-    info, grad = _normal_equations(jac, stats, flat, visible)
+    info, grad = normal_equations(jac, stats, flat, visible)
     it = 0
     for it in range(1, max_iterations + 1):
         active = ~converged & np.isfinite(x).all(axis=1)
@@ -217,7 +217,7 @@ def levenberg_marquardt(
         acc = idx[better]
         x[acc], cost[acc] = x_new[better], c_new[better]
         flat[acc], jac[acc], visible[acc] = f_new[better], j_new[better], v_new[better]
-        info_acc, grad_acc = _normal_equations(j_new[better], sub.take(np.nonzero(better)[0]), f_new[better],
+        info_acc, grad_acc = normal_equations(j_new[better], sub.take(np.nonzero(better)[0]), f_new[better],
                                                v_new[better])
         info[acc], grad[acc] = info_acc, grad_acc
         lam[acc] = np.maximum(lam[acc] * 0.1, 1e-9)

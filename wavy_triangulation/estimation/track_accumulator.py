@@ -29,10 +29,10 @@ from typing import Sequence
 import numpy as np
 
 from ..geometry import RefractiveCamera
-from ..geometry._small_linalg import inv3
+from ..geometry.small_linalg import inv3
 from .autocorrelation import pooled_autocorrelation, variance_inflation
 from .distortion_model import DistortionKind, DistortionModel, uncertainty_threshold
-from .gauss_newton import QuadraticStats, _normal_equations, initial_points, levenberg_marquardt, project_views
+from .gauss_newton import QuadraticStats, initial_points, levenberg_marquardt, normal_equations, project_views
 from .track_estimate import EstimateStatus, TrackEstimate
 
 
@@ -273,7 +273,7 @@ class TrackAccumulator:
 
     def _linear_step(self, rows: np.ndarray, stats: QuadraticStats) -> None:
         """Exact minimiser of S with x_flat linearised at each track's linearisation point."""
-        info, grad = _normal_equations(self._lin_J[rows], stats, self._lin_f[rows], self._lin_vis[rows])
+        info, grad = normal_equations(self._lin_J[rows], stats, self._lin_f[rows], self._lin_vis[rows])
         cov, det = inv3(info)
         ok = np.isfinite(cov).all(axis=(1, 2)) & (np.abs(det) > 1e-300)
         step = -np.einsum('mij,mj->mi', np.where(ok[:, None, None], cov, 0.0), grad)

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import GeometryError
 from .flat_port import FlatPortHousing
 
 
@@ -98,13 +99,13 @@ def afp_polynomial(housing: FlatPortHousing, u_x: np.ndarray, u_y: np.ndarray) -
 
 
 def afp_case(housing: FlatPortHousing) -> int:
-    """Agrawal's case number (1, 2 or 3) of a housing; ValueError otherwise."""
+    """Agrawal's case number (1, 2 or 3) of a housing; GeometryError otherwise."""
     mu = housing.indices
     if housing.num_layers == 1 and mu[1] != mu[0]:
         return 1
     if housing.num_layers == 2 and mu[1] != mu[0]:
         return 2 if mu[2] == mu[0] else 3
-    raise ValueError(
+    raise GeometryError(
         'agrawal_afp: the analytical forward projection covers one refraction (Case 1) '
         'or two (Cases 2-3) with a first layer index different from mu_0; got distances '
         f'{housing.distances} and indices {housing.indices}; use varifocal or newton')

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._checks import ValueEquality, finite_array, refractive_indices, unit_vector
+from .checks import ValueEquality, finite_array, refractive_indices, unit_vector
 from .ray_residual import intersect_plane_with_tangents
 from .snell import refract, refract_with_tangents
 
@@ -118,7 +118,7 @@ class FlatInterface(ValueEquality):
         l_a, lb_r, one_r2 = self._newton_terms(h, big_h)
         t = rho / (l_a + lb_r) if t_init is None else np.asarray(t_init, dtype=np.float64)
         for _ in range(max_iters):
-            t, step = _newton_step(t, l_a, lb_r, one_r2, rho)
+            t, step = newton_step(t, l_a, lb_r, one_r2, rho)
             if not np.any(np.abs(step) > _NEWTON_TOL * (1.0 + np.abs(t))):
                 break
         return t, self.lateral_offset(t, h)
@@ -171,7 +171,7 @@ class FlatInterface(ValueEquality):
         return np.where(bad, np.nan, points), np.where(bad, np.nan, near_dir), t, valid
 
 
-def _newton_step(t: np.ndarray, l_a: np.ndarray, lb_r: np.ndarray, one_r2: float,
+def newton_step(t: np.ndarray, l_a: np.ndarray, lb_r: np.ndarray, one_r2: float,
                  rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """One Newton step on ``G(t) = L_a t + L_b r t / sqrt(1 + (1-r^2) t^2) - rho``."""
     q = 1.0 + one_r2 * t * t

@@ -29,8 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._checks import ValueEquality, positive_lengths, refractive_indices, unit_vector
-from ._small_linalg import dot_const
+from ..errors import GeometryError
+from .checks import ValueEquality, positive_lengths, refractive_indices, unit_vector
+from .small_linalg import dot_const
 from .snell import refract
 
 
@@ -57,7 +58,7 @@ class FlatPortHousing(ValueEquality):
             self.distances) else ()
         idx = refractive_indices(self.indices, name='FlatPortHousing.indices')
         if len(idx) != len(dists) + 1:
-            raise ValueError(
+            raise GeometryError(
                 'FlatPortHousing.indices must have one more entry than distances '
                 f'(layers plus the outer medium), got {len(idx)} indices for {len(dists)} distances')
         object.__setattr__(self, 'distances', dists)

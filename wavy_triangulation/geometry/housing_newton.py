@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._small_linalg import solve2
+from .small_linalg import solve2
 from .flat_port import FlatPortHousing
 from .ray_residual import normalized_rays_with_tangents, ray_plane_residual
 

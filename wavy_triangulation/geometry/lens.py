@@ -31,7 +31,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ._checks import ValueEquality, finite_array
+from .checks import ValueEquality, finite_array
 
 MODELS: dict[str, tuple[int, ...]] = {
     'plumb_bob': (0, 1, 2, 3, 4, 5),

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._small_linalg import dot_const, mat_const
+from .small_linalg import dot_const, mat_const
 
 
 def plane_basis(normal: np.ndarray) -> np.ndarray:

@@ -32,9 +32,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._checks import ValueEquality, finite_array, rotation_matrix
-from ._small_linalg import mat_const, solve2
-from .flat_interface import FlatInterface, _newton_step
+from ..errors import GeometryError
+from .checks import ValueEquality, finite_array, rotation_matrix
+from .small_linalg import mat_const, solve2
+from .flat_interface import FlatInterface, newton_step
 from .flat_port import FlatPortHousing
 from .lens import LensModel
 from .ray_residual import normalized_rays_with_tangents, ray_plane_residual
@@ -93,14 +94,14 @@ class RefractiveCamera(ValueEquality):
         object.__setattr__(self, 'R_rig_cam', rot)
         object.__setattr__(self, 't_rig_cam', centre)
         if abs(self.housing.outer_index - self.interface.mu_near) > 1e-9:
-            raise ValueError(
+            raise GeometryError(
                 'RefractiveCamera: the housing outer index '
                 f'({self.housing.outer_index}) must equal the interface near-side index '
                 f'({self.interface.mu_near}): both are the medium between port and interface')
         if self.interface.signed_distance(self.t_rig_cam) >= 0.0:
-            raise ValueError('RefractiveCamera.t_rig_cam: the camera centre must be on the near side of the '
-                             'interface (below the water surface for a submerged rig; depth > 0), got signed '
-                             f'distance {self.interface.signed_distance(self.t_rig_cam):.6g} m')
+            raise GeometryError('RefractiveCamera.t_rig_cam: the camera centre must be on the near side of the '
+                                'interface (below the water surface for a submerged rig; depth > 0), got signed '
+                                f'distance {self.interface.signed_distance(self.t_rig_cam):.6g} m')
 
     @classmethod
     def from_camera_info(
@@ -122,7 +123,7 @@ class RefractiveCamera(ValueEquality):
         centre = finite_array(t_rig_cam, name='RefractiveCamera.t_rig_cam', shape=(3,))
         depth = float(finite_array(depth, name='RefractiveCamera depth'))
         if depth <= 0.0:
-            raise ValueError(f'RefractiveCamera depth must be > 0 m (camera below the surface), got {depth}')
+            raise GeometryError(f'RefractiveCamera depth must be > 0 m (camera below the surface), got {depth}')
         interface = FlatInterface.water_surface(height=float(centre[2]) + depth,
                                                 mu_water=housing.outer_index, mu_air=mu_air)
         return cls(lens=LensModel.from_camera_info(info), housing=housing, R_rig_cam=R_rig_cam,
@@ -221,8 +222,8 @@ class RefractiveCamera(ValueEquality):
             rho = np.sqrt(np.maximum(a1 - z_c * (2.0 * a2 - z_c * la2), 0.0))
             l_a, lb_r, one_r2 = iface._newton_terms(h, big_h)
             if t is None:  # paraxial start, polished once: its error would lag p
-                t, _ = _newton_step(rho / (l_a + lb_r), l_a, lb_r, one_r2, rho)
-            t, step = _newton_step(t, l_a, lb_r, one_r2, rho)
+                t, _ = newton_step(rho / (l_a + lb_r), l_a, lb_r, one_r2, rho)
+            t, step = newton_step(t, l_a, lb_r, one_r2, rho)
             s = iface.lateral_offset(t, h)
             cos_w = (h * a_n + s * (a2 - z_c * la2) / np.where(rho > 0.0, rho, 1.0)) / np.sqrt(h * h + s * s)
             f_val = np.minimum(mu_k * np.sqrt(np.maximum(1.0 - cos_w * cos_w, 0.0)), p_max) - p
@@ -252,7 +253,7 @@ class RefractiveCamera(ValueEquality):
         h = h_c - z_c * a_n
         rho = np.sqrt(np.maximum(a1 - z_c * (2.0 * a2 - z_c * la2), 0.0))
         l_a, lb_r, one_r2 = iface._newton_terms(h, big_h)
-        t, _ = _newton_step(t, l_a, lb_r, one_r2, rho)
+        t, _ = newton_step(t, l_a, lb_r, one_r2, rho)
         s = iface.lateral_offset(t, h)
         # water direction w = (h N + s e_h) / |.|, e_h the unit lateral direction
         s_rho = s / np.where(rho > 0.0, rho, 1.0)

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import GeometryError
 from .flat_port import FlatPortHousing
 
 _TABLE_SIZE = 4096
@@ -47,7 +48,7 @@ class VarifocalTable:
     def __post_init__(self) -> None:
         h = self.housing
         if h.num_layers == 0:
-            raise ValueError('VarifocalTable: a housing without layers has no varifocal table')
+            raise GeometryError('VarifocalTable: a housing without layers has no varifocal table')
         p_max = min(h.max_invariant, h.outer_index) * (1.0 - 1e-9)
         # dense near the edge of the field, where r_g(p) grows fastest
         u = np.linspace(0.0, 1.0, _TABLE_SIZE)

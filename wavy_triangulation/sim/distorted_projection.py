@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry import RefractiveCamera
-from ..geometry._small_linalg import solve2
+from ..geometry.small_linalg import solve2
 from .ray_tracer import HeightField, trace_camera
 
 _STEP_PX = 1e-3

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import InputError
 
-from ..geometry._checks import finite_array, unit_vector
+from ..geometry.checks import finite_array, unit_vector
 
 
 def bundled_texture(name: str = 'grace_hopper.jpg') -> np.ndarray:

@@ -1,10 +1,16 @@
-"""Input guards shared by the geometry modules (one clear ValueError each)."""
+"""Input guards shared by the geometry modules, one clear line each.
+
+An array of the wrong type or shape is a ValueError (our code passed it); a value a camera,
+housing or interface cannot be built from (an index below 1, a zero normal, a thickness of
+0 m, a matrix that is not a rotation) is a :class:`~wavy_triangulation.errors.GeometryError`."""
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import fields
 
 import numpy as np
+
+from ..errors import GeometryError
 
 
 def finite_array(value: object, *, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -30,7 +36,7 @@ def unit_vector(value: object, *, name: str) -> np.ndarray:
     vec = finite_array(value, name=name, shape=(3,))
     norm = float(np.linalg.norm(vec))
     if norm < 1e-12:
-        raise ValueError(f'{name} must be a non-zero 3-vector, got {vec.tolist()}')
+        raise GeometryError(f'{name} must be a non-zero 3-vector, got {vec.tolist()}')
     return vec / norm
 
 
@@ -38,7 +44,7 @@ def refractive_indices(values: Sequence[float], *, name: str) -> tuple[float, ..
     """Validate refractive indices: finite and >= 1."""
     arr = finite_array(values, name=name, shape=(-1,))
     if arr.size == 0 or np.any(arr < 1.0):
-        raise ValueError(f'{name} must all be >= 1 (refractive indices), got {arr.tolist()}')
+        raise GeometryError(f'{name} must all be >= 1 (refractive indices), got {arr.tolist()}')
     return tuple(float(v) for v in arr)
 
 
@@ -46,7 +52,7 @@ def positive_lengths(values: Sequence[float], *, name: str) -> tuple[float, ...]
     """Validate distances/thicknesses: finite and > 0."""
     arr = finite_array(values, name=name, shape=(-1,))
     if np.any(arr <= 0):
-        raise ValueError(f'{name} must all be > 0 metres, got {arr.tolist()}')
+        raise GeometryError(f'{name} must all be > 0 metres, got {arr.tolist()}')
     return tuple(float(v) for v in arr)
 
 
@@ -54,7 +60,7 @@ def rotation_matrix(value: object, *, name: str) -> np.ndarray:
     """Validate a 3x3 rotation matrix (orthonormal, det +1 within 1e-6)."""
     mat = finite_array(value, name=name, shape=(3, 3))
     if not np.allclose(mat @ mat.T, np.eye(3), atol=1e-6) or np.linalg.det(mat) < 0:
-        raise ValueError(f'{name} must be a proper rotation matrix, got {mat.tolist()}')
+        raise GeometryError(f'{name} must be a proper rotation matrix, got {mat.tolist()}')
     return mat
 
 
