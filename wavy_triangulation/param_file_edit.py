@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import yaml
 
+from .errors import InputError
 from .rig import node_key
 
 Value = float | int | str | bool | Sequence[float]
@@ -30,7 +31,7 @@ class _Edit:
 def set_parameters(text: str, values: Mapping[str, Value], *, node: str | None = None) -> str:
     """``text`` with each dotted parameter of ``values`` set in ``node``'s ``ros__parameters``.
 
-    ``node`` None: ``/**`` if the file has it, else its only node. Raises ValueError for a
+    ``node`` None: ``/**`` if the file has it, else its only node. Raises InputError for a
     file that is not a mapping of nodes to ``ros__parameters``."""
     for name, value in values.items():
         text = _set_one(text, name, value, node)
@@ -47,7 +48,7 @@ def _set_one(text: str, name: str, value: Value, node: str | None) -> str:
         return text
     mapping, rest = _deepest_block_mapping(params, name.split('.'))
     if not mapping.value or mapping.flow_style:
-        raise ValueError(f'cannot add {name}: its ros__parameters are empty or in flow style')
+        raise InputError(f'cannot add {name}: its ros__parameters are empty or in flow style')
     last = mapping.value[-1][1]
     line_end = text.find('\n', _end(last))
     newline = '\r\n' if '\r\n' in text else '\n'
@@ -62,7 +63,7 @@ def _set_one(text: str, name: str, value: Value, node: str | None) -> str:
 
 def _parameters_node(root: yaml.Node | None, node: str | None) -> yaml.MappingNode:
     if not isinstance(root, yaml.MappingNode):
-        raise ValueError('expected a mapping of node names to ros__parameters')
+        raise InputError('expected a mapping of node names to ros__parameters')
     nodes = {}
     for key, value in root.value:
         if isinstance(value, yaml.MappingNode):

@@ -45,6 +45,7 @@ from ..calibration.intrinsics_io import read_intrinsics
 from ..calibration.rig_calibration import calibrate_rig
 from ..calibration.rig_file import CalibratedCamera, write_rig_file
 from ..calibration.uncertainty import PortUncertainty
+from ..errors import ParameterError
 from ..geometry import FlatPortHousing
 
 _UNDETERMINED_REL = 0.1  # a thickness standard error above 10 % is worth a warning
@@ -81,13 +82,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     board = Board.parse(args.board, args.square)
     if args.intrinsics is not None and len(args.intrinsics) != len(args.cameras):
-        raise ValueError(f'{len(args.intrinsics)} intrinsics files for {len(args.cameras)} cameras '
+        raise ParameterError(f'{len(args.intrinsics)} intrinsics files for {len(args.cameras)} cameras '
                          f'({", ".join(args.cameras)})')
     if args.distances is not None and len(args.distances) != len(args.indices) - 1:
-        raise ValueError(f'--distances needs {len(args.indices) - 1} thicknesses for {len(args.indices)} indices')
+        raise ParameterError(f'--distances needs {len(args.indices) - 1} thicknesses for {len(args.indices)} indices')
     candidates = [[t] for t in args.topics] if args.topics else [camera_topic_candidates(n) for n in args.cameras]
     if len(candidates) != len(args.cameras):
-        raise ValueError(f'{len(candidates)} --topics for {len(args.cameras)} cameras')
+        raise ParameterError(f'{len(candidates)} --topics for {len(args.cameras)} cameras')
     topics = [c[0].removesuffix('/compressed') for c in candidates]  # the node subscribes raw and /compressed
     if args.intrinsics is not None:
         lenses = [read_intrinsics(p) for p in args.intrinsics]
@@ -96,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
         print('calibrate: in-air intrinsics from the bag\'s CameraInfo on '
               + ', '.join(_info_topic(t) for t in topics), file=sys.stderr)
     if args.max_poses is not None and args.max_poses < 1:
-        raise ValueError(f'--max-poses must be >= 1, got {args.max_poses}')
+        raise ParameterError(f'--max-poses must be >= 1, got {args.max_poses}')
     views = board_views(Path(args.bag), candidates, board, progress=not args.quiet, max_views=args.max_poses)
     for problem in (p for v in views for p in v.problems):
         print(f'calibrate: {problem}', file=sys.stderr)
@@ -104,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     print(f'calibrate: {len(views)} board poses; board found in ' +
           ', '.join(f'{n} {int(found[:, i].sum())}' for i, n in enumerate(args.cameras)), file=sys.stderr)
     if args.fix_layers and args.distances is None:
-        raise ValueError('--fix-layers needs --distances (the thicknesses to keep)')
+        raise ParameterError('--fix-layers needs --distances (the thicknesses to keep)')
     rig = calibrate_rig([v.corners for v in views], board, lenses, [tuple(args.indices)] * len(lenses),
                         nominal_distances=[args.distances] * len(lenses), refine_index=args.refine_index,
                         fixed_layers=tuple(args.fix_layers), extrinsics=args.extrinsics)

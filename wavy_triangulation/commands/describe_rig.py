@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from ..bag import read_messages
+from ..errors import InputError, ParameterError
 from ..geometry import LensModel, RefractiveCamera
 from ..rig import RigConfig, load_rig
 
@@ -46,13 +47,13 @@ def _first_messages(bag: str, rig: RigConfig, pressure_topic: str) -> tuple[dict
         elif by_topic[item.topic] not in lenses:
             try:
                 lenses[by_topic[item.topic]] = LensModel.from_camera_info(item.message)
-            except ValueError as exc:
-                raise ValueError(f'{item.topic}: {exc}') from None
+            except (ValueError, InputError) as exc:  # LensModel's checks of the message's fields
+                raise InputError(f'{item.topic}: CameraInfo refused: {exc}') from None
         if len(lenses) == len(by_topic) and pressure is not None:
             break
     missing = [f'{name} ({topic})' for topic, name in by_topic.items() if name not in lenses]
     if missing:
-        raise ValueError(f'{bag}: no CameraInfo for camera(s) {", ".join(missing)}')
+        raise InputError(f'{bag}: no CameraInfo for camera(s) {", ".join(missing)}')
     surface = None if pressure is None else rig.water.surface_height_from_pressure(pressure)
     return lenses, surface
 
@@ -101,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     rig = load_rig(args.params, node_name=args.node)
     for h in args.heights:
         if not np.isfinite(h) or h <= rig.water.surface_height:
-            raise ValueError(f'--heights: {h} m is not above the water surface ({rig.water.surface_height} m)')
+            raise ParameterError(f'--heights: {h} m is not above the water surface ({rig.water.surface_height} m)')
     lenses, surface = _first_messages(args.bag, rig, args.pressure_topic)
     cameras = rig.build_cameras(lenses, surface_height=surface)
     source = f'from {args.pressure_topic}' if surface is not None else 'from the parameters'

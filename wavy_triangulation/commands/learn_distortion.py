@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from ..bag.stereo_frames import stereo_frames
+from ..errors import InputError, OutputError, WavyError
 from ..param_file_edit import set_parameters
 from ..rig import load_rig
 from ..vision.distortion_learning import describe, learn_distortion, track_table
@@ -57,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
             sys.stderr.write(f'\rlearn-distortion: {reported} frames, {len(out.ids)} tracks alive')
     sys.stderr.write('\n')
     if front is None:
-        raise ValueError(f'{args.bag}: no usable frames (no image pairs with CameraInfo)')
+        raise InputError(f'{args.bag}: no usable frames (no image pairs with CameraInfo)')
     front.close()
     _, table = track_table(outputs, len(rig.cameras))
     learned = learn_distortion(table, min_frames=args.min_frames)
@@ -71,11 +72,17 @@ def run(args: argparse.Namespace) -> int:
 def _write(src: Path, dst: Path, node: str | None, covariances: dict[str, Any]) -> None:
     """``src`` with each camera's <camera>.distortion.covariance set in its text (comments,
     layout and every other line kept), written to ``dst``."""
-    text = src.read_text(encoding='utf-8')
+    try:
+        text = src.read_text(encoding='utf-8')
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f'{src}: cannot be read ({getattr(exc, "strerror", None) or exc})') from None
     values = {f'{name}.distortion.covariance': [round(float(v), 4) for v in cov.reshape(-1)]
               for name, cov in covariances.items()}
     try:
         text = set_parameters(text, values, node=node)
-    except ValueError as exc:
-        raise ValueError(f'{src}: {exc}') from None
-    dst.write_text(text, encoding='utf-8')
+    except WavyError as exc:
+        raise type(exc)(f'{src}: {exc}') from None
+    try:
+        dst.write_text(text, encoding='utf-8')
+    except OSError as exc:
+        raise OutputError(f'{dst}: cannot be written ({exc.strerror or exc})') from None

@@ -44,6 +44,7 @@ from ..bag.output_messages import (BOXES, DIAGNOSTICS as DIAG, INPUT_BAG_KEY, PA
 from ..bag.reader import BagReadError, bag_topics, check_bag, read_messages
 from ..bag.stereo_frames import InputReport, stereo_frames
 from ..bag.writer import BagWriter
+from ..errors import InputError, WavyError
 from ..marker_cdr import MSGTYPE as MARKERS, MarkerArrayEncoder
 from ..pipeline import FrameEstimates, Pipeline, PipelineParams
 from ..pipeline_config import PairingSettings, pipeline_settings
@@ -87,7 +88,7 @@ def _listing(topics: dict[str, str]) -> str:
 
 
 def image_topics(bag: Path, rig: RigConfig) -> dict[str, str]:
-    """Per camera the image topic the bag has (raw or compressed); ValueError naming what is missing."""
+    """Per camera the image topic the bag has (raw or compressed); InputError naming what is missing."""
     topics = bag_topics(bag)
     found, missing = {}, []
     for cam in rig.cameras:
@@ -100,7 +101,7 @@ def image_topics(bag: Path, rig: RigConfig) -> dict[str, str]:
         if cam.camera_info_topic not in topics:
             missing.append(f'CameraInfo of camera {cam.name} ({cam.camera_info_topic})')
     if missing:
-        raise ValueError(f'{bag}: nothing to replay: no {"; no ".join(missing)}; {_listing(topics)}')
+        raise InputError(f'{bag}: nothing to replay: no {"; no ".join(missing)}; {_listing(topics)}')
     return found
 
 
@@ -136,8 +137,8 @@ def _load(args: argparse.Namespace) -> tuple[RigConfig, PipelineParams, PairingS
     try:
         rig = parse_rig(params)
         pipeline_params, pairing = pipeline_settings(params)
-    except ValueError as exc:
-        raise ValueError(f'{args.params}: {exc}') from None
+    except WavyError as exc:
+        raise type(exc)(f'{args.params}: {exc}') from None
     return rig, pipeline_params, pairing
 
 
@@ -225,7 +226,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     if error:
         if writer.location != writer.plan.final:
             error += f'; the output is in {writer.location} (the earlier output in {writer.plan.final} is kept)'
-        raise ValueError(error)
+        raise InputError(error)
     return 0
 
 

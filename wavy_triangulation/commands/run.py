@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 
+from ..errors import WavyError
 from ..rig import read_parameter_file
 
 
@@ -26,17 +27,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def check_parameter_file(path: str) -> None:
-    """ValueError naming the file and the parameter if the node could not run with it."""
+    """ParameterError (or InputError) naming the file and the parameter if the node could not run with it."""
     from ..ros.node import NODE_NAME
     from ..ros.parameters import settings_from_dotted
     try:
         dotted = read_parameter_file(path, node_name=NODE_NAME)
-    except ValueError:
+    except WavyError:
         dotted = read_parameter_file(path, node_name='/**')
     try:
         settings_from_dotted(dotted)
-    except ValueError as exc:
-        raise ValueError(f'{path}: {exc}') from None
+    except WavyError as exc:
+        raise type(exc)(f'{path}: {exc}') from None
 
 
 def run(args: argparse.Namespace) -> int:

@@ -27,6 +27,7 @@ import sys
 from pathlib import Path
 
 from ..bag.output_dir import plan_output
+from ..errors import ParameterError
 from ..sim.distortion_statistics import measure
 from ..sim.renderer import RenderSettings
 from ..sim.scenario import Scenario, load_scenario
@@ -56,12 +57,12 @@ def _render(args: argparse.Namespace, stop: GracefulStop) -> tuple[Scenario, Sim
     scenario = load_scenario(args.scenario)  # size, UTF-8 and YAML checked by yaml_io.read_checked
     if args.frames is not None:
         if args.frames < 1:
-            raise ValueError(f'--frames must be >= 1, got {args.frames}')
+            raise ParameterError(f'--frames must be >= 1, got {args.frames}')
         scenario = dataclasses.replace(scenario, frames=args.frames)
     if args.stats and args.stats_frames < 3:
-        raise ValueError(f'--stats-frames must be >= 3, got {args.stats_frames}')
+        raise ParameterError(f'--stats-frames must be >= 3, got {args.stats_frames}')
     if args.supersample < 1:
-        raise ValueError(f'--supersample must be >= 1, got {args.supersample}')
+        raise ParameterError(f'--supersample must be >= 1, got {args.supersample}')
     settings = RenderSettings(supersample=args.supersample, noise_sigma=args.noise)
     plan_output(args.output, overwrite=args.overwrite)  # refused before the scene is even set up
     if stop.requested:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from ..sim.distorted_projection import project_through_surface
 from ..sim.pixel_truth import points_seen
 from .output_bag import OutputFrames
@@ -50,7 +51,7 @@ class BirthTruth:
 def birth_truth(frames: OutputFrames, truth: GroundTruth) -> BirthTruth:
     """The truth of every track's birth (see :class:`BirthTruth`), from the output's track pixels."""
     if not frames.tracks:
-        raise ValueError('the output bag has no /wavy_triangulation/track_pixels (replay writes them)')
+        raise InputError('the output bag has no /wavy_triangulation/track_pixels (replay writes them)')
     sc = truth.scenario
     seen: set[int] = set()
     ids, pts, res = [], [], []
@@ -92,7 +93,7 @@ def error_table(frames: OutputFrames, truth: dict[int, np.ndarray], origin: np.n
     est = np.concatenate(rows) if rows else np.zeros(0)
     if not len(est):
         total = sum(len(c) for c in frames.clouds)
-        raise ValueError(f'the output has no estimates ({len(frames.clouds)} frames) to compare with the truth'
+        raise InputError(f'the output has no estimates ({len(frames.clouds)} frames) to compare with the truth'
                          if total == 0 else f'none of the output\'s {total} estimates has a known true point '
                          f'(their tracks\' birth pixels see no target of the truth\'s scene)')
     ids = est['id'].astype(np.int64)

@@ -1,7 +1,7 @@
 """The ground-truth sidecar (``ground_truth.json`` of ``wavy-triangulation simulate``), read and validated.
 
 Every way a file can fail to be a sidecar (missing, not UTF-8, not JSON, not an object,
-a key missing or of the wrong kind, a scenario that does not build) is one ``ValueError``
+a key missing or of the wrong kind, a scenario that does not build) is one ``InputError``
 line naming the file and what is wrong.
 """
 from __future__ import annotations
@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError, WavyError
 from ..sim.scenario import Scenario, scenario_from_spec
 
 REQUIRED = ('scenario', 'fps', 'frames', 'start_ns', 'right_delay_ns', 'views', 'cameras')
@@ -61,11 +62,11 @@ def _number(data: dict[str, Any], key: str, integer: bool = False) -> int | floa
     value = data[key]
     want = 'an integer' if integer else 'a finite number'
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f'{key!r} must be {want}, got {_kind(value)}')
+        raise InputError(f'{key!r} must be {want}, got {_kind(value)}')
     if isinstance(value, float) and (not np.isfinite(value) or (integer and not value.is_integer())):
-        raise ValueError(f'{key!r} must be {want}, got {float(value):g}')
+        raise InputError(f'{key!r} must be {want}, got {float(value):g}')
     if abs(value) > 2 ** 62:
-        raise ValueError(f'{key!r} is out of range')
+        raise InputError(f'{key!r} is out of range')
     return int(value) if integer else float(value)  # int: a stamp in ns does not fit a float exactly
 
 
@@ -73,22 +74,22 @@ def _matrix(value: object, shape: tuple[int, ...], what: str) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f'{what} must be numbers of shape {shape}') from None
+        raise InputError(f'{what} must be numbers of shape {shape}') from None
     if arr.shape != shape or not np.isfinite(arr).all():
-        raise ValueError(f'{what} must be finite numbers of shape {shape}')
+        raise InputError(f'{what} must be finite numbers of shape {shape}')
     return arr
 
 
 def _camera(value: object, i: int) -> CameraTruth:
     what = f'cameras[{i}]'
     if not isinstance(value, dict):
-        raise ValueError(f'{what} must be an object, got {_kind(value)}')
+        raise InputError(f'{what} must be an object, got {_kind(value)}')
     missing = [k for k in ('K', 'D', 'size', 'R_rig_cam', 't_rig_cam') if k not in value]
     if missing:
-        raise ValueError(f'{what} lacks {", ".join(missing)}')
+        raise InputError(f'{what} lacks {", ".join(missing)}')
     d = value['D']
     if not isinstance(d, list):
-        raise ValueError(f'{what}.D must be a list of numbers')
+        raise InputError(f'{what}.D must be a list of numbers')
     size = _matrix(value['size'], (2,), f'{what}.size')
     return CameraTruth(K=_matrix(value['K'], (3, 3), f'{what}.K'), D=_matrix(d, (len(d),), f'{what}.D'),
                        size=(int(size[0]), int(size[1])), R_rig_cam=_matrix(value['R_rig_cam'], (3, 3),
@@ -98,28 +99,28 @@ def _camera(value: object, i: int) -> CameraTruth:
 
 def _parse(data: object, path: Path) -> GroundTruth:
     if not isinstance(data, dict):
-        raise ValueError(f'must be a JSON object (the ground_truth.json of a simulated bag), got {_kind(data)}')
+        raise InputError(f'must be a JSON object (the ground_truth.json of a simulated bag), got {_kind(data)}')
     missing = [k for k in REQUIRED if k not in data]
     if missing:
-        raise ValueError(f'not a ground-truth sidecar of wavy-triangulation simulate: lacks {", ".join(missing)}')
+        raise InputError(f'not a ground-truth sidecar of wavy-triangulation simulate: lacks {", ".join(missing)}')
     fps = _number(data, 'fps')
     frames = _number(data, 'frames', integer=True)
     start = _number(data, 'start_ns', integer=True)
     delay = _number(data, 'right_delay_ns', integer=True)
     if fps <= 0 or frames < 1 or delay < 0:
-        raise ValueError(f'needs fps > 0, frames >= 1 and right_delay_ns >= 0, got {fps:g}, {frames:g}, {delay:g}')
+        raise InputError(f'needs fps > 0, frames >= 1 and right_delay_ns >= 0, got {fps:g}, {frames:g}, {delay:g}')
     views, cams = data['views'], data['cameras']
     if not isinstance(views, list) or not views or not all(isinstance(v, str) for v in views):
-        raise ValueError("'views' must be a non-empty list of names")
+        raise InputError("'views' must be a non-empty list of names")
     if not isinstance(cams, list) or len(cams) != len(views):
-        raise ValueError(f"'cameras' must be a list of {len(views)} cameras (one per view)")
+        raise InputError(f"'cameras' must be a list of {len(views)} cameras (one per view)")
     cameras = tuple(_camera(c, i) for i, c in enumerate(cams))
     try:
         scenario = scenario_from_spec(data['scenario'])
-    except (ValueError, TypeError, KeyError, AttributeError) as exc:
-        raise ValueError(f'its scenario does not build: {exc}') from None
+    except (WavyError, TypeError, KeyError, AttributeError) as exc:
+        raise InputError(f'its scenario does not build: {exc}') from None
     if len(scenario.cameras) != len(cameras):
-        raise ValueError(f'its scenario has {len(scenario.cameras)} cameras but it lists {len(cameras)}')
+        raise InputError(f'its scenario has {len(scenario.cameras)} cameras but it lists {len(cameras)}')
     return GroundTruth(path=path, name=scenario.name, fps=fps, frames=int(frames), start_ns=int(start),
                        right_delay_ns=int(delay), views=tuple(views), cameras=cameras, scenario=scenario,
                        autocorrelation=_autocorrelation(data.get('statistics')))
@@ -135,28 +136,28 @@ def _autocorrelation(stats: object) -> tuple[float, ...]:
 
 
 def load_truth(path: str | Path) -> GroundTruth:
-    """The validated sidecar at ``path``; ValueError (one line naming the file) if it is not one."""
+    """The validated sidecar at ``path``; InputError (one line naming the file) if it is not one."""
     path = Path(path)
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
-        raise ValueError(f'{path}: no such ground-truth file') from None
+        raise InputError(f'{path}: no such ground-truth file') from None
     except IsADirectoryError:
-        raise ValueError(f'{path}: is a directory, not a ground_truth.json') from None
+        raise InputError(f'{path}: is a directory, not a ground_truth.json') from None
     except OSError as exc:
-        raise ValueError(f'{path}: cannot be read ({exc.strerror or exc})') from None
+        raise InputError(f'{path}: cannot be read ({exc.strerror or exc})') from None
     try:
         text = raw.decode('utf-8')
     except UnicodeDecodeError as exc:
-        raise ValueError(f'{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}): '
+        raise InputError(f'{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}): '
                          f'not a ground_truth.json') from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ValueError(f'{path}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})') from None
+        raise InputError(f'{path}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})') from None
     except RecursionError:
-        raise ValueError(f'{path}: not a ground-truth sidecar (nested too deeply)') from None
+        raise InputError(f'{path}: not a ground-truth sidecar (nested too deeply)') from None
     try:
         return _parse(data, path)
-    except ValueError as exc:
-        raise ValueError(f'{path}: {exc}') from None
+    except InputError as exc:
+        raise InputError(f'{path}: {exc}') from None

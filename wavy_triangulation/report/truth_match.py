@@ -11,7 +11,7 @@ errors of decimetres), so three things are checked before any error is computed:
   targets put the point its left-view pixel sees (they do to a pixel or two on the right truth;
   tens of pixels off on another scene's, several on the same scene under other waves).
 
-A mismatch is one ``ValueError`` line saying what differs.
+A mismatch is one ``InputError`` line saying what differs.
 """
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from .ground_truth import BirthTruth
 from .output_bag import OutputFrames
 from .truth_file import GroundTruth
@@ -58,13 +59,13 @@ def _check_stamps(frames: OutputFrames, truth: GroundTruth) -> tuple[int, list[s
     bad = (off < -STAMP_TOLERANCE_NS) | (off > truth.right_delay_ns + STAMP_TOLERANCE_NS)
     if bad.any():
         i = int(np.argmax(bad))
-        raise ValueError(f'point-cloud stamp {_seconds(int(stamps[i]))} is {abs(int(off[i])) / 1e6:.1f} ms off the '
+        raise InputError(f'point-cloud stamp {_seconds(int(stamps[i]))} is {abs(int(off[i])) / 1e6:.1f} ms off the '
                          f'truth\'s frame times (start {_seconds(truth.start_ns)}, {truth.fps:g} fps): '
                          f'another bag, or stamped anew when recorded live')
     outside = (k < 0) | (k >= truth.frames)
     if outside.any():
         i = int(np.argmax(outside))
-        raise ValueError(f'the output has {len(np.unique(k))} frames, up to {_seconds(int(stamps[-1]))} '
+        raise InputError(f'the output has {len(np.unique(k))} frames, up to {_seconds(int(stamps[-1]))} '
                          f'(frame {int(k.max())}), but the truth of scenario {truth.name} has {truth.frames} '
                          f'({_seconds(truth.start_ns)} .. {_seconds(int(truth.frame_stamp_ns(truth.frames - 1)))})'
                          if k[i] >= 0 else
@@ -72,7 +73,7 @@ def _check_stamps(frames: OutputFrames, truth: GroundTruth) -> tuple[int, list[s
                          f'({_seconds(truth.start_ns)})')
     distinct = len(np.unique(k))
     if distinct != len(k):
-        raise ValueError(f'the output has {len(k)} point clouds on {distinct} of the truth\'s frames '
+        raise InputError(f'the output has {len(k)} point clouds on {distinct} of the truth\'s frames '
                          f'(two clouds on one frame: two runs in one bag?)')
     notes = [] if distinct == truth.frames else \
         [f'the output covers {distinct} of the {truth.frames} frames of the truth']
@@ -103,7 +104,7 @@ def _check_cameras(frames: OutputFrames, truth: GroundTruth) -> tuple[str, ...]:
         if msg is None:
             continue
         if (why := _camera_mismatch(msg, truth, view)) is not None:
-            raise ValueError(f'the output bag\'s {topic} has {why} ({truth.views[view]} camera of scenario '
+            raise InputError(f'the output bag\'s {topic} has {why} ({truth.views[view]} camera of scenario '
                              f'{truth.name})')
         checked.append(topic)
     return tuple(checked)
@@ -113,13 +114,13 @@ def _check_scene(births: BirthTruth, truth: GroundTruth) -> int:
     res = births.right_residual_px[np.isfinite(births.right_residual_px)]
     n_targets = int(np.isfinite(births.points).all(axis=1).sum())
     if len(births.ids) >= MIN_BIRTHS and n_targets < MIN_EXPLAINED * len(births.ids):
-        raise ValueError(f'in the truth\'s scene ({truth.name}) only {n_targets} of the output\'s {len(births.ids)} '
+        raise InputError(f'in the truth\'s scene ({truth.name}) only {n_targets} of the output\'s {len(births.ids)} '
                          f'track births see a target: another scene\'s ground truth?')
     if len(res) < MIN_BIRTHS:
         return 0
     explained = float(np.mean(res <= MATCH_RADIUS_PX))
     if explained < MIN_EXPLAINED:
-        raise ValueError(f'the truth\'s scene ({truth.name}) explains only {100 * explained:.0f} % of the '
+        raise InputError(f'the truth\'s scene ({truth.name}) explains only {100 * explained:.0f} % of the '
                          f'output\'s {len(res)} track births (right-view pixel within {MATCH_RADIUS_PX:g} px of the '
                          f'true one; median {float(np.median(res)):.1f} px off): the truth of another scene '
                          f'or other waves?')
@@ -128,11 +129,11 @@ def _check_scene(births: BirthTruth, truth: GroundTruth) -> int:
 
 def check_truth_matches(frames: OutputFrames, truth: GroundTruth, births: BirthTruth,
                         bag: str | Path) -> TruthMatch:
-    """TruthMatch if ``truth`` is the ground truth of the bag behind ``frames``, else ValueError (one line)."""
+    """TruthMatch if ``truth`` is the ground truth of the bag behind ``frames``, else InputError (one line)."""
     try:
         n, notes = _check_stamps(frames, truth)
         cameras = _check_cameras(frames, truth)
         n_births = _check_scene(births, truth)
-    except ValueError as exc:
-        raise ValueError(f'{truth.path} does not match {bag}: {exc}') from None
+    except InputError as exc:
+        raise InputError(f'{truth.path} does not match {bag}: {exc}') from None
     return TruthMatch(n, tuple(notes), cameras, n_births)

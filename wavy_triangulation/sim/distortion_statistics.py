@@ -26,7 +26,7 @@ from ..errors import ParameterError
 
 from ..progress import ProgressBar
 from .distorted_projection import project_through_surface
-from .scenario import Scenario
+from .scenario import Scenario, sample_points
 
 
 @dataclass(frozen=True)
@@ -107,8 +107,6 @@ def measure(scenario: Scenario, *, frames: int, points_per_side: int = 5,
     """Distortion statistics of the scenario's waves over ``frames`` frames of its sample points (no rendering).
 
     Targets are held at their frame-0 pose, so only the waves move the pixels."""
-    from .simulate import sample_points  # simulate imports this module
-
     if frames < 3:
         raise ParameterError(f'statistics need at least 3 frames, got {frames}')
     pts = sample_points(scenario, points_per_side)

@@ -74,6 +74,18 @@ class Scenario:
         return index / self.fps
 
 
+def sample_points(scenario: Scenario, per_side: int, frame: int = 0) -> np.ndarray:
+    """A ``per_side`` x ``per_side`` grid on each target of frame ``frame`` (inner 80 %), (P, 3)."""
+    pts = []
+    grid = (np.arange(per_side) + 0.5) / per_side - 0.5
+    for target in scenario.scene_at(frame).targets:
+        for a in grid:
+            for b in grid:  # a handful of points per target
+                offset = a * target.size[0] * target.u_axis + b * target.size[1] * target.v_axis
+                pts.append(target.center + 0.8 * offset)
+    return np.array(pts)
+
+
 def _number(spec: Mapping[str, Any], key: str, where: str, default: float | None = None) -> float:
     value = spec.get(key, default)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):

@@ -26,23 +26,11 @@ from ..rig import GRAVITY
 from .distorted_projection import project_through_surface
 from .distortion_statistics import DistortionStatistics, distortion_statistics
 from .renderer import RayCache, RenderSettings, render
-from .scenario import Scenario
+from .scenario import Scenario, sample_points
 
 START_NS = 1_700_000_000_000_000_000
 RIGHT_DELAY_NS = 3_000_000
 P_ATM, RHO = 101325.0, 1000.0
-
-
-def sample_points(scenario: Scenario, per_side: int, frame: int = 0) -> np.ndarray:
-    """A ``per_side`` x ``per_side`` grid on each target of frame ``frame`` (inner 80 %), (P, 3)."""
-    pts = []
-    grid = (np.arange(per_side) + 0.5) / per_side - 0.5
-    for target in scenario.scene_at(frame).targets:
-        for a in grid:
-            for b in grid:  # a handful of points per target
-                offset = a * target.size[0] * target.u_axis + b * target.size[1] * target.v_axis
-                pts.append(target.center + 0.8 * offset)
-    return np.array(pts)
 
 
 def view_names(n: int) -> list[str]:
