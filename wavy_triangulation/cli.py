@@ -1,7 +1,7 @@
 """The ``wavy-triangulation`` command line: one command, several subcommands.
 
-Bad input gets one clear line on stderr naming what is wrong (exit code 2),
-never a traceback. Ctrl-C exits 130 and SIGTERM 143 with one line, at any moment (also
+Bad input (any :class:`~wavy_triangulation.errors.WavyError`) gets one clear line on stderr
+naming what is wrong (exit code 2), never a traceback; anything else is a bug and gives one. Ctrl-C exits 130 and SIGTERM 143 with one line, at any moment (also
 while the modules are still being imported); a closed output pipe (``... | head -1``)
 ends the command quietly (exit 141, as a process killed by SIGPIPE).
 """
@@ -15,6 +15,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from . import __version__
+from .errors import WavyError
 from .stop import GracefulStop, Terminated, exit_code, raise_on_sigterm, signal_name
 
 Handler = Callable[[argparse.Namespace], int]
@@ -101,7 +102,13 @@ def _run(argv: Sequence[str] | None, command: str | None) -> int:
         return code
     except BrokenPipeError:
         raise
-    except (ValueError, FileNotFoundError, OSError) as exc:
+    except WavyError as exc:
+        _stderr(f'wavy-triangulation {args.command}: error: {exc}')
+        return 2
+    except OSError as exc:
+        # a file-system failure the user caused (a missing or unreadable file, a full disk): the
+        # files this package opens convert it where they open them, but rig.read_parameter_file
+        # still raises FileNotFoundError and the libraries (rosbags, OpenCV) raise their own
         _stderr(f'wavy-triangulation {args.command}: error: {exc}')
         return 2
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bag.stereo_frames import StereoFrame
+from .errors import GeometryError
 from .estimation.track_accumulator import AccumulatorConfig, TrackAccumulator, TrackBatch
 from .estimation.track_estimate import EstimateStatus
 from .geometry import LensModel
@@ -239,7 +240,7 @@ class Pipeline:
             return est
         try:
             ready = self._cameras_for(frame, problems)
-        except ValueError as exc:
+        except (GeometryError, ValueError) as exc:  # ValueError: rig.build_cameras, until it raises a kind
             problems.append(f'cannot build the cameras: {exc}')
             ready = False
         if not ready:

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..bag.reader import read_messages
+from ..errors import InputError, WavyError
 from ..geometry import LensModel
 
 
@@ -27,18 +28,18 @@ def intrinsics_from_bag(bag: str | Path, info_topics: Sequence[str]) -> list[Len
             break
     missing = [t for t in wanted if t not in infos]
     if missing:
-        raise ValueError(f'{bag}: no CameraInfo on {", ".join(missing)}: give each camera\'s in-air '
+        raise InputError(f'{bag}: no CameraInfo on {", ".join(missing)}: give each camera\'s in-air '
                          'intrinsics with --intrinsics')
     lenses = []
     for topic in wanted:
         info = infos[topic]
         k = getattr(info, 'k', None)
         if k is not None and len(k) == 9 and not np.any(np.asarray(k, dtype=np.float64)):
-            raise ValueError(f'{bag}: the CameraInfo on {topic} holds no calibration (K is all zeros): give the '
+            raise InputError(f'{bag}: the CameraInfo on {topic} holds no calibration (K is all zeros): give the '
                              'camera\'s in-air intrinsics with --intrinsics')
         try:
             lenses.append(LensModel.from_camera_info(info))
-        except ValueError as exc:
-            raise ValueError(f'{bag}: the CameraInfo on {topic} is not usable ({exc}): give the camera\'s '
+        except (ValueError, WavyError) as exc:  # LensModel's checks of the message's fields
+            raise InputError(f'{bag}: the CameraInfo on {topic} is not usable ({exc}): give the camera\'s '
                              'in-air intrinsics with --intrinsics') from None
     return lenses

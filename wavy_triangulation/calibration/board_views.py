@@ -19,6 +19,7 @@ import numpy as np
 
 from ..bag.image_decode import ImageDecodeError, decode_image
 from ..bag.reader import read_messages
+from ..errors import InputError
 from ..progress import ProgressBar
 from .board import Board, detect_corners
 
@@ -58,7 +59,7 @@ def board_views(bag: str | Path, topics: Sequence[str | Sequence[str]], board: B
         messages[cam][int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)] = item.message
     missing = [' or '.join(o) for o, c in zip(options, chosen) if c is None]
     if missing:
-        raise ValueError(f'{bag}: no images on {"; ".join(missing)}')
+        raise InputError(f'{bag}: no images on {"; ".join(missing)}')
     first = sorted(messages[0])[:max_views]
     jobs: list[list[object | None]] = []
     for ns in first:

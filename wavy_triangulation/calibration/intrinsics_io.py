@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from .. import yaml_io
-from ..errors import InputError
+from ..errors import InputError, WavyError
 from ..geometry import LensModel
 
 
@@ -120,5 +120,5 @@ def _lens(k: np.ndarray, d: np.ndarray, model: str, width: Any, height: Any, pat
         model = 'rational_polynomial' if d.size == 8 else model
     try:
         return LensModel(k, d, model, int(width), int(height))
-    except ValueError as exc:
+    except (ValueError, WavyError) as exc:  # LensModel's checks of the file's values
         raise IntrinsicsError(f'{path}: {exc}') from None

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from ..errors import GeometryError
 from ..geometry import FlatPortHousing, LensModel
 from ..geometry.agrawal_afp import WarmAfp, afp_case, afp_project
 from ..geometry.ray_residual import plane_basis
@@ -167,7 +168,7 @@ def refine_housing(pixels: np.ndarray | Sequence[np.ndarray], points: np.ndarray
         raise RefineError('pixels, points and poses must list the same (non-zero) number of views')
     try:
         afp_case(housing)
-    except ValueError as exc:
+    except GeometryError as exc:
         raise RefineError(str(exc)) from exc
     obs, pts, starts = [], [], []
     for j, (u, p, pose) in enumerate(zip(pix_list, pt_list, pose_list)):

@@ -29,6 +29,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from ..errors import GeometryError
 from ..geometry import FlatPortHousing, LensModel
 from .axis import axis_planar
 from .board import Board, align_orders
@@ -108,7 +109,7 @@ def calibrate_camera(corners: Sequence[np.ndarray | None], board: Board, lens: L
         try:
             est = axis_planar(rays, pts[:, :2], refine=True)
             choice = choose_rotation(est.candidates, rays, pts, indices=indices)
-        except ValueError:  # CalibrationError / LayerError: no feasible linear solution for this view
+        except CalibrationError:  # LayerError: no feasible linear solution for this view
             axes.append(np.full(3, np.nan))
             dists.append(np.full(k, np.nan))
             continue
@@ -144,7 +145,7 @@ def calibrate_camera(corners: Sequence[np.ndarray | None], board: Board, lens: L
             result = refine_housing(pixels, [pts] * len(pixels), lens=lens, housing=housing, poses=poses,
                                     refine_outer_index=refine_index, fixed_layers=fixed_layers,
                                     prior_distances=nominal_distances)
-        except ValueError as exc:
+        except (CalibrationError, GeometryError) as exc:  # RefineError; a housing the refinement left unbuildable
             failure = str(exc)
             continue
         if best is None or result.cost < best.cost:

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import CalibrationError
+
 # relative eigenvalue of the column-normalised J^T J below which a direction counts as unobserved
 _RANK_TOL = 1e-13
 
@@ -39,7 +41,7 @@ def parameter_covariance(jac: np.ndarray, residuals: np.ndarray, *, sigma_px: fl
     m, n = j.shape
     if sigma_px is None:
         if m <= n:
-            raise ValueError(f'{m} residuals for {n} parameters: the noise level is not estimable')
+            raise CalibrationError(f'{m} residuals for {n} parameters: the noise level is not estimable')
         sigma_px = float(np.sqrt(r @ r / (m - n)))
     norms = np.linalg.norm(j, axis=0)
     scale = np.where(norms > 0.0, 1.0 / np.where(norms > 0.0, norms, 1.0), 0.0)

@@ -65,6 +65,7 @@ from typing import Literal
 
 import numpy as np
 
+from ..errors import InputError
 from ..geometry.checks import ValueEquality
 from .distortion_model import DistortionKind, DistortionModel
 
@@ -128,12 +129,12 @@ def as_tracks(value: object, *, name: str) -> tuple[np.ndarray, np.ndarray]:
     if arr.ndim != 3 or arr.shape[2] != 2:
         raise ValueError(f'{name} must have shape (P, F, 2) (points, frames, pixel xy), got {arr.shape}')
     if arr.shape[0] < 1 or arr.shape[1] < 2:
-        raise ValueError(f'{name} needs at least 1 point and 2 frames, got shape {arr.shape}')
+        raise InputError(f'{name} needs at least 1 point and 2 frames, got shape {arr.shape}')
     if np.isinf(arr).any():
         raise ValueError(f'{name} must be finite or NaN (missing frame), got +-inf')
     valid = ~np.isnan(arr).any(axis=2)
     if not valid.any():
-        raise ValueError(f'{name} contains no finite samples (all NaN)')
+        raise InputError(f'{name} contains no finite samples (all NaN)')
     arr[~valid] = np.nan
     return arr, valid
 
@@ -173,7 +174,7 @@ def _robust_start(res: np.ndarray, *, name: str) -> np.ndarray:
     scales = np.where(scales > 0.0, scales, plain)  # e.g. integer-pixel tracks with tiny distortion
     if np.any(scales <= 0.0):
         axis = 'xy'[int(np.argmin(scales))]
-        raise ValueError(f'{name}: the tracks do not move along {axis}; the distortion covariance is singular')
+        raise InputError(f'{name}: the tracks do not move along {axis}; the distortion covariance is singular')
     u = res[:, 0] / scales[0]
     v = res[:, 1] / scales[1]
     sp, sm = _mad_scale(u + v) ** 2, _mad_scale(u - v) ** 2
@@ -303,11 +304,11 @@ def _stats(x: np.ndarray, mask: np.ndarray, mu_prev: np.ndarray, rho: np.ndarray
     scatter = np.einsum('pfi,pfj->ij', rz, rz)
     dof = np.where(mask[..., None], 1.0 - 2.0 * ra + q[:, None, :], 0.0).sum(axis=(0, 1))
     if np.any(dof <= 0.5):
-        raise ValueError(f'{name}: too few inlier samples per point to estimate the covariance')
+        raise InputError(f'{name}: too few inlier samples per point to estimate the covariance')
     cov = kc * scatter / np.sqrt(np.outer(dof, dof))
     cov = 0.5 * (cov + cov.T)
     if np.linalg.eigvalsh(cov)[0] <= 1e-12 * max(float(np.trace(cov)), 1e-300):
-        raise ValueError(f'{name}: the residual covariance is singular (no distortion, or along one '
+        raise InputError(f'{name}: the residual covariance is singular (no distortion, or along one '
                          f'direction only): {cov.tolist()}')
     return mu, r, var, cov
 
@@ -356,7 +357,7 @@ def fit_distortion(
     valid_u = valid & usable[:, None]
     n_samples = int(valid_u.sum())
     if n_samples < min_samples:
-        raise ValueError(f'{name} has {n_samples} usable samples (finite frames of points tracked in >= 2 '
+        raise InputError(f'{name} has {n_samples} usable samples (finite frames of points tracked in >= 2 '
                          f'frames), fewer than min_samples={min_samples}')
     kc = trim_consistency_factor(cutoff)
     lag = np.abs(np.arange(n_frames)[:, None] - np.arange(n_frames)[None, :])

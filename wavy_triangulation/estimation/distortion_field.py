@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from ..geometry.checks import ValueEquality, finite_array
 from .covariance_fit import Temporal, as_tracks, fit_distortion, joint_trimmed_covariance
 from .distortion_model import DistortionKind, DistortionModel
@@ -170,7 +171,7 @@ def fit_distortion_field(
     for k in np.flatnonzero((counts >= min_cell_samples) & (n_pts >= min_cell_points)):
         try:
             fit = fit_distortion(x[cell_id == k], min_samples=min_cell_samples, **opts)  # type: ignore[arg-type]
-        except ValueError:
+        except InputError:  # too few or degenerate samples in this cell: the global model stays
             continue
         covs[k] = fit.covariance
         fallback[k] = False
@@ -218,7 +219,7 @@ def cross_view_correlation(
     joint = left.inliers & right.inliers
     n = int(joint.sum())
     if n < min_samples:
-        raise ValueError(f'tracks_left/tracks_right have {n} frames that are inliers in both views, '
+        raise InputError(f'tracks_left/tracks_right have {n} frames that are inliers in both views, '
                          f'fewer than min_samples={min_samples}')
     ok_l, ok_r = ~np.isnan(xl[..., 0]), ~np.isnan(xr[..., 0])
     both = ok_l & ok_r & (ok_l.sum(axis=1) >= 2)[:, None] & (ok_r.sum(axis=1) >= 2)[:, None]

@@ -38,7 +38,6 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.exceptions import NameValidationException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -47,6 +46,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from ..bag.stereo_frames import StereoFrame
+from ..errors import WavyError
 from ..marker_cdr import MarkerArrayEncoder
 from ..pairing import ApproximateTimePairer
 from ..pipeline import Pipeline
@@ -451,7 +451,7 @@ def main(args: list[str] | None = None) -> int:
             return 2
         try:
             node = TriangulationNode()
-        except (ValueError, NameValidationException) as exc:  # ParameterError, a rig the pipeline cannot use
+        except WavyError as exc:  # ParameterError, a rig the pipeline cannot use (GeometryError)
             if rclpy.ok():
                 rclpy.logging.get_logger(NODE_NAME).error(f'invalid parameters: {exc}')
                 return 2

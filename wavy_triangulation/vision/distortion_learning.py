@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from ..estimation.covariance_fit import FitResult, fit_distortion
 from ..estimation.distortion_field import cross_view_correlation
 from .front_end import FrontEndFrame
@@ -53,12 +54,12 @@ def learn_distortion(pixels: np.ndarray, *, min_frames: int = 8, kind: str = 'mi
     alive = np.isfinite(pixels).all(axis=(2, 3)).sum(axis=1)
     use = pixels[alive >= min_frames]
     if len(use) < 3:
-        raise ValueError(f'only {len(use)} tracks lasted {min_frames} frames or more; a static scene must be '
+        raise InputError(f'only {len(use)} tracks lasted {min_frames} frames or more; a static scene must be '
                          'tracked for longer (or lower min_frames)')
     fits = tuple(fit_distortion(use[:, :, v], kind=kind, temporal=temporal) for v in range(use.shape[2]))
     try:
         cross = cross_view_correlation(use[:, :, 0], use[:, :, 1]) if use.shape[2] >= 2 else np.full(2, np.nan)
-    except ValueError:
+    except InputError:  # too few samples common to both views
         cross = np.full(2, np.nan)
     return LearnedDistortion(fits, np.asarray(cross), len(use), use.shape[1])
 
