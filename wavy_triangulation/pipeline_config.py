@@ -16,6 +16,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
+from .errors import ParameterError
 from .pairing import DEFAULT_JUMP_NS
 from .pipeline import PipelineParams
 
@@ -33,9 +34,9 @@ def _number(params: Mapping[str, Any], name: str, default: float, low: float, hi
     ok = isinstance(value, int) if integer else isinstance(value, (int, float))
     if not ok or isinstance(value, bool):
         kind = 'an integer' if integer else 'a number'
-        raise ValueError(f'parameter {name} must be {kind}, got {value!r}')
+        raise ParameterError(f'parameter {name} must be {kind}, got {value!r}')
     if not low <= value <= high:
-        raise ValueError(f'parameter {name} must be in [{low}, {high}], got {value!r}')
+        raise ParameterError(f'parameter {name} must be in [{low}, {high}], got {value!r}')
     return value
 
 
@@ -48,7 +49,7 @@ def pipeline_settings(params: Mapping[str, Any]) -> tuple[PipelineParams, Pairin
     jump = _number(params, 'time_jump', DEFAULT_JUMP_NS / 1e9, 0.05, 3600.0)
     gap = _number(params, 'max_frame_gap', 1.0, 0.01, 3600.0)
     if not jump > slop:
-        raise ValueError(f'parameter time_jump ({jump:g} s) must be larger than slop ({slop:g} s)')
+        raise ParameterError(f'parameter time_jump ({jump:g} s) must be larger than slop ({slop:g} s)')
     base = PipelineParams()
     pipeline = replace(base, min_frames=min_frames, front_end=replace(base.front_end, max_tracks=max_tracks),
                        time_jump_s=float(jump), max_gap_s=float(gap))

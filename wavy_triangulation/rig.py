@@ -38,6 +38,7 @@ import numpy as np
 import yaml
 
 from . import yaml_io
+from .errors import ParameterError, WavyError
 from .estimation.distortion_model import DistortionModel
 from .geometry import FlatInterface, FlatPortHousing, LensModel, RefractiveCamera
 
@@ -133,10 +134,10 @@ def flatten_parameters(tree: Mapping[str, Any], prefix: str = '') -> dict[str, A
 
 def _flatten_into(flat: dict[str, Any], tree: Mapping[str, Any], prefix: str, seen: set[int], depth: int) -> None:
     if id(tree) in seen:
-        raise ValueError(f'parameter {prefix.rstrip(".") or "tree"}: the same mapping appears twice (a YAML alias)')
+        raise ParameterError(f'parameter {prefix.rstrip(".") or "tree"}: the same mapping appears twice (a YAML alias)')
     if depth > yaml_io.PARAMETER_LIMITS.max_depth:
-        raise ValueError(f'parameter {prefix.rstrip(".")}: nested deeper than '
-                         f'{yaml_io.PARAMETER_LIMITS.max_depth} levels')
+        raise ParameterError(f'parameter {prefix.rstrip(".")}: nested deeper than '
+                             f'{yaml_io.PARAMETER_LIMITS.max_depth} levels')
     seen.add(id(tree))
     for key, value in tree.items():
         name = f'{prefix}{key}'
@@ -159,16 +160,16 @@ def read_parameter_file(path: str | Path, *, node_name: str | None = None) -> di
     except FileNotFoundError:
         raise FileNotFoundError(f'parameter file not found: {path}') from None
     except IsADirectoryError:
-        raise ValueError(f'{path}: is a directory, not a parameter file') from None
+        raise ParameterError(f'{path}: is a directory, not a parameter file') from None
     except yaml.YAMLError as exc:
-        raise ValueError(f'{path}: not valid YAML ({_yaml_problem(exc)})') from None
+        raise ParameterError(f'{path}: not valid YAML ({_yaml_problem(exc)})') from None
     if not isinstance(doc, Mapping) or not doc:
-        raise ValueError(f'{path}: expected a mapping of node names to ros__parameters')
+        raise ParameterError(f'{path}: expected a mapping of node names to ros__parameters')
     nodes = {k: v for k, v in doc.items() if isinstance(v, Mapping) and 'ros__parameters' in v}
     try:
         key = node_key(nodes, node_name)
-    except ValueError as exc:
-        raise ValueError(f'{path}: {exc}') from None
+    except (ValueError, WavyError) as exc:
+        raise ParameterError(f'{path}: {exc}') from None
     return flatten_parameters(nodes[key]['ros__parameters'])
 
 
@@ -182,14 +183,15 @@ def node_key(keys: Iterable[str], node_name: str | None) -> str:
     if node_name is None:
         if '/**' in keys or len(keys) == 1:
             return '/**' if '/**' in keys else keys[0]
-        raise ValueError(f'{len(keys)} nodes with ros__parameters; name one of {", ".join(sorted(keys)) or "(none)"}')
+        raise ParameterError(f'{len(keys)} nodes with ros__parameters; name one of '
+                             f'{", ".join(sorted(keys)) or "(none)"}')
     if node_name in keys:
         return node_name
     base = node_name.rsplit('/', 1)[-1]
     matches = [k for k in keys if k.rsplit('/', 1)[-1] == base]
     if len(matches) == 1:
         return matches[0]
-    raise ValueError(f'no ros__parameters for node {node_name!r} (found {", ".join(sorted(keys)) or "none"})')
+    raise ParameterError(f'no ros__parameters for node {node_name!r} (found {", ".join(sorted(keys)) or "none"})')
 
 
 def _yaml_problem(exc: yaml.YAMLError) -> str:
@@ -204,7 +206,7 @@ def _yaml_problem(exc: yaml.YAMLError) -> str:
 def _get(params: Mapping[str, Any], name: str, kind: type, default: Any = None) -> Any:
     if name not in params:
         if default is None:
-            raise ValueError(f'parameter {name} is missing')
+            raise ParameterError(f'parameter {name} is missing')
         return default
     value = params[name]
     if kind is float and isinstance(value, int) and not isinstance(value, bool):
@@ -212,19 +214,19 @@ def _get(params: Mapping[str, Any], name: str, kind: type, default: Any = None) 
     if kind is list:
         if not isinstance(value, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                                   for v in value):
-            raise ValueError(f'parameter {name} must be a list of numbers, got {value!r}')
+            raise ParameterError(f'parameter {name} must be a list of numbers, got {value!r}')
         return [float(v) for v in value]
     if not isinstance(value, kind) or isinstance(value, bool) and kind is not bool:
-        raise ValueError(f'parameter {name} must be a {kind.__name__}, got {value!r}')
+        raise ParameterError(f'parameter {name} must be a {kind.__name__}, got {value!r}')
     if kind is float and not np.isfinite(value):
-        raise ValueError(f'parameter {name} must be finite, got {value!r}')
+        raise ParameterError(f'parameter {name} must be finite, got {value!r}')
     return value
 
 
 def _vector(params: Mapping[str, Any], name: str, length: int, default: list[float] | None = None) -> np.ndarray:
     values = _get(params, name, list, default)
     if len(values) != length:
-        raise ValueError(f'parameter {name} must have {length} numbers, got {len(values)}')
+        raise ParameterError(f'parameter {name} must have {length} numbers, got {len(values)}')
     return np.asarray(values, dtype=np.float64)
 
 
@@ -240,15 +242,15 @@ def parse_rig(params: Mapping[str, Any]) -> RigConfig:
     )
     for name, low in (('index', 1.0), ('air_index', 1.0), ('density', 1e-9), ('atmospheric_pressure', 0.0)):
         if getattr(water, name) < low:
-            raise ValueError(f'parameter water.{name} must be >= {low}, got {getattr(water, name)}')
+            raise ParameterError(f'parameter water.{name} must be >= {low}, got {getattr(water, name)}')
     names = params.get('cameras')
     if not isinstance(names, list) or len(names) < 1 or not all(isinstance(n, str) and n for n in names):
-        raise ValueError(f'parameter cameras must be a non-empty list of camera names, got {names!r}')
+        raise ParameterError(f'parameter cameras must be a non-empty list of camera names, got {names!r}')
     if len(set(names)) != len(names):
-        raise ValueError(f'parameter cameras has duplicate names: {names}')
+        raise ParameterError(f'parameter cameras has duplicate names: {names}')
     kind = _get(params, 'distortion.kind', str, 'mixture')
     if kind not in ('gaussian', 'mixture'):
-        raise ValueError(f"parameter distortion.kind must be 'gaussian' or 'mixture', got {kind!r}")
+        raise ParameterError(f"parameter distortion.kind must be 'gaussian' or 'mixture', got {kind!r}")
     alpha = _get(params, 'distortion.alpha', float, 0.98)
     tail_scale = _get(params, 'distortion.tail_scale', float, 7.0)
     cameras = []
@@ -260,16 +262,16 @@ def parse_rig(params: Mapping[str, Any]) -> RigConfig:
                 distances=tuple(_get(params, p + 'housing.distances', list, [])),
                 indices=tuple(_get(params, p + 'housing.indices', list, [water.index])),
             )
-        except ValueError as exc:
-            raise ValueError(f'parameters {p}housing.*: {exc}') from None
+        except (ValueError, WavyError) as exc:
+            raise ParameterError(f'parameters {p}housing.*: {exc}') from None
         if abs(housing.outer_index - water.index) > 1e-9:
-            raise ValueError(f'parameter {p}housing.indices must end with the water index {water.index}, '
-                             f'got {list(housing.indices)}')
+            raise ParameterError(f'parameter {p}housing.indices must end with the water index {water.index}, '
+                                 f'got {list(housing.indices)}')
         cov = _vector(params, p + 'distortion.covariance', 4, [9.0, 0.0, 0.0, 9.0]).reshape(2, 2)
         try:
             distortion = DistortionModel(covariance=cov, kind=kind, alpha=alpha, tail_scale=tail_scale)
-        except ValueError as exc:
-            raise ValueError(f'parameters {p}distortion.covariance / distortion.*: {exc}') from None
+        except (ValueError, WavyError) as exc:
+            raise ParameterError(f'parameters {p}distortion.covariance / distortion.*: {exc}') from None
         cameras.append(CameraConfig(
             name=cam,
             distortion=distortion,
@@ -281,8 +283,8 @@ def parse_rig(params: Mapping[str, Any]) -> RigConfig:
         ))
     for cam in cameras:
         if cam.position[2] >= water.surface_height:
-            raise ValueError(f'parameter {cam.name}.position is at or above the water surface '
-                             f'(z={cam.position[2]} >= water.surface_height={water.surface_height})')
+            raise ParameterError(f'parameter {cam.name}.position is at or above the water surface '
+                                 f'(z={cam.position[2]} >= water.surface_height={water.surface_height})')
     return RigConfig(frame_id=_get(params, 'frame_id', str, 'rig'), water=water, cameras=tuple(cameras))
 
 
@@ -290,5 +292,5 @@ def load_rig(path: str | Path, *, node_name: str | None = None) -> RigConfig:
     """Read and validate the rig section of a ROS 2 parameter file."""
     try:
         return parse_rig(read_parameter_file(path, node_name=node_name))
-    except ValueError as exc:
-        raise ValueError(f'{path}: {exc}') from None
+    except (ValueError, WavyError) as exc:
+        raise ParameterError(f'{path}: {exc}') from None

@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     board = Board.parse(args.board, args.square)
     if args.intrinsics is not None and len(args.intrinsics) != len(args.cameras):
         raise ParameterError(f'{len(args.intrinsics)} intrinsics files for {len(args.cameras)} cameras '
-                         f'({", ".join(args.cameras)})')
+                             f'({", ".join(args.cameras)})')
     if args.distances is not None and len(args.distances) != len(args.indices) - 1:
         raise ParameterError(f'--distances needs {len(args.indices) - 1} thicknesses for {len(args.indices)} indices')
     candidates = [[t] for t in args.topics] if args.topics else [camera_topic_candidates(n) for n in args.cameras]

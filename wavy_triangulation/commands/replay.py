@@ -44,7 +44,7 @@ from ..bag.output_messages import (BOXES, DIAGNOSTICS as DIAG, INPUT_BAG_KEY, PA
 from ..bag.reader import BagReadError, bag_topics, check_bag, read_messages
 from ..bag.stereo_frames import InputReport, stereo_frames
 from ..bag.writer import BagWriter
-from ..errors import InputError, WavyError
+from ..errors import InputError, ParameterError, WavyError
 from ..marker_cdr import MSGTYPE as MARKERS, MarkerArrayEncoder
 from ..pipeline import FrameEstimates, Pipeline, PipelineParams
 from ..pipeline_config import PairingSettings, pipeline_settings
@@ -139,6 +139,8 @@ def _load(args: argparse.Namespace) -> tuple[RigConfig, PipelineParams, PairingS
         pipeline_params, pairing = pipeline_settings(params)
     except WavyError as exc:
         raise type(exc)(f'{args.params}: {exc}') from None
+    except ValueError as exc:  # PipelineParams' own checks
+        raise ParameterError(f'{args.params}: {exc}') from None
     return rig, pipeline_params, pairing
 
 
