@@ -7,9 +7,6 @@ of one line naming what is wrong. The entry points (``cli``, the node's ``main``
 
 Subpackages raise these kinds (or a subclass of one, defined next to the code that raises
 it: ``bag.errors.BagTruncatedError``, ``calibration.errors.CalibrationError``, ...).
-
-Transitional (issue 14, removed before it lands): the kinds also derive from ValueError while
-the callers that still catch ValueError are moved to the kinds.
 """
 from __future__ import annotations
 
@@ -18,12 +15,12 @@ class WavyError(Exception):
     """Root of every error the package raises on purpose; the message is one line."""
 
 
-class ParameterError(WavyError, ValueError):
+class ParameterError(WavyError):
     """A setting with a wrong type, value or name (a parameter file, a ROS parameter, an option);
     the message names the parameter."""
 
 
-class InputError(WavyError, ValueError):
+class InputError(WavyError):
     """Input data that cannot be used: a file, a bag, a message (the message says which and why)."""
 
 
@@ -35,9 +32,9 @@ class ImageDecodeError(InputError):
     """An image message that cannot be turned into pixels."""
 
 
-class GeometryError(WavyError, ValueError):
+class GeometryError(WavyError):
     """A camera, housing or rig geometry that cannot be built or solved from the given values."""
 
 
-class OutputError(WavyError, ValueError):
+class OutputError(WavyError):
     """An output that cannot be written where it was asked for (refused, or the file system failed)."""

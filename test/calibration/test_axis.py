@@ -16,6 +16,7 @@ from scipy.spatial.transform import Rotation
 from wavy_triangulation.calibration import (AxisEstimate, CalibrationError, axis_8_point, axis_11_point, axis_planar,
                                             coplanarity_residual, decompose, ransac_axis)
 from wavy_triangulation.calibration.five_point import essential_in_span
+from wavy_triangulation.errors import InputError
 from wavy_triangulation.geometry import FlatPortHousing, LensModel
 
 F_PX = 1207.0  # 45 deg field of view over 1000 px, as in the paper's simulations (§3.2)
@@ -239,7 +240,7 @@ def test_bad_input_names_the_cause():
         ransac_axis(v, p, method='5point')
     with pytest.raises(CalibrationError, match='threshold'):
         ransac_axis(v, p, threshold=-1.0)
-    assert issubclass(CalibrationError, ValueError)
+    assert issubclass(CalibrationError, InputError)
 
 
 def test_degenerate_configurations():
