@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import yaml
 
 from .. import yaml_io
+from ..errors import InputError
 
 PROG = 'triangulation_node'
 USAGE = f"""usage: {PROG} [-h] --ros-args --params-file PARAMS [-p NAME:=VALUE ...] [-r FROM:=TO ...]
@@ -91,6 +92,6 @@ def argument_problem(args: NodeArguments) -> str | None:
             yaml_io.read_checked(path)
         except yaml.YAMLError:
             return f'parameter file {path} is not valid YAML'
-        except (ValueError, OSError) as exc:
+        except (InputError, OSError) as exc:  # refused by yaml_io (too large, aliases, not UTF-8), or unreadable
             return str(exc).splitlines()[0]
     return None
