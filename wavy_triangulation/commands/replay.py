@@ -76,7 +76,7 @@ def _frame_count(bag: Path, topic: str) -> int:
         for t in info['topics_with_message_count']:
             if t['topic_metadata']['name'] == topic:
                 return int(t['message_count'])
-    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError):
+    except (OSError, KeyError, TypeError, ValueError, InputError, yaml.YAMLError):  # sizes the bar only
         pass
     return 0
 

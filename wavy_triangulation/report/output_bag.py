@@ -10,6 +10,7 @@ import yaml
 
 from .. import yaml_io
 from ..bag.reader import read_messages
+from ..errors import InputError
 from ..output_layout import CLOUD_DTYPE, TRACK_DTYPE, decode_cloud
 
 from ..bag.output_messages import INPUT_BAG_KEY, PARAMS_KEY, POINTS, TRACKS  # noqa: F401 - re-exported
@@ -52,14 +53,14 @@ def custom_data(path: str | Path) -> dict[str, str]:
     try:
         info = yaml_io.read_checked(meta, yaml_io.METADATA_LIMITS)['rosbag2_bagfile_information']
         data = info.get('custom_data') or {}
-    except (OSError, KeyError, TypeError, AttributeError, ValueError, yaml.YAMLError):
+    except (OSError, KeyError, TypeError, AttributeError, ValueError, InputError, yaml.YAMLError):
         return {}
     return {str(k): str(v) for k, v in data.items()} if isinstance(data, dict) else {}
 
 
 def read_output_bag(path: str | Path, camera_info_topics: Iterable[str] = ()) -> OutputFrames:
     """The estimate clouds (and track pixels, and the first message of each of ``camera_info_topics``
-    present) of an output bag; ValueError if it has no estimates."""
+    present) of an output bag; InputError if it has no estimates."""
     infos = set(camera_info_topics)
     stamps, clouds, tracks, cams = [], [], {}, {}
     for item in read_messages(path, topics=[POINTS, TRACKS, *infos]):
@@ -72,6 +73,6 @@ def read_output_bag(path: str | Path, camera_info_topics: Iterable[str] = ()) ->
         else:
             cams.setdefault(item.topic, m)
     if not clouds:
-        raise ValueError(f'{path}: no {POINTS} messages (not an output bag of wavy-triangulation?)')
+        raise InputError(f'{path}: no {POINTS} messages (not an output bag of wavy-triangulation?)')
     order = np.argsort(stamps, kind='stable')
     return OutputFrames(np.asarray(stamps)[order], [clouds[i] for i in order], tracks, cams, custom_data(path))
