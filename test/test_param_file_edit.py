@@ -9,6 +9,7 @@ import yaml
 
 from wavy_triangulation.param_file_edit import set_parameters
 from wavy_triangulation.rig import flatten_parameters
+from wavy_triangulation.errors import ParameterError
 
 FILE = """\
 # my rig: measured 2024-05-02   (a comment the user wrote)
@@ -80,7 +81,7 @@ def test_crlf_and_a_missing_final_newline_are_kept() -> None:
 
 
 def test_no_such_node_is_one_line() -> None:
-    with pytest.raises(ValueError, match="no ros__parameters for node 'x'"):
+    with pytest.raises(ParameterError, match="no ros__parameters for node 'x'"):
         set_parameters(FILE, {'a': 1}, node='x')
 
 

@@ -11,6 +11,7 @@ from wavy_triangulation.bag.stereo_frames import stereo_frames
 from wavy_triangulation.pipeline import Pipeline, PipelineParams
 from wavy_triangulation.pipeline_config import pipeline_settings
 from wavy_triangulation.rig import load_rig
+from wavy_triangulation.errors import ParameterError
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -127,11 +128,11 @@ def test_pipeline_settings_are_validated() -> None:
     assert params.min_frames == 2 and params.front_end.max_tracks == 100
     for bad, name in (({'slop': 'x'}, 'slop'), ({'queue_size': 0}, 'queue_size'), ({'min_frames': 1.5}, 'min_frames'),
                       ({'max_tracks': True}, 'max_tracks'), ({'slop': 2.0}, 'slop')):
-        with pytest.raises(ValueError, match=name):
+        with pytest.raises((ValueError, ParameterError), match=name):
             pipeline_settings(bad)
-    with pytest.raises(ValueError, match='min_frames'):
+    with pytest.raises((ValueError, ParameterError), match='min_frames'):
         PipelineParams(min_frames=0)
-    with pytest.raises(ValueError, match='time_jump .* larger than slop'):
+    with pytest.raises((ValueError, ParameterError), match='time_jump .* larger than slop'):
         pipeline_settings({'slop': 0.2, 'time_jump': 0.1})
     params, pairing = pipeline_settings({'time_jump': 2.0, 'max_frame_gap': 5.0})
     assert params.time_jump_s == 2.0 and pairing.jump_ns == 2_000_000_000 and params.max_gap_s == 5.0

@@ -16,6 +16,7 @@ from wavy_triangulation.rig import (
     read_parameter_file,
     rotation_from_rpy,
 )
+from wavy_triangulation.errors import GeometryError, InputError, ParameterError
 
 LENS = LensModel.pinhole(fx=500.0, fy=500.0, cx=320.0, cy=240.0, width=640, height=480)
 
@@ -72,14 +73,14 @@ def test_rpy_matches_fixed_axis_rotations() -> None:
 def test_bad_parameters_name_the_parameter(repo: Path, key: str, value: object, named: str) -> None:
     params = copy.deepcopy(_params(repo))
     params[key] = value
-    with pytest.raises(ValueError, match=named.replace('.', r'\.')):
+    with pytest.raises((ValueError, ParameterError), match=named.replace('.', r'\.')):
         parse_rig(params)
 
 
 def test_missing_position_is_reported(repo: Path) -> None:
     params = _params(repo)
     del params['right.position']
-    with pytest.raises(ValueError, match=r'right\.position is missing'):
+    with pytest.raises(ParameterError, match=r'right\.position is missing'):
         parse_rig(params)
 
 
@@ -88,11 +89,11 @@ def test_parameter_file_errors(tmp_path: Path) -> None:
         read_parameter_file(tmp_path / 'nope.yaml')
     bad = tmp_path / 'bad.yaml'
     bad.write_text('a: [1, 2\n')
-    with pytest.raises(ValueError, match='not valid YAML'):
+    with pytest.raises(ParameterError, match='not valid YAML'):
         read_parameter_file(bad)
     two = tmp_path / 'two.yaml'
     two.write_text(yaml.safe_dump({'a': {'ros__parameters': {}}, 'b': {'ros__parameters': {}}}))
-    with pytest.raises(ValueError, match='name one of'):
+    with pytest.raises(ParameterError, match='name one of'):
         read_parameter_file(two)
 
 
@@ -123,7 +124,7 @@ def test_refractive_camera_from_camera_info_message() -> None:
                                             t_rig_cam=np.array([0.1, 0.0, -0.05]), depth=0.12)
     assert cam.interface.offset == pytest.approx(0.07) and cam.depth == pytest.approx(0.12)
     assert cam.lens.model == 'plumb_bob' and cam.lens.width == 640
-    with pytest.raises(ValueError, match='depth'):
+    with pytest.raises(GeometryError, match='depth'):
         RefractiveCamera.from_camera_info(info, housing=FlatPortHousing(), R_rig_cam=np.eye(3),
                                           t_rig_cam=np.zeros(3), depth=-0.1)
 
@@ -138,9 +139,9 @@ def test_distortion_parameters_are_read_and_validated(tmp_path) -> None:
     rig = parse_rig({**base, 'left.distortion.covariance': [4.0, 1.0, 1.0, 2.0], 'distortion.kind': 'gaussian'})
     assert np.allclose(rig.cameras[0].distortion.covariance, [[4.0, 1.0], [1.0, 2.0]])
     assert rig.cameras[0].distortion.kind.value == 'gaussian'
-    with pytest.raises(ValueError, match='left.distortion.covariance'):
+    with pytest.raises(ParameterError, match='left.distortion.covariance'):
         parse_rig({**base, 'left.distortion.covariance': [1.0, 2.0, 2.0, 1.0]})  # not positive definite
-    with pytest.raises(ValueError, match='distortion.kind'):
+    with pytest.raises(ParameterError, match='distortion.kind'):
         parse_rig({**base, 'distortion.kind': 'cauchy'})
 
 
@@ -155,7 +156,7 @@ def test_distortion_parameters_are_read_and_validated(tmp_path) -> None:
 def test_parameter_files_that_would_eat_the_machine_are_refused(tmp_path: Path, text: str, named: str) -> None:
     path = tmp_path / 'hostile.yaml'
     path.write_text(text)
-    with pytest.raises(ValueError, match=named) as err:
+    with pytest.raises(InputError, match=named) as err:
         read_parameter_file(path)
     assert str(path) in str(err.value) and '\n' not in str(err.value)
 
@@ -172,19 +173,19 @@ def test_flatten_refuses_a_shared_mapping_instead_of_expanding_it() -> None:
 
     leaf = {'x': 1, 'y': 2}
     assert flatten_parameters({'a': leaf, 'b': {'c': 3}}) == {'a.x': 1, 'a.y': 2, 'b.c': 3}
-    with pytest.raises(ValueError, match='appears twice'):
+    with pytest.raises(ParameterError, match='appears twice'):
         flatten_parameters({'a': leaf, 'b': leaf})
 
 
 def test_yaml_errors_and_non_utf8_are_one_line_naming_the_file(tmp_path: Path) -> None:
     bad = tmp_path / 'bad.yaml'
     bad.write_text('n:\n  ros__parameters:\n    a: [1, 2\n')
-    with pytest.raises(ValueError, match=r'not valid YAML .*line \d+') as err:
+    with pytest.raises(ParameterError, match=r'not valid YAML .*line \d+') as err:
         read_parameter_file(bad)
     assert '\n' not in str(err.value)
     latin = tmp_path / 'latin.yaml'
     latin.write_bytes('n:\n  ros__parameters:\n    frame_id: caf\xe9\n'.encode('latin-1'))
-    with pytest.raises(ValueError, match='not UTF-8') as err:
+    with pytest.raises(InputError, match='not UTF-8') as err:
         read_parameter_file(latin)
     assert str(latin) in str(err.value)
 

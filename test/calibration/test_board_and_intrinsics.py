@@ -12,6 +12,7 @@ from wavy_triangulation.bag.reader import read_messages
 from wavy_triangulation.calibration.board import Board, BoardError, detect_corners
 from wavy_triangulation.calibration.intrinsics_io import IntrinsicsError, read_intrinsics
 from wavy_triangulation.sim.scenario import load_scenario
+from wavy_triangulation.errors import InputError
 
 REPO = Path(__file__).resolve().parents[2]
 from conftest import EXTERNAL  # noqa: E402 - ../shared/external or WAVY_TRIANGULATION_EXTERNAL
@@ -115,7 +116,7 @@ def test_board_views_of_the_checkerboard_bag() -> None:
                         max_views=3, workers=1)
     assert [v.stamp_ns for v in first] == [v.stamp_ns for v in views[:3]]
     assert all(np.array_equal(a, b) for u, v in zip(first, views) for a, b in zip(u.corners, v.corners))
-    with pytest.raises(ValueError, match='no images on /stereo/middle/image_raw'):
+    with pytest.raises(InputError, match='no images on /stereo/middle/image_raw'):
         board_views(REPO / 'bags' / 'checkerboard', [topics[0], camera_topic_candidates('middle')],
                     Board.parse('10x8', 0.03), progress=False)
 

@@ -32,6 +32,7 @@ from wavy_triangulation.calibration.extrinsics_refine import calibrate_extrinsic
 from wavy_triangulation.geometry.flat_port import FlatPortHousing
 from wavy_triangulation.geometry.housing_newton import newton_project
 from wavy_triangulation.geometry.lens import LensModel
+from wavy_triangulation.errors import InputError
 
 H1 = FlatPortHousing(normal=np.array([0.02, -0.01, 1.0]), distances=(0.005, 0.008), indices=(1.0, 1.49, 1.333))
 H2 = FlatPortHousing(normal=np.array([-0.015, 0.02, 1.0]), distances=(0.006, 0.010), indices=(1.0, 1.49, 1.333))
@@ -365,7 +366,7 @@ def test_exact_with_lens_distortion_and_strongly_tilted_ports():
 def test_errors_are_calibration_value_errors():
     assert issubclass(DegenerateConfigurationError, ExtrinsicsInputError)
     assert issubclass(ExtrinsicsInputError, CalibrationError)
-    assert issubclass(ExtrinsicsInputError, ValueError)
+    assert issubclass(ExtrinsicsInputError, InputError)
 
 
 def test_initial_extrinsics_of_board_views_compares_the_candidates_at_the_board_scale():

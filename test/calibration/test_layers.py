@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from wavy_triangulation.calibration.layers import LayerError, choose_rotation, solve_layers
 from wavy_triangulation.geometry import FlatPortHousing, LensModel
+from wavy_triangulation.errors import InputError
 
 LENS = LensModel.pinhole(fx=500.0, fy=500.0, cx=640.0, cy=480.0, width=1280, height=960)
 AXIS = np.array([0.06, -0.04, 1.0]) / np.linalg.norm([0.06, -0.04, 1.0])
@@ -149,7 +150,7 @@ def test_input_guards():
         solve_layers(view.rays, view.points, **{**kw, 'axis': -AXIS})
     with pytest.raises(LayerError, match='proper rotation'):
         solve_layers(view.rays, view.points, **{**kw, 'rotation': -view.rotation})
-    assert issubclass(LayerError, ValueError)
+    assert issubclass(LayerError, InputError)
 
 
 @pytest.mark.parametrize('case', [1, 2, 3])

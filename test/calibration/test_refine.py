@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from wavy_triangulation.calibration.refine import BoardPose, RefineError, project_board, refine_housing
 from wavy_triangulation.geometry import FlatPortHousing
+from wavy_triangulation.errors import InputError
 
 from .test_layers import AXIS, LENS, housing_of, simulate_view
 
@@ -124,7 +125,7 @@ def test_guards():
     behind = BoardPose(poses[0].rotation, poses[0].translation * np.array([1.0, 1.0, -1.0]))
     with pytest.raises(RefineError, match='no board point'):
         refine_housing(pixels[0], pts[0], lens=LENS, housing=start, poses=behind)
-    assert issubclass(RefineError, ValueError)
+    assert issubclass(RefineError, InputError)
 
 
 @pytest.mark.parametrize('case', [1, 3])

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from wavy_triangulation.calibration.refractive_index import RefractiveIndexError, index_polynomial, solve_index_case1
+from wavy_triangulation.errors import InputError
 
 from .test_layers import AXIS, LENS, VIEW_POSE, housing_of, simulate_view, split
 
@@ -70,4 +71,4 @@ def test_guards():
         from scipy.spatial.transform import Rotation
         flip = Rotation.from_rotvec(np.pi * AXIS).as_matrix()
         solve_index_case1(view.rays, view.points, axis=AXIS, rotation=flip @ view.rotation, t_perp=-t_perp)
-    assert issubclass(RefractiveIndexError, ValueError)
+    assert issubclass(RefractiveIndexError, InputError)

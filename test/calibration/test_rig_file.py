@@ -8,6 +8,7 @@ import pytest
 
 from wavy_triangulation.calibration.rig_file import CalibratedCamera, rpy_from_rotation, write_rig_file
 from wavy_triangulation.rig import load_rig, rotation_from_rpy
+from wavy_triangulation.errors import ParameterError
 
 
 @pytest.mark.parametrize('rpy', [[0.1, -0.2, 0.3], [0.0, 0.0, 0.0], [-1.0, 1.2, 2.9], [0.3, np.pi / 2, 0.1]])
@@ -32,5 +33,5 @@ def test_written_rig_loads_as_is(tmp_path: Path) -> None:
     np.testing.assert_allclose(left.position + right.position, [0.0, 0.0, 0.0], atol=1e-9)  # origin midway
     np.testing.assert_allclose(rotation_from_rpy(right.rpy), r2, atol=1e-12)
     assert right.housing.distances == pytest.approx((0.006, 0.008)) and rig.water.surface_height == 0.15
-    with pytest.raises(ValueError, match='surface'):
+    with pytest.raises(ParameterError, match='surface'):
         write_rig_file(tmp_path / 'bad.yaml', cams, water_index=1.333, surface_height=-0.5)

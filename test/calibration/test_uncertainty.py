@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from wavy_triangulation.calibration.errors import CalibrationError
 from wavy_triangulation.calibration.refine import BoardPose, refine_housing
 from wavy_triangulation.calibration.uncertainty import parameter_covariance, port_uncertainty
 
@@ -32,9 +33,9 @@ def test_an_unobserved_direction_has_infinite_variance_not_zero():
 
 
 def test_guards():
-    with pytest.raises(ValueError, match='residuals'):
+    with pytest.raises(CalibrationError, match='residuals'):
         parameter_covariance(np.ones((5, 2)), np.ones(4))
-    with pytest.raises(ValueError, match='not estimable'):
+    with pytest.raises(CalibrationError, match='not estimable'):
         parameter_covariance(np.ones((2, 2)), np.ones(2))
 
 

@@ -26,6 +26,7 @@ from wavy_triangulation.estimation.synthetic_tracks import (
     pool_rig,
     random_points,
 )
+from wavy_triangulation.errors import InputError
 
 SX, SY, CORR = 6.0, 4.0, 0.3
 TRUE_COV = np.array([[SX * SX, CORR * SX * SY], [CORR * SX * SY, SY * SY]])
@@ -255,14 +256,14 @@ GOOD = tracks(16, 5, 10).pixels[:, :, 0]
     (np.broadcast_to(GOOD[:, :1], GOOD.shape), r'tracks: the tracks do not move along x'),
 ])
 def test_bad_tracks(value: object, pattern: str) -> None:
-    with pytest.raises(ValueError, match=pattern):
+    with pytest.raises((ValueError, InputError), match=pattern):
         fit_distortion(value)  # type: ignore[arg-type]
 
 
 def test_collinear_distortion_is_singular() -> None:
     line = GOOD.copy()
     line[..., 1] = 2.0 * line[..., 0]
-    with pytest.raises(ValueError, match=r'tracks: the residual covariance is singular'):
+    with pytest.raises(InputError, match=r'tracks: the residual covariance is singular'):
         fit_distortion(line)
 
 
@@ -276,30 +277,30 @@ def test_collinear_distortion_is_singular() -> None:
     ({'max_iter': 0}, r'max_iter must be a positive integer'),
 ])
 def test_bad_options(kwargs: dict, pattern: str) -> None:
-    with pytest.raises(ValueError, match=pattern):
+    with pytest.raises((ValueError, InputError), match=pattern):
         fit_distortion(GOOD, **kwargs)
 
 
 def test_bad_field_and_cross_view_input() -> None:
-    with pytest.raises(ValueError, match=r'image_size must be positive'):
+    with pytest.raises(InputError, match=r'image_size must be positive'):
         fit_distortion_field(GOOD, image_size=(640, -480))
-    with pytest.raises(ValueError, match=r'image_size must have shape'):
+    with pytest.raises(InputError, match=r'image_size must have shape'):
         fit_distortion_field(GOOD, image_size=(640,))
-    with pytest.raises(ValueError, match=r'cells must be two integers'):
+    with pytest.raises(InputError, match=r'cells must be two integers'):
         fit_distortion_field(GOOD, image_size=IMAGE, cells=(0, 3))
-    with pytest.raises(ValueError, match=r'cells must be two integers'):
+    with pytest.raises(InputError, match=r'cells must be two integers'):
         fit_distortion_field(GOOD, image_size=IMAGE, cells=(2.5, 3))
-    with pytest.raises(ValueError, match=r'min_cell_samples'):
+    with pytest.raises(InputError, match=r'min_cell_samples'):
         fit_distortion_field(GOOD, image_size=IMAGE, min_cell_samples=1)
     field = fit_distortion_field(GOOD, image_size=IMAGE, cells=(2, 2))
-    with pytest.raises(ValueError, match=r'pixels must have shape'):
+    with pytest.raises(InputError, match=r'pixels must have shape'):
         field.models_at(np.zeros((3, 3)))
-    with pytest.raises(ValueError, match=r'pixel must be finite'):
+    with pytest.raises(InputError, match=r'pixel must be finite'):
         field.model_at(np.array([np.nan, 1.0]))
-    with pytest.raises(ValueError, match=r'tracks_left and tracks_right must have the same shape'):
+    with pytest.raises(InputError, match=r'tracks_left and tracks_right must have the same shape'):
         cross_view_correlation(GOOD, GOOD[:, :8])
-    with pytest.raises(ValueError, match=r'tracks_right contains no finite samples'):
+    with pytest.raises(InputError, match=r'tracks_right contains no finite samples'):
         cross_view_correlation(GOOD, np.full_like(GOOD, np.nan))
-    with pytest.raises(ValueError, match=r'DistortionField.covariances must all be positive definite'):
+    with pytest.raises(InputError, match=r'DistortionField.covariances must all be positive definite'):
         DistortionField(covariances=-np.ones((1, 1, 2, 2)) * np.eye(2), image_size=IMAGE,
                         global_model=DistortionModel(), counts=np.zeros((1, 1)), fallback=np.ones((1, 1)))

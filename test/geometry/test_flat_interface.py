@@ -9,6 +9,7 @@ from wavy_triangulation.geometry.flat_interface import FlatInterface
 from wavy_triangulation.geometry.flat_port import FlatPortHousing
 from wavy_triangulation.geometry.lens import LensModel
 from wavy_triangulation.geometry.refractive_camera import RefractiveCamera
+from wavy_triangulation.errors import GeometryError
 
 MU_W = 1.333
 HEIGHT = 0.15
@@ -41,7 +42,7 @@ def pixel_grid(n: int = 33) -> np.ndarray:
     (dict(mu_far=np.inf), r'FlatInterface indices'),
 ])
 def test_invalid_parameters_raise(kwargs: dict, pattern: str) -> None:
-    with pytest.raises(ValueError, match=pattern):
+    with pytest.raises((ValueError, GeometryError), match=pattern):
         FlatInterface(**kwargs)
 
 

@@ -11,6 +11,7 @@ from raytrace_truth import (
 )
 
 from wavy_triangulation.geometry.flat_port import FlatPortHousing
+from wavy_triangulation.errors import GeometryError
 
 STACKS = {
     'case1_air_water': ((0.02,), (1.0, 1.333)),
@@ -41,7 +42,7 @@ def make(name: str, axis: np.ndarray) -> tuple[FlatPortHousing, PortStack]:
     (dict(distances=(), indices=(1.0, 1.333)), r'FlatPortHousing\.indices'),
 ])
 def test_invalid_parameters_raise_naming_the_parameter(kwargs: dict, pattern: str) -> None:
-    with pytest.raises(ValueError, match=pattern):
+    with pytest.raises((ValueError, GeometryError), match=pattern):
         FlatPortHousing(**kwargs)
 
 

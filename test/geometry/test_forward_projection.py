@@ -27,6 +27,7 @@ from wavy_triangulation.geometry.agrawal_afp import (
 from wavy_triangulation.geometry.flat_port import FlatPortHousing
 from wavy_triangulation.geometry.housing_newton import newton_project
 from wavy_triangulation.geometry.varifocal import VarifocalTable, varifocal_project
+from wavy_triangulation.errors import GeometryError
 
 F_PX = 800.0
 TOL_PX = 1e-6
@@ -119,11 +120,11 @@ def test_multilayer_stacks(name: str, method: str) -> None:
 def test_afp_rejects_stacks_beyond_case_3(name: str) -> None:
     dist, idx = MULTI[name]
     housing = FlatPortHousing(distances=dist, indices=idx)
-    with pytest.raises(ValueError, match='varifocal or newton'):
+    with pytest.raises((ValueError, GeometryError), match='varifocal or newton'):
         afp_case(housing)
-    with pytest.raises(ValueError):
+    with pytest.raises((ValueError, GeometryError)):
         afp_project(housing, np.array([[0.1, 0.0, 1.0]]))
-    with pytest.raises(ValueError):
+    with pytest.raises((ValueError, GeometryError)):
         afp_polynomial(housing, np.array([0.1]), np.array([1.0]))
 
 
@@ -135,7 +136,7 @@ def test_afp_case_numbers(dist: tuple, idx: tuple, case: int) -> None:
 
 @pytest.mark.parametrize('dist, idx', [((0.02,), (1.0, 1.0)), ((0.02, 0.01), (1.0, 1.0, 1.333))])
 def test_afp_rejects_a_first_layer_without_refraction(dist: tuple, idx: tuple) -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises((ValueError, GeometryError)):
         afp_case(FlatPortHousing(distances=dist, indices=idx))
 
 
@@ -331,7 +332,7 @@ def test_varifocal_table_is_the_axis_crossing_map() -> None:
     z_c = o[:, 2] - r_g * d[:, 2] / d[:, 0]
     np.testing.assert_allclose(table.focal_length(r_g), housing.total_thickness - z_c, rtol=1e-6)
     np.testing.assert_allclose(table.invariant_at(r_g), p, rtol=1e-6)
-    with pytest.raises(ValueError):
+    with pytest.raises(GeometryError):
         VarifocalTable(FlatPortHousing.none(1.333))
 
 

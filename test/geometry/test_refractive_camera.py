@@ -22,6 +22,7 @@ from wavy_triangulation.geometry.flat_interface import FlatInterface
 from wavy_triangulation.geometry.flat_port import FlatPortHousing
 from wavy_triangulation.geometry.lens import LensModel
 from wavy_triangulation.geometry.refractive_camera import RefractiveCamera
+from wavy_triangulation.errors import GeometryError
 
 HEIGHT = 0.15
 F_PX = 800.0
@@ -438,13 +439,13 @@ def _kwargs(**over: object) -> dict:
     (dict(housing=FlatPortHousing.none(1.0)), r'housing.*interface'),
 ])
 def test_invalid_parameters_raise_naming_the_parameter(over: dict, pattern: str) -> None:
-    with pytest.raises(ValueError, match=pattern):
+    with pytest.raises((ValueError, GeometryError), match=pattern):
         RefractiveCamera(**_kwargs(**over))
 
 
 @pytest.mark.parametrize('centre', [[0.0, 0.0, 1.0], [0.0, 0.0, HEIGHT]], ids=['above', 'on_surface'])
 def test_camera_not_below_the_surface_raises_naming_t_rig_cam(centre: list) -> None:
-    with pytest.raises(ValueError, match=r't_rig_cam'):
+    with pytest.raises((ValueError, GeometryError), match=r't_rig_cam'):
         RefractiveCamera(**_kwargs(t_rig_cam=np.array(centre)))
 
 

@@ -25,6 +25,7 @@ from sensor_msgs.msg import CameraInfo, FluidPressure  # noqa: E402
 
 from wavy_triangulation.errors import BagReadError  # noqa: E402
 from wavy_triangulation.ros.player import BagPlayer, bag_topics, header_stamp, restamp  # noqa: E402
+from wavy_triangulation.errors import ImageDecodeError
 
 BAG = Path(__file__).resolve().parents[2] / 'bags' / 'pool'
 INFO, PRESSURE = '/stereo/left/camera_info', '/rig/pressure'
@@ -116,7 +117,7 @@ def test_decompressed_images_are_the_decoded_pixels():
     assert (img.encoding, img.height, img.width, img.step) == ('mono8', 480, 640, 640)
     np.testing.assert_array_equal(np.frombuffer(bytes(img.data), np.uint8).reshape(480, 640), want)
     assert header_stamp(decompressed(raw)) == header_stamp(raw)
-    with pytest.raises(ValueError, match='decoded'):
+    with pytest.raises(ImageDecodeError, match='decoded'):
         from wavy_triangulation.bag.writer import TYPESTORE, compressed_image
         bad = compressed_image(want, 5, 'left')
         bad.data = bad.data[:100]

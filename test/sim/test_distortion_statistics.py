@@ -9,6 +9,7 @@ import pytest
 from wavy_triangulation.cli import main
 from wavy_triangulation.sim.distortion_statistics import distortion_statistics, measure
 from wavy_triangulation.sim.scenario import load_scenario
+from wavy_triangulation.errors import ParameterError
 
 TINY = Path(__file__).with_name('tiny_scenario.yaml')
 
@@ -72,7 +73,7 @@ def test_measure_is_zero_under_flat_water_and_nonzero_under_ripples() -> None:
     assert st.frames == 6 and st.points == 4 and (st.sigma_px > 0.05).all()
     calm = load_scenario('calm')
     assert np.nanmax(measure(calm, frames=3, points_per_side=2).sigma_px) < 1e-6
-    with pytest.raises(ValueError, match='at least 3 frames'):
+    with pytest.raises(ParameterError, match='at least 3 frames'):
         measure(tiny, frames=2)
 
 

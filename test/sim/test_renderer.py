@@ -10,6 +10,7 @@ from wavy_triangulation.geometry import FlatInterface, FlatPortHousing, Refracti
 from wavy_triangulation.sim.ray_tracer import FlatSurface
 from wavy_triangulation.sim.renderer import RenderSettings, render
 from wavy_triangulation.sim.scene import PlanarTarget, Scene, bundled_texture
+from wavy_triangulation.errors import ParameterError
 
 COLS, ROWS, SQUARE_PX = 10, 8, 40
 BOARD = ((np.add.outer(np.arange(ROWS * SQUARE_PX) // SQUARE_PX, np.arange(COLS * SQUARE_PX) // SQUARE_PX) % 2)
@@ -61,5 +62,5 @@ def test_sky_dark_water_noise_and_texture() -> None:
     noisy = render(tilted, FlatSurface(), 0.0, scene, RenderSettings(supersample=1, noise_sigma=0.02),
                    rng=np.random.default_rng(0))
     assert 3.0 < np.std(noisy.astype(float) - image) < 7.0
-    with pytest.raises(ValueError, match='supersample'):
+    with pytest.raises(ParameterError, match='supersample'):
         RenderSettings(supersample=0)

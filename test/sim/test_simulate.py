@@ -17,6 +17,7 @@ from wavy_triangulation.sim.renderer import RenderSettings, render
 from wavy_triangulation.sim.scenario import load_scenario
 from wavy_triangulation.sim.scene import PlanarTarget, Scene
 from wavy_triangulation.sim.wave_surface import WaveSurface
+from wavy_triangulation.errors import InputError
 
 TINY = Path(__file__).with_name('tiny_scenario.yaml')
 
@@ -158,7 +159,7 @@ def test_wave_keys_are_checked_and_wind_direction_is_in_degrees(tmp_path: Path) 
     assert load_scenario(good).surface.parameters.wind_direction == pytest.approx(np.pi / 2)
     bad = tmp_path / 'bad.yaml'
     bad.write_text(good.read_text().replace('spreading', 'spread'))
-    with pytest.raises(ValueError, match=r"unknown keys \['spread'\]"):
+    with pytest.raises(InputError, match=r"unknown keys \['spread'\]"):
         load_scenario(bad)
 
 
@@ -167,5 +168,5 @@ def test_a_scenario_file_with_yaml_aliases_is_refused_before_expanding(tmp_path)
     bomb = tmp_path / 'bomb.yaml'
     bomb.write_text('a: &a [1, 2, 3]\n' + ''.join(f'l{i}: &l{i} [*{"a" if i == 0 else f"l{i - 1}"}]\n'
                                                   for i in range(30)))
-    with pytest.raises(ValueError, match='anchor'):
+    with pytest.raises(InputError, match='anchor'):
         load_scenario(bomb)

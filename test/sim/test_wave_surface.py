@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from wavy_triangulation.sim.wave_surface import WaveParameters, WaveSurface, dispersion, phase_speed
+from wavy_triangulation.errors import InputError
 
 SMALL = dict(domain=2.0, grid=128)
 
@@ -161,15 +162,15 @@ def test_bad_parameters_name_themselves() -> None:
              'spreading': -2.0, 'surface_tension': -0.1, 'density': 0.0, 'gravity': 0.0,
              'seed': -1, 'wind_direction': float('inf'), 'capillary': 'yes'}
     for name, value in cases.items():
-        with pytest.raises(ValueError, match=name):
+        with pytest.raises(InputError, match=name):
             WaveParameters(**{name: value})
-    with pytest.raises(ValueError, match='grid'):
+    with pytest.raises(InputError, match='grid'):
         WaveParameters(grid=64.0)
-    with pytest.raises(ValueError, match=r'ripples\[0\]\.wavelength'):
+    with pytest.raises(InputError, match=r'ripples\[0\]\.wavelength'):
         WaveSurface.lab([(1e-3, 0.0, 0.0, 0.0)])
-    with pytest.raises(ValueError, match=r'ripples\[1\]'):
+    with pytest.raises(InputError, match=r'ripples\[1\]'):
         WaveSurface.lab([(1e-3, 0.02, 0.0, 0.0), (1e-3, 0.02)])
-    with pytest.raises(ValueError, match='ripples'):
+    with pytest.raises(InputError, match='ripples'):
         WaveSurface.lab([])
-    with pytest.raises(ValueError, match='t must'):
+    with pytest.raises(InputError, match='t must'):
         WaveSurface.lab([(1e-3, 0.02, 0.0, 0.0)]).height(0.0, 0.0, float('nan'))
