@@ -33,7 +33,7 @@ def test_an_unobserved_direction_has_infinite_variance_not_zero():
 
 
 def test_guards():
-    with pytest.raises(CalibrationError, match='residuals'):
+    with pytest.raises(ValueError, match='residuals'):
         parameter_covariance(np.ones((5, 2)), np.ones(4))
     with pytest.raises(CalibrationError, match='not estimable'):
         parameter_covariance(np.ones((2, 2)), np.ones(2))

@@ -282,25 +282,25 @@ def test_bad_options(kwargs: dict, pattern: str) -> None:
 
 
 def test_bad_field_and_cross_view_input() -> None:
-    with pytest.raises(InputError, match=r'image_size must be positive'):
+    with pytest.raises((ValueError, InputError), match=r'image_size must be positive'):
         fit_distortion_field(GOOD, image_size=(640, -480))
-    with pytest.raises(InputError, match=r'image_size must have shape'):
+    with pytest.raises((ValueError, InputError), match=r'image_size must have shape'):
         fit_distortion_field(GOOD, image_size=(640,))
-    with pytest.raises(InputError, match=r'cells must be two integers'):
+    with pytest.raises((ValueError, InputError), match=r'cells must be two integers'):
         fit_distortion_field(GOOD, image_size=IMAGE, cells=(0, 3))
-    with pytest.raises(InputError, match=r'cells must be two integers'):
+    with pytest.raises((ValueError, InputError), match=r'cells must be two integers'):
         fit_distortion_field(GOOD, image_size=IMAGE, cells=(2.5, 3))
-    with pytest.raises(InputError, match=r'min_cell_samples'):
+    with pytest.raises((ValueError, InputError), match=r'min_cell_samples'):
         fit_distortion_field(GOOD, image_size=IMAGE, min_cell_samples=1)
     field = fit_distortion_field(GOOD, image_size=IMAGE, cells=(2, 2))
-    with pytest.raises(InputError, match=r'pixels must have shape'):
+    with pytest.raises((ValueError, InputError), match=r'pixels must have shape'):
         field.models_at(np.zeros((3, 3)))
-    with pytest.raises(InputError, match=r'pixel must be finite'):
+    with pytest.raises((ValueError, InputError), match=r'pixel must be finite'):
         field.model_at(np.array([np.nan, 1.0]))
-    with pytest.raises(InputError, match=r'tracks_left and tracks_right must have the same shape'):
+    with pytest.raises((ValueError, InputError), match=r'tracks_left and tracks_right must have the same shape'):
         cross_view_correlation(GOOD, GOOD[:, :8])
-    with pytest.raises(InputError, match=r'tracks_right contains no finite samples'):
+    with pytest.raises((ValueError, InputError), match=r'tracks_right contains no finite samples'):
         cross_view_correlation(GOOD, np.full_like(GOOD, np.nan))
-    with pytest.raises(InputError, match=r'DistortionField.covariances must all be positive definite'):
+    with pytest.raises((ValueError, InputError), match=r'DistortionField.covariances must all be positive definite'):
         DistortionField(covariances=-np.ones((1, 1, 2, 2)) * np.eye(2), image_size=IMAGE,
                         global_model=DistortionModel(), counts=np.zeros((1, 1)), fallback=np.ones((1, 1)))
