@@ -50,6 +50,7 @@ from wavy_triangulation.calibration.board_views import board_views  # noqa: E402
 from wavy_triangulation.calibration.extrinsics import linear_extrinsics_16pt  # noqa: E402
 from wavy_triangulation.calibration.layers import solve_layers  # noqa: E402
 from wavy_triangulation.calibration.rig_calibration import calibrate_camera, calibrate_rig  # noqa: E402
+from wavy_triangulation.errors import WavyError  # noqa: E402
 from wavy_triangulation.geometry import FlatPortHousing, LensModel  # noqa: E402
 from wavy_triangulation.geometry.agrawal_afp import afp_project  # noqa: E402
 from wavy_triangulation.rig import rotation_from_rpy  # noqa: E402
@@ -118,7 +119,7 @@ def paper_setting() -> dict[str, np.ndarray]:
                         sol = solve_layers(rays, pts, axis=est.axis, rotation=est.rotation, t_perp=est.t_perp,
                                            indices=(1.0, 1.5, 1.0), check=False)
                         acc['paper_thickness'].append(abs(float(sol.distances[1]) / 0.45 - 1.0))
-                except ValueError:
+                except (ValueError, WavyError):  # CalibrationError, GeometryError; numpy's own
                     acc[name].append(np.nan)
         for k in out:
             out[k][i] = float(np.nanmedian(acc[k])) if np.isfinite(acc[k]).any() else np.nan
@@ -145,14 +146,14 @@ def simulated() -> dict[str, np.ndarray]:
                                            indices=HOUSING.indices, check=False)
                         acc['thickness'].append(float(np.max(np.abs(sol.distances / HOUSING.distances - 1.0))))
                         acc['refractive_tz'].append(abs(float(sol.translation[2] - t[2])))
-                except ValueError:
+                except (ValueError, WavyError):  # CalibrationError, GeometryError; numpy's own
                     acc[name].append(np.nan)
             bpx, bpts, brot, bt = _views(rng, 60, planar=True)
             noisy = bpx + rng.normal(0.0, sigma, bpx.shape)
             try:
                 acc['axis_planar'].append(_angle(axis_planar(LENS.pixel_to_ray(noisy), bpts[:, :2]).axis,
                                                  HOUSING.normal))
-            except ValueError:
+            except (ValueError, WavyError):  # CalibrationError, GeometryError; numpy's own
                 acc['axis_planar'].append(np.nan)
             ok, _, tvec = cv2.solvePnP(bpts, noisy, LENS.K.copy(), np.zeros(5))
             acc['pinhole_tz'].append(abs(float(tvec[2, 0]) - bt[2]) if ok else np.nan)
@@ -178,7 +179,7 @@ def simulated() -> dict[str, np.ndarray]:
                     float(np.degrees(np.arccos(np.clip((np.trace(R_e.T @ r2) - 1) / 2, -1, 1)))))
                 acc['ext_t_direction_essential'].append(
                     float(np.degrees(np.arccos(np.clip(T_e @ t2 / np.linalg.norm(T_e) / np.linalg.norm(t2), -1, 1)))))
-            except ValueError:
+            except (ValueError, WavyError):  # CalibrationError, GeometryError; numpy's own
                 acc['ext_rot'].append(np.nan)
                 acc['ext_t'].append(np.nan)
                 acc['ext_rot_essential'].append(np.nan)
