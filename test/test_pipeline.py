@@ -12,6 +12,7 @@ from wavy_triangulation.estimation.track_accumulator import TrackBatch
 from wavy_triangulation.estimation.track_estimate import EstimateStatus
 from wavy_triangulation.pipeline import FrameEstimates, Pipeline, PipelineParams, published_rows
 from wavy_triangulation.settings.settings import load_settings
+from wavy_triangulation.errors import ParameterError
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -12,6 +12,7 @@ from wavy_triangulation.errors import InputError
 from wavy_triangulation.geometry import LensModel
 from wavy_triangulation.rig import GRAVITY, rotation_from_rpy
 from wavy_triangulation.settings.settings import load_settings
+from wavy_triangulation.errors import GeometryError, InputError, ParameterError
 
 LENS = LensModel.pinhole(fx=500.0, fy=500.0, cx=320.0, cy=240.0, width=640, height=480)
 
@@ -67,6 +68,6 @@ def test_refractive_camera_from_camera_info_message() -> None:
                                             t_rig_cam=np.array([0.1, 0.0, -0.05]), depth=0.12)
     assert cam.interface.offset == pytest.approx(0.07) and cam.depth == pytest.approx(0.12)
     assert cam.lens.model == 'plumb_bob' and cam.lens.width == 640
-    with pytest.raises(ValueError, match='depth'):
+    with pytest.raises(GeometryError, match='depth'):
         RefractiveCamera.from_camera_info(info, housing=FlatPortHousing(), R_rig_cam=np.eye(3),
                                           t_rig_cam=np.zeros(3), depth=-0.1)

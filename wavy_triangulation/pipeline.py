@@ -33,6 +33,7 @@ from functools import cached_property
 import numpy as np
 
 from .frames.stereo_frame import StereoFrame
+from .errors import GeometryError
 from .estimation.track_accumulator import BATCH_COLUMNS, AccumulatorConfig, TrackAccumulator, TrackBatch
 from .estimation.track_estimate import EstimateStatus
 from .geometry import LensModel
@@ -267,7 +268,7 @@ class Pipeline:
             return est
         try:
             ready = self._cameras_for(frame, problems)
-        except ValueError as exc:
+        except (GeometryError, ValueError) as exc:  # ValueError: rig.build_cameras, until it raises a kind
             problems.append(f'cannot build the cameras: {exc}')
             ready = False
         if not ready:

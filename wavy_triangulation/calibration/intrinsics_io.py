@@ -24,10 +24,11 @@ import cv2
 import numpy as np
 
 from .. import yaml_io
+from ..errors import InputError, WavyError
 from ..geometry import LensModel
 
 
-class IntrinsicsError(ValueError):
+class IntrinsicsError(InputError):
     """An intrinsics file that cannot be read as a camera calibration."""
 
 
@@ -119,5 +120,5 @@ def _lens(k: np.ndarray, d: np.ndarray, model: str, width: Any, height: Any, pat
         model = 'rational_polynomial' if d.size == 8 else model
     try:
         return LensModel(k, d, model, int(width), int(height))
-    except ValueError as exc:
+    except (ValueError, WavyError) as exc:  # LensModel's checks of the file's values
         raise IntrinsicsError(f'{path}: {exc}') from None

@@ -42,6 +42,7 @@ from .. import yaml_io
 from ..bag.reader import BagReadError, bag_topics, check_bag, read_messages
 from ..bag.stereo_frames import stereo_frames
 from ..bag.writer import BagWriter
+from ..errors import InputError, ParameterError, WavyError
 from ..frames import InputReport
 from ..outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics
 from ..outputs.topics import DIAGNOSTICS, INPUT_BAG_KEY, PARAMS_KEY
@@ -75,7 +76,7 @@ def _frame_count(bag: Path, topic: str) -> int:
         for t in info['topics_with_message_count']:
             if t['topic_metadata']['name'] == topic:
                 return int(t['message_count'])
-    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError):
+    except (OSError, KeyError, TypeError, ValueError, InputError, yaml.YAMLError):  # sizes the bar only
         pass
     return 0
 
@@ -87,7 +88,7 @@ def _listing(topics: dict[str, str]) -> str:
 
 
 def image_topics(bag: Path, rig: RigConfig) -> dict[str, str]:
-    """Per camera the image topic the bag has (raw or compressed); ValueError naming what is missing."""
+    """Per camera the image topic the bag has (raw or compressed); InputError naming what is missing."""
     topics = bag_topics(bag)
     found, missing = {}, []
     for cam in rig.cameras:
@@ -100,7 +101,7 @@ def image_topics(bag: Path, rig: RigConfig) -> dict[str, str]:
         if cam.camera_info_topic not in topics:
             missing.append(f'CameraInfo of camera {cam.name} ({cam.camera_info_topic})')
     if missing:
-        raise ValueError(f'{bag}: nothing to replay: no {"; no ".join(missing)}; {_listing(topics)}')
+        raise InputError(f'{bag}: nothing to replay: no {"; no ".join(missing)}; {_listing(topics)}')
     return found
 
 
@@ -221,7 +222,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     if error:
         if writer.location != writer.plan.final:
             error += f'; the output is in {writer.location} (the earlier output in {writer.plan.final} is kept)'
-        raise ValueError(error)
+        raise InputError(error)
     return 0
 
 

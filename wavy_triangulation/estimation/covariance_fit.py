@@ -65,7 +65,8 @@ from typing import Literal
 
 import numpy as np
 
-from ..geometry._checks import ValueEquality
+from ..errors import InputError
+from ..geometry.checks import ValueEquality
 from .distortion_model import DistortionKind, DistortionModel
 
 Temporal = Literal['independent', 'ar1']
@@ -119,7 +120,7 @@ class FitResult(ValueEquality):
 
 
 # --------------------------------------------------------------------------- validation
-def _as_tracks(value: object, *, name: str) -> tuple[np.ndarray, np.ndarray]:
+def as_tracks(value: object, *, name: str) -> tuple[np.ndarray, np.ndarray]:
     """(P, F, 2) float copy with a frame NaN in both coordinates if in either; and the (P, F) valid mask."""
     try:
         arr = np.array(value, dtype=np.float64)
@@ -128,12 +129,12 @@ def _as_tracks(value: object, *, name: str) -> tuple[np.ndarray, np.ndarray]:
     if arr.ndim != 3 or arr.shape[2] != 2:
         raise ValueError(f'{name} must have shape (P, F, 2) (points, frames, pixel xy), got {arr.shape}')
     if arr.shape[0] < 1 or arr.shape[1] < 2:
-        raise ValueError(f'{name} needs at least 1 point and 2 frames, got shape {arr.shape}')
+        raise InputError(f'{name} needs at least 1 point and 2 frames, got shape {arr.shape}')
     if np.isinf(arr).any():
         raise ValueError(f'{name} must be finite or NaN (missing frame), got +-inf')
     valid = ~np.isnan(arr).any(axis=2)
     if not valid.any():
-        raise ValueError(f'{name} contains no finite samples (all NaN)')
+        raise InputError(f'{name} contains no finite samples (all NaN)')
     arr[~valid] = np.nan
     return arr, valid
 
@@ -173,7 +174,7 @@ def _robust_start(res: np.ndarray, *, name: str) -> np.ndarray:
     scales = np.where(scales > 0.0, scales, plain)  # e.g. integer-pixel tracks with tiny distortion
     if np.any(scales <= 0.0):
         axis = 'xy'[int(np.argmin(scales))]
-        raise ValueError(f'{name}: the tracks do not move along {axis}; the distortion covariance is singular')
+        raise InputError(f'{name}: the tracks do not move along {axis}; the distortion covariance is singular')
     u = res[:, 0] / scales[0]
     v = res[:, 1] / scales[1]
     sp, sm = _mad_scale(u + v) ** 2, _mad_scale(u - v) ** 2
@@ -220,7 +221,7 @@ def _chi2_even_quantile(q: float, dof: int) -> float:
     return 0.5 * (lo + hi)
 
 
-def _joint_trimmed_covariance(z: np.ndarray, valid: np.ndarray, mask: np.ndarray, inlier_probability: float,
+def joint_trimmed_covariance(z: np.ndarray, valid: np.ndarray, mask: np.ndarray, inlier_probability: float,
                               max_iter: int = 50) -> tuple[np.ndarray, np.ndarray]:
     """Trimmed second-moment matrix (D, D) of stacked zero-mean residuals ``z`` (P, F, D)
     (two views, or two consecutive frames), and the (P, F) mask of the samples kept.
@@ -252,7 +253,7 @@ def _lag1_correlation(r: np.ndarray, valid: np.ndarray, mask: np.ndarray,
     (P, F-1) mask of the pairs used.
 
     The pairs ``(r_t, r_{t+1})`` are trimmed jointly (4-D ellipsoid, see
-    :func:`_joint_trimmed_covariance`, started from the pairs of inliers), so
+    :func:`joint_trimmed_covariance`, started from the pairs of inliers), so
     the trimming does not bias the correlation; mean removal still does.
     """
     pair_valid = valid[:, :-1] & valid[:, 1:]
@@ -261,7 +262,7 @@ def _lag1_correlation(r: np.ndarray, valid: np.ndarray, mask: np.ndarray,
         return np.full(2, np.nan), pair
     z = np.concatenate([r[:, :-1], r[:, 1:]], axis=2)
     z = np.where(pair_valid[..., None], z, 0.0)
-    cov, pair = _joint_trimmed_covariance(z, pair_valid, pair, inlier_probability)
+    cov, pair = joint_trimmed_covariance(z, pair_valid, pair, inlier_probability)
     sd = np.sqrt(np.diag(cov))
     with np.errstate(invalid='ignore', divide='ignore'):
         return np.array([cov[0, 2] / (sd[0] * sd[2]), cov[1, 3] / (sd[1] * sd[3])]), pair
@@ -303,11 +304,11 @@ def _stats(x: np.ndarray, mask: np.ndarray, mu_prev: np.ndarray, rho: np.ndarray
     scatter = np.einsum('pfi,pfj->ij', rz, rz)
     dof = np.where(mask[..., None], 1.0 - 2.0 * ra + q[:, None, :], 0.0).sum(axis=(0, 1))
     if np.any(dof <= 0.5):
-        raise ValueError(f'{name}: too few inlier samples per point to estimate the covariance')
+        raise InputError(f'{name}: too few inlier samples per point to estimate the covariance')
     cov = kc * scatter / np.sqrt(np.outer(dof, dof))
     cov = 0.5 * (cov + cov.T)
     if np.linalg.eigvalsh(cov)[0] <= 1e-12 * max(float(np.trace(cov)), 1e-300):
-        raise ValueError(f'{name}: the residual covariance is singular (no distortion, or along one '
+        raise InputError(f'{name}: the residual covariance is singular (no distortion, or along one '
                          f'direction only): {cov.tolist()}')
     return mu, r, var, cov
 
@@ -349,14 +350,14 @@ def fit_distortion(
     """
     name = _name
     cutoff = _check_options(kind, alpha, tail_scale, min_samples, inlier_probability, temporal, max_iter)
-    x, valid = _as_tracks(tracks, name=name)
+    x, valid = as_tracks(tracks, name=name)
     n_frames = x.shape[1]
     counts = valid.sum(axis=1)
     usable = counts >= 2
     valid_u = valid & usable[:, None]
     n_samples = int(valid_u.sum())
     if n_samples < min_samples:
-        raise ValueError(f'{name} has {n_samples} usable samples (finite frames of points tracked in >= 2 '
+        raise InputError(f'{name} has {n_samples} usable samples (finite frames of points tracked in >= 2 '
                          f'frames), fewer than min_samples={min_samples}')
     kc = trim_consistency_factor(cutoff)
     lag = np.abs(np.arange(n_frames)[:, None] - np.arange(n_frames)[None, :])

@@ -30,10 +30,10 @@ import numpy as np
 
 from ..column_table import Column, ColumnTable
 from ..geometry import RefractiveCamera
-from ..geometry._small_linalg import inv3
+from ..geometry.small_linalg import inv3
 from .autocorrelation import pooled_autocorrelation, variance_inflation
 from .distortion_model import DistortionKind, DistortionModel, uncertainty_threshold
-from .gauss_newton import QuadraticStats, _normal_equations, initial_points, levenberg_marquardt, project_views
+from .gauss_newton import QuadraticStats, initial_points, levenberg_marquardt, normal_equations, project_views
 from .track_estimate import EstimateStatus, TrackEstimate, usable
 
 
@@ -285,7 +285,7 @@ class TrackAccumulator:
     def _linear_step(self, rows: np.ndarray, stats: QuadraticStats) -> None:
         """Exact minimiser of S with x_flat linearised at each track's linearisation point."""
         st = self._state
-        info, grad = _normal_equations(st.lin_J[rows], stats, st.lin_f[rows], st.lin_vis[rows])
+        info, grad = normal_equations(st.lin_J[rows], stats, st.lin_f[rows], st.lin_vis[rows])
         cov, det = inv3(info)
         ok = np.isfinite(cov).all(axis=(1, 2)) & (np.abs(det) > 1e-300)
         step = -np.einsum('mij,mj->mi', np.where(ok[:, None, None], cov, 0.0), grad)

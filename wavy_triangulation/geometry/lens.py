@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 
 from ..errors import GeometryError, InputError
-from ._checks import ValueEquality, finite_array
+from .checks import ValueEquality, finite_array
 
 MODELS: dict[str, tuple[int, ...]] = {
     'plumb_bob': (0, 1, 2, 3, 4, 5),

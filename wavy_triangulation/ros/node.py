@@ -42,21 +42,20 @@ from typing import Any
 import numpy as np
 import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.exceptions import NameValidationException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, FluidPressure, Image, Imu
 from std_srvs.srv import Trigger
 
+from ..errors import ParameterError, WavyError
 from ..frames import FrameAssembler, InputProblem, StereoFrame
 from ..outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics
 from ..outputs.topics import BOXES, DIAGNOSTICS, OUTPUT_TOPICS, POINTS, TRACK_PIXELS
 from ..pipeline import FrameEstimates, Pipeline
 from ..vision import birth_worker
-from . import dds_profile, graph_check, node_args
-from ..errors import ParameterError
 from ..settings.settings import Settings
+from . import dds_profile, graph_check, node_args
 from .parameters import declare_parameters, live_pipeline_params, read_settings
 from .player import message_class
 
@@ -437,7 +436,7 @@ def main(args: list[str] | None = None) -> int:
             return 2
         try:
             node = TriangulationNode()
-        except (ValueError, NameValidationException) as exc:  # ParameterError, a rig the pipeline cannot use
+        except WavyError as exc:  # ParameterError, a rig the pipeline cannot use (GeometryError)
             if rclpy.ok():
                 rclpy.logging.get_logger(NODE_NAME).error(f'invalid parameters: {exc}')
                 return 2

@@ -22,9 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ParameterError
+
 from ..progress import ProgressBar
 from .distorted_projection import project_through_surface
-from .scenario import Scenario
+from .scenario import Scenario, sample_points
 
 
 @dataclass(frozen=True)
@@ -105,10 +107,8 @@ def measure(scenario: Scenario, *, frames: int, points_per_side: int = 5,
     """Distortion statistics of the scenario's waves over ``frames`` frames of its sample points (no rendering).
 
     Targets are held at their frame-0 pose, so only the waves move the pixels."""
-    from .simulate import sample_points  # simulate imports this module
-
     if frames < 3:
-        raise ValueError(f'statistics need at least 3 frames, got {frames}')
+        raise ParameterError(f'statistics need at least 3 frames, got {frames}')
     pts = sample_points(scenario, points_per_side)
     flat = np.stack([cam.project(pts).pixels for cam in scenario.cameras])
     distorted = np.empty((frames,) + flat.shape)
