@@ -13,7 +13,7 @@ from typing import Any
 import yaml
 
 from .. import yaml_io
-from ..errors import ParameterError
+from ..errors import InputError, ParameterError
 
 
 def flatten_parameters(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
@@ -60,7 +60,7 @@ def read_parameter_file(path: str | Path, *, node_name: str | None = None) -> di
         raise ParameterError(f'{path}: cannot be read ({exc.strerror or exc})') from None
     except yaml.YAMLError as exc:
         raise ParameterError(f'{path}: not valid YAML ({_yaml_problem(exc)})') from None
-    except ValueError as exc:  # yaml_io's refusals (aliases, sizes, not UTF-8) name the file already
+    except InputError as exc:  # yaml_io's refusals (aliases, sizes, not UTF-8) name the file already
         raise ParameterError(str(exc)) from None
     if not isinstance(doc, Mapping) or not doc:
         raise ParameterError(f'{path}: expected a mapping of node names to ros__parameters')

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import GeometryError, ParameterError
 from ..estimation.distortion_model import DistortionModel
 from ..geometry import FlatPortHousing
 from ..pipeline import PipelineParams
@@ -209,7 +209,7 @@ def _rig(values: Mapping[str, Any]) -> RigConfig:
             housing = FlatPortHousing(normal=np.asarray(values[p + 'housing.normal'], dtype=np.float64),
                                       distances=tuple(values.get(p + 'housing.distances', [])),
                                       indices=tuple(values.get(p + 'housing.indices', [water.index])))
-        except ValueError as exc:
+        except (GeometryError, ValueError) as exc:
             raise ParameterError(f'parameters {p}housing.*: {exc}') from None
         if abs(housing.outer_index - water.index) > 1e-9:
             raise ParameterError(f'parameter {p}housing.indices must end with the water index {water.index}, '
@@ -218,7 +218,7 @@ def _rig(values: Mapping[str, Any]) -> RigConfig:
             distortion = DistortionModel(covariance=np.asarray(values[p + 'distortion.covariance']).reshape(2, 2),
                                          kind=values['distortion.kind'], alpha=values['distortion.alpha'],
                                          tail_scale=values['distortion.tail_scale'])
-        except ValueError as exc:
+        except ValueError as exc:  # DistortionModel's own checks (not positive definite, ...)
             raise ParameterError(f'parameters {p}distortion.covariance / distortion.*: {exc}') from None
         position = np.asarray(values[p + 'position'], dtype=np.float64)
         if position[2] >= water.surface_height:
