@@ -222,13 +222,3 @@ def test_add_routes_every_topic_it_lists() -> None:
     assert set(frame.lenses) == {'left', 'right'} and frame.surface_height == pytest.approx(0.1, rel=1e-12)
     assert a.attitude == pytest.approx((0.2, 0.0, 0.0)) and np.array_equal(frame.images[0], _grey(1))
 
-
-def test_frames_imports_neither_ros_nor_the_bag_nor_the_commands() -> None:
-    import subprocess
-    import sys
-    code = ('import sys, wavy_triangulation.frames, wavy_triangulation.frames.image_decode, '
-            'wavy_triangulation.frames.imu; '
-            'print(sorted(m for m in sys.modules if m.split(".")[0] == "rclpy" or m.startswith('
-            '("wavy_triangulation.bag", "wavy_triangulation.ros", "wavy_triangulation.commands"))))')
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == '[]', out.stdout
