@@ -34,7 +34,8 @@ from ..geometry import LensModel
 from ..rig import RigConfig
 from .image_decode import decode_image
 from .imu import attitude_from_imu
-from .pairing import DEFAULT_JUMP_NS, ApproximateTimePairer, PairingStats
+from ..settings.table import default
+from .pairing import DEFAULT_JUMP_NS, DEFAULT_SLOP_NS, ApproximateTimePairer, PairingStats
 from .stamps import stamp_ns as header_stamp_ns
 from .stereo_frame import StereoFrame
 
@@ -85,8 +86,9 @@ class FrameAssembler:
     passes its stamp (a bag, which gives ``log_time_ns``) rather than emit it when paired.
     """
 
-    def __init__(self, rig: RigConfig, *, hold_frames: bool, slop_ns: int = 10_000_000, queue_size: int = 10,
-                 jump_ns: int = DEFAULT_JUMP_NS, pressure_topic: str | None = '/rig/pressure',
+    def __init__(self, rig: RigConfig, *, hold_frames: bool, slop_ns: int = DEFAULT_SLOP_NS,
+                 queue_size: int = default('queue_size'), jump_ns: int = DEFAULT_JUMP_NS,
+                 pressure_topic: str | None = default('pressure_topic'),
                  imu_topic: str | None = None, on_problem: Callable[[InputProblem], None] | None = None,
                  report: InputReport | None = None) -> None:
         self.rig = rig
