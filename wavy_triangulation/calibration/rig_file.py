@@ -2,7 +2,7 @@
 
 The calibration finds each camera's port (normal in its optical frame, layer distances and
 indices) and the pose of every camera relative to the first. The node's rig frame is
-gravity-aligned (DESIGN.md), which a checkerboard cannot tell; the file therefore puts the
+gravity-aligned (docs/architecture.md, "Frames and units"), which a checkerboard cannot tell; the file therefore puts the
 rig frame's axes along the first camera's optical axes (``rpy = 0``: looking straight up,
 image right = +x, image down = +y: the mounting the rig convention assumes) with its origin
 midway between the camera centres. A rig mounted tilted gets its attitude from the IMU or an

@@ -1,7 +1,7 @@
 """Render a simulation scenario into a recorded rosbag2 (MCAP) bag with its ground truth.
 
 SCENARIO is a bundled name (pool, calm, ...) or a path to a scenario YAML. The
-bag directory gets the camera topics of DESIGN.md, pressure and IMU, and a
+bag directory gets the camera topics of docs/architecture.md, pressure and IMU, and a
 ground_truth.json sidecar (rig, waves, true distorted pixels of sample target
 points in every view and frame). With --stats the distortion statistics of the
 scenario's waves are printed: sigma in px per view, cross-view correlation,

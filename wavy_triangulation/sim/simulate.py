@@ -1,7 +1,7 @@
 """Scenario -> recorded bag: rendered stereo frames, CameraInfo, pressure, IMU, and ground truth.
 
-Topics follow ``DESIGN.md``: ``/stereo/<view>/image_raw/compressed`` (png) or
-``/stereo/<view>/image_raw`` (mono8, ``raw_images``), ``/stereo/<view>/camera_info``
+Topics follow the input topic contract of ``docs/architecture.md``:
+``/stereo/<view>/image_raw/compressed`` (png) or ``/stereo/<view>/image_raw`` (mono8, ``raw_images``), ``/stereo/<view>/camera_info``
 with every image, ``/rig/pressure`` (FluidPressure, 10 Hz) and ``/rig/imu``
 (Imu orientation, 50 Hz). Views are ``left``/``right`` for two cameras, else
 ``cam0..``; the right camera fires 3 ms after the left. The ground-truth sidecar
