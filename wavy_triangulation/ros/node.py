@@ -238,17 +238,21 @@ class TriangulationNode(Node):
                     return
                 frame, self._busy = self._pending.popleft(), True
                 reset, self._reset_pending = self._reset_pending, False
+            skipped = False
             try:
+                # never take _lock while holding _pipeline_lock: a parameter change takes them the other
+                # way round (_lock, then _pipeline_lock), and the two would wait for each other
                 with self._pipeline_lock:
                     if reset:
                         self.pipeline.reset()
-                    self._process(frame)
+                    skipped = self._process(frame)
             except Exception as exc:  # noqa: BLE001 - a bug must not stop the node; say what it was
                 if self._stopping or not self.context.ok():
                     return  # shutting down (SIGINT): the frame in hand is abandoned
                 self.get_logger().error(f'frame at {frame.stamp_ns / 1e9:.3f} s failed: {type(exc).__name__}: {exc}')
             finally:
                 with self._lock:
+                    self.stats.frames_skipped += skipped
                     self._busy = False
                     self._wake.notify_all()
 
@@ -263,7 +267,9 @@ class TriangulationNode(Node):
                 self._wake.wait(left)
         return True
 
-    def _process(self, frame: StereoFrame) -> None:
+    def _process(self, frame: StereoFrame) -> bool:
+        """Process one frame and publish its outputs (the worker, holding ``_pipeline_lock`` only).
+        True if the pipeline skipped it (a duplicate or out-of-order stamp: nothing published)."""
         t0 = time.perf_counter()
         est = self.pipeline.process(frame)
         for problem in est.problems:
@@ -271,9 +277,7 @@ class TriangulationNode(Node):
             self._warn('pipeline:' + _NUMBER.sub('#', problem), problem)
         self._last_frame_at = time.monotonic()
         if est.skipped:  # a duplicate or out-of-order frame: nothing new to publish
-            with self._lock:
-                self.stats.frames_skipped += 1
-            return
+            return True
         now = self.publish_estimates(est)  # latency: image stamp -> PointCloud2 published
         self.processing_ms.append(1e3 * (time.perf_counter() - t0))
         self.latencies_ms.append((now - est.stamp_ns) / 1e6)
@@ -281,6 +285,7 @@ class TriangulationNode(Node):
         self.stats.clouds_published += 1
         self.stats.points_published += len(est)
         self.stats.tracks_alive = est.tracks_alive
+        return False
 
     def publish_estimates(self, est: FrameEstimates) -> int:
         """Publish a frame's outputs: the bytes of ``outputs.encoders`` (those ``replay`` writes), points
