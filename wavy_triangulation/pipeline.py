@@ -114,6 +114,15 @@ class FrameEstimates:
             return getattr(self.estimates, name)
         raise AttributeError(f'{type(self).__name__} has no attribute {name!r}')
 
+    def __setattr__(self, name: str, value: object) -> None:
+        # a column assigned here would shadow the batch's, unchecked and out of step with len()
+        if name in _BATCH_NAMES:
+            raise AttributeError(f'FrameEstimates.{name} is a column of its batch: make the frame with it '
+                                 '(FrameEstimates.from_arrays, or a TrackBatch)')
+        if name in ('batch', 'published') and name in self.__dict__:
+            raise AttributeError(f'FrameEstimates.{name} is set once, when the frame is made')
+        object.__setattr__(self, name, value)
+
     def __len__(self) -> int:
         return len(self.estimates)
 

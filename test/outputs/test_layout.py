@@ -7,6 +7,7 @@ import pytest
 from output_estimates import sample_estimates
 from wavy_triangulation.errors import InputError
 from wavy_triangulation.outputs.layout import CLOUD_DTYPE, TRACK_DTYPE, cloud_array, decode_cloud, track_array
+from wavy_triangulation.pipeline import FrameEstimates
 
 
 def test_clouds_read_back_from_their_bytes() -> None:
@@ -21,9 +22,20 @@ def test_clouds_read_back_from_their_bytes() -> None:
 
 
 def test_ids_beyond_uint32_wrap_instead_of_failing() -> None:
-    est = sample_estimates(2)
-    est.ids = np.array([2**32 + 5, 7])
+    z = np.zeros((2, 3))
+    est = FrameEstimates.from_arrays(1, np.array([2**32 + 5, 7]), z, z, z + 1, np.zeros((2, 3, 3)), np.ones(2, int))
     assert cloud_array(est)['id'].tolist() == [5, 7]
+
+
+def test_a_column_cannot_be_assigned_past_its_batch() -> None:
+    """Assigning ``est.ids`` would shadow the batch's column: the cloud would mix the two."""
+    est = sample_estimates(3)
+    with pytest.raises(AttributeError, match='column of its batch'):
+        est.ids = np.array([7])
+    with pytest.raises(AttributeError, match='set once'):
+        est.published = np.ones(3, bool)
+    est.tracks_alive = 9  # the frame's own fields are its to set
+    assert len(cloud_array(est)) == 3 and est.tracks_alive == 9
 
 
 def test_another_layout_or_short_data_is_refused() -> None:
