@@ -222,3 +222,18 @@ def test_add_routes_every_topic_it_lists() -> None:
     assert set(frame.lenses) == {'left', 'right'} and frame.surface_height == pytest.approx(0.1, rel=1e-12)
     assert a.attitude == pytest.approx((0.2, 0.0, 0.0)) and np.array_equal(frame.images[0], _grey(1))
 
+
+
+def test_a_camera_on_both_transports_keeps_the_first_that_delivered() -> None:
+    """A recording (or 'auto' live) with a camera's raw and compressed images: one is decoded and paired,
+    the other counted, not decoded (before, both were decoded and every second one was a duplicate)."""
+    a = _live()
+    left, right = _grey(1), _grey(2)
+    png = cv2.imencode('.png', left)[1].tobytes()
+    assert a.add_image(0, _png(T0, png), transport='compressed') == []
+    assert a.add_image(0, _raw(T0, left), transport='raw') == []       # the second transport: ignored
+    (frame,) = a.add_image(1, _raw(T0 + 3 * MS, right))
+    assert a.add_image(0, _raw(T0 + 33 * MS, left), transport='raw') == []
+    assert a.report.other_transport == {'/stereo/left/image_raw': 2}
+    assert a.report.decoded == {'/stereo/left/image_raw/compressed': 1, '/stereo/right/image_raw': 1}
+    assert a.pairer.stats.duplicates == 0 and np.array_equal(frame.images[0], left)

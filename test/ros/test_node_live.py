@@ -213,9 +213,9 @@ def test_bad_inputs_give_one_line_each_and_the_node_keeps_publishing():
         before = len(node.log_lines)
         node.on_image(yuv, 0, 'raw')  # the first camera locked onto 'compressed': raw ignored ...
         assert len(node.log_lines) == before
-        node._transport[0] = None     # ... so unlock it to feed the raw image
+        node.frames._transport[0] = None     # ... so unlock it to feed the raw image
         lines = feed(5, lmsg=yuv)
-        node._transport[0] = None
+        node.frames._transport[0] = None
         assert len(lines) == 1 and "'yuv422' is not supported" in lines[0], lines
         small = copy.deepcopy(right[6])
         grey = cv2.imdecode(np.frombuffer(bytes(small.data), np.uint8), cv2.IMREAD_GRAYSCALE)

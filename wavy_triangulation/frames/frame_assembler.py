@@ -9,7 +9,9 @@ Messages are duck-typed (rclpy, rosbags or test doubles alike).
 Out: :class:`StereoFrame`\\ s, from the ``add_*`` calls. Images are paired across cameras by
 :class:`~wavy_triangulation.frames.pairing.ApproximateTimePairer` (duplicates, reordering,
 stray stamps and loops: see there). An image that cannot be decoded never reaches the pairer
-(its stamp may be as broken as its data). Each frame carries the lenses, water height and
+(its stamp may be as broken as its data). A camera whose images come on both transports (raw
+and compressed) keeps the first that delivered; the other's are counted
+(``report.other_transport``), not decoded. Each frame carries the lenses, water height and
 refused CameraInfos current when it comes out. With ``hold_frames`` (a bag) a paired frame is
 held until a message logged after its newest stamp arrives -- a CameraInfo logged at the
 image's own stamp, after it, still belongs to that frame -- and :meth:`FrameAssembler.finish`
@@ -63,6 +65,7 @@ class InputReport:
     messages: dict[str, int] = field(default_factory=dict)
     decoded: dict[str, int] = field(default_factory=dict)
     undecodable: dict[str, int] = field(default_factory=dict)
+    other_transport: dict[str, int] = field(default_factory=dict)  # a camera's second transport: not decoded
     frames: int = 0
     pairing: PairingStats = field(default_factory=PairingStats)
     problems: list[str] = field(default_factory=list)
@@ -111,6 +114,7 @@ class FrameAssembler:
         # odometry (next): an add_odometry keeping the rig's latest pose, as add_imu keeps its attitude
         self._problems: list[str] = []            # for the next frame (without on_problem)
         self._held: StereoFrame | None = None
+        self._transport: list[Transport | None] = [None] * len(cams)  # per camera, the first that delivered
         self._routes: dict[str, tuple[str, Any]] = {}
         for view, topics in enumerate(self._image_topics):
             for transport, topic in topics.items():
@@ -163,6 +167,11 @@ class FrameAssembler:
         is given) or its (H, W) uint8 grey pixels (``stamp_ns`` then required); the frames it completes."""
         topic = self._image_topics[view][transport]
         out = self._arrive(topic, log_time_ns)
+        if self._transport[view] is None:
+            self._transport[view] = transport
+        elif self._transport[view] != transport:  # both transports of one camera: the first one is kept
+            _count(self.report.other_transport, topic)
+            return out
         if isinstance(image, np.ndarray):
             if stamp_ns is None:
                 raise TypeError('add_image: decoded pixels need their stamp_ns')

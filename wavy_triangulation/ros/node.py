@@ -111,7 +111,6 @@ class TriangulationNode(Node):
                                      pressure_topic=s.pressure_topic, imu_topic=s.inputs.imu_topic,
                                      on_problem=self._on_input_problem)
         self._last_frame_at: float | None = None  # monotonic time of the last processed frame
-        self._transport: list[str | None] = [None] * len(s.rig.cameras)
         self._window = (time.monotonic(), 0, 0, 0)  # start, clouds, input errors, drops at the last diagnostics
         self._pending: deque[StereoFrame] = deque()
         self._jumps_seen = 0
@@ -189,10 +188,6 @@ class TriangulationNode(Node):
     def on_image(self, msg: Image | CompressedImage, view: int, transport: str) -> None:
         """Feed one camera image to the assembler; queue every frame it completes."""
         with self._lock:
-            if self._transport[view] is None:
-                self._transport[view] = transport
-            elif self._transport[view] != transport:
-                return  # 'auto' with both transports published: keep the first one
             self.stats.images += 1
             frames = self.frames.add_image(view, msg, transport=transport)
             jumps = self.frames.pairer.stats.time_jumps
@@ -252,7 +247,7 @@ class TriangulationNode(Node):
                 self.get_logger().error(f'frame at {frame.stamp_ns / 1e9:.3f} s failed: {type(exc).__name__}: {exc}')
             finally:
                 with self._lock:
-                    self.stats.frames_skipped += skipped
+                    self.stats.frames_skipped += 1 if skipped else 0
                     self._busy = False
                     self._wake.notify_all()
 
