@@ -43,7 +43,7 @@ from ..bag.reader import BagReadError, bag_topics, check_bag, read_messages
 from ..bag.stereo_frames import stereo_frames
 from ..bag.writer import BagWriter
 from ..errors import InputError, ParameterError, WavyError
-from ..frames import InputReport
+from ..frames import InputReport, compressed_topic
 from ..outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics
 from ..outputs.topics import DIAGNOSTICS, INPUT_BAG_KEY, PARAMS_KEY
 from ..pipeline import FrameEstimates, Pipeline
@@ -92,7 +92,7 @@ def image_topics(bag: Path, rig: RigConfig) -> dict[str, str]:
     topics = bag_topics(bag)
     found, missing = {}, []
     for cam in rig.cameras:
-        raw, compressed = cam.image_topic, cam.image_topic.rstrip('/') + '/compressed'
+        raw, compressed = cam.image_topic, compressed_topic(cam.image_topic)
         have = [t for t in (raw, compressed) if t in topics]
         if not have:
             missing.append(f'images of camera {cam.name} ({raw} or {compressed})')
@@ -150,7 +150,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     writer = BagWriter(args.output, overwrite=args.overwrite, inputs=[bag], command='replay',
                        custom_data={INPUT_BAG_KEY: str(bag.resolve()), PARAMS_KEY: str(Path(args.params).resolve())})
     first = rig.cameras[0]
-    total = _frame_count(bag, first.image_topic + '/compressed') or _frame_count(bag, first.image_topic)
+    total = _frame_count(bag, compressed_topic(first.image_topic)) or _frame_count(bag, first.image_topic)
     tally = _Tally()
     start = time.perf_counter()
     error: str | None = None
@@ -201,7 +201,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
         if error:
             out.incomplete()
         if args.with_inputs and out.complete:
-            wanted = {c.image_topic for c in rig.cameras} | {c.image_topic + '/compressed' for c in rig.cameras} \
+            wanted = {c.image_topic for c in rig.cameras} | {compressed_topic(c.image_topic) for c in rig.cameras} \
                 | {c.camera_info_topic for c in rig.cameras} \
                 | {settings.inputs.pressure_topic, settings.inputs.imu_topic}
             for item in read_messages(bag, topics=wanted):

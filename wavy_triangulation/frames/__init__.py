@@ -3,7 +3,7 @@
 :class:`FrameAssembler` is the one place frames are made; the bag reader (``bag.stereo_frames``)
 and the live node (``ros.node``) both feed it.
 """
-from .frame_assembler import FrameAssembler, InputProblem, InputReport
+from .frame_assembler import FrameAssembler, InputProblem, InputReport, compressed_topic
 from .stereo_frame import StereoFrame
 
-__all__ = ['FrameAssembler', 'InputProblem', 'InputReport', 'StereoFrame']
+__all__ = ['FrameAssembler', 'InputProblem', 'InputReport', 'StereoFrame', 'compressed_topic']

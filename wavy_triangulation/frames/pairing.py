@@ -56,11 +56,6 @@ class PairingStats:
     problems: list[str] = field(default_factory=list)  # one line each, for the caller to report and clear
 
     @property
-    def last_problem(self) -> str | None:
-        """The latest of ``problems`` (None when there is none)."""
-        return self.problems[-1] if self.problems else None
-
-    @property
     def lost(self) -> int:
         """Images that went into no set, for whatever reason."""
         return self.dropped + self.overflowed + self.duplicates + self.late + self.strays

@@ -49,7 +49,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, FluidPressure, Image, I
 from std_srvs.srv import Trigger
 
 from ..errors import ParameterError, WavyError
-from ..frames import FrameAssembler, InputProblem, StereoFrame
+from ..frames import FrameAssembler, InputProblem, StereoFrame, compressed_topic
 from ..outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics
 from ..outputs.topics import BOXES, DIAGNOSTICS, OUTPUT_TOPICS, POINTS, TRACK_PIXELS
 from ..pipeline import FrameEstimates, Pipeline
@@ -145,7 +145,7 @@ class TriangulationNode(Node):
                 self.create_subscription(Image, cam.image_topic,
                                          lambda m, v=view: self.on_image(m, v, 'raw'), qos)
             if s.image_transport in ('compressed', 'auto'):
-                self.create_subscription(CompressedImage, cam.image_topic.rstrip('/') + '/compressed',
+                self.create_subscription(CompressedImage, compressed_topic(cam.image_topic),
                                          lambda m, v=view: self.on_image(m, v, 'compressed'), qos)
             self.create_subscription(CameraInfo, cam.camera_info_topic,
                                      lambda m, name=cam.name: self.on_camera_info(m, name), qos)
