@@ -25,7 +25,7 @@ def _stamp(msg: object) -> int:
 @pytest.fixture(scope='module')
 def bad_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """bags/pool with: no CameraInfo before frame 2, a corrupt png (frame 5 left), a yuv422 raw image
-    (frame 7 left), a half-size right image (frame 9), a dropped right frame (11), and frames 0-5 again
+    (frame 7 left, on the raw topic: a second transport, kept out), a half-size right image (frame 9), a dropped right frame (11), and frames 0-5 again
     at the end with their old stamps (a looped bag)."""
     items = list(read_messages(REPO / 'bags' / 'pool'))
     frame_of = {}
@@ -68,7 +68,8 @@ def test_every_problem_is_one_line_and_the_replay_completes(bad_bag: Path, tmp_p
     assert main(['replay', str(bad_bag), '--params', str(PARAMS), '--output', str(out), '--quiet']) == 0
     err = capsys.readouterr().err.splitlines()
     expected = {'no CameraInfo': 'CameraInfo', 'corrupt png': 'could not be decoded',
-                'wrong encoding': "'yuv422'", 'mismatched size': 'CameraInfo says 640x480',
+                'second transport': 'images on /stereo/left/image_raw too: kept /stereo/left/image_raw/compressed',
+                'mismatched size': 'CameraInfo says 640x480',
                 'looped bag': 'before the previous frame', 'dropped right frame': 'no partner within'}
     for what, text in expected.items():
         lines = [e for e in err if text in e]

@@ -226,8 +226,10 @@ def test_add_routes_every_topic_it_lists() -> None:
 
 def test_a_camera_on_both_transports_keeps_the_first_that_delivered() -> None:
     """A recording (or 'auto' live) with a camera's raw and compressed images: one is decoded and paired,
-    the other counted, not decoded (before, both were decoded and every second one was a duplicate)."""
-    a = _live()
+    the other counted, not decoded, and said once (before, both were decoded and every second one was a
+    duplicate)."""
+    problems: list[InputProblem] = []
+    a = _live(on_problem=problems.append)
     left, right = _grey(1), _grey(2)
     png = cv2.imencode('.png', left)[1].tobytes()
     assert a.add_image(0, _png(T0, png), transport='compressed') == []
@@ -237,3 +239,5 @@ def test_a_camera_on_both_transports_keeps_the_first_that_delivered() -> None:
     assert a.report.other_transport == {'/stereo/left/image_raw': 2}
     assert a.report.decoded == {'/stereo/left/image_raw/compressed': 1, '/stereo/right/image_raw': 1}
     assert a.pairer.stats.duplicates == 0 and np.array_equal(frame.images[0], left)
+    said = [p for p in problems if p.kind == 'transport']
+    assert len(said) == 1 and 'kept /stereo/left/image_raw/compressed' in said[0].text

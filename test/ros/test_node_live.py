@@ -211,8 +211,10 @@ def test_bad_inputs_give_one_line_each_and_the_node_keeps_publishing():
         yuv = Image(header=left[5].header, height=480, width=640, encoding='yuv422', step=1280)
         yuv.data = bytes(480 * 1280)
         before = len(node.log_lines)
-        node.on_image(yuv, 0, 'raw')  # the first camera locked onto 'compressed': raw ignored ...
-        assert len(node.log_lines) == before
+        node.on_image(yuv, 0, 'raw')  # the first camera locked onto 'compressed': raw ignored, said once ...
+        assert len(node.log_lines) == before + 1 and 'kept /stereo/left/image_raw/compressed' in node.log_lines[-1]
+        node.on_image(yuv, 0, 'raw')
+        assert len(node.log_lines) == before + 1
         node.frames._transport[0] = None     # ... so unlock it to feed the raw image
         lines = feed(5, lmsg=yuv)
         node.frames._transport[0] = None

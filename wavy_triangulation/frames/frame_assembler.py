@@ -11,7 +11,7 @@ Out: :class:`StereoFrame`\\ s, from the ``add_*`` calls. Images are paired acros
 stray stamps and loops: see there). An image that cannot be decoded never reaches the pairer
 (its stamp may be as broken as its data). A camera whose images come on both transports (raw
 and compressed) keeps the first that delivered; the other's are counted
-(``report.other_transport``), not decoded. Each frame carries the lenses, water height and
+(``report.other_transport``), not decoded, and said once. Each frame carries the lenses, water height and
 refused CameraInfos current when it comes out. With ``hold_frames`` (a bag) a paired frame is
 held until a message logged after its newest stamp arrives -- a CameraInfo logged at the
 image's own stamp, after it, still belongs to that frame -- and :meth:`FrameAssembler.finish`
@@ -41,7 +41,7 @@ from .pairing import DEFAULT_JUMP_NS, DEFAULT_SLOP_NS, ApproximateTimePairer, Pa
 from .stamps import stamp_ns as header_stamp_ns
 from .stereo_frame import StereoFrame
 
-ProblemKind = Literal['image', 'camera_info', 'pressure', 'imu', 'pairing']
+ProblemKind = Literal['image', 'camera_info', 'pressure', 'imu', 'pairing', 'transport']
 Transport = Literal['raw', 'compressed']
 
 
@@ -170,6 +170,11 @@ class FrameAssembler:
         if self._transport[view] is None:
             self._transport[view] = transport
         elif self._transport[view] != transport:  # both transports of one camera: the first one is kept
+            if topic not in self.report.other_transport:
+                kept = self._image_topics[view][self._transport[view]]
+                self._problem(InputProblem('transport', f'camera {self._names[view]}: images on {topic} too: kept '
+                                           f'{kept} (the first that delivered), the others are not decoded',
+                                           'a second transport', camera=self._names[view]))
             _count(self.report.other_transport, topic)
             return out
         if isinstance(image, np.ndarray):

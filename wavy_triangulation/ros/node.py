@@ -214,6 +214,9 @@ class TriangulationNode(Node):
         if problem.kind == 'pairing':
             self._warn('pair:' + _NUMBER.sub('#', problem.text), problem.text)
             return
+        if problem.kind == 'transport':  # a camera on both transports ('auto'): said once, not bad input
+            self._warn(f'transport:{problem.camera}', problem.text)
+            return
         if problem.kind == 'image':  # never fed to the pairer: its stamp may be as broken
             self.stats.decode_errors += 1
             self.stats.frames_skipped += 1
