@@ -13,9 +13,11 @@ os.environ['ROS_DOMAIN_ID'] = str(DOMAIN)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 import rclpy  # noqa: E402
+from sensor_msgs.msg import FluidPressure  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from wavy_triangulation.errors import ParameterError  # noqa: E402
+from wavy_triangulation.rig import GRAVITY  # noqa: E402
 from wavy_triangulation.ros.node import TriangulationNode  # noqa: E402
 from wavy_triangulation.ros.parameters import ROS_TYPES  # noqa: E402
 from wavy_triangulation.settings.parameter_file import read_parameter_file  # noqa: E402
@@ -108,6 +110,26 @@ def test_changes_are_validated(ctx_factory):
         assert node.pipeline is pipeline and node.pipeline.params.time_jump_s == 0.1
         assert node.pipeline.params.max_gap_s == 3.0 and node.frames.pairer.jump_ns == 100_000_000
         assert node.frames.pairer.stats is drops  # the diagnostics' counters go on, never backwards
+    finally:
+        node.destroy_node()
+
+
+def test_a_live_change_of_the_water_reaches_the_pressure_conversion(ctx_factory):
+    """water.density and pressure_sensor_z rebuild the pipeline and convert the next reading: height =
+    z_sensor + (p - p_atm) / (rho g), against that closed form (before, the frames kept the old constants)."""
+    node = TriangulationNode(context=ctx_factory(['--params-file', str(PARAMS)]))
+    try:
+        reading = FluidPressure(fluid_pressure=101325.0 + 2942.0)
+        node.on_pressure(reading)
+        assert node.frames.surface_height == pytest.approx(2942.0 / (1000.0 * GRAVITY))
+        assert node.set_parameters([Parameter('water.density', value=1500.0),
+                                    Parameter('water.pressure_sensor_z', value=-1.0)])[0].successful
+        node.on_pressure(reading)
+        assert node.frames.surface_height == pytest.approx(-1.0 + 2942.0 / (1500.0 * GRAVITY))
+        pipeline = node.pipeline  # a camera's topic needs new subscriptions: applied at the next start
+        assert node.set_parameters([Parameter('left.image_topic', value='/other/left')])[0].successful
+        assert node.pipeline is pipeline
+        assert node.log_lines[-1] == 'left.image_topic: takes effect when the node restarts'
     finally:
         node.destroy_node()
 

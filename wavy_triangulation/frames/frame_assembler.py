@@ -25,6 +25,7 @@ as the previous one is said once (``repeated`` for ``on_problem``). ``report``
 """
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -33,7 +34,7 @@ import numpy as np
 
 from ..errors import ImageDecodeError, InputError
 from ..geometry import LensModel
-from ..rig import RigConfig
+from ..rig import RigConfig, WaterConfig
 from .image_decode import decode_image
 from .imu import attitude_from_imu
 from ..settings.table import default
@@ -142,6 +143,11 @@ class FrameAssembler:
         """Pair with new settings from now on (the images waiting for a partner are forgotten; the counters go on)."""
         self._pairer = ApproximateTimePairer(len(self._names), slop_ns=slop_ns, queue_size=queue_size,
                                              jump_ns=jump_ns, stats=self._pairer.stats)
+
+    def set_water(self, water: WaterConfig) -> None:
+        """Convert pressure to water height with ``water`` from the next reading on (a live parameter
+        change; the cameras and their topics change on a restart only)."""
+        self.rig = dataclasses.replace(self.rig, water=water)
 
     def reset(self) -> None:
         """Forget every image waiting for its partner and the held frame (lenses and water height stay)."""

@@ -54,16 +54,14 @@ from ..outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics
 from ..outputs.topics import BOXES, DIAGNOSTICS, OUTPUT_TOPICS, POINTS, TRACK_PIXELS
 from ..pipeline import FrameEstimates, Pipeline
 from ..vision import birth_worker
-from ..settings.settings import Settings
+from ..settings.settings import Settings, describe
+from ..settings.table import Change
 from . import dds_profile, graph_check, node_args
 from .parameters import declare_parameters, live_pipeline_params, read_settings
 from .player import message_class
 
 NODE_NAME = 'triangulation_node'
 _NUMBER = re.compile(r'-?\d+(\.\d+)?')
-_LIVE_PARAMS = {'slop', 'queue_size', 'time_jump', 'max_frame_gap', 'processing_queue', 'output_frame_id', 'box_color_scale', 'diagnostics_period',
-                'warn_period'}
-_RESTART_PARAMS = {'image_transport', 'pressure_topic', 'imu_topic', 'use_pressure', 'use_imu'}
 
 
 @dataclass
@@ -323,11 +321,16 @@ class TriangulationNode(Node):
         with self._lock, self._pipeline_lock:
             old, self.settings = self.settings, new
             changed = {k for k in new.values if new.values[k] != old.values.get(k)}
-            if changed - _LIVE_PARAMS - _RESTART_PARAMS:  # the rig or the pipeline settings
+            cameras = [c.name for c in new.rig.cameras]
+            how = {k: describe(k, cameras).on_change for k in changed}  # the table says (settings.table.Change)
+            rebuild = sorted(k for k, c in how.items() if c is Change.REBUILD)
+            restart = sorted(k for k, c in how.items() if c is Change.RESTART)
+            if rebuild:  # the rig or the pipeline settings
                 self._pending.clear()
                 self.pipeline.close()
                 self.pipeline = Pipeline(new.rig, live_pipeline_params(new))
-                self.get_logger().info(f'rebuilt the pipeline for {", ".join(sorted(changed))}: tracks restarted')
+                self.frames.set_water(new.rig.water)  # the pressure constants
+                self.get_logger().info(f'rebuilt the pipeline for {", ".join(rebuild)}: tracks restarted')
             if changed & {'slop', 'queue_size', 'time_jump'}:  # the counters go on (diagnostics)
                 self.frames.set_pairing(slop_ns=new.pairing.slop_ns, queue_size=new.pairing.queue_size,
                                         jump_ns=new.pairing.jump_ns)
@@ -338,9 +341,10 @@ class TriangulationNode(Node):
             if 'diagnostics_period' in changed:
                 self.destroy_timer(self._diag_timer)
                 self._diag_timer = self.create_timer(new.outputs.diagnostics_period, self.publish_diagnostics)
-            if changed & _RESTART_PARAMS:
-                self.get_logger().warning(f'{", ".join(sorted(changed & _RESTART_PARAMS))}: '
-                                          'takes effect when the node restarts')
+            if restart:
+                line = f'{", ".join(restart)}: takes effect when the node restarts'
+                self.log_lines.append(line)
+                self.get_logger().warning(line)
         return SetParametersResult(successful=True)
 
     def diagnostics_values(self) -> dict[str, Any]:

@@ -8,7 +8,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .table import PARAMETERS, Group, Parameter
+from .table import PARAMETERS, Change, Group, Parameter
 
 BEGIN, END = '<!-- settings-table:begin -->', '<!-- settings-table:end -->'
 DOC = Path(__file__).resolve().parents[2] / 'docs' / 'architecture.md'
@@ -36,13 +36,18 @@ def _range(p: Parameter) -> str:
     return 'a topic name' if p.topic else ''
 
 
+_CHANGE = {Change.LIVE: 'applied at once', Change.REBUILD: 'tracks restart', Change.RESTART: 'at the next start'}
+
+
 def settings_table_markdown() -> str:
     """Every parameter of the table as a Markdown table: name, type, default, range, unit, description."""
-    lines = ['| parameter | type | default | range | unit | description |', '|---|---|---|---|---|---|']
+    lines = ['| parameter | type | default | range | unit | changed on a running node | description |',
+             '|---|---|---|---|---|---|---|']
     for p in PARAMETERS:
         name = f'`<camera>.{p.name}`' if p.group is Group.CAMERA else f'`{p.name}`'
-        text = p.description.replace('|', '\\|') + (' (read-only)' if p.read_only else '')
-        lines.append(f'| {name} | {p.kind.value} | {_default(p)} | {_range(p)} | {p.unit} | {text} |')
+        text = p.description.replace('|', '\\|')
+        change = 'read-only' if p.read_only else _CHANGE[p.on_change]
+        lines.append(f'| {name} | {p.kind.value} | {_default(p)} | {_range(p)} | {p.unit} | {change} | {text} |')
     return '\n'.join(lines) + '\n'
 
 

@@ -73,9 +73,21 @@ def read_parameter_file(path: str | Path, *, node_name: str | None = None) -> di
     if not isinstance(params, Mapping):
         raise ParameterError(f'{path}: {key}.ros__parameters is not a mapping of parameters')
     try:
-        return flatten_parameters(params)
+        flat = flatten_parameters(params)
+        for name, value in flat.items():
+            _refuse_mixed_list(name, value)
     except ParameterError as exc:
         raise ParameterError(f'{path}: {exc}') from None
+    return flat
+
+
+def _refuse_mixed_list(name: str, value: Any) -> None:
+    """rcl refuses a list of integers and decimals mixed (``[-0.1, 0, 0]``: "Sequence should be of same
+    type"); every reader refuses it here, in the same words, so the node and the commands agree."""
+    if isinstance(value, list) and any(isinstance(v, float) for v in value) and \
+            any(isinstance(v, int) and not isinstance(v, bool) for v in value):
+        raise ParameterError(f'parameter {name} mixes integers and decimals ({value}), which ROS refuses: '
+                             'write every number with a decimal point (0.0, not 0)')
 
 
 def node_key(keys: Iterable[str], node_name: str | None) -> str:

@@ -188,6 +188,8 @@ def validated_values(dotted: Mapping[str, Any]) -> dict[str, Any]:
         param = describe(name, cameras)
         assert param is not None
         given = dotted.get(name)
+        if name in dotted and given is None:  # `index:` with nothing after it: not the default, a mistake
+            raise ParameterError(f'parameter {name} has no value')
         if given is not None:
             values[name] = check_value(param, name, given)
         elif param.required:
@@ -237,7 +239,7 @@ def _seconds_to_ns(seconds: float) -> int:
 
 def settings_from_dotted(dotted: Mapping[str, Any]) -> Settings:
     """Validate dotted parameters (a parameter file's, or the node's) into :class:`Settings`
-    (module docstring). A value None counts as not given."""
+    (module docstring). A name given without a value (None) is a ParameterError, not the default."""
     values = validated_values(dotted)
     if not values['time_jump'] > values['slop']:
         raise ParameterError(f"parameter time_jump ({values['time_jump']:g} s) must be larger than slop "

@@ -38,6 +38,14 @@ class Group(enum.Enum):
     NODE = 'node'
 
 
+class Change(enum.Enum):
+    """What a running node does when the parameter changes."""
+
+    LIVE = 'live'          # applied at once
+    REBUILD = 'rebuild'    # the pipeline is rebuilt from the new settings: the tracks restart
+    RESTART = 'restart'    # subscriptions: takes effect when the node restarts
+
+
 @dataclass(frozen=True)
 class Parameter:
     """One parameter. ``default`` None: required, unless ``default_text`` says what stands in for it
@@ -58,6 +66,20 @@ class Parameter:
     read_only: bool = False
     topic: bool = False  # a ROS topic name (checked by rcl's rules)
     default_text: str = ''
+    change: Change | None = None  # None: by the group (:attr:`on_change`)
+
+    @property
+    def on_change(self) -> Change:
+        """What a running node does when this parameter changes: an input's topic or switch needs a
+        restart (the subscriptions), pairing, outputs and the node's own are applied at once, the rig
+        and the pipeline rebuild the pipeline."""
+        if self.change is not None:
+            return self.change
+        if self.topic or self.group is Group.INPUTS:
+            return Change.RESTART
+        if self.group in (Group.PAIRING, Group.OUTPUTS, Group.NODE):
+            return Change.LIVE
+        return Change.REBUILD
 
     @property
     def required(self) -> bool:
@@ -118,7 +140,7 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter('min_frames', _P, _INT, 3, 'publish a track from this many frames on', low=1, high=1000),
     Parameter('max_tracks', _P, _INT, 300, 'most tracks kept at once', low=1, high=5000),
     Parameter('max_frame_gap', _P, _D, 1.0, 'this long without a frame ends the live tracks (their pixels are '
-              'stale)', 's', 0.01, 3600.0),
+              'stale)', 's', 0.01, 3600.0, change=Change.LIVE),
     # pairing of the cameras' images (time_jump: the pipeline's too)
     Parameter('slop', _Q, _D, 0.01, 'approximate-time pairing: most stamp difference within a frame', 's',
               0.0, 1.0),
