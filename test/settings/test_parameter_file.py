@@ -80,3 +80,23 @@ def test_a_namespaced_node_key_is_found_as_rcl_would_match_it(tmp_path: Path, re
         f = tmp_path / 'p.yaml'
         f.write_text(base.replace('\ntriangulation_node:', f'\n{key}:'))
         assert read_parameter_file(f, node_name='triangulation_node') == plain
+
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize(('old', 'new', 'message'), [
+    ('index: 1.333', 'index:', 'parameter water.index has no value'),
+    ('position: [-0.1375, 0.0, 0.0]', 'position: [-0.1375, 0, 0]', 'parameter left.position mixes integers and '
+     'decimals'),
+])
+def test_what_rcl_would_refuse_is_refused_by_every_reader(tmp_path: Path, old: str, new: str, message: str) -> None:
+    """An empty value (before: silently the default) and a list of ints and floats (rcl: "Sequence should
+    be of same type") are one ParameterError naming the parameter, for replay as for the node."""
+    from wavy_triangulation.settings.settings import load_settings
+    text = (REPO / 'config' / 'pool_rig.yaml').read_text()
+    assert old in text
+    path = tmp_path / 'p.yaml'
+    path.write_text(text.replace(old, new, 1))
+    with pytest.raises(ParameterError, match=message):
+        load_settings(path)
