@@ -99,3 +99,18 @@ def test_a_parameter_file_that_is_not_utf8_is_named(tmp_path: Path, capsys: pyte
     assert _replay(POOL, tmp_path / 'out', params) == 2
     err = _error(capsys)
     assert str(params) in err and 'UTF-8' in err
+
+
+def test_every_camera_info_refused_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A bag whose CameraInfos are all invalid (fx = 0): no camera can be built, no frame is measured;
+    before, such a run said '0 estimates published' and exited 0."""
+    def zero_fx(topic: str, msg):  # type: ignore[no-untyped-def]
+        if topic.endswith('camera_info'):
+            k = np.array(msg.k, dtype=np.float64)
+            k[0] = 0.0
+            return dataclasses.replace(msg, k=k)
+        return msg
+    bad = _copy(tmp_path, 'no_lens', zero_fx)
+    assert _replay(bad, tmp_path / 'out') == 2
+    line = _error(capsys)
+    assert 'none of the 30 frames could be processed' in line, line

@@ -277,11 +277,13 @@ class Pipeline:
             return est
         try:
             ready = self._cameras_for(frame, problems)
-        except (GeometryError, ValueError) as exc:  # ValueError: rig.build_cameras, until it raises a kind
+        except GeometryError as exc:  # e.g. a water height from pressure below a camera
             problems.append(f'cannot build the cameras: {exc}')
             ready = False
-        if not ready:
-            return FrameEstimates.empty(stamp, problems)
+        if not ready:  # no cameras, no measurement
+            est = FrameEstimates.empty(stamp, problems)
+            est.measured = False
+            return est
         if any(im is None for im in frame.images):  # undecodable: the reader already said why
             if not frame.problems:
                 problems.append('a camera image is missing from this frame: frame skipped')

@@ -75,7 +75,8 @@ def test_groups_are_read_from_the_file_values() -> None:
     ('right.housing.distances', [-0.005, 0.008], 'parameters right.housing.*'),
     ('left.rpy', [0.0, 'x', 0.0], 'parameter left.rpy must be a list of numbers'),
     ('left.distortion.covariance', [1.0, 2.0, 2.0, 1.0], 'parameters left.distortion.covariance'),
-    ('cameras', [], 'parameter cameras must name at least one camera'),
+    ('cameras', [], 'parameter cameras must name at least two cameras'),
+    ('cameras', ['left'], 'parameter cameras must name at least two cameras'),
     ('cameras', ['left', 'left'], 'parameter cameras has duplicate names'),
     ('cameras', ['left', 'water'], "parameter cameras: 'water' cannot be a camera name"),
     ('frame_id', 3, 'parameter frame_id must be a string, got 3'),
@@ -97,7 +98,8 @@ def test_rules_between_parameters() -> None:
     with pytest.raises(ParameterError, match=r'^parameter right\.position is missing$'):
         settings_from_dotted(params)
     # the housing's default indices are the water's own: a bare lens is in the water
-    s = settings_from_dotted({'cameras': ['left'], 'left.position': [0.0, 0.0, 0.0], 'water.index': 1.34})
+    s = settings_from_dotted({'cameras': ['left', 'right'], 'left.position': [0.0, 0.0, 0.0],
+                              'right.position': [0.2, 0.0, 0.0], 'water.index': 1.34})
     assert s.rig.cameras[0].housing.indices == (1.34,) and s.rig.cameras[0].housing.distances == ()
 
 
@@ -124,7 +126,7 @@ def test_ros_own_parameters_are_allowed() -> None:
 
 
 def test_distortion_parameters_are_read() -> None:
-    base = {'cameras': ['left'], 'left.position': [0.0, 0.0, 0.0]}
+    base = {'cameras': ['left', 'right'], 'left.position': [0.0, 0.0, 0.0], 'right.position': [0.2, 0.0, 0.0]}
     cam = settings_from_dotted(base).rig.cameras[0]
     assert cam.distortion.kind.value == 'mixture' and np.allclose(cam.distortion.covariance, np.eye(2) * 9.0)
     cam = settings_from_dotted({**base, 'left.distortion.covariance': [4.0, 1.0, 1.0, 2.0],
@@ -157,7 +159,8 @@ def test_the_table_is_the_source_of_the_defaults() -> None:
     assert params.time_jump_s == BY_NAME['time_jump'].default and params.max_gap_s == BY_NAME['max_frame_gap'].default
     assert pairer.slop_ns == round(BY_NAME['slop'].default * 1e9) and pairer.queue_size == BY_NAME['queue_size'].default
     assert pairer.jump_ns == round(BY_NAME['time_jump'].default * 1e9)
-    minimal = settings_from_dotted({'cameras': ['c'], 'c.position': [0.0, 0.0, 0.0]})
+    minimal = settings_from_dotted({'cameras': ['c', 'd'], 'c.position': [0.0, 0.0, 0.0],
+                                    'd.position': [0.2, 0.0, 0.0]})
     for p in PARAMETERS:
         name = f'c.{p.name}' if p.group is Group.CAMERA else p.name
         if p.default is not None and name != 'cameras':

@@ -157,8 +157,8 @@ def _camera_names(dotted: Mapping[str, Any]) -> list[str]:
     param = BY_NAME['cameras']
     given = dotted.get('cameras')
     names = param.default if given is None else check_value(param, 'cameras', given)
-    if not names:
-        raise ParameterError('parameter cameras must name at least one camera, got []')
+    if len(names) < 2:  # triangulation: the pipeline needs two views at least
+        raise ParameterError(f'parameter cameras must name at least two cameras, got {names}')
     if len(set(names)) != len(names):
         raise ParameterError(f'parameter cameras has duplicate names: {names}')
     reserved = {n.partition('.')[0] for n in BY_NAME}
