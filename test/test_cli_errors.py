@@ -120,6 +120,17 @@ def test_an_output_error_a_refused_output(tmp_path: Path) -> None:
         plan_output(mine)
 
 
+def test_an_output_error_a_report_into_a_file(tmp_path: Path) -> None:
+    """``report --output`` naming a file: one line naming it (before: "[Errno 17] File exists")."""
+    out = tmp_path / 'out'
+    assert _cli('replay', POOL, '--params', PARAMS, '--output', out, '--quiet').returncode == 0
+    plain = tmp_path / 'plainfile'
+    plain.write_text('mine')
+    result = _cli('report', out, '--output', plain)
+    _one_error_line(result, 'report', f'--output {plain}: cannot write the report there')
+    assert plain.read_text() == 'mine'
+
+
 def test_a_geometry_error_a_housing_index_below_one(tmp_path: Path) -> None:
     scenario = tmp_path / 'leaky.yaml'
     scenario.write_text(TINY.read_text().replace(

@@ -106,9 +106,8 @@ def _run(argv: Sequence[str] | None, command: str | None) -> int:
         _stderr(f'wavy-triangulation {args.command}: error: {exc}')
         return 2
     except OSError as exc:
-        # a file-system failure the user caused (a missing or unreadable file, a full disk): the
-        # files this package opens convert it where they open them, but rig.read_parameter_file
-        # still raises FileNotFoundError and the libraries (rosbags, OpenCV) raise their own
+        # a file-system failure in a library's own open (rosbags, OpenCV, matplotlib): the files this
+        # package opens are converted to InputError / OutputError naming the path where they are opened
         _stderr(f'wavy-triangulation {args.command}: error: {exc}')
         return 2
 

@@ -3,7 +3,8 @@
 Every error the package raises on purpose -- bad settings, unusable input, a geometry that
 cannot be built, an output that cannot be written -- is a :class:`WavyError`, with a message
 of one line naming what is wrong. The entry points (``cli``, the node's ``main``) catch
-``WavyError`` and nothing broader: anything else is a bug and gives a traceback.
+``WavyError`` -- and ``cli`` a library's ``OSError`` (a file rosbags or OpenCV could not open)
+-- and nothing broader: anything else is a bug and gives a traceback.
 
 Subpackages raise these kinds (or a subclass of one, defined next to the code that raises
 it: ``bag.errors.BagTruncatedError``, ``calibration.errors.CalibrationError``, ...).

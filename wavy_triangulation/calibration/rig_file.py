@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..errors import OutputError
+
 from ..rig import rotation_from_rpy
 from ..settings.parameter_file import flatten_parameters
 from ..settings.settings import settings_from_dotted
@@ -77,7 +79,10 @@ def write_rig_file(path: str | Path, cameras: Sequence[CalibratedCamera], *, wat
     tree = rig_parameters(cameras, water_index=water_index, surface_height=surface_height, **kwargs)  # type: ignore
     out = Path(path)
     comment = ''.join(f'# {line}\n' for line in header.splitlines()) if header else ''
-    out.write_text(comment + yaml.safe_dump(tree, sort_keys=False, default_flow_style=None))
+    try:
+        out.write_text(comment + yaml.safe_dump(tree, sort_keys=False, default_flow_style=None))
+    except OSError as exc:
+        raise OutputError(f'{out}: cannot write the rig file there ({exc.strerror or exc})') from None
     return out
 
 

@@ -17,11 +17,14 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
+from ..errors import OutputError
 from ..report import plots
-from ..report.ground_truth import birth_truth, error_table
-from ..report.output_bag import read_output_bag
-from ..report.summary import NOMINAL_COVERAGE, Sources, build_report, stdout_text, summary_markdown
-from ..report.truth_file import load_truth
+from ..report.ground_truth import ErrorTable, birth_truth, error_table
+from ..report.output_bag import OutputFrames, read_output_bag
+from ..report.summary import NOMINAL_COVERAGE, Report, Sources, build_report, stdout_text, summary_markdown
+from ..report.truth_file import GroundTruth, load_truth
 from ..report.truth_match import camera_info_topics, check_truth_matches
 
 
@@ -50,15 +53,24 @@ def run(args: argparse.Namespace) -> int:
     if args.output:
         src = Sources.of(frames, str(args.bag), args.params, truth, match)
         out = Path(args.output)
-        out.mkdir(parents=True, exist_ok=True)
-        plots.points_with_boxes(frames, out / 'points_and_boxes.png', src.name, truth, truth_points)
-        plots.uncertainty_over_time(frames, out / 'uncertainty_over_time.png', src.name)
-        written = ['points_and_boxes.png', 'uncertainty_over_time.png']
-        if table is not None:
-            plots.error_vs_frames(table, out / 'error_vs_frames.png', src.name,
-                                  truth.autocorrelation if truth else (), NOMINAL_COVERAGE)
-            written.append('error_vs_frames.png')
-        (out / 'summary.md').write_text(summary_markdown(report, src, frames, written), encoding='utf-8')
-        (out / 'summary.json').write_text(json.dumps(report.numbers, indent=1))
-        print(f'wrote {out}/summary.md, summary.json and {", ".join(written)}')
+        try:
+            _write_report(out, frames, report, table, src, truth, truth_points)
+        except OSError as exc:
+            raise OutputError(f'--output {out}: cannot write the report there ({exc.strerror or exc})') from None
     return 0
+
+
+def _write_report(out: Path, frames: OutputFrames, report: Report, table: ErrorTable | None, src: Sources,
+                  truth: GroundTruth | None, truth_points: dict[int, np.ndarray] | None) -> None:
+    """The plots, ``summary.md`` and ``summary.json`` into ``out`` (made if missing)."""
+    out.mkdir(parents=True, exist_ok=True)
+    plots.points_with_boxes(frames, out / 'points_and_boxes.png', src.name, truth, truth_points)
+    plots.uncertainty_over_time(frames, out / 'uncertainty_over_time.png', src.name)
+    written = ['points_and_boxes.png', 'uncertainty_over_time.png']
+    if table is not None:
+        plots.error_vs_frames(table, out / 'error_vs_frames.png', src.name,
+                              truth.autocorrelation if truth else (), NOMINAL_COVERAGE)
+        written.append('error_vs_frames.png')
+    (out / 'summary.md').write_text(summary_markdown(report, src, frames, written), encoding='utf-8')
+    (out / 'summary.json').write_text(json.dumps(report.numbers, indent=1))
+    print(f'wrote {out}/summary.md, summary.json and {", ".join(written)}')
