@@ -29,3 +29,13 @@ def test_aliases_in_an_intrinsics_file_are_refused_naming_it(tmp_path: Path) -> 
     with pytest.raises(IntrinsicsError, match='anchor &k') as err:
         read_intrinsics(path)
     assert str(path) in str(err.value)
+
+
+def test_a_malformed_opencv_file_is_one_line_naming_it(tmp_path: Path) -> None:
+    """OpenCV's FileStorage parser raising (a SystemError with the cv2.error inside) is an IntrinsicsError
+    naming the file, not a traceback."""
+    path = tmp_path / 'cam.yaml'
+    path.write_text('%YAML:1.0\n---\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [1,2\n')
+    with pytest.raises(IntrinsicsError, match='not a readable OpenCV FileStorage file') as err:
+        read_intrinsics(path)
+    assert str(path) in str(err.value) and '\n' not in str(err.value)

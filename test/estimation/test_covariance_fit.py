@@ -26,7 +26,7 @@ from wavy_triangulation.estimation.synthetic_tracks import (
     pool_rig,
     random_points,
 )
-from wavy_triangulation.errors import InputError
+from wavy_triangulation.errors import InputError, ParameterError
 
 SX, SY, CORR = 6.0, 4.0, 0.3
 TRUE_COV = np.array([[SX * SX, CORR * SX * SY], [CORR * SX * SY, SY * SY]])
@@ -277,7 +277,7 @@ def test_collinear_distortion_is_singular() -> None:
     ({'max_iter': 0}, r'max_iter must be a positive integer'),
 ])
 def test_bad_options(kwargs: dict, pattern: str) -> None:
-    with pytest.raises((ValueError, InputError), match=pattern):
+    with pytest.raises((ValueError, InputError, ParameterError), match=pattern):
         fit_distortion(GOOD, **kwargs)
 
 

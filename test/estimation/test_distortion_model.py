@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from wavy_triangulation.errors import ParameterError
 from scipy.stats import multivariate_normal
 
 from wavy_triangulation.estimation import DistortionModel, uncertainty_threshold
@@ -64,5 +66,5 @@ def test_threshold_matches_eq_33() -> None:
     ({'tail_scale': 1.0}, 'tail_scale'),
 ])
 def test_invalid_parameters_are_named(kwargs: dict, named: str) -> None:
-    with pytest.raises(ValueError, match=named):
+    with pytest.raises(ParameterError, match=named):  # a setting, named
         DistortionModel(**kwargs)

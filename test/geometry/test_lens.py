@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from wavy_triangulation.errors import InputError
+from wavy_triangulation.errors import GeometryError, InputError
 from wavy_triangulation.geometry.lens import LensModel
 
 REPO = Path(__file__).resolve().parents[2]
@@ -352,7 +352,7 @@ def test_real_inair_kannala_brandt_round_trip() -> None:
 def test_invalid_parameters_name_the_field(kwargs: dict, pattern: str) -> None:
     args = dict(K=K_TEST, D=PLUMB_BOB, model='plumb_bob', width=640, height=480)
     args.update(kwargs)
-    with pytest.raises(ValueError, match=pattern):
+    with pytest.raises(GeometryError, match=pattern):  # a lens that cannot be built: one kind
         LensModel(**args)
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..bag.reader import read_messages
-from ..errors import InputError, WavyError
+from ..errors import InputError
 from ..geometry import LensModel
 
 
@@ -39,7 +39,7 @@ def intrinsics_from_bag(bag: str | Path, info_topics: Sequence[str]) -> list[Len
                              'camera\'s in-air intrinsics with --intrinsics')
         try:
             lenses.append(LensModel.from_camera_info(info))
-        except (ValueError, WavyError) as exc:  # LensModel's checks of the message's fields
+        except InputError as exc:  # LensModel's checks of the message's fields
             raise InputError(f'{bag}: the CameraInfo on {topic} is not usable ({exc}): give the camera\'s '
                              'in-air intrinsics with --intrinsics') from None
     return lenses

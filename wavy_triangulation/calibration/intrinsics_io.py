@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from .. import yaml_io
-from ..errors import InputError, WavyError
+from ..errors import GeometryError, InputError
 from ..geometry import LensModel
 
 
@@ -76,7 +76,12 @@ def _block(doc: dict, name: str, path: Path, size: int | None = None) -> np.ndar
 
 
 def _from_filestorage(path: Path, *, key: str, width: int | None, height: int | None) -> LensModel:
-    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except (cv2.error, SystemError) as exc:  # OpenCV's parser: a malformed file raises, or returns NULL with one set
+        cause = exc.__cause__ or exc.__context__ or exc
+        reason = getattr(cause, 'err', None) or 'malformed'
+        raise IntrinsicsError(f'{path}: not a readable OpenCV FileStorage file (OpenCV: {reason})') from None
     if not fs.isOpened():
         raise IntrinsicsError(f'{path}: OpenCV cannot open it as a FileStorage file')
     try:
@@ -120,5 +125,5 @@ def _lens(k: np.ndarray, d: np.ndarray, model: str, width: Any, height: Any, pat
         model = 'rational_polynomial' if d.size == 8 else model
     try:
         return LensModel(k, d, model, int(width), int(height))
-    except (ValueError, WavyError) as exc:  # LensModel's checks of the file's values
+    except GeometryError as exc:  # LensModel's checks of the file's values
         raise IntrinsicsError(f'{path}: {exc}') from None

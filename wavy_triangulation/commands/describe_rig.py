@@ -50,7 +50,7 @@ def _first_messages(bag: str, rig: RigConfig, pressure_topic: str | None,
         elif by_topic[item.topic] not in lenses:
             try:
                 lenses[by_topic[item.topic]] = LensModel.from_camera_info(item.message)
-            except (ValueError, InputError) as exc:  # LensModel's checks of the message's fields
+            except InputError as exc:  # LensModel's checks of the message's fields
                 raise InputError(f'{item.topic}: CameraInfo refused: {exc}') from None
         if len(lenses) == len(by_topic) and (pressure is not None or pressure_topic is None):
             break

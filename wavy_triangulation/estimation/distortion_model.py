@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..geometry.checks import ValueEquality, finite_array
 
 
@@ -41,20 +42,23 @@ class DistortionModel(ValueEquality):
     tail_scale: float = 7.0
 
     def __post_init__(self) -> None:
-        cov = finite_array(self.covariance, name='DistortionModel.covariance', shape=(2, 2)).copy()
+        try:
+            cov = finite_array(self.covariance, name='DistortionModel.covariance', shape=(2, 2)).copy()
+        except ValueError as exc:  # a setting (a parameter file's, learn-distortion's), not our own call
+            raise ParameterError(str(exc)) from None
         if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-12) or np.linalg.eigvalsh(cov)[0] <= 0.0:
-            raise ValueError(f'DistortionModel.covariance must be symmetric positive definite, got {cov.tolist()}')
+            raise ParameterError(f'DistortionModel.covariance must be symmetric positive definite, got {cov.tolist()}')
         cov = 0.5 * (cov + cov.T)
         cov.setflags(write=False)
         object.__setattr__(self, 'covariance', cov)
         try:
             object.__setattr__(self, 'kind', DistortionKind(self.kind))
         except ValueError:
-            raise ValueError(f"DistortionModel.kind must be 'gaussian' or 'mixture', got {self.kind!r}") from None
+            raise ParameterError(f"DistortionModel.kind must be 'gaussian' or 'mixture', got {self.kind!r}") from None
         if not 0.0 < float(self.alpha) <= 1.0:
-            raise ValueError(f'DistortionModel.alpha must be in (0, 1], got {self.alpha}')
+            raise ParameterError(f'DistortionModel.alpha must be in (0, 1], got {self.alpha}')
         if not float(self.tail_scale) > 1.0:
-            raise ValueError(f'DistortionModel.tail_scale must be > 1, got {self.tail_scale}')
+            raise ParameterError(f'DistortionModel.tail_scale must be > 1, got {self.tail_scale}')
         prec = np.linalg.inv(cov)
         prec.setflags(write=False)
         object.__setattr__(self, '_precision', prec)

@@ -45,47 +45,55 @@ _NEWTON_STEPS = 2
 _ROUND_TRIP_TOL_PX = 1e-6  # undistorted pixels whose re-projection misses by more are NaN
 
 
+def _checked(values: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    """``finite_array`` of a lens field, its refusal a GeometryError (a lens that cannot be built)."""
+    try:
+        return finite_array(values, name=name, shape=shape)
+    except ValueError as exc:
+        raise GeometryError(str(exc)) from None
+
+
 def _validated(K: Any, D: Any, model: Any, width: Any, height: Any,
                names: tuple[str, str, str, str, str]) -> tuple[np.ndarray, np.ndarray, str, int, int]:
-    """Check every field; ``names`` label the fields in the error messages."""
+    """Check every field (GeometryError naming it); ``names`` label the fields in the messages."""
     nk, nd, nm, nw, nh = names
     if not isinstance(model, str) or model not in MODELS:
-        raise ValueError(f'{nm}: unknown distortion_model {model!r} (expected one of {sorted(MODELS)})')
-    K = finite_array(K, name=nk, shape=(3, 3)).copy()
+        raise GeometryError(f'{nm}: unknown distortion_model {model!r} (expected one of {sorted(MODELS)})')
+    K = _checked(K, nk, (3, 3)).copy()
     for label, f in (('fx', K[0, 0]), ('fy', K[1, 1])):
         if not f > 0:
-            raise ValueError(f'{nk}: {label} must be > 0, got {float(f):g}')
+            raise GeometryError(f'{nk}: {label} must be > 0, got {float(f):g}')
     if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
-        raise ValueError(f'{nk}: must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}')
+        raise GeometryError(f'{nk}: must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}')
     if np.ndim(D) == 2 and 1 in np.shape(D):
         D = np.reshape(D, -1)  # OpenCV calibration returns (1, n)
-    D = finite_array(D, name=nd, shape=(-1,))
+    D = _checked(D, nd, (-1,))
     if D.size not in MODELS[model]:
         wanted = {'plumb_bob': 'at most 5', 'rational_polynomial': '8 (or 0)', 'equidistant': '4'}[model]
-        raise ValueError(f'{nd}: {model} takes {wanted} coefficients, got {D.size}')
+        raise GeometryError(f'{nd}: {model} takes {wanted} coefficients, got {D.size}')
     D = np.concatenate([D, np.zeros(_PADDED[model] - D.size)])
     for name, value in ((nw, width), (nh, height)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
             shown = value.item() if isinstance(value, np.generic) else value  # no np.int64(...) in messages
-            raise ValueError(f'{name}: must be a positive integer, got {shown!r}')
+            raise GeometryError(f'{name}: must be a positive integer, got {shown!r}')
     K.flags.writeable = False
     D.flags.writeable = False
     return K, D, model, int(width), int(height)
 
 
 def _camera_info_fields(info: Any) -> tuple[np.ndarray, np.ndarray, str, int, int]:
-    """The validated ``K, D, model, width, height`` of a CameraInfo (ValueError names the field)."""
+    """The validated ``K, D, model, width, height`` of a CameraInfo (InputError names the field)."""
     values = {}
     for field in ('k', 'd', 'distortion_model', 'width', 'height'):
         if not hasattr(info, field):
-            raise ValueError(f'CameraInfo.{field} missing (not a sensor_msgs/CameraInfo? got a '
+            raise InputError(f'CameraInfo.{field} missing (not a sensor_msgs/CameraInfo? got a '
                              f'{type(info).__name__})')
         values[field] = getattr(info, field)
     try:
         k, d = list(values['k']), list(values['d'])
     except TypeError as exc:
-        raise ValueError(f'CameraInfo.k and CameraInfo.d must be sequences: {exc}') from exc
-    k = finite_array(k, name='CameraInfo.k', shape=(9,)).reshape(3, 3)
+        raise InputError(f'CameraInfo.k and CameraInfo.d must be sequences: {exc}') from None
+    k = _checked(k, 'CameraInfo.k', (9,)).reshape(3, 3)
     model = values['distortion_model']
     if model == '' and len(d) == 0:
         model = 'plumb_bob'
@@ -134,7 +142,7 @@ class LensModel(ValueEquality):
         """
         try:
             return cls(*_camera_info_fields(info))
-        except (ValueError, GeometryError) as exc:  # the field checks' kinds: here, a bad message
+        except GeometryError as exc:  # the field checks: here, a bad message
             raise InputError(str(exc)) from None
 
     @classmethod

@@ -220,7 +220,7 @@ def _rig(values: Mapping[str, Any]) -> RigConfig:
             distortion = DistortionModel(covariance=np.asarray(values[p + 'distortion.covariance']).reshape(2, 2),
                                          kind=values['distortion.kind'], alpha=values['distortion.alpha'],
                                          tail_scale=values['distortion.tail_scale'])
-        except ValueError as exc:  # DistortionModel's own checks (not positive definite, ...)
+        except ParameterError as exc:  # DistortionModel's own checks (not positive definite, ...)
             raise ParameterError(f'parameters {p}distortion.covariance / distortion.*: {exc}') from None
         position = np.asarray(values[p + 'position'], dtype=np.float64)
         if position[2] >= water.surface_height:
