@@ -145,3 +145,12 @@ def _shown(path: str) -> str:
 
 def _size(n: int) -> str:
     return f'{n >> 20} MB' if n >= 1 << 20 and n % (1 << 20) == 0 else f'{n} bytes'
+
+
+def yaml_problem(exc: yaml.YAMLError) -> str:
+    """A YAML error in one line: what went wrong and where (``line L, column C``)."""
+    if isinstance(exc, yaml.MarkedYAMLError) and exc.problem:
+        mark = exc.problem_mark
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
+        return f'{exc.problem}{where}'
+    return next((line.strip() for line in str(exc).splitlines() if line.strip()), type(exc).__name__)

@@ -22,6 +22,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import yaml
 
 from .. import yaml_io
 from ..errors import GeometryError, InputError
@@ -52,8 +53,8 @@ def read_intrinsics(path: str | Path, *, key: str = '', width: int | None = None
         doc = yaml_io.checked_load(text, str(p))  # no aliases: np.asarray would expand them
     except yaml_io.YamlRejected as exc:
         raise IntrinsicsError(str(exc)) from None
-    except Exception as exc:  # noqa: BLE001 - any YAML error is one line
-        raise IntrinsicsError(f'{p}: not YAML: {str(exc).splitlines()[0]}') from None
+    except yaml.YAMLError as exc:
+        raise IntrinsicsError(f'{p}: not YAML: {yaml_io.yaml_problem(exc)}') from None
     if not isinstance(doc, dict) or 'camera_matrix' not in doc:
         raise IntrinsicsError(f'{p}: no camera_matrix (expected a ROS camera_calibration YAML file)')
     k = _block(doc, 'camera_matrix', p, size=9).reshape(3, 3)

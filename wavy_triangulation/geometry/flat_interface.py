@@ -115,7 +115,7 @@ class FlatInterface(ValueEquality):
             ``(t, s)``: the Newton variable and the lateral distance from the
             foot of ``V`` to the refraction point ``S``.
         """
-        l_a, lb_r, one_r2 = self._newton_terms(h, big_h)
+        l_a, lb_r, one_r2 = self.newton_terms(h, big_h)
         t = rho / (l_a + lb_r) if t_init is None else np.asarray(t_init, dtype=np.float64)
         for _ in range(max_iters):
             t, step = newton_step(t, l_a, lb_r, one_r2, rho)
@@ -123,7 +123,7 @@ class FlatInterface(ValueEquality):
                 break
         return t, self.lateral_offset(t, h)
 
-    def _newton_terms(self, h: np.ndarray, big_h: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    def newton_terms(self, h: np.ndarray, big_h: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """``(L_a, L_b r, 1 - r^2)`` of ``G`` for this pair of media."""
         r = min(self.mu_near, self.mu_far) / max(self.mu_near, self.mu_far)
         if self.mu_near <= self.mu_far:

@@ -220,7 +220,7 @@ class RefractiveCamera(ValueEquality):
             z_c = housing.axis_crossing(p)
             h = h_c - z_c * a_n
             rho = np.sqrt(np.maximum(a1 - z_c * (2.0 * a2 - z_c * la2), 0.0))
-            l_a, lb_r, one_r2 = iface._newton_terms(h, big_h)
+            l_a, lb_r, one_r2 = iface.newton_terms(h, big_h)
             if t is None:  # paraxial start, polished once: its error would lag p
                 t, _ = newton_step(rho / (l_a + lb_r), l_a, lb_r, one_r2, rho)
             t, step = newton_step(t, l_a, lb_r, one_r2, rho)
@@ -252,7 +252,7 @@ class RefractiveCamera(ValueEquality):
         z_c = housing.axis_crossing(p)
         h = h_c - z_c * a_n
         rho = np.sqrt(np.maximum(a1 - z_c * (2.0 * a2 - z_c * la2), 0.0))
-        l_a, lb_r, one_r2 = iface._newton_terms(h, big_h)
+        l_a, lb_r, one_r2 = iface.newton_terms(h, big_h)
         t, _ = newton_step(t, l_a, lb_r, one_r2, rho)
         s = iface.lateral_offset(t, h)
         # water direction w = (h N + s e_h) / |.|, e_h the unit lateral direction

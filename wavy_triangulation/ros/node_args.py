@@ -91,8 +91,8 @@ def argument_problem(args: NodeArguments) -> str | None:
             return f'parameter file {path} not found'
         try:  # before rcl parses it: rcl expands aliases and hangs on huge lists (yaml_io)
             yaml_io.read_checked(path)
-        except yaml.YAMLError:
-            return f'parameter file {path} is not valid YAML'
+        except yaml.YAMLError as exc:
+            return f'parameter file {path} is not valid YAML ({yaml_io.yaml_problem(exc)})'
         except (InputError, OSError) as exc:  # refused by yaml_io (too large, aliases, not UTF-8), or unreadable
             return str(exc).splitlines()[0]
     return None

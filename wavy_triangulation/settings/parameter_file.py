@@ -59,7 +59,7 @@ def read_parameter_file(path: str | Path, *, node_name: str | None = None) -> di
     except OSError as exc:
         raise ParameterError(f'{path}: cannot be read ({exc.strerror or exc})') from None
     except yaml.YAMLError as exc:
-        raise ParameterError(f'{path}: not valid YAML ({_yaml_problem(exc)})') from None
+        raise ParameterError(f'{path}: not valid YAML ({yaml_io.yaml_problem(exc)})') from None
     except InputError as exc:  # yaml_io's refusals (aliases, sizes, not UTF-8) name the file already
         raise ParameterError(str(exc)) from None
     if not isinstance(doc, Mapping) or not doc:
@@ -109,12 +109,3 @@ def node_key(keys: Iterable[str], node_name: str | None) -> str:
     if len(matches) == 1:
         return matches[0]
     raise ParameterError(f'no ros__parameters for node {node_name!r} (found {", ".join(sorted(keys)) or "none"})')
-
-
-def _yaml_problem(exc: yaml.YAMLError) -> str:
-    """A YAML error in one line: what went wrong and where (``line L, column C``)."""
-    if isinstance(exc, yaml.MarkedYAMLError) and exc.problem:
-        mark = exc.problem_mark
-        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
-        return f'{exc.problem}{where}'
-    return next((line.strip() for line in str(exc).splitlines() if line.strip()), type(exc).__name__)

@@ -206,7 +206,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     except OSError as exc:
         raise InputError(f'{path}: cannot be read ({exc.strerror or exc})') from None
     except yaml.YAMLError as exc:
-        raise InputError(f'{path}: not valid YAML ({exc})') from None
+        raise InputError(f'{path}: not valid YAML ({yaml_io.yaml_problem(exc)})') from None
     try:
         return scenario_from_spec(spec, default_name=path.stem)
     except WavyError as exc:  # a value of the file: an InputError, or a GeometryError of its rig
