@@ -152,3 +152,18 @@ def test_a_bug_in_the_pipeline_gives_its_traceback(tmp_path: Path, monkeypatch: 
         main(['replay', str(POOL), '--params', str(PARAMS), '--output', str(tmp_path / 'out'), '--quiet'])
     err = capsys.readouterr().err
     assert 'input ended early' not in err and 'error:' not in err, err
+
+
+@pytest.mark.parametrize(('args', 'said'), [
+    (['--fix-layers', '7', '--distances', '0.005', '0.008'], '--fix-layers 7: the port has layers 0 to 1'),
+    (['--indices', '1', '0.5', '1.33'], '--indices / --distances: FlatPortHousing.indices must all be >= 1'),
+    (['--surface-height', '200'], '--surface-height = 200.0 is out of range'),
+    (['--indices', '1.0', '1.49', '2.5'], '--indices (the last, the water) = 2.5 is out of range'),
+])
+def test_calibrate_checks_the_port_before_reading_the_bag(tmp_path: Path, args: list[str], said: str) -> None:
+    """A mistake in the port's arguments is one line at once, not after minutes of calibration (before:
+    an IndexError traceback, or a misleading 'no feasible port' at the end)."""
+    result = _cli('calibrate', REPO / 'bags' / 'checkerboard', '--board', '10x8', '--square', '0.03',
+                  '--output', tmp_path / 'rig.yaml', *args)
+    _one_error_line(result, 'calibrate', said)
+    assert not (tmp_path / 'rig.yaml').exists()

@@ -35,7 +35,7 @@ def test_calibrate_runs_without_intrinsics_files(tmp_path: Path) -> None:
                 '0.008', '--fix-layers', '1', '--max-poses', '3', '--quiet', '--output', str(out))
     assert done.returncode == 0, done.stderr
     assert 'in-air intrinsics from the bag' in done.stderr and '/stereo/left/camera_info' in done.stderr
-    params = yaml.safe_load(out.read_text())['triangulation_node']['ros__parameters']
+    params = yaml.safe_load(out.read_text())['/**/triangulation_node']['ros__parameters']
     assert params['cameras'] == ['left', 'right']
 
 

@@ -52,7 +52,7 @@ def rpy_from_rotation(rot: np.ndarray) -> np.ndarray:
 
 
 def rig_parameters(cameras: Sequence[CalibratedCamera], *, water_index: float, surface_height: float,
-                   frame_id: str = 'rig', node: str = 'triangulation_node', air_index: float = 1.0) -> dict:
+                   frame_id: str = 'rig', node: str = '/**/triangulation_node', air_index: float = 1.0) -> dict:
     """The parameter tree (module docstring), checked by :func:`settings.settings.settings_from_dotted`."""
     centres = np.array([c.centre for c in cameras], dtype=np.float64)
     origin = centres.mean(axis=0)

@@ -45,8 +45,10 @@ from ..calibration.intrinsics_io import read_intrinsics
 from ..calibration.rig_calibration import calibrate_rig
 from ..calibration.rig_file import CalibratedCamera, write_rig_file
 from ..calibration.uncertainty import PortUncertainty
-from ..errors import ParameterError
+from ..errors import GeometryError, ParameterError
 from ..geometry import FlatPortHousing
+from ..settings.settings import check_value
+from ..settings.table import BY_NAME, default
 
 _UNDETERMINED_REL = 0.1  # a thickness standard error above 10 % is worth a warning
 
@@ -61,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--cameras', nargs='+', default=['left', 'right'], help='camera names (default left right)')
     parser.add_argument('--topics', nargs='+', default=None,
                         help='image topic per camera (default /stereo/<camera>/image_raw[/compressed])')
-    parser.add_argument('--indices', nargs='+', type=float, default=[1.0, 1.49, 1.333],
+    parser.add_argument('--indices', nargs='+', type=float, default=[1.0, 1.49, default('water.index')],
                         help='refractive indices of the port, camera medium first, outside last')
     parser.add_argument('--distances', nargs='+', type=float, default=None,
                         help='nominal layer thicknesses (m), camera side first: a start for the refinement')
@@ -73,19 +75,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='rig extrinsics from the refined board poses (default), or the varifocal 16-point '
                              'linear method refined by the refractive reprojection error (~35 s for 12 shared poses)')
     parser.add_argument('--max-poses', type=int, default=None, help='use only the first N board poses')
-    parser.add_argument('--surface-height', type=float, default=0.15,
+    parser.add_argument('--surface-height', type=float, default=default('water.surface_height'),
                         help='water surface above the rig origin for the parameter file (m; pressure replaces it)')
     parser.add_argument('--output', required=True, help='parameter file to write')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
 
 
+def _check_port_arguments(args: argparse.Namespace) -> None:
+    """--indices, --distances, --fix-layers and --surface-height checked before the bag is read (a mistake
+    must not end a calibration of minutes), in the words of the parameters they become."""
+    if args.distances is not None and len(args.distances) != len(args.indices) - 1:
+        raise ParameterError(f'--distances needs {len(args.indices) - 1} thicknesses for {len(args.indices)} indices')
+    try:
+        FlatPortHousing(distances=tuple(args.distances or [0.01] * (len(args.indices) - 1)),
+                        indices=tuple(args.indices))
+    except GeometryError as exc:
+        raise ParameterError(f'--indices / --distances: {exc}') from None
+    check_value(BY_NAME['water.index'], '--indices (the last, the water)', args.indices[-1])
+    check_value(BY_NAME['water.surface_height'], '--surface-height', args.surface_height)
+    if args.fix_layers and args.distances is None:
+        raise ParameterError('--fix-layers needs --distances (the thicknesses to keep)')
+    bad = [n for n in args.fix_layers if not 0 <= n < len(args.indices) - 1]
+    if bad:
+        raise ParameterError(f'--fix-layers {" ".join(map(str, bad))}: the port has layers 0 to '
+                             f'{len(args.indices) - 2} (0 = camera side)')
+
+
 def run(args: argparse.Namespace) -> int:
     board = Board.parse(args.board, args.square)
+    _check_port_arguments(args)
     if args.intrinsics is not None and len(args.intrinsics) != len(args.cameras):
         raise ParameterError(f'{len(args.intrinsics)} intrinsics files for {len(args.cameras)} cameras '
                              f'({", ".join(args.cameras)})')
-    if args.distances is not None and len(args.distances) != len(args.indices) - 1:
-        raise ParameterError(f'--distances needs {len(args.indices) - 1} thicknesses for {len(args.indices)} indices')
     candidates = [[t] for t in args.topics] if args.topics else [camera_topic_candidates(n) for n in args.cameras]
     if len(candidates) != len(args.cameras):
         raise ParameterError(f'{len(candidates)} --topics for {len(args.cameras)} cameras')
@@ -104,8 +125,6 @@ def run(args: argparse.Namespace) -> int:
     found = np.array([[c is not None for c in v.corners] for v in views])
     print(f'calibrate: {len(views)} board poses; board found in ' +
           ', '.join(f'{n} {int(found[:, i].sum())}' for i, n in enumerate(args.cameras)), file=sys.stderr)
-    if args.fix_layers and args.distances is None:
-        raise ParameterError('--fix-layers needs --distances (the thicknesses to keep)')
     rig = calibrate_rig([v.corners for v in views], board, lenses, [tuple(args.indices)] * len(lenses),
                         nominal_distances=[args.distances] * len(lenses), refine_index=args.refine_index,
                         fixed_layers=tuple(args.fix_layers), extrinsics=args.extrinsics)
