@@ -22,14 +22,14 @@ def _estimates(n: int, seed: int = 0) -> FrameEstimates:
 @pytest.mark.parametrize('n', [0, 1, 7, 200])
 def test_bytes_equal_the_typestore_serialiser(frame_id: str, n: int) -> None:
     est = _estimates(n, seed=n)
-    message = marker_array_message(est.stamp_ns, frame_id, est.ids, *box_arrays(est))
+    message = marker_array_message(est.stamp_ns, frame_id, est.ids, *box_arrays(est, 0.2))
     expected = bytes(TYPESTORE.serialize_cdr(message, MSGTYPE))
-    assert MarkerArrayEncoder(frame_id).encode(est) == expected
+    assert MarkerArrayEncoder(frame_id, 0.2).encode(est) == expected
 
 
 def test_encoded_bytes_decode_back() -> None:
     est = _estimates(5)
-    msg = TYPESTORE.deserialize_cdr(MarkerArrayEncoder('rig').encode(est), MSGTYPE)
+    msg = TYPESTORE.deserialize_cdr(MarkerArrayEncoder('rig', 0.2).encode(est), MSGTYPE)
     assert len(msg.markers) == 6 and msg.markers[0].action == 3  # DELETEALL first
     m = msg.markers[3]
     assert m.id == est.ids[2] and m.header.stamp.nanosec == est.stamp_ns % 1_000_000_000

@@ -16,6 +16,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from ..settings.table import default
 from ..pipeline import FrameEstimates
 from .layout import cloud_array, cloud_fields, track_array
 from .marker_cdr import MarkerArrayEncoder
@@ -53,7 +54,7 @@ class OutputEncoder:
     """The serialised outputs of a frame, in the frame ``frame_id``; boxes are fully red from a side of
     ``box_color_scale_m`` (m) up."""
 
-    def __init__(self, *, frame_id: str, box_color_scale_m: float = 0.2) -> None:
+    def __init__(self, *, frame_id: str, box_color_scale_m: float = default('box_color_scale')) -> None:
         self.frame_id, self.box_color_scale_m = frame_id, box_color_scale_m
         self._boxes = MarkerArrayEncoder(frame_id, box_color_scale_m)
 

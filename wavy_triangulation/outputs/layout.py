@@ -74,7 +74,7 @@ def decode_cloud(data: bytes | np.ndarray, point_step: int, width: int, dtype: n
     return buf[:width * point_step].view(dtype).copy()
 
 
-def box_arrays(est: FrameEstimates, box_color_scale_m: float = 0.2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def box_arrays(est: FrameEstimates, box_color_scale_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Box centres (M, 3), sizes (M, 3) and RGBA (M, 4): green (small) to red at ``box_color_scale_m``
     (the largest side), alpha 0.6."""
     size = np.maximum(est.box_max - est.box_min, 1e-4)

@@ -65,7 +65,7 @@ def marker_array_message(stamp_ns: int, frame_id: str, ids: np.ndarray, centre: 
 class MarkerArrayEncoder:
     """``encode(est)`` -> CDR bytes of the MarkerArray of ``est``'s boxes (:func:`marker_array_message`'s)."""
 
-    def __init__(self, frame_id: str, box_color_scale_m: float = 0.2) -> None:
+    def __init__(self, frame_id: str, box_color_scale_m: float) -> None:
         self.frame_id, self.scale_m = frame_id, box_color_scale_m
         head1 = self._template(1)
         head2 = self._template(2)
