@@ -81,10 +81,12 @@ def test_without_use_pressure_the_water_height_is_the_parameters(tmp_path: Path)
     assert len(frames) == len(with_pressure) and all(f.surface_height is None for f in frames)
 
 
-def _replay(tmp_path: Path, params: Path) -> dict:
+def _replay(tmp_path: Path, params: Path, notes: list[str] | None = None) -> dict:
     out = params.parent / 'out'
     proc = _cli('replay', str(REPO / 'bags' / 'pool'), '--params', str(params), '--output', str(out), '--quiet')
     assert proc.returncode == 0, proc.stderr
+    if notes is not None:
+        notes += [line for line in proc.stderr.splitlines() if 'note:' in line]
     return digests(out)
 
 
@@ -92,7 +94,10 @@ def test_replay_honours_use_pressure_and_pressure_topic(tmp_path: Path) -> None:
     """Pressure off and a pressure topic the bag does not have are the same replay (the parameter's
     height), and not the replay that reads the bag's pressure (another height)."""
     without = _replay(tmp_path, _params(tmp_path, 'off', '    use_pressure: false\n'))
-    other_topic = _replay(tmp_path, _params(tmp_path, 'elsewhere', '    pressure_topic: /no/such/topic\n'))
-    with_pressure = _replay(tmp_path, _params(tmp_path, 'pressure'))
+    notes: list[str] = []
+    other_topic = _replay(tmp_path, _params(tmp_path, 'elsewhere', '    pressure_topic: /no/such/topic\n'), notes)
+    with_pressure = _replay(tmp_path, _params(tmp_path, 'pressure'), notes)
     assert without == other_topic
+    # the missing topic is said, once, with the FluidPressure topic the bag has
+    assert len(notes) == 1 and '/no/such/topic' in notes[0] and '/rig/pressure' in notes[0], notes
     assert without['/wavy_triangulation/points']['sha256'] != with_pressure['/wavy_triangulation/points']['sha256']

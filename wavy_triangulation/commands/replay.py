@@ -105,6 +105,18 @@ def image_topics(bag: Path, rig: RigConfig) -> dict[str, str]:
     return found
 
 
+def _note_missing_pressure(bag: Path, pressure_topic: str | None) -> None:
+    """One note when ``use_pressure`` names a topic the bag does not have: the water height is then the
+    parameter's for the whole replay (a typo in ``pressure_topic`` would otherwise pass unsaid)."""
+    topics = bag_topics(bag)
+    if pressure_topic is None or pressure_topic in topics:
+        return
+    others = sorted(t for t, m in topics.items() if m.endswith('FluidPressure'))
+    have = f'its FluidPressure topics: {", ".join(others)}' if others else 'it has no FluidPressure topic'
+    print(f'replay: note: {bag} has no {pressure_topic} (pressure_topic) -- {have}; the water height is '
+          'water.surface_height throughout', file=sys.stderr)
+
+
 def _why_no_frame(bag: Path, topics: dict[str, str], seen: InputReport, slop_ns: int) -> str:
     """Why the bag gave no frame at all, from what :func:`stereo_frames` read."""
     parts, empty, undecodable = [], [], []
@@ -147,6 +159,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     bag = Path(args.bag)
     check_bag(bag)
     used_topics = image_topics(bag, rig)
+    _note_missing_pressure(bag, settings.pressure_topic)
     writer = BagWriter(args.output, overwrite=args.overwrite, inputs=[bag], command='replay',
                        custom_data={INPUT_BAG_KEY: str(bag.resolve()), PARAMS_KEY: str(Path(args.params).resolve())})
     first = rig.cameras[0]
