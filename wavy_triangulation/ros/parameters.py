@@ -5,8 +5,13 @@ as a parameter file is by ``replay`` or ``run``: the same checks, the same one-l
 :class:`~wavy_triangulation.errors.ParameterError` naming the parameter. A name given to the
 node that is not a parameter (a typo in its parameter file) is such an error at start-up.
 
-Integer values given for floating-point parameters (``density: 1000``) are accepted, as the
-settings accept them; rclpy itself would refuse them as a type mismatch.
+At start-up, integer values given for floating-point parameters (``density: 1000``) are accepted,
+as the settings accept them. A live change (``ros2 param set``) passes rclpy's own checks first:
+a value outside the descriptor's range, of another type (an integer for a double) or of an
+undeclared name is refused by rclpy in its words; what passes them is validated by the settings
+(rules between parameters too) and refused, or applied, with the table's wording. The
+descriptors' ranges are closed (ROS has no open bound): an open bound of the table,
+``distortion.alpha`` (0, 1], is in the description, and the settings refuse the bound itself.
 """
 from __future__ import annotations
 
@@ -32,7 +37,8 @@ ROS_TYPES = {Kind.DOUBLE: Parameter.Type.DOUBLE, Kind.INTEGER: Parameter.Type.IN
 def descriptor(name: str, entry: TableEntry) -> ParameterDescriptor:
     """The ROS descriptor of parameter ``name`` from its table ``entry`` (type, description, range)."""
     text = entry.description + (f' ({entry.unit})' if entry.unit else '') + \
-        (f" (one of {', '.join(entry.choices)})" if entry.choices else '')
+        (f" (one of {', '.join(entry.choices)})" if entry.choices else '') + \
+        (f' (range {entry.range_text()})' if entry.low_open else '')
     d = ParameterDescriptor(name=name, type=ROS_TYPES[entry.kind].value, description=text, read_only=entry.read_only)
     if entry.kind is Kind.DOUBLE and entry.low is not None:
         d.floating_point_range = [FloatingPointRange(from_value=float(entry.low), to_value=float(entry.high))]
