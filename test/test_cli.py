@@ -54,3 +54,28 @@ def test_bad_params_value_is_one_line(repo: Path, tmp_path: Path, monkeypatch: p
     assert main(['describe-rig', str(repo / 'bags' / 'pool_rig_info'), '--params', str(params)]) == 2
     err = capsys.readouterr().err.strip()
     assert 'water.surface_height' in err and len(err.splitlines()) == 1
+
+
+def test_describe_rig_names_a_refused_camera_info(repo: Path, tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """describe-rig reads CameraInfo and pressure through the frame assembler: a camera whose every
+    CameraInfo is refused (fx = 0) is named with the reason, in one line."""
+    import dataclasses
+
+    import numpy as np
+
+    from wavy_triangulation.bag import read_messages
+    from wavy_triangulation.bag.writer import BagWriter
+    bag = tmp_path / 'no_left_lens'
+    with BagWriter(bag) as out:
+        for item in read_messages(repo / 'bags' / 'pool_rig_info'):
+            msg = item.message
+            if item.topic == '/stereo/left/camera_info':
+                k = np.array(msg.k, dtype=np.float64)
+                k[0] = 0.0
+                msg = dataclasses.replace(msg, k=k)
+            out.write(item.topic, item.log_time_ns, msg)
+    assert main(['describe-rig', str(bag), '--params', str(repo / 'config' / 'pool_rig.yaml')]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'no valid CameraInfo for camera(s) left (/stereo/left/camera_info: refused' in err[0]
+    assert 'fx must be > 0' in err[0], err

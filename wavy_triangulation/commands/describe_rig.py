@@ -21,6 +21,7 @@ import numpy as np
 
 from ..bag import read_messages
 from ..errors import InputError, ParameterError
+from ..frames import FrameAssembler
 from ..geometry import LensModel, RefractiveCamera
 from ..rig import RigConfig
 from ..settings.settings import load_settings
@@ -40,25 +41,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _first_messages(bag: str, rig: RigConfig, pressure_topic: str | None,
                     ) -> tuple[dict[str, LensModel], float | None]:
-    by_topic = {cam.camera_info_topic: cam.name for cam in rig.cameras}
-    lenses: dict[str, LensModel] = {}
-    pressure = None
-    for item in read_messages(bag, topics=[*by_topic, *([pressure_topic] if pressure_topic else [])]):
-        if item.topic == pressure_topic:
-            if pressure is None:
-                pressure = float(item.message.fluid_pressure)
-        elif by_topic[item.topic] not in lenses:
-            try:
-                lenses[by_topic[item.topic]] = LensModel.from_camera_info(item.message)
-            except InputError as exc:  # LensModel's checks of the message's fields
-                raise InputError(f'{item.topic}: CameraInfo refused: {exc}') from None
-        if len(lenses) == len(by_topic) and (pressure is not None or pressure_topic is None):
+    """Every camera's first valid CameraInfo and the first valid water height (None without pressure),
+    through the frame assembler (the node's and replay's reading of them)."""
+    frames = FrameAssembler(rig, hold_frames=False, pressure_topic=pressure_topic)
+    infos = [cam.camera_info_topic for cam in rig.cameras]
+    for item in read_messages(bag, topics=[*infos, *([pressure_topic] if pressure_topic else [])]):
+        frames.add(item.topic, item.message)
+        if len(frames.lenses) == len(infos) and (frames.surface_height is not None or pressure_topic is None):
             break
-    missing = [f'{name} ({topic})' for topic, name in by_topic.items() if name not in lenses]
+    lenses, refused = frames.lenses, frames.refused
+    missing = [f'{c.name} ({c.camera_info_topic}' + (f': refused, {refused[c.name]})' if c.name in refused else ')')
+               for c in rig.cameras if c.name not in lenses]
     if missing:
-        raise InputError(f'{bag}: no CameraInfo for camera(s) {", ".join(missing)}')
-    surface = None if pressure is None else rig.water.surface_height_from_pressure(pressure)
-    return lenses, surface
+        raise InputError(f'{bag}: no valid CameraInfo for camera(s) {", ".join(missing)}')
+    return lenses, frames.surface_height
 
 
 def _grid(lens: LensModel) -> np.ndarray:

@@ -134,6 +134,16 @@ class FrameAssembler:
         return self._pairer
 
     @property
+    def lenses(self) -> dict[str, LensModel]:
+        """The current lens of every camera that has had a valid CameraInfo (a copy)."""
+        return dict(self._lenses)
+
+    @property
+    def refused(self) -> dict[str, str]:
+        """Why the latest CameraInfo of a camera was refused, per camera without a valid one since (a copy)."""
+        return dict(self._refused)
+
+    @property
     def topics(self) -> list[str]:
         """Every topic :meth:`add` takes: each camera's raw and compressed images and CameraInfo, then the
         pressure and Imu topics (when given)."""
