@@ -187,3 +187,13 @@ def test_settings_are_frozen() -> None:
         s.pairing.slop_ns = 0  # type: ignore[misc]
     with pytest.raises(TypeError):
         s.values['slop'] = 0.5  # type: ignore[index]
+
+
+def test_the_distortion_models_own_defaults_are_the_tables() -> None:
+    """estimation/ may not import the settings (layers), so DistortionModel keeps defaults of its own for
+    direct use; they must be the table's, or a model made without a parameter file would differ."""
+    from wavy_triangulation.estimation.distortion_model import DistortionModel
+    model = DistortionModel(covariance=np.eye(2))
+    assert model.kind.value == BY_NAME['distortion.kind'].default
+    assert model.alpha == BY_NAME['distortion.alpha'].default
+    assert model.tail_scale == BY_NAME['distortion.tail_scale'].default
