@@ -191,9 +191,9 @@ def test_settings_are_frozen() -> None:
 
 def test_the_distortion_models_own_defaults_are_the_tables() -> None:
     """estimation/ may not import the settings (layers), so DistortionModel keeps defaults of its own for
-    direct use; they must be the table's, or a model made without a parameter file would differ."""
+    direct use; the mixture's shape must be the table's. (Its default kind is the plain Gaussian of
+    eq. 13, the estimators' tests' model; the rig's cameras always get the table's kind, ``mixture``.)"""
     from wavy_triangulation.estimation.distortion_model import DistortionModel
-    model = DistortionModel(covariance=np.eye(2))
-    assert model.kind.value == BY_NAME['distortion.kind'].default
+    model = DistortionModel(covariance=np.eye(2), kind=BY_NAME['distortion.kind'].default)
     assert model.alpha == BY_NAME['distortion.alpha'].default
     assert model.tail_scale == BY_NAME['distortion.tail_scale'].default
