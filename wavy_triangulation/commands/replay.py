@@ -87,9 +87,10 @@ def _listing(topics: dict[str, str]) -> str:
     return 'the bag has ' + ', '.join(f'{t} [{m}]' for t, m in sorted(topics.items()))
 
 
-def image_topics(bag: Path, rig: RigConfig) -> dict[str, str]:
-    """Per camera the image topic the bag has (raw or compressed); InputError naming what is missing."""
-    topics = bag_topics(bag)
+def image_topics(bag: Path, rig: RigConfig, topics: dict[str, str] | None = None) -> dict[str, str]:
+    """Per camera the image topic the bag has (raw or compressed); InputError naming what is missing.
+    ``topics``: the bag's topics and types when the caller has read them already."""
+    topics = bag_topics(bag) if topics is None else topics
     found, missing = {}, []
     for cam in rig.cameras:
         raw, compressed = cam.image_topic, compressed_topic(cam.image_topic)
@@ -105,10 +106,9 @@ def image_topics(bag: Path, rig: RigConfig) -> dict[str, str]:
     return found
 
 
-def _note_missing_pressure(bag: Path, pressure_topic: str | None) -> None:
+def _note_missing_pressure(bag: Path, topics: dict[str, str], pressure_topic: str | None) -> None:
     """One note when ``use_pressure`` names a topic the bag does not have: the water height is then the
     parameter's for the whole replay (a typo in ``pressure_topic`` would otherwise pass unsaid)."""
-    topics = bag_topics(bag)
     if pressure_topic is None or pressure_topic in topics:
         return
     others = sorted(t for t, m in topics.items() if m.endswith('FluidPressure'))
@@ -158,8 +158,9 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     rig, pipeline_params, pairing = settings.rig, settings.pipeline, settings.pairing
     bag = Path(args.bag)
     check_bag(bag)
-    used_topics = image_topics(bag, rig)
-    _note_missing_pressure(bag, settings.pressure_topic)
+    topics = bag_topics(bag)  # read once: the camera topics and the pressure topic are checked against it
+    used_topics = image_topics(bag, rig, topics)
+    _note_missing_pressure(bag, topics, settings.pressure_topic)
     writer = BagWriter(args.output, overwrite=args.overwrite, inputs=[bag], command='replay',
                        custom_data={INPUT_BAG_KEY: str(bag.resolve()), PARAMS_KEY: str(Path(args.params).resolve())})
     first = rig.cameras[0]
