@@ -164,7 +164,8 @@ node = rclpy.create_node('namespace_probe')
 deadline = time.monotonic() + 40
 while time.monotonic() < deadline:
     names = dict(node.get_topic_names_and_types())
-    if '/rig1/wavy_triangulation/points' in names:
+    # the node's publishers are discovered one by one: wait for all three outputs
+    if all(f'/rig1/wavy_triangulation/{t}' in names for t in ('points', 'boxes', 'track_pixels')):
         print('\\n'.join(sorted(names)))
         break
     time.sleep(0.2)
