@@ -31,15 +31,19 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from scipy.stats import chi2
 
 from .frames.stereo_frame import StereoFrame
 from .errors import GeometryError
 from .estimation.track_accumulator import BATCH_COLUMNS, AccumulatorConfig, TrackAccumulator, TrackBatch
+from .estimation.landmark_table import LandmarkCounts, LandmarkParams, LandmarkTable
+from .estimation.reassociation import ReassociationParams, reassociate
 from .estimation.track_estimate import EstimateStatus
 from .geometry import LensModel
 from .rig import RigConfig
 from .settings.table import default
 from .vision.front_end import FrontEnd, FrontEndParams
+from .vision.redetect import search
 
 
 @dataclass(frozen=True)
@@ -52,6 +56,13 @@ class PipelineParams:
     depth_tolerance_m: float = 0.005  # water-height change that rebuilds the cameras
     time_jump_s: float = default('time_jump')  # stamps this far back restart the tracks; less: dropped
     max_gap_s: float = default('max_frame_gap')  # this long without a measured frame ends the tracks
+    landmarks: LandmarkParams = field(default_factory=LandmarkParams)
+    reassociation: ReassociationParams = field(default_factory=ReassociationParams)
+    # lost landmarks searched for at their prediction per frame (vision.redetect), most recently tried last
+    redetect_per_frame: int = 60
+    redetect_sigmas: float = 3.0    # search half-size: this many sigma of distortion plus the estimate's spread
+    redetect_ncc: float = 0.8       # smallest NCC of the found patch, in every view
+    redetect_margin: float = 0.1    # ... and by this much above any other peak in the window (unambiguous)
 
     def __post_init__(self) -> None:
         if not isinstance(self.min_frames, (int, np.integer)) or self.min_frames < 1:
@@ -89,6 +100,7 @@ class FrameEstimates:
     track_pixels: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 2)))
     measured: bool = True   # this frame's pixels were added to the estimates
     skipped: bool = False   # the frame was dropped (duplicate or out-of-order stamp): nothing to publish
+    landmarks: LandmarkCounts = field(default_factory=LandmarkCounts)
 
     @classmethod
     def empty(cls, stamp_ns: int, problems: list[str] | None = None) -> 'FrameEstimates':
@@ -129,9 +141,9 @@ class FrameEstimates:
 
 def published_rows(batch: TrackBatch, *, min_frames: int) -> np.ndarray:
     """The rows of ``batch`` the pipeline publishes (mask (M,)): usable estimates
-    (``track_estimate.usable``) of live tracks (not LOST) from at least ``min_frames`` frames."""
-    live = (batch.status & int(EstimateStatus.LOST)) == 0
-    return batch.usable & live & (batch.n_frames >= min_frames)
+    (``track_estimate.usable``) from at least ``min_frames`` frames. A batch holds live landmarks and
+    the stale ones still published (``LOST`` set: their last estimate, unchanged)."""
+    return batch.usable & (batch.n_frames >= min_frames)
 
 
 class Pipeline:
@@ -149,13 +161,16 @@ class Pipeline:
         self._last_stamp: int | None = None
         self._last_measured: int | None = None
         self.frames = 0
+        self.landmarks = LandmarkTable(len(rig.cameras), params.front_end.tracker.patch_size, params.landmarks)
+        self._tried: dict[int, int] = {}  # landmark id -> frame its re-detection was last tried
 
     def reset(self) -> None:
-        """Forget every track (the cameras are kept)."""
+        """Forget every track and landmark (the cameras are kept)."""
         if self.front_end is not None:
             self.front_end.reset()
         if self.front_end is not None and self.accumulator is not None:
             self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
+        self.landmarks.reset()
         self._last_stamp = self._last_measured = None
 
     @property
@@ -165,9 +180,14 @@ class Pipeline:
 
     def end_stale_tracks(self) -> int:
         """End every live track because the input stopped: the pixels the tracker would resume from
-        are stale. Returns how many tracks ended."""
+        are stale. Their landmarks stay (a static point is still there: new tracks may continue them).
+        Returns how many tracks ended."""
         n = self.tracks_alive
-        self.reset()
+        if self.front_end is not None and n:
+            fe = self.front_end
+            self._lose(fe.ids.copy(), fe.templates.copy(), ['stale'] * n, LandmarkCounts())
+            fe.reset()
+        self._last_stamp = self._last_measured = None
         return n
 
     def close(self) -> None:
@@ -208,6 +228,7 @@ class Pipeline:
             first_id = self.front_end.next_id
         self.front_end = FrontEnd([cams[n] for n in names], self.models, self.params.front_end, first_id=first_id)
         self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
+        self.landmarks.reset()  # their statistics were in the old cameras' pixels
         self._lenses, self._surface = lenses, surface
         return True
 
@@ -245,21 +266,140 @@ class Pipeline:
 
     def _unchanged(self, stamp: int, problems: list[str], timings: dict[str, float] | None = None
                    ) -> FrameEstimates:
-        """The current estimates, exactly as they were (a frame that brought no measurement)."""
-        if self.front_end is None or self.accumulator is None or not len(self.front_end.ids):
+        """The current estimates, exactly as they were (a frame that brought no measurement): the live
+        landmarks and the stale ones of the last measured frame."""
+        if self.front_end is None or self.accumulator is None or self._last_measured is None:
             est = FrameEstimates.empty(stamp, problems)
         else:
-            ids = self.front_end.ids
-            known = self.accumulator.known(ids)
-            est = self._published(stamp, self.accumulator.estimates(ids[known]), problems,
-                                  timings or {}, ids, self.front_end.pixels)
+            tracks = self.front_end.ids
+            live = self.landmarks.of_tracks(tracks)
+            known = self.accumulator.known(live)
+            batch = self._with_stale(self.accumulator.estimates(live[known]), self._last_measured)
+            est = self._published(stamp, batch, problems, timings or {}, live, self.front_end.pixels,
+                                  self._counts(self._last_measured, LandmarkCounts()))
         est.measured = False
         return est
 
+    def _with_stale(self, batch: TrackBatch, stamp: int) -> TrackBatch:
+        """``batch`` followed by the stale landmarks' estimates at ``stamp`` (as they were)."""
+        assert self.accumulator is not None
+        stale = self.landmarks.stale(stamp)
+        if not len(stale):
+            return batch
+        more = self.accumulator.estimates(stale)
+        out = TrackBatch(**{c.name: getattr(batch, c.name) for c in BATCH_COLUMNS})
+        out.append(**{c.name: getattr(more, c.name) for c in BATCH_COLUMNS})
+        return out
+
     def _published(self, stamp: int, batch: TrackBatch, problems: list[str], timings: dict[str, float],
-                   track_ids: np.ndarray, track_pixels: np.ndarray) -> FrameEstimates:
-        return FrameEstimates(stamp, batch, published_rows(batch, min_frames=self.params.min_frames),
-                              len(track_ids), problems, timings, track_ids, track_pixels)
+                   track_ids: np.ndarray, track_pixels: np.ndarray, counts: LandmarkCounts) -> FrameEstimates:
+        mask = published_rows(batch, min_frames=self.params.min_frames)
+        if mask.any():
+            ages = (stamp - self.landmarks.first_ns(batch.ids[mask])) / 1e9
+            counts.median_age_s = float(np.median(ages))
+        return FrameEstimates(stamp, batch, mask, len(track_ids), problems, timings, track_ids, track_pixels,
+                              landmarks=counts)
+
+    def _counts(self, stamp: int, counts: LandmarkCounts) -> LandmarkCounts:
+        counts.live, counts.stale, counts.dormant = self.landmarks.counts(stamp)
+        return counts
+
+    def _lose(self, tracks: np.ndarray, templates: np.ndarray, reasons: list[str], counts: LandmarkCounts) -> None:
+        """Lost ``tracks``: their landmarks stay (stale, then dormant), except those still on probation,
+        which are evicted (landmark_table: a birth that fails over its first frames is never published)."""
+        assert self.accumulator is not None
+        lm = self.landmarks.lose(tracks, templates)
+        for r in reasons:
+            counts.lost[r] = counts.lost.get(r, 0) + 1
+        if len(lm):
+            self.accumulator.mark_lost(lm.tolist())
+            doomed = lm[self.landmarks.on_probation(lm, self.params.min_frames)]
+            if len(doomed):
+                self.landmarks.evict(doomed)
+                self.accumulator.drop(doomed.tolist())
+                counts.rejected += len(doomed)
+
+    def _adopt_births(self, born: np.ndarray, out_ids: np.ndarray, pixels: np.ndarray, templates: np.ndarray,
+                      stamp: int, counts: LandmarkCounts) -> None:
+        """Born tracks continue a dormant or stale landmark they are consistent with (``reassociation``), or
+        start new landmarks."""
+        assert self.accumulator is not None
+        if not len(born):
+            return
+        rows = np.flatnonzero(np.isin(out_ids, born))
+        tracks = out_ids[rows]
+        matched = np.zeros(len(rows), bool)
+        cands = self.landmarks.dormant(stamp) if self.params.landmarks.reassociate else np.zeros(0, np.int64)
+        if len(cands):
+            cands = cands[self.accumulator.known(cands)]
+        if len(cands):
+            est = self.accumulator.estimates(cands)
+            ok = est.usable & (est.n_frames >= self.params.min_frames)
+            cands = cands[ok]
+        if len(cands):
+            flat, spread = self.accumulator.prediction(cands)
+            cov = spread + np.stack([m.covariance for m in self.models])[None]
+            bi, li = reassociate(pixels[rows], templates[rows], flat, cov, self.landmarks.templates(cands),
+                                 self.params.reassociation)
+            if len(bi):
+                self.landmarks.attach(tracks[bi], cands[li])
+                self.accumulator.revive(cands[li].tolist())
+                matched[bi] = True
+                counts.reassociated += len(bi)
+        fresh = tracks[~matched]
+        self.landmarks.start(fresh, stamp)
+        counts.born += len(fresh)
+
+    def _mature(self, ids: np.ndarray) -> np.ndarray:
+        """The landmarks of ``ids`` with a usable estimate from at least ``min_frames`` frames."""
+        assert self.accumulator is not None
+        ids = ids[self.accumulator.known(ids)]
+        if not len(ids):
+            return ids
+        est = self.accumulator.estimates(ids)
+        return ids[est.usable & (est.n_frames >= self.params.min_frames)]
+
+    def _redetect(self, images: list[np.ndarray], stamp: int, counts: LandmarkCounts) -> None:
+        """Search for lost landmarks at their predicted pixels (``vision.redetect``); those found in every
+        view, consistent with their estimate (the re-association gate) and not on a live track's pixel,
+        get a new track that continues them."""
+        p, fe, acc = self.params, self.front_end, self.accumulator
+        assert fe is not None and acc is not None
+        budget = min(p.redetect_per_frame, fe.params.max_tracks - len(fe.ids))
+        if budget <= 0:
+            return
+        cands = self._mature(self.landmarks.dormant(stamp))
+        if not len(cands):
+            return
+        tried = np.array([self._tried.get(int(i), -1) for i in cands])
+        sel = cands[np.argsort(tried, kind='stable')[:budget]]
+        self._tried.update((int(i), self.frames) for i in sel)
+        flat, spread = acc.prediction(sel)
+        tpl = self.landmarks.templates(sel)
+        sigma = np.array([np.sqrt(np.linalg.eigvalsh(m.covariance).max()) for m in self.models])
+        views = len(self.models)
+        px = np.full((len(sel), views, 2), np.nan)
+        score = np.full((len(sel), views), -1.0)
+        runner = np.full((len(sel), views), -1.0)
+        for v in range(views):
+            radius = p.redetect_sigmas * (sigma[v] + np.sqrt(np.maximum(np.linalg.eigvalsh(spread[:, v]).max(-1), 0)))
+            px[:, v], score[:, v], runner[:, v] = search(images[v], flat[:, v], tpl[:, v], radius)
+        cov = spread + np.stack([m.covariance for m in self.models])[None]
+        r = px - flat
+        d2 = np.einsum('lvi,lvij,lvj->l', r, np.linalg.inv(cov), r)
+        ok = np.isfinite(d2) & (d2 <= chi2.ppf(p.reassociation.gate, 2 * views)) & (score >= p.redetect_ncc).all(1) \
+            & (score - runner >= p.redetect_margin).all(1)
+        if ok.any() and len(fe.ids):  # not a point a live track already follows
+            live = fe.pixels
+            near = (np.linalg.norm(px[ok][:, None] - live[None], axis=-1) < 0.5 * fe.params.cell_px).all(-1).any(1)
+            ok[np.flatnonzero(ok)[near]] = False
+        if not ok.any():
+            return
+        found = sel[ok]
+        tracks = fe.add_tracks(images, px[ok], acc.estimates(found).points)
+        self.landmarks.attach(tracks, found)
+        acc.revive(found.tolist())
+        counts.redetected += len(found)
 
     def process(self, frame: StereoFrame, lookahead: StereoFrame | None = None) -> FrameEstimates:
         """One paired frame -> the estimates of the live tracks (module docstring).
@@ -298,17 +438,32 @@ class Pipeline:
         t1 = time.perf_counter()
         if lookahead is not None and self._continues(frame, lookahead):
             self.front_end.begin_tracking(lookahead.images)
-        if len(out.lost):
-            self.accumulator.drop(out.lost.tolist())
-        # the front end's points (the birth matcher's ML points) start new tracks' first solve
-        batch = self.accumulator.update(out.ids, out.pixels, starts=self.front_end.points) if len(out.ids) else None
-        if batch is not None:  # the front end's stereo check follows the estimates (and stops refining its own)
-            self.front_end.set_estimates(batch.ids, batch.points, self.accumulator.predicted_pixels(batch.ids))
+        counts = LandmarkCounts()
+        before = len(out.ids) - len(out.born) + len(out.lost)
+        self._lose(out.lost, out.lost_templates, out.lost_reasons, counts)
+        self._adopt_births(out.born, out.ids, out.pixels, out.templates, stamp, counts)
+        self._redetect(list(frame.images), stamp, counts)
+        fe = self.front_end
+        track_ids, pixels = fe.ids.copy(), fe.pixels.copy()
+        lm = self.landmarks.of_tracks(track_ids)
+        # the front end's points (the birth matcher's ML points) start new landmarks' first solve
+        batch = self.accumulator.update(lm, pixels, starts=fe.points) if len(lm) else TrackBatch()
+        if len(lm):
+            # the front end's stereo check and prediction follow the landmarks' estimates (and it stops refining)
+            fe.set_estimates(track_ids, batch.points, self.accumulator.predicted_pixels(lm))
+            self.landmarks.measured(lm, stamp, fe.templates)
+        evicted = self.landmarks.expire(stamp)
+        if len(evicted):
+            self.accumulator.drop(evicted.tolist())
+        counts.evicted += len(evicted)
+        if before >= 20 and len(out.lost) > self.params.landmarks.mass_loss_fraction * before:
+            counts.mass_loss = True
+            why = ', '.join(f'{k} {v}' for k, v in sorted(counts.lost.items(), key=lambda kv: -kv[1]))
+            problems.append(f'{len(out.lost)} of {before} tracks lost in one frame ({why})')
         t2 = time.perf_counter()
         timings = {**out.timings_ms, 'front_end': 1e3 * (t1 - t0), 'estimation': 1e3 * (t2 - t1)}
-        if batch is None:
-            est = FrameEstimates.empty(stamp, problems)
-            est.timings_ms = timings
-            est.track_ids, est.track_pixels = out.ids, out.pixels
-            return est
-        return self._published(stamp, batch, problems, timings, out.ids, out.pixels)
+        est = self._published(stamp, self._with_stale(batch, stamp), problems, timings, lm, pixels,
+                              self._counts(stamp, counts))
+        if len(est):
+            self.landmarks.mark_published(est.ids)
+        return est

@@ -191,6 +191,14 @@ class TrackAccumulator:
                 self._state.lost[row] = True
                 self._state.status[row] |= int(EstimateStatus.LOST)
 
+    def revive(self, track_ids: Sequence[int]) -> None:
+        """A new track continues these (lost) ones: they take updates again, their statistics kept."""
+        for tid in track_ids:
+            row = self._rows.get(int(tid))
+            if row is not None:
+                self._state.lost[row] = False
+                self._state.status[row] &= ~int(EstimateStatus.LOST)
+
     def drop(self, track_ids: Sequence[int]) -> None:
         """Forget these tracks entirely (their rows are reused)."""
         for tid in track_ids:
@@ -412,6 +420,16 @@ class TrackAccumulator:
         flat = self._predicted_flat(rows)
         ok = self._state.lin_vis[rows] & np.isfinite(self._state.points[rows]).all(axis=1)[:, None]
         return np.where(ok[..., None], flat, np.nan)
+
+    def prediction(self, track_ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Where the tracks' points should appear: ``x_flat`` (M, V, 2) of their estimates (as
+        :meth:`predicted_pixels`) and its covariance ``J C J^T`` (M, V, 2, 2) from the estimate's
+        covariance ``C`` (inflated as the boxes are); NaN where unknown."""
+        ids = np.asarray(list(track_ids), dtype=np.int64)
+        rows = self._rows_of(ids, create=False)
+        cov = self._batch(ids, rows).covariance
+        jac = self._state.lin_J[rows]
+        return self.predicted_pixels(ids), np.einsum('mvij,mjk,mvlk->mvil', jac, cov, jac)
 
     @property
     def autocorrelation(self) -> np.ndarray:

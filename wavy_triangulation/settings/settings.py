@@ -244,10 +244,16 @@ def settings_from_dotted(dotted: Mapping[str, Any]) -> Settings:
     if not values['time_jump'] > values['slop']:
         raise ParameterError(f"parameter time_jump ({values['time_jump']:g} s) must be larger than slop "
                              f"({values['slop']:g} s)")
+    if values['landmarks.retain'] < values['landmarks.publish_lost']:
+        raise ParameterError(f"parameter landmarks.retain ({values['landmarks.retain']:g} s) must be at least "
+                             f"landmarks.publish_lost ({values['landmarks.publish_lost']:g} s)")
     base = PipelineParams()
     pipeline = replace(base, min_frames=values['min_frames'],
                        front_end=replace(base.front_end, max_tracks=values['max_tracks']),
-                       time_jump_s=values['time_jump'], max_gap_s=values['max_frame_gap'])
+                       time_jump_s=values['time_jump'], max_gap_s=values['max_frame_gap'],
+                       landmarks=replace(base.landmarks, publish_lost_s=values['landmarks.publish_lost'],
+                                         retain_s=values['landmarks.retain'],
+                                         max_landmarks=values['landmarks.max_landmarks']))
     return Settings(
         rig=_rig(values), pipeline=pipeline,
         pairing=PairingSettings(slop_ns=_seconds_to_ns(values['slop']), queue_size=values['queue_size'],

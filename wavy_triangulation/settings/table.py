@@ -139,6 +139,12 @@ PARAMETERS: tuple[Parameter, ...] = (
     # the pipeline
     Parameter('min_frames', _P, _INT, 3, 'publish a track from this many frames on', low=1, high=1000),
     Parameter('max_tracks', _P, _INT, 300, 'most tracks kept at once', low=1, high=5000),
+    Parameter('landmarks.publish_lost', _P, _D, 1.0, 'a landmark whose track was lost is still published (its '
+              'last point and box) this long after its last measurement', 's', 0.0, 3600.0),
+    Parameter('landmarks.retain', _P, _D, 30.0, 'a landmark is kept this long after its last measurement for a new '
+              'track to continue it (re-association), then forgotten', 's', 0.0, 86400.0),
+    Parameter('landmarks.max_landmarks', _P, _INT, 3000, 'most landmarks kept at once (the oldest not tracked '
+              'are forgotten first)', low=1, high=100000),
     Parameter('max_frame_gap', _P, _D, 1.0, 'this long without a frame ends the live tracks (their pixels are '
               'stale)', 's', 0.01, 3600.0, change=Change.LIVE),
     # pairing of the cameras' images (time_jump: the pipeline's too)

@@ -76,6 +76,15 @@ class FrontEndParams:
     stereo_chi2: float = 18.5       # chi-square(4) at 0.999: false aborts on correct tracks ~1e-3 per frame
     stereo_chi2_two_frames: float = 26.1  # chi-square(8) at 0.999 on the sum of the last two frames' d2
     refine_every: int = 5
+    # a static point's pixel is x_flat(A) plus a distortion of lag-1 correlation ``lag1``: LK starts at
+    # x_flat + lag1 (x(t-1) - x_flat) (its expectation given the last frame) and a jump is measured from
+    # there, allowed up to max(tracker.max_step_px, step_sigmas * sigma) (sigma: the view's larger axis)
+    predict: bool = True
+    lag1: float = 0.5
+    step_sigmas: float = 5.0
+    # refraction warps a patch non-rigidly, so a correct track's forward-backward error grows with the
+    # distortion: the limit is max(tracker.fb_threshold_px, fb_sigmas * sigma)
+    fb_sigmas: float = 0.6
     # births matched in a background thread and adopted a few frames later (the live node: keeps the
     # matcher's ~100 ms off the frame that triggers it); off = every frame deterministic (replay)
     async_births: bool = False
@@ -98,7 +107,9 @@ class FrontEndParams:
             raise ValueError(f"FrontEndParams.birth_worker must be 'process' or 'thread', got {self.birth_worker!r}")
         if not 0.0 <= self.respawn_below <= 1.0:
             raise ValueError(f'FrontEndParams.respawn_below must be in [0, 1], got {self.respawn_below!r}')
-        for name in ('stereo_chi2', 'stereo_chi2_two_frames'):
+        if not 0.0 <= self.lag1 < 1.0:
+            raise ValueError(f'FrontEndParams.lag1 must be in [0, 1), got {self.lag1!r}')
+        for name in ('stereo_chi2', 'stereo_chi2_two_frames', 'step_sigmas', 'fb_sigmas'):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f'FrontEndParams.{name} must be positive, got {v!r}')
@@ -109,7 +120,9 @@ class FrontEndFrame:
     """What one frame did: live ``ids`` (N,) with ``pixels`` (N, V, 2) after it, the ids
     ``born`` and ``lost`` (with ``lost_reasons`` names), ``problems`` (one line each) and
     ``timings_ms`` (check, tracking, stereo, matching); ``measured`` is False when the frame
-    was rejected (a bad view): nothing moved, ``pixels`` are the previous frame's."""
+    was rejected (a bad view): nothing moved, ``pixels`` are the previous frame's. ``templates``
+    (N, V, s, s): the live tracks' appearance templates; ``lost_templates`` (L, V, s, s) those of
+    the ``lost`` tracks (what a re-detection of their point is compared with)."""
 
     index: int
     ids: np.ndarray
@@ -120,6 +133,8 @@ class FrontEndFrame:
     problems: list[str]
     timings_ms: dict[str, float]
     measured: bool = True
+    templates: np.ndarray | None = None
+    lost_templates: np.ndarray | None = None
 
 
 class FrontEnd:
@@ -135,6 +150,8 @@ class FrontEnd:
         self.matcher = matcher if matcher is not None else \
             StereoMatcher(cameras, np.stack([m.covariance for m in models[:2]]), params.matcher)
         self._precision = np.stack([np.linalg.inv(m.covariance) for m in models])  # (V, 2, 2)
+        self._sigma_max = np.array([np.sqrt(np.linalg.eigvalsh(m.covariance).max()) for m in models])
+        self._lost_templates: np.ndarray | None = None
         self._checker = FrameChecker(len(cameras), params.frame_check)
         self._next_id = int(first_id)  # a rebuilt front end continues the ids: they are never reused
         self._sizes = [(c.lens.width, c.lens.height) for c in cameras]
@@ -162,6 +179,11 @@ class FrontEnd:
     def points(self) -> np.ndarray:
         """The live tracks' current 3D points (N, 3), in the order of ``ids`` (birth ML point, then refreshed)."""
         return self._tracks.points.copy()
+
+    @property
+    def templates(self) -> np.ndarray:
+        """The live tracks' appearance templates (N, V, s, s), in the order of ``ids``."""
+        return self._tracks.templates
 
     @property
     def next_id(self) -> int:
@@ -243,6 +265,7 @@ class FrontEnd:
         reason[bad] = STEREO
         ok &= ~bad
         lost = tr.ids[~ok]
+        self._lost_templates = tr.templates[~ok].copy()
         names = [REASON_NAMES.get(int(r), str(int(r))) for r in reason[~ok]]
         tr.pixels = np.where(ok[:, None, None], new, tr.pixels)
         tr.patches = patches  # the kept tracks' patches at their new pixels
@@ -258,9 +281,18 @@ class FrontEnd:
         return lost, names
 
     def _track_jobs(self, images: Sequence[np.ndarray]) -> list[tuple]:
-        tr = self._tracks
-        return [(self._previous[v], img, tr.pixels[:, v], self.params.tracker, tr.templates[:, v], tr.patches[:, v])
-                for v, img in enumerate(images)]
+        tr, p = self._tracks, self.params
+        jobs = []
+        for v, img in enumerate(images):
+            guess, limit = None, None
+            fb = max(p.tracker.fb_threshold_px, p.fb_sigmas * self._sigma_max[v])
+            if p.predict:
+                # E[x(t) | x(t-1)] for a static point under AR(1) distortion about x_flat (NaN: no estimate yet)
+                guess = tr.flat[:, v] + p.lag1 * (tr.pixels[:, v] - tr.flat[:, v])
+                limit = max(p.tracker.max_step_px, p.step_sigmas * self._sigma_max[v])
+            jobs.append((self._previous[v], img, tr.pixels[:, v], p.tracker, tr.templates[:, v], tr.patches[:, v],
+                         guess, limit, fb))
+        return jobs
 
     def begin_tracking(self, images: Sequence[np.ndarray]) -> None:
         """Start following the live tracks into the next frame's ``images`` now, in the view threads.
@@ -290,8 +322,9 @@ class FrontEnd:
         self._estimates_fed = True
         if not len(ids) or not len(self.ids):
             return
-        pos = np.searchsorted(self.ids, ids)  # ids are kept in increasing order (births append)
-        pos = np.minimum(pos, max(len(self.ids) - 1, 0))
+        # matched by sorting, not assuming the table's order: any order of ids is correct
+        order = np.argsort(self.ids, kind='stable')
+        pos = order[np.minimum(np.searchsorted(self.ids[order], ids), len(order) - 1)]
         ok = (self.ids[pos] == ids) & np.isfinite(points).all(axis=1) & np.isfinite(flat).all(axis=(1, 2))
         self._tracks.points[pos[ok]] = points[ok]
         self._tracks.flat[pos[ok]] = flat[ok]
@@ -455,5 +488,8 @@ class FrontEnd:
 
     def _report(self, born: np.ndarray, lost: np.ndarray, reasons: list[str], problems: list[str],
                 timings: dict[str, float], *, measured: bool = True) -> FrontEndFrame:
+        lost_tpl, self._lost_templates = self._lost_templates, None
+        if lost_tpl is None or len(lost_tpl) != len(lost):
+            lost_tpl = np.zeros((len(lost),) + self._tracks.templates.shape[1:], np.float32)
         return FrontEndFrame(self._index, self.ids.copy(), self.pixels.copy(), born, lost, reasons, problems,
-                             timings, measured)
+                             timings, measured, self._tracks.templates.copy(), lost_tpl)

@@ -182,8 +182,16 @@ def _lost(n: int, reason: Reason) -> TrackResult:
 
 
 def track(prev_img: np.ndarray, next_img: np.ndarray, points: np.ndarray, params: TrackerParams = TrackerParams(),
-          templates: np.ndarray | None = None, previous_patches: np.ndarray | None = None) -> TrackResult:
+          templates: np.ndarray | None = None, previous_patches: np.ndarray | None = None,
+          guess: np.ndarray | None = None, max_step_px: float | None = None,
+          fb_threshold_px: float | None = None) -> TrackResult:
     """Track ``points`` (N, 2) (x, y) from ``prev_img`` to ``next_img`` (grey uint8, same size).
+
+    ``guess`` (N, 2), optional: where each point is expected in ``next_img`` (the forward search
+    starts there; NaN rows start at their point), e.g. a static point's prediction from its
+    estimate and the distortion statistics. The ``STEP`` check then measures the jump from the
+    guess, against ``max_step_px`` (default ``params.max_step_px``). ``fb_threshold_px``: the
+    forward-backward limit of this call (default ``params.fb_threshold_px``).
 
     Forward LK, backward LK from the result, then NCC of ``params.patch_size`` patches
     (new vs previous, and vs ``templates`` (N, s, s) from :func:`extract_templates` when
@@ -211,7 +219,16 @@ def track(prev_img: np.ndarray, next_img: np.ndarray, points: np.ndarray, params
     p0 = np.where(finite[:, None], pts, 0.0).astype(np.float32).reshape(-1, 1, 2)
     lk = dict(winSize=win, maxLevel=params.max_level, criteria=params.criteria,
               minEigThreshold=params.min_eig_threshold)
-    p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev_img, next_img, p0, None, **lk)
+    start = pts
+    if guess is not None:
+        g = np.asarray(guess, dtype=np.float64)
+        if g.shape != pts.shape:
+            raise ValueError(f'guess must have shape {pts.shape}, got {g.shape}')
+        start = np.where(np.isfinite(g).all(axis=1)[:, None], g, pts)
+        g0 = np.where(finite[:, None], start, 0.0).astype(np.float32).reshape(-1, 1, 2)
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev_img, next_img, p0, g0, **lk, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+    else:
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev_img, next_img, p0, None, **lk)
     if params.backward_max_level < 0:
         p0b, st2, _ = cv2.calcOpticalFlowPyrLK(next_img, prev_img, p1, None, **lk)
     else:
@@ -225,7 +242,8 @@ def track(prev_img: np.ndarray, next_img: np.ndarray, points: np.ndarray, params
     h, w = next_img.shape
     r = params.patch_size // 2
     inside = flow_ok & (p1[:, 0] >= r) & (p1[:, 1] >= r) & (p1[:, 0] <= w - 1 - r) & (p1[:, 1] <= h - 1 - r)
-    step = np.linalg.norm(p1 - pts, axis=1)
+    step = np.linalg.norm(p1 - start, axis=1)
+    limit = params.max_step_px if max_step_px is None else float(max_step_px)
 
     similarity = np.full(n, -1.0, np.float32)
     appearance_ok = np.zeros(n, bool)
@@ -246,9 +264,9 @@ def track(prev_img: np.ndarray, next_img: np.ndarray, points: np.ndarray, params
         appearance_ok[inside] = good
 
     reason = np.full(n, int(Reason.OK), np.uint8)
-    checks = [(~flow_ok, Reason.LOST_FLOW), (fb > params.fb_threshold_px, Reason.FB),
+    checks = [(~flow_ok, Reason.LOST_FLOW), (fb > (params.fb_threshold_px if fb_threshold_px is None else fb_threshold_px), Reason.FB),
               (~appearance_ok & inside, Reason.APPEARANCE), (~inside, Reason.OUT_OF_IMAGE),
-              (step > params.max_step_px, Reason.STEP)]
+              (step > limit, Reason.STEP)]
     for failed, why in reversed(checks):  # reversed: the earliest failed check wins
         reason[failed] = int(why)
     ok = reason == int(Reason.OK)
