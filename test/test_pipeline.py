@@ -38,8 +38,8 @@ def test_depth_change_rebuilds_the_cameras_and_restarts_tracks(rig_and_frames: t
     rig, frames = rig_and_frames
     with Pipeline(rig) as p:
         for f in frames[:5]:
-            p.process(f)
-        ids_before = set(p.front_end.ids.tolist())
+            last = p.process(f)
+        ids_before = set(last.track_ids.tolist())  # landmark ids
         deeper = dataclasses.replace(frames[5], surface_height=frames[5].surface_height + 0.05)
         out = p.process(deeper)
         assert any('water height' in m and 'restarted' in m for m in out.problems)
@@ -91,9 +91,13 @@ def test_a_jump_back_beyond_time_jump_restarts_and_a_gap_ends_stale_tracks(rig_a
             p.process(_shifted(f, -5_000_000_000))
         ids = set(p.front_end.ids.tolist())
         assert ids
+        tracks = set(p.front_end.ids.tolist())
         out = p.process(_shifted(frames[8], -5_000_000_000 + 3_000_000_000))  # 3 s without input
         assert any('stale tracks ended' in m for m in out.problems)
-        assert not ids & set(out.track_ids.tolist())
+        # the tracks ended (none of the old ones goes on) ...
+        assert not tracks & set(p.front_end.ids.tolist())
+        # ... but the static points' landmarks did not: new tracks on the same points continue them
+        assert ids & set(out.track_ids.tolist())
 
 
 def test_frames_without_a_new_measurement_change_nothing(rig_and_frames: tuple) -> None:
@@ -156,9 +160,10 @@ def test_published_rows_are_the_usable_live_estimates_with_enough_frames() -> No
     status = np.repeat(np.arange(256, dtype=np.int64), 3)
     n_frames = np.tile(np.array([2, 3, 4], np.int64), 256)
     batch = TrackBatch(ids=np.arange(len(status)), n_frames=n_frames, status=status)
-    expected = [(s & ~int(EstimateStatus.NAN_INPUT)) == 0 and n >= 3 for s, n in zip(status, n_frames)]
+    benign = int(EstimateStatus.NAN_INPUT | EstimateStatus.LOST)  # LOST: a stale landmark, still published
+    expected = [(s & ~benign) == 0 and n >= 3 for s, n in zip(status, n_frames)]
     assert np.array_equal(published_rows(batch, min_frames=3), expected)
-    assert sum(expected) == 4  # OK and NAN_INPUT alone, at 3 and 4 frames
+    assert sum(expected) == 8  # OK, NAN_INPUT, LOST and both, at 3 and 4 frames
 
 
 def test_frame_estimates_wrap_the_batch_and_read_its_published_rows() -> None:

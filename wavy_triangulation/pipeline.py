@@ -436,8 +436,6 @@ class Pipeline:
             return self._unchanged(stamp, problems, out.timings_ms)
         self._last_measured = stamp
         t1 = time.perf_counter()
-        if lookahead is not None and self._continues(frame, lookahead):
-            self.front_end.begin_tracking(lookahead.images)
         counts = LandmarkCounts()
         before = len(out.ids) - len(out.born) + len(out.lost)
         self._lose(out.lost, out.lost_templates, out.lost_reasons, counts)
@@ -466,4 +464,7 @@ class Pipeline:
                               self._counts(stamp, counts))
         if len(est):
             self.landmarks.mark_published(est.ids)
+        # the next frame's tracking starts from the final tracks (re-detections in, predictions updated)
+        if lookahead is not None and self._continues(frame, lookahead):
+            fe.begin_tracking(lookahead.images)
         return est

@@ -249,5 +249,5 @@ def _write_frame(out: BagWriter, est: FrameEstimates, encoder: OutputEncoder) ->
         stamp_ns=stamp, level=DiagnosticLevel.WARN if est.problems else DiagnosticLevel.OK,
         name='wavy_triangulation: pipeline', message='; '.join(est.problems) or 'ok',
         hardware_id='wavy_triangulation',
-        values={'tracks_alive': est.tracks_alive, 'points_published': len(est),
+        values={'tracks_alive': est.tracks_alive, 'points_published': len(est), **est.landmarks.as_values(),
                 **{f'{k}_ms': f'{v:.2f}' for k, v in est.timings_ms.items()}}))

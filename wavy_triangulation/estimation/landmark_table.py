@@ -114,6 +114,7 @@ class LandmarkTable:
         return self._rows.ids
 
     def reset(self) -> None:
+        """Forget every landmark; ids are never reused (the next one continues the count)."""
         self._rows.reset()
         self._by_track.clear()
 

@@ -36,7 +36,7 @@ import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -79,6 +79,9 @@ class NodeStats:
     warnings: int = 0
     input_errors: int = 0
     frames_dropped_busy: int = 0
+    mass_losses: int = 0       # frames that lost more than landmarks.mass_loss_fraction of the tracks
+    landmarks: dict[str, Any] = field(default_factory=dict)  # the last frame's LandmarkCounts values
+    last_mass_loss: str = ''   # the problem line of the last mass loss (counts by reason)
 
 
 class TriangulationNode(Node):
@@ -110,6 +113,7 @@ class TriangulationNode(Node):
                                      on_problem=self._on_input_problem)
         self._last_frame_at: float | None = None  # monotonic time of the last processed frame
         self._window = (time.monotonic(), 0, 0, 0)  # start, clouds, input errors, drops at the last diagnostics
+        self._mass_losses_seen = 0
         self._pending: deque[StereoFrame] = deque()
         self._jumps_seen = 0
         self._wake = threading.Condition(self._lock)
@@ -281,6 +285,10 @@ class TriangulationNode(Node):
         self.stats.clouds_published += 1
         self.stats.points_published += len(est)
         self.stats.tracks_alive = est.tracks_alive
+        self.stats.landmarks = est.landmarks.as_values()
+        if est.landmarks.mass_loss:
+            self.stats.mass_losses += 1
+            self.stats.last_mass_loss = next((p for p in est.problems if 'lost in one frame' in p), '')
         return False
 
     def publish_estimates(self, est: FrameEstimates) -> int:
@@ -367,6 +375,7 @@ class TriangulationNode(Node):
             'input_errors': st.input_errors, 'pipeline_problems': st.problems,
             'surface_height_m': surface if surface is not None else self.settings.rig.water.surface_height,
             'surface_source': 'pressure' if surface is not None else 'parameter',
+            'mass_losses': st.mass_losses, **st.landmarks,
         }
         if self.frames.attitude is not None:
             values['imu_roll_deg'], values['imu_pitch_deg'] = (float(np.degrees(a)) for a in self.frames.attitude[:2])
@@ -393,9 +402,14 @@ class TriangulationNode(Node):
         st = self.stats
         new_errors = st.input_errors - self._window[2]
         new_drops = values['drops'] - self._window[3]
+        new_mass = st.mass_losses - self._mass_losses_seen
+        self._mass_losses_seen = st.mass_losses
         self._window = (time.monotonic(), st.clouds_published, st.input_errors, values['drops'])
         if st.clouds_published == 0 or values['rate_hz'] == 0.0:
             level, message = DiagnosticLevel.WARN, 'no paired frames'
+        elif new_mass:
+            level, message = DiagnosticLevel.WARN, (f'{new_mass} mass loss(es) of tracks in the last period, the '
+                                                    f'latest: {st.last_mass_loss}')
         elif new_errors or new_drops:
             parts = ([f'{new_errors} bad input(s)'] if new_errors else []) + \
                 ([f'{new_drops} image(s) dropped unpaired (duplicate, late, stray or partnerless)'] if new_drops else [])
