@@ -31,7 +31,11 @@ def test_estimates_appear_after_min_frames_and_sit_above_the_water(rig_and_frame
     last = outs[-1]
     assert (last.n_frames >= 4).all() and (last.points[:, 2] > rig.water.surface_height).all()
     assert ((last.box_min <= last.points) & (last.points <= last.box_max)).all()
-    assert set(last.ids) <= set(last.track_ids) and last.tracks_alive == len(last.track_ids)
+    assert last.tracks_alive == len(last.track_ids)
+    # published: the live landmarks and the stale ones (lost, still published: flagged LOST)
+    stale = ~np.isin(last.ids, last.track_ids)
+    assert ((last.status[stale] & int(EstimateStatus.LOST)) != 0).all()
+    assert ((last.status[~stale] & int(EstimateStatus.LOST)) == 0).all()
 
 
 def test_depth_change_rebuilds_the_cameras_and_restarts_tracks(rig_and_frames: tuple) -> None:
@@ -193,8 +197,10 @@ def test_a_frame_publishes_the_batch_rows_of_the_publish_rule(rig_and_frames: tu
         outs = [p.process(f) for f in frames]
     for out in outs:
         b = out.batch
-        rule = ((b.status & ~int(EstimateStatus.NAN_INPUT)) == 0) & (b.n_frames >= 4)
-        assert len(b) == len(out.track_ids) and len(out) == rule.sum()
+        rule = ((b.status & ~int(EstimateStatus.NAN_INPUT | EstimateStatus.LOST)) == 0) & (b.n_frames >= 4)
+        # the batch: every live landmark (in track order), then the stale ones
+        assert np.array_equal(b.ids[:len(out.track_ids)], out.track_ids) and len(out) == rule.sum()
+        assert ((b.status[len(out.track_ids):] & int(EstimateStatus.LOST)) != 0).all()
         assert np.array_equal(out.ids, b.ids[rule]) and np.array_equal(out.points, b.points[rule])
         assert np.array_equal(out.box_min, b.box_min[rule]) and np.array_equal(out.n_frames, b.n_frames[rule])
     assert len(outs[2].batch) > 50 and len(outs[2]) == 0 and len(outs[-1]) > 50  # some published, some not

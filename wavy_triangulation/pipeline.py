@@ -37,12 +37,14 @@ from .frames.stereo_frame import StereoFrame
 from .errors import GeometryError
 from .estimation.track_accumulator import BATCH_COLUMNS, AccumulatorConfig, TrackAccumulator, TrackBatch
 from .estimation.landmark_table import LandmarkCounts, LandmarkParams, LandmarkTable
-from .estimation.reassociation import ReassociationParams, reassociate
+from .estimation.reassociation import ReassociationParams, innovation_d2, reassociate
 from .estimation.track_estimate import EstimateStatus
 from .geometry import LensModel
 from .rig import RigConfig
 from .settings.table import default
 from .vision.front_end import FrontEnd, FrontEndParams
+from .vision.local_distortion import LocalDistortion
+from .vision.lk_tracker import ncc
 from .vision.redetect import search
 
 
@@ -59,10 +61,11 @@ class PipelineParams:
     landmarks: LandmarkParams = field(default_factory=LandmarkParams)
     reassociation: ReassociationParams = field(default_factory=ReassociationParams)
     # lost landmarks searched for at their prediction per frame (vision.redetect), most recently tried last
-    redetect_per_frame: int = 60
+    redetect_per_frame: int = 80
     redetect_sigmas: float = 3.0    # search half-size: this many sigma of distortion plus the estimate's spread
     redetect_ncc: float = 0.8       # smallest NCC of the found patch, in every view
-    redetect_margin: float = 0.1    # ... and by this much above any other peak in the window (unambiguous)
+    redetect_margin: float = 0.2    # ... and by this much above any other peak in the window (unambiguous)
+    local_radius_px: float = 60.0   # the tracks this near predict a lost point's distortion now (local_distortion)
 
     def __post_init__(self) -> None:
         if not isinstance(self.min_frames, (int, np.integer)) or self.min_frames < 1:
@@ -320,33 +323,46 @@ class Pipeline:
                 counts.rejected += len(doomed)
 
     def _adopt_births(self, born: np.ndarray, out_ids: np.ndarray, pixels: np.ndarray, templates: np.ndarray,
-                      stamp: int, counts: LandmarkCounts) -> None:
-        """Born tracks continue a dormant or stale landmark they are consistent with (``reassociation``), or
-        start new landmarks."""
-        assert self.accumulator is not None
+                      stamp: int, counts: LandmarkCounts, fields: list[LocalDistortion]) -> None:
+        """Born tracks start new landmarks, unless they are where a known, lost landmark must be now (inside
+        its innovation gate, ``reassociation.innovation_d2``) and look like it (NCC >= ``min_ncc`` in every
+        view): such a birth is most likely that point again.
+        With ``landmarks.reassociate`` it continues the landmark when the appearance says so unambiguously
+        (``reassociation``); the other such births are withdrawn and their landmarks are re-detected first
+        next frame (a second id for one physical point would split its accumulation)."""
+        fe, acc = self.front_end, self.accumulator
+        assert fe is not None and acc is not None
         if not len(born):
             return
         rows = np.flatnonzero(np.isin(out_ids, born))
         tracks = out_ids[rows]
         matched = np.zeros(len(rows), bool)
-        cands = self.landmarks.dormant(stamp) if self.params.landmarks.reassociate else np.zeros(0, np.int64)
+        withdrawn = np.zeros(len(rows), bool)
+        cands = self._mature(self.landmarks.dormant(stamp))
         if len(cands):
-            cands = cands[self.accumulator.known(cands)]
-        if len(cands):
-            est = self.accumulator.estimates(cands)
-            ok = est.usable & (est.n_frames >= self.params.min_frames)
-            cands = cands[ok]
-        if len(cands):
-            flat, spread = self.accumulator.prediction(cands)
-            cov = spread + np.stack([m.covariance for m in self.models])[None]
-            bi, li = reassociate(pixels[rows], templates[rows], flat, cov, self.landmarks.templates(cands),
-                                 self.params.reassociation)
-            if len(bi):
-                self.landmarks.attach(tracks[bi], cands[li])
-                self.accumulator.revive(cands[li].tolist())
-                matched[bi] = True
-                counts.reassociated += len(bi)
-        fresh = tracks[~matched]
+            flat, spread = acc.prediction(cands)
+            centre, cov = self._expected(flat, spread, fields)
+            gated = innovation_d2(pixels[rows], centre, cov) <= chi2.ppf(self.params.reassociation.gate,
+                                                                        2 * len(self.models))
+            bi, li = np.nonzero(gated)  # ... and looks like it (if not: a new point, or one changed beyond recognition)
+            lt = self.landmarks.templates(cands)
+            alike = np.stack([ncc(templates[rows][bi, v], lt[li, v]) for v in range(len(self.models))], axis=1)
+            gated[bi, li] = (alike >= self.params.reassociation.min_ncc).all(axis=1)
+            if self.params.landmarks.reassociate:
+                bi, li = reassociate(pixels[rows], templates[rows], centre, cov, self.landmarks.templates(cands),
+                                     self.params.reassociation)
+                if len(bi):
+                    self.landmarks.attach(tracks[bi], cands[li])
+                    acc.revive(cands[li].tolist())
+                    matched[bi] = True
+                    counts.reassociated += len(bi)
+            withdrawn = gated.any(axis=1) & ~matched
+            if withdrawn.any():
+                fe.remove_tracks(tracks[withdrawn])
+                for lm in cands[gated[withdrawn].any(axis=0)]:
+                    self._tried[int(lm)] = -1  # first in the next re-detection round
+                counts.withdrawn += int(withdrawn.sum())
+        fresh = tracks[~matched & ~withdrawn]
         self.landmarks.start(fresh, stamp)
         counts.born += len(fresh)
 
@@ -359,10 +375,27 @@ class Pipeline:
         est = self.accumulator.estimates(ids)
         return ids[est.usable & (est.n_frames >= self.params.min_frames)]
 
-    def _redetect(self, images: list[np.ndarray], stamp: int, counts: LandmarkCounts) -> None:
-        """Search for lost landmarks at their predicted pixels (``vision.redetect``); those found in every
-        view, consistent with their estimate (the re-association gate) and not on a live track's pixel,
-        get a new track that continues them."""
+    def _expected(self, flat: np.ndarray, spread: np.ndarray, fields: list[LocalDistortion]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """Where landmarks must be seen now and how sure that is: centres (L, V, 2) and innovation
+        covariances (L, V, 2, 2). Near live tracks, ``x_flat`` plus the local distortion of this frame with
+        its measured error scale (``local_distortion``); elsewhere ``x_flat`` with ``Sigma_x``; plus the
+        landmark's own spread ``J C J^T`` (``spread``)."""
+        centre, cov = flat.copy(), spread + np.stack([m.covariance for m in self.models])[None]
+        for v, f in enumerate(fields):
+            if not np.isfinite(f.sigma):
+                continue
+            pred, _ = f.predict(flat[:, v])
+            near = np.isfinite(pred).all(axis=1)
+            centre[near, v] += pred[near]
+            cov[near, v] = spread[near, v] + max(f.sigma, 0.5) ** 2 * np.eye(2)
+        return centre, cov
+
+    def _redetect(self, images: list[np.ndarray], stamp: int, counts: LandmarkCounts,
+                  fields: list[LocalDistortion]) -> None:
+        """Search for lost landmarks where they must be now (``_expected``, ``vision.redetect``); those found
+        in every view, inside the innovation gate and not on a live track's pixel get a new track that
+        continues them."""
         p, fe, acc = self.params, self.front_end, self.accumulator
         assert fe is not None and acc is not None
         budget = min(p.redetect_per_frame, fe.params.max_tracks - len(fe.ids))
@@ -375,17 +408,18 @@ class Pipeline:
         sel = cands[np.argsort(tried, kind='stable')[:budget]]
         self._tried.update((int(i), self.frames) for i in sel)
         flat, spread = acc.prediction(sel)
+        centre, cov = self._expected(flat, spread, fields)
         tpl = self.landmarks.templates(sel)
-        sigma = np.array([np.sqrt(np.linalg.eigvalsh(m.covariance).max()) for m in self.models])
         views = len(self.models)
         px = np.full((len(sel), views, 2), np.nan)
         score = np.full((len(sel), views), -1.0)
         runner = np.full((len(sel), views), -1.0)
-        for v in range(views):
-            radius = p.redetect_sigmas * (sigma[v] + np.sqrt(np.maximum(np.linalg.eigvalsh(spread[:, v]).max(-1), 0)))
-            px[:, v], score[:, v], runner[:, v] = search(images[v], flat[:, v], tpl[:, v], radius)
-        cov = spread + np.stack([m.covariance for m in self.models])[None]
-        r = px - flat
+        todo = np.ones(len(sel), bool)
+        for v in range(views):  # a view searched only where every view before it found the landmark
+            radius = p.redetect_sigmas * np.sqrt(np.maximum(np.linalg.eigvalsh(cov[todo, v]).max(-1), 0))
+            px[todo, v], score[todo, v], runner[todo, v] = search(images[v], centre[todo, v], tpl[todo, v], radius)
+            todo &= (score[:, v] >= p.redetect_ncc) & (score[:, v] - runner[:, v] >= p.redetect_margin)
+        r = px - centre
         d2 = np.einsum('lvi,lvij,lvj->l', r, np.linalg.inv(cov), r)
         ok = np.isfinite(d2) & (d2 <= chi2.ppf(p.reassociation.gate, 2 * views)) & (score >= p.redetect_ncc).all(1) \
             & (score - runner >= p.redetect_margin).all(1)
@@ -430,18 +464,24 @@ class Pipeline:
             return self._unchanged(stamp, problems)
         self._last_stamp = stamp
         assert self.front_end is not None and self.accumulator is not None
-        out = self.front_end.process(frame.images)
+        fe = self.front_end
+        out = fe.follow(frame.images)
         problems += out.problems
         if not out.measured:  # a view was rejected: no new measurement, nothing changes
             return self._unchanged(stamp, problems, out.timings_ms)
         self._last_measured = stamp
         t1 = time.perf_counter()
         counts = LandmarkCounts()
-        before = len(out.ids) - len(out.born) + len(out.lost)
+        before = len(out.ids) + len(out.lost)
         self._lose(out.lost, out.lost_templates, out.lost_reasons, counts)
-        self._adopt_births(out.born, out.ids, out.pixels, out.templates, stamp, counts)
-        self._redetect(list(frame.images), stamp, counts)
-        fe = self.front_end
+        images = list(frame.images)
+        fields = [LocalDistortion.measure(fe.pixels[:, v], fe.flat[:, v], radius=self.params.local_radius_px)
+                  for v in range(len(self.models))]
+        self._redetect(images, stamp, counts, fields)  # before the births: a found landmark's cell is taken
+        t2 = time.perf_counter()
+        out = fe.births(images, out)
+        t3 = time.perf_counter()
+        self._adopt_births(out.born, out.ids, out.pixels, out.templates, stamp, counts, fields)
         track_ids, pixels = fe.ids.copy(), fe.pixels.copy()
         lm = self.landmarks.of_tracks(track_ids)
         # the front end's points (the birth matcher's ML points) start new landmarks' first solve
@@ -458,8 +498,8 @@ class Pipeline:
             counts.mass_loss = True
             why = ', '.join(f'{k} {v}' for k, v in sorted(counts.lost.items(), key=lambda kv: -kv[1]))
             problems.append(f'{len(out.lost)} of {before} tracks lost in one frame ({why})')
-        t2 = time.perf_counter()
-        timings = {**out.timings_ms, 'front_end': 1e3 * (t1 - t0), 'estimation': 1e3 * (t2 - t1)}
+        t4 = time.perf_counter()
+        timings = {**out.timings_ms, 'front_end': 1e3 * (t1 - t0 + t3 - t2), 'estimation': 1e3 * (t4 - t3 + t2 - t1)}
         est = self._published(stamp, self._with_stale(batch, stamp), problems, timings, lm, pixels,
                               self._counts(stamp, counts))
         if len(est):

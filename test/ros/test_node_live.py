@@ -98,6 +98,7 @@ def test_point_cloud_is_sound_and_near_the_targets(live):
     assert [f.name for f in live['points'][0].fields][:3] == ['x', 'y', 'z']
     surface = 0.15
     seen: dict[int, int] = {}
+    grew = again = 0
     for cloud in clouds:
         assert len(np.unique(cloud['id'])) == len(cloud)
         assert np.all(cloud['z'] > surface)
@@ -105,8 +106,12 @@ def test_point_cloud_is_sound_and_near_the_targets(live):
             assert np.all(cloud[f'{axis}_min'] <= cloud[axis] + 1e-6)
             assert np.all(cloud[axis] <= cloud[f'{axis}_max'] + 1e-6)
         for i, n in zip(cloud['id'].tolist(), cloud['n_frames'].tolist()):
-            assert n > seen.get(i, 0), f'n_frames of track {i} did not increase'
+            # a landmark whose track was lost is still published, unchanged, for a while: never fewer frames
+            assert n >= seen.get(i, 0), f'n_frames of landmark {i} decreased'
+            grew += n > seen.get(i, 0)
+            again += i in seen
             seen[i] = n
+    assert grew > 0.5 * again  # most republished landmarks gained frames: the accumulation goes on
     targets = json.loads((BAG / 'ground_truth.json').read_text())['targets'][-1]
     last = clouds[-1]
     old = last[last['n_frames'] >= min(10, int(last['n_frames'].max()))]

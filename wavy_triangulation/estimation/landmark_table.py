@@ -45,7 +45,11 @@ class LandmarkParams:
     publish_lost_s: float = default('landmarks.publish_lost')
     retain_s: float = default('landmarks.retain')
     max_landmarks: int = default('landmarks.max_landmarks')
-    reassociate: bool = True
+    # births continue a landmark they match (estimation.reassociation); off: only re-detections do, which
+    # are unambiguous by construction (a unique peak of the landmark's own template in its window) and
+    # run before the births, so a found landmark's cell gets no birth (measured on a sigma ~8 px scene:
+    # 0.3 % wrong with re-detections alone, 1-2 % with births too, see bench/long_horizon.py)
+    reassociate: bool = False
     mass_loss_fraction: float = 0.3   # more of the live tracks than this lost in one frame: a WARN
 
     def __post_init__(self) -> None:
@@ -66,7 +70,8 @@ class LandmarkParams:
 class LandmarkCounts:
     """One frame's landmark bookkeeping: ``live`` (fed by a track), ``stale`` (lost, still published),
     ``dormant`` (kept for re-association), ``born`` (new landmarks), ``reassociated`` (born tracks that
-    continued a landmark), ``redetected`` (lost landmarks found again at their prediction), ``evicted``, ``rejected`` (births aborted on probation), ``lost`` (tracks lost,
+    continued a landmark), ``redetected`` (lost landmarks found again at their prediction), ``withdrawn`` (births where a lost
+    landmark must be: not started), ``evicted``, ``rejected`` (births aborted on probation), ``lost`` (tracks lost,
     by reason name), ``median_age_s`` of the published landmarks (since their first measurement),
     ``mass_loss`` (more than ``mass_loss_fraction`` of the live tracks lost in this frame)."""
 
@@ -76,6 +81,7 @@ class LandmarkCounts:
     born: int = 0
     reassociated: int = 0
     redetected: int = 0
+    withdrawn: int = 0
     evicted: int = 0
     rejected: int = 0
     lost: dict[str, int] = field(default_factory=dict)
@@ -89,7 +95,8 @@ class LandmarkCounts:
     def as_values(self) -> dict[str, object]:
         """Key/value pairs for /diagnostics (losses as ``lost_<reason>``)."""
         out: dict[str, object] = {k: getattr(self, k) for k in ('live', 'stale', 'dormant', 'born', 'reassociated',
-                                                                 'redetected', 'evicted', 'rejected')}
+                                                                 'redetected', 'withdrawn', 'evicted',
+                                                                 'rejected')}
         out = {f'landmarks_{k}': v for k, v in out.items()}
         out['tracks_lost'] = self.lost_total
         out.update({f'lost_{k}': v for k, v in sorted(self.lost.items())})

@@ -91,7 +91,11 @@ class FrontEndParams:
     # where asynchronous births are matched: 'process' (a low-priority worker process, no GIL
     # shared with the frame loop: the live node) or 'thread'
     birth_worker: str = 'process'
-    tracker: TrackerParams = field(default_factory=TrackerParams)
+    # the appearance reference is the birth template for good (no refresh) and must keep NCC >= 0.6 to it:
+    # a refreshed template lets a track slide onto the texture next to its point, a few px a frame (on a
+    # sigma ~8 px scene 4.4 % of tracks drifted > 1.5 % of the range; 1.2 % so); a lost point is found
+    # again by re-detection at its prediction (pipeline)
+    tracker: TrackerParams = field(default_factory=lambda: TrackerParams(template_refresh=0, min_template_ncc=0.6))
     # births: ORB (binary, 3.5x faster than SIFT here at the same >= 99 % precision after the gates;
     # AKAZE is not in this OpenCV build); keypoints of the first pyramid levels only (size <= 48 px)
     matcher: StereoMatcherParams = field(default_factory=lambda: StereoMatcherParams(
@@ -181,6 +185,11 @@ class FrontEnd:
         return self._tracks.points.copy()
 
     @property
+    def flat(self) -> np.ndarray:
+        """The live tracks' landmarks' flat pixels (N, V, 2) as last fed (NaN: none yet), in the order of ``ids``."""
+        return self._tracks.flat
+
+    @property
     def templates(self) -> np.ndarray:
         """The live tracks' appearance templates (N, V, s, s), in the order of ``ids``."""
         return self._tracks.templates
@@ -217,6 +226,12 @@ class FrontEnd:
     # ------------------------------------------------------------------ per frame
     def process(self, images: Sequence[np.ndarray | None]) -> FrontEndFrame:
         """Advance every track by one frame and birth new ones (module docstring)."""
+        out = self.follow(images)
+        return self.births(images, out) if out.measured else out
+
+    def follow(self, images: Sequence[np.ndarray | None]) -> FrontEndFrame:
+        """The first half of :meth:`process`: check the images and follow every track into them (no
+        births yet: a caller may add tracks of its own, :meth:`add_tracks`, before :meth:`births`)."""
         self._index += 1
         t0 = time.perf_counter()
         n_views = len(self.cameras)
@@ -233,9 +248,17 @@ class FrontEnd:
         if problems:
             return self._report(empty, empty, [], problems, timings, measured=False)
         lost, reasons = self._track(images, timings)
+        return self._report(empty, lost, reasons, problems, timings)
+
+    def births(self, images: Sequence[np.ndarray], tracked: FrontEndFrame) -> FrontEndFrame:
+        """The second half of :meth:`process`: birth new tracks in the cells no live track covers, after
+        :meth:`follow` gave ``tracked`` for these ``images``; the frame with them."""
+        timings = dict(tracked.timings_ms)
         born = self._spawn(images, timings)
         self._previous = list(images)
-        return self._report(born, lost, reasons, problems, timings)
+        out = self._report(born, tracked.lost, tracked.lost_reasons, tracked.problems, timings)
+        out.lost_templates = tracked.lost_templates
+        return out
 
     def _track(self, images: Sequence[np.ndarray], timings: dict[str, float]) -> tuple[np.ndarray, list[str]]:
         t0 = time.perf_counter()
@@ -450,6 +473,11 @@ class FrontEnd:
         px = px[np.isfinite(px).all(axis=1)]
         return (px[:, 1] // c).astype(np.int64) * 10_000 + (px[:, 0] // c).astype(np.int64)
 
+    def remove_tracks(self, ids: np.ndarray) -> None:
+        """Stop the tracks ``ids`` without reporting them lost (a caller withdrew them, e.g. a birth that
+        duplicates a known point)."""
+        self._tracks.keep(~np.isin(self._tracks.ids, np.asarray(ids, np.int64)))
+
     def add_tracks(self, images: Sequence[np.ndarray], pixels: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Start tracks at ``pixels`` (K, V, 2) of ``images`` with 3D ``points`` (K, 3); their new ids (K,).
 
@@ -489,7 +517,7 @@ class FrontEnd:
     def _report(self, born: np.ndarray, lost: np.ndarray, reasons: list[str], problems: list[str],
                 timings: dict[str, float], *, measured: bool = True) -> FrontEndFrame:
         lost_tpl, self._lost_templates = self._lost_templates, None
-        if lost_tpl is None or len(lost_tpl) != len(lost):
+        if lost_tpl is None or len(lost_tpl) != len(lost):  # (births(): set from the tracked frame)
             lost_tpl = np.zeros((len(lost),) + self._tracks.templates.shape[1:], np.float32)
         return FrontEndFrame(self._index, self.ids.copy(), self.pixels.copy(), born, lost, reasons, problems,
                              timings, measured, self._tracks.templates.copy(), lost_tpl)

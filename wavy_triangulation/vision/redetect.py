@@ -1,11 +1,12 @@
 """Find a known point again where the distortion statistics say it must be (no tracker history).
 
-For a static point the pixel is ``x_flat(A_hat)`` plus a distortion of covariance ``Sigma_x``
+For a static point the pixel is ``x_flat(A_hat)`` plus a distortion of known statistics
 (Alterman et al. 2017 eq. 13), so a point whose track was lost is searched for in a window
 centred on its prediction, of half-size ``radius`` (a few sigma), by zero-mean normalised
-cross-correlation of its last template (``cv2.matchTemplate``, TM_CCOEFF_NORMED), the peak
-refined to sub-pixel by a parabola through its neighbours. One OpenCV call per point and view,
-for a bounded number of points per frame (the caller's budget).
+cross-correlation of its template (``cv2.matchTemplate``, TM_CCOEFF_NORMED), the peak refined to
+sub-pixel by a parabola through its neighbours (per axis; at the window's edge the edge value is
+repeated, which leaves the peak where it is). One OpenCV call per point and view, for a bounded
+number of points per frame (the caller's budget).
 """
 from __future__ import annotations
 
@@ -13,15 +14,12 @@ import cv2
 import numpy as np
 
 
-def _subpixel(score: np.ndarray, y: int, x: int) -> tuple[float, float]:
-    """Parabolic peak offset (dx, dy) in [-0.5, 0.5] around integer peak (y, x) of ``score``."""
-    def offset(a: float, b: float, c: float) -> float:
-        den = a - 2.0 * b + c
-        return 0.0 if abs(den) < 1e-9 else float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
-    h, w = score.shape
-    dx = offset(score[y, x - 1], score[y, x], score[y, x + 1]) if 0 < x < w - 1 else 0.0
-    dy = offset(score[y - 1, x], score[y, x], score[y + 1, x]) if 0 < y < h - 1 else 0.0
-    return dx, dy
+def _parabola(left: np.ndarray, centre: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """Offsets (K,) in [-0.5, 0.5] of the vertex of the parabola through (-1, left), (0, centre), (1, right)."""
+    den = left - 2.0 * centre + right
+    with np.errstate(divide='ignore', invalid='ignore'):
+        off = np.where(np.abs(den) > 1e-9, 0.5 * (left - right) / den, 0.0)
+    return np.clip(off, -0.5, 0.5)
 
 
 def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius: np.ndarray
@@ -43,23 +41,25 @@ def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius
     half = s // 2
     h, w = image.shape
     img = image.astype(np.float32) if image.dtype != np.float32 else image
-    for k in range(n):
+    textured = templates.reshape(n, -1).std(axis=1) >= 1e-3
+    around = np.zeros((n, 3, 3), np.float32)  # the score around each peak, for the sub-pixel step
+    for k in np.flatnonzero(textured & np.isfinite(centers).all(axis=1) & np.isfinite(radius)):
         c, r = centers[k], radius[k]
-        if not (np.isfinite(c).all() and np.isfinite(r)):
-            continue
         x0, y0 = int(round(c[0] - r)) - half, int(round(c[1] - r)) - half
         x1, y1 = int(round(c[0] + r)) + half + 1, int(round(c[1] + r)) + half + 1
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
         if x1 - x0 < s + 2 or y1 - y0 < s + 2:
             continue
-        tpl = templates[k]
-        if float(tpl.std()) < 1e-3:
-            continue
-        res = cv2.matchTemplate(img[y0:y1, x0:x1], tpl, cv2.TM_CCOEFF_NORMED)
+        res = cv2.matchTemplate(img[y0:y1, x0:x1], templates[k], cv2.TM_CCOEFF_NORMED)
         _, best, _, (bx, by) = cv2.minMaxLoc(res)
-        dx, dy = _subpixel(res, by, bx)
-        out[k] = (x0 + half + bx + dx, y0 + half + by + dy)
+        rr = np.clip(np.arange(by - 1, by + 2), 0, res.shape[0] - 1)
+        cc = np.clip(np.arange(bx - 1, bx + 2), 0, res.shape[1] - 1)
+        around[k] = res[np.ix_(rr, cc)]
+        out[k] = (x0 + half + bx, y0 + half + by)
         score[k] = best
         res[max(by - half, 0):by + half + 1, max(bx - half, 0):bx + half + 1] = -1.0
         second[k] = float(res.max())
+    found = np.isfinite(out).all(axis=1)
+    out[found, 0] += _parabola(around[found, 1, 0], around[found, 1, 1], around[found, 1, 2])
+    out[found, 1] += _parabola(around[found, 0, 1], around[found, 1, 1], around[found, 2, 1])
     return out, score, second

@@ -1,0 +1,69 @@
+"""The distortion of this very frame near a pixel, from the tracks around it.
+
+The refractive distortion ``d(t) = x(t) - x_flat(A)`` of a static point is random in time but smooth
+across the image at one instant: lines of sight a few tens of pixels apart cross nearly the same
+patch of the wavy surface (the distortion's spatial correlation is ~0.75 within 60 px on the pool
+waves; Alterman et al. 2017 §5 measures the related cross-view correlation). So the live tracks'
+residuals ``x_j(t) - x_flat(A_hat_j)`` around a pixel predict where a lost point must be now far
+better than ``Sigma_x`` alone: the prediction is the median residual of the tracks within
+``radius`` px (robust to a mis-tracked one), and its error scale is measured on the tracks
+themselves, leave-one-out: for every track, the same prediction from its neighbours without it.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+MIN_NEIGHBOURS = 3
+MIN_ANCHORS = 10
+
+
+@dataclass(frozen=True)
+class LocalDistortion:
+    """The current residual field of one view: ``anchors`` (N, 2) live tracks' pixels, ``residuals`` (N, 2),
+    the neighbourhood ``radius`` (px) and the leave-one-out error scale ``sigma`` (px per axis; NaN when too
+    few tracks to measure it)."""
+
+    anchors: np.ndarray
+    residuals: np.ndarray
+    radius: float
+    sigma: float
+
+    @classmethod
+    def measure(cls, pixels: np.ndarray, flat: np.ndarray, *, radius: float) -> 'LocalDistortion':
+        """From live tracks' ``pixels`` (N, 2) and their landmarks' flat pixels ``flat`` (N, 2) (NaN: no
+        estimate yet; left out)."""
+        ok = np.isfinite(pixels).all(axis=1) & np.isfinite(flat).all(axis=1)
+        anchors, res = pixels[ok], (pixels - flat)[ok]
+        sigma = float('nan')
+        if len(anchors) >= MIN_ANCHORS:
+            pred, n = _median_near(anchors, anchors, res, radius, exclude_self=True)
+            dev = np.linalg.norm(res - pred, axis=1)[n >= MIN_NEIGHBOURS]
+            if len(dev) >= MIN_ANCHORS:
+                # the median radius of a 2D Gaussian of per-axis sigma s is s * sqrt(2 ln 2)
+                sigma = float(np.median(dev) / np.sqrt(2.0 * np.log(2.0)))
+        return cls(anchors, res, float(radius), sigma)
+
+    def predict(self, query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The residual expected at ``query`` pixels (Q, 2) (median of the anchors within ``radius``;
+        NaN where fewer than ``MIN_NEIGHBOURS``), and the number of neighbours (Q,)."""
+        return _median_near(query, self.anchors, self.residuals, self.radius, exclude_self=False)
+
+
+def _median_near(query: np.ndarray, anchors: np.ndarray, values: np.ndarray, radius: float, *,
+                 exclude_self: bool) -> tuple[np.ndarray, np.ndarray]:
+    if not len(query) or not len(anchors):
+        return np.full((len(query), 2), np.nan), np.zeros(len(query), np.int64)
+    dist = np.linalg.norm(query[:, None] - anchors[None], axis=-1)  # (Q, N)
+    near = dist <= radius
+    if exclude_self:
+        np.fill_diagonal(near, False)
+    n = near.sum(axis=1)
+    masked = np.where(near[..., None], values[None], np.nan)           # (Q, N, 2)
+    with warnings.catch_warnings():  # all-NaN rows (no neighbour) are expected
+        warnings.simplefilter('ignore', RuntimeWarning)
+        med = np.nanmedian(masked, axis=1)
+    med[n < MIN_NEIGHBOURS] = np.nan
+    return med, n
