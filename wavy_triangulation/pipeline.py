@@ -307,11 +307,13 @@ class Pipeline:
         counts.live, counts.stale, counts.dormant = self.landmarks.counts(stamp)
         return counts
 
-    def _lose(self, tracks: np.ndarray, templates: np.ndarray, reasons: list[str], counts: LandmarkCounts) -> None:
+    def _lose(self, tracks: np.ndarray, templates: np.ndarray, reasons: list[str], counts: LandmarkCounts) -> int:
         """Lost ``tracks``: their landmarks stay (stale, then dormant), except those still on probation,
-        which are evicted (landmark_table: a birth that fails over its first frames is never published)."""
+        which are evicted (landmark_table: a birth that fails over its first frames is never published).
+        Returns how many of them were established (past probation)."""
         assert self.accumulator is not None
         lm = self.landmarks.lose(tracks, templates)
+        doomed = np.zeros(0, np.int64)
         for r in reasons:
             counts.lost[r] = counts.lost.get(r, 0) + 1
         if len(lm):
@@ -321,6 +323,7 @@ class Pipeline:
                 self.landmarks.evict(doomed)
                 self.accumulator.drop(doomed.tolist())
                 counts.rejected += len(doomed)
+        return len(lm) - len(doomed)
 
     def _adopt_births(self, born: np.ndarray, out_ids: np.ndarray, pixels: np.ndarray, templates: np.ndarray,
                       stamp: int, counts: LandmarkCounts, fields: list[LocalDistortion]) -> None:
@@ -472,8 +475,11 @@ class Pipeline:
         self._last_measured = stamp
         t1 = time.perf_counter()
         counts = LandmarkCounts()
-        before = len(out.ids) + len(out.lost)
-        self._lose(out.lost, out.lost_templates, out.lost_reasons, counts)
+        # a mass loss is of established tracks (past probation): births that fail young are the check working
+        established = len(out.ids) - int(self.landmarks.on_probation(self.landmarks.of_tracks(out.ids),
+                                                                     self.params.min_frames).sum())
+        lost_established = self._lose(out.lost, out.lost_templates, out.lost_reasons, counts)
+        before = established + lost_established
         images = list(frame.images)
         fields = [LocalDistortion.measure(fe.pixels[:, v], fe.flat[:, v], radius=self.params.local_radius_px)
                   for v in range(len(self.models))]
@@ -494,10 +500,10 @@ class Pipeline:
         if len(evicted):
             self.accumulator.drop(evicted.tolist())
         counts.evicted += len(evicted)
-        if before >= 20 and len(out.lost) > self.params.landmarks.mass_loss_fraction * before:
+        if before >= 20 and lost_established > self.params.landmarks.mass_loss_fraction * before:
             counts.mass_loss = True
             why = ', '.join(f'{k} {v}' for k, v in sorted(counts.lost.items(), key=lambda kv: -kv[1]))
-            problems.append(f'{len(out.lost)} of {before} tracks lost in one frame ({why})')
+            problems.append(f'{lost_established} of {before} established tracks lost in one frame (all losses: {why})')
         t4 = time.perf_counter()
         timings = {**out.timings_ms, 'front_end': 1e3 * (t1 - t0 + t3 - t2), 'estimation': 1e3 * (t4 - t3 + t2 - t1)}
         est = self._published(stamp, self._with_stale(batch, stamp), problems, timings, lm, pixels,
