@@ -119,6 +119,8 @@ class LandmarkTable:
 
     def _index(self, landmark_ids: np.ndarray) -> np.ndarray:
         ids = self._rows.ids
+        if len(landmark_ids) and not len(ids):
+            raise KeyError(f'unknown landmark ids {np.asarray(landmark_ids)[:5].tolist()}')
         order = np.argsort(ids, kind='stable')
         pos = order[np.minimum(np.searchsorted(ids[order], landmark_ids), max(len(ids) - 1, 0))]
         if len(landmark_ids) and (not len(ids) or (ids[pos] != landmark_ids).any()):
