@@ -1,4 +1,5 @@
-"""The LK tracker against simulator truth (pool scenario), large jumps, teleports and bad frames."""
+"""The LK tracker against simulator truth (pool scenario), large jumps, a guess of where the point went,
+teleports and bad frames."""
 from __future__ import annotations
 
 import cv2
@@ -76,6 +77,76 @@ def test_large_random_jumps_are_followed(pool: dict) -> None:
         res = track(img, moved, pts, TrackerParams(), extract_templates(img, pts))
         err = np.linalg.norm(res.points - (pts + [dx, dy]), axis=1)[res.ok]
         assert res.ok.mean() > 0.9 and np.median(err) < 0.1 and err.max() < 1.0, (dx, dy, res.ok.mean(), err.max())
+
+
+def _moved(img: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    return cv2.warpAffine(img, np.float32([[1, 0, dx], [0, 1, dy]]), img.shape[::-1], flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_REPLICATE)
+
+
+def _inside(pts: np.ndarray, shape: tuple[int, int], dx: float, dy: float, margin: float = 20.0) -> np.ndarray:
+    h, w = shape
+    new = pts + [dx, dy]
+    return pts[((new >= margin) & (new <= [w - 1 - margin, h - 1 - margin])).all(axis=1)]
+
+
+@pytest.mark.parametrize('offset', [(30.0, 0.0), (0.0, -30.0), (-21.0, 21.0)])
+def test_a_guess_finds_a_jump_lk_alone_does_not(pool: dict, offset: tuple[float, float]) -> None:
+    # two pyramid levels reach ~8 px from the start: a 30 px jump is beyond them from the old pixel,
+    # a few px from a guess (a static point's prediction)
+    img = pool['frames'][0]
+    pts = _inside(pool['truth'][0], img.shape, *offset)
+    moved, want = _moved(img, *offset), pts + offset
+    params = TrackerParams(max_level=1)
+    tpl = extract_templates(img, pts)
+    alone = track(img, moved, pts, params, tpl)
+    found_alone = alone.ok & (np.linalg.norm(alone.points - want, axis=1) < 0.5)
+    assert found_alone.mean() < 0.4, found_alone.mean()
+    guess = want + np.random.default_rng(4).uniform(-3.0, 3.0, pts.shape)
+    res = track(img, moved, pts, params, tpl, guess=guess)
+    err = np.linalg.norm(res.points - want, axis=1)
+    assert res.ok.all() and np.median(err) < 0.02 and err.max() < 0.1, (res.ok.mean(), err.max())
+    assert (np.linalg.norm(res.points - guess, axis=1) < 5.0).all()
+
+
+def test_the_step_is_measured_from_the_guess(pool: dict) -> None:
+    img = pool['frames'][0]
+    dx, dy = 30.0, 0.0
+    pts = _inside(pool['truth'][0], img.shape, dx, dy)
+    moved, want = _moved(img, dx, dy), pts + [dx, dy]
+    tpl = extract_templates(img, pts)
+    # followed from the old pixel, the 30 px jump is found and refused as a STEP above 20 px ...
+    alone = track(img, moved, pts, TrackerParams(max_step_px=20.0), tpl)
+    followed = np.linalg.norm(alone.points - want, axis=1) < 0.5
+    assert followed.mean() > 0.9 and (alone.reason[followed] == int(Reason.STEP)).all()
+    # ... and accepted from a guess 3 px off (the limit of the call: max_step_px)
+    near = want + [3.0, 0.0]
+    res = track(img, moved, pts, TrackerParams(max_step_px=20.0), tpl, guess=near, max_step_px=4.0)
+    assert res.ok.mean() > 0.97 and np.median(np.linalg.norm(res.points - want, axis=1)) < 0.02
+    # a guess 15 px from where the point is: LK still gets there, and the jump from the guess is a STEP
+    far = want + [0.0, 15.0]
+    res = track(img, moved, pts, TrackerParams(), tpl, guess=far, max_step_px=10.0)
+    got = np.linalg.norm(res.points - want, axis=1) < 0.5
+    assert got.mean() > 0.9 and (res.reason[got] == int(Reason.STEP)).all()
+    # without max_step_px the parameter's limit applies (40 px: 15 passes)
+    res = track(img, moved, pts, TrackerParams(), tpl, guess=far)
+    assert res.ok[got].mean() > 0.97
+
+
+def test_guess_rows_and_the_fb_limit_of_the_call(pool: dict) -> None:
+    frames, truth = pool['frames'], pool['truth']
+    pts, tpl = truth[0], extract_templates(frames[0], truth[0])
+    plain = track(frames[0], frames[1], pts, TrackerParams(), tpl)
+    # NaN guess rows start at their point: the same as no guess
+    nan = track(frames[0], frames[1], pts, TrackerParams(), tpl, guess=np.full(pts.shape, np.nan))
+    for name in ('points', 'ok', 'fb_error', 'reason'):
+        np.testing.assert_array_equal(getattr(nan, name), getattr(plain, name))
+    strict = track(frames[0], frames[1], pts, TrackerParams(), tpl, fb_threshold_px=1e-4)
+    assert ((strict.reason == int(Reason.FB)) | (strict.fb_error <= 1e-4)).all() and strict.ok.mean() < 0.2
+    loose = track(frames[0], frames[1], pts, TrackerParams(fb_threshold_px=1e-4), tpl, fb_threshold_px=3.0)
+    np.testing.assert_array_equal(loose.ok, plain.ok)
+    with pytest.raises(ValueError, match='guess must have shape'):
+        track(frames[0], frames[1], pts, TrackerParams(), tpl, guess=pts[:-1])
 
 
 @pytest.mark.parametrize('offset', [(15.0, 0.0), (0.0, -15.0), (-15.0, 15.0)])
