@@ -51,6 +51,12 @@ def test_groups_are_read_from_the_file_values() -> None:
     assert s.pipeline.min_frames == 2 and s.pipeline.front_end.max_tracks == 100
     assert s.pipeline.time_jump_s == 2.0 and s.pipeline.max_gap_s == 5.0
     assert s.pressure_topic is None and s.frame_id == 'world' and s.node.warn_period == 3.0
+    s = settings_from_dotted({**_params(), 'landmarks.publish_lost': 2.5, 'landmarks.retain': 60,
+                              'landmarks.max_landmarks': 500})
+    lm = s.pipeline.landmarks
+    assert (lm.publish_lost_s, lm.retain_s, lm.max_landmarks) == (2.5, 60.0, 500)
+    assert settings_from_dotted({**_params(), 'landmarks.publish_lost': 4.0,
+                                 'landmarks.retain': 4.0}).pipeline.landmarks.retain_s == 4.0  # equal is fine
 
 
 @pytest.mark.parametrize(('key', 'value', 'message'), [
@@ -61,6 +67,8 @@ def test_groups_are_read_from_the_file_values() -> None:
     ('max_tracks', 10000, 'parameter max_tracks = 10000 is out of range [1, 5000]'),
     ('max_tracks', True, 'parameter max_tracks must be an integer, got True'),
     ('queue_size', 500, 'parameter queue_size = 500 is out of range [1, 100]'),
+    ('landmarks.publish_lost', -1.0, 'parameter landmarks.publish_lost = -1.0 is out of range [0.0, 3600.0]'),
+    ('landmarks.max_landmarks', 0, 'parameter landmarks.max_landmarks = 0 is out of range [1, 100000]'),
     ('min_frames', 1.5, 'parameter min_frames must be an integer, got 1.5'),
     ('slop', 2.0, 'parameter slop = 2.0 is out of range [0.0, 1.0]'),
     ('distortion.alpha', 0.0, 'parameter distortion.alpha = 0.0 is out of range (0.0, 1.0]'),
@@ -93,6 +101,9 @@ def test_a_bad_value_is_one_line_naming_the_parameter(key: str, value: object, m
 def test_rules_between_parameters() -> None:
     with pytest.raises(ParameterError, match=r'^parameter time_jump \(0.1 s\) must be larger than slop \(0.2 s\)$'):
         settings_from_dotted({**_params(), 'slop': 0.2, 'time_jump': 0.1})
+    with pytest.raises(ParameterError, match=r'^parameter landmarks\.retain \(2 s\) must be at least '
+                                             r'landmarks\.publish_lost \(5 s\)$'):
+        settings_from_dotted({**_params(), 'landmarks.publish_lost': 5.0, 'landmarks.retain': 2.0})
     params = _params()
     del params['right.position']
     with pytest.raises(ParameterError, match=r'^parameter right\.position is missing$'):
@@ -159,6 +170,8 @@ def test_the_table_is_the_source_of_the_defaults() -> None:
     assert params.time_jump_s == BY_NAME['time_jump'].default and params.max_gap_s == BY_NAME['max_frame_gap'].default
     assert pairer.slop_ns == round(BY_NAME['slop'].default * 1e9) and pairer.queue_size == BY_NAME['queue_size'].default
     assert pairer.jump_ns == round(BY_NAME['time_jump'].default * 1e9)
+    assert (params.landmarks.publish_lost_s, params.landmarks.retain_s, params.landmarks.max_landmarks) == tuple(
+        BY_NAME[f'landmarks.{k}'].default for k in ('publish_lost', 'retain', 'max_landmarks'))
     minimal = settings_from_dotted({'cameras': ['c', 'd'], 'c.position': [0.0, 0.0, 0.0],
                                     'd.position': [0.2, 0.0, 0.0]})
     for p in PARAMETERS:
