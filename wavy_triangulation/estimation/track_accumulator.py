@@ -17,7 +17,8 @@ Each track keeps (constant memory, however long it lives):
   convergence of the exact fixed point, it does not move it).
 
 A track reported lost stops updating (Alterman Fig. 12: a detected loss keeps
-what was estimated before it). The correlation correction of
+what was estimated before it), its box included: it keeps the correlation
+correction it had when it was lost. The correlation correction of
 ``continuous_ml`` uses the autocorrelation pooled over the windows of all
 live tracks, refreshed every ``correlation_interval`` updates.
 """
@@ -52,6 +53,7 @@ STATE_COLUMNS = (
     Column('frames', (), np.int64, 0),                           # frames with a measurement
     Column('status', (), np.int64, 0),                           # EstimateStatus flags
     Column('lost', (), bool, False),                             # the tracker lost it: no more updates
+    Column('lost_vif', (), np.float64, 1.0),                     # its variance inflation when it was lost
     # the linearisation of x_flat: at point lin_x value lin_f, Jacobian lin_J (taken at jac_x,
     # lin_age frames ago), visibility lin_vis per view
     Column('lin_x', (3,), np.float64, np.nan),
@@ -188,6 +190,8 @@ class TrackAccumulator:
         for tid in track_ids:
             if tid in self._rows:
                 row = self._rows[tid]
+                if not self._state.lost[row]:
+                    self._state.lost_vif[row] = variance_inflation(self._rho, self._state.frames[row])
                 self._state.lost[row] = True
                 self._state.status[row] |= int(EstimateStatus.LOST)
 
@@ -402,7 +406,9 @@ class TrackAccumulator:
     def _batch(self, ids: np.ndarray, rows: np.ndarray) -> TrackBatch:
         cov = self._state.cov[rows]
         if self.config.correct_correlation:
-            cov = cov * variance_inflation(self._rho, self._state.frames[rows])[:, None, None]
+            vif = np.where(self._state.lost[rows], self._state.lost_vif[rows],
+                           variance_inflation(self._rho, self._state.frames[rows]))
+            cov = cov * vif[:, None, None]
         with np.errstate(invalid='ignore'):
             half = np.sqrt(self._threshold * np.maximum(np.einsum('mii->mi', cov), 0.0))
         status = self._state.status[rows].copy()
