@@ -67,6 +67,29 @@ def test_a_lost_track_stops_updating() -> None:
     assert len(after) == 2 and (final.n_frames[[0, 2]] == 20).all()
 
 
+def test_a_lost_tracks_box_keeps_the_correlation_correction_it_had() -> None:
+    # the live tracks' pooled autocorrelation is refreshed as they go on (here every 2 updates, from
+    # white distortion to AR(1) rho = 0.9); a lost track's box is what it was when it was lost
+    pts = random_points(np.random.default_rng(4), CAMS, 8)
+    white = make_tracks(np.random.default_rng(4), CAMS, pts, 10, GAUSS)
+    correlated = make_tracks(np.random.default_rng(5), CAMS, pts, 40, GAUSS, rho=0.9)
+    acc = TrackAccumulator(CAMS, GAUSS, AccumulatorConfig(correlation_interval=2))
+    before = _feed(acc, white.pixels)
+    rho_then = acc.autocorrelation
+    acc.mark_lost([3])
+    lost = acc.estimates([3])
+    for a, b in ((lost.box_min, before.box_min[3:4]), (lost.covariance, before.covariance[3:4])):
+        np.testing.assert_array_equal(a, b)  # the same as published just before the loss
+    live = np.array([0, 1, 2, 4, 5, 6, 7])
+    _feed(acc, correlated.pixels[live], live)
+    assert acc.autocorrelation[1] > rho_then[1] + 0.3  # the correction of the live tracks did change
+    later = acc.estimates([3])
+    for name in ('points', 'box_min', 'box_max', 'covariance', 'n_frames', 'status'):
+        np.testing.assert_array_equal(getattr(later, name), getattr(lost, name), err_msg=name)
+    acc.revive([3])  # continued again: the current correction applies
+    assert (acc.estimates([3]).box_max - acc.estimates([3]).box_min > lost.box_max - lost.box_min).all()
+
+
 def test_nan_pixels_are_skipped_and_flagged() -> None:
     pts = random_points(np.random.default_rng(3), CAMS, 2)
     pixels = make_tracks(np.random.default_rng(3), CAMS, pts, 12, GAUSS).pixels.copy()
