@@ -241,7 +241,8 @@ def test_a_frame_refused_by_the_frame_check_changes_nothing(replay: Replay) -> N
 def test_ending_stale_tracks_keeps_their_landmarks(replay: Replay) -> None:
     g = GAP_BEFORE
     out = replay.outputs[g]
-    assert any('stale tracks ended' in m for m in out.problems)
+    n = replay.outputs[g - 1].tracks_alive
+    assert any(f'{n} stale tracks ended' in m for m in out.problems), out.problems
     assert not np.intersect1d(replay.tracks[g], replay.tracks[g - 1]).size  # every track ended
     ever_published = set(np.concatenate([o.ids for o in replay.outputs[:g]]).tolist())
     kept = set(replay.table[g - 1].tolist()) & ever_published
@@ -250,6 +251,26 @@ def test_ending_stale_tracks_keeps_their_landmarks(replay: Replay) -> None:
     continued = set(np.concatenate([o.track_ids for o in replay.outputs[g:g + 10]]).tolist()) & kept
     assert len(continued) > 40, len(continued)
     assert len(set(replay.outputs[g + 9].ids.tolist()) & kept) > 40
+
+
+def test_births_lost_on_probation_are_evicted_and_never_published(replay: Replay) -> None:
+    # a landmark whose only track is lost before it was published or measured min_frames times is
+    # forgotten at once (landmark_table: a birth failing its first frames never corrupts anything)
+    first, _ = track_frames(replay)
+    min_frames = 3  # the pool rig file's
+    published: set[int] = set()
+    rejected_total = 0
+    for f in range(1, GAP_BEFORE):
+        prev, out = replay.outputs[f - 1], replay.outputs[f]
+        published |= set(prev.ids.tolist())
+        lm = dict(zip(replay.tracks[f - 1].tolist(), prev.track_ids.tolist()))
+        lost = np.setdiff1d(replay.tracks[f - 1], replay.tracks[f]).tolist()
+        doomed = {lm[t] for t in lost if lm[t] not in published and f - first[t] < min_frames}
+        assert out.landmarks.rejected == len(doomed), f
+        assert not doomed & set(replay.table[f].tolist()), f
+        assert not doomed & set(np.concatenate([o.ids for o in replay.outputs[f:]]).tolist()), f
+        rejected_total += len(doomed)
+    assert rejected_total > 100
 
 
 def test_most_tracks_lost_at_once_is_a_warning_naming_the_reasons(replay: Replay) -> None:
