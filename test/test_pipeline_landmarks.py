@@ -9,7 +9,6 @@ at once)."""
 from __future__ import annotations
 
 import dataclasses
-import time
 from pathlib import Path
 
 import cv2
@@ -60,7 +59,6 @@ class Replay:
     table: list[np.ndarray]            # the landmark table's ids after each frame
     black: dict[int, tuple[FrameEstimates, FrameEstimates]]  # after frame f: (frame f's output, the black one's)
     foreign: FrameEstimates            # the other view's frame, after the last one
-    render_s: float
 
 
 def _render(sc: Scenario) -> np.ndarray:
@@ -73,30 +71,28 @@ def _render(sc: Scenario) -> np.ndarray:
 @pytest.fixture(scope='module')
 def replay() -> Replay:
     sc = scenario_from_spec(SPEC)
-    t0 = time.perf_counter()
-    images = _render(sc)
-    render_s = time.perf_counter() - t0
+    images = _render(sc)  # 10-20 s on 2 shared cores
     values = read_parameter_file(REPO / 'config' / 'pool_rig.yaml')
     values.update({f'{c}.distortion.covariance': SIGMA for c in ('left', 'right')})
     settings = settings_from_dotted(values)
     lenses = {'left': sc.cameras[0].lens, 'right': sc.cameras[1].lens}
 
-    def frame(f: int, imgs: list[np.ndarray], at: int) -> StereoFrame:
+    def frame(imgs: list[np.ndarray], at: int) -> StereoFrame:
         return StereoFrame([at, at + 3_000_000], imgs, lenses, 0.15)
 
     outputs, tracks, table, black = [], [], [], {}
     with Pipeline(settings.rig, settings.pipeline) as p:
         for f in range(FRAMES):
-            outputs.append(p.process(frame(f, list(images[f]), stamp(f))))
+            outputs.append(p.process(frame(list(images[f]), stamp(f))))
             tracks.append(p.front_end.ids.copy())
             table.append(p.landmarks.ids.copy())
             if f in BLACK_AFTER:
                 dark = [np.zeros_like(im) for im in images[f]]
-                black[f] = (outputs[-1], p.process(frame(f, dark, stamp(f) + PERIOD_NS // 2)))
+                black[f] = (outputs[-1], p.process(frame(dark, stamp(f) + PERIOD_NS // 2)))
         # another view of the world: the last frame upside down (it passes the frame check)
         other = [cv2.flip(im, -1) for im in images[-1]]
-        foreign = p.process(frame(FRAMES, other, stamp(FRAMES - 1) + PERIOD_NS))
-    return Replay(sc, images, outputs, tracks, table, black, foreign, render_s)
+        foreign = p.process(frame(other, stamp(FRAMES - 1) + PERIOD_NS))
+    return Replay(sc, images, outputs, tracks, table, black, foreign)
 
 
 def birth_truth(r: Replay) -> tuple[dict[int, np.ndarray], dict[int, int], dict[int, list[int]]]:
@@ -148,7 +144,7 @@ def test_the_scene_is_what_the_tests_need(replay: Replay) -> None:
 
 
 def test_landmarks_outlive_their_tracks(replay: Replay) -> None:
-    _, landmark_of, feeds = birth_truth(replay)
+    _, _, feeds = birth_truth(replay)
     first, last = track_frames(replay)
     published: dict[int, list[int]] = {}
     for f, o in enumerate(replay.outputs):

@@ -140,7 +140,7 @@ def test_without_the_estimates_spread_the_gate_refuses_too_often() -> None:
 
 def _neighbour(point: np.ndarray, shift_px: float) -> np.ndarray:
     """A point beside ``point`` whose flat pixels are ``shift_px`` away (along image x) in the left view."""
-    flat, jac = _project(point[None])
+    _, jac = _project(point[None])
     step = np.linalg.lstsq(jac[0, 0], np.array([shift_px, 0.0]), rcond=None)[0]
     return point + step
 
@@ -150,7 +150,8 @@ def test_a_look_alike_neighbour_two_pixels_away_is_ambiguous() -> None:
     truth = _grid_points(1, 1)
     pair = np.concatenate([truth, [_neighbour(truth[0], 2.0)]])
     flat, _ = _project(pair)
-    assert 1.5 < np.linalg.norm(flat[1] - flat[0], axis=-1).min() and np.linalg.norm(flat[1] - flat[0], axis=-1).max() < 3
+    apart = np.linalg.norm(flat[1] - flat[0], axis=-1)  # (V,)
+    assert 1.5 < apart.min() and apart.max() < 3
     cov = np.broadcast_to(SIGMA, (2,) + SIGMA.shape)
     tpl = np.repeat(_textures(rng, 1), 2, axis=0)  # the same appearance: one texture, two points on it
     exact = reassociate(flat[:1], tpl[:1], flat, cov, tpl)

@@ -94,7 +94,7 @@ def test_a_periodic_texture_gives_a_runner_up_close_to_the_best() -> None:
     rng = np.random.default_rng(3)
     pts = _points(rng, 40, margin=40.0)
     tpl = extract_templates(stripes, pts)
-    px, score, runner = search(_shift(stripes, 1.3, 0.0), pts, tpl, np.full(len(pts), 10.0))
+    _, score, runner = search(_shift(stripes, 1.3, 0.0), pts, tpl, np.full(len(pts), 10.0))
     assert (score > 0.8).all()
     assert (score - runner < 0.05).all(), np.max(score - runner)  # another period along x looks the same
     # the same search on a non-repeating texture: the runner-up is far below
