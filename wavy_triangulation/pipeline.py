@@ -174,6 +174,7 @@ class Pipeline:
         if self.front_end is not None and self.accumulator is not None:
             self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
         self.landmarks.reset()
+        self._tried.clear()
         self._last_stamp = self._last_measured = None
 
     @property
@@ -322,6 +323,8 @@ class Pipeline:
             if len(doomed):
                 self.landmarks.evict(doomed)
                 self.accumulator.drop(doomed.tolist())
+                for lm_id in doomed.tolist():
+                    self._tried.pop(lm_id, None)
                 counts.rejected += len(doomed)
         return len(lm) - len(doomed)
 
@@ -499,6 +502,8 @@ class Pipeline:
         evicted = self.landmarks.expire(stamp)
         if len(evicted):
             self.accumulator.drop(evicted.tolist())
+            for lm_id in evicted.tolist():
+                self._tried.pop(lm_id, None)
         counts.evicted += len(evicted)
         if before >= 20 and lost_established > self.params.landmarks.mass_loss_fraction * before:
             counts.mass_loss = True

@@ -167,8 +167,8 @@ def refresh_templates(templates: np.ndarray, image: np.ndarray, points: np.ndarr
 
 def ncc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Zero-mean normalised cross-correlation (N,) of patch stacks (N, s, s); 0 where a patch is flat."""
-    a = a.reshape(len(a), -1).astype(np.float32)
-    b = b.reshape(len(b), -1).astype(np.float32)
+    a = a.reshape(len(a), int(np.prod(a.shape[1:]))).astype(np.float32)  # (no -1: a stack may be empty)
+    b = b.reshape(len(b), int(np.prod(b.shape[1:]))).astype(np.float32)
     a = a - a.mean(axis=1, keepdims=True)
     b = b - b.mean(axis=1, keepdims=True)
     den = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
