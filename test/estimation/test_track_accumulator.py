@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from wavy_triangulation.estimation import DistortionModel, EstimateStatus
+from wavy_triangulation.estimation.autocorrelation import variance_inflation
 from wavy_triangulation.estimation.continuous_ml import ContinuousConfig, estimate_tracks
 from wavy_triangulation.estimation.synthetic_tracks import make_tracks, pool_rig, random_points
 from wavy_triangulation.estimation.track_accumulator import AccumulatorConfig, TrackAccumulator
@@ -127,3 +128,51 @@ def test_predicted_pixels_are_the_flat_projections_of_the_estimates() -> None:
     assert np.median(err) < 0.02 and err.max() < 0.5, (np.median(err), err.max())
     with pytest.raises(KeyError):
         acc.predicted_pixels([10**6])
+
+
+def _staggered_coverage(acc: TrackAccumulator, rho: float, *, seed: int = 0, rounds: int = 6, per_round: int = 60,
+                        every: int = 10, frames: int = 60) -> dict[str, tuple[float, float]]:
+    """Births of ``per_round`` tracks every ``every`` frames, AR(1) distortion ``rho`` of the models' Sigma_x:
+    per n_frames bucket, the share of boxes holding the true point and the mean squared error over the
+    reported variance (1 for an honest covariance)."""
+    rng = np.random.default_rng(seed)
+    pts = random_points(rng, CAMS, rounds * per_round)
+    tracks = make_tracks(rng, CAMS, pts, frames, GAUSS, rho=rho)
+    born = np.repeat(np.arange(rounds) * every, per_round)
+    n_all, inside_all, z2_all = [], [], []
+    for f in range(frames):
+        alive = np.flatnonzero(born <= f)
+        b = acc.update(alive, tracks.pixels[alive, f - born[alive]])
+        n_all.append(b.n_frames)
+        inside_all.append(((b.box_min <= pts[alive]) & (pts[alive] <= b.box_max)).all(axis=1))
+        z2_all.append(((b.points - pts[alive]) ** 2 / np.einsum('mii->mi', b.covariance)).mean(axis=1))
+    n, inside, z2 = np.concatenate(n_all), np.concatenate(inside_all), np.concatenate(z2_all)
+    out = {}
+    for name, lo, hi in (('3', 3, 3), ('4', 4, 4), ('5', 5, 5), ('6-10', 6, 10), ('11-20', 11, 20), ('>20', 21, 10**9)):
+        m = (n >= lo) & (n <= hi)
+        out[name] = (float(inside[m].mean()), float(z2[m].mean()))
+    return out
+
+
+@pytest.mark.parametrize('rho', [0.3, 0.9])
+def test_boxes_are_honest_from_the_first_publication(rho: float) -> None:
+    """Exact flat projections plus AR(1) distortion of the models' Sigma_x (a closed-form truth): at every
+    n_frames, from 3 on, the covariance matches the scatter of the estimates about the truth and the boxes
+    hold it -- for a process far less and far more correlated than the default prior (0.7)."""
+    for bucket, (coverage, z2) in _staggered_coverage(TrackAccumulator(CAMS, GAUSS), rho).items():
+        assert coverage >= 0.97 and 0.7 < z2 < 1.35, (bucket, coverage, z2)
+
+
+def test_the_prior_sets_the_first_boxes() -> None:
+    """Before the tracks' windows say much, the boxes are widened by the VIF of the prior lag1^k."""
+    pts = random_points(np.random.default_rng(7), CAMS, 4)
+    pixels = make_tracks(np.random.default_rng(7), CAMS, pts, 3, GAUSS).pixels
+    plain = _feed(TrackAccumulator(CAMS, GAUSS, AccumulatorConfig(correct_correlation=False)), pixels)
+    for lag1 in (0.3, 0.9):
+        acc = TrackAccumulator(CAMS, GAUSS, AccumulatorConfig(lag1=lag1))
+        got = _feed(acc, pixels)
+        ratio = np.einsum('mii->mi', got.covariance) / np.einsum('mii->mi', plain.covariance)
+        want = variance_inflation(lag1 ** np.arange(32), 3)
+        np.testing.assert_allclose(ratio, variance_inflation(acc.autocorrelation, 3), rtol=1e-9)
+        np.testing.assert_allclose(ratio, want, rtol=0.05)
+        assert acc.correlation is not None and acc.correlation.data_weight[1] < 0.2

@@ -17,9 +17,19 @@ Each track keeps (constant memory, however long it lives):
   convergence of the exact fixed point, it does not move it).
 
 A track reported lost stops updating (Alterman Fig. 12: a detected loss keeps
-what was estimated before it). The correlation correction of
-``continuous_ml`` uses the autocorrelation pooled over the windows of all
-live tracks, refreshed every ``correlation_interval`` updates.
+what was estimated before it).
+
+Boxes (Alterman eq. 33) come from the covariance of the stacked frames widened by
+the variance inflation ``VIF(n)`` of temporally correlated distortion
+(``autocorrelation``), ``n`` the track's frames. Its autocorrelation starts as the
+prior ``rho_k = lag1^k`` (``AccumulatorConfig.lag1``: the AR(1) fit of
+``learn-distortion``, the parameter ``distortion.lag1``), so a track's first
+published box is already widened, and moves to the whitened residuals of the
+live tracks' windows pooled (``autocorrelation.shrunk_autocorrelation``: the
+posterior mean of a Gaussian linear model of the pooled lagged products, exact
+for every mix of track lengths, with a Gaussian prior about the AR(1)) as their
+pairs outweigh the prior. It is refreshed at updates 1, 2, 4, 8, ... (while the
+data grow fastest) and then every ``correlation_interval`` updates.
 """
 from __future__ import annotations
 
@@ -31,7 +41,7 @@ import numpy as np
 from ..column_table import Column, ColumnTable
 from ..geometry import RefractiveCamera
 from ..geometry.small_linalg import inv3
-from .autocorrelation import pooled_autocorrelation, variance_inflation
+from .autocorrelation import CorrelationEstimate, ar1_autocorrelation, shrunk_autocorrelation, variance_inflation
 from .distortion_model import DistortionKind, DistortionModel, uncertainty_threshold
 from .gauss_newton import QuadraticStats, initial_points, levenberg_marquardt, normal_equations, project_views
 from .track_estimate import EstimateStatus, TrackEstimate, usable
@@ -66,7 +76,13 @@ STATE_COLUMNS = (
 
 @dataclass(frozen=True)
 class AccumulatorConfig:
-    """Parameters of :class:`TrackAccumulator` (validated on construction)."""
+    """Parameters of :class:`TrackAccumulator` (validated on construction).
+
+    ``lag1``: the AR(1) lag-1 autocorrelation of the distortion, the prior of the
+    correlation correction (the settings table's ``distortion.lag1``, whose default
+    this repeats: estimation does not import the settings); ``lag1_sd`` its prior
+    standard deviation, ``shape_sd`` that of each lag's departure from the AR(1)
+    shape (``autocorrelation.shrunk_autocorrelation``)."""
 
     tau: float = 0.01
     window: int = 32
@@ -76,9 +92,17 @@ class AccumulatorConfig:
     relinearize_interval: int = 30
     relinearize_distance_m: float = 0.03
     capacity: int = 256
+    lag1: float = 0.7
+    lag1_sd: float = 0.1
+    shape_sd: float = 0.05
 
     def __post_init__(self) -> None:
         uncertainty_threshold(self.tau)
+        if not 0.0 <= self.lag1 < 1.0:
+            raise ValueError(f'AccumulatorConfig.lag1 must be in [0, 1), got {self.lag1}')
+        for name in ('lag1_sd', 'shape_sd'):
+            if not getattr(self, name) > 0:
+                raise ValueError(f'AccumulatorConfig.{name} must be > 0, got {getattr(self, name)}')
         if not self.relinearize_distance_m > 0:
             raise ValueError(f'AccumulatorConfig.relinearize_distance_m must be > 0, got {self.relinearize_distance_m}')
         for name in ('window', 'correlation_interval', 'initial_iterations', 'relinearize_interval', 'capacity'):
@@ -139,7 +163,9 @@ class TrackAccumulator:
         self._sorted_ids = np.zeros(0, dtype=np.int64)
         self._sorted_rows = np.zeros(0, dtype=np.int64)
         self._free: list[int] = []
-        self._rho = np.array([1.0])
+        self._prior = ar1_autocorrelation(config.lag1, config.window - 1)
+        self._rho = self._prior.copy()
+        self._correlation: CorrelationEstimate | None = None
         self._updates = 0
         self._state = ColumnTable(STATE_COLUMNS, sizes={'views': len(self.cameras), 'window': config.window})
         self._allocate(config.capacity)
@@ -229,8 +255,7 @@ class TrackAccumulator:
         self._fold(rows, px if not self._mixture else leaving, mixture_fold=self._mixture)
         self._solve(rows)
         self._updates += 1
-        if self.config.correct_correlation and (self._updates % self.config.correlation_interval == 1
-                                                or len(self._rho) == 1):
+        if self.config.correct_correlation and self._correlation_due():
             self._refresh_correlation()
         return self._batch(ids[live], rows)
 
@@ -367,7 +392,13 @@ class TrackAccumulator:
         flags |= np.where(~converged, int(EstimateStatus.NOT_CONVERGED), 0)
         self._state.status[rows] = flags
 
+    def _correlation_due(self) -> bool:
+        """Refresh at updates 1, 2, 4, 8, ... below ``correlation_interval``, then every interval."""
+        n, every = self._updates, self.config.correlation_interval
+        return n % every == 0 or (n < every and n & (n - 1) == 0)
+
     def _refresh_correlation(self) -> None:
+        """The autocorrelation of the live tracks' whitened window residuals, shrunk towards the prior."""
         rows = np.array([r for r in self._rows.values() if not self._state.lost[r]], dtype=np.int64)
         rows = rows[np.isfinite(self._state.points[rows]).all(axis=1)] if len(rows) else rows
         if len(rows) < 1:
@@ -382,8 +413,12 @@ class TrackAccumulator:
         white = np.stack([ic[:, 0, 0] * d[..., 0], ic[:, 1, 0] * d[..., 0] + ic[:, 1, 1] * d[..., 1]], axis=-1)
         seq = white.transpose(0, 2, 1, 3).reshape(-1, k, 2)
         seq = np.where((np.abs(seq) < 5.0).all(axis=-1)[..., None], seq, np.nan)
-        mean_len = float(np.clip(self._state.frames[rows].mean(), 2.0, None))
-        self._rho, _ = pooled_autocorrelation(seq, max_lag=k - 1, variance=1.0, mean_length=mean_len)
+        lengths = np.repeat(np.maximum(self._state.frames[rows], 1), len(self.cameras))
+        # the point fitted to V views removes 3 of the 2V pixel means (the trace of its projection)
+        removed = min(1.0, 3.0 / (2.0 * len(self.cameras)))
+        self._correlation = shrunk_autocorrelation(seq, lengths, prior=self._prior, prior_sd=self.config.lag1_sd,
+                                                   shape_sd=self.config.shape_sd, mean_removed=removed)
+        self._rho = self._correlation.rho
 
     # ----------------------------------------------------------- results
     def estimates(self, track_ids: Sequence[int] | None = None) -> TrackBatch:
@@ -415,5 +450,10 @@ class TrackAccumulator:
 
     @property
     def autocorrelation(self) -> np.ndarray:
-        """The pooled autocorrelation ``rho_0..`` currently used for the correction."""
+        """The autocorrelation ``rho_0..rho_{window-1}`` currently used for the correction."""
         return self._rho.copy()
+
+    @property
+    def correlation(self) -> CorrelationEstimate | None:
+        """The last refresh of the correlation (prior, data weight, pairs); None before the first."""
+        return self._correlation

@@ -119,6 +119,13 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter('distortion.alpha', _R, _D, 0.98, 'core weight of the mixture', low=0.0, high=1.0, low_open=True),
     Parameter('distortion.tail_scale', _R, _D, 7.0, 'tail sigma / core sigma of the mixture', low=1.0,
               high=100.0, low_open=True),
+    # AR(1) lag-1 of the distortion: the prior of the boxes' correlation correction. Default 0.7: the paper's
+    # pool has lag-1 ~0.6 but a correlation time of ~9 frames (a tail slower than an AR(1)'s); the AR(1) whose
+    # VIF(n) matches that over the young tracks' n = 3-5 frames has lag-1 0.66-0.74. Too low a prior makes
+    # every young box over-confident; too high only widens them until the tracks' own data take over.
+    Parameter('distortion.lag1', _P, _D, 0.7, "AR(1) lag-1 temporal autocorrelation of the distortion: the "
+              "boxes' correlation correction starts from it until the tracks' own residuals inform it "
+              '(learn-distortion measures it)', low=0.0, high=0.99),
     Parameter('cameras', _R, _SA, ['left', 'right'], 'camera names, in view order (restart to change)',
               read_only=True),
     # per camera: <camera>.<name>
