@@ -1,5 +1,5 @@
-"""``learn-distortion`` writes Sigma_x into the parameter file's own text: every comment and
-every other line survive byte for byte, and the file loads with the learned values."""
+"""``learn-distortion`` writes Sigma_x and the AR(1) lag-1 into the parameter file's own text: every
+comment and every other line survive byte for byte, and the file loads with the learned values."""
 from __future__ import annotations
 
 import json
@@ -32,8 +32,9 @@ def test_comments_and_other_lines_survive(tmp_path: Path, capsys: pytest.Capture
     changed = [ln for ln in old_lines if ln not in new_lines]
     assert changed == ['        covariance: [4.0, 0.0, 0.0, 4.0]   # px^2, a first guess\n'], changed
     added = [ln for ln in new_lines if ln not in old_lines]
-    assert len(added) == 2 and added[0].endswith('   # px^2, a first guess\n'), added
+    assert len(added) == 3 and added[0].endswith('   # px^2, a first guess\n'), added
     assert added[1].startswith('      distortion.covariance: [')  # right: a new line in its own block
+    assert added[2].startswith('    distortion.lag1: ')  # a new line of ros__parameters
     # everything else, in order and byte for byte
     assert [ln for ln in new_lines if ln not in added] == [ln for ln in old_lines if ln not in changed]
     rig = load_settings(out).rig
@@ -43,3 +44,19 @@ def test_comments_and_other_lines_survive(tmp_path: Path, capsys: pytest.Capture
     truth = json.loads((REPO / 'bags' / 'static' / 'ground_truth.json').read_text())['statistics']['sigma_px']
     learned = np.array([c.distortion.sigma for c in rig.cameras])
     assert learned == pytest.approx(np.array(truth), rel=0.2)  # ... and near the simulated one
+
+
+def test_the_lag1_written_is_the_scenes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The lag-1 learnt from the tracker's pixels of the rendered bag is the one of the bag's exact true
+    pixels (its sidecar: no images, no tracker) fitted the same way, and the file gives it to the
+    accumulator."""
+    from wavy_triangulation.vision.distortion_learning import learn_distortion
+
+    out = tmp_path / 'learned.yaml'
+    assert main(['learn-distortion', str(REPO / 'bags' / 'static'), '--params', str(REPO / 'config' / 'pool_rig.yaml'),
+                 '--output', str(out)]) == 0
+    printed = float(re.search(r'AR\(1\) lag-1 ([\d.]+)', capsys.readouterr().out).group(1))
+    true_pixels = np.array(json.loads((REPO / 'bags' / 'static' / 'ground_truth.json').read_text())['distorted_pixels'])
+    truth = learn_distortion(true_pixels.transpose(2, 0, 1, 3), min_frames=8).lag1  # (F, V, P, 2) -> (P, F, V, 2)
+    written = load_settings(out).pipeline.accumulator.lag1
+    assert written == pytest.approx(printed, abs=5e-4) and written == pytest.approx(truth, abs=0.06)

@@ -4,8 +4,11 @@ The rig and the scene must hold still (paper §3.1, §7.1): points are tracked
 in every view for the length of the bag, and the scatter of each track about
 its mean is the refractive distortion. The fitted Sigma_x of every camera is
 written into a copy of the parameter file as <camera>.distortion.covariance
-(px^2, row-major 2x2): the value replaced where the file has it, a line added
-where it has none; everything else in the file (comments, layout) is kept as is.
+(px^2, row-major 2x2), and the AR(1) lag-1 of the distortion's temporal
+correlation (pooled over cameras and axes, de-biased for the removal of each
+track's mean) as distortion.lag1, clipped to its range [0, 0.99]: the value
+replaced where the file has it, a line added where it has none; everything else in
+the file (comments, layout) is kept as is.
 
 example:
   wavy-triangulation learn-distortion bags/static --params config/pool_rig.yaml --output /tmp/pool_learned.yaml
@@ -17,10 +20,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..bag.stereo_frames import stereo_frames
 from ..errors import InputError, OutputError, WavyError
 from ..param_file_edit import set_parameters
 from ..settings.settings import load_settings
+from ..settings.table import BY_NAME
 from ..vision.distortion_learning import describe, learn_distortion, track_table
 from ..vision.front_end import FrontEnd
 
@@ -66,20 +72,27 @@ def run(args: argparse.Namespace) -> int:
     learned = learn_distortion(table, min_frames=args.min_frames)
     print(describe(learned, [c.name for c in rig.cameras]))
     _write(Path(args.params), Path(args.output), args.node, {c.name: f.covariance for c, f in
-                                                             zip(rig.cameras, learned.fits)})
+                                                             zip(rig.cameras, learned.fits)}, learned.lag1)
     print(f'wrote {args.output}')
     return 0
 
 
-def _write(src: Path, dst: Path, node: str | None, covariances: dict[str, Any]) -> None:
-    """``src`` with each camera's <camera>.distortion.covariance set in its text (comments,
-    layout and every other line kept), written to ``dst``."""
+def _write(src: Path, dst: Path, node: str | None, covariances: dict[str, Any], lag1: float) -> None:
+    """``src`` with each camera's <camera>.distortion.covariance and distortion.lag1 (unless NaN:
+    too few consecutive frames) set in its text (comments, layout and every other line kept),
+    written to ``dst``."""
     try:
         text = src.read_text(encoding='utf-8')
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f'{src}: cannot be read ({getattr(exc, "strerror", None) or exc})') from None
-    values = {f'{name}.distortion.covariance': [round(float(v), 4) for v in cov.reshape(-1)]
-              for name, cov in covariances.items()}
+    values: dict[str, Any] = {f'{name}.distortion.covariance': [round(float(v), 4) for v in cov.reshape(-1)]
+                              for name, cov in covariances.items()}
+    if np.isfinite(lag1):
+        param = BY_NAME['distortion.lag1']
+        values['distortion.lag1'] = round(float(np.clip(lag1, param.low, param.high)), 3)
+    else:
+        print('learn-distortion: too few consecutive frames for the temporal correlation; distortion.lag1 '
+              'left as it is', file=sys.stderr)
     try:
         text = set_parameters(text, values, node=node)
     except WavyError as exc:

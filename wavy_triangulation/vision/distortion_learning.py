@@ -6,6 +6,14 @@ distortion alone, so :func:`~wavy_triangulation.estimation.covariance_fit.fit_di
 (robust trimmed covariance, AR(1) de-biasing of the frame-to-frame correlation)
 gives each view's ``Sigma_x``, and ``cross_view_correlation`` the dependence
 between views (§3.3). Tracks shorter than ``min_frames`` are left out.
+
+The temporal correlation (§5) is summarised by one AR(1) lag-1, the prior of the
+boxes' correlation correction (``distortion.lag1``): each view's and axis's lag-1 of
+``fit_distortion`` with ``temporal='ar1'`` (consecutive residual pairs trimmed
+jointly, then de-biased for the removal of each track's mean: the ``rho`` whose
+expected mean-removed lag-1 over the tracks' own lengths equals the observed one,
+which matters for short tracks), pooled as their mean over views and axes, each
+weighted by its consecutive pairs.
 """
 from __future__ import annotations
 
@@ -22,12 +30,14 @@ from .front_end import FrontEndFrame
 
 @dataclass(frozen=True)
 class LearnedDistortion:
-    """Per-view fits, the cross-view correlation of views 0 and 1 (2,), and the sample size."""
+    """Per-view fits, the cross-view correlation of views 0 and 1 (2,), the pooled AR(1) ``lag1``
+    (NaN when no view had enough consecutive pairs), and the sample size."""
 
     fits: tuple[FitResult, ...]
     cross_view: np.ndarray
     n_tracks: int
     n_frames: int
+    lag1: float = float('nan')
 
 
 def track_table(frames: Iterable[FrontEndFrame], n_views: int) -> tuple[np.ndarray, np.ndarray]:
@@ -61,7 +71,20 @@ def learn_distortion(pixels: np.ndarray, *, min_frames: int = 8, kind: str = 'mi
         cross = cross_view_correlation(use[:, :, 0], use[:, :, 1]) if use.shape[2] >= 2 else np.full(2, np.nan)
     except InputError:  # too few samples common to both views
         cross = np.full(2, np.nan)
-    return LearnedDistortion(fits, np.asarray(cross), len(use), use.shape[1])
+    return LearnedDistortion(fits, np.asarray(cross), len(use), use.shape[1], pooled_lag1(fits))
+
+
+def pooled_lag1(fits: Sequence[FitResult]) -> float:
+    """The mean of the views' and axes' lag-1 (their ``lag1_autocorrelation``), each weighted by the
+    consecutive pairs its view had (finite ones only; NaN if none)."""
+    values, weights = [], []
+    for fit in fits:
+        pairs = float((fit.inliers[:, :-1] & fit.inliers[:, 1:]).sum())
+        for v in np.asarray(fit.lag1_autocorrelation, dtype=np.float64):
+            if np.isfinite(v) and pairs > 0:
+                values.append(float(v))
+                weights.append(pairs)
+    return float(np.average(values, weights=weights)) if values else float('nan')
 
 
 def describe(learned: LearnedDistortion, names: Sequence[str]) -> str:
@@ -73,4 +96,5 @@ def describe(learned: LearnedDistortion, names: Sequence[str]) -> str:
                     f'{c[0, 1] / (s[0] * s[1]):+.2f}; lag-1 {fit.lag1_autocorrelation[0]:.2f} / '
                     f'{fit.lag1_autocorrelation[1]:.2f}; outliers {100 * fit.outlier_fraction:.1f}%')
     rows.append(f'  cross-view correlation: {learned.cross_view[0]:.3f} (x), {learned.cross_view[1]:.3f} (y)')
+    rows.append(f'  temporal correlation: AR(1) lag-1 {learned.lag1:.3f} (pooled over the views and axes)')
     return '\n'.join(rows)
