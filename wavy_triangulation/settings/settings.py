@@ -245,9 +245,9 @@ def settings_from_dotted(dotted: Mapping[str, Any]) -> Settings:
         raise ParameterError(f"parameter time_jump ({values['time_jump']:g} s) must be larger than slop "
                              f"({values['slop']:g} s)")
     base = PipelineParams()
+    base = replace(base, accumulator=replace(base.accumulator, lag1=values['distortion.lag1']))
     pipeline = replace(base, min_frames=values['min_frames'],
                        front_end=replace(base.front_end, max_tracks=values['max_tracks']),
-                       accumulator=replace(base.accumulator, lag1=values['distortion.lag1']),
                        time_jump_s=values['time_jump'], max_gap_s=values['max_frame_gap'])
     return Settings(
         rig=_rig(values), pipeline=pipeline,
