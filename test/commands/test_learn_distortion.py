@@ -32,9 +32,10 @@ def test_comments_and_other_lines_survive(tmp_path: Path, capsys: pytest.Capture
     changed = [ln for ln in old_lines if ln not in new_lines]
     assert changed == ['        covariance: [4.0, 0.0, 0.0, 4.0]   # px^2, a first guess\n'], changed
     added = [ln for ln in new_lines if ln not in old_lines]
-    assert len(added) == 3 and added[0].endswith('   # px^2, a first guess\n'), added
+    assert len(added) == 4 and added[0].endswith('   # px^2, a first guess\n'), added
     assert added[1].startswith('      distortion.covariance: [')  # right: a new line in its own block
-    assert added[2].startswith('    distortion.lag1: ')  # a new line of ros__parameters
+    assert added[2].startswith('    distortion.lag1: ')  # new lines of ros__parameters
+    assert added[3].startswith('    distortion.cross_view: [')
     # everything else, in order and byte for byte
     assert [ln for ln in new_lines if ln not in added] == [ln for ln in old_lines if ln not in changed]
     rig = load_settings(out).rig
@@ -46,10 +47,10 @@ def test_comments_and_other_lines_survive(tmp_path: Path, capsys: pytest.Capture
     assert learned == pytest.approx(np.array(truth), rel=0.2)  # ... and near the simulated one
 
 
-def test_the_lag1_written_is_the_scenes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """The lag-1 learnt from the tracker's pixels of the rendered bag is the one of the bag's exact true
-    pixels (its sidecar: no images, no tracker) fitted the same way, and the file gives it to the
-    accumulator."""
+def test_the_correlations_written_are_the_scenes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The lag-1 and the cross-view correlation learnt from the tracker's pixels of the rendered bag are
+    those of the bag's exact true pixels (its sidecar: no images, no tracker) fitted the same way, and the
+    file gives them to the accumulator."""
     from wavy_triangulation.vision.distortion_learning import learn_distortion
 
     out = tmp_path / 'learned.yaml'
@@ -57,6 +58,7 @@ def test_the_lag1_written_is_the_scenes(tmp_path: Path, capsys: pytest.CaptureFi
                  '--output', str(out)]) == 0
     printed = float(re.search(r'AR\(1\) lag-1 ([\d.]+)', capsys.readouterr().out).group(1))
     true_pixels = np.array(json.loads((REPO / 'bags' / 'static' / 'ground_truth.json').read_text())['distorted_pixels'])
-    truth = learn_distortion(true_pixels.transpose(2, 0, 1, 3), min_frames=8).lag1  # (F, V, P, 2) -> (P, F, V, 2)
-    written = load_settings(out).pipeline.accumulator.lag1
-    assert written == pytest.approx(printed, abs=5e-4) and written == pytest.approx(truth, abs=0.06)
+    truth = learn_distortion(true_pixels.transpose(2, 0, 1, 3), min_frames=8)  # (F, V, P, 2) -> (P, F, V, 2)
+    written = load_settings(out).pipeline.accumulator
+    assert written.lag1 == pytest.approx(printed, abs=5e-4) and written.lag1 == pytest.approx(truth.lag1, abs=0.06)
+    assert written.cross_view == pytest.approx(truth.cross_view, abs=0.1)

@@ -130,27 +130,44 @@ def test_predicted_pixels_are_the_flat_projections_of_the_estimates() -> None:
         acc.predicted_pixels([10**6])
 
 
+def _cross_correlated_pixels(rng: np.random.Generator, pts: np.ndarray, frames: int, rho: float,
+                             cross: tuple[float, float]) -> np.ndarray:
+    """Exact flat pixels of ``pts`` in both views plus AR(1) distortion (lag-1 ``rho``, sigma 5 px) whose
+    x and y are correlated between the two views by ``cross`` (either sign), (P, F, 2, 2)."""
+    c = np.asarray(cross)
+    w0 = rng.standard_normal((len(pts), frames, 2))
+    white = np.stack([w0, c * w0 + np.sqrt(1.0 - c * c) * rng.standard_normal(w0.shape)], axis=2)
+    unit = np.empty_like(white)
+    unit[:, 0] = white[:, 0]
+    for f in range(1, frames):
+        unit[:, f] = rho * unit[:, f - 1] + np.sqrt(1.0 - rho * rho) * white[:, f]
+    flat = np.stack([cam.project(pts).pixels for cam in CAMS], axis=1)
+    return flat[:, None] + 5.0 * unit
+
+
 def _staggered_coverage(acc: TrackAccumulator, rho: float, *, seed: int = 0, rounds: int = 6, per_round: int = 60,
-                        every: int = 10, frames: int = 60) -> dict[str, tuple[float, float]]:
-    """Births of ``per_round`` tracks every ``every`` frames, AR(1) distortion ``rho`` of the models' Sigma_x:
-    per n_frames bucket, the share of boxes holding the true point and the mean squared error over the
-    reported variance (1 for an honest covariance)."""
+                        every: int = 10, frames: int = 60, cross: tuple[float, float] | None = None,
+                        ) -> dict[str, tuple[float, np.ndarray]]:
+    """Births of ``per_round`` tracks every ``every`` frames, AR(1) distortion ``rho`` of the models' Sigma_x
+    (correlated between the views by ``cross`` if given): per n_frames bucket, the share of boxes holding the
+    true point and the mean squared error over the reported variance per axis (1 for an honest covariance)."""
     rng = np.random.default_rng(seed)
     pts = random_points(rng, CAMS, rounds * per_round)
-    tracks = make_tracks(rng, CAMS, pts, frames, GAUSS, rho=rho)
+    pixels = make_tracks(rng, CAMS, pts, frames, GAUSS, rho=rho).pixels if cross is None else \
+        _cross_correlated_pixels(rng, pts, frames, rho, cross)
     born = np.repeat(np.arange(rounds) * every, per_round)
     n_all, inside_all, z2_all = [], [], []
     for f in range(frames):
         alive = np.flatnonzero(born <= f)
-        b = acc.update(alive, tracks.pixels[alive, f - born[alive]])
+        b = acc.update(alive, pixels[alive, f - born[alive]])
         n_all.append(b.n_frames)
         inside_all.append(((b.box_min <= pts[alive]) & (pts[alive] <= b.box_max)).all(axis=1))
-        z2_all.append(((b.points - pts[alive]) ** 2 / np.einsum('mii->mi', b.covariance)).mean(axis=1))
+        z2_all.append((b.points - pts[alive]) ** 2 / np.einsum('mii->mi', b.covariance))
     n, inside, z2 = np.concatenate(n_all), np.concatenate(inside_all), np.concatenate(z2_all)
     out = {}
     for name, lo, hi in (('3', 3, 3), ('4', 4, 4), ('5', 5, 5), ('6-10', 6, 10), ('11-20', 11, 20), ('>20', 21, 10**9)):
         m = (n >= lo) & (n <= hi)
-        out[name] = (float(inside[m].mean()), float(z2[m].mean()))
+        out[name] = (float(inside[m].mean()), z2[m].mean(axis=0))
     return out
 
 
@@ -160,7 +177,23 @@ def test_boxes_are_honest_from_the_first_publication(rho: float) -> None:
     n_frames, from 3 on, the covariance matches the scatter of the estimates about the truth and the boxes
     hold it -- for a process far less and far more correlated than the default prior (0.7)."""
     for bucket, (coverage, z2) in _staggered_coverage(TrackAccumulator(CAMS, GAUSS), rho).items():
-        assert coverage >= 0.97 and 0.7 < z2 < 1.35, (bucket, coverage, z2)
+        assert coverage >= 0.97 and 0.7 < z2.mean() < 1.35, (bucket, coverage, z2)
+
+
+@pytest.mark.parametrize('cross', [(0.7, 0.7), (-0.6, 0.0)], ids=['short baseline', 'anti-correlated x'])
+def test_the_covariance_accounts_for_views_correlated_with_each_other(cross: tuple[float, float]) -> None:
+    """Views whose distortions are correlated (a short baseline: they move together, the depth is better
+    known; anti-correlated x: the disparity moves, the depth is worse): the sandwich covariance matches the
+    scatter on every axis; the independent-views one is off in depth by a factor 2-4 (3 / 2)."""
+    acc = TrackAccumulator(CAMS, GAUSS, AccumulatorConfig(cross_view=cross))
+    honest = _staggered_coverage(acc, 0.6, cross=cross)
+    # the fitted points remove more of the means of views moving together: the lag-1 still comes out
+    assert acc.autocorrelation[1] == pytest.approx(0.6, abs=0.025)
+    naive = _staggered_coverage(TrackAccumulator(CAMS, GAUSS), 0.6, cross=cross)
+    for bucket, (coverage, z2) in honest.items():
+        assert coverage >= 0.97 and (0.7 < z2).all() and (z2 < 1.3).all(), (bucket, coverage, z2)
+        depth = naive[bucket][1][2]
+        assert depth < 0.5 if cross[0] > 0 else depth > 1.4, (bucket, naive[bucket])
 
 
 def test_the_prior_sets_the_first_boxes() -> None:

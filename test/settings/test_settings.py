@@ -134,13 +134,18 @@ def test_distortion_parameters_are_read() -> None:
     assert np.allclose(cam.distortion.covariance, [[4.0, 1.0], [1.0, 2.0]]) and cam.distortion.kind.value == 'gaussian'
 
 
-def test_the_distortion_lag1_reaches_the_accumulator() -> None:
-    """distortion.lag1 is the prior of the boxes' correlation correction; the accumulator's own default
-    (estimation does not import the settings) is the table's."""
+def test_the_distortion_correlations_reach_the_accumulator() -> None:
+    """distortion.lag1 (the prior of the boxes' correlation correction) and distortion.cross_view; the
+    accumulator's own defaults (estimation does not import the settings) are the table's."""
     assert settings_from_dotted({**_params(), 'distortion.lag1': 0.35}).pipeline.accumulator.lag1 == 0.35
     assert PipelineParams().accumulator.lag1 == BY_NAME['distortion.lag1'].default
     with pytest.raises(ParameterError, match=r'distortion.lag1 = 1.0 is out of range \[0.0, 0.99\]'):
         settings_from_dotted({**_params(), 'distortion.lag1': 1.0})
+    given = settings_from_dotted({**_params(), 'distortion.cross_view': [0.7, -0.2]}).pipeline.accumulator
+    assert given.cross_view == (0.7, -0.2)
+    assert PipelineParams().accumulator.cross_view == tuple(BY_NAME['distortion.cross_view'].default)
+    with pytest.raises(ParameterError, match=r'distortion.cross_view = \[0.5, 1.0\] must be correlations in'):
+        settings_from_dotted({**_params(), 'distortion.cross_view': [0.5, 1.0]})
 
 
 def test_integers_for_doubles_and_nested_or_dotted_files(tmp_path: Path) -> None:

@@ -4,11 +4,12 @@ The rig and the scene must hold still (paper §3.1, §7.1): points are tracked
 in every view for the length of the bag, and the scatter of each track about
 its mean is the refractive distortion. The fitted Sigma_x of every camera is
 written into a copy of the parameter file as <camera>.distortion.covariance
-(px^2, row-major 2x2), and the AR(1) lag-1 of the distortion's temporal
+(px^2, row-major 2x2), the AR(1) lag-1 of the distortion's temporal
 correlation (pooled over cameras and axes, de-biased for the removal of each
-track's mean) as distortion.lag1, clipped to its range [0, 0.99]: the value
-replaced where the file has it, a line added where it has none; everything else in
-the file (comments, layout) is kept as is.
+track's mean) as distortion.lag1, clipped to its range [0, 0.99], and the
+correlation between the first two cameras' distortions (image x, y) as
+distortion.cross_view: the value replaced where the file has it, a line added
+where it has none; everything else in the file (comments, layout) is kept as is.
 
 example:
   wavy-triangulation learn-distortion bags/static --params config/pool_rig.yaml --output /tmp/pool_learned.yaml
@@ -72,15 +73,17 @@ def run(args: argparse.Namespace) -> int:
     learned = learn_distortion(table, min_frames=args.min_frames)
     print(describe(learned, [c.name for c in rig.cameras]))
     _write(Path(args.params), Path(args.output), args.node, {c.name: f.covariance for c, f in
-                                                             zip(rig.cameras, learned.fits)}, learned.lag1)
+                                                             zip(rig.cameras, learned.fits)}, learned.lag1,
+           learned.cross_view)
     print(f'wrote {args.output}')
     return 0
 
 
-def _write(src: Path, dst: Path, node: str | None, covariances: dict[str, Any], lag1: float) -> None:
-    """``src`` with each camera's <camera>.distortion.covariance and distortion.lag1 (unless NaN:
-    too few consecutive frames) set in its text (comments, layout and every other line kept),
-    written to ``dst``."""
+def _write(src: Path, dst: Path, node: str | None, covariances: dict[str, Any], lag1: float,
+           cross_view: np.ndarray) -> None:
+    """``src`` with each camera's <camera>.distortion.covariance, distortion.lag1 and
+    distortion.cross_view (each unless NaN: too few frames for it) set in its text (comments,
+    layout and every other line kept), written to ``dst``."""
     try:
         text = src.read_text(encoding='utf-8')
     except (OSError, UnicodeDecodeError) as exc:
@@ -93,6 +96,11 @@ def _write(src: Path, dst: Path, node: str | None, covariances: dict[str, Any], 
     else:
         print('learn-distortion: too few consecutive frames for the temporal correlation; distortion.lag1 '
               'left as it is', file=sys.stderr)
+    if np.isfinite(cross_view).all():
+        values['distortion.cross_view'] = [round(float(np.clip(c, -0.99, 0.99)), 3) for c in cross_view]
+    else:
+        print('learn-distortion: too few samples common to both views for their correlation; '
+              'distortion.cross_view left as it is', file=sys.stderr)
     try:
         text = set_parameters(text, values, node=node)
     except WavyError as exc:

@@ -139,17 +139,20 @@ class CorrelationEstimate:
 
 
 def shrunk_autocorrelation(residuals: np.ndarray, lengths: np.ndarray, *, prior: np.ndarray,
-                           prior_sd: float, shape_sd: float = 0.05, mean_removed: float = 1.0) -> CorrelationEstimate:
+                           prior_sd: float, shape_sd: float = 0.05,
+                           mean_removed: float | np.ndarray = 1.0) -> CorrelationEstimate:
     """Autocorrelation of unit-variance residuals pooled over sequences, shrunk towards ``prior``.
 
     Each sequence is a window of the K most recent frames of a track of ``n = lengths[s]``
     frames (the last ``min(n, K)`` slots, oldest first; earlier slots NaN) of a stationary
     unit-variance sequence ``d`` with autocorrelation ``rho``, less its fitted mean over all
     n frames. A 3-D point fitted to V views removes the projection ``P`` (rank 3) of the 2V
-    pixel means ``dbar``, ``e_t = d_t - P dbar``; pooled over the 2V components that is the
-    share ``q = mean_removed = trace(P) / 2V = 3 / (2V)`` of a full mean removal (q = 1:
-    the mean itself). With ``a = 1/n`` the mean's weights, ``(R a)_t = (1/n) sum_u
-    rho_|t-u|`` and ``a^T R a = VIF(n) / n``, per component on average
+    whitened pixel means ``dbar``, ``e_t = d_t - P dbar``; pooled over the 2V components that
+    is the share ``q = mean_removed = trace(P S) / 2V`` of a full mean removal (q = 1: the
+    mean itself), ``S`` the correlation of the 2V components (``trace(P) / 2V = 3 / (2V)``
+    for independent views; views correlated along the fit's column space lose more). With
+    ``a = 1/n`` the mean's weights, ``(R a)_t = (1/n) sum_u rho_|t-u|`` and
+    ``a^T R a = VIF(n) / n``, per component on average
 
         E[e_t e_{t+k}] = rho_k - q ((R a)_t + (R a)_{t+k} - a^T R a),
 
@@ -181,7 +184,8 @@ def shrunk_autocorrelation(residuals: np.ndarray, lengths: np.ndarray, *, prior:
         prior: (K,) prior autocorrelation ``rho_0..rho_L`` (e.g. :func:`ar1_autocorrelation`).
         prior_sd: prior standard deviation of the AR(1) lag-1, > 0.
         shape_sd: prior standard deviation of each lag's departure from the AR(1), > 0.
-        mean_removed: the share ``q`` of the mean removed, in [0, 1].
+        mean_removed: the share ``q`` of the mean removed, in [0, 1]: one for all, or (S,) one
+            per sequence.
     """
     r = np.asarray(residuals, dtype=np.float64)
     if r.ndim != 3 or r.shape[-1] != 2:
@@ -192,7 +196,8 @@ def shrunk_autocorrelation(residuals: np.ndarray, lengths: np.ndarray, *, prior:
         raise ValueError(f'prior must have shape ({k_len},) (lags 0..K-1), got {pri.shape}')
     if not (prior_sd > 0 and shape_sd > 0):
         raise ValueError(f'prior_sd and shape_sd must be > 0, got {prior_sd}, {shape_sd}')
-    if not 0.0 <= mean_removed <= 1.0:
+    q = np.broadcast_to(np.asarray(mean_removed, dtype=np.float64), (n_seq,))
+    if not ((q >= 0.0) & (q <= 1.0)).all():
         raise ValueError(f'mean_removed must be in [0, 1], got {mean_removed}')
     n = np.asarray(lengths, dtype=np.int64).reshape(n_seq)
     lags = k_len - 1
@@ -203,11 +208,13 @@ def shrunk_autocorrelation(residuals: np.ndarray, lengths: np.ndarray, *, prior:
     prior_used[0] = 1.0
     if lags < 1 or not (pairs[1:] > 0).any():
         return CorrelationEstimate(_truncate(prior_used), pri, np.zeros(k_len), pairs)
-    # expected sums per distinct length, weighted by its sequences (two axes each)
-    lens, counts = np.unique(np.maximum(n[use], 2), return_counts=True)
-    per_length, per_length_pairs = _expected_lagged_sums(lens, k_len, float(mean_removed))
-    coef = np.einsum('d,dkj->kj', 2.0 * counts, per_length)
+    # expected sums per distinct length: its sequences' pairs (two axes each) less their shares q
+    # of the mean-removal terms
+    lens, which, counts = np.unique(np.maximum(n[use], 2), return_inverse=True, return_counts=True)
+    q_sums = np.bincount(which, weights=q[use], minlength=len(lens))
+    removal, per_length_pairs = _expected_removal(lens, k_len)
     exp_pairs = (2.0 * counts) @ per_length_pairs
+    coef = np.diag(exp_pairs) - np.einsum('d,dkj->kj', 2.0 * q_sums, removal)
     rows = np.flatnonzero((pairs > 0) & (exp_pairs > 0))
     rows = rows[rows >= 1]
     c_hat = sums[rows] / pairs[rows]
@@ -250,11 +257,11 @@ def _lagged_sums(r: np.ndarray, ok: np.ndarray, lags: int) -> tuple[np.ndarray, 
     return lagged[0], np.rint(lagged[1])
 
 
-def _expected_lagged_sums(lengths: np.ndarray, k_len: int, q: float) -> tuple[np.ndarray, np.ndarray]:
+def _expected_removal(lengths: np.ndarray, k_len: int) -> tuple[np.ndarray, np.ndarray]:
     """For sequences of tracks of ``lengths`` (D,) frames whose windows are their last ``w = min(n, K)``
-    frames, their means removed by the share ``q``. Returns ``coef`` (D, K, K): ``E[sum_t e_t e_{t+k}] =
-    coef[d, k] @ rho`` over ``rho_0..rho_{K-1}`` (see :func:`shrunk_autocorrelation`), and the pair
-    counts (D, K)."""
+    frames: ``removal`` (D, K, K) and the pair counts ``p`` (D, K), such that with the share q of each
+    mean removed ``E[sum_t e_t e_{t+k}] = p[d, k] rho_k - q removal[d, k] @ rho`` over ``rho_0..rho_{K-1}``
+    (``removal``: the sum over the lag-k pairs of ``(R a)_t + (R a)_{t+k} - a^T R a``)."""
     n = np.asarray(lengths, dtype=np.int64)[:, None, None]  # (D, 1, 1)
     w = np.minimum(n, k_len)
     i = np.arange(k_len)[None, :, None]
@@ -272,6 +279,4 @@ def _expected_lagged_sums(lengths: np.ndarray, k_len: int, q: float) -> tuple[np
     rows = np.arange(len(n))[:, None]
     first = csum[rows, p]                                                  # sum over pairs of (R a)_t
     second = csum[rows, w1[:, None]] - csum[rows, np.minimum(k[None], w1[:, None])]  # ... of (R a)_{t+k}
-    coef = -q * (first + second - p[:, :, None] * h[:, None, :])
-    coef[:, k, k] += p
-    return coef, p.astype(np.float64)
+    return first + second - p[:, :, None] * h[:, None, :], p.astype(np.float64)

@@ -30,6 +30,21 @@ posterior mean of a Gaussian linear model of the pooled lagged products, exact
 for every mix of track lengths, with a Gaussian prior about the AR(1)) as their
 pairs outweigh the prior. It is refreshed at updates 1, 2, 4, 8, ... (while the
 data grow fastest) and then every ``correlation_interval`` updates.
+
+The likelihood treats the views as independent; their distortions are not
+(``AccumulatorConfig.cross_view``: the correlation of corresponding pixels' x and y
+between two views, the same for every pair). The covariance of the estimate is then
+the sandwich ``H^-1 (sum_{t,s} J^T W Cov(d_t, d_s) W J) H^-1``, with ``H = sum_t J^T W J``
+the information of the stacked frames, ``W`` the views' ``Sigma_x^-1`` and, space and
+time separable, ``Cov(d_t, d_s) = rho_|t-s| Sigma_joint``; for n frames of the same
+Jacobian that is
+
+    C = VIF(n) (H^-1 + n H^-1 X H^-1),   X = sum_{v != w} J_v^T W_v C_vw W_w J_w,
+
+``C_vw`` the cross-view block of ``Sigma_joint`` (per image axis: the correlation times
+both views' standard deviations). Positively correlated views (a short baseline) move
+together: the point shifts sideways and its depth is better known than independent
+views say; anti-correlated ones change the disparity, and the depth is worse.
 """
 from __future__ import annotations
 
@@ -82,7 +97,9 @@ class AccumulatorConfig:
     correlation correction (the settings table's ``distortion.lag1``, whose default
     this repeats: estimation does not import the settings); ``lag1_sd`` its prior
     standard deviation, ``shape_sd`` that of each lag's departure from the AR(1)
-    shape (``autocorrelation.shrunk_autocorrelation``)."""
+    shape (``autocorrelation.shrunk_autocorrelation``). ``cross_view``: the correlation
+    (image x, y) of the distortion between views (``distortion.cross_view``; module
+    docstring)."""
 
     tau: float = 0.01
     window: int = 32
@@ -95,6 +112,7 @@ class AccumulatorConfig:
     lag1: float = 0.7
     lag1_sd: float = 0.1
     shape_sd: float = 0.05
+    cross_view: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         uncertainty_threshold(self.tau)
@@ -103,6 +121,8 @@ class AccumulatorConfig:
         for name in ('lag1_sd', 'shape_sd'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'AccumulatorConfig.{name} must be > 0, got {getattr(self, name)}')
+        if len(self.cross_view) != 2 or not all(-1.0 < c < 1.0 for c in self.cross_view):
+            raise ValueError(f'AccumulatorConfig.cross_view must be two correlations in (-1, 1), got {self.cross_view}')
         if not self.relinearize_distance_m > 0:
             raise ValueError(f'AccumulatorConfig.relinearize_distance_m must be > 0, got {self.relinearize_distance_m}')
         for name in ('window', 'correlation_interval', 'initial_iterations', 'relinearize_interval', 'capacity'):
@@ -164,6 +184,7 @@ class TrackAccumulator:
         self._sorted_rows = np.zeros(0, dtype=np.int64)
         self._free: list[int] = []
         self._prior = ar1_autocorrelation(config.lag1, config.window - 1)
+        self._cross = self._cross_view_weights(config.cross_view)
         self._rho = self._prior.copy()
         self._correlation: CorrelationEstimate | None = None
         self._updates = 0
@@ -397,6 +418,25 @@ class TrackAccumulator:
         n, every = self._updates, self.config.correlation_interval
         return n % every == 0 or (n < every and n & (n - 1) == 0)
 
+    def _mean_removed(self, rows: np.ndarray) -> np.ndarray:
+        """Per track (M,), the share of its 2V whitened pixel means that its fitted point removes:
+        ``trace(P S) / 2V`` with ``P`` the fit's projection and ``S`` the components' correlation,
+        ``= (3 + trace(G^-1 X)) / 2V`` (``G`` a frame's information, ``X`` its cross-view term);
+        3 / 2V for independent views."""
+        base = 3.0 / (2.0 * len(self.cameras))
+        if self._cross is None:
+            return np.full(len(rows), min(base, 1.0))
+        jac = self._state.lin_J[rows] * self._state.lin_vis[rows][..., None, None]
+        info = np.einsum('mvai,vab,mvbj->mij', jac, self._precision, jac)
+        with np.errstate(all='ignore'):
+            ratio = np.einsum('mii->m', np.linalg.solve(info + 1e-300 * np.eye(3), self._cross_information(rows)))
+        return np.clip(np.where(np.isfinite(ratio), base + ratio / (2.0 * len(self.cameras)), base), 0.0, 1.0)
+
+    def _cross_information(self, rows: np.ndarray) -> np.ndarray:
+        """``X = sum_{v != w} J_v^T W_v C_vw W_w J_w`` (M, 3, 3) of one frame (module docstring)."""
+        jac = self._state.lin_J[rows] * self._state.lin_vis[rows][..., None, None]
+        return np.einsum('mvai,vwab,mwbj->mij', jac, self._cross, jac)
+
     def _refresh_correlation(self) -> None:
         """The autocorrelation of the live tracks' whitened window residuals, shrunk towards the prior."""
         rows = np.array([r for r in self._rows.values() if not self._state.lost[r]], dtype=np.int64)
@@ -414,8 +454,7 @@ class TrackAccumulator:
         seq = white.transpose(0, 2, 1, 3).reshape(-1, k, 2)
         seq = np.where((np.abs(seq) < 5.0).all(axis=-1)[..., None], seq, np.nan)
         lengths = np.repeat(np.maximum(self._state.frames[rows], 1), len(self.cameras))
-        # the point fitted to V views removes 3 of the 2V pixel means (the trace of its projection)
-        removed = min(1.0, 3.0 / (2.0 * len(self.cameras)))
+        removed = np.repeat(self._mean_removed(rows), len(self.cameras))
         self._correlation = shrunk_autocorrelation(seq, lengths, prior=self._prior, prior_sd=self.config.lag1_sd,
                                                    shape_sd=self.config.shape_sd, mean_removed=removed)
         self._rho = self._correlation.rho
@@ -426,8 +465,26 @@ class TrackAccumulator:
         ids = np.asarray(list(self._rows) if track_ids is None else list(track_ids), dtype=np.int64)
         return self._batch(ids, self._rows_of(ids, create=False))
 
+    def _cross_view_weights(self, correlation: Sequence[float]) -> np.ndarray | None:
+        """``W_v C_vw W_w`` (V, V, 2, 2), zero on the diagonal, of cross-view correlations ``correlation``
+        (x, y) between every pair of views (module docstring); None when they are zero."""
+        corr = np.asarray(correlation, dtype=np.float64)
+        if not corr.any():
+            return None
+        sd = np.stack([m.sigma for m in self.models])  # (V, 2)
+        n = len(self.models)
+        out = np.zeros((n, n, 2, 2))
+        for v in range(n):
+            for w in range(n):
+                if v != w:
+                    out[v, w] = self._precision[v] @ np.diag(corr * sd[v] * sd[w]) @ self._precision[w]
+        return out
+
     def _batch(self, ids: np.ndarray, rows: np.ndarray) -> TrackBatch:
         cov = self._state.cov[rows]
+        if self._cross is not None:  # the sandwich of cross-view correlated distortion
+            n = self._state.frames[rows].astype(np.float64)[:, None, None]
+            cov = cov + n * np.einsum('mij,mjk,mkl->mil', cov, self._cross_information(rows), cov)
         if self.config.correct_correlation:
             cov = cov * variance_inflation(self._rho, self._state.frames[rows])[:, None, None]
         with np.errstate(invalid='ignore'):

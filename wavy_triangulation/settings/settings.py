@@ -245,7 +245,11 @@ def settings_from_dotted(dotted: Mapping[str, Any]) -> Settings:
         raise ParameterError(f"parameter time_jump ({values['time_jump']:g} s) must be larger than slop "
                              f"({values['slop']:g} s)")
     base = PipelineParams()
-    base = replace(base, accumulator=replace(base.accumulator, lag1=values['distortion.lag1']))
+    if not all(-1.0 < c < 1.0 for c in values['distortion.cross_view']):
+        raise ParameterError(f"parameter distortion.cross_view = {values['distortion.cross_view']} must be "
+                             'correlations in (-1, 1)')
+    base = replace(base, accumulator=replace(base.accumulator, lag1=values['distortion.lag1'],
+                                             cross_view=tuple(values['distortion.cross_view'])))
     pipeline = replace(base, min_frames=values['min_frames'],
                        front_end=replace(base.front_end, max_tracks=values['max_tracks']),
                        time_jump_s=values['time_jump'], max_gap_s=values['max_frame_gap'])

@@ -126,6 +126,9 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter('distortion.lag1', _P, _D, 0.7, "AR(1) lag-1 temporal autocorrelation of the distortion: the "
               "boxes' correlation correction starts from it until the tracks' own residuals inform it "
               '(learn-distortion measures it)', low=0.0, high=0.99),
+    Parameter('distortion.cross_view', _P, _DA, [0.0, 0.0], 'correlation of the distortion between the views '
+              '(corresponding pixels, image x and y, each in (-1, 1)): the boxes account for it (learn-distortion '
+              'measures it)', length=2),
     Parameter('cameras', _R, _SA, ['left', 'right'], 'camera names, in view order (restart to change)',
               read_only=True),
     # per camera: <camera>.<name>
