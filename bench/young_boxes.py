@@ -9,6 +9,8 @@ temporally correlated distortion) that hold the true point, per n_frames bucket:
   paper's regime) and lag-1 (0.6: the paper's pool; 0.9: far more correlated than the default
   prior 0.7), a round of 60 births every 10 frames over 60 frames, fed to the track accumulator
   with the distortion model the pipeline uses (the long-tail mixture around the true Sigma_x).
+  A third case has views whose distortions are correlated as in the lab tank (0.7 between the
+  views, lag-1 0.37), given to the accumulator as ``distortion.cross_view`` would.
   Also printed: the mean squared error over the reported variance per bucket (1 when honest).
 * Rendered (the whole pipeline): scenes rendered on the fly into bench/out/young_boxes/ (reused
   when their scenario is unchanged), replayed with config/pool_rig.yaml whose Sigma_x is set to
@@ -36,7 +38,7 @@ from _report import emit  # noqa: E402
 from wavy_triangulation.cli import main as cli  # noqa: E402
 from wavy_triangulation.estimation import DistortionModel  # noqa: E402
 from wavy_triangulation.estimation.synthetic_tracks import make_tracks, pool_rig, random_points  # noqa: E402
-from wavy_triangulation.estimation.track_accumulator import TrackAccumulator  # noqa: E402
+from wavy_triangulation.estimation.track_accumulator import AccumulatorConfig, TrackAccumulator  # noqa: E402
 from wavy_triangulation.param_file_edit import set_parameters  # noqa: E402
 from wavy_triangulation.report.ground_truth import error_table, true_points  # noqa: E402
 from wavy_triangulation.report.output_bag import read_output_bag  # noqa: E402
@@ -59,15 +61,16 @@ def buckets(n_frames: np.ndarray, values: np.ndarray) -> dict[str, tuple[float, 
     return out
 
 
-def synthetic(rho: float, *, sigma: float = 7.0, rounds: int = 6, per_round: int = 60, every: int = 10,
-              frames: int = 60, seed: int = 0) -> tuple[dict, dict]:
+def synthetic(rho: float, *, cross_view: float = 0.0, sigma: float = 7.0, rounds: int = 6, per_round: int = 60,
+              every: int = 10, frames: int = 60, seed: int = 0) -> tuple[dict, dict]:
     """Coverage and normalised squared error per bucket of the accumulator on AR(1) tracks."""
     cams = pool_rig()
     truth_models = [DistortionModel.isotropic(sigma)] * 2
     rng = np.random.default_rng(seed)
     pts = random_points(rng, cams, rounds * per_round, heights=(1.3, 1.9))
-    tracks = make_tracks(rng, cams, pts, frames, truth_models, rho=rho)
-    acc = TrackAccumulator(cams, [DistortionModel.isotropic(sigma, kind='mixture')] * 2)
+    tracks = make_tracks(rng, cams, pts, frames, truth_models, rho=rho, cross_view_correlation=cross_view)
+    acc = TrackAccumulator(cams, [DistortionModel.isotropic(sigma, kind='mixture')] * 2,
+                           AccumulatorConfig(cross_view=(cross_view, cross_view)))
     born = np.repeat(np.arange(rounds) * every, per_round)
     n, inside, z2 = [], [], []
     for f in range(frames):
@@ -138,10 +141,10 @@ def main() -> None:
     args = parser.parse_args()
     metrics: dict[str, float] = {}
     coverages = []
-    for rho in (0.6, 0.9):
-        cov, z2 = synthetic(rho)
-        case = f'synthetic_lag1_{rho:g}'
-        print(f'{case} (sigma 7 px, AR(1) lag-1 {rho}, prior 0.7):')
+    for rho, cross in ((0.6, 0.0), (0.9, 0.0), (0.37, 0.7)):
+        cov, z2 = synthetic(rho, cross_view=cross)
+        case = f'synthetic_lag1_{rho:g}' + (f'_cross_view_{cross:g}' if cross else '')
+        print(f'{case} (sigma 7 px, AR(1) lag-1 {rho}, prior 0.7, views correlated {cross}):')
         for bucket, (c, count) in cov.items():
             print(f'  n_frames {bucket:>5}: coverage {c:.3f}  squared error / variance {z2[bucket][0]:.2f}  '
                   f'({count} boxes)')
