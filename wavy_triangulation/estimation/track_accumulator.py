@@ -428,9 +428,11 @@ class TrackAccumulator:
             return np.full(len(rows), min(base, 1.0))
         jac = self._state.lin_J[rows] * self._state.lin_vis[rows][..., None, None]
         info = np.einsum('mvai,vab,mvbj->mij', jac, self._precision, jac)
-        with np.errstate(all='ignore'):
-            ratio = np.einsum('mii->m', np.linalg.solve(info + 1e-300 * np.eye(3), self._cross_information(rows)))
-        return np.clip(np.where(np.isfinite(ratio), base + ratio / (2.0 * len(self.cameras)), base), 0.0, 1.0)
+        with np.errstate(all='ignore'):  # a point no view sees has no information: the plain share
+            inverse, det = inv3(info)
+            ratio = np.einsum('mij,mji->m', inverse, self._cross_information(rows))
+        ratio = np.where(np.isfinite(ratio) & (np.abs(det) > 0), ratio, 0.0)
+        return np.clip(base + ratio / (2.0 * len(self.cameras)), 0.0, 1.0)
 
     def _cross_information(self, rows: np.ndarray) -> np.ndarray:
         """``X = sum_{v != w} J_v^T W_v C_vw W_w J_w`` (M, 3, 3) of one frame (module docstring)."""
