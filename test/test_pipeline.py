@@ -31,15 +31,19 @@ def test_estimates_appear_after_min_frames_and_sit_above_the_water(rig_and_frame
     last = outs[-1]
     assert (last.n_frames >= 4).all() and (last.points[:, 2] > rig.water.surface_height).all()
     assert ((last.box_min <= last.points) & (last.points <= last.box_max)).all()
-    assert set(last.ids) <= set(last.track_ids) and last.tracks_alive == len(last.track_ids)
+    assert last.tracks_alive == len(last.track_ids)
+    # published: the live landmarks and the stale ones (lost, still published: flagged LOST)
+    stale = ~np.isin(last.ids, last.track_ids)
+    assert ((last.status[stale] & int(EstimateStatus.LOST)) != 0).all()
+    assert ((last.status[~stale] & int(EstimateStatus.LOST)) == 0).all()
 
 
 def test_depth_change_rebuilds_the_cameras_and_restarts_tracks(rig_and_frames: tuple) -> None:
     rig, frames = rig_and_frames
     with Pipeline(rig) as p:
         for f in frames[:5]:
-            p.process(f)
-        ids_before = set(p.front_end.ids.tolist())
+            last = p.process(f)
+        ids_before = set(last.track_ids.tolist())  # landmark ids
         deeper = dataclasses.replace(frames[5], surface_height=frames[5].surface_height + 0.05)
         out = p.process(deeper)
         assert any('water height' in m and 'restarted' in m for m in out.problems)
@@ -91,9 +95,13 @@ def test_a_jump_back_beyond_time_jump_restarts_and_a_gap_ends_stale_tracks(rig_a
             p.process(_shifted(f, -5_000_000_000))
         ids = set(p.front_end.ids.tolist())
         assert ids
+        tracks = set(p.front_end.ids.tolist())
         out = p.process(_shifted(frames[8], -5_000_000_000 + 3_000_000_000))  # 3 s without input
         assert any('stale tracks ended' in m for m in out.problems)
-        assert not ids & set(out.track_ids.tolist())
+        # the tracks ended (none of the old ones goes on) ...
+        assert not tracks & set(p.front_end.ids.tolist())
+        # ... but the static points' landmarks did not: new tracks on the same points continue them
+        assert ids & set(out.track_ids.tolist())
 
 
 def test_frames_without_a_new_measurement_change_nothing(rig_and_frames: tuple) -> None:
@@ -156,9 +164,10 @@ def test_published_rows_are_the_usable_live_estimates_with_enough_frames() -> No
     status = np.repeat(np.arange(256, dtype=np.int64), 3)
     n_frames = np.tile(np.array([2, 3, 4], np.int64), 256)
     batch = TrackBatch(ids=np.arange(len(status)), n_frames=n_frames, status=status)
-    expected = [(s & ~int(EstimateStatus.NAN_INPUT)) == 0 and n >= 3 for s, n in zip(status, n_frames)]
+    benign = int(EstimateStatus.NAN_INPUT | EstimateStatus.LOST)  # LOST: a stale landmark, still published
+    expected = [(s & ~benign) == 0 and n >= 3 for s, n in zip(status, n_frames)]
     assert np.array_equal(published_rows(batch, min_frames=3), expected)
-    assert sum(expected) == 4  # OK and NAN_INPUT alone, at 3 and 4 frames
+    assert sum(expected) == 8  # OK, NAN_INPUT, LOST and both, at 3 and 4 frames
 
 
 def test_frame_estimates_wrap_the_batch_and_read_its_published_rows() -> None:
@@ -188,8 +197,10 @@ def test_a_frame_publishes_the_batch_rows_of_the_publish_rule(rig_and_frames: tu
         outs = [p.process(f) for f in frames]
     for out in outs:
         b = out.batch
-        rule = ((b.status & ~int(EstimateStatus.NAN_INPUT)) == 0) & (b.n_frames >= 4)
-        assert len(b) == len(out.track_ids) and len(out) == rule.sum()
+        rule = ((b.status & ~int(EstimateStatus.NAN_INPUT | EstimateStatus.LOST)) == 0) & (b.n_frames >= 4)
+        # the batch: every live landmark (in track order), then the stale ones
+        assert np.array_equal(b.ids[:len(out.track_ids)], out.track_ids) and len(out) == rule.sum()
+        assert ((b.status[len(out.track_ids):] & int(EstimateStatus.LOST)) != 0).all()
         assert np.array_equal(out.ids, b.ids[rule]) and np.array_equal(out.points, b.points[rule])
         assert np.array_equal(out.box_min, b.box_min[rule]) and np.array_equal(out.n_frames, b.n_frames[rule])
     assert len(outs[2].batch) > 50 and len(outs[2]) == 0 and len(outs[-1]) > 50  # some published, some not

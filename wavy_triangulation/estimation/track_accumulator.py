@@ -17,7 +17,8 @@ Each track keeps (constant memory, however long it lives):
   convergence of the exact fixed point, it does not move it).
 
 A track reported lost stops updating (Alterman Fig. 12: a detected loss keeps
-what was estimated before it).
+what was estimated before it), its box included: it keeps the correlation
+correction it had when it was lost.
 
 Boxes (Alterman eq. 33) come from the covariance of the stacked frames widened by
 the variance inflation ``VIF(n)`` of temporally correlated distortion
@@ -77,6 +78,7 @@ STATE_COLUMNS = (
     Column('frames', (), np.int64, 0),                           # frames with a measurement
     Column('status', (), np.int64, 0),                           # EstimateStatus flags
     Column('lost', (), bool, False),                             # the tracker lost it: no more updates
+    Column('lost_vif', (), np.float64, 1.0),                     # its variance inflation when it was lost
     # the linearisation of x_flat: at point lin_x value lin_f, Jacobian lin_J (taken at jac_x,
     # lin_age frames ago), visibility lin_vis per view
     Column('lin_x', (3,), np.float64, np.nan),
@@ -235,8 +237,18 @@ class TrackAccumulator:
         for tid in track_ids:
             if tid in self._rows:
                 row = self._rows[tid]
+                if not self._state.lost[row]:
+                    self._state.lost_vif[row] = variance_inflation(self._rho, self._state.frames[row])
                 self._state.lost[row] = True
                 self._state.status[row] |= int(EstimateStatus.LOST)
+
+    def revive(self, track_ids: Sequence[int]) -> None:
+        """A new track continues these (lost) ones: they take updates again, their statistics kept."""
+        for tid in track_ids:
+            row = self._rows.get(int(tid))
+            if row is not None:
+                self._state.lost[row] = False
+                self._state.status[row] &= ~int(EstimateStatus.LOST)
 
     def drop(self, track_ids: Sequence[int]) -> None:
         """Forget these tracks entirely (their rows are reused)."""
@@ -488,7 +500,9 @@ class TrackAccumulator:
             n = self._state.frames[rows].astype(np.float64)[:, None, None]
             cov = cov + n * np.einsum('mij,mjk,mkl->mil', cov, self._cross_information(rows), cov)
         if self.config.correct_correlation:
-            cov = cov * variance_inflation(self._rho, self._state.frames[rows])[:, None, None]
+            vif = np.where(self._state.lost[rows], self._state.lost_vif[rows],
+                           variance_inflation(self._rho, self._state.frames[rows]))
+            cov = cov * vif[:, None, None]
         with np.errstate(invalid='ignore'):
             half = np.sqrt(self._threshold * np.maximum(np.einsum('mii->mi', cov), 0.0))
         status = self._state.status[rows].copy()
@@ -506,6 +520,16 @@ class TrackAccumulator:
         flat = self._predicted_flat(rows)
         ok = self._state.lin_vis[rows] & np.isfinite(self._state.points[rows]).all(axis=1)[:, None]
         return np.where(ok[..., None], flat, np.nan)
+
+    def prediction(self, track_ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Where the tracks' points should appear: ``x_flat`` (M, V, 2) of their estimates (as
+        :meth:`predicted_pixels`) and its covariance ``J C J^T`` (M, V, 2, 2) from the estimate's
+        covariance ``C`` (inflated as the boxes are); NaN where unknown."""
+        ids = np.asarray(list(track_ids), dtype=np.int64)
+        rows = self._rows_of(ids, create=False)
+        cov = self._batch(ids, rows).covariance
+        jac = self._state.lin_J[rows]
+        return self.predicted_pixels(ids), np.einsum('mvij,mjk,mvlk->mvil', jac, cov, jac)
 
     @property
     def autocorrelation(self) -> np.ndarray:
