@@ -18,9 +18,34 @@ Each track keeps (constant memory, however long it lives):
 
 A track reported lost stops updating (Alterman Fig. 12: a detected loss keeps
 what was estimated before it), its box included: it keeps the correlation
-correction it had when it was lost. The correlation correction of
-``continuous_ml`` uses the autocorrelation pooled over the windows of all
-live tracks, refreshed every ``correlation_interval`` updates.
+correction it had when it was lost.
+
+Boxes (Alterman eq. 33) come from the covariance of the stacked frames widened by
+the variance inflation ``VIF(n)`` of temporally correlated distortion
+(``autocorrelation``), ``n`` the track's frames. Its autocorrelation starts as the
+prior ``rho_k = lag1^k`` (``AccumulatorConfig.lag1``: the AR(1) fit of
+``learn-distortion``, the parameter ``distortion.lag1``), so a track's first
+published box is already widened, and moves to the whitened residuals of the
+live tracks' windows pooled (``autocorrelation.shrunk_autocorrelation``: the
+posterior mean of a Gaussian linear model of the pooled lagged products, exact
+for every mix of track lengths, with a Gaussian prior about the AR(1)) as their
+pairs outweigh the prior. It is refreshed at updates 1, 2, 4, 8, ... (while the
+data grow fastest) and then every ``correlation_interval`` updates.
+
+The likelihood treats the views as independent; their distortions are not
+(``AccumulatorConfig.cross_view``: the correlation of corresponding pixels' x and y
+between two views, the same for every pair). The covariance of the estimate is then
+the sandwich ``H^-1 (sum_{t,s} J^T W Cov(d_t, d_s) W J) H^-1``, with ``H = sum_t J^T W J``
+the information of the stacked frames, ``W`` the views' ``Sigma_x^-1`` and, space and
+time separable, ``Cov(d_t, d_s) = rho_|t-s| Sigma_joint``; for n frames of the same
+Jacobian that is
+
+    C = VIF(n) (H^-1 + n H^-1 X H^-1),   X = sum_{v != w} J_v^T W_v C_vw W_w J_w,
+
+``C_vw`` the cross-view block of ``Sigma_joint`` (per image axis: the correlation times
+both views' standard deviations). Positively correlated views (a short baseline) move
+together: the point shifts sideways and its depth is better known than independent
+views say; anti-correlated ones change the disparity, and the depth is worse.
 """
 from __future__ import annotations
 
@@ -32,7 +57,7 @@ import numpy as np
 from ..column_table import Column, ColumnTable
 from ..geometry import RefractiveCamera
 from ..geometry.small_linalg import inv3
-from .autocorrelation import pooled_autocorrelation, variance_inflation
+from .autocorrelation import CorrelationEstimate, ar1_autocorrelation, shrunk_autocorrelation, variance_inflation
 from .distortion_model import DistortionKind, DistortionModel, uncertainty_threshold
 from .gauss_newton import QuadraticStats, initial_points, levenberg_marquardt, normal_equations, project_views
 from .track_estimate import EstimateStatus, TrackEstimate, usable
@@ -68,7 +93,15 @@ STATE_COLUMNS = (
 
 @dataclass(frozen=True)
 class AccumulatorConfig:
-    """Parameters of :class:`TrackAccumulator` (validated on construction)."""
+    """Parameters of :class:`TrackAccumulator` (validated on construction).
+
+    ``lag1``: the AR(1) lag-1 autocorrelation of the distortion, the prior of the
+    correlation correction (the settings table's ``distortion.lag1``, whose default
+    this repeats: estimation does not import the settings); ``lag1_sd`` its prior
+    standard deviation, ``shape_sd`` that of each lag's departure from the AR(1)
+    shape (``autocorrelation.shrunk_autocorrelation``). ``cross_view``: the correlation
+    (image x, y) of the distortion between views (``distortion.cross_view``; module
+    docstring)."""
 
     tau: float = 0.01
     window: int = 32
@@ -78,9 +111,20 @@ class AccumulatorConfig:
     relinearize_interval: int = 30
     relinearize_distance_m: float = 0.03
     capacity: int = 256
+    lag1: float = 0.7
+    lag1_sd: float = 0.1
+    shape_sd: float = 0.05
+    cross_view: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         uncertainty_threshold(self.tau)
+        if not 0.0 <= self.lag1 < 1.0:
+            raise ValueError(f'AccumulatorConfig.lag1 must be in [0, 1), got {self.lag1}')
+        for name in ('lag1_sd', 'shape_sd'):
+            if not getattr(self, name) > 0:
+                raise ValueError(f'AccumulatorConfig.{name} must be > 0, got {getattr(self, name)}')
+        if len(self.cross_view) != 2 or not all(-1.0 < c < 1.0 for c in self.cross_view):
+            raise ValueError(f'AccumulatorConfig.cross_view must be two correlations in (-1, 1), got {self.cross_view}')
         if not self.relinearize_distance_m > 0:
             raise ValueError(f'AccumulatorConfig.relinearize_distance_m must be > 0, got {self.relinearize_distance_m}')
         for name in ('window', 'correlation_interval', 'initial_iterations', 'relinearize_interval', 'capacity'):
@@ -141,7 +185,10 @@ class TrackAccumulator:
         self._sorted_ids = np.zeros(0, dtype=np.int64)
         self._sorted_rows = np.zeros(0, dtype=np.int64)
         self._free: list[int] = []
-        self._rho = np.array([1.0])
+        self._prior = ar1_autocorrelation(config.lag1, config.window - 1)
+        self._cross = self._cross_view_weights(config.cross_view)
+        self._rho = self._prior.copy()
+        self._correlation: CorrelationEstimate | None = None
         self._updates = 0
         self._state = ColumnTable(STATE_COLUMNS, sizes={'views': len(self.cameras), 'window': config.window})
         self._allocate(config.capacity)
@@ -241,8 +288,7 @@ class TrackAccumulator:
         self._fold(rows, px if not self._mixture else leaving, mixture_fold=self._mixture)
         self._solve(rows)
         self._updates += 1
-        if self.config.correct_correlation and (self._updates % self.config.correlation_interval == 1
-                                                or len(self._rho) == 1):
+        if self.config.correct_correlation and self._correlation_due():
             self._refresh_correlation()
         return self._batch(ids[live], rows)
 
@@ -379,7 +425,34 @@ class TrackAccumulator:
         flags |= np.where(~converged, int(EstimateStatus.NOT_CONVERGED), 0)
         self._state.status[rows] = flags
 
+    def _correlation_due(self) -> bool:
+        """Refresh at updates 1, 2, 4, 8, ... below ``correlation_interval``, then every interval."""
+        n, every = self._updates, self.config.correlation_interval
+        return n % every == 0 or (n < every and n & (n - 1) == 0)
+
+    def _mean_removed(self, rows: np.ndarray) -> np.ndarray:
+        """Per track (M,), the share of its 2V whitened pixel means that its fitted point removes:
+        ``trace(P S) / 2V`` with ``P`` the fit's projection and ``S`` the components' correlation,
+        ``= (3 + trace(G^-1 X)) / 2V`` (``G`` a frame's information, ``X`` its cross-view term);
+        3 / 2V for independent views."""
+        base = 3.0 / (2.0 * len(self.cameras))
+        if self._cross is None:
+            return np.full(len(rows), min(base, 1.0))
+        jac = self._state.lin_J[rows] * self._state.lin_vis[rows][..., None, None]
+        info = np.einsum('mvai,vab,mvbj->mij', jac, self._precision, jac)
+        with np.errstate(all='ignore'):  # a point no view sees has no information: the plain share
+            inverse, det = inv3(info)
+            ratio = np.einsum('mij,mji->m', inverse, self._cross_information(rows))
+        ratio = np.where(np.isfinite(ratio) & (np.abs(det) > 0), ratio, 0.0)
+        return np.clip(base + ratio / (2.0 * len(self.cameras)), 0.0, 1.0)
+
+    def _cross_information(self, rows: np.ndarray) -> np.ndarray:
+        """``X = sum_{v != w} J_v^T W_v C_vw W_w J_w`` (M, 3, 3) of one frame (module docstring)."""
+        jac = self._state.lin_J[rows] * self._state.lin_vis[rows][..., None, None]
+        return np.einsum('mvai,vwab,mwbj->mij', jac, self._cross, jac)
+
     def _refresh_correlation(self) -> None:
+        """The autocorrelation of the live tracks' whitened window residuals, shrunk towards the prior."""
         rows = np.array([r for r in self._rows.values() if not self._state.lost[r]], dtype=np.int64)
         rows = rows[np.isfinite(self._state.points[rows]).all(axis=1)] if len(rows) else rows
         if len(rows) < 1:
@@ -394,8 +467,11 @@ class TrackAccumulator:
         white = np.stack([ic[:, 0, 0] * d[..., 0], ic[:, 1, 0] * d[..., 0] + ic[:, 1, 1] * d[..., 1]], axis=-1)
         seq = white.transpose(0, 2, 1, 3).reshape(-1, k, 2)
         seq = np.where((np.abs(seq) < 5.0).all(axis=-1)[..., None], seq, np.nan)
-        mean_len = float(np.clip(self._state.frames[rows].mean(), 2.0, None))
-        self._rho, _ = pooled_autocorrelation(seq, max_lag=k - 1, variance=1.0, mean_length=mean_len)
+        lengths = np.repeat(np.maximum(self._state.frames[rows], 1), len(self.cameras))
+        removed = np.repeat(self._mean_removed(rows), len(self.cameras))
+        self._correlation = shrunk_autocorrelation(seq, lengths, prior=self._prior, prior_sd=self.config.lag1_sd,
+                                                   shape_sd=self.config.shape_sd, mean_removed=removed)
+        self._rho = self._correlation.rho
 
     # ----------------------------------------------------------- results
     def estimates(self, track_ids: Sequence[int] | None = None) -> TrackBatch:
@@ -403,8 +479,26 @@ class TrackAccumulator:
         ids = np.asarray(list(self._rows) if track_ids is None else list(track_ids), dtype=np.int64)
         return self._batch(ids, self._rows_of(ids, create=False))
 
+    def _cross_view_weights(self, correlation: Sequence[float]) -> np.ndarray | None:
+        """``W_v C_vw W_w`` (V, V, 2, 2), zero on the diagonal, of cross-view correlations ``correlation``
+        (x, y) between every pair of views (module docstring); None when they are zero."""
+        corr = np.asarray(correlation, dtype=np.float64)
+        if not corr.any():
+            return None
+        sd = np.stack([m.sigma for m in self.models])  # (V, 2)
+        n = len(self.models)
+        out = np.zeros((n, n, 2, 2))
+        for v in range(n):
+            for w in range(n):
+                if v != w:
+                    out[v, w] = self._precision[v] @ np.diag(corr * sd[v] * sd[w]) @ self._precision[w]
+        return out
+
     def _batch(self, ids: np.ndarray, rows: np.ndarray) -> TrackBatch:
         cov = self._state.cov[rows]
+        if self._cross is not None:  # the sandwich of cross-view correlated distortion
+            n = self._state.frames[rows].astype(np.float64)[:, None, None]
+            cov = cov + n * np.einsum('mij,mjk,mkl->mil', cov, self._cross_information(rows), cov)
         if self.config.correct_correlation:
             vif = np.where(self._state.lost[rows], self._state.lost_vif[rows],
                            variance_inflation(self._rho, self._state.frames[rows]))
@@ -439,5 +533,10 @@ class TrackAccumulator:
 
     @property
     def autocorrelation(self) -> np.ndarray:
-        """The pooled autocorrelation ``rho_0..`` currently used for the correction."""
+        """The autocorrelation ``rho_0..rho_{window-1}`` currently used for the correction."""
         return self._rho.copy()
+
+    @property
+    def correlation(self) -> CorrelationEstimate | None:
+        """The last refresh of the correlation (prior, data weight, pairs); None before the first."""
+        return self._correlation
