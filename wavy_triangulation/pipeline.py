@@ -62,6 +62,7 @@ class PipelineParams:
     reassociation: ReassociationParams = field(default_factory=ReassociationParams)
     # lost landmarks searched for at their prediction per frame (vision.redetect), most recently tried last
     redetect_per_frame: int = 80
+    redetect_min_frames: int = 6   # only landmarks this mature are searched for: a young one's window is wide
     redetect_sigmas: float = 3.0    # search half-size: this many sigma of distortion plus the estimate's spread
     redetect_ncc: float = 0.8       # smallest NCC of the found patch, in every view
     redetect_margin: float = 0.2    # ... and by this much above any other peak in the window (unambiguous)
@@ -372,14 +373,15 @@ class Pipeline:
         self.landmarks.start(fresh, stamp)
         counts.born += len(fresh)
 
-    def _mature(self, ids: np.ndarray) -> np.ndarray:
-        """The landmarks of ``ids`` with a usable estimate from at least ``min_frames`` frames."""
+    def _mature(self, ids: np.ndarray, min_frames: int | None = None) -> np.ndarray:
+        """The landmarks of ``ids`` with a usable estimate from at least ``min_frames`` frames (default: the
+        pipeline's)."""
         assert self.accumulator is not None
         ids = ids[self.accumulator.known(ids)]
         if not len(ids):
             return ids
         est = self.accumulator.estimates(ids)
-        return ids[est.usable & (est.n_frames >= self.params.min_frames)]
+        return ids[est.usable & (est.n_frames >= (self.params.min_frames if min_frames is None else min_frames))]
 
     def _expected(self, flat: np.ndarray, spread: np.ndarray, fields: list[LocalDistortion]
                   ) -> tuple[np.ndarray, np.ndarray]:
@@ -407,7 +409,7 @@ class Pipeline:
         budget = min(p.redetect_per_frame, fe.params.max_tracks - len(fe.ids))
         if budget <= 0:
             return
-        cands = self._mature(self.landmarks.dormant(stamp))
+        cands = self._mature(self.landmarks.dormant(stamp), p.redetect_min_frames)
         if not len(cands):
             return
         tried = np.array([self._tried.get(int(i), -1) for i in cands])

@@ -170,6 +170,6 @@ def test_counts_as_diagnostic_values() -> None:
                        lost={'fb': 2, 'stereo': 3}, median_age_s=1.234)
     assert c.lost_total == 5
     assert c.as_values() == {'landmarks_live': 3, 'landmarks_stale': 2, 'landmarks_dormant': 1, 'landmarks_born': 4,
-                             'landmarks_reassociated': 1, 'landmarks_redetected': 2, 'landmarks_evicted': 5,
+                             'landmarks_reassociated': 1, 'landmarks_redetected': 2, 'landmarks_withdrawn': 0, 'landmarks_evicted': 5,
                              'landmarks_rejected': 1, 'tracks_lost': 5, 'lost_fb': 2, 'lost_stereo': 3,
                              'landmark_median_age_s': '1.23'}

@@ -4,8 +4,8 @@ For a static point the pixel is ``x_flat(A_hat)`` plus a distortion of known sta
 (Alterman et al. 2017 eq. 13), so a point whose track was lost is searched for in a window
 centred on its prediction, of half-size ``radius`` (a few sigma), by zero-mean normalised
 cross-correlation of its template (``cv2.matchTemplate``, TM_CCOEFF_NORMED), the peak refined to
-sub-pixel by a parabola through its neighbours (per axis; at the window's edge the edge value is
-repeated, which leaves the peak where it is). One OpenCV call per point and view, for a bounded
+sub-pixel by a parabola through its neighbours (per axis; a peak on the window's edge is not moved
+out of the window). One OpenCV call per point and view, for a bounded
 number of points per frame (the caller's budget).
 """
 from __future__ import annotations
@@ -43,6 +43,7 @@ def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius
     img = image.astype(np.float32) if image.dtype != np.float32 else image
     textured = templates.reshape(n, -1).std(axis=1) >= 1e-3
     around = np.zeros((n, 3, 3), np.float32)  # the score around each peak, for the sub-pixel step
+    edge_lo, edge_hi = np.full((n, 2), -np.inf), np.full((n, 2), np.inf)
     for k in np.flatnonzero(textured & np.isfinite(centers).all(axis=1) & np.isfinite(radius)):
         c, r = centers[k], radius[k]
         x0, y0 = int(round(c[0] - r)) - half, int(round(c[1] - r)) - half
@@ -56,10 +57,13 @@ def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius
         cc = np.clip(np.arange(bx - 1, bx + 2), 0, res.shape[1] - 1)
         around[k] = res[np.ix_(rr, cc)]
         out[k] = (x0 + half + bx, y0 + half + by)
+        edge_lo[k] = (x0 + half, y0 + half)
+        edge_hi[k] = (x0 + half + res.shape[1] - 1, y0 + half + res.shape[0] - 1)
         score[k] = best
         res[max(by - half, 0):by + half + 1, max(bx - half, 0):bx + half + 1] = -1.0
         second[k] = float(res.max())
     found = np.isfinite(out).all(axis=1)
     out[found, 0] += _parabola(around[found, 1, 0], around[found, 1, 1], around[found, 1, 2])
     out[found, 1] += _parabola(around[found, 0, 1], around[found, 1, 1], around[found, 2, 1])
+    out[found] = np.clip(out[found], edge_lo[found], edge_hi[found])  # a peak on the window's edge stays there
     return out, score, second
