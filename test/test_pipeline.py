@@ -91,12 +91,12 @@ def test_a_jump_back_beyond_time_jump_restarts_and_a_gap_ends_stale_tracks(rig_a
         out = p.process(_shifted(frames[4], -5_000_000_000))  # a looped bag
         assert any('before the previous frame' in m and 'restarted' in m for m in out.problems)
         assert not ids & set(out.track_ids.tolist())
-        for f in frames[5:8]:
-            p.process(_shifted(f, -5_000_000_000))
-        ids = set(p.front_end.ids.tolist())
+        for f in frames[5:11]:  # landmarks of 6 frames: ones re-detection looks for
+            last = p.process(_shifted(f, -5_000_000_000))
+        ids = set(last.track_ids.tolist())
         assert ids
         tracks = set(p.front_end.ids.tolist())
-        out = p.process(_shifted(frames[8], -5_000_000_000 + 3_000_000_000))  # 3 s without input
+        out = p.process(_shifted(frames[11], -5_000_000_000 + 3_000_000_000))  # 3 s without input
         assert any('stale tracks ended' in m for m in out.problems)
         # the tracks ended (none of the old ones goes on) ...
         assert not tracks & set(p.front_end.ids.tolist())

@@ -154,7 +154,7 @@ def test_landmarks_outlive_their_tracks(replay: Replay) -> None:
     longer = [lm for lm, frames in published.items()
               if frames[-1] - frames[0] + 1 > max(last[t] - first[t] + 1 for t in feeds[lm])]
     assert len(longer) > 50, len(longer)  # published over a span no single track of theirs lived
-    assert sum(len(ts) > 1 for ts in feeds.values()) > 100  # fed by several tracks, one id
+    assert sum(len(ts) > 1 for ts in feeds.values()) > 50  # fed by several tracks, one id
     # the published landmarks' median age is the time since their first track's birth
     for f in (30, 60, GAP_BEFORE - 1, FRAMES - 1):
         o = replay.outputs[f]

@@ -345,7 +345,8 @@ class Pipeline:
         tracks = out_ids[rows]
         matched = np.zeros(len(rows), bool)
         withdrawn = np.zeros(len(rows), bool)
-        cands = self._mature(self.landmarks.dormant(stamp))
+        # the landmarks re-detection looks for (a birth withdrawn for another would leave both untracked)
+        cands = self._mature(self.landmarks.dormant(stamp), self.params.redetect_min_frames)
         if len(cands):
             flat, spread = acc.prediction(cands)
             centre, cov = self._expected(flat, spread, fields)
