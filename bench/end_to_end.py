@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _crlb import crlb_median_error, measured_statistics  # noqa: E402
 from _report import emit  # noqa: E402
 
 from wavy_triangulation.cli import main as cli  # noqa: E402
@@ -55,30 +56,6 @@ def replay() -> tuple[float, Path]:
         assert cli(['replay', str(BAG), '--params', str(PARAMS), '--output', str(out), '--quiet', '--overwrite']) == 0
         best = min(best, time.perf_counter() - t0)
     return best, out
-
-
-def measured_statistics(truth: dict) -> tuple[np.ndarray, np.ndarray]:
-    """Per-view Sigma (V, 2, 2) and the autocorrelation (K,) of the bag's true distortions."""
-    d = np.array(truth['distorted_pixels'], dtype=float) - np.array(truth['flat_pixels'], dtype=float)
-    d = d - np.nanmean(d, axis=0, keepdims=True)  # (F, V, P, 2)
-    sigma = np.stack([np.cov(d[:, v].reshape(-1, 2)[np.isfinite(d[:, v].reshape(-1, 2)).all(1)].T)
-                      for v in range(d.shape[1])])
-    var = np.nanmean(d * d)
-    rho = np.array([1.0] + [np.nanmean(d[k:] * d[:-k]) / var for k in range(1, d.shape[0] // 2)])
-    return sigma, rho
-
-
-def crlb_median_error(sc, points: np.ndarray, sigma: np.ndarray, rho: np.ndarray, n: int) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """Per point (P,), the median of |e| with e ~ N(0, C_CRLB(n)) (module docstring)."""
-    info = np.zeros((len(points), 3, 3))
-    for v, cam in enumerate(sc.cameras):
-        j = cam.project(points, jacobian=True).jacobian
-        info += np.einsum('pji,jk,pkl->pil', j, np.linalg.inv(sigma[v]), j)
-    cov = np.linalg.inv(info) * float(variance_inflation(rho, n)) / n
-    rng = np.random.default_rng(0)
-    z = rng.standard_normal((len(points), 2000, 3))
-    e = np.einsum('pij,psj->psi', np.linalg.cholesky(cov), z)
-    return np.median(np.linalg.norm(e, axis=-1), axis=1)
 
 
 def pinhole_errors(sc, frames, truth_pts: dict[int, np.ndarray],  # type: ignore[no-untyped-def]

@@ -5,7 +5,8 @@ bag directory gets the camera topics of docs/architecture.md, pressure and IMU, 
 ground_truth.json sidecar (rig, waves, true distorted pixels of sample target
 points in every view and frame). With --stats the distortion statistics of the
 scenario's waves are printed: sigma in px per view, cross-view correlation,
-lag-1 autocorrelation and correlation time, from the exact true pixels of the
+lag-1 autocorrelation, correlation time and the single-frame ML triangulation
+error (eps_A of Alterman eq. 39 with one frame), from the exact true pixels of the
 sample points over --stats-frames frames (default 240, 8 s at 30 fps: the
 statistics need many wave periods, more than a short bag holds).
 
@@ -28,10 +29,11 @@ from pathlib import Path
 
 from ..bag.output_dir import plan_output
 from ..errors import ParameterError
-from ..sim.distortion_statistics import measure
+from ..sim.distortion_statistics import distortion_statistics, true_pixels
 from ..sim.renderer import RenderSettings
 from ..sim.scenario import Scenario, load_scenario
 from ..sim.simulate import SimulatedBag, simulate_bag, view_names
+from ..sim.single_frame_error import single_frame_error
 from ..stop import GracefulStop
 
 
@@ -88,7 +90,10 @@ def run(args: argparse.Namespace) -> int:
               f'is closed and readable{kept}', file=sys.stderr, flush=True)
         return stop.exit_code
     if args.stats:  # not under GracefulStop: Ctrl-C stops the statistics at once
-        stats = measure(scenario, frames=args.stats_frames, show_progress=not args.quiet)
+        points, flat, distorted = true_pixels(scenario, frames=args.stats_frames, show_progress=not args.quiet)
+        stats = distortion_statistics(flat, distorted)
         print(f'distortion statistics of the {scenario.name} waves at the sample target points:')
         print(stats.describe(view_names(len(scenario.cameras))))
+        if len(scenario.cameras) >= 2:  # a triangulation needs two views
+            print(single_frame_error(scenario.cameras, points, distorted, stats.sigma_px).describe())
     return 0

@@ -48,6 +48,21 @@ class BirthTruth:
     right_residual_px: np.ndarray
 
 
+def frame_index(truth: GroundTruth, stamp_ns: int) -> int:
+    """The simulated frame a left-view stamp belongs to (the simulator renders every view of a frame
+    at one instant)."""
+    return int(round((stamp_ns - truth.start_ns) * truth.fps / 1e9))
+
+
+def left_view_points(truth: GroundTruth, stamp_ns: int, pixels: np.ndarray) -> np.ndarray:
+    """The scene points (N, 3) the left view's ``pixels`` (N, 2) saw in the frame of ``stamp_ns``
+    (NaN: no target there): ``sim.pixel_truth.points_seen`` on the sidecar's scenario."""
+    sc = truth.scenario
+    f = frame_index(truth, stamp_ns)
+    return points_seen(sc.cameras[0], sc.surface, sc.frame_time(f), sc.scene_at(f),
+                       np.asarray(pixels, dtype=np.float64))
+
+
 def birth_truth(frames: OutputFrames, truth: GroundTruth) -> BirthTruth:
     """The truth of every track's birth (see :class:`BirthTruth`), from the output's track pixels."""
     if not frames.tracks:
@@ -61,10 +76,8 @@ def birth_truth(frames: OutputFrames, truth: GroundTruth) -> BirthTruth:
         seen.update(int(i) for i in rows['id'])
         if not new.any():
             continue
-        f = int(round((stamp - truth.start_ns) * truth.fps / 1e9))
-        t = sc.frame_time(f)  # the simulator renders every view of frame f at this instant
-        px = np.stack([rows['u0'][new], rows['v0'][new]], axis=1).astype(np.float64)
-        p = points_seen(sc.cameras[0], sc.surface, t, sc.scene_at(f), px)
+        t = sc.frame_time(frame_index(truth, stamp))
+        p = left_view_points(truth, stamp, np.stack([rows['u0'][new], rows['v0'][new]], axis=1))
         r = np.full(len(p), np.nan)
         known = np.isfinite(p).all(axis=1)
         if len(sc.cameras) > 1 and known.any():

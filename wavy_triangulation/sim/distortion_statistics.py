@@ -107,6 +107,15 @@ def measure(scenario: Scenario, *, frames: int, points_per_side: int = 5,
     """Distortion statistics of the scenario's waves over ``frames`` frames of its sample points (no rendering).
 
     Targets are held at their frame-0 pose, so only the waves move the pixels."""
+    _, flat, distorted = true_pixels(scenario, frames=frames, points_per_side=points_per_side,
+                                     show_progress=show_progress)
+    return distortion_statistics(flat, distorted)
+
+
+def true_pixels(scenario: Scenario, *, frames: int, points_per_side: int = 5, show_progress: bool = False
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The scenario's frame-0 sample ``points`` (P, 3), their ``flat`` pixels (V, P, 2) and true
+    ``distorted`` pixels (F, V, P, 2) over ``frames`` frames (targets held still; NaN = not seen)."""
     if frames < 3:
         raise ParameterError(f'statistics need at least 3 frames, got {frames}')
     pts = sample_points(scenario, points_per_side)
@@ -118,7 +127,7 @@ def measure(scenario: Scenario, *, frames: int, points_per_side: int = 5,
             distorted[f] = np.stack([project_through_surface(cam, scenario.surface, t, pts)[0]
                                      for cam in scenario.cameras])
             bar.update()
-    return distortion_statistics(flat, distorted)
+    return pts, flat, distorted
 
 
 def _first(mask: np.ndarray) -> float:

@@ -57,13 +57,23 @@ class RayCache:
 def render(camera: RefractiveCamera, surface: HeightField, t: float, scene: Scene,
            settings: RenderSettings = RenderSettings(), rng: np.random.Generator | None = None,
            cache: RayCache | None = None) -> np.ndarray:
-    """The (height, width) uint8 grey image of ``camera`` at time ``t``.
+    """The (height, width) uint8 grey image of ``camera`` at time ``t``: :func:`render_radiance`
+    then :func:`sensor_image`.
 
     Pass the same ``cache`` for every frame of a camera to trace lens and port once.
     """
+    return sensor_image(render_radiance(camera, surface, t, scene, settings, cache), settings, rng)
+
+
+def render_radiance(camera: RefractiveCamera, surface: HeightField, t: float, scene: Scene,
+                    settings: RenderSettings = RenderSettings(), cache: RayCache | None = None) -> np.ndarray:
+    """The noiseless (height, width) float32 image in [0, 1] (box-filtered sub-pixel rays).
+
+    Deterministic (no random numbers), so frames can be rendered in any order or process and
+    the sensor noise drawn afterwards, in frame order (:func:`sensor_image`)."""
     cache = cache or RayCache()
     if int(settings.trace_step) > 1:
-        return _finish(_render_interpolated(camera, surface, t, scene, settings, cache), settings, rng)
+        return _render_interpolated(camera, surface, t, scene, settings, cache)
     ss = int(settings.supersample)
     width, height = camera.lens.width, camera.lens.height
     offsets = (np.arange(ss) + 0.5) / ss - 0.5
@@ -79,10 +89,11 @@ def render(camera: RefractiveCamera, surface: HeightField, t: float, scene: Scen
         traced = trace_water_rays(camera, o, d, ok, surface, t)
         value = scene.shade(traced.origins, traced.directions, traced.valid)
         image[r0:r0 + len(rows)] = value.reshape(len(rows), width, ss * ss).mean(axis=-1)
-    return _finish(image, settings, rng)
+    return image
 
 
-def _finish(image: np.ndarray, settings: RenderSettings, rng: np.random.Generator | None) -> np.ndarray:
+def sensor_image(image: np.ndarray, settings: RenderSettings, rng: np.random.Generator | None) -> np.ndarray:
+    """Additive Gaussian noise of ``settings.noise_sigma`` (drawn from ``rng``), then 8 bits: uint8 (H, W)."""
     if settings.noise_sigma > 0:
         rng = rng or np.random.default_rng()
         image = image + rng.normal(0.0, settings.noise_sigma, image.shape).astype(np.float32)

@@ -22,7 +22,7 @@ Layout (all lengths in metres, angles in degrees)::
       seed: 1
       ripples: [[0.002, 0.08, 0.0, 0.0]]   # lab mode: amplitude, wavelength, direction (deg), phase
     targets:
-      - {center: [0.0, 0.0, 1.45], size: [1.2, 0.9], texture: grace_hopper.jpg}   # or 'checkerboard 10x8'
+      - {center: [0.0, 0.0, 1.45], size: [1.2, 0.9], texture: grace_hopper.jpg}   # or 'checkerboard 10x8', 'noise 7'
       # optional per-frame poses (cycled): [x, y, z, roll, pitch, yaw] in metres and degrees,
       # the board turned by Rz(yaw) Ry(pitch) Rx(roll) from facing straight down
 
@@ -38,7 +38,7 @@ import numpy as np
 import yaml
 
 from .. import yaml_io
-from ..errors import InputError, WavyError
+from ..errors import InputError, ParameterError, WavyError
 from ..geometry import FlatInterface, FlatPortHousing, LensModel, RefractiveCamera
 from .ray_tracer import FlatSurface, HeightField
 from .scene import PlanarTarget, Scene, bundled_texture
@@ -175,7 +175,12 @@ def _targets(items: Any) -> Scene:
     for i, item in enumerate(items):
         where = f'targets[{i}]'
         texture = str(item.get('texture', 'grace_hopper.jpg'))
-        image = checkerboard_texture(texture, where) if texture.startswith('checkerboard') else bundled_texture(texture)
+        if texture.startswith('checkerboard'):
+            image = checkerboard_texture(texture, where)
+        elif texture.startswith('noise'):
+            image = noise_texture(texture, where)
+        else:
+            image = bundled_texture(texture)
         targets.append(PlanarTarget(center=_vector(item, 'center', where, 3),
                                     size=tuple(_vector(item, 'size', where, 2)), texture=image))
     return Scene(targets)
@@ -191,6 +196,51 @@ def checkerboard_texture(spec: str, where: str = 'texture', square_px: int = 32)
         raise InputError(f'scenario {where}.texture: a checkerboard needs at least 2x2 squares, got {spec!r}')
     board = np.add.outer(np.arange(rows * square_px) // square_px, np.arange(cols * square_px) // square_px) % 2
     return (0.1 + 0.8 * board).astype(np.float32)
+
+
+def noise_texture(spec: str, where: str = 'texture', size_px: int = 512) -> np.ndarray:
+    """``'noise SEED'`` -> a (size_px, size_px) grey texture in [0.05, 0.95]: seeded pink noise.
+
+    White noise filtered to an amplitude spectrum ``f^-1.25`` (a little more contrast in the
+    coarse octaves, like natural surfaces) between 2 cycles per texture and a wavelength of 6
+    texels, scaled to mean 0.5 and standard deviation 0.2. Every seed is a different pattern, so boards
+    textured with different seeds never repeat each other's features (a repeated photo makes
+    every descriptor ambiguous to the ratio test of the stereo matcher)."""
+    try:
+        _, seed_text = spec.split()
+        seed = int(seed_text)
+    except ValueError:
+        raise InputError(f"scenario {where}.texture: expected 'noise SEED' (an integer >= 0), got {spec!r}") from None
+    if seed < 0:
+        raise InputError(f'scenario {where}.texture: the noise seed must be >= 0, got {spec!r}')
+    f = np.hypot(*np.meshgrid(np.fft.fftfreq(size_px), np.fft.fftfreq(size_px), indexing='ij'))  # cycles/texel
+    band = (f >= 2.0 / size_px) & (f <= 1.0 / 6.0)
+    gain = np.where(band, np.where(f > 0, f, 1.0) ** -1.25, 0.0)
+    white = np.random.default_rng(seed).standard_normal((size_px, size_px))
+    field = np.fft.ifft2(np.fft.fft2(white) * gain).real
+    field = 0.5 + 0.2 * (field - field.mean()) / field.std()
+    return np.clip(field, 0.05, 0.95).astype(np.float32)
+
+
+def scaled(scenario: Scenario, factor: float) -> Scenario:
+    """The same scenario seen by cameras of ``factor`` x the image size and focal length.
+
+    Same field of view, rig, waves and targets; pixels (and the distortion in px) scale by
+    ``factor``, so a 640x480 scenario renders at 320x240 with ``factor = 0.5`` about four
+    times faster. The scaled spec is the returned scenario's ``spec`` (what a bag's sidecar
+    records), with the scenario's current frame count. The scaled size must be whole pixels,
+    at least 16 each way."""
+    if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not (np.isfinite(factor) and factor > 0):
+        raise ParameterError(f'scale factor must be a positive finite number, got {factor!r}')
+    rig = dict(scenario.spec.get('rig', {}) or {})
+    size = _vector(rig, 'size', 'rig', 2, [640, 480]) * factor
+    if not np.allclose(size, np.round(size), rtol=0.0, atol=1e-9) or size.min() < 16:
+        raise ParameterError(f'scale factor {factor:g} gives an image of {size[0]:g}x{size[1]:g} px: '
+                             'it must be whole pixels, at least 16 each way')
+    rig['size'] = [int(round(v)) for v in size]
+    rig['focal_px'] = _number(rig, 'focal_px', 'rig', 500.0) * factor
+    spec = {**scenario.spec, 'rig': rig, 'frames': scenario.frames}
+    return scenario_from_spec(spec, default_name=scenario.name)
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

@@ -25,7 +25,8 @@ from ..progress import ProgressBar
 from ..rig import GRAVITY
 from .distorted_projection import project_through_surface
 from .distortion_statistics import DistortionStatistics, distortion_statistics
-from .renderer import RayCache, RenderSettings, render
+from .radiance_frames import RadianceFrames
+from .renderer import RenderSettings, sensor_image
 from .scenario import Scenario, sample_points
 
 START_NS = 1_700_000_000_000_000_000
@@ -48,24 +49,25 @@ class SimulatedBag:
 
 def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False, points_per_side: int = 4,
              settings: RenderSettings = RenderSettings(), seed: int = 0, show_progress: bool = True,
-             overwrite: bool = False, should_stop: Callable[[], bool] | None = None,
+             overwrite: bool = False, should_stop: Callable[[], bool] | None = None, workers: int = 1,
              ) -> tuple[Path, DistortionStatistics]:
     """Render the scenario into a rosbag2 MCAP directory with its ground-truth sidecar.
 
     The output is checked before anything is rendered and is replaced only if it is a bag of
     ours and ``overwrite`` (see :class:`~wavy_triangulation.bag.writer.BagWriter`). When
     ``should_stop()`` turns true the frame in hand is finished and the bag (and its truth, for
-    the frames rendered) is closed early. Returns the bag's path and the statistics; see
-    :func:`simulate_bag` for whether it completed."""
+    the frames rendered) is closed early. ``workers`` > 1 renders the frames in that many
+    processes (``radiance_frames``); the bag is the same byte for byte. Returns the bag's path
+    and the statistics; see :func:`simulate_bag` for whether it completed."""
     bag, stats = simulate_bag(scenario, output, raw_images=raw_images, points_per_side=points_per_side,
                               settings=settings, seed=seed, show_progress=show_progress, overwrite=overwrite,
-                              should_stop=should_stop)
+                              should_stop=should_stop, workers=workers)
     return bag.path, stats
 
 
 def simulate_bag(scenario: Scenario, output: str | Path, *, raw_images: bool = False, points_per_side: int = 4,
                  settings: RenderSettings = RenderSettings(), seed: int = 0, show_progress: bool = True,
-                 overwrite: bool = False, should_stop: Callable[[], bool] | None = None,
+                 overwrite: bool = False, should_stop: Callable[[], bool] | None = None, workers: int = 1,
                  ) -> tuple[SimulatedBag, DistortionStatistics]:
     """:func:`simulate`, also saying how many frames were rendered and whether the bag is complete."""
     writer = BagWriter(output, overwrite=overwrite, command='simulate')
@@ -77,23 +79,24 @@ def simulate_bag(scenario: Scenario, output: str | Path, *, raw_images: bool = F
     distorted = np.full(flat.shape, np.nan)
     period_ns = 1e9 / scenario.fps
     end_ns = START_NS + int(round(scenario.frames * period_ns))
-    caches = [RayCache() for _ in cams]
     depth_origin = scenario.mean_level  # the rig origin is at the cameras' height
     p_rig = P_ATM + RHO * GRAVITY * depth_origin
     pending: list[tuple[int, str, Any]] = \
         [(s, '/rig/pressure', fluid_pressure(p_rig, s, 'rig')) for s in range(START_NS, end_ns, 100_000_000)] + \
         [(s, '/rig/imu', imu(np.array([0.0, 0.0, 0.0, 1.0]), s, 'rig')) for s in range(START_NS, end_ns, 20_000_000)]
     rendered = 0
-    with writer as bag, ProgressBar(scenario.frames, f'simulate {scenario.name}', enabled=show_progress) as bar:
+    with writer as bag, ProgressBar(scenario.frames, f'simulate {scenario.name}', enabled=show_progress) as bar, \
+            RadianceFrames(scenario, settings, workers=workers) as radiance:
+        images = iter(radiance)  # workers = 1: each frame is rendered when asked for, after the stop check
         for f in range(scenario.frames):
             if should_stop is not None and should_stop():
                 break
+            clean = next(images)
             t = scenario.frame_time(f)
             stamp = START_NS + int(round(f * period_ns))
-            scene = scenario.scene_at(f)
             for i, (cam, name) in enumerate(zip(cams, names)):
                 s = stamp + (RIGHT_DELAY_NS if name == 'right' else 0)
-                image = render(cam, scenario.surface, t, scene, settings, rng, caches[i])
+                image = sensor_image(clean[i], settings, rng)  # the noise in frame and camera order, always
                 frame_id = f'{name}_optical'
                 msg = raw_image(image, s, frame_id) if raw_images else compressed_image(image, s, frame_id)
                 topic = f'/stereo/{name}/image_raw' + ('' if raw_images else '/compressed')
