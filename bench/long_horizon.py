@@ -159,7 +159,7 @@ class Scorer:
     def score(self, k: int, est: FrameEstimates, wall_s: float, rss: int) -> FrameScore:
         stamp = est.stamp_ns
         tid = np.asarray(est.track_ids, dtype=np.int64)
-        left = np.asarray(est.track_pixels, dtype=np.float64).reshape(len(tid), -1, 2)[:, 0]
+        left = np.asarray(est.track_pixels, dtype=np.float64)[:, 0] if len(tid) else np.zeros((0, 2))
         new = np.array([int(i) not in self.birth for i in tid], dtype=bool)
         if new.any():
             for i, p in zip(tid[new], left_view_points(self.truth, stamp, left[new])):

@@ -105,7 +105,7 @@ def test_bad_scenarios_are_one_line_errors(tmp_path: Path, capsys: pytest.Captur
     assert 'rig.depth' in err and len(err.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize('name', ['pool', 'calm', 'lab_tank', 'rough', 'static', 'checkerboard'])
+@pytest.mark.parametrize('name', ['pool', 'paper', 'calm', 'lab_tank', 'rough', 'static', 'checkerboard'])
 def test_bundled_scenarios_load(name: str) -> None:
     sc = load_scenario(name)
     assert sc.frames >= 1 and len(sc.cameras) == 2 and sc.scene.targets
