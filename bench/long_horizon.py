@@ -71,6 +71,7 @@ from wavy_triangulation.prefetch import prefetch  # noqa: E402
 from wavy_triangulation.progress import ProgressBar  # noqa: E402
 from wavy_triangulation.report.ground_truth import left_view_points  # noqa: E402
 from wavy_triangulation.report.truth_file import GroundTruth, load_truth  # noqa: E402
+from wavy_triangulation.settings.parameter_file import read_parameter_file  # noqa: E402
 from wavy_triangulation.settings.settings import load_settings  # noqa: E402
 from wavy_triangulation.settings.table import BY_NAME  # noqa: E402
 from wavy_triangulation.sim.scenario import load_scenario  # noqa: E402
@@ -108,7 +109,8 @@ def parameter_file(scene: str, truth: dict, sigma: np.ndarray, rho: np.ndarray, 
     else:
         for v, name in enumerate(cameras):
             values[f'{name}.distortion.covariance'] = [float(x) for x in sigma[v].reshape(-1)]
-    if 'distortion.lag1' in BY_NAME and (scene != 'lab_tank' or 'lag1' not in text):
+    if 'distortion.lag1' in BY_NAME and (scene != 'lab_tank'
+                                         or 'distortion.lag1' not in read_parameter_file(BASE_PARAMS[scene])):
         values['distortion.lag1'] = float(rho[1])
     OUT.mkdir(parents=True, exist_ok=True)
     path = OUT / f'{scene}_params.yaml'
