@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from wavy_triangulation.frames.stereo_frame import StereoFrame
-from wavy_triangulation.pipeline import FrameEstimates, Pipeline
+from wavy_triangulation.pipeline import FrameEstimates, Pipeline, PipelineParams
 from wavy_triangulation.settings.parameter_file import read_parameter_file
 from wavy_triangulation.settings.settings import settings_from_dotted
 from wavy_triangulation.sim.pixel_truth import points_seen
@@ -243,9 +243,12 @@ def test_ending_stale_tracks_keeps_their_landmarks(replay: Replay) -> None:
     n = replay.outputs[g - 1].tracks_alive
     assert any(f'{n} stale tracks ended' in m for m in out.problems), out.problems
     assert not np.intersect1d(replay.tracks[g], replay.tracks[g - 1]).size  # every track ended
-    ever_published = set(np.concatenate([o.ids for o in replay.outputs[:g]]).tolist())
+    frames_of = {int(i): int(n) for o in replay.outputs[:g] for i, n in zip(o.ids, o.n_frames)}
+    # every landmark published that re-detection can continue (PipelineParams.redetect_min_frames frames) is kept;
+    # younger ones are evicted once no longer published (nothing could continue them)
+    ever_published = {i for i, n in frames_of.items() if n >= PipelineParams().redetect_min_frames}
     kept = set(replay.table[g - 1].tolist()) & ever_published
-    assert len(kept) > 100 and kept <= set(replay.table[g].tolist())  # nothing published is forgotten
+    assert len(kept) > 50 and kept <= set(replay.table[g].tolist())  # nothing published is forgotten
     # new tracks continue them: the same ids, published again within a few frames
     continued = set(np.concatenate([o.track_ids for o in replay.outputs[g:g + 10]]).tolist()) & kept
     assert len(continued) > 40, len(continued)

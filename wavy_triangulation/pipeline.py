@@ -502,7 +502,7 @@ class Pipeline:
             # the front end's stereo check and prediction follow the landmarks' estimates (and it stops refining)
             fe.set_estimates(track_ids, batch.points, self.accumulator.predicted_pixels(lm))
             self.landmarks.measured(lm, stamp, fe.templates)
-        evicted = self.landmarks.expire(stamp)
+        evicted = self.landmarks.expire(stamp, reassociable_frames=self.params.redetect_min_frames)
         if len(evicted):
             self.accumulator.drop(evicted.tolist())
             for lm_id in evicted.tolist():

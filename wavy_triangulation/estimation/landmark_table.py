@@ -204,9 +204,16 @@ class LandmarkTable:
         drop = np.isin(self._rows.ids, landmark_ids) & (self._rows.track < 0)
         self._rows.keep(~drop)
 
-    def expire(self, stamp_ns: int) -> np.ndarray:
-        """Evict what is too old, then the oldest non-live ones beyond ``max_landmarks``; the evicted ids."""
-        old = (self._rows.track < 0) & (self._age_s(stamp_ns) > self.params.retain_s)
+    def expire(self, stamp_ns: int, *, reassociable_frames: int = 0) -> np.ndarray:
+        """Evict what is too old, then the oldest non-live ones beyond ``max_landmarks``; the evicted ids.
+
+        Landmarks with fewer than ``reassociable_frames`` frames, which nothing continues (the caller does
+        not look for them), are evicted as soon as they are no longer published: keeping them would only
+        cost memory and time."""
+        idle_s = self._age_s(stamp_ns)
+        lost = self._rows.track < 0
+        old = lost & ((idle_s > self.params.retain_s) |
+                      ((idle_s > self.params.publish_lost_s) & (self._rows.frames < reassociable_frames)))
         excess = len(self._rows) - int(old.sum()) - self.params.max_landmarks
         if excess > 0:
             idle = np.flatnonzero((self._rows.track < 0) & ~old)
