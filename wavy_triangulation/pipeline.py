@@ -61,7 +61,7 @@ class PipelineParams:
     landmarks: LandmarkParams = field(default_factory=LandmarkParams)
     reassociation: ReassociationParams = field(default_factory=ReassociationParams)
     # lost landmarks searched for at their prediction per frame (vision.redetect), most recently tried last
-    redetect_per_frame: int = 80
+    redetect_per_frame: int = 120
     redetect_min_frames: int = 6   # only landmarks this mature are searched for: a young one's window is wide
     redetect_sigmas: float = 3.0    # search half-size: this many sigma of distortion plus the estimate's spread
     redetect_ncc: float = 0.8       # smallest NCC of the found patch, in every view
