@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from wavy_triangulation.cli import main
+from wavy_triangulation.report.ground_truth import error_table, true_points
 from wavy_triangulation.report.output_bag import read_output_bag
 from wavy_triangulation.settings.settings import load_settings
 from wavy_triangulation.sim.scenario import load_scenario
@@ -39,11 +40,16 @@ def test_the_lab_tank_file_is_the_lab_tank_scenarios_rig() -> None:
 
 
 def test_bags_lab_tank_replays_with_its_parameter_file(tmp_path: Path) -> None:
-    """Today's tracker keeps few tracks at sigma ~25 px: only a few points get published in the bag's
-    20 frames (23 now; with the pool rig's file, none)."""
+    """At sigma ~25 px LK keeps a track for a few frames only, but the landmarks stay published (stale)
+    and are found again: from frame 10 on every frame publishes points (701 estimates, 35 per frame),
+    their boxes hold the truth, and the frames that lose most established
+    tracks at once say so."""
     out = tmp_path / 'lab_out'
     assert main(['replay', str(REPO / 'bags' / 'lab_tank'), '--params', str(REPO / 'config' / 'lab_tank.yaml'),
                  '--output', str(out), '--quiet']) == 0
     frames = read_output_bag(out)
     assert len(frames.clouds) == 20
-    assert frames.n_points.sum() >= 10
+    assert (frames.n_points[10:] >= 15).all() and frames.n_points.sum() >= 400, frames.n_points
+    truth = true_points(frames, REPO / 'bags' / 'lab_tank' / 'ground_truth.json')
+    table = error_table(frames, truth)
+    assert table.inside.mean() >= 0.9, table.inside.mean()
