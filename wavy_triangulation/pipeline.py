@@ -150,6 +150,21 @@ def published_rows(batch: TrackBatch, *, min_frames: int) -> np.ndarray:
     return batch.usable & (batch.n_frames >= min_frames)
 
 
+class _LazyFields:
+    """This frame's local distortion per view (``vision.local_distortion``), measured on first use from the
+    live tracks' ``pixels`` and ``flat`` pixels (N, V, 2), as they were when made."""
+
+    def __init__(self, pixels: np.ndarray, flat: np.ndarray, radius: float) -> None:
+        self._pixels, self._flat, self._radius = pixels.copy(), flat.copy(), radius
+        self._views: list[LocalDistortion] | None = None
+
+    def views(self) -> list[LocalDistortion]:
+        if self._views is None:
+            self._views = [LocalDistortion.measure(self._pixels[:, v], self._flat[:, v], radius=self._radius)
+                           for v in range(self._pixels.shape[1])]
+        return self._views
+
+
 class Pipeline:
     """Stateful: feed frames in time order with :meth:`process`; :meth:`reset` restarts the tracks."""
 
@@ -330,7 +345,7 @@ class Pipeline:
         return len(lm) - len(doomed)
 
     def _adopt_births(self, born: np.ndarray, out_ids: np.ndarray, pixels: np.ndarray, templates: np.ndarray,
-                      stamp: int, counts: LandmarkCounts, fields: list[LocalDistortion]) -> None:
+                      stamp: int, counts: LandmarkCounts, fields: '_LazyFields') -> None:
         """Born tracks start new landmarks, unless they are where a known, lost landmark must be now (inside
         its innovation gate, ``reassociation.innovation_d2``) and look like it (NCC >= ``min_ncc`` in every
         view): such a birth is most likely that point again.
@@ -384,14 +399,14 @@ class Pipeline:
         est = self.accumulator.estimates(ids)
         return ids[est.usable & (est.n_frames >= (self.params.min_frames if min_frames is None else min_frames))]
 
-    def _expected(self, flat: np.ndarray, spread: np.ndarray, fields: list[LocalDistortion]
+    def _expected(self, flat: np.ndarray, spread: np.ndarray, fields: '_LazyFields'
                   ) -> tuple[np.ndarray, np.ndarray]:
         """Where landmarks must be seen now and how sure that is: centres (L, V, 2) and innovation
         covariances (L, V, 2, 2). Near live tracks, ``x_flat`` plus the local distortion of this frame with
         its measured error scale (``local_distortion``); elsewhere ``x_flat`` with ``Sigma_x``; plus the
         landmark's own spread ``J C J^T`` (``spread``)."""
         centre, cov = flat.copy(), spread + np.stack([m.covariance for m in self.models])[None]
-        for v, f in enumerate(fields):
+        for v, f in enumerate(fields.views()):
             if not np.isfinite(f.sigma):
                 continue
             pred, _ = f.predict(flat[:, v])
@@ -401,7 +416,7 @@ class Pipeline:
         return centre, cov
 
     def _redetect(self, images: list[np.ndarray], stamp: int, counts: LandmarkCounts,
-                  fields: list[LocalDistortion]) -> None:
+                  fields: '_LazyFields') -> None:
         """Search for lost landmarks where they must be now (``_expected``, ``vision.redetect``); those found
         in every view, inside the innovation gate and not on a live track's pixel get a new track that
         continues them."""
@@ -487,8 +502,7 @@ class Pipeline:
         lost_established = self._lose(out.lost, out.lost_templates, out.lost_reasons, counts)
         before = established + lost_established
         images = list(frame.images)
-        fields = [LocalDistortion.measure(fe.pixels[:, v], fe.flat[:, v], radius=self.params.local_radius_px)
-                  for v in range(len(self.models))]
+        fields = _LazyFields(fe.pixels, fe.flat, self.params.local_radius_px)  # measured if something asks
         self._redetect(images, stamp, counts, fields)  # before the births: a found landmark's cell is taken
         t2 = time.perf_counter()
         out = fe.births(images, out)

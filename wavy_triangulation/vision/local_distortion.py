@@ -11,7 +11,6 @@ themselves, leave-one-out: for every track, the same prediction from its neighbo
 """
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,7 +39,7 @@ class LocalDistortion:
         sigma = float('nan')
         if len(anchors) >= MIN_ANCHORS:
             pred, n = _median_near(anchors, anchors, res, radius, exclude_self=True)
-            dev = np.linalg.norm(res - pred, axis=1)[n >= MIN_NEIGHBOURS]
+            dev = np.linalg.norm(res - pred, axis=1)[n >= MIN_NEIGHBOURS]  # (NaN rows have n < MIN_NEIGHBOURS)
             if len(dev) >= MIN_ANCHORS:
                 # the median radius of a 2D Gaussian of per-axis sigma s is s * sqrt(2 ln 2)
                 sigma = float(np.median(dev) / np.sqrt(2.0 * np.log(2.0)))
@@ -54,16 +53,21 @@ class LocalDistortion:
 
 def _median_near(query: np.ndarray, anchors: np.ndarray, values: np.ndarray, radius: float, *,
                  exclude_self: bool) -> tuple[np.ndarray, np.ndarray]:
-    if not len(query) or not len(anchors):
-        return np.full((len(query), 2), np.nan), np.zeros(len(query), np.int64)
-    dist = np.linalg.norm(query[:, None] - anchors[None], axis=-1)  # (Q, N)
-    near = dist <= radius
+    """Per query, the per-axis median of ``values`` (N, 2) of the anchors within ``radius`` (NaN where fewer
+    than ``MIN_NEIGHBOURS``) and their count: one sort of (Q, N) per axis, the others pushed to +inf."""
+    q = len(query)
+    if not q or not len(anchors):
+        return np.full((q, 2), np.nan), np.zeros(q, np.int64)
+    d2 = ((query[:, None] - anchors[None]) ** 2).sum(axis=-1)  # (Q, N)
+    near = d2 <= radius * radius
     if exclude_self:
         np.fill_diagonal(near, False)
     n = near.sum(axis=1)
-    masked = np.where(near[..., None], values[None], np.nan)           # (Q, N, 2)
-    with warnings.catch_warnings():  # all-NaN rows (no neighbour) are expected
-        warnings.simplefilter('ignore', RuntimeWarning)
-        med = np.nanmedian(masked, axis=1)
+    lo, hi = np.maximum((n - 1) // 2, 0), np.maximum(n // 2, 0)
+    rows = np.arange(q)
+    med = np.empty((q, 2))
+    for axis in range(2):
+        ordered = np.sort(np.where(near, values[None, :, axis], np.inf), axis=1)
+        med[:, axis] = 0.5 * (ordered[rows, lo] + ordered[rows, hi])
     med[n < MIN_NEIGHBOURS] = np.nan
     return med, n
