@@ -1,7 +1,8 @@
 """Digests of a replay's estimates (points, boxes, track pixels), read raw with rosbags.
 
-The golden digests in ``test/data/replay_golden.json`` were taken from ``replay`` of the shipped
-bags before the wiring floors were consolidated (issue 14); a refactor must leave them unchanged.
+The golden digests in ``test/data/replay_golden.json`` are ``replay`` of the shipped bags, last
+regenerated for the landmarks of issue 15 (which change the estimates on purpose); a refactor must
+leave them unchanged.
 Regenerate them only for a change that is meant to alter the estimates:
 ``python test/replay_digest.py`` (writes the file and says so).
 """
