@@ -80,6 +80,7 @@ class PipelineParams:
 
 
 _BATCH_NAMES = frozenset(c.name for c in BATCH_COLUMNS)
+SCALE_EVERY = 10  # frames between measurements of the local distortion's error scale
 
 
 @dataclass
@@ -152,16 +153,23 @@ def published_rows(batch: TrackBatch, *, min_frames: int) -> np.ndarray:
 
 class _LazyFields:
     """This frame's local distortion per view (``vision.local_distortion``), measured on first use from the
-    live tracks' ``pixels`` and ``flat`` pixels (N, V, 2), as they were when made."""
+    live tracks' ``pixels`` and ``flat`` pixels (N, V, 2), as they were when made. ``scales``: the error scale
+    per view measured on an earlier frame (None: measure it now; it follows the sea, slowly)."""
 
-    def __init__(self, pixels: np.ndarray, flat: np.ndarray, radius: float) -> None:
-        self._pixels, self._flat, self._radius = pixels.copy(), flat.copy(), radius
+    def __init__(self, pixels: np.ndarray, flat: np.ndarray, radius: float,
+                 scales: list[float] | None = None) -> None:
+        self._pixels, self._flat, self._radius, self._scales = pixels.copy(), flat.copy(), radius, scales
         self._views: list[LocalDistortion] | None = None
+
+    @property
+    def measured(self) -> bool:
+        return self._views is not None
 
     def views(self) -> list[LocalDistortion]:
         if self._views is None:
-            self._views = [LocalDistortion.measure(self._pixels[:, v], self._flat[:, v], radius=self._radius)
-                           for v in range(self._pixels.shape[1])]
+            self._views = [LocalDistortion.measure(
+                self._pixels[:, v], self._flat[:, v], radius=self._radius,
+                sigma=None if self._scales is None else self._scales[v]) for v in range(self._pixels.shape[1])]
         return self._views
 
 
@@ -182,6 +190,7 @@ class Pipeline:
         self.frames = 0
         self.landmarks = LandmarkTable(len(rig.cameras), params.front_end.tracker.patch_size, params.landmarks)
         self._tried: dict[int, int] = {}  # landmark id -> frame its re-detection was last tried
+        self._scales: tuple[int, list[float]] | None = None  # (frame, per view) of the local distortion's scale
 
     def reset(self) -> None:
         """Forget every track and landmark (the cameras are kept)."""
@@ -191,6 +200,7 @@ class Pipeline:
             self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
         self.landmarks.reset()
         self._tried.clear()
+        self._scales = None
         self._last_stamp = self._last_measured = None
 
     @property
@@ -441,7 +451,8 @@ class Pipeline:
         todo = np.ones(len(sel), bool)
         for v in range(views):  # a view searched only where every view before it found the landmark
             radius = p.redetect_sigmas * np.sqrt(np.maximum(np.linalg.eigvalsh(cov[todo, v]).max(-1), 0))
-            px[todo, v], score[todo, v], runner[todo, v] = search(images[v], centre[todo, v], tpl[todo, v], radius)
+            px[todo, v], score[todo, v], runner[todo, v] = search(images[v], centre[todo, v], tpl[todo, v], radius,
+                                                                  pool=fe.pool)
             todo &= (score[:, v] >= p.redetect_ncc) & (score[:, v] - runner[:, v] >= p.redetect_margin)
         r = px - centre
         d2 = np.einsum('lvi,lvij,lvj->l', r, np.linalg.inv(cov), r)
@@ -502,12 +513,17 @@ class Pipeline:
         lost_established = self._lose(out.lost, out.lost_templates, out.lost_reasons, counts)
         before = established + lost_established
         images = list(frame.images)
-        fields = _LazyFields(fe.pixels, fe.flat, self.params.local_radius_px)  # measured if something asks
+        # measured if something asks; the error scale again every SCALE_EVERY measured frames
+        fresh = self._scales is None or self.frames - self._scales[0] >= SCALE_EVERY
+        fields = _LazyFields(fe.pixels, fe.flat, self.params.local_radius_px, None if fresh else self._scales[1])
+        tr = time.perf_counter()
         self._redetect(images, stamp, counts, fields)  # before the births: a found landmark's cell is taken
         t2 = time.perf_counter()
         out = fe.births(images, out)
         t3 = time.perf_counter()
         self._adopt_births(out.born, out.ids, out.pixels, out.templates, stamp, counts, fields)
+        if fresh and fields.measured and all(np.isfinite(f.sigma) for f in fields.views()):
+            self._scales = (self.frames, [f.sigma for f in fields.views()])
         track_ids, pixels = fe.ids.copy(), fe.pixels.copy()
         lm = self.landmarks.of_tracks(track_ids)
         # the front end's points (the birth matcher's ML points) start new landmarks' first solve
@@ -527,7 +543,8 @@ class Pipeline:
             why = ', '.join(f'{k} {v}' for k, v in sorted(counts.lost.items(), key=lambda kv: -kv[1]))
             problems.append(f'{lost_established} of {before} established tracks lost in one frame (all losses: {why})')
         t4 = time.perf_counter()
-        timings = {**out.timings_ms, 'front_end': 1e3 * (t1 - t0 + t3 - t2), 'estimation': 1e3 * (t4 - t3 + t2 - t1)}
+        timings = {**out.timings_ms, 'front_end': 1e3 * (t1 - t0 + t3 - t2), 'estimation': 1e3 * (t4 - t3 + t2 - t1),
+                   'redetection': 1e3 * (t2 - tr)}
         est = self._published(stamp, self._with_stale(batch, stamp), problems, timings, lm, pixels,
                               self._counts(stamp, counts))
         if len(est):

@@ -3,19 +3,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from wavy_triangulation.vision.local_distortion import MIN_NEIGHBOURS, LocalDistortion
+from wavy_triangulation.vision.local_distortion import MIN_NEIGHBOURS, NEAREST, LocalDistortion
 
 
 def _brute_median(query: np.ndarray, anchors: np.ndarray, values: np.ndarray, radius: float) -> np.ndarray:
     out = np.full((len(query), 2), np.nan)
     for k, q in enumerate(query):
-        near = np.linalg.norm(anchors - q, axis=1) <= radius
-        if near.sum() >= MIN_NEIGHBOURS:
+        dist = np.linalg.norm(anchors - q, axis=1)
+        nearest = np.argsort(dist)[:NEAREST]
+        near = nearest[dist[nearest] <= radius]
+        if len(near) >= MIN_NEIGHBOURS:
             out[k] = np.median(values[near], axis=0)
     return out
 
 
-def test_the_prediction_is_the_median_of_the_tracks_within_the_radius() -> None:
+def test_the_prediction_is_the_median_of_the_nearest_tracks_within_the_radius() -> None:
     rng = np.random.default_rng(3)
     pixels = rng.uniform(0, 640, (300, 2))
     flat = pixels - rng.normal(0, 5, (300, 2))
@@ -45,5 +47,7 @@ def test_the_leave_one_out_scale_measures_the_departure_from_a_smooth_field() ->
     smooth = 20.0 * np.stack([np.sin(pixels[:, 0] / 200.0), np.cos(pixels[:, 1] / 250.0)], axis=1)
     flat = pixels - smooth - rng.normal(0, 1.5, pixels.shape)
     sigma = LocalDistortion.measure(pixels, flat, radius=25.0).sigma
-    assert 1.5 <= sigma <= 1.5 * 1.25, sigma  # the neighbours' median has an error of its own: a little more
+    # the neighbours' median has an error of its own (~10 neighbours: ~8 % more), and the scale is the median
+    # over 128 tracks (~10 % noise): within [0.8, 1.4] x 1.5 px, far from the field's 20 px
+    assert 1.5 * 0.8 <= sigma <= 1.5 * 1.4, sigma
     assert np.isnan(LocalDistortion.measure(pixels[:5], flat[:5], radius=25.0).sigma)  # too few to say

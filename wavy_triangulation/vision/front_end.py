@@ -190,6 +190,11 @@ class FrontEnd:
         return self._tracks.flat
 
     @property
+    def pool(self) -> ThreadPoolExecutor:
+        """The front end's view threads (idle between frames' tracking: a caller may lend them work)."""
+        return self._pool
+
+    @property
     def templates(self) -> np.ndarray:
         """The live tracks' appearance templates (N, V, s, s), in the order of ``ids``."""
         return self._tracks.templates

@@ -10,6 +10,8 @@ number of points per frame (the caller's budget).
 """
 from __future__ import annotations
 
+from concurrent.futures import Executor
+
 import cv2
 import numpy as np
 
@@ -22,15 +24,16 @@ def _parabola(left: np.ndarray, centre: np.ndarray, right: np.ndarray) -> np.nda
     return np.clip(off, -0.5, 0.5)
 
 
-def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius: np.ndarray
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius: np.ndarray, *,
+           pool: Executor | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Best NCC match of each template near its centre.
 
     ``image`` (H, W) uint8; ``centers`` (L, 2) predicted pixels (x, y); ``templates`` (L, s, s) float32
     (s odd); ``radius`` (L,) search half-size in px. Returns ``pixels`` (L, 2) (NaN where no search was
     possible: a non-finite centre, a window leaving the image, a flat template), ``score`` (L,) the NCC
     at the peak (-1 there) and ``runner_up`` (L,) the best NCC farther than half a template from the peak
-    (-1 where there is none): a repeated texture shows as a runner-up close to the peak."""
+    (-1 where there is none): a repeated texture shows as a runner-up close to the peak. ``pool``, optional:
+    the points are split between two of its threads (OpenCV releases the GIL; the result is the same)."""
     n = len(centers)
     out = np.full((n, 2), np.nan)
     score = np.full(n, -1.0)
@@ -44,13 +47,19 @@ def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius
     textured = templates.reshape(n, -1).std(axis=1) >= 1e-3
     around = np.zeros((n, 3, 3), np.float32)  # the score around each peak, for the sub-pixel step
     edge_lo, edge_hi = np.full((n, 2), -np.inf), np.full((n, 2), np.inf)
-    for k in np.flatnonzero(textured & np.isfinite(centers).all(axis=1) & np.isfinite(radius)):
+    todo = np.flatnonzero(textured & np.isfinite(centers).all(axis=1) & np.isfinite(radius))
+
+    def run(ks: np.ndarray) -> None:  # each k writes its own rows only
+        for k in ks:
+            _one(k)
+
+    def _one(k: int) -> None:
         c, r = centers[k], radius[k]
         x0, y0 = int(round(c[0] - r)) - half, int(round(c[1] - r)) - half
         x1, y1 = int(round(c[0] + r)) + half + 1, int(round(c[1] + r)) + half + 1
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
         if x1 - x0 < s + 2 or y1 - y0 < s + 2:
-            continue
+            return
         res = cv2.matchTemplate(img[y0:y1, x0:x1], templates[k], cv2.TM_CCOEFF_NORMED)
         _, best, _, (bx, by) = cv2.minMaxLoc(res)
         rr = np.clip(np.arange(by - 1, by + 2), 0, res.shape[0] - 1)
@@ -62,6 +71,10 @@ def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius
         score[k] = best
         res[max(by - half, 0):by + half + 1, max(bx - half, 0):bx + half + 1] = -1.0
         second[k] = float(res.max())
+    if pool is not None and len(todo) > 8:
+        list(pool.map(run, (todo[0::2], todo[1::2])))
+    else:
+        run(todo)
     found = np.isfinite(out).all(axis=1)
     out[found, 0] += _parabola(around[found, 1, 0], around[found, 1, 1], around[found, 1, 2])
     out[found, 1] += _parabola(around[found, 0, 1], around[found, 1, 1], around[found, 2, 1])
