@@ -259,6 +259,8 @@ class Pipeline:
         self.front_end = FrontEnd([cams[n] for n in names], self.models, self.params.front_end, first_id=first_id)
         self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
         self.landmarks.reset()  # their statistics were in the old cameras' pixels
+        self._tried.clear()
+        self._scales = None
         self._lenses, self._surface = lenses, surface
         return True
 

@@ -80,7 +80,7 @@ class FrontEndParams:
     # x_flat + lag1 (x(t-1) - x_flat) (its expectation given the last frame) and a jump is measured from
     # there, allowed up to max(tracker.max_step_px, step_sigmas * sigma) (sigma: the view's larger axis)
     predict: bool = True
-    lag1: float = 0.5
+    lag1: float = default('distortion.lag1')  # the settings' distortion.lag1 (learn-distortion's AR(1) fit)
     step_sigmas: float = 5.0
     # refraction warps a patch non-rigidly, so a correct track's forward-backward error grows with the
     # distortion: the limit is max(tracker.fb_threshold_px, fb_sigmas * sigma)
