@@ -5,7 +5,7 @@ across the image at one instant: lines of sight a few tens of pixels apart cross
 patch of the wavy surface (the distortion's spatial correlation is ~0.75 within 60 px on the pool
 waves; Alterman et al. 2017 §5 measures the related cross-view correlation). So the live tracks'
 residuals ``x_j(t) - x_flat(A_hat_j)`` around a pixel predict where a lost point must be now far
-better than ``Sigma_x`` alone: the prediction is the median residual of the (at most 16 nearest)
+better than ``Sigma_x`` alone: the prediction is the median residual of the (at most 64 nearest)
 tracks within ``radius`` px (robust to a mis-tracked one), and its error scale is measured on the tracks
 themselves, leave-one-out: for every track, the same prediction from its neighbours without it.
 """
@@ -18,7 +18,8 @@ import numpy as np
 MIN_NEIGHBOURS = 3
 MIN_ANCHORS = 10
 SCALE_SAMPLES = 128
-NEAREST = 16           # the median is over at most this many nearest tracks within the radius
+NEAREST = 64           # the median is over at most this many nearest tracks within the radius (~all: a
+                       # 60 px disc holds ~10 of 250 tracks on 640x480; the bound caps the cost where they crowd)
 
 
 @dataclass(frozen=True)
