@@ -100,7 +100,10 @@ def test_ctrl_c_while_run_starts_prints_no_traceback(delay_s):
 @pytest.mark.parametrize('delay_s', [0.2, 0.7])
 def test_ctrl_c_while_the_console_script_starts_prints_no_traceback(delay_s):
     """``triangulation_node`` as ``ros2 run`` starts it (the console script's entry point)."""
-    script = 'import sys; from wavy_triangulation.entry_points import triangulation_node; sys.exit(triangulation_node())'
+    # SIGINT as a terminal leaves it (a suite started as a background job inherits it ignored, and so would
+    # the child: then the Ctrl-C below would be lost before the node installs its own handler)
+    script = ('import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); '
+              'from wavy_triangulation.entry_points import triangulation_node; sys.exit(triangulation_node())')
     proc = subprocess.Popen([sys.executable, '-c', script, '--ros-args', '--params-file', str(PARAMS)], cwd=REPO,
                             env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
