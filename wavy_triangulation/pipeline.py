@@ -384,7 +384,7 @@ class Pipeline:
             alike = np.stack([ncc(templates[rows][bi, v], lt[li, v]) for v in range(len(self.models))], axis=1)
             gated[bi, li] = (alike >= self.params.reassociation.min_ncc).all(axis=1)
             if self.params.landmarks.reassociate:
-                bi, li = reassociate(pixels[rows], templates[rows], centre, cov, self.landmarks.templates(cands),
+                bi, li = reassociate(pixels[rows], templates[rows], centre, cov, lt,
                                      self.params.reassociation)
                 if len(bi):
                     self.landmarks.attach(tracks[bi], cands[li])
