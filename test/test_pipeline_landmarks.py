@@ -217,11 +217,12 @@ def test_continued_landmarks_keep_their_truth_point(replay: Replay) -> None:
     assert rates['redetect'][0] <= 0.03, f'wrong continuations (rate, n): {rates}'
 
 
-def test_more_landmarks_are_published_than_tracks_are_alive(replay: Replay) -> None:
+def test_lost_tracks_leave_their_landmarks_published(replay: Replay) -> None:
+    # every frame publishes, besides the landmarks tracked now, stale ones no track follows (and only those)
     for f in range(30, GAP_BEFORE):
         o = replay.outputs[f]
         stale = np.setdiff1d(o.ids, o.track_ids)
-        assert len(o) > o.tracks_alive and len(stale) and len(o) == o.landmarks.stale + len(
+        assert len(stale) and len(stale) == o.landmarks.stale and len(o) == o.landmarks.stale + len(
             np.intersect1d(o.ids, o.track_ids)), f
 
 

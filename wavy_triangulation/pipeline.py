@@ -467,7 +467,7 @@ class Pipeline:
         if not ok.any():
             return
         found = sel[ok]
-        tracks = fe.add_tracks(images, px[ok], acc.estimates(found).points)
+        tracks = fe.add_tracks(images, px[ok], acc.estimates(found).points, templates=tpl[ok])
         self.landmarks.attach(tracks, found)
         acc.revive(found.tolist())
         counts.redetected += len(found)

@@ -43,7 +43,8 @@ from ..geometry import RefractiveCamera
 from ..settings.table import default
 from . import birth_worker
 from .frame_check import FrameChecker, FrameCheckParams
-from .lk_tracker import Reason, TrackerParams, extract_templates, refresh_templates, track
+from .lk_tracker import (Reason, TrackerParams, align, extract_templates, ncc, refine_to_templates,
+                         refresh_templates, sample_patches, track)
 from .feature_matching import FeatureParams
 from .stereo_matcher import StereoMatcher, StereoMatcherParams, StereoMatches
 
@@ -85,6 +86,16 @@ class FrontEndParams:
     # refraction warps a patch non-rigidly, so a correct track's forward-backward error grows with the
     # distortion: the limit is max(tracker.fb_threshold_px, fb_sigmas * sigma)
     fb_sigmas: float = 0.6
+    # every other view's pixel is measured each frame from the first view's patch (lk_tracker.align), not
+    # only followed from its own birth match: a birth's stereo match is off the true correspondence by the
+    # two views' different distortions of that frame (~1 px), a bias no number of frames averages out; a
+    # fresh match every frame turns it into noise that does (cross_view_shift_px: the most it may move)
+    cross_view: bool = True
+    cross_view_shift_px: float = 3.0
+    cross_view_window: int = 11     # px: small, the two views' patches are warped differently
+    # LK from the last frame drifts (its errors add up, ~1 px per landmark on the sigma ~7 px scene): the
+    # pixel is then aligned to the track's birth template (lk_tracker.refine_to_templates), at most this far
+    anchor_shift_px: float = 3.0
     # births matched in a background thread and adopted a few frames later (the live node: keeps the
     # matcher's ~100 ms off the frame that triggers it); off = every frame deterministic (replay)
     async_births: bool = False
@@ -284,6 +295,12 @@ class FrontEnd:
             new[:, v] = res.points
             patches[:, v] = res.patches if res.patches is not None else 0.0
             reason = np.where((reason == 0) & ~res.ok, res.reason.astype(np.int64), reason)
+        self._anchor(images, new, reason == 0)
+        if self.params.cross_view:
+            self._cross_view(images, new, reason == 0)
+        # the appearance against the birth template, where the track now is (after both alignments)
+        low = self._template_ncc(images, new, reason == 0) < self.params.tracker.min_template_ncc
+        reason[low] = int(Reason.APPEARANCE)
         timings['tracking'] = 1e3 * (time.perf_counter() - t0)
         t0 = time.perf_counter()
         ok = reason == 0
@@ -308,6 +325,41 @@ class FrontEnd:
         timings['stereo'] = 1e3 * (time.perf_counter() - t0)
         return lost, names
 
+    def _template_ncc(self, images: Sequence[np.ndarray], pixels: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Per track (N,), the lowest NCC over the views of the patch at ``pixels`` (N, V, 2) with its birth
+        template (1 outside ``rows``)."""
+        out = np.ones(len(pixels), np.float32)
+        idx = np.flatnonzero(rows)
+        if len(idx):
+            tpl, size = self._tracks.templates, self.params.tracker.patch_size
+            out[idx] = np.min([ncc(sample_patches(images[v], pixels[idx, v], size), tpl[idx, v])
+                               for v in range(len(images))], axis=0)
+        return out
+
+    def _anchor(self, images: Sequence[np.ndarray], pixels: np.ndarray, rows: np.ndarray) -> None:
+        """Align ``pixels`` (N, V, 2) (in place) at ``rows`` (N,) to the tracks' birth templates, every view."""
+        idx = np.flatnonzero(rows)
+        if not len(idx) or self.params.anchor_shift_px <= 0:
+            return
+        tpl = self._tracks.templates
+        jobs = [(images[v], pixels[idx, v], tpl[idx, v]) for v in range(len(images))]
+        for v, (pts, ok) in enumerate(self._pool.map(
+                lambda job: refine_to_templates(*job, max_shift_px=self.params.anchor_shift_px), jobs)):
+            pixels[idx[ok], v] = pts[ok]
+
+    def _cross_view(self, images: Sequence[np.ndarray], pixels: np.ndarray, rows: np.ndarray) -> None:
+        """Re-measure views 1.. of ``pixels`` (N, V, 2) (in place) at the ``rows`` (N,) tracked in every view:
+        the first view's patch aligned into each (``lk_tracker.align``, from the tracked pixel)."""
+        idx = np.flatnonzero(rows)
+        if not len(idx):
+            return
+        p = self.params
+        jobs = [(images[0], images[v], pixels[idx, 0], pixels[idx, v], p.tracker) for v in range(1, len(images))]
+        for v, (pts, ok) in enumerate(self._pool.map(lambda job: align(*job, max_shift_px=p.cross_view_shift_px,
+                                                                       win_size=p.cross_view_window),
+                                                     jobs), start=1):
+            pixels[idx[ok], v] = pts[ok]
+
     def _track_jobs(self, images: Sequence[np.ndarray]) -> list[tuple]:
         tr, p = self._tracks, self.params
         jobs = []
@@ -318,7 +370,8 @@ class FrontEnd:
                 # E[x(t) | x(t-1)] for a static point under AR(1) distortion about x_flat (NaN: no estimate yet)
                 guess = tr.flat[:, v] + p.lag1 * (tr.pixels[:, v] - tr.flat[:, v])
                 limit = max(p.tracker.max_step_px, p.step_sigmas * self._sigma_max[v])
-            jobs.append((self._previous[v], img, tr.pixels[:, v], p.tracker, tr.templates[:, v], tr.patches[:, v],
+            # (no template check in LK: it is made after the alignments, _template_ncc)
+            jobs.append((self._previous[v], img, tr.pixels[:, v], p.tracker, None, tr.patches[:, v],
                          guess, limit, fb))
         return jobs
 
@@ -483,20 +536,24 @@ class FrontEnd:
         duplicates a known point)."""
         self._tracks.keep(~np.isin(self._tracks.ids, np.asarray(ids, np.int64)))
 
-    def add_tracks(self, images: Sequence[np.ndarray], pixels: np.ndarray, points: np.ndarray) -> np.ndarray:
+    def add_tracks(self, images: Sequence[np.ndarray], pixels: np.ndarray, points: np.ndarray,
+                   templates: np.ndarray | None = None) -> np.ndarray:
         """Start tracks at ``pixels`` (K, V, 2) of ``images`` with 3D ``points`` (K, 3); their new ids (K,).
 
         What a birth does; public so that tracks can also be seeded from elsewhere (a benchmark,
-        a re-initialisation from known points)."""
+        a re-initialisation from known points). ``templates`` (K, V, s, s), optional: their appearance
+        references (a re-detected point keeps its birth template: one taken at the re-detected pixel would
+        move the point by that detection's error); default: the patches at ``pixels``."""
         k = len(pixels)
         ids = np.arange(self._next_id, self._next_id + k, dtype=np.int64)
         self._next_id += k
         size = self.params.tracker.patch_size
-        tpl = np.stack([extract_templates(images[v], pixels[:, v], size) for v in range(len(self.cameras))],
-                       axis=1) if k else self._tracks.templates[:0]
+        here = np.stack([extract_templates(images[v], pixels[:, v], size) for v in range(len(self.cameras))],
+                        axis=1) if k else self._tracks.templates[:0]
+        tpl = here if templates is None else np.asarray(templates, np.float32).reshape(here.shape)
         # the patches are sampled alike, at the birth pixels; count and d2 start at their fills;
         # fed by an estimator, the flat pixels of new tracks come with this frame's estimates (fill: NaN)
-        born = dict(ids=ids, pixels=pixels, templates=tpl, patches=tpl, sum=pixels, points=points)
+        born = dict(ids=ids, pixels=pixels, templates=tpl, patches=here, sum=pixels, points=points)
         if not self._estimates_fed:
             born['flat'] = self._project(points)
         self._tracks.append(**born)

@@ -176,6 +176,84 @@ def ncc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(den > 1e-3 * a.shape[1], num / np.maximum(den, 1e-12), 0.0).astype(np.float32)
 
 
+def _standardised(patches: np.ndarray) -> np.ndarray:
+    a = patches - patches.mean(axis=(1, 2), keepdims=True)
+    return a / np.maximum(a.std(axis=(1, 2), keepdims=True), 1e-3)
+
+
+def refine_to_templates(image: np.ndarray, points: np.ndarray, templates: np.ndarray, *, iterations: int = 10,
+                        max_shift_px: float = 3.0, tolerance_px: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels (N, 2) where ``templates`` (N, s, s) best match grey ``image`` near ``points`` (N, 2), and ok (N,).
+
+    Translation-only inverse-compositional Lucas-Kanade (Baker & Matthews 2004, §3.2) on standardised
+    patches (zero mean, unit variance: gain and offset do not move the result): with ``g`` the gradient of
+    the template, ``dp = H^-1 sum g (I(x + p) - T)``, ``H = sum g g^T`` (fixed: precomputed once), ``p <- p - dp``,
+    all points at once. Aligning every frame to the track's birth template, not only to the last frame,
+    is what keeps a track from drifting (Matthews, Ishikawa & Baker 2004, "The template update problem").
+    ``ok``: converged (last step below ``tolerance_px``) within ``max_shift_px`` of ``points``; elsewhere the
+    input point is returned."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    tpl = np.asarray(templates, dtype=np.float32)
+    if tpl.ndim != 3 or len(tpl) != len(pts) or tpl.shape[1] != tpl.shape[2]:
+        raise ValueError(f'templates must have shape (N, s, s) with N = {len(pts)}, got {tpl.shape}')
+    n = len(pts)
+    finite = np.isfinite(pts).all(axis=1)
+    if not n or not finite.any() or not _valid_image(image):
+        return pts.copy(), np.zeros(n, bool)
+    t = _standardised(tpl)
+    gy, gx = np.gradient(t, axis=(1, 2))
+    hxx, hxy, hyy = (gx * gx).sum((1, 2)), (gx * gy).sum((1, 2)), (gy * gy).sum((1, 2))
+    det = hxx * hyy - hxy * hxy
+    textured = finite & (det > 1e-6 * np.maximum(hxx + hyy, 1e-12) ** 2)
+    inv = np.stack([np.stack([hyy, -hxy], -1), np.stack([-hxy, hxx], -1)], -2) / np.where(textured, det, 1.0)[:, None, None]
+    img = image.astype(np.float32)
+    p = np.where(finite[:, None], pts, 0.0)
+    step = np.full(n, np.inf)
+    active = np.flatnonzero(textured)
+    for _ in range(iterations):
+        if not len(active):
+            break
+        e = _standardised(sample_patches(img, p[active], tpl.shape[-1])) - t[active]
+        b = np.stack([(gx[active] * e).sum((1, 2)), (gy[active] * e).sum((1, 2))], -1)
+        dp = np.einsum('nij,nj->ni', inv[active], b)
+        p[active] -= dp
+        step[active] = np.linalg.norm(dp, axis=1)
+        active = active[step[active] >= tolerance_px]
+    ok = textured & (step < tolerance_px) & (np.linalg.norm(p - pts, axis=1) <= max_shift_px)
+    return np.where(ok[:, None], p, pts), ok
+
+
+def align(src_img: np.ndarray, dst_img: np.ndarray, src_points: np.ndarray, dst_guess: np.ndarray,
+          params: TrackerParams = TrackerParams(), *, max_level: int = 1, max_shift_px: float = 3.0,
+          win_size: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Where the patches at ``src_points`` (N, 2) of ``src_img`` are in ``dst_img``, near ``dst_guess`` (N, 2).
+
+    Lucas-Kanade from one view's image into another's (same size), started at the guess with
+    ``max_level`` pyramid levels and a ``win_size`` window (default the tracker's): ``points`` (N, 2) and ``ok`` (N,) (LK converged, finite, and moved
+    at most ``max_shift_px`` from the guess; elsewhere ``points`` is the guess). Invalid images: nothing
+    is ok."""
+    src = np.asarray(src_points, dtype=np.float64).reshape(-1, 2)
+    guess = np.asarray(dst_guess, dtype=np.float64).reshape(-1, 2)
+    if src.shape != guess.shape:
+        raise ValueError(f'src_points and dst_guess must have the same shape (N, 2), got {src.shape} and {guess.shape}')
+    n = len(src)
+    finite = np.isfinite(src).all(axis=1) & np.isfinite(guess).all(axis=1)
+    if not n or not finite.any() or not (_valid_image(src_img) and _valid_image(dst_img)) \
+            or src_img.shape != dst_img.shape:
+        return guess.copy(), np.zeros(n, bool)
+    p0 = np.where(finite[:, None], src, 0.0).astype(np.float32).reshape(-1, 1, 2)
+    g0 = np.where(finite[:, None], guess, 0.0).astype(np.float32).reshape(-1, 1, 2)
+    win = int(params.win_size if win_size is None else win_size)
+    p1, st, _ = cv2.calcOpticalFlowPyrLK(src_img, dst_img, p0, g0, winSize=(win, win),
+                                         maxLevel=max_level, criteria=params.criteria,
+                                         minEigThreshold=params.min_eig_threshold,
+                                         flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+    p1 = p1.reshape(-1, 2).astype(np.float64)
+    ok = finite & (st.ravel() == 1) & np.isfinite(p1).all(axis=1)
+    ok &= np.linalg.norm(np.where(ok[:, None], p1, guess) - guess, axis=1) <= max_shift_px
+    return np.where(ok[:, None], p1, guess), ok
+
+
 def _lost(n: int, reason: Reason) -> TrackResult:
     return TrackResult(np.full((n, 2), np.nan), np.zeros(n, bool), np.full(n, np.inf), np.full(n, -1.0, np.float32),
                        np.full(n, int(reason), np.uint8))
