@@ -10,8 +10,8 @@ from wavy_triangulation.sim.distorted_projection import project_through_surface
 from wavy_triangulation.sim.ray_tracer import trace_camera
 from wavy_triangulation.sim.renderer import RayCache, RenderSettings, render
 from wavy_triangulation.sim.scenario import load_scenario
-from wavy_triangulation.vision.lk_tracker import (Reason, TrackerParams, extract_templates, ncc, sample_patches,
-                                                 track)
+from wavy_triangulation.vision.lk_tracker import (Reason, TrackerParams, extract_templates, ncc,
+                                                 refine_to_templates, sample_patches, track)
 
 N_FRAMES = 9
 
@@ -253,3 +253,24 @@ def test_templates_are_refreshed_only_when_due() -> None:
         img, pts[2:3])[0])
     assert not new[1].any() and not new[3].any() and not old.any()  # not due, lost; the input is untouched
     assert refresh_templates(old, img, pts, np.array([10, 10, 10, 10]), 0) is old
+
+
+def test_aligning_to_the_birth_template_keeps_tracks_on_their_point(pool: dict) -> None:
+    # LK from the last frame adds its errors up frame after frame; aligned to the birth template every
+    # frame (refine_to_templates) the track stays on the point the template was taken on
+    frames, truth = pool['frames'], pool['truth']
+    templates = extract_templates(frames[0], truth[0])
+    chained, anchored = truth[0].copy(), truth[0].copy()
+    alive = np.ones(len(truth[0]), bool)
+    for f in range(1, N_FRAMES):
+        a = track(frames[f - 1], frames[f], chained, TrackerParams(win_size=11, max_level=4))
+        b = track(frames[f - 1], frames[f], anchored, TrackerParams(win_size=11, max_level=4))
+        anchored, ok, sim = refine_to_templates(frames[f], b.points, templates)
+        alive &= a.ok & b.ok & ok
+        chained = a.points
+    e_chain = np.linalg.norm(chained - truth[-1], axis=1)[alive]
+    e_anchor = np.linalg.norm(anchored - truth[-1], axis=1)[alive]
+    assert alive.mean() > 0.8, alive.mean()
+    # (9 calm frames: 0.16 vs 0.20 px; the long warped sequence of test_template_alignment shows the drift)
+    assert np.median(e_anchor) < 0.9 * np.median(e_chain), (np.median(e_anchor), np.median(e_chain))
+    assert np.median(e_anchor) < 0.25, np.median(e_anchor)

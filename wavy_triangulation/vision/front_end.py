@@ -43,8 +43,8 @@ from ..geometry import RefractiveCamera
 from ..settings.table import default
 from . import birth_worker
 from .frame_check import FrameChecker, FrameCheckParams
-from .lk_tracker import (Reason, TrackerParams, align, extract_templates, ncc, refine_to_templates,
-                         refresh_templates, sample_patches, track)
+from .lk_tracker import (AlignmentOperator, Reason, TrackerParams, align, extract_templates, ncc,
+                         refine_to_templates, refresh_templates, sample_patches, track)
 from .feature_matching import FeatureParams
 from .stereo_matcher import StereoMatcher, StereoMatcherParams, StereoMatches
 
@@ -57,6 +57,10 @@ TRACK_COLUMNS = (
     Column('ids', (), np.int64, -1),
     Column('pixels', ('views', 2), np.float64, np.nan),       # current pixel in every view
     Column('templates', ('views', 'patch', 'patch'), np.float32, 0.0),  # appearance reference (lk_tracker)
+    # the templates' lk_tracker.AlignmentOperator, computed when a template is set ('area': patch^2)
+    Column('align_std', ('views', 'area'), np.float32, 0.0),
+    Column('align_steps', ('views', 2, 'area'), np.float32, 0.0),
+    Column('align_ok', ('views',), bool, False),
     Column('patches', ('views', 'patch', 'patch'), np.float32, 0.0),    # patch at the pixel in the last image
     Column('sum', ('views', 2), np.float64, 0.0),             # sum of the pixels so far (for their mean)
     Column('count', (), np.int64, 1),                         # frames so far (1 at birth)
@@ -106,7 +110,8 @@ class FrontEndParams:
     # a refreshed template lets a track slide onto the texture next to its point, a few px a frame (on a
     # sigma ~8 px scene 4.4 % of tracks drifted > 1.5 % of the range; 1.2 % so); a lost point is found
     # again by re-detection at its prediction (pipeline)
-    tracker: TrackerParams = field(default_factory=lambda: TrackerParams(template_refresh=0, min_template_ncc=0.6))
+    tracker: TrackerParams = field(default_factory=lambda: TrackerParams(win_size=11, max_level=4, template_refresh=0,
+                                                                         min_template_ncc=0.6))
     # births: ORB (binary, 3.5x faster than SIFT here at the same >= 99 % precision after the gates;
     # AKAZE is not in this OpenCV build); keypoints of the first pyramid levels only (size <= 48 px)
     matcher: StereoMatcherParams = field(default_factory=lambda: StereoMatcherParams(
@@ -173,7 +178,8 @@ class FrontEnd:
         # OpenCV's LK releases the GIL: one thread per view is 20 % faster on 2 cores than its own
         # parallel loop over points (bench/frontend_speed.py); results do not depend on it
         self._pool = ThreadPoolExecutor(max_workers=len(cameras), thread_name_prefix='lk')
-        self._tracks = ColumnTable(TRACK_COLUMNS, sizes={'views': len(cameras), 'patch': params.tracker.patch_size})
+        self._tracks = ColumnTable(TRACK_COLUMNS, sizes={'views': len(cameras), 'patch': params.tracker.patch_size,
+                                                         'area': params.tracker.patch_size ** 2})
         self._birth_executor: ThreadPoolExecutor | None = None
         self._births: tuple = None  # type: ignore[assignment]  # (future, images it was matched on)
         if params.async_births and params.birth_worker == 'process':
@@ -295,11 +301,10 @@ class FrontEnd:
             new[:, v] = res.points
             patches[:, v] = res.patches if res.patches is not None else 0.0
             reason = np.where((reason == 0) & ~res.ok, res.reason.astype(np.int64), reason)
-        self._anchor(images, new, reason == 0)
+        # the appearance against the birth template, where the alignment to it left the track
+        low = self._anchor(images, new, reason == 0) < self.params.tracker.min_template_ncc
         if self.params.cross_view:
             self._cross_view(images, new, reason == 0)
-        # the appearance against the birth template, where the track now is (after both alignments)
-        low = self._template_ncc(images, new, reason == 0) < self.params.tracker.min_template_ncc
         reason[low] = int(Reason.APPEARANCE)
         timings['tracking'] = 1e3 * (time.perf_counter() - t0)
         t0 = time.perf_counter()
@@ -320,32 +325,43 @@ class FrontEnd:
         every = self.params.tracker.template_refresh
         for v, img in enumerate(images):
             tr.templates[:, v] = refresh_templates(tr.templates[:, v], img, tr.pixels[:, v], tr.count - 1, every)
+        if every > 0:
+            self._set_aligners(np.arange(len(tr)))
         if not self._estimates_fed and self._index % self.params.refine_every == 0:
             self._refine(np.arange(len(tr)))
         timings['stereo'] = 1e3 * (time.perf_counter() - t0)
         return lost, names
 
-    def _template_ncc(self, images: Sequence[np.ndarray], pixels: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Per track (N,), the lowest NCC over the views of the patch at ``pixels`` (N, V, 2) with its birth
-        template (1 outside ``rows``)."""
-        out = np.ones(len(pixels), np.float32)
+    def _anchor(self, images: Sequence[np.ndarray], pixels: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Align ``pixels`` (N, V, 2) (in place) at ``rows`` (N,) to the tracks' birth templates, every view;
+        per track (N,) the lowest NCC over the views with its template there (1 outside ``rows``)."""
+        similarity = np.ones(len(pixels), np.float32)
         idx = np.flatnonzero(rows)
-        if len(idx):
-            tpl, size = self._tracks.templates, self.params.tracker.patch_size
-            out[idx] = np.min([ncc(sample_patches(images[v], pixels[idx, v], size), tpl[idx, v])
-                               for v in range(len(images))], axis=0)
-        return out
+        if not len(idx):
+            return similarity
+        tr, p = self._tracks, self.params
 
-    def _anchor(self, images: Sequence[np.ndarray], pixels: np.ndarray, rows: np.ndarray) -> None:
-        """Align ``pixels`` (N, V, 2) (in place) at ``rows`` (N,) to the tracks' birth templates, every view."""
-        idx = np.flatnonzero(rows)
-        if not len(idx) or self.params.anchor_shift_px <= 0:
-            return
-        tpl = self._tracks.templates
-        jobs = [(images[v], pixels[idx, v], tpl[idx, v]) for v in range(len(images))]
-        for v, (pts, ok) in enumerate(self._pool.map(
-                lambda job: refine_to_templates(*job, max_shift_px=self.params.anchor_shift_px), jobs)):
-            pixels[idx[ok], v] = pts[ok]
+        def one(v: int) -> np.ndarray:
+            op = AlignmentOperator(tr.align_std[idx, v], tr.align_steps[idx, v], tr.align_ok[idx, v])
+            if p.anchor_shift_px > 0:
+                pts, ok, sim = refine_to_templates(images[v], pixels[idx, v], op, max_shift_px=p.anchor_shift_px)
+                pixels[idx[ok], v] = pts[ok]
+            else:
+                ok, sim = np.zeros(len(idx), bool), np.ones(len(idx), np.float32)
+            if not ok.all():  # not aligned: the NCC where LK left it
+                sim[~ok] = ncc(sample_patches(images[v], pixels[idx[~ok], v], p.tracker.patch_size),
+                               tr.templates[idx[~ok], v])
+            return sim
+
+        similarity[idx] = np.min([one(v) for v in range(len(images))], axis=0)
+        return similarity
+
+    def _set_aligners(self, rows: np.ndarray) -> None:
+        tr = self._tracks
+        for v in range(len(self.cameras)):
+            op = AlignmentOperator.of(tr.templates[rows, v])
+            tr.align_std[rows, v], tr.align_steps[rows, v], tr.align_ok[rows, v] = \
+                op.standardised, op.steps, op.textured
 
     def _cross_view(self, images: Sequence[np.ndarray], pixels: np.ndarray, rows: np.ndarray) -> None:
         """Re-measure views 1.. of ``pixels`` (N, V, 2) (in place) at the ``rows`` (N,) tracked in every view:
@@ -370,7 +386,7 @@ class FrontEnd:
                 # E[x(t) | x(t-1)] for a static point under AR(1) distortion about x_flat (NaN: no estimate yet)
                 guess = tr.flat[:, v] + p.lag1 * (tr.pixels[:, v] - tr.flat[:, v])
                 limit = max(p.tracker.max_step_px, p.step_sigmas * self._sigma_max[v])
-            # (no template check in LK: it is made after the alignments, _template_ncc)
+            # (no template check in LK: it is made after the alignment, _anchor)
             jobs.append((self._previous[v], img, tr.pixels[:, v], p.tracker, None, tr.patches[:, v],
                          guess, limit, fb))
         return jobs
@@ -553,7 +569,11 @@ class FrontEnd:
         tpl = here if templates is None else np.asarray(templates, np.float32).reshape(here.shape)
         # the patches are sampled alike, at the birth pixels; count and d2 start at their fills;
         # fed by an estimator, the flat pixels of new tracks come with this frame's estimates (fill: NaN)
-        born = dict(ids=ids, pixels=pixels, templates=tpl, patches=here, sum=pixels, points=points)
+        ops = [AlignmentOperator.of(tpl[:, v]) for v in range(len(self.cameras))]
+        born = dict(ids=ids, pixels=pixels, templates=tpl, patches=here, sum=pixels, points=points,
+                    align_std=np.stack([o.standardised for o in ops], axis=1),
+                    align_steps=np.stack([o.steps for o in ops], axis=1),
+                    align_ok=np.stack([o.textured for o in ops], axis=1))
         if not self._estimates_fed:
             born['flat'] = self._project(points)
         self._tracks.append(**born)

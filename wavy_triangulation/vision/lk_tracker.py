@@ -181,46 +181,74 @@ def _standardised(patches: np.ndarray) -> np.ndarray:
     return a / np.maximum(a.std(axis=(1, 2), keepdims=True), 1e-3)
 
 
-def refine_to_templates(image: np.ndarray, points: np.ndarray, templates: np.ndarray, *, iterations: int = 10,
-                        max_shift_px: float = 3.0, tolerance_px: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
-    """The pixels (N, 2) where ``templates`` (N, s, s) best match grey ``image`` near ``points`` (N, 2), and ok (N,).
+@dataclass(frozen=True)
+class AlignmentOperator:
+    """What inverse-compositional alignment to templates (N, s, s) needs of them, computed once per template:
+    ``standardised`` (N, s*s) (zero mean, unit variance), ``steps`` (N, 2, s*s) the rows of ``H^-1 g^T``
+    (``g`` the template's gradient, ``H = g^T g``) and ``textured`` (N,) (``H`` well conditioned)."""
+
+    standardised: np.ndarray
+    steps: np.ndarray
+    textured: np.ndarray
+
+    @classmethod
+    def of(cls, templates: np.ndarray) -> 'AlignmentOperator':
+        tpl = np.asarray(templates, dtype=np.float32)
+        if tpl.ndim != 3 or tpl.shape[1] != tpl.shape[2]:
+            raise ValueError(f'templates must have shape (N, s, s), got {tpl.shape}')
+        n, size = len(tpl), tpl.shape[-1]
+        t = _standardised(tpl)
+        gy, gx = np.gradient(t, axis=(1, 2))
+        grad = np.stack([gx.reshape(n, -1), gy.reshape(n, -1)], axis=1)  # (N, 2, s*s)
+        h = np.einsum('nck,ndk->ncd', grad, grad)
+        det = h[:, 0, 0] * h[:, 1, 1] - h[:, 0, 1] ** 2
+        textured = det > 1e-6 * np.maximum(h[:, 0, 0] + h[:, 1, 1], 1e-12) ** 2
+        inv = np.linalg.inv(np.where(textured[:, None, None], h, np.eye(2, dtype=np.float32)))
+        return cls(t.reshape(n, size * size), np.einsum('ncd,ndk->nck', inv, grad).astype(np.float32), textured)
+
+    def take(self, rows: np.ndarray) -> 'AlignmentOperator':
+        return AlignmentOperator(self.standardised[rows], self.steps[rows], self.textured[rows])
+
+
+def refine_to_templates(image: np.ndarray, points: np.ndarray, templates: np.ndarray | AlignmentOperator, *,
+                        iterations: int = 5, max_shift_px: float = 3.0, tolerance_px: float = 0.05
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pixels (N, 2) where ``templates`` (N, s, s), or their :class:`AlignmentOperator`, best match grey
+    ``image`` near ``points`` (N, 2); ok (N,); and the NCC (N,) of the match (-1 where not ok).
 
     Translation-only inverse-compositional Lucas-Kanade (Baker & Matthews 2004, §3.2) on standardised
     patches (zero mean, unit variance: gain and offset do not move the result): with ``g`` the gradient of
-    the template, ``dp = H^-1 sum g (I(x + p) - T)``, ``H = sum g g^T`` (fixed: precomputed once), ``p <- p - dp``,
-    all points at once. Aligning every frame to the track's birth template, not only to the last frame,
-    is what keeps a track from drifting (Matthews, Ishikawa & Baker 2004, "The template update problem").
-    ``ok``: converged (last step below ``tolerance_px``) within ``max_shift_px`` of ``points``; elsewhere the
-    input point is returned."""
+    the template, ``dp = H^-1 sum g (I(x + p) - T)``, ``H = sum g g^T`` (fixed: computed once), ``p <- p - dp``,
+    all points at once; the NCC of standardised patches is ``1 - mean((I - T)^2) / 2``. Aligning every
+    frame to the track's birth template, not only to the last frame, is what keeps a track from drifting
+    (Matthews, Ishikawa & Baker 2004, "The template update problem").
+    ``ok``: converged (last step below ``tolerance_px``, within ``iterations``; ~98 % of tracks take <= 5
+    after LK) within ``max_shift_px`` of ``points``; elsewhere the input point is returned."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    tpl = np.asarray(templates, dtype=np.float32)
-    if tpl.ndim != 3 or len(tpl) != len(pts) or tpl.shape[1] != tpl.shape[2]:
-        raise ValueError(f'templates must have shape (N, s, s) with N = {len(pts)}, got {tpl.shape}')
+    op = templates if isinstance(templates, AlignmentOperator) else AlignmentOperator.of(templates)
     n = len(pts)
+    if len(op.textured) != n:
+        raise ValueError(f'{len(op.textured)} templates for {n} points')
+    size = int(round(np.sqrt(op.standardised.shape[1])))
+    similarity = np.full(n, -1.0, np.float32)
     finite = np.isfinite(pts).all(axis=1)
     if not n or not finite.any() or not _valid_image(image):
-        return pts.copy(), np.zeros(n, bool)
-    t = _standardised(tpl)
-    gy, gx = np.gradient(t, axis=(1, 2))
-    hxx, hxy, hyy = (gx * gx).sum((1, 2)), (gx * gy).sum((1, 2)), (gy * gy).sum((1, 2))
-    det = hxx * hyy - hxy * hxy
-    textured = finite & (det > 1e-6 * np.maximum(hxx + hyy, 1e-12) ** 2)
-    inv = np.stack([np.stack([hyy, -hxy], -1), np.stack([-hxy, hxx], -1)], -2) / np.where(textured, det, 1.0)[:, None, None]
-    img = image.astype(np.float32)
+        return pts.copy(), np.zeros(n, bool), similarity
+    textured = finite & op.textured
     p = np.where(finite[:, None], pts, 0.0)
     step = np.full(n, np.inf)
     active = np.flatnonzero(textured)
     for _ in range(iterations):
         if not len(active):
             break
-        e = _standardised(sample_patches(img, p[active], tpl.shape[-1])) - t[active]
-        b = np.stack([(gx[active] * e).sum((1, 2)), (gy[active] * e).sum((1, 2))], -1)
-        dp = np.einsum('nij,nj->ni', inv[active], b)
+        e = _standardised(sample_patches(image, p[active], size)).reshape(len(active), -1) - op.standardised[active]
+        dp = np.einsum('nck,nk->nc', op.steps[active], e)
         p[active] -= dp
-        step[active] = np.linalg.norm(dp, axis=1)
+        step[active] = np.hypot(dp[:, 0], dp[:, 1])
+        similarity[active] = 1.0 - 0.5 * np.einsum('nk,nk->n', e, e) / e.shape[1]
         active = active[step[active] >= tolerance_px]
-    ok = textured & (step < tolerance_px) & (np.linalg.norm(p - pts, axis=1) <= max_shift_px)
-    return np.where(ok[:, None], p, pts), ok
+    ok = textured & (step < tolerance_px) & (np.hypot(*(p - pts).T) <= max_shift_px)
+    return np.where(ok[:, None], p, pts), ok, np.where(ok, similarity, -1.0).astype(np.float32)
 
 
 def align(src_img: np.ndarray, dst_img: np.ndarray, src_points: np.ndarray, dst_guess: np.ndarray,
