@@ -5,7 +5,10 @@ Each frame (one grey image per view):
 1. every image is checked (``frame_check``); a frame with a bad view moves no
    track and births none; the problem is reported and all state is kept;
 2. every live track is followed in every view by pyramidal LK with
-   forward-backward and appearance checks (``lk_tracker``);
+   forward-backward checks (``lk_tracker``), then measured: aligned to its birth
+   template in every view (no drift) and, in every view after the first, matched
+   afresh from the first view's patch (no frozen birth-match bias); the appearance
+   check is against the birth template where the alignment left it;
 3. *stereo consistency*: the track's current pixels must still fit the track's
    3D point. With ``X`` the ML point of the track's mean pixels so far (refreshed
    every ``refine_every`` frames), ``d2 = sum_v r_v^T ((1 + 1/n) Sigma_v)^-1 r_v``,

@@ -13,6 +13,10 @@ trusted and *why not*:
 * ``STEP``         the jump is implausibly large;
 * ``BAD_INPUT``    the frames are not equal-size, non-empty grey uint8 images.
 
+Two measurements refine a tracked pixel: :func:`refine_to_templates` aligns it to a
+fixed template (the track's birth patch: LK from the last frame alone drifts, its errors
+add up), and :func:`align` finds one image's patch in another image (across views).
+
 The pyramids are built inside ``cv2.calcOpticalFlowPyrLK``: its Python binding does not
 accept pre-built ``cv2.buildOpticalFlowPyramid`` output (opencv/opencv#4777, #7236), and
 building them costs ~0.3 ms per image, under a tenth of the per-point LK work at 300 tracks.
