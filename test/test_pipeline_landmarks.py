@@ -284,7 +284,10 @@ def test_most_tracks_lost_at_once_is_a_warning_naming_the_reasons(replay: Replay
     c = out.landmarks
     assert c.mass_loss and c.lost_total > 0.5 * before
     why = ', '.join(f'{k} {v}' for k, v in sorted(c.lost.items(), key=lambda kv: -kv[1]))
-    assert f'{c.lost_total} of {before} established tracks lost in one frame (all losses: {why})' in out.problems
+    # (the tracks of newborns on probation are lost too, but they are rejected births, not established)
+    established = before - c.rejected
+    assert f'{c.lost_total - c.rejected} of {established} established tracks lost in one frame (all losses: {why})' \
+        in out.problems
     assert set(c.lost) <= {'lost_flow', 'fb', 'appearance', 'out_of_image', 'step', 'stereo'}
     # nothing new is published from the foreign frame; what is published is what was known
     assert set(out.ids.tolist()) <= set(last.ids.tolist())

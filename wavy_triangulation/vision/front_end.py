@@ -19,7 +19,8 @@ Each frame (one grey image per view):
    aborted (a detected loss is far better than a silent one, paper Figs. 11-12);
 4. new tracks are born from the stereo matcher (``stereo_matcher``, ORB features)
    in image cells not covered by live tracks, every ``spawn_every`` frames or when
-   fewer than ``respawn_below`` x ``max_tracks`` are alive, up to ``max_tracks``.
+   fewer than ``respawn_below`` x ``max_tracks`` are alive every ``respawn_every``
+   frames, up to ``max_tracks``.
 
 The views are tracked in parallel threads (OpenCV releases the GIL); the flat
 projections of the tracks' points are cached between refreshes, so the stereo check
@@ -79,7 +80,11 @@ class FrontEndParams:
 
     max_tracks: int = default('max_tracks')
     spawn_every: int = 20
-    respawn_below: float = 0.5      # below this share of max_tracks, match 4x as often
+    respawn_below: float = 0.5      # below this share of max_tracks, match every respawn_every frames:
+    # where tracks die within a few frames (strong distortion: sigma ~25 px in the lab tank), only births
+    # keep points published (lab_tank, 300 frames: >= 199 published from frame 30 on, against 59 with a
+    # match every 5th frame); where they live (pool, paper scenes) the share stays above it
+    respawn_every: int = 1
     cell_px: int = 10               # an image cell with a live track gets no new one
     stereo_chi2: float = 18.5       # chi-square(4) at 0.999: false aborts on correct tracks ~1e-3 per frame
     stereo_chi2_two_frames: float = 26.1  # chi-square(8) at 0.999 on the sum of the last two frames' d2
@@ -122,7 +127,7 @@ class FrontEndParams:
     frame_check: FrameCheckParams = field(default_factory=FrameCheckParams)
 
     def __post_init__(self) -> None:
-        for name in ('max_tracks', 'spawn_every', 'cell_px', 'refine_every'):
+        for name in ('max_tracks', 'spawn_every', 'respawn_every', 'cell_px', 'refine_every'):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
                 raise ValueError(f'FrontEndParams.{name} must be an integer >= 1, got {v!r}')
@@ -491,7 +496,7 @@ class FrontEnd:
             born = self._adopt(future.result(), then, images)
         free = p.max_tracks - len(self.ids)
         due = self._since_spawn >= p.spawn_every or len(self.ids) < p.respawn_below * p.max_tracks \
-            and self._since_spawn >= max(1, p.spawn_every // 4)
+            and self._since_spawn >= p.respawn_every
         if free > 0 and due and self._births is None:
             self._since_spawn = 0
             masks = [self._free_mask(v) for v in range(len(self.cameras))]
