@@ -158,6 +158,10 @@ def _serve(nice: int) -> None:
     """The worker's loop: match every job read from stdin, answer on stdout, until EOF."""
     import cv2
 
+    # what unpickling the first matcher would import (scipy, the geometry): ~1 s, spent before the ping's
+    # answer, not on the first births
+    from . import stereo_matcher  # noqa: F401
+
     out = sys.stdout.buffer
     sys.stdout = sys.stderr  # nothing but answers on the pipe
     cv2.setNumThreads(1)  # one core's worth: the frame loop owns the others

@@ -19,8 +19,8 @@ Each frame (one grey image per view):
    aborted (a detected loss is far better than a silent one, paper Figs. 11-12);
 4. new tracks are born from the stereo matcher (``stereo_matcher``, ORB features)
    in image cells not covered by live tracks, every ``spawn_every`` frames or when
-   fewer than ``respawn_below`` x ``max_tracks`` are alive every ``respawn_every``
-   frames, up to ``max_tracks``.
+   fewer than ``respawn_below`` x ``max_tracks`` are alive and matching still gives
+   births (``respawn_yield``) every ``respawn_every`` frames, up to ``max_tracks``.
 
 The views are tracked in parallel threads (OpenCV releases the GIL); the flat
 projections of the tracks' points are cached between refreshes, so the stereo check
@@ -80,11 +80,14 @@ class FrontEndParams:
 
     max_tracks: int = default('max_tracks')
     spawn_every: int = 20
-    respawn_below: float = 0.5      # below this share of max_tracks, match every respawn_every frames:
-    # where tracks die within a few frames (strong distortion: sigma ~25 px in the lab tank), only births
-    # keep points published (lab_tank, 300 frames: >= 199 published from frame 30 on, against 59 with a
-    # match every 5th frame); where they live (pool, paper scenes) the share stays above it
+    # below respawn_below x max_tracks alive, match every respawn_every frames while the last match gave at
+    # least respawn_yield x max_tracks births: where tracks die within a few frames (strong distortion: sigma
+    # ~25 px in the lab tank) only births keep points published (lab_tank, 300 frames: >= 199 published from
+    # frame 30 on, against 59 with a match every 5th frame); where they live (pool, paper scenes) the share
+    # stays above it, and a scene with few points to track (nothing more to birth) is not matched in vain
+    respawn_below: float = 0.5
     respawn_every: int = 1
+    respawn_yield: float = 0.02
     cell_px: int = 10               # an image cell with a live track gets no new one
     stereo_chi2: float = 18.5       # chi-square(4) at 0.999: false aborts on correct tracks ~1e-3 per frame
     stereo_chi2_two_frames: float = 26.1  # chi-square(8) at 0.999 on the sum of the last two frames' d2
@@ -133,8 +136,9 @@ class FrontEndParams:
                 raise ValueError(f'FrontEndParams.{name} must be an integer >= 1, got {v!r}')
         if self.birth_worker not in ('process', 'thread'):
             raise ValueError(f"FrontEndParams.birth_worker must be 'process' or 'thread', got {self.birth_worker!r}")
-        if not 0.0 <= self.respawn_below <= 1.0:
-            raise ValueError(f'FrontEndParams.respawn_below must be in [0, 1], got {self.respawn_below!r}')
+        for name in ('respawn_below', 'respawn_yield'):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f'FrontEndParams.{name} must be in [0, 1], got {getattr(self, name)!r}')
         if not 0.0 <= self.lag1 < 1.0:
             raise ValueError(f'FrontEndParams.lag1 must be in [0, 1), got {self.lag1!r}')
         for name in ('stereo_chi2', 'stereo_chi2_two_frames', 'step_sigmas', 'fb_sigmas'):
@@ -249,6 +253,7 @@ class FrontEnd:
         self._estimates_fed = False  # set_estimates() supplies the points: no refinement of our own
         self._ahead: tuple | None = None  # (images, LK futures) from begin_tracking
         self._since_spawn = self.params.spawn_every
+        self._last_yield = self.params.max_tracks  # births of the last match (before any: as if plenty)
         self._births = None  # a match still running belongs to the old tracks' frames: dropped
         self._index = -1
         self._checker.reset()
@@ -494,9 +499,10 @@ class FrontEnd:
             future, then = self._births
             self._births = None
             born = self._adopt(future.result(), then, images)
+            self._last_yield = len(born)
         free = p.max_tracks - len(self.ids)
         due = self._since_spawn >= p.spawn_every or len(self.ids) < p.respawn_below * p.max_tracks \
-            and self._since_spawn >= p.respawn_every
+            and self._since_spawn >= p.respawn_every and self._last_yield >= p.respawn_yield * p.max_tracks
         if free > 0 and due and self._births is None:
             self._since_spawn = 0
             masks = [self._free_mask(v) for v in range(len(self.cameras))]
@@ -509,7 +515,9 @@ class FrontEnd:
                 self._births = (job, list(images))
             else:
                 m = self.matcher.match(images[0], images[1], left_mask=masks[0], right_mask=masks[1])
-                born = np.concatenate([born, self._adopt(m, None, images)])
+                new = self._adopt(m, None, images)
+                self._last_yield = len(new)
+                born = np.concatenate([born, new])
         timings['matching'] = 1e3 * (time.perf_counter() - t0)
         return born
 
