@@ -49,6 +49,7 @@ from . import birth_worker
 from .frame_check import FrameChecker, FrameCheckParams
 from .lk_tracker import (AlignmentOperator, Reason, TrackerParams, align, extract_templates, ncc,
                          refine_to_templates, refresh_templates, sample_patches, track)
+from .bounded_distortion import BoundedDistortionParams
 from .feature_matching import FeatureParams
 from .stereo_matcher import StereoMatcher, StereoMatcherParams, StereoMatches
 
@@ -124,9 +125,15 @@ class FrontEndParams:
     tracker: TrackerParams = field(default_factory=lambda: TrackerParams(win_size=11, max_level=4, template_refresh=0,
                                                                          min_template_ncc=0.6))
     # births: ORB (binary, 3.5x faster than SIFT here at the same >= 99 % precision after the gates;
-    # AKAZE is not in this OpenCV build); keypoints of the first pyramid levels only (size <= 48 px)
+    # AKAZE is not in this OpenCV build); keypoints of the first pyramid levels only (size <= 48 px). The
+    # local consistency filter takes the distortion as correlated over 60 px (bounded_distortion): births
+    # with their right pixel > 5 px off the truth fell from 9.3 to 6.1 % (lab tank, sigma ~26 px), 4.0 to 3.0
+    # % (rough, ~15 px), 0.7 to 0.5 % (paper) for 1-4 % fewer births; measured spatial correlation of the
+    # distortion at 40-80 px: 0.72-0.78 on those scenes, i.e. l_c ~100 px (60 leaves a margin: a smaller l_c
+    # is a looser bound)
     matcher: StereoMatcherParams = field(default_factory=lambda: StereoMatcherParams(
-        features=FeatureParams(detector='orb', max_size_px=48.0)))
+        features=FeatureParams(detector='orb', max_size_px=48.0),
+        consistency=BoundedDistortionParams(correlation_length_px=60.0)))
     frame_check: FrameCheckParams = field(default_factory=FrameCheckParams)
 
     def __post_init__(self) -> None:
