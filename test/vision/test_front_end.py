@@ -196,3 +196,35 @@ def test_fed_estimates_drive_the_stereo_check(pool: tuple[list, list]) -> None:
     assert np.isin(victims, out.lost).mean() >= 0.95
     rest = np.setdiff1d(out.lost, victims)
     assert len(rest) <= 0.05 * (len(fe.ids) + len(out.lost))
+
+
+@pytest.mark.parametrize('cross_view', [False, True])
+def test_the_right_view_is_measured_from_the_left_not_frozen_at_the_birth_match(pool: tuple[list, list],
+                                                                               cross_view: bool) -> None:
+    # the truth of a track is the point its left pixel saw at birth; its right pixel's error, averaged over
+    # the track's frames, is what no number of frames removes: the birth match's error (~0.7 px here) when
+    # the right view only follows its own birth patch, noise that averages out when it is matched afresh
+    # from the left patch every frame (FrontEndParams.cross_view)
+    import dataclasses
+    cams, frames = pool
+    sc = load_scenario('pool')
+    params = dataclasses.replace(FrontEndParams(spawn_every=4), cross_view=cross_view)
+    with FrontEnd(cams, [DistortionModel(covariance=np.diag([9.0, 6.0]))] * 2, params) as fe:
+        first = fe.process(frames[0].images)
+        seen = points_seen(sc.cameras[0], sc.surface, sc.frame_time(0), sc.scene, first.pixels[:, 0])
+        total, count = np.zeros((len(first.ids), 2)), np.zeros(len(first.ids))
+        for k in range(1, len(frames)):
+            out = fe.process(frames[k].images)
+            rows = np.flatnonzero(np.isin(first.ids, out.ids))
+            true_px, ok = project_through_surface(sc.cameras[1], sc.surface, sc.frame_time(k), seen[rows])
+            dev = out.pixels[np.searchsorted(out.ids, first.ids[rows]), 1] - true_px
+            good = ok & np.isfinite(dev).all(axis=1)
+            total[rows[good]] += dev[good]
+            count[rows[good]] += 1
+    long = count >= 8  # (the fixture's 10 frames: tracked through all 9 after the first)
+    bias = np.median(np.linalg.norm(total[long] / count[long, None], axis=1))
+    assert long.sum() >= 100
+    if cross_view:  # (0.13 px measured)
+        assert bias < 0.3, bias
+    else:  # (0.70 px measured: the check that the test sees the bias at all)
+        assert bias > 0.45, bias
