@@ -288,7 +288,7 @@ def test_most_tracks_lost_at_once_is_a_warning_naming_the_reasons(replay: Replay
     established = before - c.rejected
     assert f'{c.lost_total - c.rejected} of {established} established tracks lost in one frame (all losses: {why})' \
         in out.problems
-    assert set(c.lost) <= {'lost_flow', 'fb', 'appearance', 'out_of_image', 'step', 'stereo'}
+    assert set(c.lost) <= {'lost_flow', 'fb', 'appearance', 'out_of_image', 'step', 'stereo', 'cross_view'}
     # nothing new is published from the foreign frame; what is published is what was known
     assert set(out.ids.tolist()) <= set(last.ids.tolist())
     row = {i: k for k, i in enumerate(last.ids.tolist())}

@@ -54,7 +54,8 @@ from .feature_matching import FeatureParams
 from .stereo_matcher import StereoMatcher, StereoMatcherParams, StereoMatches
 
 STEREO = 100  # loss reason code beyond lk_tracker.Reason: the views no longer agree on one 3D point
-REASON_NAMES = {**{int(r): r.name.lower() for r in Reason}, STEREO: 'stereo'}
+CROSS_VIEW = 101  # ... the views' patches do not look alike over the track's frames: not one point
+REASON_NAMES = {**{int(r): r.name.lower() for r in Reason}, STEREO: 'stereo', CROSS_VIEW: 'cross_view'}
 
 # Per-track state, one row per live track in increasing id order (births append); sizes: 'views' V,
 # 'patch' the tracker's patch side. A birth gives each column its row (or the fill below).
@@ -69,6 +70,7 @@ TRACK_COLUMNS = (
     Column('patches', ('views', 'patch', 'patch'), np.float32, 0.0),    # patch at the pixel in the last image
     Column('sum', ('views', 2), np.float64, 0.0),             # sum of the pixels so far (for their mean)
     Column('count', (), np.int64, 1),                         # frames so far (1 at birth)
+    Column('alike', (), np.float64, 1.0),                     # sum over the frames of the views' patch NCC
     Column('points', (3,), np.float64, np.nan),               # 3D point (birth ML point, then refined/fed)
     Column('d2', (), np.float64, 0.0),                        # last frame's stereo d2 (0 at birth)
     Column('flat', ('views', 2), np.float64, np.nan),         # flat pixels of the point in every view
@@ -109,6 +111,14 @@ class FrontEndParams:
     cross_view: bool = True
     cross_view_shift_px: float = 3.0
     cross_view_window: int = 11     # px: small, the two views' patches are warped differently
+    # a birth matched onto another point that looks alike (a repeated texture, a chance descriptor match)
+    # passes the refractive gate wherever it lies along the epipolar band, for good; but the two views'
+    # patches then look alike less than those of one point: a track whose mean NCC between the views'
+    # patches, over its first cross_view_min_frames frames and on, is below cross_view_min_ncc is aborted.
+    # (rough scene, sigma ~15 px: per-track mean 0.79 at the 5th percentile of correct tracks, median 0.29
+    # for those whose right pixel is > 8 px off; a repeated texture, as in the lab tank, is not caught)
+    cross_view_min_ncc: float = 0.6
+    cross_view_min_frames: int = 3
     # LK from the last frame drifts (its errors add up, ~1 px per landmark on the sigma ~7 px scene): the
     # pixel is then aligned to the track's birth template (lk_tracker.refine_to_templates), at most this far
     anchor_shift_px: float = 3.0
@@ -137,7 +147,7 @@ class FrontEndParams:
     frame_check: FrameCheckParams = field(default_factory=FrameCheckParams)
 
     def __post_init__(self) -> None:
-        for name in ('max_tracks', 'spawn_every', 'respawn_every', 'cell_px', 'refine_every'):
+        for name in ('max_tracks', 'spawn_every', 'respawn_every', 'cell_px', 'refine_every', 'cross_view_min_frames'):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
                 raise ValueError(f'FrontEndParams.{name} must be an integer >= 1, got {v!r}')
@@ -326,6 +336,12 @@ class FrontEnd:
         if self.params.cross_view:
             self._cross_view(images, new, reason == 0)
         reason[low] = int(Reason.APPEARANCE)
+        alike = self._alike(images, new, reason == 0)
+        mean_alike = (self._tracks.alike + alike) / (self._tracks.count + 1)
+        unlike = (reason == 0) & (self._tracks.count + 1 >= self.params.cross_view_min_frames) \
+            & (mean_alike < self.params.cross_view_min_ncc)
+        reason[unlike] = CROSS_VIEW
+        self._tracks.alike += alike
         timings['tracking'] = 1e3 * (time.perf_counter() - t0)
         t0 = time.perf_counter()
         ok = reason == 0
@@ -382,6 +398,18 @@ class FrontEnd:
             op = AlignmentOperator.of(tr.templates[rows, v])
             tr.align_std[rows, v], tr.align_steps[rows, v], tr.align_ok[rows, v] = \
                 op.standardised, op.steps, op.textured
+
+    def _alike(self, images: Sequence[np.ndarray], pixels: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Per track (N,), the lowest NCC of the first view's patch at ``pixels`` (N, V, 2) with every other
+        view's (0 outside ``rows``)."""
+        out = np.zeros(len(pixels))
+        idx = np.flatnonzero(rows)
+        if len(idx):
+            size = self.params.tracker.patch_size
+            first = sample_patches(images[0], pixels[idx, 0], size)
+            out[idx] = np.min([ncc(first, sample_patches(images[v], pixels[idx, v], size))
+                               for v in range(1, len(images))], axis=0)
+        return out
 
     def _cross_view(self, images: Sequence[np.ndarray], pixels: np.ndarray, rows: np.ndarray) -> None:
         """Re-measure views 1.. of ``pixels`` (N, V, 2) (in place) at the ``rows`` (N,) tracked in every view:
@@ -593,7 +621,9 @@ class FrontEnd:
         # the patches are sampled alike, at the birth pixels; count and d2 start at their fills;
         # fed by an estimator, the flat pixels of new tracks come with this frame's estimates (fill: NaN)
         ops = [AlignmentOperator.of(tpl[:, v]) for v in range(len(self.cameras))]
-        born = dict(ids=ids, pixels=pixels, templates=tpl, patches=here, sum=pixels, points=points,
+        alike = np.min([ncc(here[:, 0], here[:, v]) for v in range(1, len(self.cameras))], axis=0) if k \
+            else np.zeros(0)
+        born = dict(ids=ids, pixels=pixels, templates=tpl, patches=here, sum=pixels, points=points, alike=alike,
                     align_std=np.stack([o.standardised for o in ops], axis=1),
                     align_steps=np.stack([o.steps for o in ops], axis=1),
                     align_ok=np.stack([o.textured for o in ops], axis=1))
