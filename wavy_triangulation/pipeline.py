@@ -66,11 +66,20 @@ class PipelineParams:
     redetect_sigmas: float = 3.0    # search half-size: this many sigma of distortion plus the estimate's spread
     redetect_ncc: float = 0.8       # smallest NCC of the found patch, in every view
     redetect_margin: float = 0.2    # ... and by this much above any other peak in the window (unambiguous)
+    # a birth where a lost landmark must be, looking like it, is withdrawn (one id per point) only while that
+    # landmark's re-detection has failed fewer times than this: in strong distortion (sigma ~15 px) it mostly
+    # fails, and withdrawing every birth there lost more points than it kept apart (rough scene: 12 000
+    # births withdrawn for 200 re-detections; with 10: >= 172 published from frame 30 on, was 50; on the
+    # paper scene, where re-detection mostly succeeds, 3 cut the median landmark age from 0.92 to 0.82 of
+    # the sequence, 10 to 0.88)
+    redetect_misses: int = 10
     local_radius_px: float = 60.0   # the tracks this near predict a lost point's distortion now (local_distortion)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.min_frames, (int, np.integer)) or self.min_frames < 1:
-            raise ValueError(f'PipelineParams.min_frames must be an integer >= 1, got {self.min_frames!r}')
+        for name in ('min_frames', 'redetect_misses'):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
+                raise ValueError(f'PipelineParams.{name} must be an integer >= 1, got {v!r}')
         if not (np.isfinite(self.depth_tolerance_m) and self.depth_tolerance_m > 0):
             raise ValueError(f'PipelineParams.depth_tolerance_m must be > 0, got {self.depth_tolerance_m!r}')
         for name in ('time_jump_s', 'max_gap_s'):
@@ -190,6 +199,7 @@ class Pipeline:
         self.frames = 0
         self.landmarks = LandmarkTable(len(rig.cameras), params.front_end.tracker.patch_size, params.landmarks)
         self._tried: dict[int, int] = {}  # landmark id -> frame its re-detection was last tried
+        self._misses: dict[int, int] = {}  # landmark id -> re-detections tried and failed since last measured
         self._scales: tuple[int, list[float]] | None = None  # (frame, per view) of the local distortion's scale
 
     def reset(self) -> None:
@@ -200,6 +210,7 @@ class Pipeline:
             self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
         self.landmarks.reset()
         self._tried.clear()
+        self._misses.clear()
         self._scales = None
         self._last_stamp = self._last_measured = None
 
@@ -260,6 +271,7 @@ class Pipeline:
         self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
         self.landmarks.reset()  # their statistics were in the old cameras' pixels
         self._tried.clear()
+        self._misses.clear()
         self._scales = None
         self._lenses, self._surface = lenses, surface
         return True
@@ -353,6 +365,7 @@ class Pipeline:
                 self.accumulator.drop(doomed.tolist())
                 for lm_id in doomed.tolist():
                     self._tried.pop(lm_id, None)
+                    self._misses.pop(lm_id, None)
                 counts.rejected += len(doomed)
         return len(lm) - len(doomed)
 
@@ -374,6 +387,9 @@ class Pipeline:
         withdrawn = np.zeros(len(rows), bool)
         # the landmarks re-detection looks for (a birth withdrawn for another would leave both untracked)
         cands = self._mature(self.landmarks.dormant(stamp), self.params.redetect_min_frames)
+        # ... unless re-detection has kept failing for it: withdrawing births there would only lose the point
+        cands = cands[[self._misses.get(int(i), 0) < self.params.redetect_misses for i in cands]] \
+            if len(cands) else cands
         if len(cands):
             flat, spread = acc.prediction(cands)
             centre, cov = self._expected(flat, spread, fields)
@@ -389,6 +405,8 @@ class Pipeline:
                 if len(bi):
                     self.landmarks.attach(tracks[bi], cands[li])
                     acc.revive(cands[li].tolist())
+                    for lm in cands[li].tolist():
+                        self._misses.pop(lm, None)
                     matched[bi] = True
                     counts.reassociated += len(bi)
             withdrawn = gated.any(axis=1) & ~matched
@@ -464,12 +482,16 @@ class Pipeline:
             live = fe.pixels
             near = (np.linalg.norm(px[ok][:, None] - live[None], axis=-1) < 0.5 * fe.params.cell_px).all(-1).any(1)
             ok[np.flatnonzero(ok)[near]] = False
+        for lm in sel[~ok].tolist():
+            self._misses[lm] = self._misses.get(lm, 0) + 1
         if not ok.any():
             return
         found = sel[ok]
         tracks = fe.add_tracks(images, px[ok], acc.estimates(found).points, templates=tpl[ok])
         self.landmarks.attach(tracks, found)
         acc.revive(found.tolist())
+        for lm in found.tolist():
+            self._misses.pop(lm, None)
         counts.redetected += len(found)
 
     def process(self, frame: StereoFrame, lookahead: StereoFrame | None = None) -> FrameEstimates:
@@ -539,6 +561,7 @@ class Pipeline:
             self.accumulator.drop(evicted.tolist())
             for lm_id in evicted.tolist():
                 self._tried.pop(lm_id, None)
+                self._misses.pop(lm_id, None)
         counts.evicted += len(evicted)
         if before >= 20 and lost_established > self.params.landmarks.mass_loss_fraction * before:
             counts.mass_loss = True
