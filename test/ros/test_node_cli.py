@@ -167,8 +167,9 @@ node = rclpy.create_node('namespace_probe')
 deadline = time.monotonic() + 40
 while time.monotonic() < deadline:
     names = dict(node.get_topic_names_and_types())
-    # the node's publishers are discovered one by one: wait for all three outputs
-    if all(f'/rig1/wavy_triangulation/{t}' in names for t in ('points', 'boxes', 'track_pixels')):
+    # the node's publishers are discovered one by one: wait for all three outputs and its diagnostics
+    if all(f'/rig1/wavy_triangulation/{t}' in names for t in ('points', 'boxes', 'track_pixels')) \
+            and '/diagnostics' in names:
         print('\\n'.join(sorted(names)))
         break
     time.sleep(0.2)
