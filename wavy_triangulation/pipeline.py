@@ -209,8 +209,7 @@ class Pipeline:
         if self.front_end is not None and self.accumulator is not None:
             self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
         self.landmarks.reset()
-        self._tried.clear()
-        self._misses.clear()
+        self._forget_searches()
         self._scales = None
         self._last_stamp = self._last_measured = None
 
@@ -270,8 +269,7 @@ class Pipeline:
         self.front_end = FrontEnd([cams[n] for n in names], self.models, self.params.front_end, first_id=first_id)
         self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
         self.landmarks.reset()  # their statistics were in the old cameras' pixels
-        self._tried.clear()
-        self._misses.clear()
+        self._forget_searches()
         self._scales = None
         self._lenses, self._surface = lenses, surface
         return True
@@ -363,9 +361,7 @@ class Pipeline:
             if len(doomed):
                 self.landmarks.evict(doomed)
                 self.accumulator.drop(doomed.tolist())
-                for lm_id in doomed.tolist():
-                    self._tried.pop(lm_id, None)
-                    self._misses.pop(lm_id, None)
+                self._forget_searches(doomed)
                 counts.rejected += len(doomed)
         return len(lm) - len(doomed)
 
@@ -418,6 +414,16 @@ class Pipeline:
         fresh = tracks[~matched & ~withdrawn]
         self.landmarks.start(fresh, stamp)
         counts.born += len(fresh)
+
+    def _forget_searches(self, ids: np.ndarray | None = None) -> None:
+        """Drop the re-detection bookkeeping (last try, failures) of landmarks ``ids`` (default: all)."""
+        if ids is None:
+            self._tried.clear()
+            self._misses.clear()
+            return
+        for lm_id in ids.tolist():
+            self._tried.pop(lm_id, None)
+            self._misses.pop(lm_id, None)
 
     def _mature(self, ids: np.ndarray, min_frames: int | None = None) -> np.ndarray:
         """The landmarks of ``ids`` with a usable estimate from at least ``min_frames`` frames (default: the
@@ -559,9 +565,7 @@ class Pipeline:
         evicted = self.landmarks.expire(stamp, reassociable_frames=self.params.redetect_min_frames)
         if len(evicted):
             self.accumulator.drop(evicted.tolist())
-            for lm_id in evicted.tolist():
-                self._tried.pop(lm_id, None)
-                self._misses.pop(lm_id, None)
+            self._forget_searches(evicted)
         counts.evicted += len(evicted)
         if before >= 20 and lost_established > self.params.landmarks.mass_loss_fraction * before:
             counts.mass_loss = True

@@ -261,9 +261,9 @@ def align(src_img: np.ndarray, dst_img: np.ndarray, src_points: np.ndarray, dst_
     """Where the patches at ``src_points`` (N, 2) of ``src_img`` are in ``dst_img``, near ``dst_guess`` (N, 2).
 
     Lucas-Kanade from one view's image into another's (same size), started at the guess with
-    ``max_level`` pyramid levels and a ``win_size`` window (default the tracker's): ``points`` (N, 2) and ``ok`` (N,) (LK converged, finite, and moved
-    at most ``max_shift_px`` from the guess; elsewhere ``points`` is the guess). Invalid images: nothing
-    is ok."""
+    ``max_level`` pyramid levels and a ``win_size`` window (default the tracker's). Returns ``points``
+    (N, 2) and ``ok`` (N,): LK converged, finite, and moved at most ``max_shift_px`` from the guess
+    (elsewhere ``points`` is the guess). Invalid images: nothing is ok."""
     src = np.asarray(src_points, dtype=np.float64).reshape(-1, 2)
     guess = np.asarray(dst_guess, dtype=np.float64).reshape(-1, 2)
     if src.shape != guess.shape:
