@@ -32,6 +32,7 @@ import numpy as np
 from .errors import InputError
 from .estimation.distortion_model import DistortionModel
 from .geometry import FlatInterface, FlatPortHousing, LensModel, RefractiveCamera
+from .geometry.rotations import rotation_from_rpy
 
 GRAVITY = 9.80665
 
@@ -102,13 +103,3 @@ class RigConfig:
                 lens=lenses[cam.name], housing=cam.housing, R_rig_cam=cam.R_rig_cam,
                 t_rig_cam=cam.position, interface=interface)
         return out
-
-
-def rotation_from_rpy(rpy: np.ndarray) -> np.ndarray:
-    """``Rz(yaw) Ry(pitch) Rx(roll)`` (fixed-axis XYZ, as REP 103 / tf2)."""
-    r, p, y = (float(v) for v in rpy)
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    return rz @ ry @ rx
