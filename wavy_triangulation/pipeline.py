@@ -38,13 +38,14 @@ from .errors import GeometryError
 from .estimation.track_accumulator import BATCH_COLUMNS, AccumulatorConfig, TrackAccumulator, TrackBatch
 from .estimation.landmark_table import LandmarkCounts, LandmarkParams, LandmarkTable
 from .estimation.reassociation import ReassociationParams, innovation_d2, reassociate
+from .estimation.shared_distortion import SharedDistortion, SharedDistortionParams
 from .estimation.track_estimate import EstimateStatus
 from .geometry import LensModel
 from .rig import RigConfig
 from .settings.table import default
 from .vision.front_end import FrontEnd, FrontEndParams
 from .vision.local_distortion import LocalDistortion
-from .vision.lk_tracker import ncc
+from .vision.lk_tracker import ncc, sample_patches
 from .vision.redetect import search
 
 
@@ -65,7 +66,11 @@ class PipelineParams:
     redetect_min_frames: int = 6   # only landmarks this mature are searched for: a young one's window is wide
     redetect_sigmas: float = 3.0    # search half-size: this many sigma of distortion plus the estimate's spread
     redetect_ncc: float = 0.8       # smallest NCC of the found patch, in every view
-    redetect_margin: float = 0.2    # ... and by this much above any other peak in the window (unambiguous)
+    # ... and by this much above any other peak in the window (unambiguous). With the landmarks' several looks
+    # (landmark_table) 0.1 is as safe as 0.2 was with the birth template alone: wrong re-associations 0.22 % on
+    # the paper scene (0.05: 1.4 %), and the rough scene's error at frame 300 fell from 9 % to 4.7 % (with the
+    # shared distortion removed as well: 1.8 %)
+    redetect_margin: float = 0.1
     # a birth where a lost landmark must be, looking like it, is withdrawn (one id per point) only while that
     # landmark's re-detection has failed fewer times than this: in strong distortion (sigma ~15 px) it mostly
     # fails, and withdrawing every birth there lost more points than it kept apart (rough scene: 12 000
@@ -74,6 +79,8 @@ class PipelineParams:
     # the sequence, 10 to 0.88)
     redetect_misses: int = 10
     local_radius_px: float = 60.0   # the tracks this near predict a lost point's distortion now (local_distortion)
+    # each frame's distortion shared by a whole view, removed before accumulating (shared_distortion)
+    shared: SharedDistortionParams = field(default_factory=SharedDistortionParams)
 
     def __post_init__(self) -> None:
         for name in ('min_frames', 'redetect_misses'):
@@ -198,6 +205,7 @@ class Pipeline:
         self._last_measured: int | None = None
         self.frames = 0
         self.landmarks = LandmarkTable(len(rig.cameras), params.front_end.tracker.patch_size, params.landmarks)
+        self.shared = SharedDistortion(len(rig.cameras), params.shared)
         self._tried: dict[int, int] = {}  # landmark id -> frame its re-detection was last tried
         self._misses: dict[int, int] = {}  # landmark id -> re-detections tried and failed since last measured
         self._scales: tuple[int, list[float]] | None = None  # (frame, per view) of the local distortion's scale
@@ -209,6 +217,7 @@ class Pipeline:
         if self.front_end is not None and self.accumulator is not None:
             self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
         self.landmarks.reset()
+        self.shared.reset()
         self._forget_searches()
         self._scales = None
         self._last_stamp = self._last_measured = None
@@ -269,6 +278,7 @@ class Pipeline:
         self.front_end = FrontEnd([cams[n] for n in names], self.models, self.params.front_end, first_id=first_id)
         self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
         self.landmarks.reset()  # their statistics were in the old cameras' pixels
+        self.shared.reset()
         self._forget_searches()
         self._scales = None
         self._lenses, self._surface = lenses, surface
@@ -393,7 +403,7 @@ class Pipeline:
                                                                         2 * len(self.models))
             bi, li = np.nonzero(gated)  # ... and looks like it (if not: a new point, or one changed beyond recognition)
             lt = self.landmarks.templates(cands)
-            alike = np.stack([ncc(templates[rows][bi, v], lt[li, v]) for v in range(len(self.models))], axis=1)
+            alike = self._alike(templates[rows][bi], self.landmarks.appearance(cands)[li])
             gated[bi, li] = (alike >= self.params.reassociation.min_ncc).all(axis=1)
             if self.params.landmarks.reassociate:
                 bi, li = reassociate(pixels[rows], templates[rows], centre, cov, lt,
@@ -414,6 +424,40 @@ class Pipeline:
         fresh = tracks[~matched & ~withdrawn]
         self.landmarks.start(fresh, stamp)
         counts.born += len(fresh)
+
+    def _take_looks(self, images: list[np.ndarray], landmarks: np.ndarray, pixels: np.ndarray) -> None:
+        """The measured landmarks due for a later look (``LandmarkTable.looks_due``) take their patches at
+        ``pixels`` (N, V, 2) in ``images``."""
+        due = self.landmarks.looks_due(landmarks)
+        if not due.any():
+            return
+        size = self.params.front_end.tracker.patch_size
+        patches = np.stack([sample_patches(images[v], pixels[due, v], size) for v in range(len(images))], axis=1)
+        self.landmarks.add_looks(landmarks[due], patches)
+
+    def _without_shared(self, landmarks: np.ndarray, pixels: np.ndarray, stamp: int) -> np.ndarray:
+        """``pixels`` (N, V, 2) of the live ``landmarks`` (N,) without this frame's shared distortion
+        (``shared_distortion``, fitted to the mature ones), for the likelihood."""
+        assert self.accumulator is not None
+        if not self.params.shared.enabled:
+            return pixels
+        known = self.accumulator.known(landmarks.tolist())
+        flat = np.full(pixels.shape, np.nan)
+        if known.any():
+            flat[known] = self.accumulator.predicted_pixels(landmarks[known].tolist())
+        corrected, _ = self.shared.correct(pixels, flat, self.landmarks.frames_of(landmarks), stamp)
+        return corrected
+
+    @staticmethod
+    def _alike(patches: np.ndarray, looks: np.ndarray) -> np.ndarray:
+        """NCC (K, V) of ``patches`` (K, V, s, s) with the best of the matching landmarks' ``looks``
+        (K, V, L, s, s) (flat looks, not taken yet, count as -1)."""
+        k, views, n = looks.shape[:3]
+        a = np.broadcast_to(patches[:, :, None], looks.shape).reshape(-1, *looks.shape[3:])
+        b = looks.reshape(-1, *looks.shape[3:])
+        score = ncc(a, b).reshape(k, views, n)
+        flat = looks.reshape(k, views, n, int(np.prod(looks.shape[3:]))).std(axis=-1) < 1e-3
+        return np.where(flat, -1.0, score).max(axis=2)
 
     def _forget_searches(self, ids: np.ndarray | None = None) -> None:
         """Drop the re-detection bookkeeping (last try, failures) of landmarks ``ids`` (default: all)."""
@@ -470,6 +514,7 @@ class Pipeline:
         flat, spread = acc.prediction(sel)
         centre, cov = self._expected(flat, spread, fields)
         tpl = self.landmarks.templates(sel)
+        looks = self.landmarks.appearance(sel)
         views = len(self.models)
         px = np.full((len(sel), views, 2), np.nan)
         score = np.full((len(sel), views), -1.0)
@@ -477,8 +522,8 @@ class Pipeline:
         todo = np.ones(len(sel), bool)
         for v in range(views):  # a view searched only where every view before it found the landmark
             radius = p.redetect_sigmas * np.sqrt(np.maximum(np.linalg.eigvalsh(cov[todo, v]).max(-1), 0))
-            px[todo, v], score[todo, v], runner[todo, v] = search(images[v], centre[todo, v], tpl[todo, v], radius,
-                                                                  pool=fe.pool)
+            px[todo, v], score[todo, v], runner[todo, v] = search(images[v], centre[todo, v], looks[todo, v],
+                                                                  radius, pool=fe.pool)
             todo &= (score[:, v] >= p.redetect_ncc) & (score[:, v] - runner[:, v] >= p.redetect_margin)
         r = px - centre
         d2 = np.einsum('lvi,lvij,lvj->l', r, np.linalg.inv(cov), r)
@@ -557,11 +602,13 @@ class Pipeline:
         track_ids, pixels = fe.ids.copy(), fe.pixels.copy()
         lm = self.landmarks.of_tracks(track_ids)
         # the front end's points (the birth matcher's ML points) start new landmarks' first solve
-        batch = self.accumulator.update(lm, pixels, starts=fe.points) if len(lm) else TrackBatch()
+        batch = self.accumulator.update(lm, self._without_shared(lm, pixels, stamp), starts=fe.points) \
+            if len(lm) else TrackBatch()
         if len(lm):
             # the front end's stereo check and prediction follow the landmarks' estimates (and it stops refining)
             fe.set_estimates(track_ids, batch.points, self.accumulator.predicted_pixels(lm))
             self.landmarks.measured(lm, stamp, fe.templates)
+            self._take_looks(images, lm, pixels)
         evicted = self.landmarks.expire(stamp, reassociable_frames=self.params.redetect_min_frames)
         if len(evicted):
             self.accumulator.drop(evicted.tolist())

@@ -17,6 +17,13 @@ time since its last measurement ``age``:
 A landmark on probation -- fewer than ``min_frames`` frames, never published -- whose track the
 front end aborts for stereo inconsistency is evicted at once: a birth that fails the refractive
 stereo check over its first frames is never published and never continued.
+
+Appearance: besides the birth template of its track, a landmark keeps up to ``looks - 1`` later looks
+per view (its patch at the tracked pixel every ``looks_every`` measured frames, the oldest replaced
+first). Refraction shears a patch differently every frame, so one template misses the point under
+another distortion more often than a few do: re-finding feature points of the rough scene (sigma ~14
+px) in a +-38 px window, the best NCC peak is the point for 64 % of tries with the birth template
+alone, 77 % with the best of three looks, 83 % with six (``appearance`` returns them all, birth first).
 """
 from __future__ import annotations
 
@@ -35,6 +42,8 @@ LANDMARK_COLUMNS = (
     Column('frames', (), np.int64, 0),               # frames measured
     Column('published', (), bool, False),            # published at least once
     Column('templates', ('views', 'patch', 'patch'), np.float32, 0.0),  # appearance when last tracked
+    Column('looks', ('views', 'looks', 'patch', 'patch'), np.float32, 0.0),  # later looks (module docstring)
+    Column('looks_n', (), np.int64, 0),              # later looks taken so far
 )
 
 
@@ -51,6 +60,8 @@ class LandmarkParams:
     # 0.3 % wrong with re-detections alone, 1-2 % with births too, see bench/long_horizon.py)
     reassociate: bool = False
     mass_loss_fraction: float = 0.3   # more of the live tracks than this lost in one frame: a WARN
+    looks: int = 3                    # templates per view kept for re-finding it: the birth one and later ones
+    looks_every: int = 5              # measured frames between two later looks
 
     def __post_init__(self) -> None:
         for name in ('publish_lost_s', 'retain_s'):
@@ -62,6 +73,9 @@ class LandmarkParams:
                              f'({self.publish_lost_s})')
         if not isinstance(self.max_landmarks, (int, np.integer)) or self.max_landmarks < 1:
             raise ValueError(f'LandmarkParams.max_landmarks must be an integer >= 1, got {self.max_landmarks!r}')
+        for name in ('looks', 'looks_every'):
+            if not isinstance(getattr(self, name), (int, np.integer)) or getattr(self, name) < 1:
+                raise ValueError(f'LandmarkParams.{name} must be an integer >= 1, got {getattr(self, name)!r}')
         if not 0.0 < self.mass_loss_fraction <= 1.0:
             raise ValueError(f'LandmarkParams.mass_loss_fraction must be in (0, 1], got {self.mass_loss_fraction!r}')
 
@@ -109,7 +123,8 @@ class LandmarkTable:
 
     def __init__(self, views: int, patch: int, params: LandmarkParams = LandmarkParams()) -> None:
         self.params = params
-        self._rows = ColumnTable(LANDMARK_COLUMNS, sizes={'views': views, 'patch': patch})
+        self._rows = ColumnTable(LANDMARK_COLUMNS, sizes={'views': views, 'patch': patch,
+                                                          'looks': max(params.looks - 1, 1)})
         self._next_id = 0
         self._by_track: dict[int, int] = {}   # live track id -> landmark id
 
@@ -168,11 +183,36 @@ class LandmarkTable:
         return lm
 
     def measured(self, landmark_ids: np.ndarray, stamp_ns: int, templates: np.ndarray) -> None:
-        """``landmark_ids`` (M,) got a measurement at ``stamp_ns``; ``templates`` (M, V, s, s) their look now."""
+        """``landmark_ids`` (M,) got a measurement at ``stamp_ns``; ``templates`` (M, V, s, s) their tracks'."""
         pos = self._index(np.asarray(landmark_ids, np.int64))
         self._rows.last_ns[pos] = stamp_ns
         self._rows.frames[pos] += 1
         self._rows.templates[pos] = templates
+
+    def looks_due(self, landmark_ids: np.ndarray) -> np.ndarray:
+        """Mask (M,): which ``landmark_ids`` take a later look now (every ``looks_every`` measured frames)."""
+        if self.params.looks < 2:
+            return np.zeros(len(landmark_ids), bool)
+        return self._rows.frames[self._index(np.asarray(landmark_ids, np.int64))] % self.params.looks_every == 0
+
+    def add_looks(self, landmark_ids: np.ndarray, patches: np.ndarray) -> None:
+        """``patches`` (M, V, s, s) of ``landmark_ids`` (M,) at their measured pixels become later looks, each
+        replacing the landmark's oldest when all are taken (module docstring)."""
+        if self.params.looks < 2 or not len(landmark_ids):
+            return
+        rows = self._index(np.asarray(landmark_ids, np.int64))
+        slot = self._rows.looks_n[rows] % (self.params.looks - 1)
+        self._rows.looks[rows, :, slot] = patches
+        self._rows.looks_n[rows] += 1
+
+    def appearance(self, landmark_ids: np.ndarray) -> np.ndarray:
+        """Every template of ``landmark_ids`` (L,): (L, V, looks, s, s), the birth template first, then the later
+        looks (all zero -- flat -- where not taken yet)."""
+        pos = self._index(np.asarray(landmark_ids, np.int64))
+        first = self._rows.templates[pos][:, :, None]
+        if self.params.looks < 2:
+            return first
+        return np.concatenate([first, self._rows.looks[pos]], axis=2)
 
     def mark_published(self, landmark_ids: np.ndarray) -> None:
         self._rows.published[self._index(np.asarray(landmark_ids, np.int64))] = True
@@ -192,6 +232,10 @@ class LandmarkTable:
     def dormant(self, stamp_ns: int) -> np.ndarray:
         """Ids of the non-live landmarks a new track may continue (stale ones included)."""
         return self._rows.ids[(self._rows.track < 0) & (self._age_s(stamp_ns) <= self.params.retain_s)]
+
+    def frames_of(self, landmark_ids: np.ndarray) -> np.ndarray:
+        """Frames measured (M,) of ``landmark_ids`` (M,)."""
+        return self._rows.frames[self._index(np.asarray(landmark_ids, np.int64))].copy()
 
     def first_ns(self, landmark_ids: np.ndarray) -> np.ndarray:
         return self._rows.first_ns[self._index(np.asarray(landmark_ids, np.int64))]

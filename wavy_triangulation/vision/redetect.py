@@ -5,8 +5,9 @@ For a static point the pixel is ``x_flat(A_hat)`` plus a distortion of known sta
 centred on its prediction, of half-size ``radius`` (a few sigma), by zero-mean normalised
 cross-correlation of its template (``cv2.matchTemplate``, TM_CCOEFF_NORMED), the peak refined to
 sub-pixel by a parabola through its neighbours (per axis; a peak on the window's edge is not moved
-out of the window). One OpenCV call per point and view, for a bounded
-number of points per frame (the caller's budget).
+out of the window). A point may have several templates (its looks under different distortions):
+the response is then the best of their NCC maps at each position. One OpenCV call per point,
+template and view, for a bounded number of points per frame (the caller's budget).
 """
 from __future__ import annotations
 
@@ -28,8 +29,8 @@ def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius
            pool: Executor | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Best NCC match of each template near its centre.
 
-    ``image`` (H, W) uint8; ``centers`` (L, 2) predicted pixels (x, y); ``templates`` (L, s, s) float32
-    (s odd); ``radius`` (L,) search half-size in px. Returns ``pixels`` (L, 2) (NaN where no search was
+    ``image`` (H, W) uint8; ``centers`` (L, 2) predicted pixels (x, y); ``templates`` (L, s, s) or (L, K, s, s)
+    float32 (s odd; K templates per point, flat ones -- not taken -- skipped); ``radius`` (L,) search half-size in px. Returns ``pixels`` (L, 2) (NaN where no search was
     possible: a non-finite centre, a window leaving the image, a flat template), ``score`` (L,) the NCC
     at the peak (-1 there) and ``runner_up`` (L,) the best NCC farther than half a template from the peak
     (-1 where there is none): a repeated texture shows as a runner-up close to the peak. ``pool``, optional:
@@ -40,11 +41,13 @@ def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius
     second = np.full(n, -1.0)
     if n == 0:
         return out, score, second
-    s = templates.shape[-1]
+    bank = templates if templates.ndim == 4 else templates[:, None]
+    s = bank.shape[-1]
     half = s // 2
     h, w = image.shape
     img = image.astype(np.float32) if image.dtype != np.float32 else image
-    textured = templates.reshape(n, -1).std(axis=1) >= 1e-3
+    usable = bank.reshape(n, bank.shape[1], -1).std(axis=2) >= 1e-3  # (L, K)
+    textured = usable.any(axis=1)
     around = np.zeros((n, 3, 3), np.float32)  # the score around each peak, for the sub-pixel step
     edge_lo, edge_hi = np.full((n, 2), -np.inf), np.full((n, 2), np.inf)
     todo = np.flatnonzero(textured & np.isfinite(centers).all(axis=1) & np.isfinite(radius))
@@ -60,7 +63,9 @@ def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
         if x1 - x0 < s + 2 or y1 - y0 < s + 2:
             return
-        res = cv2.matchTemplate(img[y0:y1, x0:x1], templates[k], cv2.TM_CCOEFF_NORMED)
+        window = img[y0:y1, x0:x1]
+        maps = [cv2.matchTemplate(window, t, cv2.TM_CCOEFF_NORMED) for t in bank[k][usable[k]]]
+        res = maps[0] if len(maps) == 1 else np.maximum.reduce(maps)
         _, best, _, (bx, by) = cv2.minMaxLoc(res)
         rr = np.clip(np.arange(by - 1, by + 2), 0, res.shape[0] - 1)
         cc = np.clip(np.arange(bx - 1, bx + 2), 0, res.shape[1] - 1)

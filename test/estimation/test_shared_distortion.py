@@ -1,0 +1,104 @@
+"""estimation.shared_distortion against synthetic frames whose shared field is known exactly."""
+import numpy as np
+import pytest
+
+from wavy_triangulation.estimation.shared_distortion import (SharedDistortion, SharedDistortionParams,
+                                                             fit_affine)
+
+RNG = np.random.default_rng(11)
+S = 1_000_000_000
+
+
+def field(pixels: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a + (pixels - [320.0, 240.0]) @ b
+
+
+def scene(n: int = 120):
+    flat = np.stack([RNG.uniform(20, 620, n), RNG.uniform(20, 460, n)], axis=1)
+    return flat
+
+
+def test_the_affine_field_is_recovered_through_noise_and_outliers():
+    flat = scene(200)
+    a, b = np.array([6.0, -4.0]), np.array([[0.02, -0.01], [0.015, 0.03]])
+    rest = RNG.normal(0, 2.0, flat.shape)
+    rest[:15] += RNG.uniform(-60, 60, (15, 2))  # mis-tracked points
+    px = flat + field(flat, a, b) + rest
+    f = fit_affine(px, px - flat, SharedDistortionParams())
+    probe = np.array([[50.0, 50.0], [600.0, 420.0], [320.0, 240.0]])
+    # the field (up to 14 px) at the image corners: as plain least squares on the good points finds it, and
+    # within 1 px of the exact one (the fit is in the distorted pixels, the field was made in the flat ones)
+    good = np.c_[np.ones(185), px[15:] - px[15:].mean(axis=0)]
+    ls = np.linalg.lstsq(good, (px - flat)[15:], rcond=None)[0]
+    np.testing.assert_allclose(f.at(probe), ls[0] + (probe - px[15:].mean(axis=0)) @ ls[1:], atol=0.3)
+    np.testing.assert_allclose(f.at(probe), field(probe, a, b), atol=1.0)
+    assert f.weights[:15].mean() < 0.2 < f.weights[15:].mean()
+    assert 1.5 < f.sigma < 2.6
+
+
+def test_few_anchors_give_a_shift_then_nothing():
+    flat = scene(8)
+    px = flat + [3.0, 1.0]
+    f = fit_affine(px, px - flat, SharedDistortionParams(min_anchors=12))
+    np.testing.assert_allclose(f.coef[0], [3.0, 1.0], atol=1e-9)
+    np.testing.assert_allclose(f.coef[1:], 0.0)
+    assert fit_affine(px[:4], (px - flat)[:4], SharedDistortionParams()) is None
+
+
+def run(frames: int, static: np.ndarray, *, params=SharedDistortionParams()):
+    """Mature landmarks (exact estimates) seen through a fluctuating shared field plus a static common error."""
+    flat = scene(150)
+    sd = SharedDistortion(2, params)
+    errors = []
+    for t in range(frames):
+        a = RNG.normal(0, 4.0, (2, 2))
+        px = np.stack([flat + field(flat, a[v], np.zeros((2, 2))) + static[v] + RNG.normal(0, 1.0, flat.shape)
+                       for v in range(2)], axis=1)
+        flat2 = np.stack([flat, flat], axis=1)
+        out, fields = sd.correct(px, flat2, np.full(len(flat), 50), t * S // 30)
+        errors.append(out - flat2)
+    return np.array(errors)
+
+
+def test_only_the_fluctuation_is_removed_and_the_time_mean_stays():
+    static = np.array([[2.0, 0.0], [-2.0, 0.0]])  # the landmarks' common error (e.g. all too close): kept
+    err = run(300, static)
+    late = err[100:]
+    # the 4 px per-frame shift is gone: what is left is the 1 px rest ...
+    assert np.std(late - late.mean(axis=0), axis=(0, 1, 2)).max() < 1.3
+    # ... around the uncorrected time mean, not around the estimates (that would lock their error in)
+    np.testing.assert_allclose(late.mean(axis=(0, 1)), static, atol=0.6)
+
+
+def test_an_anchor_is_corrected_by_the_field_of_the_others():
+    """Leave-one-out through the hat matrix equals refitting without the anchor (same IRLS weights)."""
+    n = 30
+    flat = scene(n)
+    px = flat + field(flat, np.array([4.0, -2.0]), np.array([[0.01, 0.0], [0.0, -0.02]])) + RNG.normal(0, 1.5, (n, 2))
+    px[0] += [4.0, 0.0]  # an anchor off its estimate: its own residual must not correct it
+    sd = SharedDistortion(1)
+    out, (f,) = sd.correct(px[:, None], flat[:, None], np.full(n, 50), 0)
+    design = np.c_[np.ones(n), px - f.centre]
+    ridge = np.diag([0.0, 100.0, 100.0]) * f.weights.sum() / n
+    w = f.weights.copy()
+    w[0] = 0.0
+    coef = np.linalg.solve(design.T @ (design * w[:, None]) + ridge, (design * w[:, None]).T @ (px - flat))
+    # the frame's time mean is (first frame) its own field: the anchor keeps its difference from the others' field
+    want = flat[0] + (px[0] - flat[0]) - design[0] @ coef + f.at(px[:1])[0]
+    np.testing.assert_allclose(out[0, 0], want, atol=1e-9)
+
+
+def test_disabled_or_young_changes_nothing():
+    flat = scene(50)
+    px = (flat + [5.0, 5.0])[:, None]
+    for sd, frames in ((SharedDistortion(1, SharedDistortionParams(enabled=False)), 50),
+                       (SharedDistortion(1), 2)):
+        out, fields = sd.correct(px, flat[:, None], np.full(50, frames), 0)
+        np.testing.assert_array_equal(out, px)
+        assert fields == [None]
+
+
+@pytest.mark.parametrize('kw', [{'min_frames': 0}, {'min_anchors': 3}, {'memory_s': 0.0}, {'tukey_c': -1.0}])
+def test_parameters_are_validated(kw):
+    with pytest.raises(ValueError, match=next(iter(kw))):
+        SharedDistortionParams(**kw)

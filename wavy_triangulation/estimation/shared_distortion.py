@@ -1,0 +1,202 @@
+"""The part of one frame's distortion every point shares: an affine field per view, from the mature landmarks.
+
+Waves longer than the patch of surface a camera looks through (about 0.2 m at the pool rig's 15 cm depth)
+tilt and lift that patch nearly as a whole, so they move every line of sight of a view together. Alterman et
+al. 2017 eq. 13 models the distortion of each pixel alone, ``x(t) = x_flat(A) + d(t)``. Here ``d`` is split
+into a field shared by the whole view at ``t`` and a local rest:
+
+    d_v(x, t) = a_v(t) + B_v(t) (x - c_v) + e(x, t).
+
+On the bench scenes' truth (64 points per frame, exact distorted minus flat pixels), the affine field carries
+most of the distortion, and what is left is far less correlated in time:
+
+| scene | sigma, all (px) | sigma, rest (px) | lag-1, all | lag-1, rest |
+|---|---|---|---|---|
+| rough | 15 | 9.3 | 0.63 | 0.16 |
+| paper | 7.2 | 4.6 | 0.58 | 0.14 |
+| lab tank | 26 | 13 | 0.39 | -0.05 |
+
+Every frame, the live landmarks with at least ``min_frames`` frames measure the field. Their residuals
+``r_i = x_i - x_flat_v(A_hat_i)`` are fitted by weighted least squares (Tukey's biweight on the residual
+norm, scaled by the per-axis sigma its median implies, ``iterations`` rounds), with a weak ridge on ``B`` so that
+clustered anchors cannot tilt the field. The fit is an affine field from ``min_anchors`` anchors on, the shift
+``a`` alone from ``MIN_SHIFT_ANCHORS``, and nothing with fewer. The pixels the likelihood gets are
+``x - (field(x) - mean field)``:
+
+* ``mean field`` is the field averaged over the frames (``memory_s`` forgetting). The waves average to the
+  flat surface, so the time mean of the true field is zero. A non-zero mean can only be the landmarks' own
+  common error, for example every point estimated too close. Removing it too would lock that error in: each
+  new frame would be corrected to agree with it. So only the fluctuation is removed, and the likelihood
+  keeps its time average.
+* An anchor's own correction leaves it out (leave-one-out through the weighted hat matrix,
+  ``e_i / (1 - h_ii)``), so a landmark never corrects itself towards its own estimate.
+
+Shapes: per view, ``anchors`` (N, 2) pixels and ``residuals`` (N, 2); the field is ``coef`` (3, 2), rows
+``a`` then ``B^T``, about ``centre`` (2,).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+MIN_SHIFT_ANCHORS = 5
+_RIDGE_PX = 10.0  # the ridge on B weighs like anchors this far (px) from the centre: nothing for spread anchors
+
+
+@dataclass(frozen=True)
+class SharedDistortionParams:
+    """Settings of :class:`SharedDistortion` (module docstring; validated on construction)."""
+
+    enabled: bool = True
+    min_frames: int = 6       # a live landmark with this many frames is an anchor (rough scene: 6 gave
+                              # 1.8 % at frame 300, 10 gave 2.3 %: early frames need the anchors)
+    min_anchors: int = 12     # per view, for the affine field (6 numbers); fewer: the shift only
+    iterations: int = 3
+    tukey_c: float = 4.685    # biweight cut-off, in robust standard deviations of the residual norm
+    memory_s: float = 20.0    # forgetting time of the field's time mean
+
+    def __post_init__(self) -> None:
+        for name in ('min_frames', 'min_anchors', 'iterations'):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f'SharedDistortionParams.{name} must be an integer >= 1, got {v!r}')
+        if self.min_anchors < MIN_SHIFT_ANCHORS:
+            raise ValueError(f'SharedDistortionParams.min_anchors must be >= {MIN_SHIFT_ANCHORS}, '
+                             f'got {self.min_anchors}')
+        for name in ('tukey_c', 'memory_s'):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f'SharedDistortionParams.{name} must be > 0, got {v!r}')
+
+
+@dataclass(frozen=True)
+class AffineField:
+    """One view's shared field ``coef`` (3, 2) about ``centre`` (2,), fitted on ``anchors`` landmarks; the
+    hat-matrix diagonal ``leverage`` (N,) and the IRLS ``weights`` (N,) of the anchors the fit used, and
+    ``sigma`` the robust per-axis scale (px) of what the field leaves of their residuals (their own
+    estimates' errors included: an upper bound of the local rest's)."""
+
+    coef: np.ndarray
+    centre: np.ndarray
+    anchors: int
+    leverage: np.ndarray
+    weights: np.ndarray
+    sigma: float = float('nan')
+
+    def at(self, pixels: np.ndarray) -> np.ndarray:
+        """The field (M, 2) at ``pixels`` (M, 2)."""
+        return self.coef[0] + (np.asarray(pixels, dtype=np.float64) - self.centre) @ self.coef[1:]
+
+
+def fit_affine(anchors: np.ndarray, residuals: np.ndarray, params: SharedDistortionParams) -> AffineField | None:
+    """The robust affine (or shift-only) field of ``residuals`` (N, 2) at ``anchors`` (N, 2) (module
+    docstring); None with fewer than ``MIN_SHIFT_ANCHORS`` anchors."""
+    n = len(anchors)
+    if n < MIN_SHIFT_ANCHORS:
+        return None
+    centre = anchors.mean(axis=0)
+    affine = n >= params.min_anchors
+    design = np.c_[np.ones(n), anchors - centre] if affine else np.ones((n, 1))
+    ridge = np.zeros(design.shape[1])
+    ridge[1:] = _RIDGE_PX ** 2
+    w = np.ones(n)
+    for _ in range(params.iterations + 1):
+        dw = design * w[:, None]
+        normal = design.T @ dw + np.diag(ridge * w.sum() / n)
+        coef = np.linalg.solve(normal, dw.T @ residuals)
+        err = np.linalg.norm(residuals - design @ coef, axis=1)
+        scale = np.median(err) / np.sqrt(2.0 * np.log(2.0))  # per-axis sigma of a 2D Gaussian from its median radius
+        u = err / max(params.tukey_c * scale, 1e-9)
+        w = np.where(u < 1.0, (1.0 - u * u) ** 2, 0.0)
+        if w.sum() < MIN_SHIFT_ANCHORS:
+            w = np.ones(n)
+            break
+    dw = design * w[:, None]
+    normal = design.T @ dw + np.diag(ridge * w.sum() / n)
+    coef = np.linalg.solve(normal, dw.T @ residuals)
+    leverage = np.einsum('ij,jk,ik->i', dw, np.linalg.inv(normal), design)
+    full = np.zeros((3, 2))
+    full[:len(coef)] = coef
+    rest = residuals - design @ coef
+    sigma = float(1.4826 * np.median(np.abs(rest - np.median(rest, axis=0))))
+    return AffineField(full, centre, n, leverage, w, sigma)
+
+
+@dataclass
+class SharedDistortion:
+    """The shared field of every view, frame by frame, and the pixels corrected for it (module docstring)."""
+
+    views: int
+    params: SharedDistortionParams = field(default_factory=SharedDistortionParams)
+
+    def __post_init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self._mean = np.zeros((self.views, 3, 2))
+        self._weight = 0.0
+        self._last_ns: int | None = None
+
+    def correct(self, pixels: np.ndarray, flat: np.ndarray, frames: np.ndarray, stamp_ns: int
+                ) -> tuple[np.ndarray, list[AffineField | None]]:
+        """Live tracks' ``pixels`` (M, V, 2) with this frame's shared fluctuation removed, and the fields.
+
+        ``flat`` (M, V, 2): their landmarks' ``x_flat(A_hat)`` before this frame (NaN: none yet); ``frames``
+        (M,): the landmarks' frame counts."""
+        out = np.array(pixels, dtype=np.float64, copy=True)
+        fields = self.fit(pixels, flat, frames)
+        if not any(f is not None for f in fields):
+            return out, fields
+        mature = frames >= self.params.min_frames
+        fitted = np.zeros((self.views, 3, 2))
+        have = np.array([f is not None for f in fields])
+        for v in np.flatnonzero(have):
+            fitted[v] = _about(fields[v], np.zeros(2))  # type: ignore[arg-type]
+        if not have.any():
+            return out, fields
+        self._remember(fitted, have, stamp_ns)
+        for v in range(self.views):
+            f = fields[v]
+            if f is None:
+                continue
+            ok = np.isfinite(pixels[:, v]).all(axis=1)
+            mean = AffineField(self._mean[v], np.zeros(2), 0, np.zeros(0), np.zeros(0))
+            shift = f.at(pixels[ok, v]) - mean.at(pixels[ok, v])
+            out[ok, v] = pixels[ok, v] - shift
+            # anchors: leave-one-out, so a landmark is not pulled towards its own estimate
+            res = pixels[:, v] - flat[:, v]
+            use = np.flatnonzero(mature & np.isfinite(res).all(axis=1))
+            loo = (res[use] - f.at(pixels[use, v])) / np.maximum(1.0 - f.leverage, 0.05)[:, None]
+            out[use, v] = flat[use, v] + loo + mean.at(pixels[use, v])
+        return out, fields
+
+    def fit(self, pixels: np.ndarray, flat: np.ndarray, frames: np.ndarray) -> list[AffineField | None]:
+        """This frame's field per view from the live tracks' ``pixels`` (M, V, 2), their landmarks' ``flat``
+        pixels (M, V, 2) and frame counts ``frames`` (M,) (the anchors: ``min_frames`` or more); None for a
+        view with too few anchors, and for every view when disabled. Nothing is remembered."""
+        fields: list[AffineField | None] = [None] * self.views
+        if not self.params.enabled or not len(pixels):
+            return fields
+        mature = frames >= self.params.min_frames
+        for v in range(self.views):
+            res = pixels[:, v] - flat[:, v]
+            use = mature & np.isfinite(res).all(axis=1)
+            fields[v] = fit_affine(pixels[use, v], res[use], self.params)
+        return fields
+
+    def _remember(self, fitted: np.ndarray, have: np.ndarray, stamp_ns: int) -> None:
+        """The fields' time mean (about the image origin), exponentially forgetting over ``memory_s``."""
+        dt = 0.0 if self._last_ns is None else max((stamp_ns - self._last_ns) * 1e-9, 0.0)
+        self._last_ns = stamp_ns
+        keep = np.exp(-dt / self.params.memory_s)
+        self._weight = keep * self._weight + 1.0
+        gain = 1.0 / self._weight
+        self._mean[have] += gain * (fitted[have] - self._mean[have])
+
+
+def _about(f: AffineField, origin: np.ndarray) -> np.ndarray:
+    """``f``'s coefficients re-expressed about ``origin`` (so fields of different centres can be averaged)."""
+    coef = f.coef.copy()
+    coef[0] = f.coef[0] + (origin - f.centre) @ f.coef[1:]
+    return coef
