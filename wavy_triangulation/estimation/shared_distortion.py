@@ -146,29 +146,23 @@ class SharedDistortion:
         (M,): the landmarks' frame counts."""
         out = np.array(pixels, dtype=np.float64, copy=True)
         fields = self.fit(pixels, flat, frames)
-        if not any(f is not None for f in fields):
-            return out, fields
-        mature = frames >= self.params.min_frames
-        fitted = np.zeros((self.views, 3, 2))
         have = np.array([f is not None for f in fields])
-        for v in np.flatnonzero(have):
-            fitted[v] = _about(fields[v], np.zeros(2))  # type: ignore[arg-type]
         if not have.any():
             return out, fields
+        fitted = np.zeros((self.views, 3, 2))
+        for v in np.flatnonzero(have):
+            fitted[v] = _about(fields[v], np.zeros(2))  # type: ignore[arg-type]
         self._remember(fitted, have, stamp_ns)
-        for v in range(self.views):
+        for v in np.flatnonzero(have):
             f = fields[v]
-            if f is None:
-                continue
+            assert f is not None
+            mean = self._mean[v]
             ok = np.isfinite(pixels[:, v]).all(axis=1)
-            mean = AffineField(self._mean[v], np.zeros(2), 0, np.zeros(0), np.zeros(0))
-            shift = f.at(pixels[ok, v]) - mean.at(pixels[ok, v])
-            out[ok, v] = pixels[ok, v] - shift
+            out[ok, v] = pixels[ok, v] - (f.at(pixels[ok, v]) - _at_origin(mean, pixels[ok, v]))
             # anchors: leave-one-out, so a landmark is not pulled towards its own estimate
-            res = pixels[:, v] - flat[:, v]
-            use = np.flatnonzero(mature & np.isfinite(res).all(axis=1))
+            res, use = self._anchors(pixels, flat, frames, v)
             loo = (res[use] - f.at(pixels[use, v])) / np.maximum(1.0 - f.leverage, 0.05)[:, None]
-            out[use, v] = flat[use, v] + loo + mean.at(pixels[use, v])
+            out[use, v] = flat[use, v] + loo + _at_origin(mean, pixels[use, v])
         return out, fields
 
     def fit(self, pixels: np.ndarray, flat: np.ndarray, frames: np.ndarray) -> list[AffineField | None]:
@@ -178,12 +172,16 @@ class SharedDistortion:
         fields: list[AffineField | None] = [None] * self.views
         if not self.params.enabled or not len(pixels):
             return fields
-        mature = frames >= self.params.min_frames
         for v in range(self.views):
-            res = pixels[:, v] - flat[:, v]
-            use = mature & np.isfinite(res).all(axis=1)
+            res, use = self._anchors(pixels, flat, frames, v)
             fields[v] = fit_affine(pixels[use, v], res[use], self.params)
         return fields
+
+    def _anchors(self, pixels: np.ndarray, flat: np.ndarray, frames: np.ndarray, v: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """View ``v``'s residuals (M, 2) and the mask (M,) of the anchors: mature, with a finite residual."""
+        res = pixels[:, v] - flat[:, v]
+        return res, (frames >= self.params.min_frames) & np.isfinite(res).all(axis=1)
 
     def _remember(self, fitted: np.ndarray, have: np.ndarray, stamp_ns: int) -> None:
         """The fields' time mean (about the image origin), exponentially forgetting over ``memory_s``."""
@@ -193,6 +191,11 @@ class SharedDistortion:
         self._weight = keep * self._weight + 1.0
         gain = 1.0 / self._weight
         self._mean[have] += gain * (fitted[have] - self._mean[have])
+
+
+def _at_origin(coef: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """A field of coefficients ``coef`` (3, 2) about the image origin, at ``pixels`` (M, 2)."""
+    return coef[0] + pixels @ coef[1:]
 
 
 def _about(f: AffineField, origin: np.ndarray) -> np.ndarray:

@@ -60,14 +60,6 @@ class RigPose:
     translation: np.ndarray
     epoch: int = 0
 
-    @classmethod
-    def identity(cls, stamp_ns: int = 0) -> 'RigPose':
-        return cls(int(stamp_ns), np.eye(3), np.zeros(3), 0)
-
-    def apply(self, points_rig: np.ndarray) -> np.ndarray:
-        """Rig-frame points (..., 3) -> world frame."""
-        return np.asarray(points_rig, dtype=np.float64) @ self.rotation.T + self.translation
-
 
 @dataclass
 class PoseBuffer:

@@ -30,10 +30,11 @@ def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius
     """Best NCC match of each template near its centre.
 
     ``image`` (H, W) uint8; ``centers`` (L, 2) predicted pixels (x, y); ``templates`` (L, s, s) or (L, K, s, s)
-    float32 (s odd; K templates per point, flat ones -- not taken -- skipped); ``radius`` (L,) search half-size in px. Returns ``pixels`` (L, 2) (NaN where no search was
-    possible: a non-finite centre, a window leaving the image, a flat template), ``score`` (L,) the NCC
-    at the peak (-1 there) and ``runner_up`` (L,) the best NCC farther than half a template from the peak
-    (-1 where there is none): a repeated texture shows as a runner-up close to the peak. ``pool``, optional:
+    float32 (s odd; K templates per point, flat ones -- not taken -- skipped); ``radius`` (L,) search
+    half-size in px. Returns ``pixels`` (L, 2) (NaN where no search was possible: a non-finite centre, a
+    window leaving the image, a flat template), ``score`` (L,) the NCC at the peak (-1 there) and
+    ``runner_up`` (L,) the best NCC farther than half a template from the peak (-1 where there is none): a
+    repeated texture shows as a runner-up close to the peak. ``pool``, optional:
     the points are split between two of its threads (OpenCV releases the GIL; the result is the same)."""
     n = len(centers)
     out = np.full((n, 2), np.nan)
