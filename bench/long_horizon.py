@@ -31,7 +31,11 @@ counted). Scored per frame, after its timing (scoring is not timed):
   When the frame carries ``landmarks`` (the landmark layer's diagnostics) its ``reassociated``
   count is summed and printed too;
 * the Cramér–Rao median (``_crlb``) at the true points of the published ids for N frames with
-  the scene's measured temporal correlation.
+  the scene's measured temporal correlation;
+* printed, not targets: the median of the per-frame medians over frames 250-350 and over the last
+  tenth (one frame's median moves with which points happen to be published then), and at frame 300
+  and at the end the share of the published points still young (n_frames <= 5) with the median
+  error of those and of the others (rough water: the young share is what sets the median).
 
 Targets (issue 15; window frames scale with ``--frames``: early 50-150 and late 500-600 of 600):
 ``paper``: median_age_fraction_end >= 0.8, err600_over_crlb <= 1.3, err16_over_err600 >= 3,
@@ -263,7 +267,9 @@ def _min_pooled_coverage(scores: list[FrameScore], bucket: str) -> float:
 
 
 def summarise(scene: str, scores: list[FrameScore], scorer: Scorer, crlb: dict[int, float],
-              crlb_own: float, stats: dict[str, float]) -> tuple[dict[str, float], dict[str, tuple]]:
+              crlb_own: float, stats: dict[str, float],
+              split: dict[int, tuple[np.ndarray, np.ndarray]] | None = None
+              ) -> tuple[dict[str, float], dict[str, tuple]]:
     n = scores[-1].frame
     end = scores[-1]
     m: dict[str, float] = dict(stats)
@@ -284,6 +290,17 @@ def summarise(scene: str, scores: list[FrameScore], scorer: Scorer, crlb: dict[i
     for f, c in sorted(crlb.items()):
         m[f'crlb{f}'] = c
     m['err_end'] = end.median_relative
+    # one frame's median moves with which points happen to be published then: the median over a window is steadier
+    for lo, hi in ((250, 350), (round(0.9 * n), n)):
+        rows = _window(scores, lo, hi)
+        if rows:
+            m[f'err_median_{lo}_{hi}'] = float(np.nanmedian([s.median_relative for s in rows]))
+    # what a frame's median is made of: the published points still young (n_frames <= 5) and the others
+    for f, (frames, rel) in sorted((split or {}).items()):
+        young = frames <= BUCKETS['n3_5'][1]
+        m[f'young_share_at_{f}'] = float(young.mean()) if len(rel) else float('nan')
+        m[f'err{f}_young'] = float(np.median(rel[young])) if young.any() else float('nan')
+        m[f'err{f}_older'] = float(np.median(rel[~young])) if (~young).any() else float('nan')
     m['crlb_end'] = crlb.get(n, float('nan'))
     m['err_over_crlb'] = m['err_end'] / m['crlb_end']
     m['err_over_crlb_own_n'] = end.median_relative / crlb_own if crlb_own > 0 else float('nan')
@@ -385,8 +402,11 @@ def run_scene(scene: str, frames: int, size: tuple[int, int] | None, workers: in
     snapshots = sorted({f for f in (1, 3, 5, 10, 16, 30, 60, 100, 150, 200, 300, 400, 500, 600, frames)
                         if f <= frames})
     crlb: dict[int, float] = {}
+    split: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def snapshot(k: int, score: FrameScore, scorer: Scorer) -> None:
+        if k in (300, frames):
+            split[k] = (scorer.final['n_frames'].copy(), scorer.final['relative'].copy())
         if k in snapshots and len(scorer.final['true']):
             pts = scorer.final['true']
             crlb[k] = float(np.median(crlb_median_error(truth.scenario, pts, sigma, rho, k)
@@ -401,7 +421,7 @@ def run_scene(scene: str, frames: int, size: tuple[int, int] | None, workers: in
     stats = {'sigma_px_left_x': float(np.sqrt(sigma[0, 0, 0])), 'sigma_px_left_y': float(np.sqrt(sigma[0, 1, 1])),
              'sigma_px_right_x': float(np.sqrt(sigma[1, 0, 0])), 'sigma_px_right_y': float(np.sqrt(sigma[1, 1, 1])),
              'lag1': float(rho[1]), 'lag1_prior_set': float('distortion.lag1' in BY_NAME)}
-    metrics, targets = summarise(scene, scores, scorer, crlb, crlb_own, stats)
+    metrics, targets = summarise(scene, scores, scorer, crlb, crlb_own, stats, split)
     plot(scene, scores, crlb)
     print(f'{scene}: frame, published, with truth, median rel error, coverage, median age, ms, RSS MB')
     step = max(1, frames // 20)
