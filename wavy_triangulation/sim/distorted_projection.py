@@ -39,14 +39,15 @@ def project_through_surface(camera: RefractiveCamera, surface: HeightField, t: f
     u = flat.pixels.copy()
     valid = flat.valid.copy()
     step_norm = np.full(pts.shape[:-1], np.inf)
+    # the residual and its four central-difference neighbours in one trace (the tracer's per-call cost, not the
+    # points, dominates for the few points a truth query asks about)
+    offsets = np.array([[0.0, 0.0], [_STEP_PX, 0.0], [-_STEP_PX, 0.0], [0.0, _STEP_PX], [0.0, -_STEP_PX]])
+    offsets = offsets.reshape((5,) + (1,) * (pts.ndim - 1) + (2,))
+    many = np.broadcast_to(pts, (5,) + pts.shape)
     for _ in range(max_iterations):
-        r0 = _residual(camera, surface, t, u, pts)
-        jac = np.empty(pts.shape[:-1] + (2, 2))
-        for k in range(2):
-            e = np.zeros(2)
-            e[k] = _STEP_PX
-            jac[..., :, k] = (_residual(camera, surface, t, u + e, pts) - _residual(camera, surface, t, u - e, pts)) \
-                / (2 * _STEP_PX)
+        r = _residual(camera, surface, t, u[None] + offsets, many)
+        r0 = r[0]
+        jac = np.stack([r[1] - r[2], r[3] - r[4]], axis=-1) / (2 * _STEP_PX)
         ok = np.isfinite(r0).all(axis=-1) & np.isfinite(jac).all(axis=(-2, -1))
         safe = np.where(ok[..., None, None], jac, np.eye(2))
         step = solve2(safe, np.where(ok[..., None], r0, 0.0)[..., None])[..., 0]
