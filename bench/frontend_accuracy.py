@@ -9,7 +9,9 @@ in bench/out/cache):
 * tracking error: each live track's pixel against the true distorted pixel of the point it
   was born on (``sim.distorted_projection``), median and 95th percentile;
 * loss detection: every 5 frames a tenth of the live tracks are made to jump 10-20 px in
-  one view (what a silent LK failure does); the share aborted within 2 frames.
+  one view (what a silent LK failure does); the share aborted within 2 frames, and the share
+  aborted or back within 2 px of their true pixel in every view by then (the front end's
+  template search where a lost track must be, ``FrontEndParams.rescue``, may put one back).
 Real (``../shared/external/through_water``): track survival and forward-backward error on
 the CMU sequences (``vision.through_water``, the front end's tracker settings); on the
 checkerboard the corner tracks must survive half the sequence with a median
@@ -63,6 +65,7 @@ def simulated(params: FrontEndParams = FrontEndParams()) -> dict[str, float]:
     rng = np.random.default_rng(0)
     truth: dict[int, list[np.ndarray]] = {}
     errors, births_ok, jumped, lost_at, alive, timing = [], [], {}, {}, [], []
+    healed: set[int] = set()
     for f in range(FRAMES):
         if f in JUMP_FRAMES and len(fe.ids):
             k = rng.choice(len(fe.ids), size=max(1, len(fe.ids) // 10), replace=False)
@@ -85,6 +88,14 @@ def simulated(params: FrontEndParams = FrontEndParams()) -> dict[str, float]:
             births_ok.append(np.linalg.norm(pts[0] - pts[1], axis=1) < 0.02)
             for j, i in enumerate(out.ids[rows]):
                 truth[int(i)] = [pts[0][j], pts[1][j]]
+        back = np.array([jumped.get(int(i), -9) == f - 1 and int(i) in truth for i in out.ids], bool)
+        if back.any():  # a jumped track still alive the frame after: on its own point again?
+            t = sc.frame_time(f)
+            off = np.zeros(int(back.sum()))
+            for v, cam in enumerate(sc.cameras):
+                px, ok = project_through_surface(cam, sc.surface, t, np.array([truth[int(i)][v] for i in out.ids[back]]))
+                off = np.maximum(off, np.where(ok, np.linalg.norm(out.pixels[back, v] - px, axis=1), np.inf))
+            healed.update(int(i) for i in out.ids[back][off < 2.0])
         old = np.array([int(i) not in jumped and int(i) in truth and int(i) not in out.born for i in out.ids], bool)
         if old.any():
             t = sc.frame_time(f)
@@ -102,6 +113,8 @@ def simulated(params: FrontEndParams = FrontEndParams()) -> dict[str, float]:
             'tracking_error_median_px': float(np.median(err)), 'tracking_error_p95_px': float(np.percentile(err, 95)),
             'tracking_samples': float(err.size), 'jumps_injected': float(len(jumped)),
             'jump_abort_within_2_frames': len(detected) / max(len(jumped), 1),
+            'jump_healed_within_2_frames': len(healed - set(detected)) / max(len(jumped), 1),
+            'jump_aborted_or_healed_within_2_frames': len(set(detected) | healed) / max(len(jumped), 1),
             'tracks_alive_mean': float(np.mean(alive[5:])),
             'losses_per_frame': (len(lost_at) - len([i for i in jumped if i in lost_at])) / FRAMES,
             'matching_ms_per_frame': float(np.mean([t.get('matching', 0.0) for t in timing])),
@@ -163,7 +176,7 @@ def main() -> None:
     targets = {'match_precision': (metrics['match_precision'], '>=', 0.98),
                'tracking_error_median_px': (metrics['tracking_error_median_px'], '<=', 1.0),
                'tracking_error_p95_px': (metrics['tracking_error_p95_px'], '<=', 3.0),
-               'jump_abort_within_2_frames': (metrics['jump_abort_within_2_frames'], '>=', 0.95)}
+               'jump_aborted_or_healed_within_2_frames': (metrics['jump_aborted_or_healed_within_2_frames'], '>=', 0.95)}
     if 'checkerboard_median_survival' in metrics:
         targets['checkerboard_median_survival'] = (metrics['checkerboard_median_survival'], '>=', 0.5)
         targets['checkerboard_fb_median_px'] = (metrics['checkerboard_fb_median_px'], '<=', 1.0)

@@ -46,7 +46,7 @@ from .settings.table import default
 from .vision.front_end import FrontEnd, FrontEndParams
 from .vision.local_distortion import LocalDistortion
 from .vision.lk_tracker import ncc, sample_patches
-from .vision.redetect import search
+from .vision.redetect import search, warped
 
 
 @dataclass(frozen=True)
@@ -67,10 +67,13 @@ class PipelineParams:
     redetect_sigmas: float = 3.0    # search half-size: this many sigma of distortion plus the estimate's spread
     redetect_ncc: float = 0.8       # smallest NCC of the found patch, in every view
     # ... and by this much above any other peak in the window (unambiguous). With the landmarks' several looks
-    # (landmark_table) 0.1 is as safe as 0.2 was with the birth template alone: wrong re-associations 0.22 % on
+    # (landmark_table) 0.1 was as safe as 0.2 with the birth template alone: wrong re-associations 0.22 % on
     # the paper scene (0.05: 1.4 %), and the rough scene's error at frame 300 fell from 9 % to 4.7 % (with the
-    # shared distortion removed as well: 1.8 %)
-    redetect_margin: float = 0.1
+    # shared distortion removed as well: 1.8 %). The birth template is also searched for under 8 affine warps
+    # this strong (vision.redetect.warped; 0: not): twice the re-detections on the rough scene, where
+    # refraction shears a patch by tens of percent, with the margin at 0.08
+    redetect_margin: float = 0.08
+    redetect_warp: float = 0.2
     # a birth where a lost landmark must be, looking like it, is withdrawn (one id per point) only while that
     # landmark's re-detection has failed fewer times than this: in strong distortion (sigma ~15 px) it mostly
     # fails, and withdrawing every birth there lost more points than it kept apart (rough scene: 12 000
@@ -93,6 +96,8 @@ class PipelineParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f'PipelineParams.{name} must be > 0 s, got {v!r}')
+        if not 0.0 <= self.redetect_warp < 1.0:
+            raise ValueError(f'PipelineParams.redetect_warp must be in [0, 1), got {self.redetect_warp!r}')
 
 
 _BATCH_NAMES = frozenset(c.name for c in BATCH_COLUMNS)
@@ -514,6 +519,9 @@ class Pipeline:
         centre, cov = self._expected(flat, spread, fields)
         looks = self.landmarks.appearance(sel)
         tpl = looks[:, :, 0]  # the birth templates (a found landmark's new track keeps them)
+        if p.redetect_warp > 0:
+            bank = [warped(tpl[:, v], p.redetect_warp) for v in range(tpl.shape[1])]
+            looks = np.concatenate([looks, np.stack(bank, axis=1)], axis=2)
         views = len(self.models)
         px = np.full((len(sel), views, 2), np.nan)
         score = np.full((len(sel), views), -1.0)
@@ -580,7 +588,7 @@ class Pipeline:
             return self._unchanged(stamp, problems, out.timings_ms)
         self._last_measured = stamp
         t1 = time.perf_counter()
-        counts = LandmarkCounts()
+        counts = LandmarkCounts(rescued=out.rescued)
         # a mass loss is of established tracks (past probation): births that fail young are the check working
         established = len(out.ids) - int(self.landmarks.on_probation(self.landmarks.of_tracks(out.ids),
                                                                      self.params.min_frames).sum())

@@ -167,9 +167,9 @@ def test_the_defaults_are_the_tables() -> None:
 
 def test_counts_as_diagnostic_values() -> None:
     c = LandmarkCounts(live=3, stale=2, dormant=1, born=4, reassociated=1, redetected=2, evicted=5, rejected=1,
-                       lost={'fb': 2, 'stereo': 3}, median_age_s=1.234)
+                       lost={'fb': 2, 'stereo': 3}, rescued=7, median_age_s=1.234)
     assert c.lost_total == 5
     assert c.as_values() == {'landmarks_live': 3, 'landmarks_stale': 2, 'landmarks_dormant': 1, 'landmarks_born': 4,
                              'landmarks_reassociated': 1, 'landmarks_redetected': 2, 'landmarks_withdrawn': 0, 'landmarks_evicted': 5,
-                             'landmarks_rejected': 1, 'tracks_lost': 5, 'lost_fb': 2, 'lost_stereo': 3,
+                             'landmarks_rejected': 1, 'tracks_lost': 5, 'tracks_rescued': 7, 'lost_fb': 2, 'lost_stereo': 3,
                              'landmark_median_age_s': '1.23'}

@@ -80,11 +80,15 @@ def test_ids_are_unique_and_stable(run: list) -> None:
     assert len(set(born.tolist())) == len(born)
 
 
-def test_a_track_that_jumps_to_another_point_is_aborted(pool: tuple[list, list]) -> None:
+def test_a_track_that_jumps_to_another_point_is_aborted_or_found_again(pool: tuple[list, list]) -> None:
+    """A silent 15 px LK jump in one view: the track is aborted, or the template search where the point must be
+    (FrontEndParams.rescue) brings it back onto its own point -- never kept on the other one. The truth is the
+    same front end run without the jump (deterministic: same ids, same pixels)."""
     cams, frames = pool
-    fe = _front(cams)
+    fe, ref = _front(cams), _front(cams)
     for f in frames[:6]:
         fe.process(f.images)
+        ref.process(f.images)
     rng = np.random.default_rng(0)
     victims = rng.choice(len(fe.ids), size=min(30, len(fe.ids)), replace=False)
     angle = rng.uniform(0, 2 * np.pi, len(victims))
@@ -93,7 +97,14 @@ def test_a_track_that_jumps_to_another_point_is_aborted(pool: tuple[list, list])
     lost = set()
     for f in frames[6:8]:
         lost |= set(fe.process(f.images).lost.tolist())
-    assert np.isin(jumped, list(lost)).mean() >= 0.9
+        ref.process(f.images)
+    kept = jumped[~np.isin(jumped, list(lost))]
+    assert np.isin(kept, ref.ids).all()
+    off = np.linalg.norm(fe.pixels[np.searchsorted(fe.ids, kept)] - ref.pixels[np.searchsorted(ref.ids, kept)],
+                         axis=-1).max(axis=1)
+    healed = int((off < 2.0).sum())
+    assert len(jumped) == 30 and len(jumped) - len(kept) + healed >= 27, \
+        f'{len(jumped) - len(kept)} aborted, {healed} back on their point, {len(kept) - healed} kept off it: {off}'
 
 
 def test_bad_frames_create_or_move_nothing_and_are_reported(pool: tuple[list, list]) -> None:
@@ -228,3 +239,26 @@ def test_the_right_view_is_measured_from_the_left_not_frozen_at_the_birth_match(
         assert bias < 0.3, bias
     else:  # (0.70 px measured: the check that the test sees the bias at all)
         assert bias > 0.45, bias
+
+
+def test_tracks_lk_cannot_follow_are_found_again_where_they_must_be(pool: tuple[list, list]) -> None:
+    """LK cannot follow any track in the left view (its previous image made flat: no gradient): without the
+    rescue every track is lost; with it (FrontEndParams.rescue) the birth-template search around each
+    track's prediction finds most again, at the pixels of the same front end run on the untouched frames."""
+    cams, frames = pool
+    models = [DistortionModel(covariance=np.diag([9.0, 6.0]))] * 2
+    fe, off, ref = (FrontEnd(cams, models, FrontEndParams(spawn_every=4, rescue=r)) for r in (True, False, True))
+    for f in frames[:6]:
+        for x in (fe, off, ref):
+            x.process(f.images)
+    for x in (fe, off):
+        x._previous[0] = np.full_like(x._previous[0], 128)
+    n, n_off = len(ref.ids), len(off.ids)
+    assert np.array_equal(fe.ids, ref.ids)
+    out, out_off, out_ref = (x.follow(frames[6].images) for x in (fe, off, ref))
+    assert n >= 100 and len(out_off.lost) == n_off >= 100 and len(off.ids) == 0
+    assert out.rescued >= 0.7 * n and len(fe.ids) >= 0.7 * n, (out.rescued, len(fe.ids), n)
+    assert np.isin(fe.ids, ref.ids).all()
+    err = np.linalg.norm(fe.pixels - ref.pixels[np.searchsorted(ref.ids, fe.ids)], axis=-1)
+    assert np.median(err[:, 0]) < 0.3 and np.percentile(err[:, 0], 95) < 1.0, np.percentile(err[:, 0], [50, 95])
+    assert out_ref.rescued <= 0.05 * n  # where LK can follow, it is LK that does

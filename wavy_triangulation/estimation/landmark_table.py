@@ -86,7 +86,7 @@ class LandmarkCounts:
     ``dormant`` (kept for re-association), ``born`` (new landmarks), ``reassociated`` (born tracks that
     continued a landmark), ``redetected`` (lost landmarks found again at their prediction), ``withdrawn`` (births where a lost
     landmark must be: not started), ``evicted``, ``rejected`` (births aborted on probation), ``lost`` (tracks lost,
-    by reason name), ``median_age_s`` of the published landmarks (since their first measurement),
+    by reason name), ``rescued`` (tracks LK lost that the front end's template search found in the same frame), ``median_age_s`` of the published landmarks (since their first measurement),
     ``mass_loss`` (more than ``mass_loss_fraction`` of the live tracks lost in this frame)."""
 
     live: int = 0
@@ -99,6 +99,7 @@ class LandmarkCounts:
     evicted: int = 0
     rejected: int = 0
     lost: dict[str, int] = field(default_factory=dict)
+    rescued: int = 0
     median_age_s: float = 0.0
     mass_loss: bool = False
 
@@ -113,6 +114,7 @@ class LandmarkCounts:
                                                                  'rejected')}
         out = {f'landmarks_{k}': v for k, v in out.items()}
         out['tracks_lost'] = self.lost_total
+        out['tracks_rescued'] = self.rescued
         out.update({f'lost_{k}': v for k, v in sorted(self.lost.items())})
         out['landmark_median_age_s'] = f'{self.median_age_s:.2f}'
         return out

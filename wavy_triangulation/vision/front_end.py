@@ -5,7 +5,9 @@ Each frame (one grey image per view):
 1. every image is checked (``frame_check``); a frame with a bad view moves no
    track and births none; the problem is reported and all state is kept;
 2. every live track is followed in every view by pyramidal LK with
-   forward-backward checks (``lk_tracker``), then measured: aligned to its birth
+   forward-backward checks (``lk_tracker``); one LK loses is searched for by its birth
+   template, also under affine warps, around LK's start (``_rescue``, ``redetect.search``);
+   then every track is measured: aligned to its birth
    template in every view (no drift) and, in every view after the first, matched
    afresh from the first view's patch (no frozen birth-match bias); the appearance
    check is against the birth template where the alignment left it;
@@ -51,10 +53,13 @@ from .lk_tracker import (AlignmentOperator, Reason, TrackerParams, align, extrac
                          refine_to_templates, refresh_templates, sample_patches, track)
 from .bounded_distortion import BoundedDistortionParams
 from .feature_matching import FeatureParams
+from .redetect import search, warped
 from .stereo_matcher import StereoMatcher, StereoMatcherParams, StereoMatches
 
 STEREO = 100  # loss reason code beyond lk_tracker.Reason: the views no longer agree on one 3D point
 CROSS_VIEW = 101  # ... the views' patches do not look alike over the track's frames: not one point
+# LK's own failures, which a template search where the point must be may undo (FrontEnd._rescue)
+RESCUED_REASONS = (int(Reason.LOST_FLOW), int(Reason.FB), int(Reason.APPEARANCE), int(Reason.STEP))
 REASON_NAMES = {**{int(r): r.name.lower() for r in Reason}, STEREO: 'stereo', CROSS_VIEW: 'cross_view'}
 
 # Per-track state, one row per live track in increasing id order (births append); sizes: 'views' V,
@@ -122,6 +127,22 @@ class FrontEndParams:
     # LK from the last frame drifts (its errors add up, ~1 px per landmark on the sigma ~7 px scene): the
     # pixel is then aligned to the track's birth template (lk_tracker.refine_to_templates), at most this far
     anchor_shift_px: float = 3.0
+    # a track LK loses in a view (lost flow, forward-backward, appearance, step) is searched for there
+    # (vision.redetect.search) by its birth template and that template under affine warps this strong
+    # (rescue_warp: refraction deforms a patch every frame), around LK's start x_flat + lag1 (x(t-1) - x_flat),
+    # within rescue_sigmas x its innovation sigma, sigma sqrt(1 - lag1^2), each position's NCC less
+    # rescue_prior x d2 / 2 (d2: its squared distance from the start in innovation sigmas: a wrong peak lies
+    # farther out, median 2.1 sigma against 1.1 for the true one). Found (that score >= rescue_ncc and
+    # rescue_margin above any other peak there, inside the window and a local maximum of the NCC) it goes on
+    # to the alignment, appearance, cross-view and stereo checks of an LK result. On the rough scene
+    # (sigma ~15 px) LK loses ~20 % of the tracks a frame, two thirds from a correct pixel; the search finds
+    # a third of those, and 4 % of its finds are wrong before the stereo check
+    rescue: bool = True
+    rescue_sigmas: float = 3.0
+    rescue_ncc: float = 0.7
+    rescue_margin: float = 0.1
+    rescue_warp: float = 0.3
+    rescue_prior: float = 0.02
     # births matched in a background thread and adopted a few frames later (the live node: keeps the
     # matcher's ~100 ms off the frame that triggers it); off = every frame deterministic (replay)
     async_births: bool = False
@@ -158,7 +179,11 @@ class FrontEndParams:
                 raise ValueError(f'FrontEndParams.{name} must be in [0, 1], got {getattr(self, name)!r}')
         if not 0.0 <= self.lag1 < 1.0:
             raise ValueError(f'FrontEndParams.lag1 must be in [0, 1), got {self.lag1!r}')
-        for name in ('stereo_chi2', 'stereo_chi2_two_frames', 'step_sigmas', 'fb_sigmas'):
+        for name, lo, hi in (('rescue_ncc', -1.0, 1.0), ('rescue_margin', 0.0, 2.0), ('rescue_warp', 0.0, 0.99),
+                             ('rescue_prior', 0.0, 1.0)):
+            if not lo <= getattr(self, name) <= hi:
+                raise ValueError(f'FrontEndParams.{name} must be in [{lo}, {hi}], got {getattr(self, name)!r}')
+        for name in ('stereo_chi2', 'stereo_chi2_two_frames', 'step_sigmas', 'fb_sigmas', 'rescue_sigmas'):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f'FrontEndParams.{name} must be positive, got {v!r}')
@@ -184,6 +209,7 @@ class FrontEndFrame:
     measured: bool = True
     templates: np.ndarray | None = None
     lost_templates: np.ndarray | None = None
+    rescued: int = 0  # tracks LK lost this frame that the template search where they must be found (rescue)
 
 
 class FrontEnd:
@@ -201,6 +227,7 @@ class FrontEnd:
         self._precision = np.stack([np.linalg.inv(m.covariance) for m in models])  # (V, 2, 2)
         self._sigma_max = np.array([np.sqrt(np.linalg.eigvalsh(m.covariance).max()) for m in models])
         self._lost_templates: np.ndarray | None = None
+        self._rescued = 0  # tracks of the last frame LK lost and the template search found (_rescue)
         self._checker = FrameChecker(len(cameras), params.frame_check)
         self._next_id = int(first_id)  # a rebuilt front end continues the ids: they are never reused
         self._sizes = [(c.lens.width, c.lens.height) for c in cameras]
@@ -300,7 +327,9 @@ class FrontEnd:
         if problems:
             return self._report(empty, empty, [], problems, timings, measured=False)
         lost, reasons = self._track(images, timings)
-        return self._report(empty, lost, reasons, problems, timings)
+        out = self._report(empty, lost, reasons, problems, timings)
+        out.rescued = self._rescued
+        return out
 
     def births(self, images: Sequence[np.ndarray], tracked: FrontEndFrame) -> FrontEndFrame:
         """The second half of :meth:`process`: birth new tracks in the cells no live track covers, after
@@ -315,6 +344,7 @@ class FrontEnd:
     def _track(self, images: Sequence[np.ndarray], timings: dict[str, float]) -> tuple[np.ndarray, list[str]]:
         t0 = time.perf_counter()
         n = len(self.ids)
+        self._rescued = 0
         if n == 0 or self._previous is None:
             timings['tracking'] = 0.0
             return np.zeros(0, np.int64), []
@@ -327,11 +357,17 @@ class FrontEnd:
             results = list(self._pool.map(lambda job: track(*job), self._track_jobs(images)))
         tr = self._tracks
         patches = np.empty_like(tr.patches)
+        view_ok = np.ones((n, len(images)), bool)
         for v, res in enumerate(results):
             new[:, v] = res.points
             patches[:, v] = res.patches if res.patches is not None else 0.0
+            view_ok[:, v] = res.ok
             reason = np.where((reason == 0) & ~res.ok, res.reason.astype(np.int64), reason)
-        # the appearance against the birth template, where the alignment to it left the track
+        back = self._rescue(images, new, patches, view_ok, np.isin(reason, RESCUED_REASONS)) \
+            if self.params.rescue else np.zeros(n, bool)
+        reason[back] = 0
+        self._rescued = int(back.sum())
+        # the appearance against the birth template, where the alignment to it left the track (rescued ones too)
         low = self._anchor(images, new, reason == 0) < self.params.tracker.min_template_ncc
         if self.params.cross_view:
             self._cross_view(images, new, reason == 0)
@@ -367,6 +403,38 @@ class FrontEnd:
             self._refine(np.arange(len(tr)))
         timings['stereo'] = 1e3 * (time.perf_counter() - t0)
         return lost, names
+
+    def _rescue(self, images: Sequence[np.ndarray], new: np.ndarray, patches: np.ndarray, view_ok: np.ndarray,
+                rows: np.ndarray) -> np.ndarray:
+        """Search the ``rows`` (N,) LK failed on by their birth templates where LK started (FrontEndParams:
+        rescue), in the views it failed in (``view_ok`` (N, V)): a view is searched only while every view
+        before it was found. Found pixels go into ``new`` (N, V, 2), their patches into ``patches`` (N, V, s,
+        s). Returns (N,) bool: the rows found in every view LK failed in."""
+        idx = np.flatnonzero(rows & (~view_ok & self._tracks.align_ok).any(axis=1))
+        found = np.zeros(len(new), bool)
+        if not len(idx):
+            return found
+        tr, p = self._tracks, self.params
+        prev, flat = tr.pixels[idx], tr.flat[idx]
+        guess = np.where(np.isfinite(flat), flat + p.lag1 * (prev - flat), prev)
+        good = np.ones(len(idx), bool)
+        for v, img in enumerate(images):
+            todo = np.flatnonzero(good & ~view_ok[idx, v])
+            if not len(todo):
+                continue
+            radius = np.full(len(todo), p.rescue_sigmas * self._sigma_max[v] * np.sqrt(1.0 - p.lag1 ** 2))
+            tpl = tr.templates[idx[todo], v]
+            if p.rescue_warp > 0:
+                tpl = np.concatenate([tpl[:, None], warped(tpl, p.rescue_warp)], axis=1)
+            px, score, runner = search(img, guess[todo, v], tpl, radius, prior_sigma=radius / p.rescue_sigmas,
+                                       prior_weight=p.rescue_prior, interior=True, pool=self._pool)
+            hit = np.isfinite(px).all(axis=1) & (score >= p.rescue_ncc) & (score - runner >= p.rescue_margin)
+            good[todo[~hit]] = False
+            rows_v = idx[todo[hit]]
+            new[rows_v, v] = px[hit]
+            patches[rows_v, v] = sample_patches(img, px[hit], p.tracker.patch_size)
+        found[idx[good]] = True
+        return found
 
     def _anchor(self, images: Sequence[np.ndarray], pixels: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Align ``pixels`` (N, V, 2) (in place) at ``rows`` (N,) to the tracks' birth templates, every view;
@@ -654,5 +722,6 @@ class FrontEnd:
         lost_tpl, self._lost_templates = self._lost_templates, None
         if lost_tpl is None or len(lost_tpl) != len(lost):  # (births(): set from the tracked frame)
             lost_tpl = np.zeros((len(lost),) + self._tracks.templates.shape[1:], np.float32)
-        return FrontEndFrame(self._index, self.ids.copy(), self.pixels.copy(), born, lost, reasons, problems,
-                             timings, measured, self._tracks.templates.copy(), lost_tpl)
+        return FrontEndFrame(index=self._index, ids=self.ids.copy(), pixels=self.pixels.copy(), born=born, lost=lost,
+                             lost_reasons=reasons, problems=problems, timings_ms=timings, measured=measured,
+                             templates=self._tracks.templates.copy(), lost_templates=lost_tpl)

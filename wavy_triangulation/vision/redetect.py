@@ -12,6 +12,7 @@ template and view, for a bounded number of points per frame (the caller's budget
 from __future__ import annotations
 
 from concurrent.futures import Executor
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -25,8 +26,53 @@ def _parabola(left: np.ndarray, centre: np.ndarray, right: np.ndarray) -> np.nda
     return np.clip(off, -0.5, 0.5)
 
 
+# the unit stretches and shears of one axis, each way: (row, column) of the 2x2 warp entry, sign
+_UNIT_WARPS = tuple((i, k, g) for i, k in ((0, 0), (1, 1), (0, 1), (1, 0)) for g in (1.0, -1.0))
+
+
+@lru_cache(maxsize=8)
+def _warp_matrices(size: int, amount: float) -> np.ndarray:
+    """(8, s*s, s*s) float32: row p of matrix j samples a patch (raveled, x fastest) bilinearly at
+    ``c + W_j (x_p - c)``, ``W_j = I + amount E_j``, the border replicated (coordinates clamped)."""
+    c = (size - 1) / 2.0
+    ys, xs = np.mgrid[0:size, 0:size]
+    offsets = np.stack([xs.ravel(), ys.ravel()], axis=1) - c  # (P, 2) as (x, y)
+    rows = np.arange(size * size)
+    out = np.zeros((len(_UNIT_WARPS), size * size, size * size), np.float32)
+    for j, (i, k, sign) in enumerate(_UNIT_WARPS):
+        w = np.eye(2)
+        w[i, k] += sign * amount
+        src = np.clip(offsets @ w.T + c, 0.0, size - 1.0)
+        lo = np.minimum(np.floor(src).astype(int), size - 2)
+        f = src - lo
+        for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1)):
+            weight = (f[:, 0] if dx else 1 - f[:, 0]) * (f[:, 1] if dy else 1 - f[:, 1])
+            np.add.at(out[j], (rows, (lo[:, 1] + dy) * size + lo[:, 0] + dx), weight)
+    return out
+
+
+def warped(templates: np.ndarray, amount: float) -> np.ndarray:
+    """``templates`` (L, s, s) under the eight affine warps ``W = I + amount E`` about the patch centre, ``E`` a
+    unit stretch or shear of one axis (x, y, x by y, y by x, each way): (L, 8, s, s) float32, ``out(x) =
+    T(c + W (x - c))`` bilinear, the border replicated.
+
+    Refraction stretches and shears a patch by the spatial derivative of the distortion field, tens of
+    percent in rough water (sigma ~15 px), differently every frame, which no single template tolerates: a
+    point's birth template matched its true patch with NCC >= 0.7 in 36-52 % of the frames LK lost it, the
+    best of it and these warps (amount 0.35) in 64-78 %."""
+    tpl = np.asarray(templates, np.float32)
+    if tpl.ndim != 3 or tpl.shape[1] != tpl.shape[2]:
+        raise ValueError(f'templates must have shape (L, s, s), got {tpl.shape}')
+    if not np.isfinite(amount) or not 0.0 <= amount < 1.0:
+        raise ValueError(f'the warp amount must be in [0, 1), got {amount!r}')
+    n, s = tpl.shape[0], tpl.shape[-1]
+    m = _warp_matrices(s, float(amount))
+    return (tpl.reshape(n, s * s) @ m.reshape(-1, s * s).T).reshape(n, len(_UNIT_WARPS), s, s)
+
+
 def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius: np.ndarray, *,
-           pool: Executor | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+           pool: Executor | None = None, prior_sigma: np.ndarray | None = None, prior_weight: float = 0.0,
+           interior: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Best NCC match of each template near its centre.
 
     ``image`` (H, W) uint8; ``centers`` (L, 2) predicted pixels (x, y); ``templates`` (L, s, s) or (L, K, s, s)
@@ -35,7 +81,13 @@ def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius
     window leaving the image, a flat template), ``score`` (L,) the NCC at the peak (-1 there) and
     ``runner_up`` (L,) the best NCC farther than half a template from the peak (-1 where there is none): a
     repeated texture shows as a runner-up close to the peak. ``pool``, optional:
-    the points are split between two of its threads (OpenCV releases the GIL; the result is the same)."""
+    the points are split between two of its threads (OpenCV releases the GIL; the result is the same).
+
+    ``prior_sigma`` (L,) px and ``prior_weight`` w > 0: the peak is that of ``NCC - w d2 / 2`` instead, ``d2``
+    the squared distance from the centre in units of ``prior_sigma`` (a Gaussian prior on where the point
+    is, for a caller that knows it well), and ``score``, ``runner_up`` are of that response; the sub-pixel
+    step stays on the NCC. ``interior``: a peak on the window's edge (the best match may lie outside), or one
+    that is not a local maximum of the NCC itself, is no match (NaN, -1)."""
     n = len(centers)
     out = np.full((n, 2), np.nan)
     score = np.full(n, -1.0)
@@ -66,11 +118,19 @@ def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius
             return
         window = img[y0:y1, x0:x1]
         maps = [cv2.matchTemplate(window, t, cv2.TM_CCOEFF_NORMED) for t in bank[k][usable[k]]]
-        res = maps[0] if len(maps) == 1 else np.maximum.reduce(maps)
+        res = raw = maps[0] if len(maps) == 1 else np.maximum.reduce(maps)
+        if prior_weight > 0 and prior_sigma is not None:
+            gx = (x0 + half + np.arange(res.shape[1]) - c[0]) / prior_sigma[k]
+            gy = (y0 + half + np.arange(res.shape[0]) - c[1]) / prior_sigma[k]
+            res = res - np.float32(0.5 * prior_weight) * (gy[:, None] ** 2 + gx[None] ** 2).astype(np.float32)
         _, best, _, (bx, by) = cv2.minMaxLoc(res)
+        if interior and (bx in (0, res.shape[1] - 1) or by in (0, res.shape[0] - 1)):
+            return
         rr = np.clip(np.arange(by - 1, by + 2), 0, res.shape[0] - 1)
         cc = np.clip(np.arange(bx - 1, bx + 2), 0, res.shape[1] - 1)
-        around[k] = res[np.ix_(rr, cc)]
+        around[k] = raw[np.ix_(rr, cc)]
+        if interior and around[k, 1, 1] < around[k].max():  # on the NCC's slope, held there by the prior
+            return
         out[k] = (x0 + half + bx, y0 + half + by)
         edge_lo[k] = (x0 + half, y0 + half)
         edge_hi[k] = (x0 + half + res.shape[1] - 1, y0 + half + res.shape[0] - 1)
