@@ -46,7 +46,7 @@ from .settings.table import default
 from .vision.front_end import FrontEnd, FrontEndParams
 from .vision.local_distortion import LocalDistortion
 from .vision.lk_tracker import ncc, sample_patches
-from .vision.redetect import search, warped
+from .vision.redetect import search, taken, warped
 
 
 @dataclass(frozen=True)
@@ -460,8 +460,7 @@ class Pipeline:
         a = np.broadcast_to(patches[:, :, None], looks.shape).reshape(-1, *looks.shape[3:])
         b = looks.reshape(-1, *looks.shape[3:])
         score = ncc(a, b).reshape(k, views, n)
-        flat = looks.reshape(k, views, n, int(np.prod(looks.shape[3:]))).std(axis=-1) < 1e-3
-        return np.where(flat, -1.0, score).max(axis=2)
+        return np.where(taken(looks), score, -1.0).max(axis=2)
 
     def _forget_searches(self, ids: np.ndarray | None = None) -> None:
         """Drop the re-detection bookkeeping (last try, failures) of landmarks ``ids`` (default: all)."""

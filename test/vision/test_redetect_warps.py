@@ -104,3 +104,12 @@ def test_interior_refuses_a_best_match_outside_the_window() -> None:
     # what is still found is a local maximum of the texture's own NCC inside the window: never the edge
     assert far.mean() < 0.3 and (np.abs(px[far, 0] - outside[far, 0]) < 6.0).all()
     assert (score[~far] == -1.0).all()
+
+
+def test_only_textured_templates_count_as_taken() -> None:
+    from wavy_triangulation.vision.redetect import taken
+    bank = np.zeros((2, 3, 11, 11), np.float32)  # two points, three looks each, none taken
+    bank[0, 1] = _texture(6)[:11, :11]
+    bank[1, 2] = 7.0  # flat: no NCC possible
+    assert taken(bank).tolist() == [[False, True, False], [False, False, False]]
+    assert taken(np.zeros((0, 2, 3, 11, 11), np.float32)).shape == (0, 2, 3)

@@ -18,6 +18,13 @@ import cv2
 import numpy as np
 
 
+def taken(templates: np.ndarray) -> np.ndarray:
+    """Mask (...,) over templates (..., s, s): which carry texture (a look not taken yet is all zero, and a
+    flat patch has no NCC)."""
+    t = np.asarray(templates)
+    return t.reshape(t.shape[:-2] + (t.shape[-2] * t.shape[-1],)).std(axis=-1) >= 1e-3
+
+
 def _parabola(left: np.ndarray, centre: np.ndarray, right: np.ndarray) -> np.ndarray:
     """Offsets (K,) in [-0.5, 0.5] of the vertex of the parabola through (-1, left), (0, centre), (1, right)."""
     den = left - 2.0 * centre + right
@@ -99,7 +106,7 @@ def search(image: np.ndarray, centers: np.ndarray, templates: np.ndarray, radius
     half = s // 2
     h, w = image.shape
     img = image.astype(np.float32) if image.dtype != np.float32 else image
-    usable = bank.reshape(n, bank.shape[1], -1).std(axis=2) >= 1e-3  # (L, K)
+    usable = taken(bank)  # (L, K)
     textured = usable.any(axis=1)
     around = np.zeros((n, 3, 3), np.float32)  # the score around each peak, for the sub-pixel step
     edge_lo, edge_hi = np.full((n, 2), -np.inf), np.full((n, 2), np.inf)
