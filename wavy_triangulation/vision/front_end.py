@@ -136,7 +136,7 @@ class FrontEndParams:
     # rescue_margin above any other peak there, inside the window and a local maximum of the NCC) it goes on
     # to the alignment, appearance, cross-view and stereo checks of an LK result. On the rough scene
     # (sigma ~15 px) LK loses ~20 % of the tracks a frame, two thirds from a correct pixel; the search finds
-    # a third of those, and 4 % of its finds are wrong before the stereo check
+    # a third of those (9 % of its peaks lay elsewhere, before the interior, alignment and stereo checks)
     rescue: bool = True
     rescue_sigmas: float = 3.0
     rescue_ncc: float = 0.7
