@@ -86,7 +86,8 @@ class LandmarkCounts:
     ``dormant`` (kept for re-association), ``born`` (new landmarks), ``reassociated`` (born tracks that
     continued a landmark), ``redetected`` (lost landmarks found again at their prediction), ``withdrawn`` (births where a lost
     landmark must be: not started), ``evicted``, ``rejected`` (births aborted on probation), ``lost`` (tracks lost,
-    by reason name), ``rescued`` (tracks LK lost that the front end's template search found in the same frame), ``median_age_s`` of the published landmarks (since their first measurement),
+    by reason name), ``rescued`` (tracks LK lost that the front end's template search found in the same
+    frame), ``median_age_s`` of the published landmarks (since their first measurement),
     ``mass_loss`` (more than ``mass_loss_fraction`` of the live tracks lost in this frame)."""
 
     live: int = 0

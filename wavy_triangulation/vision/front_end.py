@@ -415,8 +415,7 @@ class FrontEnd:
         if not len(idx):
             return found
         tr, p = self._tracks, self.params
-        prev, flat = tr.pixels[idx], tr.flat[idx]
-        guess = np.where(np.isfinite(flat), flat + p.lag1 * (prev - flat), prev)
+        guess = self._prediction()[idx]
         good = np.ones(len(idx), bool)
         for v, img in enumerate(images):
             todo = np.flatnonzero(good & ~view_ok[idx, v])
@@ -492,15 +491,21 @@ class FrontEnd:
                                                      jobs), start=1):
             pixels[idx[ok], v] = pts[ok]
 
+    def _prediction(self) -> np.ndarray:
+        """E[x(t) | x(t-1)] (N, V, 2) for the live tracks: a static point under AR(1) distortion about x_flat,
+        ``x_flat + lag1 (x(t-1) - x_flat)``; the last pixel where there is no estimate yet."""
+        tr = self._tracks
+        return np.where(np.isfinite(tr.flat), tr.flat + self.params.lag1 * (tr.pixels - tr.flat), tr.pixels)
+
     def _track_jobs(self, images: Sequence[np.ndarray]) -> list[tuple]:
         tr, p = self._tracks, self.params
         jobs = []
+        prediction = self._prediction() if p.predict else None
         for v, img in enumerate(images):
             guess, limit = None, None
             fb = max(p.tracker.fb_threshold_px, p.fb_sigmas * self._sigma_max[v])
-            if p.predict:
-                # E[x(t) | x(t-1)] for a static point under AR(1) distortion about x_flat (NaN: no estimate yet)
-                guess = tr.flat[:, v] + p.lag1 * (tr.pixels[:, v] - tr.flat[:, v])
+            if prediction is not None:
+                guess = prediction[:, v]
                 limit = max(p.tracker.max_step_px, p.step_sigmas * self._sigma_max[v])
             # (no template check in LK: it is made after the alignment, _anchor)
             jobs.append((self._previous[v], img, tr.pixels[:, v], p.tracker, None, tr.patches[:, v],
