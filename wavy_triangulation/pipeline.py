@@ -33,6 +33,7 @@ from functools import cached_property
 import numpy as np
 from scipy.stats import chi2
 
+from .frames.pose_buffer import RigPose
 from .frames.stereo_frame import StereoFrame
 from .errors import GeometryError
 from .estimation.track_accumulator import BATCH_COLUMNS, AccumulatorConfig, TrackAccumulator, TrackBatch
@@ -127,6 +128,7 @@ class FrameEstimates:
     measured: bool = True   # this frame's pixels were added to the estimates
     skipped: bool = False   # the frame was dropped (duplicate or out-of-order stamp): nothing to publish
     landmarks: LandmarkCounts = field(default_factory=LandmarkCounts)
+    pose: RigPose | None = None  # the rig's pose in the world used for this frame (a pose source; its first camera's)
 
     @classmethod
     def empty(cls, stamp_ns: int, problems: list[str] | None = None) -> 'FrameEstimates':
