@@ -12,6 +12,7 @@ import yaml
 
 from wavy_triangulation.errors import ParameterError
 from wavy_triangulation.frames.pairing import ApproximateTimePairer
+from wavy_triangulation.frames.pose_buffer import PoseBufferParams
 from wavy_triangulation.pipeline import PipelineParams
 from wavy_triangulation.settings.parameter_file import read_parameter_file
 from wavy_triangulation.settings.settings import load_settings, parameter_names, settings_from_dotted
@@ -89,6 +90,13 @@ def test_groups_are_read_from_the_file_values() -> None:
     ('cameras', ['left', 'water'], "parameter cameras: 'water' cannot be a camera name"),
     ('frame_id', 3, 'parameter frame_id must be a string, got 3'),
     ('time_jump', 0.005, 'parameter time_jump = 0.005 is out of range [0.05, 3600.0]'),
+    ('pose_source', 'gps', "parameter pose_source must be one of none, imu, odometry, got 'gps'"),
+    ('odom_topic', 'rig odom', "parameter odom_topic = 'rig odom' is not a valid topic name"),
+    ('imu.rpy', [0.0, 0.1], 'parameter imu.rpy must have 3 numbers, got 2'),
+    ('imu.use_yaw', 'no', "parameter imu.use_yaw must be true or false, got 'no'"),
+    ('pose.max_age', 0.0, 'parameter pose.max_age = 0.0 is out of range (0.0, 10.0]'),
+    ('pose.max_gap', 20.0, 'parameter pose.max_gap = 20.0 is out of range (0.0, 10.0]'),
+    ('cameras', ['left', 'imu'], "parameter cameras: 'imu' cannot be a camera name"),
 ])
 def test_a_bad_value_is_one_line_naming_the_parameter(key: str, value: object, message: str) -> None:
     params = copy.deepcopy(_params())
@@ -112,6 +120,53 @@ def test_rules_between_parameters() -> None:
     s = settings_from_dotted({'cameras': ['left', 'right'], 'left.position': [0.0, 0.0, 0.0],
                               'right.position': [0.2, 0.0, 0.0], 'water.index': 1.34})
     assert s.rig.cameras[0].housing.indices == (1.34,) and s.rig.cameras[0].housing.distances == ()
+
+
+def test_a_pose_source_gives_its_params_and_the_outputs_the_world_frame() -> None:
+    static = load_settings(POOL)
+    assert static.pose is None and static.frame_id == 'rig' and static.imu_topic is None
+    assert static.odom_topic is None and static.pose_topics == {'imu_topic': None, 'odom_topic': None}
+    s = settings_from_dotted({**_params(), 'pose_source': 'odometry', 'pose.max_age': 0.05, 'pose.jump_m': 2,
+                              'imu.rpy': [0.1, 0.0, 0.0]})
+    assert s.pose is not None and s.pose.source == 'odometry' and s.pose.world_frame_id == 'odom'
+    assert s.frame_id == 'odom'  # output_frame_id empty: the world frame
+    assert s.pose.buffer == PoseBufferParams(max_age_s=0.05, max_gap_s=0.5, jump_m=2.0, jump_rad=0.35)
+    assert s.pose.imu_rpy == (0.1, 0.0, 0.0) and s.pose.use_yaw
+    assert s.odom_topic == '/rig/odom' and s.imu_topic is None
+    assert s.pose_topics == {'imu_topic': None, 'odom_topic': '/rig/odom'}
+    assert settings_from_dotted({**_params(), 'pose_source': 'odometry', 'output_frame_id': 'map',
+                                 'world_frame_id': 'map'}).frame_id == 'map'
+    # pose_source imu reads the IMU whether or not use_imu
+    s = settings_from_dotted({**_params(), 'pose_source': 'imu', 'use_imu': False, 'imu.use_yaw': False})
+    assert s.pose.source == 'imu' and not s.pose.use_yaw and s.imu_topic == '/rig/imu'
+    assert s.pose_topics == {'imu_topic': '/rig/imu', 'odom_topic': None}
+    assert settings_from_dotted({**_params(), 'use_imu': True}).imu_topic == '/rig/imu'
+    # the defaults of the pose buffer are the table's
+    assert PoseBufferParams() == PoseBufferParams(*(BY_NAME[f'pose.{k}'].default
+                                                    for k in ('max_age', 'max_gap', 'jump_m', 'jump_rad')))
+
+
+@pytest.mark.parametrize(('extra', 'message'), [
+    ({'world_frame_id': 'rig'}, r"^parameter world_frame_id \('rig'\) must differ from frame_id with pose_source "
+                                'odometry'),
+    ({'world_frame_id': ''}, '^parameter world_frame_id is empty: pose_source odometry needs the world frame$'),
+    ({'output_frame_id': 'rig'}, "^parameter output_frame_id = 'rig' names the rig body frame, but with "
+                                 'pose_source odometry the outputs are in the world frame'),
+])
+def test_the_frame_rules_of_a_pose_source(extra: dict, message: str) -> None:
+    with pytest.raises(ParameterError, match=message):
+        settings_from_dotted({**_params(), 'pose_source': 'odometry', **extra})
+    settings_from_dotted({**_params(), **extra})  # without a pose source the world frame is not used
+
+
+def test_with_odometry_the_surface_height_is_a_world_z() -> None:
+    """A rig 5 m under the world's origin: its cameras are above the parameter's z, which is no error."""
+    params = {**_params(), 'water.surface_height': -5.0}
+    with pytest.raises(ParameterError, match='at or above the water surface'):
+        settings_from_dotted(params)
+    with pytest.raises(ParameterError, match='at or above the water surface'):
+        settings_from_dotted({**params, 'pose_source': 'imu'})  # the world origin: the rig at rest
+    assert settings_from_dotted({**params, 'pose_source': 'odometry'}).rig.water.surface_height == -5.0
 
 
 @pytest.mark.parametrize(('key', 'message'), [

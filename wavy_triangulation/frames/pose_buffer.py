@@ -25,18 +25,20 @@ import numpy as np
 
 from ..errors import GeometryError
 from ..geometry.rotations import quaternion_to_matrix, slerp, unit_quaternion
+from ..settings.table import default
 
 _NS = 1e-9
 
 
 @dataclass(frozen=True)
 class PoseBufferParams:
-    """Limits of :class:`PoseBuffer` (module docstring; validated on construction)."""
+    """Limits of :class:`PoseBuffer` (module docstring; validated on construction). The defaults are the
+    settings table's ``pose.max_age``, ``pose.max_gap``, ``pose.jump_m``, ``pose.jump_rad``."""
 
-    max_age_s: float = 0.1
-    max_gap_s: float = 0.5
-    jump_m: float = 0.5
-    jump_rad: float = 0.35
+    max_age_s: float = default('pose.max_age')
+    max_gap_s: float = default('pose.max_gap')
+    jump_m: float = default('pose.jump_m')
+    jump_rad: float = default('pose.jump_rad')
     horizon_s: float = 10.0
 
     def __post_init__(self) -> None:

@@ -4,7 +4,9 @@ outputs and the node's own (no ROS).
 :func:`settings_from_dotted` checks every value against :mod:`.table` (type, range, choices,
 topic names, array lengths), refuses names the table does not have (naming the closest one),
 applies the rules between parameters (``time_jump`` > ``slop``, every camera below the water
-surface, every housing ending with the water index, a distortion model that can be built) and
+surface (but with ``pose_source`` odometry, where ``water.surface_height`` is a world z), every
+housing ending with the water index, a distortion model that can be built, with a pose source a
+world frame other than the rig's and outputs not labelled as the rig's) and
 builds :class:`Settings`. :func:`load_settings` does the same for a parameter file. Every
 problem is a :class:`~wavy_triangulation.errors.ParameterError` of one line naming the
 parameter, worded the same for every reader (``replay``, ``run``, the node, ...).
@@ -24,6 +26,8 @@ import numpy as np
 
 from ..errors import GeometryError, ParameterError
 from ..estimation.distortion_model import DistortionModel
+from ..frames.pose_buffer import PoseBufferParams
+from ..frames.rig_pose_source import PoseSourceParams
 from ..geometry import FlatPortHousing
 from ..pipeline import PipelineParams
 from ..rig import CameraConfig, RigConfig, WaterConfig
@@ -52,11 +56,14 @@ class InputSettings:
     use_pressure: bool
     imu_topic: str
     use_imu: bool
+    pose_source: str  # none, imu or odometry
+    odom_topic: str
 
 
 @dataclass(frozen=True)
 class OutputSettings:
-    """How the outputs look (``output_frame_id`` empty: the rig's ``frame_id``)."""
+    """How the outputs look (``output_frame_id`` empty: the world frame with a pose source, else the rig's
+    ``frame_id``: :attr:`Settings.frame_id`)."""
 
     output_frame_id: str
     box_color_scale: float
@@ -73,7 +80,8 @@ class NodeSettings:
 
 @dataclass(frozen=True)
 class Settings:
-    """Everything a parameter file configures, validated. ``values``: the validated dotted values
+    """Everything a parameter file configures, validated. ``pose``: where the rig's pose in the world
+    comes from (None: ``pose_source`` none, a static rig). ``values``: the validated dotted values
     (defaults filled in; a parameter whose default depends on others is there only when given)."""
 
     rig: RigConfig
@@ -83,16 +91,37 @@ class Settings:
     outputs: OutputSettings
     node: NodeSettings
     values: Mapping[str, Any]
+    pose: PoseSourceParams | None = None
 
     @property
     def frame_id(self) -> str:
-        """The frame of the outputs: ``output_frame_id``, or the rig's ``frame_id`` when empty."""
-        return self.outputs.output_frame_id or self.rig.frame_id
+        """The frame of the outputs: ``output_frame_id``; when empty, ``world_frame_id`` with a pose source
+        (the estimates are in the world frame) and the rig's ``frame_id`` without."""
+        if self.outputs.output_frame_id:
+            return self.outputs.output_frame_id
+        return self.pose.world_frame_id if self.pose is not None else self.rig.frame_id
 
     @property
     def pressure_topic(self) -> str | None:
         """The pressure topic to read, None when ``use_pressure`` is false."""
         return self.inputs.pressure_topic if self.inputs.use_pressure else None
+
+    @property
+    def imu_topic(self) -> str | None:
+        """The Imu topic to subscribe to: with ``use_imu`` (diagnostics) or ``pose_source`` imu, else None."""
+        return self.inputs.imu_topic if self.inputs.use_imu or self.inputs.pose_source == 'imu' else None
+
+    @property
+    def odom_topic(self) -> str | None:
+        """The Odometry topic to subscribe to with ``pose_source`` odometry, else None."""
+        return self.inputs.odom_topic if self.inputs.pose_source == 'odometry' else None
+
+    @property
+    def pose_topics(self) -> dict[str, str | None]:
+        """What a bag reader reads for the pose: ``imu_topic`` with ``pose_source`` imu, ``odom_topic`` with
+        odometry (the others None), as keyword arguments of ``FrameAssembler`` / ``stereo_frames``."""
+        source = self.inputs.pose_source
+        return {'imu_topic': self.inputs.imu_topic if source == 'imu' else None, 'odom_topic': self.odom_topic}
 
 
 _WANT = {Kind.DOUBLE: 'a number', Kind.INTEGER: 'an integer', Kind.BOOL: 'true or false', Kind.STRING: 'a string',
@@ -223,7 +252,8 @@ def _rig(values: Mapping[str, Any]) -> RigConfig:
         except ParameterError as exc:  # DistortionModel's own checks (not positive definite, ...)
             raise ParameterError(f'parameters {p}distortion.covariance / distortion.*: {exc}') from None
         position = np.asarray(values[p + 'position'], dtype=np.float64)
-        if position[2] >= water.surface_height:
+        # with odometry the parameter is a world z, which the rig frame's positions cannot be held against
+        if values['pose_source'] != 'odometry' and position[2] >= water.surface_height:
             raise ParameterError(f'parameter {p}position is at or above the water surface '
                                  f'(z={position[2]} >= water.surface_height={water.surface_height})')
         cameras.append(CameraConfig(name=cam, camera_info_topic=values[p + 'camera_info_topic'],
@@ -235,6 +265,27 @@ def _rig(values: Mapping[str, Any]) -> RigConfig:
 
 def _seconds_to_ns(seconds: float) -> int:
     return int(round(seconds * 1e9))
+
+
+def _pose(values: Mapping[str, Any]) -> PoseSourceParams | None:
+    """The pose source of ``pose_source`` (None: none), with the rules between the frames' names."""
+    source = values['pose_source']
+    if source == 'none':
+        return None
+    world, rig, out = values['world_frame_id'], values['frame_id'], values['output_frame_id']
+    if not world:
+        raise ParameterError(f'parameter world_frame_id is empty: pose_source {source} needs the world frame')
+    if world == rig:
+        raise ParameterError(f'parameter world_frame_id ({world!r}) must differ from frame_id with pose_source '
+                             f'{source}: the world frame and the rig body frame are two frames')
+    if out == rig:
+        raise ParameterError(f'parameter output_frame_id = {out!r} names the rig body frame, but with pose_source '
+                             f'{source} the outputs are in the world frame: leave it empty (world_frame_id '
+                             f'{world!r}) or name the world frame')
+    buffer = PoseBufferParams(max_age_s=values['pose.max_age'], max_gap_s=values['pose.max_gap'],
+                              jump_m=values['pose.jump_m'], jump_rad=values['pose.jump_rad'])
+    return PoseSourceParams(source=source, world_frame_id=world, imu_rpy=tuple(values['imu.rpy']),
+                            use_yaw=values['imu.use_yaw'], buffer=buffer)
 
 
 def settings_from_dotted(dotted: Mapping[str, Any]) -> Settings:
@@ -265,10 +316,10 @@ def settings_from_dotted(dotted: Mapping[str, Any]) -> Settings:
         pairing=PairingSettings(slop_ns=_seconds_to_ns(values['slop']), queue_size=values['queue_size'],
                                 jump_ns=_seconds_to_ns(values['time_jump'])),
         inputs=InputSettings(**{n: values[n] for n in (
-            'image_transport', 'pressure_topic', 'use_pressure', 'imu_topic', 'use_imu')}),
+            'image_transport', 'pressure_topic', 'use_pressure', 'imu_topic', 'use_imu', 'pose_source', 'odom_topic')}),
         outputs=OutputSettings(**{n: values[n] for n in ('output_frame_id', 'box_color_scale', 'diagnostics_period')}),
         node=NodeSettings(processing_queue=values['processing_queue'], warn_period=values['warn_period']),
-        values=MappingProxyType(values))
+        values=MappingProxyType(values), pose=_pose(values))
 
 
 def load_settings(path: str | Path, *, node_name: str | None = None) -> Settings:

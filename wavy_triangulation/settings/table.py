@@ -36,6 +36,7 @@ class Group(enum.Enum):
     INPUTS = 'inputs'
     OUTPUTS = 'outputs'
     NODE = 'node'
+    POSE = 'pose'
 
 
 class Change(enum.Enum):
@@ -71,8 +72,8 @@ class Parameter:
     @property
     def on_change(self) -> Change:
         """What a running node does when this parameter changes: an input's topic or switch needs a
-        restart (the subscriptions), pairing, outputs and the node's own are applied at once, the rig
-        and the pipeline rebuild the pipeline."""
+        restart (the subscriptions), pairing, outputs and the node's own are applied at once, the rig,
+        the pipeline and the pose (the world frame, the IMU's mounting) rebuild the pipeline."""
         if self.change is not None:
             return self.change
         if self.topic or self.group is Group.INPUTS:
@@ -98,22 +99,26 @@ class Parameter:
         return self.default
 
 
-_R, _C, _P, _Q, _I, _O, _N = (Group.RIG, Group.CAMERA, Group.PIPELINE, Group.PAIRING, Group.INPUTS,
-                              Group.OUTPUTS, Group.NODE)
+_R, _C, _P, _Q, _I, _O, _N, _W = (Group.RIG, Group.CAMERA, Group.PIPELINE, Group.PAIRING, Group.INPUTS,
+                                  Group.OUTPUTS, Group.NODE, Group.POSE)
 _D, _INT, _B, _S, _DA, _SA = (Kind.DOUBLE, Kind.INTEGER, Kind.BOOL, Kind.STRING, Kind.DOUBLE_ARRAY,
                               Kind.STRING_ARRAY)
 
 PARAMETERS: tuple[Parameter, ...] = (
     # the rig: frame, water, distortion model, cameras
-    Parameter('frame_id', _R, _S, 'rig', 'gravity-aligned rig frame (+z to the zenith) of the outputs'),
+    Parameter('frame_id', _R, _S, 'rig', "the rig's body frame (the cameras' poses are in it; Odometry's "
+              "child_frame_id), gravity-aligned (+z to the zenith) when the rig is level; the outputs' frame "
+              'without a pose source'),
     Parameter('water.index', _R, _D, 1.333, 'refractive index of the water', low=1.0, high=2.0),
     Parameter('water.air_index', _R, _D, 1.0, 'refractive index of the air', low=1.0, high=2.0),
-    Parameter('water.surface_height', _R, _D, 0.15, 'z of the flat water surface in the rig frame (replaced by '
-              'the pressure sensor when use_pressure)', 'm', -100.0, 100.0),
+    Parameter('water.surface_height', _R, _D, 0.15, 'z of the flat water surface: in the rig frame without a pose '
+              'source, in the world frame with one (pose_source imu: the world origin is the rig origin at rest); '
+              'replaced by the pressure sensor when use_pressure, except with pose_source imu (the pressure then '
+              "gives the rig's heave)", 'm', -100.0, 100.0),
     Parameter('water.density', _R, _D, 1000.0, 'water density, for pressure -> depth', 'kg/m^3', 500.0, 2000.0),
     Parameter('water.atmospheric_pressure', _R, _D, 101325.0, 'air pressure at the surface', 'Pa', 0.0, 2e5),
-    Parameter('water.pressure_sensor_z', _R, _D, 0.0, 'z of the pressure sensor in the rig frame', 'm',
-              -100.0, 100.0),
+    Parameter('water.pressure_sensor_z', _R, _D, 0.0, 'z of the pressure sensor in the rig frame (the sensor is '
+              'at (0, 0, z))', 'm', -100.0, 100.0),
     Parameter('distortion.kind', _R, _S, 'mixture', 'distortion model: Gaussian (eq. 13) or mixture (eq. 40)',
               choices=('gaussian', 'mixture')),
     Parameter('distortion.alpha', _R, _D, 0.98, 'core weight of the mixture', low=0.0, high=1.0, low_open=True),
@@ -171,11 +176,33 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter('pressure_topic', _I, _S, '/rig/pressure', 'sensor_msgs/FluidPressure (absolute) -> water height',
               topic=True),
     Parameter('use_pressure', _I, _B, True, 'take the water-surface height from the pressure sensor'),
-    Parameter('imu_topic', _I, _S, '/rig/imu', 'sensor_msgs/Imu -> rig attitude (reported in diagnostics)',
-              topic=True),
-    Parameter('use_imu', _I, _B, False, 'subscribe to the IMU and report the rig attitude'),
+    Parameter('imu_topic', _I, _S, '/rig/imu', 'sensor_msgs/Imu -> rig attitude (reported in diagnostics with '
+              "use_imu; the rig's pose with pose_source imu)", topic=True),
+    Parameter('use_imu', _I, _B, False, 'subscribe to the IMU and report the rig attitude in diagnostics'),
+    # the rig's pose in the world (frames/rig_pose_source.py)
+    Parameter('pose_source', _W, _S, 'none', "where the rig's pose in the world frame comes from: none (a static "
+              'rig, outputs in frame_id), imu (attitude from imu_topic, heave from the pressure with use_pressure) '
+              'or odometry (odom_topic)', choices=('none', 'imu', 'odometry'), change=Change.RESTART),
+    Parameter('odom_topic', _W, _S, '/rig/odom', "nav_msgs/Odometry -> the rig's pose in world_frame_id "
+              '(pose_source odometry)', topic=True),
+    Parameter('world_frame_id', _W, _S, 'odom', 'gravity-aligned world frame (+z to the zenith) of the rig pose '
+              "and, with a pose source, of the outputs; Odometry's header.frame_id must be it"),
+    Parameter('imu.rpy', _W, _DA, [0.0, 0.0, 0.0], 'IMU mounting in the rig frame: R_rig_imu = Rz(yaw) Ry(pitch) '
+              "Rx(roll); the rig's attitude is R_world_imu R_rig_imu^T (pose_source imu)", 'rad', length=3),
+    Parameter('imu.use_yaw', _W, _B, True, "take the IMU's heading (false: roll and pitch only, for an IMU without "
+              'a trustworthy heading)'),
+    Parameter('pose.max_age', _W, _D, 0.1, 'a frame after the newest pose sample takes it up to this long after it '
+              '(later: no pose, the frame is not measured)', 's', 0.0, 10.0, low_open=True, change=Change.LIVE),
+    Parameter('pose.max_gap', _W, _D, 0.5, 'pose samples further apart than this around a frame give it no pose '
+              '(the source dropped out)', 's', 0.0, 10.0, low_open=True, change=Change.LIVE),
+    Parameter('pose.jump_m', _W, _D, 0.5, 'a step of the rig position between consecutive pose samples larger '
+              'than this is a discontinuity (odometry reset): new landmarks from there', 'm', 0.0, 1000.0,
+              low_open=True, change=Change.LIVE),
+    Parameter('pose.jump_rad', _W, _D, 0.35, 'a turn of the rig between consecutive pose samples larger than this is '
+              'a discontinuity: new landmarks from there', 'rad', 0.0, 3.15, low_open=True, change=Change.LIVE),
     # outputs
-    Parameter('output_frame_id', _O, _S, '', 'frame_id of the outputs (empty: frame_id)'),
+    Parameter('output_frame_id', _O, _S, '', 'frame_id of the outputs (empty: world_frame_id with a pose source, '
+              'else frame_id)'),
     Parameter('box_color_scale', _O, _D, 0.2, 'box side drawn fully red in the MarkerArray', 'm', 1e-3, 10.0),
     Parameter('diagnostics_period', _O, _D, 1.0, 'time between /diagnostics messages (the node)', 's',
               0.05, 60.0),
