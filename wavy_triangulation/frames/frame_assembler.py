@@ -3,8 +3,10 @@
 In: per camera of the rig (``view``, rig order) its images -- sensor_msgs/Image or
 CompressedImage (decoded here, :mod:`~wavy_triangulation.frames.image_decode`) or pixels
 already decoded -- and its CameraInfo; the water pressure in Pa (FluidPressure -> water
-height, unless pressure is disabled); the Imu (the rig's attitude, kept for the caller).
-Messages are duck-typed (rclpy, rosbags or test doubles alike).
+height, unless pressure is disabled); the Imu (the rig's attitude, kept for the caller); with a
+pose source (``pose``) the Odometry or the Imu and the pressure give each frame its rig poses
+(:mod:`~wavy_triangulation.frames.rig_pose_source`). Messages are duck-typed (rclpy, rosbags or
+test doubles alike).
 
 Out: :class:`StereoFrame`\\ s, from the ``add_*`` calls. Images are paired across cameras by
 :class:`~wavy_triangulation.frames.pairing.ApproximateTimePairer` (duplicates, reordering,
@@ -14,8 +16,13 @@ and compressed) keeps the first that delivered; the other's are counted
 (``report.other_transport``), not decoded, and said once. Each frame carries the lenses, water height and
 refused CameraInfos current when it comes out. With ``hold_frames`` (a bag) a paired frame is
 held until a message logged after its newest stamp arrives -- a CameraInfo logged at the
-image's own stamp, after it, still belongs to that frame -- and :meth:`FrameAssembler.finish`
-releases the last; without (the live node) each frame comes out as soon as it is paired.
+image's own stamp, after it, still belongs to that frame -- and, with a pose source, until the
+source has a sample at or after that stamp or the log is ``max_age`` past it (so its pose is
+interpolated, not the newest sample held); :meth:`FrameAssembler.finish` releases the last;
+without (the live node) each frame comes out as soon as it is paired.
+
+With a pose source every frame has ``pose_required``, and ``poses`` per camera at its own stamp
+(None: no pose, the line in its problems) and ``surface_height`` the surface's z in the world.
 
 Problems are one line each (:class:`InputProblem`): given ``on_problem``, each goes there as it
 is met (the node warns at once); otherwise each goes into the next frame's ``problems``, and
@@ -26,7 +33,8 @@ as the previous one is said once (``repeated`` for ``on_problem``). ``report``
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections import deque
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -38,24 +46,15 @@ from ..rig import RigConfig, WaterConfig
 from .image_decode import decode_image
 from .imu import attitude_from_imu
 from ..settings.table import default
+from .input_problem import InputProblem, ProblemKind
 from .pairing import DEFAULT_JUMP_NS, DEFAULT_SLOP_NS, ApproximateTimePairer, PairingStats
+from .rig_pose_source import PoseSourceParams, RigPoseSource
 from .stamps import stamp_ns as header_stamp_ns
 from .stereo_frame import StereoFrame
 
-ProblemKind = Literal['image', 'camera_info', 'pressure', 'imu', 'pairing', 'transport']
+__all__ = ['FrameAssembler', 'InputProblem', 'InputReport', 'ProblemKind', 'compressed_topic']
+
 Transport = Literal['raw', 'compressed']
-
-
-@dataclass(frozen=True)
-class InputProblem:
-    """One problem with the input: its ``kind``, the line to report (``text``: what, where, when) and
-    ``reason`` (what was wrong, without where and when: problems of one sort share it)."""
-
-    kind: ProblemKind
-    text: str
-    reason: str
-    camera: str | None = None  # the camera whose image or CameraInfo it was
-    repeated: bool = False     # a CameraInfo refused for the same reason as the previous one
 
 
 @dataclass
@@ -85,20 +84,26 @@ class FrameAssembler:
     """Messages in, paired :class:`StereoFrame` s out (module docstring).
 
     ``slop_ns``, ``queue_size``, ``jump_ns``: the pairing (see ``ApproximateTimePairer``).
-    ``pressure_topic`` None: no water height from pressure (frames carry None). ``imu_topic``
-    names the Imu in counts and problem lines. ``hold_frames``: hold each frame until the log
-    passes its stamp (a bag, which gives ``log_time_ns``) rather than emit it when paired.
+    ``pressure_topic`` None: no water height from pressure (frames carry None). ``imu_topic`` and
+    ``odom_topic`` name the Imu and the Odometry in counts and problem lines (and :attr:`topics`).
+    ``pose``: the rig's pose source (None: a static rig). ``hold_frames``: hold each frame until the
+    log passes its stamp (a bag, which gives ``log_time_ns``) rather than emit it when paired.
     """
 
     def __init__(self, rig: RigConfig, *, hold_frames: bool, slop_ns: int = DEFAULT_SLOP_NS,
                  queue_size: int = default('queue_size'), jump_ns: int = DEFAULT_JUMP_NS,
                  pressure_topic: str | None = default('pressure_topic'),
-                 imu_topic: str | None = None, on_problem: Callable[[InputProblem], None] | None = None,
-                 report: InputReport | None = None) -> None:
+                 imu_topic: str | None = None, odom_topic: str | None = None, pose: PoseSourceParams | None = None,
+                 on_problem: Callable[[InputProblem], None] | None = None, report: InputReport | None = None) -> None:
         self.rig = rig
         self.hold_frames = hold_frames
         self.pressure_topic = pressure_topic
         self.imu_topic = imu_topic
+        self.odom_topic = odom_topic
+        self.pose_source = None if pose is None else RigPoseSource(
+            pose, rig.water, rig_frame_id=rig.frame_id, use_pressure=pressure_topic is not None,
+            odom_topic=odom_topic or 'Odometry', imu_topic=imu_topic or 'Imu',
+            pressure_topic=pressure_topic or 'FluidPressure')
         self.report = report if report is not None else InputReport()
         self._on_problem = on_problem
         cams = rig.cameras
@@ -112,9 +117,8 @@ class FrameAssembler:
         self._refused: dict[str, str] = {}        # camera -> why its latest CameraInfo was refused
         self.surface_height: float | None = None  # from the latest valid pressure reading
         self.attitude: tuple[float, float, float] | None = None  # roll, pitch, yaw of the latest valid Imu
-        # odometry (next): an add_odometry keeping the rig's latest pose, as add_imu keeps its attitude
         self._problems: list[str] = []            # for the next frame (without on_problem)
-        self._held: StereoFrame | None = None
+        self._held: deque[StereoFrame] = deque()  # paired, waiting for the log to pass them (hold_frames)
         self._transport: list[Transport | None] = [None] * len(cams)  # per camera, the first that delivered
         self._routes: dict[str, tuple[str, Any]] = {}
         for view, topics in enumerate(self._image_topics):
@@ -126,6 +130,8 @@ class FrameAssembler:
             self._routes[pressure_topic] = ('pressure', None)
         if imu_topic is not None:
             self._routes[imu_topic] = ('imu', None)
+        if odom_topic is not None:
+            self._routes[odom_topic] = ('odometry', None)
 
     # ------------------------------------------------------------ state
     @property
@@ -146,7 +152,7 @@ class FrameAssembler:
     @property
     def topics(self) -> list[str]:
         """Every topic :meth:`add` takes: each camera's raw and compressed images and CameraInfo, then the
-        pressure and Imu topics (when given)."""
+        pressure, Imu and Odometry topics (when given)."""
         return list(self._routes)
 
     def set_pairing(self, *, slop_ns: int, queue_size: int, jump_ns: int) -> None:
@@ -158,11 +164,20 @@ class FrameAssembler:
         """Convert pressure to water height with ``water`` from the next reading on (a live parameter
         change; the cameras and their topics change on a restart only)."""
         self.rig = dataclasses.replace(self.rig, water=water)
+        if self.pose_source is not None:
+            self.pose_source.set_params(self.pose_source.params, water)
+
+    def set_pose(self, pose: PoseSourceParams | None) -> None:
+        """New pose limits, world frame or IMU mounting from now on (a live parameter change; whether
+        there is a pose source, and which, changes on a restart only)."""
+        src = self.pose_source
+        if src is not None and pose is not None and pose.source == src.params.source:
+            src.set_params(pose, self.rig.water)
 
     def reset(self) -> None:
-        """Forget every image waiting for its partner and the held frame (lenses and water height stay)."""
+        """Forget every image waiting for its partner and the held frames (lenses, water height, poses stay)."""
         self._pairer.reset()
-        self._held = None
+        self._held.clear()
 
     # ------------------------------------------------------------ input
     def add(self, topic: str, message: Any, *, log_time_ns: int | None = None) -> list[StereoFrame]:
@@ -174,7 +189,11 @@ class FrameAssembler:
         if kind == 'camera_info':
             return self.add_camera_info(target, message, log_time_ns=log_time_ns)
         if kind == 'pressure':
-            return self.add_pressure(float(message.fluid_pressure), log_time_ns=log_time_ns)
+            header = getattr(message, 'header', None)
+            return self.add_pressure(float(message.fluid_pressure), log_time_ns=log_time_ns,
+                                     stamp_ns=None if header is None else header_stamp_ns(header))
+        if kind == 'odometry':
+            return self.add_odometry(message, log_time_ns=log_time_ns)
         return self.add_imu(message, log_time_ns=log_time_ns)
 
     def add_image(self, view: int, image: Any, *, transport: Transport = 'raw', stamp_ns: int | None = None,
@@ -210,7 +229,7 @@ class FrameAssembler:
         sets = self._pairer.add(view, stamp, pixels)
         self._pairing_problems()
         for stamps, images in sets:
-            out += self._paired(StereoFrame(stamps, list(images), {}, None, []))
+            out += self._paired(StereoFrame(stamps, list(images), {}, None, []), log_time_ns)
         return out
 
     def add_camera_info(self, camera: str, message: Any, *, log_time_ns: int | None = None) -> list[StereoFrame]:
@@ -234,11 +253,19 @@ class FrameAssembler:
             self._info_keys[camera] = key
         return out
 
-    def add_pressure(self, pressure_pa: float, *, log_time_ns: int | None = None) -> list[StereoFrame]:
+    def add_pressure(self, pressure_pa: float, *, stamp_ns: int | None = None,
+                     log_time_ns: int | None = None) -> list[StereoFrame]:
         """Feed a water pressure reading (Pa): the water height from now on (ignored when pressure is
-        disabled); the frames released."""
+        disabled), and with a pose source the reading at ``stamp_ns`` (its header's); the frames released."""
         if self.pressure_topic is None:
             return []
+        if self.pose_source is not None and stamp_ns is not None:
+            try:
+                self.rig.water.surface_height_from_pressure(float(pressure_pa))
+            except InputError:
+                pass  # said below
+            else:
+                self._problems_of(self.pose_source.add_pressure(stamp_ns, float(pressure_pa)))
         out = self._arrive(self.pressure_topic, log_time_ns)
         try:
             self.surface_height = self.rig.water.surface_height_from_pressure(float(pressure_pa))
@@ -248,19 +275,31 @@ class FrameAssembler:
         return out
 
     def add_imu(self, message: Any, *, log_time_ns: int | None = None) -> list[StereoFrame]:
-        """Feed an Imu: the rig's attitude (:attr:`attitude`) from its orientation; the frames released."""
+        """Feed an Imu: the rig's attitude (:attr:`attitude`) from its orientation, and with pose_source
+        imu the rig's pose sample; the frames released."""
         topic = self.imu_topic or 'Imu'
+        src = self.pose_source
+        if src is not None:
+            self._problems_of(src.add_imu(message))
         out = self._arrive(topic, log_time_ns)
         try:
             self.attitude = attitude_from_imu(message)
-        except InputError as exc:
-            self._problem(InputProblem('imu', f'{topic}: {exc}', str(exc)))
+        except (InputError, AttributeError, TypeError, ValueError) as exc:
+            if src is None or src.params.source != 'imu':  # else the pose source said it
+                reason = str(exc) if isinstance(exc, InputError) else f'not a sensor_msgs/Imu ({exc})'
+                self._problem(InputProblem('imu', f'{topic}: {reason}', reason))
         return out
 
+    def add_odometry(self, message: Any, *, log_time_ns: int | None = None) -> list[StereoFrame]:
+        """Feed an Odometry: with pose_source odometry the rig's pose sample; the frames released."""
+        if self.pose_source is not None:
+            self._problems_of(self.pose_source.add_odometry(message))
+        return self._arrive(self.odom_topic or 'Odometry', log_time_ns)
+
     def release_held(self) -> list[StereoFrame]:
-        """The held frame, complete as it is (the input broke off)."""
-        held, self._held = self._held, None
-        return [self._finish(held)] if held is not None else []
+        """The held frames, complete as they are (the input broke off, or ended)."""
+        held, self._held = list(self._held), deque()
+        return [self._finish(frame) for frame in held]
 
     def finish(self) -> list[StereoFrame]:
         """The end of the input: the held frame; the problems no frame carried go to ``report.problems``."""
@@ -272,24 +311,45 @@ class FrameAssembler:
 
     # ------------------------------------------------------------ inside
     def _arrive(self, topic: str, log_time_ns: int | None) -> list[StereoFrame]:
-        """Count a message; the held frame if the log has moved past its stamps."""
+        """Count a message; the held frames the log has moved past."""
         _count(self.report.messages, topic)
-        if self._held is not None and log_time_ns is not None and log_time_ns > max(self._held.stamps_ns):
-            return self.release_held()
-        return []
+        return self._release(log_time_ns) if self._held and log_time_ns is not None else []
 
-    def _paired(self, frame: StereoFrame) -> list[StereoFrame]:
+    def _paired(self, frame: StereoFrame, log_time_ns: int | None) -> list[StereoFrame]:
         if not self.hold_frames:
             return [self._finish(frame)]
-        out = self.release_held()
-        self._held = frame
+        self._held.append(frame)
+        return self._release(log_time_ns)
+
+    def _release(self, log_time_ns: int | None) -> list[StereoFrame]:
+        """The held frames, oldest first, that the log has passed (a later frame was paired, or a message
+        logged after their newest stamp came) and whose pose can be had (:meth:`_pose_ready`)."""
+        out = []
+        while self._held:
+            newest = max(self._held[0].stamps_ns)
+            passed = len(self._held) > 1 or (log_time_ns is not None and log_time_ns > newest)
+            if not (passed and self._pose_ready(newest, log_time_ns)):
+                break
+            out.append(self._finish(self._held.popleft()))
         return out
 
+    def _pose_ready(self, newest_ns: int, log_time_ns: int | None) -> bool:
+        """No pose source, or it has a sample at or after ``newest_ns``, or the log is ``max_age`` past it
+        (the sample will not come: the frame takes what there is)."""
+        src = self.pose_source
+        if src is None or src.ready(newest_ns):
+            return True
+        return log_time_ns is not None and log_time_ns > newest_ns + int(src.params.buffer.max_age_s * 1e9)
+
     def _finish(self, frame: StereoFrame) -> StereoFrame:
-        """The frame with the current lenses, water height and refused CameraInfos, and the problems met
-        since the previous frame was finished."""
+        """The frame with the current lenses, water height and refused CameraInfos, with a pose source its
+        poses and world water height, and the problems met since the previous frame was finished."""
         frame.lenses, frame.surface_height, frame.lens_problems = dict(self._lenses), self.surface_height, \
             dict(self._refused)
+        if self.pose_source is not None:
+            got = self.pose_source.frame(frame.stamps_ns)
+            frame.pose_required, frame.poses, frame.surface_height = True, got.poses, got.surface_height
+            self._problems_of(got.problems)
         frame.problems, self._problems = self._problems, []
         self.report.frames += 1
         return frame
@@ -299,6 +359,10 @@ class FrameAssembler:
             self._on_problem(problem)
         elif not problem.repeated:
             self._problems.append(problem.text)
+
+    def _problems_of(self, problems: Iterable[InputProblem]) -> None:
+        for problem in problems:
+            self._problem(problem)
 
     def _pairing_problems(self) -> None:
         for line in self._pairer.take_problems():
