@@ -168,6 +168,8 @@ class TrackBatch(ColumnTable):
 class TrackAccumulator:
     """Online estimates for tracks seen by ``cameras`` (module docstring)."""
 
+    EXTRA_COLUMNS: tuple[Column, ...] = ()  # per-track state a subclass adds to STATE_COLUMNS
+
     def __init__(self, cameras: Sequence[RefractiveCamera], models: Sequence[DistortionModel],
                  config: AccumulatorConfig = AccumulatorConfig()) -> None:
         if len(cameras) < 2 or len(models) != len(cameras):
@@ -190,7 +192,8 @@ class TrackAccumulator:
         self._rho = self._prior.copy()
         self._correlation: CorrelationEstimate | None = None
         self._updates = 0
-        self._state = ColumnTable(STATE_COLUMNS, sizes={'views': len(self.cameras), 'window': config.window})
+        self._state = ColumnTable(STATE_COLUMNS + self.EXTRA_COLUMNS,
+                                  sizes={'views': len(self.cameras), 'window': config.window})
         self._allocate(config.capacity)
 
     # ------------------------------------------------------------ storage
@@ -457,12 +460,10 @@ class TrackAccumulator:
         rows = rows[np.isfinite(self._state.points[rows]).all(axis=1)] if len(rows) else rows
         if len(rows) < 1:
             return
-        flat = self._predicted_flat(rows)
         k = self.config.window
         # the ring in time order, oldest first
         order = (self._state.frames[rows, None] + np.arange(k)[None]) % k
-        ring = np.take_along_axis(self._state.ring[rows], order[:, :, None, None], axis=1)
-        d = ring - flat[:, None]
+        d = np.take_along_axis(self._window_residuals(rows), order[:, :, None, None], axis=1)
         ic = self._inv_chol  # lower triangular (V, 2, 2)
         white = np.stack([ic[:, 0, 0] * d[..., 0], ic[:, 1, 0] * d[..., 0] + ic[:, 1, 1] * d[..., 1]], axis=-1)
         seq = white.transpose(0, 2, 1, 3).reshape(-1, k, 2)
@@ -472,6 +473,10 @@ class TrackAccumulator:
         self._correlation = shrunk_autocorrelation(seq, lengths, prior=self._prior, prior_sd=self.config.lag1_sd,
                                                    shape_sd=self.config.shape_sd, mean_removed=removed)
         self._rho = self._correlation.rho
+
+    def _window_residuals(self, rows: np.ndarray) -> np.ndarray:
+        """``x - x_flat(X_hat)`` (M, K, V, 2) of the window's frames, in ring order (NaN: no pixel)."""
+        return self._state.ring[rows] - self._predicted_flat(rows)[:, None]
 
     # ----------------------------------------------------------- results
     def estimates(self, track_ids: Sequence[int] | None = None) -> TrackBatch:

@@ -193,11 +193,47 @@ class RefractiveCamera(ValueEquality):
         n_c, a_c = rot.T @ n, housing.normal
         a_n = float(axis @ n)
         lat_c = a_c - a_n * n_c  # the axis minus its WAI-normal part, camera frame
-        la2 = float(lat_c @ lat_c)
+        return self._project_local(xc, n_c, a_n, lat_c, float(lat_c @ lat_c), iface.offset - float(centre @ n))
+
+    def project_normalized_posed(self, points: np.ndarray, rotations: np.ndarray, centres: np.ndarray,
+                                 offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`project_normalized` of each point through this camera placed at its own pose.
+
+        Args:
+            points: (N, 3) airborne points.
+            rotations: (N, 3, 3) ``R_rig_cam`` per point; centres: (N, 3) ``t_rig_cam`` per point.
+            offsets: (N,) the interface's offset per point (its normal stays ``interface.normal``).
+
+        One call for points seen in different frames of a moving rig (a landmark's frames each
+        had their own camera pose and water height): the same per-component kernel, with the
+        camera-frame normal, axis terms and distance to the WAI as arrays instead of scalars.
+        """
+        x = np.asarray(points, dtype=np.float64)
+        rot = np.asarray(rotations, dtype=np.float64)
+        centre = np.asarray(centres, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != 3 or rot.shape != (len(x), 3, 3) or centre.shape != (len(x), 3) \
+                or np.shape(offsets) != (len(x),):
+            raise ValueError(f'project_normalized_posed: points (N, 3), rotations (N, 3, 3), centres (N, 3) and '
+                             f'offsets (N,), got {x.shape}, {rot.shape}, {centre.shape}, {np.shape(offsets)}')
+        n, a_c = self.interface.normal, self.housing.normal
+        d = x - centre
+        xc = [np.einsum('nj,nj->n', d, rot[:, :, k]) for k in range(3)]
+        n_c = [rot[:, :, k] @ n for k in range(3)]
+        a_n = a_c[0] * n_c[0] + a_c[1] * n_c[1] + a_c[2] * n_c[2]
+        lat_c = [a_c[k] - a_n * n_c[k] for k in range(3)]
+        la2 = lat_c[0] * lat_c[0] + lat_c[1] * lat_c[1] + lat_c[2] * lat_c[2]
+        return self._project_local(xc, n_c, a_n, lat_c, la2, np.asarray(offsets, dtype=np.float64) - centre @ n)
+
+    def _project_local(self, xc: list, n_c, a_n, lat_c, la2, h_c) -> tuple[np.ndarray, np.ndarray]:
+        """The projection kernel in the camera frame (module docstring): points ``xc`` (3 per-component
+        arrays), the WAI normal ``n_c``, ``a_n = A.N``, the axis' lateral part ``lat_c`` and its square
+        ``la2``, the centre's distance below the WAI ``h_c`` -- scalars for one pose, arrays per point
+        for many."""
+        housing, iface = self.housing, self.interface
+        a_c = housing.normal
         xc_n = xc[0] * n_c[0] + xc[1] * n_c[1] + xc[2] * n_c[2]
         a1 = xc[0] * xc[0] + xc[1] * xc[1] + xc[2] * xc[2] - xc_n * xc_n
         a2 = xc[0] * lat_c[0] + xc[1] * lat_c[1] + xc[2] * lat_c[2]
-        h_c = iface.offset - float(centre @ n)
         big_h = xc_n - h_c
         mu_k = housing.outer_index
         # V = C + z_c(p) A moves along the axis, so every distance of the Snell
@@ -299,6 +335,30 @@ class RefractiveCamera(ValueEquality):
         dm_dx = self._normalized_jacobian(m, np.asarray(points, dtype=np.float64))
         jac = du_dm @ dm_dx
         return Projection(pixels, valid, self._in_image(pixels, valid), jac)
+
+    def project_posed(self, points: np.ndarray, rotations: np.ndarray, centres: np.ndarray, offsets: np.ndarray,
+                      *, difference_step_m: float | None = None) -> Projection:
+        """Points (N, 3) -> pixels (N, 2) through this camera placed per point at ``rotations`` (N, 3, 3),
+        ``centres`` (N, 3) with the interface at ``offsets`` (N,) (:meth:`project_normalized_posed`).
+
+        With ``difference_step_m`` also the Jacobian (N, 2, 3) by forward differences of that step,
+        the four point sets projected in one call (as :meth:`project`)."""
+        x = np.asarray(points, dtype=np.float64)
+        if difference_step_m is None:
+            m, valid = self.project_normalized_posed(x, rotations, centres, offsets)
+            pixels = self.lens.normalized_to_pixel(m)
+            return Projection(pixels, valid, self._in_image(pixels, valid))
+        step = float(difference_step_m)
+        if not (np.isfinite(step) and step > 0.0):
+            raise ValueError(f'difference_step_m must be a positive number, got {difference_step_m!r}')
+        stacked = np.concatenate([x, x + [step, 0.0, 0.0], x + [0.0, step, 0.0], x + [0.0, 0.0, step]])
+        four = (lambda a: np.concatenate([np.asarray(a, dtype=np.float64)] * 4))
+        m, ok = self.project_normalized_posed(stacked, four(rotations), four(centres), four(offsets))
+        px = self.lens.normalized_to_pixel(m).reshape(4, len(x), 2)
+        ok = ok.reshape(4, len(x))
+        jac = np.stack([(px[k] - px[0]) / step for k in (1, 2, 3)], axis=-1)
+        jac = np.where(ok.all(axis=0)[:, None, None], jac, np.nan)
+        return Projection(px[0], ok[0], self._in_image(px[0], ok[0]), jac)
 
     def _project_differenced(self, x: np.ndarray, step: float) -> Projection:
         if not (np.isfinite(step) and step > 0.0):

@@ -1,0 +1,292 @@
+"""Running ML estimates of world-fixed points seen by a moving rig (information form, relinearised).
+
+On a static rig every frame of a landmark sees it through the same cameras, so ``x_flat(X)`` is one
+function and S(X) (Alterman eq. 31, 40) is exactly summarised by per-view pixel moments
+(:class:`~.track_accumulator.TrackAccumulator`). On a moving rig frame ``t`` has its own cameras
+(the rig's pose, the water height: the surface tilts in each camera), ``x_flat_t(X)``, and no
+finite pixel statistic summarises ``sum_t r_t^T W_t r_t``. The representation here:
+
+* the last ``window`` frames are kept whole: pixels, the frame's camera poses and water height, and a
+  linearisation ``x_flat_t(X) ~ f_t + J_t (X - x0_t)`` at a point ``x0_t`` near the estimate. Whenever
+  the estimate has moved more than ``relinearize_distance_m`` from a frame's ``x0_t``, that frame is
+  linearised again at the estimate, all such frames of all landmarks in one projection per view
+  (:meth:`RefractiveCamera.project_posed`). Young landmarks, whose estimate still moves by
+  centimetres, are thus always solved on their exact likelihood;
+* a frame leaving the window is folded into the information form ``H += J^T W J``,
+  ``b += J^T W (x - f + J x0)`` (3x3 + 3 per landmark: memory bounded however long it lives), with its
+  last linearisation (within ``relinearize_distance_m`` of the estimate) and, for the mixture, its
+  last IRLS weight. The folded part's error is the curvature of ``x_flat`` over that distance
+  (~300 px/m^2 at 1.5 m: < 0.15 px at 3 cm, and it fades as the estimate converges).
+
+The estimate is the exact minimiser of the folded quadratic plus the window's linearised terms
+(one 3x3 solve); ``H`` is its information, widened for correlated distortion exactly as on the
+static rig (``TrackAccumulator._batch``). The current frame's cameras come with
+:meth:`WorldTrackAccumulator.set_cameras`; predictions (``predicted_pixels``, ``prediction``) are
+through them, each landmark projected once per frame.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from ..column_table import Column
+from ..geometry import RefractiveCamera
+from ..geometry.small_linalg import inv3
+from .distortion_model import DistortionModel
+from .gauss_newton import JACOBIAN_STEP_M, initial_points, project_views
+from .track_accumulator import AccumulatorConfig, TrackAccumulator, TrackBatch
+from .track_estimate import EstimateStatus
+
+_FRESH_ITERATIONS = 6  # Gauss-Newton steps of a landmark's first solve (each relinearises its frames)
+_CONVERGED_M = 1e-4
+# a frame is folded linearised within this share of relinearize_distance_m of the estimate: folded
+# terms stay for good, so their curvature error (~ share^2) must be far below the mature point's own
+_FOLD_SHARE = 1.0
+
+WORLD_COLUMNS = (
+    # the cameras of each window frame: R_world_cam, t_world_cam, the water height
+    Column('slot_R', ('window', 'views', 3, 3), np.float64, 0.0),
+    Column('slot_t', ('window', 'views', 3), np.float64, 0.0),
+    Column('slot_h', ('window', 'views'), np.float64, 0.0),
+    # each window frame's linearisation at slot_x, and its terms J^T W J, J^T W z per view for the
+    # core (P) and tail (T) precisions (z = x - f + J x0; the mixture weighs them by g and 1 - g)
+    Column('slot_x', ('window', 3), np.float64, np.nan),
+    Column('slot_f', ('window', 'views', 2), np.float64, 0.0),
+    Column('slot_J', ('window', 'views', 2, 3), np.float64, 0.0),
+    Column('slot_vis', ('window', 'views'), bool, False),
+    Column('slot_HP', ('window', 'views', 3, 3), np.float64, 0.0),
+    Column('slot_bP', ('window', 'views', 3), np.float64, 0.0),
+    Column('slot_HT', ('window', 'views', 3, 3), np.float64, 0.0),
+    Column('slot_bT', ('window', 'views', 3), np.float64, 0.0),
+    # the frames folded out of the window: information and its right-hand side
+    Column('fold_H', (3, 3), np.float64, 0.0),
+    Column('fold_b', (3,), np.float64, 0.0),
+    Column('lin_frame', (), np.int64, -1),  # the frame of the current-camera linearisation lin_*
+)
+
+
+class WorldTrackAccumulator(TrackAccumulator):
+    """Online estimates of world-fixed points from frames with their own cameras (module docstring).
+
+    Call :meth:`set_cameras` with each frame's world-frame cameras before its :meth:`update`."""
+
+    EXTRA_COLUMNS = WORLD_COLUMNS
+
+    def __init__(self, cameras: Sequence[RefractiveCamera], models: Sequence[DistortionModel],
+                 config: AccumulatorConfig = AccumulatorConfig()) -> None:
+        super().__init__(cameras, models, config)
+        self._frame = 0
+        self._poses = self._pose_arrays(self.cameras)
+
+    @staticmethod
+    def _pose_arrays(cameras: Sequence[RefractiveCamera]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return (np.stack([c.R_rig_cam for c in cameras]), np.stack([c.t_rig_cam for c in cameras]),
+                np.array([c.interface.offset for c in cameras]))
+
+    def set_cameras(self, cameras: Sequence[RefractiveCamera]) -> None:
+        """The cameras (world frame) of the frame about to be added: predictions are through them from now."""
+        if len(cameras) != len(self.cameras):
+            raise ValueError(f'set_cameras: {len(cameras)} cameras for {len(self.cameras)} views')
+        self.cameras = list(cameras)
+        self._poses = self._pose_arrays(self.cameras)
+        self._frame += 1
+
+    # ------------------------------------------------------ linearisations
+    def _current_lin(self, rows: np.ndarray) -> None:
+        """Linearise ``x_flat`` through the current cameras at the estimates of ``rows`` not yet done this frame."""
+        st = self._state
+        due = rows[(st.lin_frame[rows] != self._frame) & np.isfinite(st.points[rows]).all(axis=1)]
+        if not len(due):
+            return
+        flat, jac, vis = project_views(self.cameras, st.points[due], jacobian=True)
+        st.lin_x[due] = st.jac_x[due] = st.points[due]
+        st.lin_f[due], st.lin_J[due], st.lin_vis[due] = np.nan_to_num(flat), np.nan_to_num(jac), vis
+        st.lin_age[due] = 0
+        st.lin_frame[due] = self._frame
+
+    def _relinearize_slots(self, rows: np.ndarray, slots: np.ndarray) -> None:
+        """Linearise window frames (``rows``, ``slots`` pairs) at their landmark's estimate, through the
+        cameras of their own frame (one posed projection per view), and refresh their terms."""
+        if not len(rows):
+            return
+        st = self._state
+        x = st.points[rows]
+        for v, cam in enumerate(self.cameras):
+            proj = cam.project_posed(x, st.slot_R[rows, slots, v], st.slot_t[rows, slots, v],
+                                     st.slot_h[rows, slots, v], difference_step_m=JACOBIAN_STEP_M)
+            st.slot_f[rows, slots, v] = np.nan_to_num(proj.pixels)
+            st.slot_J[rows, slots, v] = np.nan_to_num(proj.jacobian)
+            st.slot_vis[rows, slots, v] = proj.valid & np.isfinite(proj.jacobian).all(axis=(1, 2))
+        st.slot_x[rows, slots] = x
+        self._slot_terms(rows, slots)
+
+    def _slot_terms(self, rows: np.ndarray, slots: np.ndarray) -> None:
+        """``J^T W J`` and ``J^T W z`` per view of window frames, for the core and tail precisions."""
+        st = self._state
+        px = st.ring[rows, slots]  # (n, V, 2)
+        ok = np.isfinite(px).all(axis=-1) & st.slot_vis[rows, slots]
+        jac = st.slot_J[rows, slots] * ok[..., None, None]
+        z = np.where(ok[..., None], np.nan_to_num(px) - st.slot_f[rows, slots], 0.0) \
+            + np.einsum('nvij,nj->nvi', jac, np.nan_to_num(st.slot_x[rows, slots]))
+        for prec, h_col, b_col in ((self._precision, 'slot_HP', 'slot_bP'), (self._tail, 'slot_HT', 'slot_bT')):
+            wj = np.einsum('vab,nvbj->nvaj', prec, jac)
+            getattr(st, h_col)[rows, slots] = np.einsum('nvai,nvaj->nvij', jac, wj)
+            getattr(st, b_col)[rows, slots] = np.einsum('nvaj,nva->nvj', wj, z)
+
+    def _stale_slots(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(row, slot) pairs of window frames linearised farther than ``relinearize_distance_m`` from the
+        estimate (or never)."""
+        st = self._state
+        has = np.isfinite(st.ring[rows]).all(axis=-1).any(axis=-1)  # (M, K)
+        far = ~(np.linalg.norm(st.slot_x[rows] - st.points[rows, None], axis=-1) <= self.config.relinearize_distance_m)
+        r, k = np.nonzero(has & far & np.isfinite(st.points[rows]).all(axis=1)[:, None])
+        return rows[r], k
+
+    # ---------------------------------------------------------- the solve
+    def _weights(self, rows: np.ndarray) -> np.ndarray:
+        """Core weights ``g`` (M, K, V) of the window frames at the current estimates (1: Gaussian)."""
+        if not self._mixture:
+            return np.ones(self._state.ring[rows].shape[:3])
+        return self._core_weights(np.zeros((len(rows), 1, len(self.cameras), 2)), -self._window_residuals(rows))
+
+    def _window_residuals(self, rows: np.ndarray) -> np.ndarray:
+        st = self._state
+        d = np.nan_to_num(st.points[rows, None] - st.slot_x[rows])  # (M, K, 3)
+        flat = st.slot_f[rows] + np.einsum('mkvij,mkj->mkvi', st.slot_J[rows], d)
+        return np.where(st.slot_vis[rows][..., None], st.ring[rows] - flat, np.nan)
+
+    def _normal_system(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Information (M, 3, 3) and right-hand side (M, 3): the folded frames' plus the window's terms,
+        weighted ``g C + (1 - g) T`` per frame and view (the Gaussian: ``g = 1``)."""
+        st = self._state
+        h, b = st.fold_H[rows].copy(), st.fold_b[rows].copy()
+        if not self._mixture:
+            return h + st.slot_HP[rows].sum(axis=(1, 2)), b + st.slot_bP[rows].sum(axis=(1, 2))
+        m = len(rows)
+        g = self._weights(rows).reshape(m, 1, -1)  # (M, 1, K V): batched products, not broadcast sums
+        terms = [getattr(st, name)[rows].reshape(m, g.shape[-1], -1) for name in ('slot_HP', 'slot_HT', 'slot_bP',
+                                                                                  'slot_bT')]
+        h += (g @ terms[0] + (1.0 - g) @ terms[1]).reshape(m, 3, 3)
+        b += (g @ terms[2] + (1.0 - g) @ terms[3]).reshape(m, 3)
+        return h, b
+
+    def _step(self, rows: np.ndarray) -> np.ndarray:
+        """The exact minimiser of the linearised S for ``rows``; returns how far each point moved (M,)."""
+        st = self._state
+        info, rhs = self._normal_system(rows)
+        cov, det = inv3(info)
+        ok = np.isfinite(cov).all(axis=(1, 2)) & (np.abs(det) > 1e-300)
+        new = np.einsum('mij,mj->mi', np.where(ok[:, None, None], cov, 0.0), rhs)
+        moved = np.where(ok, np.linalg.norm(np.nan_to_num(new - st.points[rows]), axis=1), 0.0)
+        st.points[rows] = np.where(ok[:, None], new, st.points[rows])
+        st.info[rows] = info
+        st.cov[rows] = np.where(ok[:, None, None], cov, np.nan)
+        return moved
+
+    def _fold(self, rows: np.ndarray, slots: np.ndarray) -> None:
+        """Fold the window frames ``slots`` of ``rows`` (leaving it) into the information form."""
+        st = self._state
+        has = np.isfinite(st.ring[rows, slots]).all(axis=-1).any(axis=-1)
+        rows, slots = rows[has], slots[has]
+        if not len(rows):
+            return
+        self._relinearize_slots(*self._stale_pairs(rows, slots))
+        g = np.ones((len(rows), len(self.cameras)))
+        if self._mixture:  # the leaving frame's own IRLS weight at the estimate
+            d = np.nan_to_num(st.points[rows] - st.slot_x[rows, slots])
+            flat = st.slot_f[rows, slots] + np.einsum('nvij,nj->nvi', st.slot_J[rows, slots], d)
+            g = self._core_weights(flat[:, None], st.ring[rows, slots][:, None])[:, 0]
+        gg = g[..., None, None]
+        st.fold_H[rows] += (gg * st.slot_HP[rows, slots] + (1 - gg) * st.slot_HT[rows, slots]).sum(axis=1)
+        st.fold_b[rows] += (g[..., None] * st.slot_bP[rows, slots] + (1 - g[..., None]) * st.slot_bT[rows, slots]
+                            ).sum(axis=1)
+        st.ring[rows, slots] = np.nan
+        st.slot_HP[rows, slots] = st.slot_HT[rows, slots] = 0.0
+        st.slot_bP[rows, slots] = st.slot_bT[rows, slots] = 0.0
+
+    def _stale_pairs(self, rows: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        st = self._state
+        far = ~(np.linalg.norm(st.slot_x[rows, slots] - st.points[rows], axis=-1)
+                <= _FOLD_SHARE * self.config.relinearize_distance_m)
+        keep = far & np.isfinite(st.points[rows]).all(axis=1)
+        return rows[keep], slots[keep]
+
+    # ------------------------------------------------------------- update
+    def update(self, track_ids: Sequence[int], pixels: np.ndarray, starts: np.ndarray | None = None) -> TrackBatch:
+        """Add one frame (M, V, 2), seen through the cameras of the last :meth:`set_cameras`, for landmarks
+        ``track_ids`` (M,); their refreshed estimates (as :meth:`TrackAccumulator.update`)."""
+        px = np.asarray(pixels, dtype=np.float64)
+        ids = np.asarray(list(track_ids), dtype=np.int64)
+        if px.shape != (len(ids), len(self.cameras), 2):
+            raise ValueError(f'pixels must have shape ({len(ids)}, {len(self.cameras)}, 2), got {px.shape}')
+        st = self._state
+        rows = self._rows_of(ids, create=True)
+        if starts is not None:
+            seeds = np.asarray(starts, dtype=np.float64).reshape(len(ids), 3)
+            fresh = ~np.isfinite(st.points[rows]).all(axis=1)
+            st.seed[rows[fresh]] = seeds[fresh]
+        live = ~st.lost[rows]
+        rows, px = rows[live], px[live]
+        ok = np.isfinite(px).all(axis=-1)
+        px = np.where(ok[..., None], px, np.nan)
+        st.status[rows[~ok.all(axis=1)]] |= int(EstimateStatus.NAN_INPUT)
+        slots = st.frames[rows] % self.config.window
+        self._fold(rows, slots)
+        self._current_lin(rows)
+        st.ring[rows, slots] = px
+        st.slot_R[rows, slots], st.slot_t[rows, slots], st.slot_h[rows, slots] = self._poses
+        known = np.isfinite(st.points[rows]).all(axis=1)
+        st.slot_x[rows, slots] = np.where(known[:, None], st.lin_x[rows], np.nan)
+        st.slot_f[rows, slots], st.slot_J[rows, slots] = st.lin_f[rows], st.lin_J[rows]
+        st.slot_vis[rows, slots] = st.lin_vis[rows] & known[:, None]
+        self._slot_terms(rows, slots)
+        st.frames[rows] += ok.any(axis=1)
+        self._solve(rows)
+        self._updates += 1
+        if self.config.correct_correlation and self._correlation_due():
+            self._refresh_correlation()
+        return self._batch(ids[live], rows)
+
+    def _solve(self, rows: np.ndarray) -> None:
+        st = self._state
+        fresh = ~np.isfinite(st.points[rows]).all(axis=1)
+        seen = np.isfinite(st.ring[rows]).all(axis=-1).any(axis=1).sum(axis=1) + \
+            (np.abs(st.fold_H[rows]).sum(axis=(1, 2)) > 0)
+        new = rows[fresh & (seen >= 2)]
+        if len(new):
+            seeded = np.isfinite(st.seed[new]).all(axis=1)
+            cold = new[~seeded]
+            st.points[new[seeded]] = st.seed[new[seeded]]
+            if len(cold):  # no seed: the closed-form start through this frame's cameras
+                st.points[cold] = initial_points(self.cameras, np.nanmean(st.ring[cold], axis=1))
+        old = rows[~fresh]
+        if len(old):
+            self._relinearize_slots(*self._stale_slots(old))
+            self._step(old)
+            self._relinearize_slots(*self._stale_slots(old))  # moved far: once more on the exact terms
+        moved = np.zeros(len(new))
+        for _ in range(_FRESH_ITERATIONS if len(new) else 0):
+            self._relinearize_slots(*self._stale_slots(new))
+            moved = self._step(new)
+            if (moved < _CONVERGED_M).all():
+                break
+        done = np.concatenate([old, new])
+        if len(done):
+            # the current cameras' linearisation follows a point that moved (predictions, boxes' shape)
+            far = ~(np.linalg.norm(st.points[done] - st.lin_x[done], axis=1) <= 0.5 * self.config.relinearize_distance_m)
+            st.lin_frame[done[far]] = -1
+            self._current_lin(done[far])
+            self._store(done, np.concatenate([np.ones(len(old), bool), moved < 10 * self.config.relinearize_distance_m]))
+        st.status[rows[seen < 2]] |= int(EstimateStatus.TOO_FEW_VIEWS)
+
+    # ------------------------------------------------------------ results
+    def predicted_pixels(self, track_ids: Sequence[int]) -> np.ndarray:
+        """``x_flat`` (M, V, 2) of the estimates through the current frame's cameras (NaN: unknown)."""
+        self._current_lin(self._rows_of(np.asarray(list(track_ids), dtype=np.int64), create=False))
+        return super().predicted_pixels(track_ids)
+
+    def prediction(self, track_ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """As :meth:`TrackAccumulator.prediction`, through the current frame's cameras."""
+        self._current_lin(self._rows_of(np.asarray(list(track_ids), dtype=np.int64), create=False))
+        return super().prediction(track_ids)
