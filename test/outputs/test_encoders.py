@@ -4,11 +4,14 @@ from __future__ import annotations
 import math
 import struct
 
+import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from output_estimates import sample_estimates
+from wavy_triangulation.frames.pose_buffer import RigPose
 from wavy_triangulation.outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics
-from wavy_triangulation.outputs.topics import BOXES, DIAGNOSTICS, POINTS, TRACK_PIXELS
+from wavy_triangulation.outputs.topics import BOXES, DIAGNOSTICS, POINTS, RIG_POSE, TRACK_PIXELS
 from wavy_triangulation.outputs.typestore import TYPESTORE
 
 FLOAT32, UINT32 = 7, 6  # sensor_msgs/PointField datatypes
@@ -89,6 +92,26 @@ def test_a_frame_is_points_boxes_and_track_pixels_in_that_order() -> None:
     enc = OutputEncoder(frame_id='rig')
     assert enc.frame(est) == {POINTS: enc.points(est), BOXES: enc.boxes(est), TRACK_PIXELS: enc.track_pixels(est)}
     assert list(enc.frame(est)) == [POINTS, BOXES, TRACK_PIXELS]
+    assert enc.rig_pose(est) is None  # no pose: no PoseStamped
+    est.pose = RigPose(est.stamp_ns, np.eye(3), np.zeros(3))
+    assert list(enc.frame(est)) == [POINTS, BOXES, TRACK_PIXELS, RIG_POSE]
+
+
+@pytest.mark.parametrize('angles', [(0.0, 0.0, 0.0), (0.3, -0.2, 2.9), (np.pi, 0.0, 0.0), (0.0, 0.1, -np.pi)])
+def test_a_rig_pose_decodes_back_to_it(angles: tuple[float, float, float]) -> None:
+    rot = Rotation.from_euler('xyz', angles).as_matrix()
+    est = sample_estimates(2, stamp_ns=1_700_000_123_456_789_012)
+    est.pose = RigPose(est.stamp_ns - 1, rot, np.array([1.5, -2.25, -0.4]), epoch=3)
+    data = OutputEncoder(frame_id='map', world_frame_id='odom').rig_pose(est)
+    msg = TYPESTORE.deserialize_cdr(data, RIG_POSE.msgtype)
+    assert msg.header.frame_id == 'odom'  # the world frame, whatever the outputs are labelled
+    assert msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec == est.stamp_ns  # the frame's stamp
+    p, q = msg.pose.position, msg.pose.orientation
+    assert [p.x, p.y, p.z] == [1.5, -2.25, -0.4]
+    assert q.w >= 0 and math.isclose(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2, 1.0, abs_tol=1e-12)
+    np.testing.assert_allclose(Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix(), rot, atol=1e-12)
+    assert OutputEncoder(frame_id='odom').frame(est)[RIG_POSE] == \
+        OutputEncoder(frame_id='odom', world_frame_id='odom').rig_pose(est)
 
 
 def test_rclpy_decodes_the_same_fields() -> None:
@@ -96,6 +119,8 @@ def test_rclpy_decodes_the_same_fields() -> None:
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from sensor_msgs.msg import PointCloud2
     from visualization_msgs.msg import MarkerArray
+
+    from wavy_triangulation.ros.player import message_class
     est = sample_estimates(8, seed=5)
     enc = OutputEncoder(frame_id='rig')
     cloud = serialization.deserialize_message(enc.points(est), PointCloud2)
@@ -107,6 +132,10 @@ def test_rclpy_decodes_the_same_fields() -> None:
     assert [m.id for m in boxes.markers] == [0, *est.ids.tolist()]
     assert boxes.markers[0].action == boxes.markers[0].DELETEALL
     assert boxes.markers[4].scale.x == pytest.approx(est.box_max[3, 0] - est.box_min[3, 0], abs=1e-12)
+    est.pose = RigPose(est.stamp_ns, Rotation.from_euler('z', 0.5).as_matrix(), np.array([1.0, 2.0, 3.0]))
+    pose = serialization.deserialize_message(enc.rig_pose(est), message_class(RIG_POSE.msgtype))
+    assert pose.header.frame_id == 'rig' and (pose.pose.position.x, pose.pose.position.z) == (1.0, 3.0)
+    assert pose.pose.orientation.z == pytest.approx(np.sin(0.25), abs=1e-12)
     diag = serialization.deserialize_message(
         diagnostics(stamp_ns=3, level=DiagnosticLevel.ERROR, name='n', message='m', hardware_id='h',
                     values={'a': 0.5}), DiagnosticArray)

@@ -3,7 +3,9 @@
 For each camera of the rig the image topic is read raw (``image_topic``) or
 compressed (``image_topic + '/compressed'``), whichever the bag has, with its
 CameraInfo and the FluidPressure topic (``pressure_topic``; None: no water height
-from pressure), in log-time order, and fed to a
+from pressure), with a pose source (``pose``) its Odometry (``odom_topic``) or Imu
+(``imu_topic``) -- ``Settings.pose_topics`` names the one to read --, in log-time order,
+and fed to a
 :class:`~wavy_triangulation.frames.FrameAssembler` holding each frame until the log
 passes its stamp (pairing, decoding, refused CameraInfo and problems: see there).
 ``report``, if given, is filled as the bag is read: what came in per topic and what
@@ -16,6 +18,7 @@ from pathlib import Path
 
 from ..frames import FrameAssembler, InputReport, StereoFrame
 from ..frames.pairing import DEFAULT_JUMP_NS, DEFAULT_SLOP_NS
+from ..frames.rig_pose_source import PoseSourceParams
 from ..rig import RigConfig
 from ..settings.table import default
 from .reader import BagReadError, read_messages
@@ -23,12 +26,14 @@ from .reader import BagReadError, read_messages
 
 def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = DEFAULT_SLOP_NS,
                   queue_size: int = default('queue_size'), jump_ns: int = DEFAULT_JUMP_NS,
-                  pressure_topic: str | None = default('pressure_topic'),
+                  pressure_topic: str | None = default('pressure_topic'), imu_topic: str | None = None,
+                  odom_topic: str | None = None, pose: PoseSourceParams | None = None,
                   report: InputReport | None = None) -> Iterator[StereoFrame]:
     """Paired frames of ``bag`` in time order (see the module docstring); ``pressure_topic`` None: no
-    pressure is read (the water height stays the parameter's)."""
+    pressure is read (the water height stays the parameter's); ``imu_topic``, ``odom_topic`` None: not read."""
     frames = FrameAssembler(rig, hold_frames=True, slop_ns=slop_ns, queue_size=queue_size, jump_ns=jump_ns,
-                            pressure_topic=pressure_topic, report=report)
+                            pressure_topic=pressure_topic, imu_topic=imu_topic, odom_topic=odom_topic, pose=pose,
+                            report=report)
     messages = read_messages(bag, topics=frames.topics)
     while True:
         try:

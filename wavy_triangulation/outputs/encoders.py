@@ -6,7 +6,8 @@ replay outputs are byte-identical by construction. Messages are serialised with 
 typestore of rosbags (no rclpy); the MarkerArray with numpy (``marker_cdr``: rclpy's own
 conversion of 200 markers costs ~50 ms).
 
-:class:`OutputEncoder` gives a frame's ``points``, ``boxes`` and ``track_pixels``;
+:class:`OutputEncoder` gives a frame's ``points``, ``boxes`` and ``track_pixels``, and its
+``rig_pose`` (a geometry_msgs/PoseStamped in the world frame) when the frame used one;
 :func:`diagnostics` a DiagnosticArray of one status (the node's or the replay's).
 """
 from __future__ import annotations
@@ -16,11 +17,13 @@ from enum import IntEnum
 
 import numpy as np
 
+from ..frames.pose_buffer import RigPose
+from ..geometry.rotations import matrix_to_quaternion
 from ..settings.table import default
 from ..pipeline import FrameEstimates
 from .layout import cloud_array, cloud_fields, track_array
 from .marker_cdr import MarkerArrayEncoder
-from .topics import BOXES, DIAGNOSTICS, POINTS, TRACK_PIXELS, OutputTopic
+from .topics import BOXES, DIAGNOSTICS, POINTS, RIG_POSE, TRACK_PIXELS, OutputTopic
 from .typestore import TYPESTORE, header
 
 
@@ -50,12 +53,26 @@ def encode_cloud(data: np.ndarray, *, stamp_ns: int, frame_id: str) -> bytes:
     return bytes(TYPESTORE.serialize_cdr(msg, _CLOUD))
 
 
+def encode_pose(pose: RigPose, *, stamp_ns: int, frame_id: str) -> bytes:
+    """CDR bytes of a ``geometry_msgs/PoseStamped``: ``pose.translation`` (t_world_rig) as the position and
+    ``pose.rotation`` (R_world_rig) as the orientation quaternion ``(x, y, z, w)``, ``w >= 0``."""
+    types = TYPESTORE.types
+    t = np.asarray(pose.translation, dtype=np.float64)
+    x, y, z, w = (float(v) for v in matrix_to_quaternion(pose.rotation))
+    msg = types[RIG_POSE.msgtype](header=header(stamp_ns, frame_id), pose=types['geometry_msgs/msg/Pose'](
+        position=types['geometry_msgs/msg/Point'](x=float(t[0]), y=float(t[1]), z=float(t[2])),
+        orientation=types['geometry_msgs/msg/Quaternion'](x=x, y=y, z=z, w=w)))
+    return bytes(TYPESTORE.serialize_cdr(msg, RIG_POSE.msgtype))
+
+
 class OutputEncoder:
     """The serialised outputs of a frame, in the frame ``frame_id``; boxes are fully red from a side of
-    ``box_color_scale_m`` (m) up."""
+    ``box_color_scale_m`` (m) up; the rig pose in ``world_frame_id`` (None: ``frame_id``)."""
 
-    def __init__(self, *, frame_id: str, box_color_scale_m: float = default('box_color_scale')) -> None:
+    def __init__(self, *, frame_id: str, box_color_scale_m: float = default('box_color_scale'),
+                 world_frame_id: str | None = None) -> None:
         self.frame_id, self.box_color_scale_m = frame_id, box_color_scale_m
+        self.world_frame_id = world_frame_id
         self._boxes = MarkerArrayEncoder(frame_id, box_color_scale_m)
 
     def points(self, est: FrameEstimates) -> bytes:
@@ -70,9 +87,20 @@ class OutputEncoder:
         """PointCloud2 of every live track's id and pixels in views 0 and 1 (``layout.TRACK_DTYPE``)."""
         return encode_cloud(track_array(est), stamp_ns=est.stamp_ns, frame_id=self.frame_id)
 
+    def rig_pose(self, est: FrameEstimates) -> bytes | None:
+        """PoseStamped of the rig pose the frame used, stamped with the frame (None: it had none)."""
+        if est.pose is None:
+            return None
+        return encode_pose(est.pose, stamp_ns=est.stamp_ns, frame_id=self.world_frame_id or self.frame_id)
+
     def frame(self, est: FrameEstimates) -> dict[OutputTopic, bytes]:
-        """Every per-frame output of ``est``: topic -> CDR bytes (points, boxes, track pixels, in that order)."""
-        return {POINTS: self.points(est), BOXES: self.boxes(est), TRACK_PIXELS: self.track_pixels(est)}
+        """Every per-frame output of ``est``: topic -> CDR bytes (points, boxes, track pixels, in that order,
+        then the rig pose when the frame had one)."""
+        out = {POINTS: self.points(est), BOXES: self.boxes(est), TRACK_PIXELS: self.track_pixels(est)}
+        pose = self.rig_pose(est)
+        if pose is not None:
+            out[RIG_POSE] = pose
+        return out
 
 
 def _value_text(value: object) -> str:

@@ -38,11 +38,15 @@ BOXES = OutputTopic(
 TRACK_PIXELS = OutputTopic(
     'track_pixels', 'wavy_triangulation/track_pixels', 'sensor_msgs/msg/PointCloud2',
     'every live track (published or not): uint32 id, float32 u0 v0 u1 v1 (its pixels in views 0 and 1)')
+RIG_POSE = OutputTopic(
+    'rig_pose', 'wavy_triangulation/rig_pose', 'geometry_msgs/msg/PoseStamped',
+    "with a pose source, each frame that had a pose: the rig body frame's pose in the world frame "
+    "(header.frame_id world_frame_id, the frame's stamp)")
 DIAGNOSTICS = OutputTopic(
     'diagnostics', '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray',
     'one status: the node\'s rate, tracks alive, latency, drops and errors; in a replay the pipeline\'s per frame')
 
-OUTPUT_TOPICS: tuple[OutputTopic, ...] = (POINTS, BOXES, TRACK_PIXELS, DIAGNOSTICS)
+OUTPUT_TOPICS: tuple[OutputTopic, ...] = (POINTS, BOXES, TRACK_PIXELS, RIG_POSE, DIAGNOSTICS)
 """Every output, in the order a frame's outputs are published and written."""
 
 # keys of a replay output bag's metadata.yaml custom_data: what the output was made from (report shows them)
