@@ -3,9 +3,11 @@
 No DDS: frames are read from the bag (rosbag2 directory or bare .mcap), paired by
 approximate time, processed as fast as the machine allows, deterministically, and
 the output topics are written to a rosbag2 (MCAP) bag: /wavy_triangulation/points
-(PointCloud2), /wavy_triangulation/boxes (MarkerArray), /diagnostics and
-/wavy_triangulation/track_pixels (every live track's pixels, for reports). With
---with-inputs the input topics are copied in too.
+(PointCloud2), /wavy_triangulation/boxes (MarkerArray), /diagnostics,
+/wavy_triangulation/track_pixels (every live track's pixels, for reports) and, with a
+pose source (pose_source imu or odometry: the bag's Imu or Odometry is read), each frame's
+rig pose on /wavy_triangulation/rig_pose (PoseStamped). With --with-inputs the input
+topics are copied in too.
 
 Everything is checked before the output is touched: the parameter file, the input
 bag, its camera topics (a missing one is named, with the topics the bag has), and
@@ -106,15 +108,27 @@ def image_topics(bag: Path, rig: RigConfig, topics: dict[str, str] | None = None
     return found
 
 
-def _note_missing_pressure(bag: Path, topics: dict[str, str], pressure_topic: str | None) -> None:
-    """One note when ``use_pressure`` names a topic the bag does not have: the water height is then the
-    parameter's for the whole replay (a typo in ``pressure_topic`` would otherwise pass unsaid)."""
-    if pressure_topic is None or pressure_topic in topics:
+def _note_missing(bag: Path, topics: dict[str, str], topic: str | None, parameter: str, msgtype: str,
+                  consequence: str) -> None:
+    """One note when a parameter names an input topic the bag does not have (a typo in it would otherwise
+    pass unsaid): what the bag has of that type and what the replay does without it."""
+    if topic is None or topic in topics:
         return
-    others = sorted(t for t, m in topics.items() if m.endswith('FluidPressure'))
-    have = f'its FluidPressure topics: {", ".join(others)}' if others else 'it has no FluidPressure topic'
-    print(f'replay: note: {bag} has no {pressure_topic} (pressure_topic) -- {have}; the water height is '
-          'water.surface_height throughout', file=sys.stderr)
+    others = sorted(t for t, m in topics.items() if m.endswith('/' + msgtype))
+    have = f'its {msgtype} topics: {", ".join(others)}' if others else f'it has no {msgtype} topic'
+    print(f'replay: note: {bag} has no {topic} ({parameter}) -- {have}; {consequence}', file=sys.stderr)
+
+
+def _note_missing_inputs(bag: Path, topics: dict[str, str], settings: Settings) -> None:
+    """The notes of :func:`_note_missing` for the pressure and the pose source's topic."""
+    source = settings.inputs.pose_source
+    _note_missing(bag, topics, settings.pressure_topic, 'pressure_topic', 'FluidPressure',
+                  'no frame has a rig pose (pose_source imu with use_pressure: the heave)' if source == 'imu' else
+                  'the water height is water.surface_height throughout')
+    pose_topic = settings.pose_topics['imu_topic'] or settings.pose_topics['odom_topic']
+    kind = {'imu': ('imu_topic', 'Imu'), 'odometry': ('odom_topic', 'Odometry')}.get(source)
+    if kind is not None:
+        _note_missing(bag, topics, pose_topic, kind[0], kind[1], f'no frame has a rig pose (pose_source {source})')
 
 
 def _why_no_frame(bag: Path, topics: dict[str, str], seen: InputReport, slop_ns: int) -> str:
@@ -160,7 +174,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     check_bag(bag)
     topics = bag_topics(bag)  # read once: the camera topics and the pressure topic are checked against it
     used_topics = image_topics(bag, rig, topics)
-    _note_missing_pressure(bag, topics, settings.pressure_topic)
+    _note_missing_inputs(bag, topics, settings)
     writer = BagWriter(args.output, overwrite=args.overwrite, inputs=[bag], command='replay',
                        custom_data={INPUT_BAG_KEY: str(bag.resolve()), PARAMS_KEY: str(Path(args.params).resolve())})
     first = rig.cameras[0]
@@ -168,7 +182,8 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     tally = _Tally()
     start = time.perf_counter()
     error: str | None = None
-    encoder = OutputEncoder(frame_id=settings.frame_id, box_color_scale_m=settings.outputs.box_color_scale)
+    encoder = OutputEncoder(frame_id=settings.frame_id, box_color_scale_m=settings.outputs.box_color_scale,
+                            world_frame_id=settings.pose.world_frame_id if settings.pose is not None else None)
     problems = ProblemLog('replay')
     seen = InputReport()
     if stop.requested:
@@ -178,7 +193,8 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
             ProgressBar(total or 1, 'replay', enabled=not args.quiet and total > 0) as bar:
         try:
             frames_in = stereo_frames(bag, rig, slop_ns=pairing.slop_ns, queue_size=pairing.queue_size,
-                                      jump_ns=pairing.jump_ns, pressure_topic=settings.pressure_topic, report=seen)
+                                      jump_ns=pairing.jump_ns, pressure_topic=settings.pressure_topic,
+                                      **settings.pose_topics, pose=settings.pose, report=seen)
             # reading and png decoding overlap the pipeline; closed (its thread joined) on any exit
             with closing(prefetch(frames_in, depth=4)) as ahead:
                 following = next(ahead, None)
@@ -217,7 +233,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
         if args.with_inputs and out.complete:
             wanted = {c.image_topic for c in rig.cameras} | {compressed_topic(c.image_topic) for c in rig.cameras} \
                 | {c.camera_info_topic for c in rig.cameras} \
-                | {settings.inputs.pressure_topic, settings.inputs.imu_topic}
+                | {settings.inputs.pressure_topic, settings.inputs.imu_topic, settings.inputs.odom_topic}
             for item in read_messages(bag, topics=wanted):
                 if stop.requested:  # the copy is part of the run: stopped, it is incomplete
                     out.incomplete()
