@@ -110,6 +110,45 @@ def test_changes_are_validated(ctx_factory):
         assert node.pipeline is pipeline and node.pipeline.params.time_jump_s == 0.1
         assert node.pipeline.params.max_gap_s == 3.0 and node.frames.pairer.jump_ns == 100_000_000
         assert node.frames.pairer.stats is drops  # the diagnostics' counters go on, never backwards
+        # a static rig: no pose source, no rig pose published
+        assert node.frames.pose_source is None and 'rig_pose' not in {t.key for t in node.output_pubs}
+        assert node.diagnostics_values()['pose_source'] == 'none'
+    finally:
+        node.destroy_node()
+
+
+def test_a_pose_source_is_subscribed_and_its_settings_reach_it(ctx_factory):
+    """pose_source odometry: the node subscribes to odom_topic (best effort: reliable odometry matches),
+    publishes rig_pose, takes an Odometry into the pose source, applies the pose limits at once, and a
+    new world frame rebuilds the pipeline (the landmarks of the old one are forgotten)."""
+    from nav_msgs.msg import Odometry
+    node = TriangulationNode(context=ctx_factory(['--params-file', str(PARAMS), '-p', 'pose_source:=odometry',
+                                                  '-p', 'odom_topic:=/auv/odom']))
+    try:
+        src = node.frames.pose_source
+        assert src is not None and src.params.source == 'odometry' and node.settings.frame_id == 'odom'
+        assert [name for name, _ in node.get_subscriber_names_and_types_by_node(node.get_name(), '/')
+                if name == '/auv/odom'] == ['/auv/odom']
+        assert 'rig_pose' in {t.key for t in node.output_pubs}
+        msg = Odometry()
+        msg.header.stamp.sec, msg.header.frame_id, msg.child_frame_id = 12, 'odom', 'rig'
+        msg.pose.pose.orientation.w = 1.0
+        node.on_odometry(msg)
+        assert src.newest_ns == 12_000_000_000
+        msg.header.frame_id = 'map'
+        node.on_odometry(msg)  # another frame's odometry: one line, the node goes on
+        assert node.stats.pose_problems == 1 and "header.frame_id 'map'" in node.log_lines[-1]
+        pipeline = node.pipeline
+        assert node.set_parameters([Parameter('pose.max_age', value=0.3)])[0].successful
+        assert src.params.buffer.max_age_s == 0.3 and node.pipeline is pipeline  # applied at once
+        assert node.set_parameters([Parameter('world_frame_id', value='map')])[0].successful
+        assert src.params.world_frame_id == 'map' and node.pipeline is not pipeline and src.epoch == 1
+        assert node.settings.frame_id == 'map'
+        bad = node.set_parameters([Parameter('world_frame_id', value='rig')])[0]
+        assert not bad.successful and 'must differ from frame_id' in bad.reason
+        assert node.set_parameters([Parameter('pose_source', value='imu')])[0].successful
+        assert node.log_lines[-1] == 'pose_source: takes effect when the node restarts'
+        assert node.frames.pose_source is src and src.params.source == 'odometry'
     finally:
         node.destroy_node()
 

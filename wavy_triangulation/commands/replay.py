@@ -182,8 +182,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     tally = _Tally()
     start = time.perf_counter()
     error: str | None = None
-    encoder = OutputEncoder(frame_id=settings.frame_id, box_color_scale_m=settings.outputs.box_color_scale,
-                            world_frame_id=settings.pose.world_frame_id if settings.pose is not None else None)
+    encoder = output_encoder(settings)
     problems = ProblemLog('replay')
     seen = InputReport()
     if stop.requested:
@@ -254,6 +253,12 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
             error += f'; the output is in {writer.location} (the earlier output in {writer.plan.final} is kept)'
         raise InputError(error)
     return 0
+
+
+def output_encoder(settings: Settings) -> OutputEncoder:
+    """The encoder of the outputs of ``settings``: in ``Settings.frame_id``, the rig pose in the world frame."""
+    return OutputEncoder(frame_id=settings.frame_id, box_color_scale_m=settings.outputs.box_color_scale,
+                         world_frame_id=settings.pose.world_frame_id if settings.pose is not None else None)
 
 
 def _write_frame(out: BagWriter, est: FrameEstimates, encoder: OutputEncoder) -> None:

@@ -18,7 +18,8 @@ refused CameraInfos current when it comes out. With ``hold_frames`` (a bag) a pa
 held until a message logged after its newest stamp arrives -- a CameraInfo logged at the
 image's own stamp, after it, still belongs to that frame -- and, with a pose source, until the
 source has a sample at or after that stamp or the log is ``max_age`` past it (so its pose is
-interpolated, not the newest sample held); :meth:`FrameAssembler.finish` releases the last;
+interpolated, not the newest sample held; its lenses are those of when the log passed it);
+:meth:`FrameAssembler.finish` releases the last;
 without (the live node) each frame comes out as soon as it is paired.
 
 With a pose source every frame has ``pose_required``, and ``poses`` per camera at its own stamp
@@ -119,6 +120,7 @@ class FrameAssembler:
         self.attitude: tuple[float, float, float] | None = None  # roll, pitch, yaw of the latest valid Imu
         self._problems: list[str] = []            # for the next frame (without on_problem)
         self._held: deque[StereoFrame] = deque()  # paired, waiting for the log to pass them (hold_frames)
+        self._sealed = 0                          # the leading held frames the log has passed (lenses set)
         self._transport: list[Transport | None] = [None] * len(cams)  # per camera, the first that delivered
         self._routes: dict[str, tuple[str, Any]] = {}
         for view, topics in enumerate(self._image_topics):
@@ -178,6 +180,7 @@ class FrameAssembler:
         """Forget every image waiting for its partner and the held frames (lenses, water height, poses stay)."""
         self._pairer.reset()
         self._held.clear()
+        self._sealed = 0
 
     # ------------------------------------------------------------ input
     def add(self, topic: str, message: Any, *, log_time_ns: int | None = None) -> list[StereoFrame]:
@@ -298,8 +301,8 @@ class FrameAssembler:
 
     def release_held(self) -> list[StereoFrame]:
         """The held frames, complete as they are (the input broke off, or ended)."""
-        held, self._held = list(self._held), deque()
-        return [self._finish(frame) for frame in held]
+        held, sealed, self._held, self._sealed = list(self._held), self._sealed, deque(), 0
+        return [self._complete(frame if k < sealed else self._seal(frame)) for k, frame in enumerate(held)]
 
     def finish(self) -> list[StereoFrame]:
         """The end of the input: the held frame; the problems no frame carried go to ``report.problems``."""
@@ -323,14 +326,17 @@ class FrameAssembler:
 
     def _release(self, log_time_ns: int | None) -> list[StereoFrame]:
         """The held frames, oldest first, that the log has passed (a later frame was paired, or a message
-        logged after their newest stamp came) and whose pose can be had (:meth:`_pose_ready`)."""
+        logged after their newest stamp came: their lenses are set then) and whose pose can be had
+        (:meth:`_pose_ready`)."""
+        held = self._held
+        passed = len(held) - 1 + int(log_time_ns is not None and log_time_ns > max(held[-1].stamps_ns))
+        while self._sealed < passed:
+            self._seal(held[self._sealed])
+            self._sealed += 1
         out = []
-        while self._held:
-            newest = max(self._held[0].stamps_ns)
-            passed = len(self._held) > 1 or (log_time_ns is not None and log_time_ns > newest)
-            if not (passed and self._pose_ready(newest, log_time_ns)):
-                break
-            out.append(self._finish(self._held.popleft()))
+        while self._sealed and self._pose_ready(max(held[0].stamps_ns), log_time_ns):
+            out.append(self._complete(held.popleft()))
+            self._sealed -= 1
         return out
 
     def _pose_ready(self, newest_ns: int, log_time_ns: int | None) -> bool:
@@ -342,10 +348,17 @@ class FrameAssembler:
         return log_time_ns is not None and log_time_ns > newest_ns + int(src.params.buffer.max_age_s * 1e9)
 
     def _finish(self, frame: StereoFrame) -> StereoFrame:
-        """The frame with the current lenses, water height and refused CameraInfos, with a pose source its
-        poses and world water height, and the problems met since the previous frame was finished."""
+        return self._complete(self._seal(frame))
+
+    def _seal(self, frame: StereoFrame) -> StereoFrame:
+        """The frame with the current lenses, water height and refused CameraInfos."""
         frame.lenses, frame.surface_height, frame.lens_problems = dict(self._lenses), self.surface_height, \
             dict(self._refused)
+        return frame
+
+    def _complete(self, frame: StereoFrame) -> StereoFrame:
+        """The (sealed) frame with, with a pose source, its poses and world water height, and the problems
+        met since the previous frame was finished."""
         if self.pose_source is not None:
             got = self.pose_source.frame(frame.stamps_ns)
             frame.pose_required, frame.poses, frame.surface_height = True, got.poses, got.surface_height

@@ -4,8 +4,9 @@ Subscriptions (sensor-data QoS, best effort: matches reliable and best-effort pu
 every camera's ``image_topic`` (sensor_msgs/Image) and/or ``image_topic/compressed``
 (CompressedImage) per ``image_transport`` ('auto': both; each camera locks onto the first
 that delivers), its ``camera_info_topic``; ``pressure_topic`` (FluidPressure -> water
-height) if ``use_pressure``; ``imu_topic`` (Imu -> rig attitude, reported in diagnostics
-only: the cameras are not re-posed) if ``use_imu``.
+height) if ``use_pressure``; ``imu_topic`` (Imu -> rig attitude, reported in diagnostics) if
+``use_imu`` or ``pose_source`` imu (then the rig's pose too); ``odom_topic`` (nav_msgs/Odometry ->
+the rig's pose) if ``pose_source`` odometry.
 
 The input callbacks only feed the frame assembler (``frames.FrameAssembler``: decoding,
 approximate-time pairing with ``slop``, ``queue_size``, lenses, water height, attitude), so they
@@ -13,8 +14,10 @@ return within milliseconds; each frame paired goes at once to a short queue
 (``processing_queue``; when the worker falls behind the oldest set is dropped and counted)
 that one worker thread processes in order and publishes on ``wavy_triangulation/points`` (PointCloud2),
 ``wavy_triangulation/boxes`` (MarkerArray) and ``wavy_triangulation/track_pixels`` (PointCloud2 of every
-live track's pixels: a few bytes per track, cheap). ``/diagnostics`` reports rate, tracks alive,
-latency (publish time - left image stamp, node clock), drops and errors every
+live track's pixels: a few bytes per track, cheap), and with a pose source
+``wavy_triangulation/rig_pose`` (PoseStamped in the world frame) for each frame that had a pose.
+``/diagnostics`` reports rate, tracks alive, latency (publish time - left image stamp, node clock),
+the pose source, the newest pose sample's age and the pose problems, drops and errors every
 ``diagnostics_period``. ``~/reset`` (std_srvs/Trigger) restarts the tracks. The output topics
 (``outputs.topics``) are relative to the node's namespace (``-r __ns:=/rig1`` publishes
 ``/rig1/wavy_triangulation/points``), except ``/diagnostics``; every message is serialised by
@@ -44,24 +47,27 @@ import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from nav_msgs.msg import Odometry
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, FluidPressure, Image, Imu
 from std_srvs.srv import Trigger
 
 from ..errors import ParameterError, WavyError
 from ..frames import FrameAssembler, InputProblem, StereoFrame, compressed_topic
+from ..frames.stamps import stamp_ns
 from ..outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics
-from ..outputs.topics import BOXES, DIAGNOSTICS, OUTPUT_TOPICS, POINTS, TRACK_PIXELS
+from ..outputs.topics import BOXES, DIAGNOSTICS, OUTPUT_TOPICS, POINTS, RIG_POSE, TRACK_PIXELS
 from ..pipeline import FrameEstimates, Pipeline
 from ..vision import birth_worker
 from ..settings.settings import Settings, describe
-from ..settings.table import Change
+from ..settings.table import PARAMETERS, Change, Group
 from . import dds_profile, graph_check, node_args
 from .parameters import declare_parameters, live_pipeline_params, read_settings
 from .player import message_class
 
 NODE_NAME = 'triangulation_node'
 _NUMBER = re.compile(r'-?\d+(\.\d+)?')
+_POSE_PARAMETERS = frozenset(p.name for p in PARAMETERS if p.group is Group.POSE)
 
 
 @dataclass
@@ -78,6 +84,7 @@ class NodeStats:
     problems: int = 0
     warnings: int = 0
     input_errors: int = 0
+    pose_problems: int = 0     # refused pose samples, discontinuities, frames without a pose
     frames_dropped_busy: int = 0
     mass_losses: int = 0       # frames that lost more than landmarks.mass_loss_fraction of the tracks
     landmarks: dict[str, Any] = field(default_factory=dict)  # the last frame's LandmarkCounts values
@@ -110,9 +117,11 @@ class TriangulationNode(Node):
         self.frames = FrameAssembler(s.rig, hold_frames=False, slop_ns=s.pairing.slop_ns,
                                      queue_size=s.pairing.queue_size, jump_ns=s.pairing.jump_ns,
                                      pressure_topic=s.pressure_topic, imu_topic=s.inputs.imu_topic,
+                                     odom_topic=s.inputs.odom_topic, pose=s.pose,
                                      on_problem=self._on_input_problem)
         self._last_frame_at: float | None = None  # monotonic time of the last processed frame
-        self._window = (time.monotonic(), 0, 0, 0)  # start, clouds, input errors, drops at the last diagnostics
+        # at the last diagnostics: start, clouds, input errors, drops, pose problems
+        self._window = (time.monotonic(), 0, 0, 0, 0)
         self._mass_losses_seen = 0
         self._pending: deque[StereoFrame] = deque()
         self._jumps_seen = 0
@@ -125,7 +134,8 @@ class TriangulationNode(Node):
         self._worker.start()
         self._subscribe()
         # names relative to the namespace (outputs.topics): one node per rig under /rig1, /rig2 keeps its own
-        self.output_pubs = {t: self.create_publisher(message_class(t.msgtype), t.name, 10) for t in OUTPUT_TOPICS}
+        self.output_pubs = {t: self.create_publisher(message_class(t.msgtype), t.name, 10) for t in OUTPUT_TOPICS
+                            if t is not RIG_POSE or s.pose is not None}
         self.points_pub, self.boxes_pub = self.output_pubs[POINTS], self.output_pubs[BOXES]
         self.tracks_pub, self.diag_pub = self.output_pubs[TRACK_PIXELS], self.output_pubs[DIAGNOSTICS]
         self._encoder: OutputEncoder | None = None
@@ -137,7 +147,7 @@ class TriangulationNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f'{len(s.rig.cameras)} cameras ({", ".join(c.name for c in s.rig.cameras)}), '
                                f'frame {s.frame_id!r}, slop {s.pairing.slop_ns / 1e6:.1f} ms, '
-                               f'transport {s.inputs.image_transport}')
+                               f'transport {s.inputs.image_transport}, pose source {s.inputs.pose_source}')
 
     # ------------------------------------------------------------ set-up
     def _subscribe(self) -> None:
@@ -153,8 +163,10 @@ class TriangulationNode(Node):
                                      lambda m, name=cam.name: self.on_camera_info(m, name), qos)
         if s.use_pressure:
             self.create_subscription(FluidPressure, s.pressure_topic, self.on_pressure, qos)
-        if s.use_imu:
-            self.create_subscription(Imu, s.imu_topic, self.on_imu, qos)
+        if self.settings.imu_topic is not None:  # use_imu, or pose_source imu
+            self.create_subscription(Imu, self.settings.imu_topic, self.on_imu, qos)
+        if self.settings.odom_topic is not None:  # best effort matches reliable odometry publishers too
+            self.create_subscription(Odometry, self.settings.odom_topic, self.on_odometry, qos)
 
     def _warn(self, key: str, text: str) -> None:
         """Log ``text`` unless the same kind was logged less than ``warn_period`` ago."""
@@ -181,11 +193,15 @@ class TriangulationNode(Node):
 
     def on_pressure(self, msg: FluidPressure) -> None:
         with self._lock:
-            self._queue(self.frames.add_pressure(float(msg.fluid_pressure)))
+            self._queue(self.frames.add_pressure(float(msg.fluid_pressure), stamp_ns=stamp_ns(msg.header)))
 
     def on_imu(self, msg: Imu) -> None:
         with self._lock:
             self._queue(self.frames.add_imu(msg))
+
+    def on_odometry(self, msg: Odometry) -> None:
+        with self._lock:
+            self._queue(self.frames.add_odometry(msg))
 
     def on_image(self, msg: Image | CompressedImage, view: int, transport: str) -> None:
         """Feed one camera image to the assembler; queue every frame it completes."""
@@ -219,12 +235,18 @@ class TriangulationNode(Node):
         if problem.kind == 'transport':  # a camera on both transports ('auto'): said once, not bad input
             self._warn(f'transport:{problem.camera}', problem.text)
             return
+        if problem.kind == 'pose' or (self.frames.pose_source is not None and problem.kind in ('imu', 'odometry')):
+            self.stats.pose_problems += 1
+            if problem.kind == 'pose':  # no pose for a frame, a discontinuity: each sort warned on its own
+                self._warn('pose:' + problem.reason, problem.text)
+                return
         if problem.kind == 'image':  # never fed to the pairer: its stamp may be as broken
             self.stats.decode_errors += 1
             self.stats.frames_skipped += 1
             key = 'decode:' + _NUMBER.sub('#', problem.reason)
         else:
-            key = f'info:{problem.camera}' if problem.kind == 'camera_info' else problem.kind
+            key = {'camera_info': f'info:{problem.camera}', 'odometry': f'odometry:{problem.reason}'}.get(
+                problem.kind, problem.kind)
         self._input_error(key, problem.text)
 
     def _work(self) -> None:
@@ -294,16 +316,30 @@ class TriangulationNode(Node):
     def publish_estimates(self, est: FrameEstimates) -> int:
         """Publish a frame's outputs: the bytes of ``outputs.encoders`` (those ``replay`` writes), points
         first. Returns the node-clock time (ns) right after the points went out."""
-        s = self.settings
+        s, src = self.settings, self.frames.pose_source
+        world = src.params.world_frame_id if src is not None else None  # the running source's
+        frame = self.output_frame_id
         enc = self._encoder
-        if enc is None or (enc.frame_id, enc.box_color_scale_m) != (s.frame_id, s.outputs.box_color_scale):
-            enc = self._encoder = OutputEncoder(frame_id=s.frame_id, box_color_scale_m=s.outputs.box_color_scale)
+        if enc is None or (enc.frame_id, enc.box_color_scale_m, enc.world_frame_id) != (
+                frame, s.outputs.box_color_scale, world):
+            enc = self._encoder = OutputEncoder(frame_id=frame, box_color_scale_m=s.outputs.box_color_scale,
+                                                world_frame_id=world)
         sent_ns = 0
         for topic, data in enc.frame(est).items():
-            self.output_pubs[topic].publish(data)
+            pub = self.output_pubs.get(topic)
+            if pub is None:  # a rig pose without a pose source at start-up (pose_source: at the next start)
+                continue
+            pub.publish(data)
             if topic is POINTS:
                 sent_ns = self.get_clock().now().nanoseconds
         return sent_ns
+
+    @property
+    def output_frame_id(self) -> str:
+        """The outputs' frame: ``output_frame_id``, else the running pose source's world frame, else the rig's
+        (``Settings.frame_id``, but of the pose source the node started with)."""
+        s, src = self.settings, self.frames.pose_source
+        return s.outputs.output_frame_id or (src.params.world_frame_id if src is not None else s.rig.frame_id)
 
     # ------------------------------------------------------------ control and reporting
     def reset_tracks(self) -> None:
@@ -339,6 +375,8 @@ class TriangulationNode(Node):
                 self.pipeline = Pipeline(new.rig, live_pipeline_params(new))
                 self.frames.set_water(new.rig.water)  # the pressure constants
                 self.get_logger().info(f'rebuilt the pipeline for {", ".join(rebuild)}: tracks restarted')
+            if changed & _POSE_PARAMETERS:  # the world frame, the IMU's mounting, the limits (not the source)
+                self.frames.set_pose(new.pose)
             if changed & {'slop', 'queue_size', 'time_jump'}:  # the counters go on (diagnostics)
                 self.frames.set_pairing(slop_ns=new.pairing.slop_ns, queue_size=new.pairing.queue_size,
                                         jump_ns=new.pairing.jump_ns)
@@ -358,7 +396,7 @@ class TriangulationNode(Node):
     def diagnostics_values(self) -> dict[str, Any]:
         """The numbers /diagnostics reports (also handy for tests and benchmarks)."""
         lat, proc = np.asarray(self.latencies_ms), np.asarray(self.processing_ms)
-        start, clouds, errors, _ = self._window
+        start, clouds, errors, _, _ = self._window
         now = time.monotonic()
         st, ps, surface = self.stats, self.frames.pairer.stats, self.frames.surface_height
         values: dict[str, Any] = {
@@ -377,6 +415,13 @@ class TriangulationNode(Node):
             'surface_source': 'pressure' if surface is not None else 'parameter',
             'mass_losses': st.mass_losses, **st.landmarks,
         }
+        src = self.frames.pose_source
+        values['pose_source'] = src.params.source if src is not None else 'none'  # the running one
+        if src is not None:
+            newest = src.newest_ns
+            values['pose_age_s'] = (self.get_clock().now().nanoseconds - newest) / 1e9 if newest is not None \
+                else float('nan')
+            values['pose_epoch'], values['pose_problems'] = src.epoch, st.pose_problems
         if self.frames.attitude is not None:
             values['imu_roll_deg'], values['imu_pitch_deg'] = (float(np.degrees(a)) for a in self.frames.attitude[:2])
         return values
@@ -402,23 +447,26 @@ class TriangulationNode(Node):
         st = self.stats
         new_errors = st.input_errors - self._window[2]
         new_drops = values['drops'] - self._window[3]
+        new_pose = st.pose_problems - self._window[4]
         new_mass = st.mass_losses - self._mass_losses_seen
         self._mass_losses_seen = st.mass_losses
-        self._window = (time.monotonic(), st.clouds_published, st.input_errors, values['drops'])
+        self._window = (time.monotonic(), st.clouds_published, st.input_errors, values['drops'], st.pose_problems)
         if st.clouds_published == 0 or values['rate_hz'] == 0.0:
             level, message = DiagnosticLevel.WARN, 'no paired frames'
         elif new_mass:
             level, message = DiagnosticLevel.WARN, (f'{new_mass} mass loss(es) of tracks in the last period, the '
                                                     f'latest: {st.last_mass_loss}')
-        elif new_errors or new_drops:
-            parts = ([f'{new_errors} bad input(s)'] if new_errors else []) + \
-                ([f'{new_drops} image(s) dropped unpaired (duplicate, late, stray or partnerless)'] if new_drops else [])
+        elif new_errors or new_drops or new_pose:
+            parts = [text for n, text in (
+                (new_errors, f'{new_errors} bad input(s)'),
+                (new_drops, f'{new_drops} image(s) dropped unpaired (duplicate, late, stray or partnerless)'),
+                (new_pose, f'{new_pose} rig pose problem(s)')) if n]
             level, message = DiagnosticLevel.WARN, ' and '.join(parts) + ' in the last period'
         else:
             level, message = DiagnosticLevel.OK, f'{values["rate_hz"]:.1f} Hz, {st.tracks_alive} tracks'
         self.output_pubs[DIAGNOSTICS].publish(diagnostics(
             stamp_ns=self.get_clock().now().nanoseconds, level=level, name=f'{NODE_NAME}: triangulation',
-            message=message, hardware_id=self.settings.frame_id, values=values))
+            message=message, hardware_id=self.output_frame_id, values=values))
 
     def destroy_node(self) -> None:
         """Stop the worker (the frame in hand is finished), close the pipeline, destroy the node."""
