@@ -21,7 +21,8 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
-from sensor_msgs.msg import CameraInfo, FluidPressure  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from sensor_msgs.msg import CameraInfo, FluidPressure, Imu  # noqa: E402
 
 from wavy_triangulation.errors import BagReadError  # noqa: E402
 from wavy_triangulation.ros.player import BagPlayer, bag_topics, header_stamp, restamp  # noqa: E402
@@ -29,6 +30,7 @@ from wavy_triangulation.errors import ImageDecodeError
 
 BAG = Path(__file__).resolve().parents[2] / 'bags' / 'pool'
 INFO, PRESSURE = '/stereo/left/camera_info', '/rig/pressure'
+ODOM, IMU = '/rig/odom', '/rig/imu'
 
 
 def test_restamp_patches_only_the_header_stamp():
@@ -52,8 +54,8 @@ def rig():
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=DOMAIN)
     player, listener = Node('player', context=ctx), Node('listener', context=ctx)
-    got: dict[str, list] = {INFO: [], PRESSURE: []}
-    for topic, cls in ((INFO, CameraInfo), (PRESSURE, FluidPressure)):
+    got: dict[str, list] = {INFO: [], PRESSURE: [], ODOM: [], IMU: []}
+    for topic, cls in ((INFO, CameraInfo), (PRESSURE, FluidPressure), (ODOM, Odometry), (IMU, Imu)):
         # sensor-data (best-effort) subscribers, as the node's: must match the player's publishers
         listener.create_subscription(cls, topic, lambda m, t=topic: got[t].append((time.time_ns(), m)),
                                      qos_profile_sensor_data)
@@ -84,6 +86,42 @@ def test_plays_in_real_time_with_live_stamps(rig):
         assert abs(received - _stamp(msg)) < 200_000_000  # stamps are "now"
     stamps = [_stamp(m) for _, m in got[INFO]]
     assert all(0.010 < (b - a) / 1e9 < 0.025 for a, b in zip(stamps, stamps[1:]))  # 33 ms / 2
+
+
+def test_the_rig_pose_inputs_are_played_with_live_stamps(rig, tmp_path):
+    """A bag with the vehicle's Odometry and Imu (the pose sources): both played (every topic by default),
+    restamped like the images, to sensor-data subscribers."""
+    from wavy_triangulation.bag.writer import TYPESTORE, BagWriter, imu
+    from wavy_triangulation.outputs.typestore import header
+    t = TYPESTORE.types
+    bag = tmp_path / 'pose_bag'
+    with BagWriter(bag, command='test') as out:
+        for k in range(5):
+            stamp = 1_700_000_000_000_000_000 + k * 20_000_000
+            odom = t['nav_msgs/msg/Odometry'](
+                header=header(stamp, 'odom'), child_frame_id='rig',
+                pose=t['geometry_msgs/msg/PoseWithCovariance'](pose=t['geometry_msgs/msg/Pose'](
+                    position=t['geometry_msgs/msg/Point'](x=0.1 * k, y=0.0, z=-1.0),
+                    orientation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)),
+                    covariance=np.zeros(36)),
+                twist=t['geometry_msgs/msg/TwistWithCovariance'](twist=t['geometry_msgs/msg/Twist'](
+                    linear=t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0),
+                    angular=t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)), covariance=np.zeros(36)))
+            out.write(ODOM, stamp, odom)
+            out.write(IMU, stamp + 1_000_000, imu(np.array([0.0, 0.0, 0.0, 1.0]), stamp + 1_000_000, 'imu'))
+    node, got = rig
+    player = BagPlayer(node, bag)
+    assert sorted(player.publishers) == [IMU, ODOM] and 'Odometry' in player.describe()
+    assert player.wait_for_subscribers(5.0)
+    stats = player.play()
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline and (len(got[ODOM]) < 5 or len(got[IMU]) < 5):
+        time.sleep(0.02)
+    assert stats.per_topic == {ODOM: 5, IMU: 5} and len(got[ODOM]) == 5 and len(got[IMU]) == 5
+    assert [m.pose.pose.position.x for _, m in got[ODOM]] == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4])
+    for received, msg in got[ODOM] + got[IMU]:
+        assert abs(received - _stamp(msg)) < 200_000_000  # stamps are "now"
+    assert got[ODOM][0][1].header.frame_id == 'odom' and got[ODOM][0][1].child_frame_id == 'rig'
 
 
 def test_keep_stamps_and_loop(rig):

@@ -1,4 +1,5 @@
-"""Real-time bag player (there is no ``ros2 bag play`` here): a recorded bag -> its topics.
+"""Real-time bag player (there is no ``ros2 bag play`` here): a recorded bag -> its topics (every topic by
+default: the cameras, and the vehicle's FluidPressure, Imu and Odometry when the bag has them).
 
 Messages are published in log-time order at their recorded spacing (divided by
 ``rate``) as serialized CDR, exactly as recorded (``Publisher.publish(bytes)``), so no
