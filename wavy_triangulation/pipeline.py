@@ -37,12 +37,14 @@ from .frames.pose_buffer import RigPose
 from .frames.stereo_frame import StereoFrame
 from .errors import GeometryError
 from .estimation.track_accumulator import BATCH_COLUMNS, AccumulatorConfig, TrackAccumulator, TrackBatch
+from .estimation.world_accumulator import WorldTrackAccumulator
 from .estimation.landmark_table import LandmarkCounts, LandmarkParams, LandmarkTable
 from .estimation.reassociation import ReassociationParams, innovation_d2, reassociate
 from .estimation.shared_distortion import SharedDistortion, SharedDistortionParams
 from .estimation.track_estimate import EstimateStatus
 from .geometry import LensModel
-from .rig import RigConfig
+from .geometry import RefractiveCamera
+from .rig import RigConfig, world_cameras
 from .settings.table import default
 from .vision.front_end import FrontEnd, FrontEndParams
 from .vision.local_distortion import LocalDistortion
@@ -216,13 +218,18 @@ class Pipeline:
         self._tried: dict[int, int] = {}  # landmark id -> frame its re-detection was last tried
         self._misses: dict[int, int] = {}  # landmark id -> re-detections tried and failed since last measured
         self._scales: tuple[int, list[float]] | None = None  # (frame, per view) of the local distortion's scale
+        self._moving = False  # the cameras are placed in the world per frame (a pose source)
+        self._base: list[RefractiveCamera] = []  # the cameras in the rig frame (a moving rig's)
+        self._epoch: int | None = None  # the pose source's discontinuity count the landmarks were made in
+        self._posed_stamp: int | None = None  # the frame whose world cameras the estimators hold
 
     def reset(self) -> None:
         """Forget every track and landmark (the cameras are kept)."""
         if self.front_end is not None:
             self.front_end.reset()
         if self.front_end is not None and self.accumulator is not None:
-            self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
+            self.accumulator = self._new_accumulator(self.front_end.cameras)
+        self._posed_stamp = None
         self.landmarks.reset()
         self.shared.reset()
         self._forget_searches()
@@ -270,20 +277,23 @@ class Pipeline:
             return False
         surface = frame.surface_height if frame.surface_height is not None else self.rig.water.surface_height
         lenses = {n: frame.lenses[n] for n in names}
+        moving = frame.pose_required  # a moving rig's water height changes its world cameras, not its model
         same = self._lenses is not None and all(lenses[n] == self._lenses[n] for n in names) \
-            and abs(surface - self._surface) <= self.params.depth_tolerance_m
+            and moving == self._moving and (moving or abs(surface - self._surface) <= self.params.depth_tolerance_m)
         if same:
             return True
         if self._lenses is not None:
-            problems.append(f'camera model changed (lens or water height {self._surface:.3f} -> {surface:.3f} m): '
-                            'tracks restarted')
-        cams = self.rig.build_cameras(lenses, surface_height=surface)
+            what = 'a pose source came or went' if moving != self._moving else \
+                f'lens or water height {self._surface:.3f} -> {surface:.3f} m'
+            problems.append(f'camera model changed ({what}): tracks restarted')
+        cams = self.rig.build_cameras(lenses, surface_height=None if moving else surface)
         first_id = 0
         if self.front_end is not None:
             self.front_end.close()
             first_id = self.front_end.next_id
-        self.front_end = FrontEnd([cams[n] for n in names], self.models, self.params.front_end, first_id=first_id)
-        self.accumulator = TrackAccumulator(self.front_end.cameras, self.models, self.params.accumulator)
+        self._moving, self._base, self._posed_stamp = moving, [cams[n] for n in names], None
+        self.front_end = FrontEnd(self._base, self.models, self.params.front_end, first_id=first_id)
+        self.accumulator = self._new_accumulator(self.front_end.cameras)
         self.landmarks.reset()  # their statistics were in the old cameras' pixels
         self.shared.reset()
         self._forget_searches()
@@ -291,13 +301,58 @@ class Pipeline:
         self._lenses, self._surface = lenses, surface
         return True
 
+    def _new_accumulator(self, cameras: list[RefractiveCamera]) -> TrackAccumulator:
+        kind = WorldTrackAccumulator if self._moving else TrackAccumulator
+        return kind(cameras, self.models, self.params.accumulator)
+
+    def _world_cameras(self, frame: StereoFrame) -> list[RefractiveCamera]:
+        """A moving rig's cameras in the world at ``frame`` (its poses and world water height)."""
+        assert frame.poses is not None
+        height = frame.surface_height if frame.surface_height is not None else self.rig.water.surface_height
+        return world_cameras(self._base, frame.poses, surface_height=height, water=self.rig.water)
+
+    def _pose_to(self, cameras: list[RefractiveCamera], stamp: int) -> None:
+        """The estimators and the front end see the next frame (``stamp``) through ``cameras``: the live
+        tracks' predictions follow the rig's motion (``FrontEnd.move``)."""
+        fe, acc = self.front_end, self.accumulator
+        assert fe is not None and isinstance(acc, WorldTrackAccumulator)
+        if self._posed_stamp == stamp:
+            return
+        acc.set_cameras(cameras)
+        landmarks = self.landmarks.of_tracks(fe.ids)
+        flat = np.full(fe.pixels.shape, np.nan)
+        known = acc.known(landmarks)
+        if known.any():
+            flat[known] = acc.predicted_pixels(landmarks[known])
+        fe.move(cameras, flat)
+        self._posed_stamp = stamp
+
+    def _placed(self, frame: StereoFrame, problems: list[str]) -> bool:
+        """A moving rig: place the cameras of ``frame`` in the world (False, with the line: they cannot be);
+        a pose of a new epoch (the source jumped: an odometry reset) restarts the landmarks first."""
+        assert frame.poses is not None
+        epoch = frame.poses[0].epoch
+        if self._epoch is not None and epoch != self._epoch:
+            problems.append(f'the rig pose source jumped (epoch {self._epoch} -> {epoch}): landmarks restarted '
+                            'in the new world frame')
+            self.reset()
+        self._epoch = epoch
+        try:
+            self._pose_to(self._world_cameras(frame), frame.stamp_ns)
+        except GeometryError as exc:
+            problems.append(f'cannot place the cameras in the world: {exc}: frame skipped')
+            return False
+        return True
+
     def _continues(self, frame: StereoFrame, nxt: StereoFrame) -> bool:
         """Will ``nxt`` be tracked from ``frame`` by the same front end (no restart, no rebuild)?"""
         if nxt.stamp_ns <= frame.stamp_ns or any(im is None for im in nxt.images) or self._surface is None:
             return False
         names = [c.name for c in self.rig.cameras]
-        if any(nxt.lenses.get(n) != frame.lenses.get(n) for n in names):
+        if any(nxt.lenses.get(n) != frame.lenses.get(n) for n in names) or nxt.pose_required != self._moving:
             return False
+        if self._moving:
+            return nxt.poses is not None and nxt.poses[0].epoch == self._epoch
         surface = nxt.surface_height if nxt.surface_height is not None else self.rig.water.surface_height
         return abs(surface - self._surface) <= self.params.depth_tolerance_m
 
@@ -559,6 +614,12 @@ class Pipeline:
         ``lookahead``, optional: the frame that will be processed next (a bag replay has it). Its
         tracking starts in the view threads while this frame's estimates are computed; the
         results are identical to processing the frames one after the other."""
+        est = self._process(frame, lookahead)
+        if frame.poses:
+            est.pose = frame.poses[0]
+        return est
+
+    def _process(self, frame: StereoFrame, lookahead: StereoFrame | None) -> FrameEstimates:
         t0 = time.perf_counter()
         self.frames += 1
         problems = list(frame.problems)
@@ -580,6 +641,8 @@ class Pipeline:
             if not frame.problems:
                 problems.append('a camera image is missing from this frame: frame skipped')
             return self._unchanged(stamp, problems)
+        if self._moving and (frame.poses is None or not self._placed(frame, problems)):
+            return self._unchanged(stamp, problems)  # no pose (the assembler said why): no measurement
         self._last_stamp = stamp
         assert self.front_end is not None and self.accumulator is not None
         fe = self.front_end
@@ -635,5 +698,10 @@ class Pipeline:
             self.landmarks.mark_published(est.ids)
         # the next frame's tracking starts from the final tracks (re-detections in, predictions updated)
         if lookahead is not None and self._continues(frame, lookahead):
+            if self._moving:  # ... through the next frame's cameras
+                try:
+                    self._pose_to(self._world_cameras(lookahead), lookahead.stamp_ns)
+                except GeometryError:  # said when that frame is processed
+                    return est
             fe.begin_tracking(lookahead.images)
         return est

@@ -24,8 +24,9 @@ default: :mod:`wavy_triangulation.settings.table`). The layout under ``<node>.ro
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -33,6 +34,9 @@ from .errors import InputError
 from .estimation.distortion_model import DistortionModel
 from .geometry import FlatInterface, FlatPortHousing, LensModel, RefractiveCamera
 from .geometry.rotations import rotation_from_rpy
+
+if TYPE_CHECKING:  # frames imports this module
+    from .frames.pose_buffer import RigPose
 
 GRAVITY = 9.80665
 
@@ -103,3 +107,20 @@ class RigConfig:
                 lens=lenses[cam.name], housing=cam.housing, R_rig_cam=cam.R_rig_cam,
                 t_rig_cam=cam.position, interface=interface)
         return out
+
+
+def world_cameras(cameras: Sequence[RefractiveCamera], poses: Sequence['RigPose'], *, surface_height: float,
+                  water: WaterConfig) -> list[RefractiveCamera]:
+    """The rig's cameras (rig frame) placed in the world frame by the rig's pose at each one's stamp.
+
+    ``R_world_cam = R_world_rig R_rig_cam``, ``t_world_cam = t_world_rig + R_world_rig t_rig_cam``; the
+    flat water surface is the horizontal world plane ``z = surface_height`` (DESIGN.md, "Frames and
+    units"), so in each camera it tilts with the rig. Only poses change: lens and housing are shared,
+    nothing is rebuilt (~0.1 ms per camera). :class:`~wavy_triangulation.errors.GeometryError` if a
+    camera would be above the surface."""
+    if len(poses) != len(cameras):
+        raise ValueError(f'world_cameras: {len(poses)} poses for {len(cameras)} cameras')
+    interface = water.interface(surface_height)
+    return [RefractiveCamera(lens=cam.lens, housing=cam.housing, R_rig_cam=pose.rotation @ cam.R_rig_cam,
+                             t_rig_cam=pose.translation + pose.rotation @ cam.t_rig_cam, interface=interface)
+            for cam, pose in zip(cameras, poses)]

@@ -79,6 +79,7 @@ TRACK_COLUMNS = (
     Column('points', (3,), np.float64, np.nan),               # 3D point (birth ML point, then refined/fed)
     Column('d2', (), np.float64, 0.0),                        # last frame's stereo d2 (0 at birth)
     Column('flat', ('views', 2), np.float64, np.nan),         # flat pixels of the point in every view
+    Column('moved', ('views', 2), np.float64, 0.0),           # how far the rig's motion moved them since (move)
 )
 
 
@@ -394,6 +395,7 @@ class FrontEnd:
         tr.keep(ok)
         tr.sum += tr.pixels
         tr.count += 1
+        tr.moved[:] = 0.0  # the pixels are of the new frame now
         every = self.params.tracker.template_refresh
         for v, img in enumerate(images):
             tr.templates[:, v] = refresh_templates(tr.templates[:, v], img, tr.pixels[:, v], tr.count - 1, every)
@@ -495,7 +497,9 @@ class FrontEnd:
         """E[x(t) | x(t-1)] (N, V, 2) for the live tracks: a static point under AR(1) distortion about x_flat,
         ``x_flat + lag1 (x(t-1) - x_flat)``; the last pixel where there is no estimate yet."""
         tr = self._tracks
-        return np.where(np.isfinite(tr.flat), tr.flat + self.params.lag1 * (tr.pixels - tr.flat), tr.pixels)
+        # a moving rig: the last pixel's distortion is measured from where the point was (flat - moved)
+        return np.where(np.isfinite(tr.flat), tr.flat + self.params.lag1 * (tr.pixels - tr.flat + tr.moved),
+                        tr.pixels + tr.moved)
 
     def _track_jobs(self, images: Sequence[np.ndarray]) -> list[tuple]:
         tr, p = self._tracks, self.params
@@ -527,6 +531,25 @@ class FrontEnd:
             return
         futures = [self._pool.submit(track, *job) for job in self._track_jobs(images)]
         self._ahead = (list(images), futures)
+
+    def move(self, cameras: Sequence[RefractiveCamera], flat: np.ndarray) -> None:
+        """The rig moved: the next frame is seen through ``cameras`` (world frame, the same lenses), in
+        which the live tracks' points project to ``flat`` (N, V, 2) in the order of ``ids`` (NaN: not
+        known). The prediction of the next pixel follows the motion, ``x_flat' + lag1 (x - x_flat)``;
+        births, the stereo check and the track checks use the new cameras. Call before the frame's
+        :meth:`follow` (and before a :meth:`begin_tracking` of it)."""
+        flat = np.asarray(flat, dtype=np.float64)
+        if len(cameras) != len(self.cameras) or flat.shape != self._tracks.pixels.shape:
+            raise ValueError(f'move: {len(cameras)} cameras and flat pixels {flat.shape} for {len(self.cameras)} '
+                             f'views and {self._tracks.pixels.shape[0]} tracks')
+        self.cameras = list(cameras)
+        self.matcher.cameras = tuple(cameras[:2])
+        self._ahead = None  # a look-ahead tracked without the motion
+        tr = self._tracks
+        ok = np.isfinite(flat).all(axis=(1, 2))
+        had = ok & np.isfinite(tr.flat).all(axis=(1, 2))
+        tr.moved[had] += flat[had] - tr.flat[had]
+        tr.flat[ok] = flat[ok]
 
     def set_estimates(self, ids: np.ndarray, points: np.ndarray, flat: np.ndarray) -> None:
         """Take tracks' 3D ``points`` (M, 3) and their flat pixels (M, V, 2) from an estimator.
