@@ -2,7 +2,7 @@
 
 Message builders take stamps in integer nanoseconds and build messages of the
 ROS 2 Jazzy typestore: CameraInfo (plumb_bob from a ``LensModel``),
-CompressedImage (png/jpeg via OpenCV) or raw Image (mono8), FluidPressure, Imu.
+CompressedImage (png/jpeg via OpenCV) or raw Image (mono8), FluidPressure, Imu, Odometry.
 """
 from __future__ import annotations
 
@@ -73,6 +73,37 @@ def imu(quaternion_xyzw: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
         orientation_covariance=np.eye(3).reshape(-1) * 1e-6, angular_velocity=vec,
         angular_velocity_covariance=unknown, linear_acceleration=vec, linear_acceleration_covariance=unknown.copy())
 
+
+
+def odometry(position: np.ndarray, quaternion_xyzw: np.ndarray, stamp_ns: int, frame_id: str, child_frame_id: str,
+             *, pose_covariance: np.ndarray | None = None, linear_velocity: np.ndarray | None = None,
+             angular_velocity: np.ndarray | None = None, twist_covariance: np.ndarray | None = None) -> Any:
+    """nav_msgs/Odometry: the pose of ``child_frame_id`` in ``frame_id`` (``position`` (3,), orientation
+    ``(x, y, z, w)``) with its 6x6 covariance (x, y, z, rotation about x, y, z; default zero), and the
+    twist in ``child_frame_id`` (``linear_velocity``, ``angular_velocity``, 6x6 covariance). Without a
+    twist it is zero and marked unknown (covariance[0] = -1, as :func:`imu` marks its rates)."""
+    pos = np.asarray(position, dtype=np.float64)
+    q = np.asarray(quaternion_xyzw, dtype=np.float64)
+    pose_cov = np.zeros(36) if pose_covariance is None else np.asarray(pose_covariance, dtype=np.float64).reshape(36)
+    if linear_velocity is None and angular_velocity is None:
+        lin = ang = np.zeros(3)
+        twist_cov = np.zeros(36)
+        twist_cov[0] = -1.0
+    else:
+        lin = np.zeros(3) if linear_velocity is None else np.asarray(linear_velocity, dtype=np.float64)
+        ang = np.zeros(3) if angular_velocity is None else np.asarray(angular_velocity, dtype=np.float64)
+        twist_cov = np.zeros(36) if twist_covariance is None else \
+            np.asarray(twist_covariance, dtype=np.float64).reshape(36)
+    vec = _T['geometry_msgs/msg/Vector3']
+    pose = _T['geometry_msgs/msg/Pose'](
+        position=_T['geometry_msgs/msg/Point'](x=float(pos[0]), y=float(pos[1]), z=float(pos[2])),
+        orientation=_T['geometry_msgs/msg/Quaternion'](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])))
+    twist = _T['geometry_msgs/msg/Twist'](linear=vec(x=float(lin[0]), y=float(lin[1]), z=float(lin[2])),
+                                          angular=vec(x=float(ang[0]), y=float(ang[1]), z=float(ang[2])))
+    return _T['nav_msgs/msg/Odometry'](
+        header=header(stamp_ns, frame_id), child_frame_id=child_frame_id,
+        pose=_T['geometry_msgs/msg/PoseWithCovariance'](pose=pose, covariance=pose_cov),
+        twist=_T['geometry_msgs/msg/TwistWithCovariance'](twist=twist, covariance=twist_cov))
 
 class BagWriter:
     """A rosbag2 directory with MCAP storage; ``write(topic, stamp_ns, msg)`` in any topic order.

@@ -26,7 +26,7 @@ from ..errors import ParameterError
 
 from ..progress import ProgressBar
 from .distorted_projection import project_through_surface
-from .scenario import Scenario, sample_points
+from .scenario import Scenario, held_still, sample_points
 
 
 @dataclass(frozen=True)
@@ -106,7 +106,7 @@ def measure(scenario: Scenario, *, frames: int, points_per_side: int = 5,
             show_progress: bool = False) -> DistortionStatistics:
     """Distortion statistics of the scenario's waves over ``frames`` frames of its sample points (no rendering).
 
-    Targets are held at their frame-0 pose, so only the waves move the pixels."""
+    Targets are held at their frame-0 pose and the rig still, so only the waves move the pixels."""
     _, flat, distorted = true_pixels(scenario, frames=frames, points_per_side=points_per_side,
                                      show_progress=show_progress)
     return distortion_statistics(flat, distorted)
@@ -115,9 +115,11 @@ def measure(scenario: Scenario, *, frames: int, points_per_side: int = 5,
 def true_pixels(scenario: Scenario, *, frames: int, points_per_side: int = 5, show_progress: bool = False
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The scenario's frame-0 sample ``points`` (P, 3), their ``flat`` pixels (V, P, 2) and true
-    ``distorted`` pixels (F, V, P, 2) over ``frames`` frames (targets held still; NaN = not seen)."""
+    ``distorted`` pixels (F, V, P, 2) over ``frames`` frames (targets and a moving rig held still
+    (:func:`~.scenario.held_still`): the statistics are the waves'; NaN = not seen)."""
     if frames < 3:
         raise ParameterError(f'statistics need at least 3 frames, got {frames}')
+    scenario = held_still(scenario)
     pts = sample_points(scenario, points_per_side)
     flat = np.stack([cam.project(pts).pixels for cam in scenario.cameras])
     distorted = np.empty((frames,) + flat.shape)

@@ -4,7 +4,8 @@ Rendering (``renderer.render_radiance``) is deterministic and independent per fr
 frames of a long scenario can be split over processes; the caller draws the sensor noise
 afterwards in frame order (``renderer.sensor_image``), so the bag is byte-identical whatever
 the number of workers. Workers are started with ``spawn`` (no fork of a process that may run
-threads), each gets the scenario once and keeps its own ray caches; at most ``2 x workers``
+threads), each gets the scenario once and keeps its own ray caches (for a moving rig the port
+rays in the camera frame, carried into each frame's pose); at most ``2 x workers``
 frames are in flight, so memory stays bounded however slow the consumer is.
 """
 from __future__ import annotations
@@ -25,9 +26,10 @@ _WORKER: dict[str, object] = {}  # the scenario, settings and ray caches of a wo
 
 def _render_frame(scenario: Scenario, settings: RenderSettings, caches: list[RayCache], frame: int
                   ) -> list[np.ndarray]:
+    # the waves of the frame time; each camera where a moving rig has it at its own stamp
     t, scene = scenario.frame_time(frame), scenario.scene_at(frame)
     return [render_radiance(cam, scenario.surface, t, scene, settings, cache)
-            for cam, cache in zip(scenario.cameras, caches)]
+            for cam, cache in zip(scenario.frame_cameras(frame), caches)]
 
 
 def _start_worker(scenario: Scenario, settings: RenderSettings) -> None:

@@ -41,17 +41,37 @@ class RenderSettings:
 
 
 class RayCache:
-    """The static part of every sub-pixel ray (lens and port), kept across frames of one camera."""
+    """The static part of every sub-pixel ray (lens and port), kept across frames of one camera.
+
+    ``key`` names a set of pixels. The first camera asked about a key has its rays cached as
+    :meth:`RefractiveCamera.water_rays` gives them, and that same camera object gets them back
+    (a rig at rest: the very computation of an uncached call, bit for bit). A moving rig brings
+    a new camera object every frame, the same lens and housing in a new pose: the port rays are
+    then kept in the camera frame (computed once per lens and housing) and only carried into
+    each frame's pose, exactly as ``water_rays`` does it. Cached objects are held, so an id
+    is never taken for a camera that was freed."""
 
     def __init__(self) -> None:
-        self._bands: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._bands: dict[tuple, tuple[RefractiveCamera, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+        self._port: dict[tuple, tuple[object, object, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
 
     def water_rays(self, camera: RefractiveCamera, pixels: np.ndarray, key: tuple
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        full = (id(camera),) + key
-        if full not in self._bands:
-            self._bands[full] = camera.water_rays(camera.lens.pixel_to_ray(pixels))
-        return self._bands[full]
+        held = self._bands.get(key)
+        if held is not None and held[0] is camera:
+            return held[1]
+        port = self._port.get(key)
+        if port is None or port[0] is not camera.lens or port[1] is not camera.housing:
+            if held is None:  # the first camera of this key
+                rays = camera.water_rays(camera.lens.pixel_to_ray(pixels))
+                self._bands[key] = (camera, rays)
+                return rays
+            port = (camera.lens, camera.housing, camera.housing.backproject(camera.lens.pixel_to_ray(pixels)))
+            self._port[key] = port
+        self._bands.pop(key, None)  # a moving camera: its world rays are new every frame
+        o_cam, d_cam, ok = port[2]
+        rot = camera.R_rig_cam
+        return o_cam @ rot.T + camera.t_rig_cam, d_cam @ rot.T, ok  # RefractiveCamera.water_rays
 
 
 def render(camera: RefractiveCamera, surface: HeightField, t: float, scene: Scene,
@@ -60,7 +80,8 @@ def render(camera: RefractiveCamera, surface: HeightField, t: float, scene: Scen
     """The (height, width) uint8 grey image of ``camera`` at time ``t``: :func:`render_radiance`
     then :func:`sensor_image`.
 
-    Pass the same ``cache`` for every frame of a camera to trace lens and port once.
+    Pass the same ``cache`` for every frame of a camera to trace lens and port once (also for
+    a moving camera: the same lens and housing in each frame's pose, see :class:`RayCache`).
     """
     return sensor_image(render_radiance(camera, surface, t, scene, settings, cache), settings, rng)
 

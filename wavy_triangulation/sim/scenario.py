@@ -15,6 +15,7 @@ Layout (all lengths in metres, angles in degrees)::
       distortion: [-0.05, 0.01, 0.0, 0.0, 0.0]   # plumb_bob
       housing: {distances: [0.005, 0.008], indices: [1.0, 1.49, 1.333]}
       air_index: 1.0           # set to the water index for a scene under water (no interface)
+      motion: {kind: buoy}     # optional: the rig moves (sim/rig_motion.py); absent: at rest
     waves:
       mode: spectral           # spectral | lab | flat
       wind_speed: 2.5
@@ -27,10 +28,17 @@ Layout (all lengths in metres, angles in degrees)::
       # the board turned by Rz(yaw) Ry(pitch) Rx(roll) from facing straight down
 
 Every field is validated when read; errors name the field.
+
+Frames: the world (``odom``, gravity-aligned, +z up) is the rig frame at rest, the mean water
+level its plane ``z = rig.depth``, the cameras at ``z = 0``. A moving rig (``rig.motion``) carries
+its cameras: at time ``t`` a camera's world pose is ``R_world_rig R_rig_cam``,
+``t_world_rig + R_world_rig t_rig_cam`` (:meth:`Scenario.cameras_at`) while the water surface and
+the targets stay where they are in the world.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -41,9 +49,16 @@ from .. import yaml_io
 from ..errors import InputError, ParameterError, WavyError
 from ..geometry import FlatInterface, FlatPortHousing, LensModel, RefractiveCamera
 from .ray_tracer import FlatSurface, HeightField
+from .rig_motion import RigMotion, motion_from_spec
 from .scene import PlanarTarget, Scene, bundled_texture
 
 SCENARIO_DIR = Path(__file__).resolve().parent / 'scenarios'
+RIGHT_DELAY_NS = 3_000_000  # the right camera (of two) fires this long after the left
+
+
+def camera_delays_ns(n: int) -> tuple[int, ...]:
+    """Each of ``n`` cameras' trigger delay after the frame time (ns): 3 ms for the right one of two."""
+    return tuple(RIGHT_DELAY_NS if n == 2 and i == 1 else 0 for i in range(n))
 
 
 @dataclass(frozen=True)
@@ -58,6 +73,7 @@ class Scenario:
     scene: Scene
     spec: Mapping[str, Any]
     poses: tuple[np.ndarray | None, ...] = ()
+    motion: RigMotion = field(default_factory=RigMotion)
 
     def scene_at(self, frame: int) -> Scene:
         """The scene of frame ``frame``: targets with ``poses`` cycle through them."""
@@ -72,6 +88,38 @@ class Scenario:
 
     def frame_time(self, index: int) -> float:
         return index / self.fps
+
+    def camera_times(self, frame: int) -> tuple[float, ...]:
+        """Each camera's time (s) in frame ``frame``: the frame time plus its trigger delay."""
+        return tuple(self.frame_time(frame) + d * 1e-9 for d in camera_delays_ns(len(self.cameras)))
+
+    def cameras_at(self, t: float) -> tuple[RefractiveCamera, ...]:
+        """The cameras in the world at time ``t``: the static ``cameras`` (same objects) at rest, else each
+        placed by the rig's pose (module docstring); their interface is the world's water plane."""
+        if not self.motion.moving:
+            return self.cameras
+        rot, trans = self.motion.pose(t)
+        return tuple(placed(cam, rot, trans) for cam in self.cameras)
+
+    def frame_cameras(self, frame: int) -> tuple[RefractiveCamera, ...]:
+        """The cameras of frame ``frame``, each in the world at its own time (:meth:`camera_times`)."""
+        if not self.motion.moving:
+            return self.cameras
+        rot, trans = self.motion.pose(np.array(self.camera_times(frame)))
+        return tuple(placed(cam, r, t) for cam, r, t in zip(self.cameras, rot, trans))
+
+
+def placed(camera: RefractiveCamera, R_world_rig: np.ndarray, t_world_rig: np.ndarray) -> RefractiveCamera:
+    """``camera`` (posed in the rig) carried by a rig at ``R_world_rig``, ``t_world_rig``: posed in the world.
+    Lens, housing and interface stay the same objects (the interface is the world's water plane)."""
+    return dataclasses.replace(camera, R_rig_cam=R_world_rig @ camera.R_rig_cam,
+                               t_rig_cam=t_world_rig + R_world_rig @ camera.t_rig_cam)
+
+
+def held_still(scenario: Scenario) -> Scenario:
+    """The same scenario (the same waves, targets, cameras and the rest of its spec) with the rig at rest."""
+    rig = {k: v for k, v in (scenario.spec.get('rig', {}) or {}).items() if k != 'motion'}
+    return dataclasses.replace(scenario, motion=RigMotion(), spec={**scenario.spec, 'rig': rig})
 
 
 def sample_points(scenario: Scenario, per_side: int, frame: int = 0) -> np.ndarray:
@@ -271,7 +319,41 @@ def scenario_from_spec(spec: object, *, default_name: str = 'scenario') -> Scena
     frames = int(_number(spec, 'frames', 'scenario', 30))
     if fps <= 0 or frames < 1:
         raise InputError(f'scenario fps must be > 0 and frames >= 1, got {fps}, {frames}')
+    rig = spec.get('rig', {}) or {}
+    cameras = _cameras(rig)
+    motion = motion_from_spec(rig.get('motion') if isinstance(rig, Mapping) else None)
+    _check_submerged(cameras, motion, frames / fps)
     return Scenario(name=str(spec.get('name', default_name)), fps=fps, frames=frames,
-                    cameras=_cameras(spec.get('rig', {}) or {}), surface=_surface(spec.get('waves', {}) or {}),
+                    cameras=cameras, surface=_surface(spec.get('waves', {}) or {}),
                     scene=_targets(spec.get('targets')), spec=spec,
-                    poses=tuple(_poses(t, f'targets[{i}]') for i, t in enumerate(spec.get('targets'))))
+                    poses=tuple(_poses(t, f'targets[{i}]') for i, t in enumerate(spec.get('targets'))),
+                    motion=motion)
+
+
+def port_heights(cameras: tuple[RefractiveCamera, ...], motion: RigMotion, t: np.ndarray) -> np.ndarray:
+    """World z (T, V) of the highest point of each camera's port (its outer surface, a disc of
+    the port's thickness around the axis; taken as the axis point plus a 2 cm radius) at times ``t``."""
+    rot, trans = motion.pose(np.asarray(t, dtype=np.float64))  # (T, 3, 3), (T, 3)
+    out = []
+    for cam in cameras:
+        axis = rot @ (cam.R_rig_cam @ cam.housing.normal)  # (T, 3)
+        centre = trans + rot @ cam.t_rig_cam + cam.housing.total_thickness * axis
+        tilt = np.sqrt(np.maximum(1.0 - axis[:, 2] ** 2, 0.0))  # how far the port's rim rises above its centre
+        out.append(centre[:, 2] + _PORT_RADIUS_M * tilt)
+    return np.stack(out, axis=-1)
+
+
+_PORT_RADIUS_M = 0.02
+
+
+def _check_submerged(cameras: tuple[RefractiveCamera, ...], motion: RigMotion, duration_s: float) -> None:
+    """A moving rig's ports must stay under the mean water level over the scenario (sampled at 100 Hz)."""
+    if not motion.moving:
+        return
+    t = np.arange(0.0, duration_s + 0.01, 0.01)
+    top = port_heights(cameras, motion, t)
+    level = cameras[0].interface.offset
+    if top.max() >= level:
+        i, v = np.unravel_index(int(np.argmax(top)), top.shape)
+        raise InputError(f'scenario rig.motion lifts camera {v}\'s port to z = {top[i, v]:.4f} m at t = {t[i]:.2f} s, '
+                         f'above the mean water level {level:g} m (rig.depth): less heave, roll or pitch')

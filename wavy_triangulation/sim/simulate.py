@@ -2,13 +2,16 @@
 
 Topics follow the input topic contract of ``docs/architecture.md``:
 ``/stereo/<view>/image_raw/compressed`` (png) or ``/stereo/<view>/image_raw`` (mono8, ``raw_images``), ``/stereo/<view>/camera_info``
-with every image, ``/rig/pressure`` (FluidPressure, 10 Hz) and ``/rig/imu``
-(Imu orientation, 50 Hz). Views are ``left``/``right`` for two cameras, else
-``cam0..``; the right camera fires 3 ms after the left. The ground-truth sidecar
-``ground_truth.json`` in the bag directory holds the rig, the waves, and for a
-grid of sample points on every target (per frame: targets may move) their
-flat pixel ``x_flat`` and true distorted pixel ``x(t)`` in every view and
-frame (eq. 12), and every target's pose per frame.
+with every image, and for a rig at rest ``/rig/pressure`` (FluidPressure, 10 Hz) and ``/rig/imu``
+(Imu orientation, 50 Hz, the identity). A moving rig (``rig.motion``) writes the sensors its
+motion names instead (``rig_sensors``: Imu, FluidPressure, Odometry at their rates, with noise).
+Views are ``left``/``right`` for two cameras, else ``cam0..``; the right camera fires 3 ms after
+the left, and a moving rig is rendered where it is at each camera's own stamp (the waves are
+those of the frame time in every view). The ground-truth sidecar ``ground_truth.json`` in the bag
+directory holds the rig, the waves, and for a grid of sample points on every target (world
+frame ``odom``; per frame: targets may move) their flat pixel ``x_flat`` and true distorted
+pixel ``x(t)`` in every view and frame (eq. 12) through that frame's cameras, every target's
+pose per frame, and per frame and camera the rig pose used (``rig_poses``).
 """
 from __future__ import annotations
 
@@ -27,11 +30,11 @@ from .distorted_projection import project_through_surface
 from .distortion_statistics import DistortionStatistics, distortion_statistics
 from .radiance_frames import RadianceFrames
 from .renderer import RenderSettings, sensor_image
-from .scenario import Scenario, sample_points
+from .rig_sensors import P_ATM, RHO, WORLD_FRAME, sensor_messages
+from .scenario import RIGHT_DELAY_NS, Scenario, camera_delays_ns, sample_points
 
 START_NS = 1_700_000_000_000_000_000
-RIGHT_DELAY_NS = 3_000_000
-P_ATM, RHO = 101325.0, 1000.0
+__all__ = ['P_ATM', 'RHO', 'RIGHT_DELAY_NS', 'START_NS', 'SimulatedBag', 'simulate', 'simulate_bag', 'view_names']
 
 
 def view_names(n: int) -> list[str]:
@@ -57,8 +60,9 @@ def simulate(scenario: Scenario, output: str | Path, *, raw_images: bool = False
     ours and ``overwrite`` (see :class:`~wavy_triangulation.bag.writer.BagWriter`). When
     ``should_stop()`` turns true the frame in hand is finished and the bag (and its truth, for
     the frames rendered) is closed early. ``workers`` > 1 renders the frames in that many
-    processes (``radiance_frames``); the bag is the same byte for byte. Returns the bag's path
-    and the statistics; see :func:`simulate_bag` for whether it completed."""
+    processes (``radiance_frames``); the bag is the same byte for byte. ``seed`` seeds the image
+    noise and, unless ``rig.motion.seed`` is given, the sensors' noise of a moving rig. Returns
+    the bag's path and the statistics; see :func:`simulate_bag` for whether it completed."""
     bag, stats = simulate_bag(scenario, output, raw_images=raw_images, points_per_side=points_per_side,
                               settings=settings, seed=seed, show_progress=show_progress, overwrite=overwrite,
                               should_stop=should_stop, workers=workers)
@@ -74,16 +78,22 @@ def simulate_bag(scenario: Scenario, output: str | Path, *, raw_images: bool = F
     rng = np.random.default_rng(seed)
     cams = scenario.cameras
     names = view_names(len(cams))
+    delays = camera_delays_ns(len(cams))
     pts = np.stack([sample_points(scenario, points_per_side, f) for f in range(scenario.frames)])  # (F, P, 3)
-    flat = np.stack([np.stack([cam.project(p).pixels for cam in cams]) for p in pts])  # (F, V, P, 2)
+    flat = np.stack([np.stack([cam.project(p).pixels for cam in scenario.frame_cameras(f)])
+                     for f, p in enumerate(pts)])  # (F, V, P, 2), each camera where it is at its stamp
     distorted = np.full(flat.shape, np.nan)
     period_ns = 1e9 / scenario.fps
     end_ns = START_NS + int(round(scenario.frames * period_ns))
-    depth_origin = scenario.mean_level  # the rig origin is at the cameras' height
-    p_rig = P_ATM + RHO * GRAVITY * depth_origin
-    pending: list[tuple[int, str, Any]] = \
-        [(s, '/rig/pressure', fluid_pressure(p_rig, s, 'rig')) for s in range(START_NS, end_ns, 100_000_000)] + \
-        [(s, '/rig/imu', imu(np.array([0.0, 0.0, 0.0, 1.0]), s, 'rig')) for s in range(START_NS, end_ns, 20_000_000)]
+    if scenario.motion.moving:
+        pending: list[tuple[int, str, Any]] = sensor_messages(scenario.motion, scenario.mean_level, START_NS,
+                                                              end_ns, seed)
+    else:
+        depth_origin = scenario.mean_level  # the rig origin is at the cameras' height
+        p_rig = P_ATM + RHO * GRAVITY * depth_origin
+        pending = \
+            [(s, '/rig/pressure', fluid_pressure(p_rig, s, 'rig')) for s in range(START_NS, end_ns, 100_000_000)] + \
+            [(s, '/rig/imu', imu(np.array([0.0, 0.0, 0.0, 1.0]), s, 'rig')) for s in range(START_NS, end_ns, 20_000_000)]
     rendered = 0
     with writer as bag, ProgressBar(scenario.frames, f'simulate {scenario.name}', enabled=show_progress) as bar, \
             RadianceFrames(scenario, settings, workers=workers) as radiance:
@@ -94,8 +104,8 @@ def simulate_bag(scenario: Scenario, output: str | Path, *, raw_images: bool = F
             clean = next(images)
             t = scenario.frame_time(f)
             stamp = START_NS + int(round(f * period_ns))
-            for i, (cam, name) in enumerate(zip(cams, names)):
-                s = stamp + (RIGHT_DELAY_NS if name == 'right' else 0)
+            for i, (cam, name) in enumerate(zip(scenario.frame_cameras(f), names)):
+                s = stamp + delays[i]
                 image = sensor_image(clean[i], settings, rng)  # the noise in frame and camera order, always
                 frame_id = f'{name}_optical'
                 msg = raw_image(image, s, frame_id) if raw_images else compressed_image(image, s, frame_id)
@@ -104,8 +114,10 @@ def simulate_bag(scenario: Scenario, output: str | Path, *, raw_images: bool = F
                 pending.append((s, f'/stereo/{name}/camera_info', camera_info(cam.lens, s, frame_id)))
                 distorted[f, i] = project_through_surface(cam, scenario.surface, t, pts[f])[0]
             bar.update()
-            # the log stays in stamp order: write everything stamped before the next frame
-            horizon = START_NS + int(round((f + 1) * period_ns)) if f + 1 < scenario.frames else end_ns + 1
+            # the log stays in stamp order: write everything stamped before the next frame (after the last: all,
+            # the sensors' samples up to the first at or after the bag's end)
+            horizon = START_NS + int(round((f + 1) * period_ns)) if f + 1 < scenario.frames else \
+                max(end_ns, max((e[0] for e in pending), default=end_ns)) + 1
             pending.sort(key=lambda e: e[0])
             ready = [e for e in pending if e[0] < horizon]
             pending = [e for e in pending if e[0] >= horizon]
@@ -125,12 +137,20 @@ def simulate_bag(scenario: Scenario, output: str | Path, *, raw_images: bool = F
 
 def _truth(scenario: Scenario, names: list[str], pts: np.ndarray, flat: np.ndarray, distorted: np.ndarray,
            stats: DistortionStatistics) -> dict[str, Any]:
-    """The ground-truth sidecar of the ``len(pts)`` frames rendered."""
+    """The ground-truth sidecar of the ``len(pts)`` frames rendered (world frame ``odom``: the rig
+    frame at rest; ``cameras`` are posed in the rig, ``rig_poses`` carry them per frame)."""
     cams = scenario.cameras
     frames = len(pts)
+    period_ns = 1e9 / scenario.fps
+    delays = camera_delays_ns(len(cams))
+    rot, trans = scenario.motion.pose(np.array([scenario.camera_times(f) for f in range(frames)]).reshape(frames,
+                                                                                                          len(cams)))
+    poses = [[{'stamp_ns': START_NS + int(round(f * period_ns)) + delays[i], 'R_world_rig': rot[f, i].tolist(),
+               't_world_rig': trans[f, i].tolist()} for i in range(len(cams))] for f in range(frames)]
     return {
         'scenario': scenario.spec, 'fps': scenario.fps, 'frames': frames, 'start_ns': START_NS,
         'right_delay_ns': RIGHT_DELAY_NS, 'views': names, 'mean_water_level': scenario.mean_level,
+        'world_frame': WORLD_FRAME,
         'cameras': [{'K': cam.lens.K.tolist(), 'D': cam.lens.D.tolist(), 'size': [cam.lens.width, cam.lens.height],
                      'R_rig_cam': cam.R_rig_cam.tolist(), 't_rig_cam': cam.t_rig_cam.tolist(),
                      'housing': {'normal': cam.housing.normal.tolist(), 'distances': list(cam.housing.distances),
@@ -139,5 +159,6 @@ def _truth(scenario: Scenario, names: list[str], pts: np.ndarray, flat: np.ndarr
         'targets': [[{'center': tg.center.tolist(), 'normal': tg.normal.tolist(), 'u_axis': tg.u_axis.tolist(),
                       'size': list(tg.size)} for tg in scenario.scene_at(f).targets] for f in range(frames)],
         'distorted_pixels': np.where(np.isfinite(distorted), distorted, None).tolist(),
+        'rig_poses': poses,
         'statistics': stats.as_dict(),
     }
