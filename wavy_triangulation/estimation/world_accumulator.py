@@ -40,9 +40,7 @@ from .track_estimate import EstimateStatus
 
 _FRESH_ITERATIONS = 6  # Gauss-Newton steps of a landmark's first solve (each relinearises its frames)
 _CONVERGED_M = 1e-4
-# a frame is folded linearised within this share of relinearize_distance_m of the estimate: folded
-# terms stay for good, so their curvature error (~ share^2) must be far below the mature point's own
-_FOLD_SHARE = 1.0
+_JACOBIAN_FRAMES = 8  # frames a landmark's Jacobian through the current cameras is kept (_current_lin)
 
 WORLD_COLUMNS = (
     # the cameras of each window frame: R_world_cam, t_world_cam, the water height
@@ -94,16 +92,28 @@ class WorldTrackAccumulator(TrackAccumulator):
 
     # ------------------------------------------------------ linearisations
     def _current_lin(self, rows: np.ndarray) -> None:
-        """Linearise ``x_flat`` through the current cameras at the estimates of ``rows`` not yet done this frame."""
+        """Linearise ``x_flat`` through the current cameras at the estimates of ``rows`` not yet done this
+        frame. The Jacobian is kept for up to ``_JACOBIAN_FRAMES`` frames while the point stays within
+        ``relinearize_distance_m`` (a frame's motion changes it by well under 1 %, and it only scales the
+        step from ``x0`` and the frame's information): most frames project values only, a quarter of
+        the work of the differenced Jacobian."""
         st = self._state
         due = rows[(st.lin_frame[rows] != self._frame) & np.isfinite(st.points[rows]).all(axis=1)]
         if not len(due):
             return
-        flat, jac, vis = project_views(self.cameras, st.points[due], jacobian=True)
-        st.lin_x[due] = st.jac_x[due] = st.points[due]
-        st.lin_f[due], st.lin_J[due], st.lin_vis[due] = np.nan_to_num(flat), np.nan_to_num(jac), vis
-        st.lin_age[due] = 0
-        st.lin_frame[due] = self._frame
+        keep = (st.lin_frame[due] >= 0) & (st.lin_age[due] < _JACOBIAN_FRAMES) & (
+            np.linalg.norm(st.points[due] - st.jac_x[due], axis=1) <= self.config.relinearize_distance_m)
+        for sel, jacobian in ((due[keep], False), (due[~keep], True)):
+            if not len(sel):
+                continue
+            flat, jac, vis = project_views(self.cameras, st.points[sel], jacobian=jacobian)
+            st.lin_x[sel] = st.points[sel]
+            st.lin_f[sel], st.lin_vis[sel] = np.nan_to_num(flat), vis
+            st.lin_frame[sel] = self._frame
+            if jacobian:
+                st.lin_J[sel], st.jac_x[sel], st.lin_age[sel] = np.nan_to_num(jac), st.points[sel], 0
+            else:
+                st.lin_age[sel] += 1
 
     def _relinearize_slots(self, rows: np.ndarray, slots: np.ndarray) -> None:
         """Linearise window frames (``rows``, ``slots`` pairs) at their landmark's estimate, through the
@@ -207,8 +217,7 @@ class WorldTrackAccumulator(TrackAccumulator):
 
     def _stale_pairs(self, rows: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         st = self._state
-        far = ~(np.linalg.norm(st.slot_x[rows, slots] - st.points[rows], axis=-1)
-                <= _FOLD_SHARE * self.config.relinearize_distance_m)
+        far = ~(np.linalg.norm(st.slot_x[rows, slots] - st.points[rows], axis=-1) <= self.config.relinearize_distance_m)
         keep = far & np.isfinite(st.points[rows]).all(axis=1)
         return rows[keep], slots[keep]
 
