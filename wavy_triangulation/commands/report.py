@@ -2,7 +2,9 @@
 
 Prints a summary table (frames, points per frame, tracks, box sizes, frames per
 track) and writes PNG plots: the tracks' last estimates with their uncertainty
-boxes in 3D, and the uncertainty volume over time (Alterman Fig. 18, bottom). With
+boxes in 3D, the rig's trajectory when the output has its poses (a pose source:
+wavy_triangulation/rig_pose; top view and height over time), and the uncertainty volume
+over time (Alterman Fig. 18, bottom). With
 --truth (a simulated bag's ground_truth.json, checked to be the truth of this
 output: stamps, cameras, scene) also the 3D error and box coverage against frames
 accumulated, in a table and a plot.
@@ -65,8 +67,12 @@ def _write_report(out: Path, frames: OutputFrames, report: Report, table: ErrorT
     """The plots, ``summary.md`` and ``summary.json`` into ``out`` (made if missing)."""
     out.mkdir(parents=True, exist_ok=True)
     plots.points_with_boxes(frames, out / 'points_and_boxes.png', src.name, truth, truth_points)
+    written = ['points_and_boxes.png']
+    if frames.trajectory is not None:
+        plots.rig_trajectory(frames, out / 'rig_trajectory.png', src.name)
+        written.append('rig_trajectory.png')
     plots.uncertainty_over_time(frames, out / 'uncertainty_over_time.png', src.name)
-    written = ['points_and_boxes.png', 'uncertainty_over_time.png']
+    written.append('uncertainty_over_time.png')
     if table is not None:
         plots.error_vs_frames(table, out / 'error_vs_frames.png', src.name,
                               truth.autocorrelation if truth else (), NOMINAL_COVERAGE)

@@ -12,21 +12,38 @@ from .. import yaml_io
 from ..bag.reader import read_messages
 from ..errors import InputError
 from ..outputs.layout import CLOUD_DTYPE, TRACK_DTYPE, decode_cloud
-from ..outputs.topics import POINTS, TRACK_PIXELS
+from ..outputs.topics import POINTS, RIG_POSE, TRACK_PIXELS
+
+
+@dataclass
+class RigTrajectory:
+    """The rig poses of an output bag (``rig_pose``, stamp order): ``stamps_ns`` (K,), ``positions`` (K, 3)
+    (t_world_rig, m) and ``quaternions`` (K, 4) ``(x, y, z, w)`` in the world frame ``frame_id``."""
+
+    stamps_ns: np.ndarray
+    positions: np.ndarray
+    quaternions: np.ndarray
+    frame_id: str
+
+    def __len__(self) -> int:
+        return len(self.stamps_ns)
 
 
 @dataclass
 class OutputFrames:
     """Per frame (stamp order): ``stamps_ns`` (F,), ``clouds`` list of CLOUD_DTYPE arrays and,
     where the bag has them, ``tracks`` (stamp -> TRACK_DTYPE array), ``camera_infos`` (topic -> the
-    first CameraInfo of each camera-info topic asked for and present, e.g. with ``replay --with-inputs``)
-    and ``custom_data`` (metadata.yaml's ``custom_data``, string keys and values)."""
+    first CameraInfo of each camera-info topic asked for and present, e.g. with ``replay --with-inputs``),
+    ``custom_data`` (metadata.yaml's ``custom_data``, string keys and values), the clouds' ``frame_id``
+    and the rig's ``trajectory`` (None: no rig_pose messages, a static rig)."""
 
     stamps_ns: np.ndarray
     clouds: list[np.ndarray]
     tracks: dict[int, np.ndarray]
     camera_infos: dict[str, object] = field(default_factory=dict)
     custom_data: dict[str, str] = field(default_factory=dict)
+    frame_id: str = ''
+    trajectory: RigTrajectory | None = None
 
     @property
     def n_points(self) -> np.ndarray:
@@ -58,20 +75,38 @@ def custom_data(path: str | Path) -> dict[str, str]:
 
 
 def read_output_bag(path: str | Path, camera_info_topics: Iterable[str] = ()) -> OutputFrames:
-    """The estimate clouds (and track pixels, and the first message of each of ``camera_info_topics``
-    present) of an output bag; InputError if it has no estimates."""
+    """The estimate clouds (and track pixels, the rig poses, and the first message of each of
+    ``camera_info_topics`` present) of an output bag; InputError if it has no estimates."""
     infos = set(camera_info_topics)
-    stamps, clouds, tracks, cams = [], [], {}, {}
-    for item in read_messages(path, topics=[POINTS.bag_name, TRACK_PIXELS.bag_name, *infos]):
+    stamps, clouds, tracks, cams, poses = [], [], {}, {}, []
+    frame_id = ''
+    for item in read_messages(path, topics=[POINTS.bag_name, TRACK_PIXELS.bag_name, RIG_POSE.bag_name, *infos]):
         m = item.message
         if item.topic == POINTS.bag_name:
             stamps.append(_stamp(m))
             clouds.append(decode_cloud(m.data, int(m.point_step), int(m.width), CLOUD_DTYPE))
+            frame_id = frame_id or str(m.header.frame_id)
         elif item.topic == TRACK_PIXELS.bag_name:
             tracks[_stamp(m)] = decode_cloud(m.data, int(m.point_step), int(m.width), TRACK_DTYPE)
+        elif item.topic == RIG_POSE.bag_name:
+            poses.append(m)
         else:
             cams.setdefault(item.topic, m)
     if not clouds:
         raise InputError(f'{path}: no {POINTS.bag_name} messages (not an output bag of wavy-triangulation?)')
     order = np.argsort(stamps, kind='stable')
-    return OutputFrames(np.asarray(stamps)[order], [clouds[i] for i in order], tracks, cams, custom_data(path))
+    return OutputFrames(np.asarray(stamps)[order], [clouds[i] for i in order], tracks, cams, custom_data(path),
+                        frame_id, _trajectory(poses))
+
+
+def _trajectory(messages: list[object]) -> RigTrajectory | None:
+    """The PoseStamped messages of ``rig_pose`` as arrays in stamp order (None: there are none)."""
+    if not messages:
+        return None
+    messages = sorted(messages, key=_stamp)
+    pose = [m.pose for m in messages]  # type: ignore[attr-defined]
+    return RigTrajectory(np.array([_stamp(m) for m in messages], dtype=np.int64),
+                         np.array([[p.position.x, p.position.y, p.position.z] for p in pose], dtype=np.float64),
+                         np.array([[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w]
+                                   for p in pose], dtype=np.float64),
+                         str(messages[0].header.frame_id))  # type: ignore[attr-defined]

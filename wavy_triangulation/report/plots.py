@@ -1,4 +1,5 @@
-"""The report's figures (matplotlib, Agg): points with boxes, uncertainty over time, error vs frames."""
+"""The report's figures (matplotlib, Agg): points with boxes, the rig's trajectory (with a pose source),
+uncertainty over time, error vs frames."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..estimation.autocorrelation import variance_inflation
+from ..geometry.rotations import quaternion_to_matrix
 from .ground_truth import ErrorTable
 from .output_bag import OutputFrames
 from .truth_file import GroundTruth
@@ -95,9 +97,52 @@ def points_with_boxes(frames: OutputFrames, path: Path, name: str, truth: Ground
     ax.set_ylabel('y (m)')
     ax.set_zlabel('z (m, up)')
     ax.set_title(f'{name}: last estimates of {len(last)} tracks and their uncertainty boxes\n'
-                 '(rig frame, equal scale on all axes)', fontsize=10)
+                 f'({frames.frame_id or "rig"} frame, equal scale on all axes)', fontsize=10)
     if len(last) or truth is not None:
         ax.legend(loc='upper left', fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def rig_trajectory(frames: OutputFrames, path: Path, name: str, max_arrows: int = 20) -> None:
+    """The rig's poses of ``frames.trajectory`` (the output's rig_pose): a top view (x-y, one scale, the
+    rig's heading -- its x axis -- drawn at ``max_arrows`` poses spread evenly) and z over time."""
+    traj = frames.trajectory
+    if traj is None or not len(traj):
+        raise ValueError('rig_trajectory: the output has no rig poses')
+    plt = _plt()
+    t = (traj.stamps_ns - traj.stamps_ns[0]) / 1e9
+    p = traj.positions
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.4), gridspec_kw={'width_ratios': [1, 1.3]})
+    ax[0].plot(p[:, 0], p[:, 1], '-', color='0.6', lw=0.8)
+    sc = ax[0].scatter(p[:, 0], p[:, 1], c=t, cmap='viridis', s=6, zorder=3)
+    fig.colorbar(sc, ax=ax[0], shrink=0.8, label='time since the first pose (s)')
+    ax[0].plot(*p[0, :2], 'go', ms=6, label='first pose')
+    ax[0].plot(*p[-1, :2], 'rs', ms=6, label='last pose')
+    shown = np.unique(np.linspace(0, len(traj) - 1, min(max_arrows, len(traj))).round().astype(int))
+    heading = quaternion_to_matrix(traj.quaternions[shown])[:, :, 0]  # the rig's x axis in the world
+    mid = (p[:, :2].min(axis=0) + p[:, :2].max(axis=0)) / 2
+    half = max(float(np.ptp(p[:, :2], axis=0).max()) / 2 * 1.15, 0.05)  # a still rig: a 10 cm square
+    ax[0].quiver(p[shown, 0], p[shown, 1], heading[:, 0], heading[:, 1], angles='xy', scale_units='xy',
+                 scale=1 / (0.15 * half), width=0.004, color='tab:orange', label="rig's x axis (heading)")
+    ax[0].set_xlim(mid[0] - half, mid[0] + half)
+    ax[0].set_ylim(mid[1] - half, mid[1] + half)
+    ax[0].set_aspect('equal')
+    ax[0].set_xlabel('x (m)')
+    ax[0].set_ylabel('y (m)')
+    ax[0].set_title('top view', fontsize=10)
+    ax[0].legend(fontsize=8, loc='best')
+    ax[1].plot(t, p[:, 2], 'b.-', ms=3, lw=0.8)
+    z_mid, z_half = (p[:, 2].min() + p[:, 2].max()) / 2, max(float(np.ptp(p[:, 2])) / 2 * 1.15, 0.01)
+    ax[1].set_ylim(z_mid - z_half, z_mid + z_half)
+    ax[1].ticklabel_format(axis='y', useOffset=False)
+    ax[1].set_xlabel('time since the first pose (s)')
+    ax[1].set_ylabel('z (m, up)')
+    ax[1].set_title('rig origin height', fontsize=10)
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.suptitle(f'{name}: the rig in the world frame {traj.frame_id!r} ({len(traj)} poses)', fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -15,6 +15,8 @@ from .truth_match import TruthMatch
 FRAME_ROWS = (1, 2, 4, 8, 16, 24, 32, 64)
 NOMINAL_COVERAGE = 0.99  # the box bounds {X : likelihood >= tau x its maximum}, tau = 0.01 (eq. 33)
 PLOTS = (('points_and_boxes.png', 'every track\'s last estimate and its uncertainty box in 3D'),
+         ('rig_trajectory.png', "the rig's trajectory in the world frame: top view and height over time "
+          '(with a pose source)'),
          ('uncertainty_over_time.png', 'median box volume and points published per frame'),
          ('error_vs_frames.png', 'error and box coverage against the frames accumulated (with --truth)'))
 
