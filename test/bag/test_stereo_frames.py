@@ -32,3 +32,22 @@ def test_no_pressure_topic_means_the_water_height_of_the_parameters() -> None:
     frames = list(stereo_frames(REPO / 'bags' / 'pool', rig, pressure_topic=None))
     assert all(f.surface_height is None for f in frames) and all(f.surface_height for f in with_pressure)
     assert [f.stamps_ns for f in frames] == [f.stamps_ns for f in with_pressure]
+
+
+def test_pose_source_imu_reads_the_bags_imu_and_pressure_into_each_frame_s_poses() -> None:
+    """bags/pool's rig is still and level, its pressure that of the mean surface over the sensor: every
+    frame's poses are the identity at the world origin (the rig origin at rest), for each camera's stamp,
+    and its water height is the parameter's, a world z."""
+    from wavy_triangulation.settings.parameter_file import read_parameter_file
+    from wavy_triangulation.settings.settings import settings_from_dotted
+    s = settings_from_dotted({**read_parameter_file(REPO / 'config' / 'pool_rig.yaml'), 'pose_source': 'imu'})
+    static = list(stereo_frames(REPO / 'bags' / 'pool', s.rig))
+    frames = list(stereo_frames(REPO / 'bags' / 'pool', s.rig, pressure_topic=s.pressure_topic, **s.pose_topics,
+                                pose=s.pose))
+    assert [f.stamps_ns for f in frames] == [f.stamps_ns for f in static]
+    for f in frames:
+        assert f.pose_required and not f.problems and f.surface_height == s.rig.water.surface_height
+        assert [p.stamp_ns for p in f.poses] == f.stamps_ns
+        for pose in f.poses:
+            np.testing.assert_allclose(pose.rotation, np.eye(3), atol=1e-9)
+            np.testing.assert_allclose(pose.translation, 0.0, atol=2e-3)

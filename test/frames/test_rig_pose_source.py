@@ -21,7 +21,6 @@ WATER = WaterConfig(index=1.333, air_index=1.0, surface_height=0.3, density=1025
                     pressure_sensor_z=0.05)
 MS = 1_000_000
 T0 = 1_700_000_000 * 1_000_000_000
-EXTERNAL = REPO.parent / 'shared' / 'external' / 'mcap_rosbag2' / 'rosbags-rs' / 'test_bag_mcap'
 
 
 def _header(stamp_ns: int, frame_id: str = '') -> SimpleNamespace:
@@ -240,14 +239,14 @@ def test_a_held_frame_waits_for_the_pose_sample_after_it() -> None:
     assert rest[0].poses is not None and rest[-1].poses is None  # 106 ms after the newest sample
 
 
-@pytest.mark.skipif(not EXTERNAL.is_dir(), reason='../shared/external (third-party test bags) is not here')
-def test_a_third_party_bag_s_imu_and_odometry_are_taken_or_refused_in_one_line() -> None:
+def test_a_third_party_bag_s_imu_and_odometry_are_taken_or_refused_in_one_line(external: Path) -> None:
     """rosbags-rs' test bag (written by the rosbags writer, not by us): Odometry in 'test_frame' with child
     'base_link', an identity Imu, a FluidPressure at exactly the atmospheric pressure."""
     from wavy_triangulation.bag.reader import read_messages
     topics = {'/test/nav_msgs/odometry': 'odometry', '/test/sensor_msgs/imu': 'imu',
               '/test/sensor_msgs/fluid_pressure': 'pressure'}
-    messages = list(read_messages(EXTERNAL, topics=list(topics)))
+    bag = external / 'mcap_rosbag2' / 'rosbags-rs' / 'test_bag_mcap'
+    messages = list(read_messages(bag, topics=list(topics)))
     assert sorted({m.topic for m in messages}) == sorted(topics)
     for world, source_kind in (('odom', 'odometry'), ('test_frame', 'odometry'), ('odom', 'imu')):
         seen: list[InputProblem] = []

@@ -226,7 +226,8 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
             error = _why_no_frame(bag, used_topics, seen, pairing.slop_ns)
         elif tally.measured == 0:
             error = (f'{bag}: none of the {tally.frames} frames could be processed (every frame had a problem '
-                     'with its images or its CameraInfo, see above)')
+                     f'with its images or its CameraInfo{", or had no rig pose" if settings.pose else ""}, '
+                     'see above)')
         if error:
             out.incomplete()
         if args.with_inputs and out.complete:
