@@ -33,7 +33,8 @@ def _render_frame(scenario: Scenario, settings: RenderSettings, caches: list[Ray
 
 
 def _start_worker(scenario: Scenario, settings: RenderSettings) -> None:
-    _WORKER.update(scenario=scenario, settings=settings, caches=[RayCache() for _ in scenario.cameras])
+    _WORKER.update(scenario=scenario, settings=settings, caches=[RayCache(scenario.motion.moving)
+                                                                   for _ in scenario.cameras])
 
 
 def _worker_frame(frame: int) -> list[np.ndarray]:
@@ -56,7 +57,7 @@ class RadianceFrames:
     def __iter__(self) -> Iterator[list[np.ndarray]]:
         frames = range(self.scenario.frames)
         if self.workers == 1:
-            caches = [RayCache() for _ in self.scenario.cameras]
+            caches = [RayCache(self.scenario.motion.moving) for _ in self.scenario.cameras]
             for f in frames:
                 yield _render_frame(self.scenario, self.settings, caches, f)
             return

@@ -10,6 +10,8 @@ missing the port) are traced exactly.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from ..geometry import RefractiveCamera
@@ -36,14 +38,17 @@ def _axis_plan(count: int, m: int) -> tuple[np.ndarray, np.ndarray, int]:
 
 
 def interpolated_rays(camera: RefractiveCamera, surface: HeightField, t: float, samples: np.ndarray, m: int,
-                      water: tuple[np.ndarray, np.ndarray, np.ndarray],
+                      water: tuple[np.ndarray, np.ndarray, np.ndarray]
+                      | Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]],
                       lattice_water: tuple[np.ndarray, np.ndarray, np.ndarray],
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Air rays (origins, directions (nearly unit), valid) of a regular sample grid ``samples`` (Hs, Ws, 2).
 
-    ``water`` are the port rays of every sample (Hs*Ws), ``lattice_water`` of the
-    lattice nodes (every ``m``-th sample, two nodes of margin on each side,
-    row-major (Hn, Wn)); both come from a cache, the surface part is traced here.
+    ``water`` are the port rays of every sample (Hs*Ws), or a function of a mask over
+    the samples giving those of the masked ones (only the samples traced exactly need
+    them); ``lattice_water`` of the lattice nodes (every ``m``-th sample, two nodes of
+    margin on each side, row-major (Hn, Wn)); both come from a cache, the surface part
+    is traced here.
     """
     hs, ws = samples.shape[:2]
     iy, wy, ny = _axis_plan(hs, m)
@@ -70,7 +75,7 @@ def interpolated_rays(camera: RefractiveCamera, surface: HeightField, t: float, 
     ok = ok.reshape(-1)
     good = ok.copy()
     if not ok.all():
-        o, d, v = (a[~ok] for a in water)
+        o, d, v = water(~ok) if callable(water) else (a[~ok] for a in water)
         exact = trace_water_rays(camera, o, d, v, surface, t)
         origins[~ok], dirs[~ok], good[~ok] = exact.origins, exact.directions, exact.valid
     return origins, dirs, good

@@ -8,6 +8,7 @@ memory stays bounded for large images.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,38 +41,61 @@ class RenderSettings:
             raise ParameterError(f'RenderSettings.noise_sigma must be in [0, 1), got {self.noise_sigma}')
 
 
+WaterRays = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
 class RayCache:
     """The static part of every sub-pixel ray (lens and port), kept across frames of one camera.
 
-    ``key`` names a set of pixels. The first camera asked about a key has its rays cached as
-    :meth:`RefractiveCamera.water_rays` gives them, and that same camera object gets them back
-    (a rig at rest: the very computation of an uncached call, bit for bit). A moving rig brings
-    a new camera object every frame, the same lens and housing in a new pose: the port rays are
-    then kept in the camera frame (computed once per lens and housing) and only carried into
-    each frame's pose, exactly as ``water_rays`` does it. Cached objects are held, so an id
-    is never taken for a camera that was freed."""
+    ``key`` names a set of pixels. At rest (``moving`` False) the rays of the first camera
+    asked about a key are kept as :meth:`RefractiveCamera.water_rays` gives them and handed back
+    to that same camera object (a static rig: the very computation of an uncached call, bit for
+    bit); any other camera is served as if moving. A moving rig (``moving`` True) brings a new
+    camera object every frame, the same lens and housing in a new pose: the port rays are kept
+    in the camera frame, computed once per lens and housing, and only carried into the frame's
+    pose, as ``water_rays`` does it; :meth:`water_rays_where` carries only the rays asked for.
+    The result depends on the mode, never on which frames the cache saw before (render workers
+    see frames in another order than a serial run). Cached objects are held, so an id is never
+    taken for a camera that was freed."""
 
-    def __init__(self) -> None:
-        self._bands: dict[tuple, tuple[RefractiveCamera, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
-        self._port: dict[tuple, tuple[object, object, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    def __init__(self, moving: bool = False) -> None:
+        self.moving = bool(moving)
+        self._bands: dict[tuple, tuple[RefractiveCamera, WaterRays]] = {}
+        self._port: dict[tuple, tuple[object, object, WaterRays]] = {}
 
-    def water_rays(self, camera: RefractiveCamera, pixels: np.ndarray, key: tuple
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        held = self._bands.get(key)
-        if held is not None and held[0] is camera:
-            return held[1]
-        port = self._port.get(key)
-        if port is None or port[0] is not camera.lens or port[1] is not camera.housing:
-            if held is None:  # the first camera of this key
+    def water_rays(self, camera: RefractiveCamera, pixels: np.ndarray, key: tuple) -> WaterRays:
+        """The rays (origins, directions, valid) of ``pixels`` leaving ``camera``'s port, in its frame's world."""
+        if not self.moving:
+            held = self._bands.get(key)
+            if held is None:
                 rays = camera.water_rays(camera.lens.pixel_to_ray(pixels))
                 self._bands[key] = (camera, rays)
                 return rays
+            if held[0] is camera:
+                return held[1]
+        o_cam, d_cam, ok = self._camera_frame(camera, pixels, key)
+        return _carried(camera, o_cam, d_cam), d_cam @ camera.R_rig_cam.T, ok
+
+    def water_rays_where(self, camera: RefractiveCamera, pixels: np.ndarray, key: tuple
+                         ) -> Callable[[np.ndarray], WaterRays]:
+        """A function of a mask over ``pixels`` giving :meth:`water_rays` of those only (at rest
+        the cached rays, indexed; moving: only those carried into the pose)."""
+        if not self.moving and (self._bands.get(key) is None or self._bands[key][0] is camera):
+            rays = self.water_rays(camera, pixels, key)
+            return lambda mask: (rays[0][mask], rays[1][mask], rays[2][mask])
+        o_cam, d_cam, ok = self._camera_frame(camera, pixels, key)
+        return lambda mask: (_carried(camera, o_cam[mask], d_cam[mask]), d_cam[mask] @ camera.R_rig_cam.T, ok[mask])
+
+    def _camera_frame(self, camera: RefractiveCamera, pixels: np.ndarray, key: tuple) -> WaterRays:
+        port = self._port.get(key)
+        if port is None or port[0] is not camera.lens or port[1] is not camera.housing:
             port = (camera.lens, camera.housing, camera.housing.backproject(camera.lens.pixel_to_ray(pixels)))
             self._port[key] = port
-        self._bands.pop(key, None)  # a moving camera: its world rays are new every frame
-        o_cam, d_cam, ok = port[2]
-        rot = camera.R_rig_cam
-        return o_cam @ rot.T + camera.t_rig_cam, d_cam @ rot.T, ok  # RefractiveCamera.water_rays
+        return port[2]
+
+
+def _carried(camera: RefractiveCamera, o_cam: np.ndarray, d_cam: np.ndarray) -> np.ndarray:
+    return o_cam @ camera.R_rig_cam.T + camera.t_rig_cam  # as RefractiveCamera.water_rays
 
 
 def render(camera: RefractiveCamera, surface: HeightField, t: float, scene: Scene,
@@ -129,7 +153,7 @@ def _render_interpolated(camera: RefractiveCamera, surface: HeightField, t: floa
     vs = (np.arange(height * ss) + 0.5) / ss - 0.5
     samples = np.stack(np.meshgrid(us, vs), axis=-1)  # (Hs, Ws, 2), regular
     m = step * ss
-    water = cache.water_rays(camera, samples.reshape(-1, 2), ('samples', ss))
+    water = cache.water_rays_where(camera, samples.reshape(-1, 2), ('samples', ss))  # only where not interpolated
     lattice = cache.water_rays(camera, lattice_pixels(samples, m), ('lattice', ss, m))
     origins, dirs, valid = interpolated_rays(camera, surface, t, samples, m, water, lattice)
     value = scene.shade(origins, dirs, valid).reshape(height, ss, width, ss)
