@@ -14,6 +14,7 @@ example:
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 import cv2
@@ -105,6 +106,9 @@ def run(args: argparse.Namespace) -> int:
         if not np.isfinite(h) or h <= rig.water.surface_height:
             raise ParameterError(f'--heights: {h} m is not above the water surface ({rig.water.surface_height} m)')
     lenses, surface = _first_messages(args.bag, rig, pressure_topic)
+    if surface is None and settings.inputs.pose_source == 'odometry':
+        print('describe-rig: note: with pose_source odometry water.surface_height is a world z; without a '
+              'pressure reading it is taken here as the rig frame\'s', file=sys.stderr)
     cameras = rig.build_cameras(lenses, surface_height=surface)
     source = f'from {pressure_topic}' if surface is not None else 'from the parameters'
     height = cameras[rig.cameras[0].name].interface.offset
