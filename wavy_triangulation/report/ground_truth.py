@@ -59,7 +59,8 @@ def left_view_points(truth: GroundTruth, stamp_ns: int, pixels: np.ndarray) -> n
     (NaN: no target there): ``sim.pixel_truth.points_seen`` on the sidecar's scenario."""
     sc = truth.scenario
     f = frame_index(truth, stamp_ns)
-    return points_seen(sc.cameras[0], sc.surface, sc.frame_time(f), sc.scene_at(f),
+    # a moving rig's left camera is where the rig was at that camera's stamp (sim.scenario.frame_cameras)
+    return points_seen(sc.frame_cameras(f)[0], sc.surface, sc.frame_time(f), sc.scene_at(f),
                        np.asarray(pixels, dtype=np.float64))
 
 
@@ -81,7 +82,7 @@ def birth_truth(frames: OutputFrames, truth: GroundTruth) -> BirthTruth:
         r = np.full(len(p), np.nan)
         known = np.isfinite(p).all(axis=1)
         if len(sc.cameras) > 1 and known.any():
-            right, _ = project_through_surface(sc.cameras[1], sc.surface, t, p[known])
+            right, _ = project_through_surface(sc.frame_cameras(frame_index(truth, stamp))[1], sc.surface, t, p[known])
             tracked = np.stack([rows['u1'][new][known], rows['v1'][new][known]], axis=1).astype(np.float64)
             r[known] = np.linalg.norm(right - tracked, axis=1)
         ids.append(rows['id'][new].astype(np.int64))
