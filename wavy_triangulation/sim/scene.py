@@ -87,12 +87,17 @@ class PlanarTarget:
     def hit(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Distance parameter along each ray (...) to the target (inf where missed) and the
         in-plane coordinates ``(a, b)`` of the hits. Directions need not be unit."""
+        return self.hit_projected(projections(origins, directions, self.normal, self.u_axis))
+
+    def hit_projected(self, proj: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`hit` from the rays' :func:`projections` on this target's normal and axes (targets
+        that share them, e.g. every board facing straight down, share the projections)."""
+        on, dn, ou, du, ov, dv = proj
         c = self.center
-        denom = directions @ self.normal
         with np.errstate(divide='ignore', invalid='ignore'):
-            lam = (c @ self.normal - origins @ self.normal) / denom
-            a = origins @ self.u_axis + lam * (directions @ self.u_axis) - c @ self.u_axis
-            b = origins @ self.v_axis + lam * (directions @ self.v_axis) - c @ self.v_axis
+            lam = (c @ self.normal - on) / dn
+            a = ou + lam * du - c @ self.u_axis
+            b = ov + lam * dv - c @ self.v_axis
         ok = (np.abs(a) <= 0.5 * self.size[0]) & (np.abs(b) <= 0.5 * self.size[1]) & (lam > 0) & np.isfinite(lam)
         return np.where(ok, lam, np.inf), a, b
 
@@ -109,6 +114,15 @@ class PlanarTarget:
         return out.reshape(-1)[:n].reshape(np.shape(a))
 
 
+def projections(origins: np.ndarray, directions: np.ndarray, normal: np.ndarray, u_axis: np.ndarray
+                ) -> tuple[np.ndarray, ...]:
+    """Rays' origins and directions projected on a target's ``normal``, ``u_axis`` and ``v_axis``
+    (``normal x u_axis``): what :meth:`PlanarTarget.hit_projected` needs."""
+    v_axis = np.cross(normal, u_axis)
+    return (origins @ normal, directions @ normal, origins @ u_axis, directions @ u_axis, origins @ v_axis,
+            directions @ v_axis)
+
+
 @dataclass(frozen=True)
 class Scene:
     """Targets, sky and the dark water seen beyond Snell's window (brightness in [0, 1])."""
@@ -121,8 +135,12 @@ class Scene:
         """Brightness (...) seen along air rays; invalid rays see the dark water."""
         out = np.full(valid.shape, self.sky, dtype=np.float32)
         best = np.full(valid.shape, np.inf)
+        shared: dict[bytes, tuple[np.ndarray, ...]] = {}  # per (normal, u_axis): boards alike share the projections
         for target in self.targets:  # a handful of targets: loop over targets, not rays
-            lam, a, b = target.hit(origins, directions)
+            key = target.normal.tobytes() + target.u_axis.tobytes()
+            if key not in shared:
+                shared[key] = projections(origins, directions, target.normal, target.u_axis)
+            lam, a, b = target.hit_projected(shared[key])
             nearer = (lam < best) & valid
             if nearer.any():
                 out[nearer] = target.sample(a[nearer], b[nearer])
