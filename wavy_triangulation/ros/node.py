@@ -142,8 +142,8 @@ class TriangulationNode(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_timer = self.create_timer(s.outputs.diagnostics_period, self.publish_diagnostics)
         # a second instance or another publisher on our topics: warned, rarely (graph_check)
-        graph_check.watch(self, tuple(self.output_pubs[t].topic_name for t in (POINTS, BOXES, TRACK_PIXELS)),
-                          self.log_lines)
+        graph_check.watch(self, tuple(self.output_pubs[t].topic_name for t in (POINTS, BOXES, TRACK_PIXELS, RIG_POSE)
+                                      if t in self.output_pubs), self.log_lines)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f'{len(s.rig.cameras)} cameras ({", ".join(c.name for c in s.rig.cameras)}), '
                                f'frame {s.frame_id!r}, slop {s.pairing.slop_ns / 1e6:.1f} ms, '
