@@ -20,7 +20,7 @@ from pathlib import Path
 
 from wavy_triangulation.errors import ParameterError
 from wavy_triangulation.sim.renderer import RenderSettings
-from wavy_triangulation.sim.scenario import Scenario, load_scenario, scaled
+from wavy_triangulation.sim.scenario import Scenario, held_still, load_scenario, scaled
 from wavy_triangulation.sim.simulate import simulate_bag
 
 REPO = Path(__file__).resolve().parents[1]
@@ -38,11 +38,14 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def long_scenario(name: str, frames: int, size: tuple[int, int] | None = None) -> Scenario:
-    """The bundled scenario ``name`` with ``frames`` frames, scaled to ``size`` (width, height) if given."""
+def long_scenario(name: str, frames: int, size: tuple[int, int] | None = None, *, still: bool = False) -> Scenario:
+    """The bundled scenario ``name`` with ``frames`` frames, scaled to ``size`` (width, height) if given;
+    ``still``: its rig held still (``sim.scenario.held_still``: the same waves and targets)."""
     if frames < 1:
         raise ParameterError(f'frames must be >= 1, got {frames}')
     sc = dataclasses.replace(load_scenario(name), frames=frames)
+    if still:
+        sc = held_still(sc)
     width, height = sc.cameras[0].lens.width, sc.cameras[0].lens.height
     if size is None or tuple(size) == (width, height):
         return scaled(sc, 1.0)  # the spec then carries the frame count too
@@ -69,11 +72,12 @@ def _complete(path: Path, frames: int) -> bool:
 
 
 def scene_bag(name: str, frames: int, *, size: tuple[int, int] | None = None, workers: int = 2,
-              show_progress: bool = True) -> Path:
-    """The cached bag of scene ``name`` over ``frames`` frames (module docstring), rendered if missing."""
-    sc = long_scenario(name, frames, size)
+              show_progress: bool = True, still: bool = False) -> Path:
+    """The cached bag of scene ``name`` over ``frames`` frames (module docstring), rendered if missing;
+    ``still``: with its rig held still."""
+    sc = long_scenario(name, frames, size, still=still)
     width, height = sc.cameras[0].lens.width, sc.cameras[0].lens.height
-    path = CACHE / f'{name}_{frames}_{width}x{height}_{cache_key(sc)}'
+    path = CACHE / f'{name}{"_still" if still else ""}_{frames}_{width}x{height}_{cache_key(sc)}'
     if _complete(path, frames):
         return path
     CACHE.mkdir(parents=True, exist_ok=True)
