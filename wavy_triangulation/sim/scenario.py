@@ -24,6 +24,8 @@ Layout (all lengths in metres, angles in degrees)::
       ripples: [[0.002, 0.08, 0.0, 0.0]]   # lab mode: amplitude, wavelength, direction (deg), phase
     targets:
       - {center: [0.0, 0.0, 1.45], size: [1.2, 0.9], texture: grace_hopper.jpg}   # or 'checkerboard 10x8', 'noise 7'
+      # optional rpy: [roll, pitch, yaw] (degrees): the board turned by Rz(yaw) Ry(pitch) Rx(roll)
+      # from facing straight down (u axis along +x)
       # optional per-frame poses (cycled): [x, y, z, roll, pitch, yaw] in metres and degrees,
       # the board turned by Rz(yaw) Ry(pitch) Rx(roll) from facing straight down
 
@@ -229,8 +231,11 @@ def _targets(items: Any) -> Scene:
             image = noise_texture(texture, where)
         else:
             image = bundled_texture(texture)
-        targets.append(PlanarTarget(center=_vector(item, 'center', where, 3),
-                                    size=tuple(_vector(item, 'size', where, 2)), texture=image))
+        target = PlanarTarget(center=_vector(item, 'center', where, 3), size=tuple(_vector(item, 'size', where, 2)),
+                              texture=image)
+        if item.get('rpy') is not None:
+            target = target.placed(np.concatenate([target.center, _vector(item, 'rpy', where, 3)]))
+        targets.append(target)
     return Scene(targets)
 
 
