@@ -51,7 +51,7 @@ from .. import yaml_io
 from ..errors import InputError, ParameterError, WavyError
 from ..geometry import FlatInterface, FlatPortHousing, LensModel, RefractiveCamera
 from .ray_tracer import FlatSurface, HeightField
-from .rig_motion import RigMotion, motion_from_spec
+from .rig_motion import RigMotion, motion_from_spec, rotation_rpy
 from .scene import PlanarTarget, Scene, bundled_texture
 
 SCENARIO_DIR = Path(__file__).resolve().parent / 'scenarios'
@@ -327,7 +327,7 @@ def scenario_from_spec(spec: object, *, default_name: str = 'scenario') -> Scena
     rig = spec.get('rig', {}) or {}
     cameras = _cameras(rig)
     motion = motion_from_spec(rig.get('motion') if isinstance(rig, Mapping) else None)
-    _check_submerged(cameras, motion, frames / fps)
+    _check_submerged(cameras, motion)
     return Scenario(name=str(spec.get('name', default_name)), fps=fps, frames=frames,
                     cameras=cameras, surface=_surface(spec.get('waves', {}) or {}),
                     scene=_targets(spec.get('targets')), spec=spec,
@@ -336,29 +336,38 @@ def scenario_from_spec(spec: object, *, default_name: str = 'scenario') -> Scena
 
 
 def port_heights(cameras: tuple[RefractiveCamera, ...], motion: RigMotion, t: np.ndarray) -> np.ndarray:
-    """World z (T, V) of the highest point of each camera's port (its outer surface, a disc of
-    the port's thickness around the axis; taken as the axis point plus a 2 cm radius) at times ``t``."""
+    """World z (T, V) of the highest point of each camera's port at times ``t`` (:func:`_port_tops`)."""
     rot, trans = motion.pose(np.asarray(t, dtype=np.float64))  # (T, 3, 3), (T, 3)
-    out = []
-    for cam in cameras:
-        axis = rot @ (cam.R_rig_cam @ cam.housing.normal)  # (T, 3)
-        centre = trans + rot @ cam.t_rig_cam + cam.housing.total_thickness * axis
-        tilt = np.sqrt(np.maximum(1.0 - axis[:, 2] ** 2, 0.0))  # how far the port's rim rises above its centre
-        out.append(centre[:, 2] + _PORT_RADIUS_M * tilt)
-    return np.stack(out, axis=-1)
+    return _port_tops(cameras, rot, trans[..., 2])
 
 
 _PORT_RADIUS_M = 0.02
 
 
-def _check_submerged(cameras: tuple[RefractiveCamera, ...], motion: RigMotion, duration_s: float) -> None:
-    """A moving rig's ports must stay under the mean water level over the scenario (sampled at 100 Hz)."""
+def _port_tops(cameras: tuple[RefractiveCamera, ...], rot: np.ndarray, heave: np.ndarray) -> np.ndarray:
+    """World z (T, V) of the top of each camera's port (its outer surface, taken as a disc of 2 cm
+    radius around the axis) for rig attitudes ``rot`` (T, 3, 3) and rig heights ``heave`` (T,)."""
+    out = []
+    for cam in cameras:
+        axis = rot @ (cam.R_rig_cam @ cam.housing.normal)  # (T, 3)
+        centre = heave + (rot @ cam.t_rig_cam)[..., 2] + cam.housing.total_thickness * axis[..., 2]
+        out.append(centre + _PORT_RADIUS_M * np.sqrt(np.maximum(1.0 - axis[..., 2] ** 2, 0.0)))  # the rim's rise
+    return np.stack(out, axis=-1)
+
+
+def _check_submerged(cameras: tuple[RefractiveCamera, ...], motion: RigMotion) -> None:
+    """A moving rig's ports must stay under the mean water level at every combination of its heave,
+    roll and pitch within their amplitudes (they all meet sooner or later; yaw and drift change no
+    height), so the check holds however many frames are rendered."""
     if not motion.moving:
         return
-    t = np.arange(0.0, duration_s + 0.01, 0.01)
-    top = port_heights(cameras, motion, t)
+    span = np.linspace(-1.0, 1.0, 9)
+    h, r, p = (g.reshape(-1) for g in np.meshgrid(span * motion.heave_m, span * np.radians(motion.roll_deg),
+                                                  span * np.radians(motion.pitch_deg), indexing='ij'))
+    top = _port_tops(cameras, rotation_rpy(np.stack([r, p, np.zeros_like(r)], axis=-1)), h)
     level = cameras[0].interface.offset
     if top.max() >= level:
         i, v = np.unravel_index(int(np.argmax(top)), top.shape)
-        raise InputError(f'scenario rig.motion lifts camera {v}\'s port to z = {top[i, v]:.4f} m at t = {t[i]:.2f} s, '
+        raise InputError(f'scenario rig.motion can lift camera {v}\'s port to z = {top[i, v]:.4f} m (heave '
+                         f'{h[i]:+.3f} m, roll {np.degrees(r[i]):+.1f} deg, pitch {np.degrees(p[i]):+.1f} deg), '
                          f'above the mean water level {level:g} m (rig.depth): less heave, roll or pitch')

@@ -5,7 +5,8 @@
 # (20 Hz, absolute, +-5 Pa) and /rig/odom (50 Hz, +-2 mm, +-0.05 deg), all from the same pose.
 #
 # Ports stay under water: the highest port top (13 mm above the lens, 2 cm rim) reaches
-# z = 0.051 m against the mean level 0.15 m; under the paper's waves (eta -0.037 .. +0.043 m)
+# z = 0.051 m in the 20 s (0.052 m with heave, roll and pitch at their extremes together: the
+# scenario check) against the mean level 0.15 m; under the paper's waves (eta -0.037 .. +0.043 m)
 # the thinnest water over a port is 0.084 m (at t = 5.0 s).
 # Of the sample points (8 x 8 per board) in both views at frame 0, 90 % are in both views at the
 # last frame (80 % at the worst frame): the boards wobble in the view, none leaves it. They cover
