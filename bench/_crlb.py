@@ -8,15 +8,24 @@ the error it predicts is the median of ``|e|``, ``e ~ N(0, C)``.
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from wavy_triangulation.estimation.autocorrelation import variance_inflation
 
 
 def measured_statistics(truth: dict) -> tuple[np.ndarray, np.ndarray]:
-    """Per-view Sigma (V, 2, 2) and the autocorrelation (K,) of the bag's true distortions."""
-    d = np.array(truth['distorted_pixels'], dtype=float) - np.array(truth['flat_pixels'], dtype=float)
-    d = d - np.nanmean(d, axis=0, keepdims=True)  # (F, V, P, 2)
+    """Per-view Sigma (V, 2, 2) and the autocorrelation (K,) of the bag's true distortions, of the sample
+    points inside the image (a point far outside the view, as a moving rig leaves it, has no meaningful
+    distorted pixel)."""
+    flat = np.array(truth['flat_pixels'], dtype=float)  # (F, V, P, 2)
+    d = np.array(truth['distorted_pixels'], dtype=float) - flat
+    size = np.array([c['size'] for c in truth['cameras']], dtype=float)[None, :, None]  # (1, V, 1, 2)
+    d = np.where(((flat >= 0.0) & (flat <= size - 1.0)).all(axis=-1, keepdims=True), d, np.nan)
+    with warnings.catch_warnings():  # a point never in the image has no mean: NaN, as it should
+        warnings.simplefilter('ignore', RuntimeWarning)
+        d = d - np.nanmean(d, axis=0, keepdims=True)  # (F, V, P, 2)
     sigma = np.stack([np.cov(d[:, v].reshape(-1, 2)[np.isfinite(d[:, v].reshape(-1, 2)).all(1)].T)
                       for v in range(d.shape[1])])
     var = np.nanmean(d * d)

@@ -114,8 +114,8 @@ def world_cameras(cameras: Sequence[RefractiveCamera], poses: Sequence['RigPose'
     """The rig's cameras (rig frame) placed in the world frame by the rig's pose at each one's stamp.
 
     ``R_world_cam = R_world_rig R_rig_cam``, ``t_world_cam = t_world_rig + R_world_rig t_rig_cam``; the
-    flat water surface is the horizontal world plane ``z = surface_height`` (DESIGN.md, "Frames and
-    units"), so in each camera it tilts with the rig. Only poses change: lens and housing are shared,
+    flat water surface is the horizontal world plane ``z = surface_height`` (docs/architecture.md,
+    "Frames and units"), so in each camera it tilts with the rig. Only poses change: lens and housing are shared,
     nothing is rebuilt (~0.1 ms per camera). :class:`~wavy_triangulation.errors.GeometryError` if a
     camera would be above the surface."""
     if len(poses) != len(cameras):
