@@ -173,7 +173,7 @@ def test_bundled_moving_scenarios_load() -> None:
 ])
 def test_bad_motion_blocks_are_one_line_errors_naming_the_field(motion: object, field: str) -> None:
     with pytest.raises(InputError, match=field) as err:
-        _tiny(motion, frames=60)  # type: ignore[arg-type]  (2 s: the heave lifts the ports out at 0.55 s)
+        _tiny(motion)  # type: ignore[arg-type]
     assert '\n' not in str(err.value)
 
 
@@ -313,3 +313,14 @@ def test_parallel_rendering_of_a_moving_rig_is_byte_identical_to_serial() -> Non
     with RadianceFrames(sc, settings) as frames:
         serial = list(frames)
     assert all(np.array_equal(a, b) for p, s in zip(parallel, serial) for a, b in zip(p, s))
+
+
+def test_the_statistics_of_a_moving_rig_are_over_the_samples_in_view() -> None:
+    from wavy_triangulation.sim.distortion_statistics import true_pixels
+
+    drift = load_scenario('drift')
+    pts, flat, distorted = true_pixels(drift, frames=3, points_per_side=2)  # the rig held still
+    inside = np.stack([cam.project(pts).in_image for cam in drift.cameras])
+    assert 0.05 < inside.mean() < 0.5  # most of the field is out of the view at rest
+    assert np.isnan(distorted[:, ~inside]).all() and np.isfinite(distorted[:, inside]).mean() > 0.95
+    assert np.nanmax(np.abs(distorted - flat[None])) < 60.0  # the waves' ripple, not the blow-up at the window's edge

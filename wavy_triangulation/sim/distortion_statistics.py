@@ -116,18 +116,24 @@ def true_pixels(scenario: Scenario, *, frames: int, points_per_side: int = 5, sh
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The scenario's frame-0 sample ``points`` (P, 3), their ``flat`` pixels (V, P, 2) and true
     ``distorted`` pixels (F, V, P, 2) over ``frames`` frames (targets and a moving rig held still
-    (:func:`~.scenario.held_still`): the statistics are the waves'; NaN = not seen)."""
+    (:func:`~.scenario.held_still`): the statistics are the waves'; NaN = not seen). The scene of
+    a moving rig reaches beyond the view at rest, so there a sample whose flat pixel is outside
+    the image is not seen either (near the edge of Snell's window its distortion blows up)."""
     if frames < 3:
         raise ParameterError(f'statistics need at least 3 frames, got {frames}')
+    moving = scenario.motion.moving
     scenario = held_still(scenario)
     pts = sample_points(scenario, points_per_side)
-    flat = np.stack([cam.project(pts).pixels for cam in scenario.cameras])
+    proj = [cam.project(pts) for cam in scenario.cameras]
+    flat = np.stack([q.pixels for q in proj])
+    unseen = ~np.stack([q.in_image for q in proj]) if moving else np.zeros(flat.shape[:-1], dtype=bool)
     distorted = np.empty((frames,) + flat.shape)
     with ProgressBar(frames, 'distortion statistics', enabled=show_progress) as bar:
         for f in range(frames):
             t = f / scenario.fps
             distorted[f] = np.stack([project_through_surface(cam, scenario.surface, t, pts)[0]
                                      for cam in scenario.cameras])
+            distorted[f][unseen] = np.nan
             bar.update()
     return pts, flat, distorted
 

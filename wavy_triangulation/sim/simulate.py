@@ -80,8 +80,9 @@ def simulate_bag(scenario: Scenario, output: str | Path, *, raw_images: bool = F
     names = view_names(len(cams))
     delays = camera_delays_ns(len(cams))
     pts = np.stack([sample_points(scenario, points_per_side, f) for f in range(scenario.frames)])  # (F, P, 3)
-    flat = np.stack([np.stack([cam.project(p).pixels for cam in scenario.frame_cameras(f)])
-                     for f, p in enumerate(pts)])  # (F, V, P, 2), each camera where it is at its stamp
+    proj = [[cam.project(p) for cam in scenario.frame_cameras(f)] for f, p in enumerate(pts)]
+    flat = np.stack([np.stack([q.pixels for q in row]) for row in proj])  # (F, V, P, 2), each camera at its stamp
+    inside = np.stack([np.stack([q.in_image for q in row]) for row in proj])  # (F, V, P)
     distorted = np.full(flat.shape, np.nan)
     period_ns = 1e9 / scenario.fps
     end_ns = START_NS + int(round(scenario.frames * period_ns))
@@ -129,7 +130,10 @@ def simulate_bag(scenario: Scenario, output: str | Path, *, raw_images: bool = F
             bag.incomplete()
         n = rendered
         pts, flat, distorted = pts[:n], flat[:n], distorted[:n]
-        stats = distortion_statistics(flat, distorted)
+        # a moving rig's samples come and go (a drifting rig's field of boards is mostly out of view): its
+        # statistics are over the samples in the image; a rig at rest keeps every sample, as ever
+        stats = distortion_statistics(flat, np.where(inside[:n, ..., None], distorted, np.nan)
+                                      if scenario.motion.moving else distorted)
         truth = _truth(scenario, names, pts, flat, distorted, stats)
         (bag.directory / 'ground_truth.json').write_text(json.dumps(truth, allow_nan=False, default=float))
     return SimulatedBag(writer.location, rendered, rendered == scenario.frames), stats
