@@ -65,7 +65,9 @@ _MAX_RATE_HZ = 1000.0
 @dataclass(frozen=True)
 class RigMotion:
     """``rig.motion`` of a scenario (module docstring), in the file's units; :meth:`pose` and
-    its derivatives are analytic. ``kind`` none is the rig at rest: the rig frame is the world."""
+    its derivatives are analytic. ``kind`` none is the rig at rest: the rig frame is the world.
+    The defaults of a file's buoy and drift are :func:`motion_from_spec`'s (the fields here
+    default to no motion)."""
 
     kind: str = 'none'
     heave_m: float = 0.0
