@@ -62,3 +62,14 @@ def test_the_rig_poses_are_read_back_and_plotted_beside_the_points(tmp_path: Pat
 def test_a_static_rig_s_output_has_no_trajectory(pool_out: Path) -> None:
     frames = read_output_bag(pool_out)
     assert frames.trajectory is None and frames.frame_id == 'rig'
+
+
+def test_a_moving_rigs_relative_error_is_from_where_the_rig_was() -> None:
+    from wavy_triangulation.report.ground_truth import rig_origins
+    from wavy_triangulation.sim.scenario import load_scenario
+
+    sc = load_scenario('drift')
+    truth = type('Truth', (), {'scenario': sc, 'start_ns': 0, 'fps': sc.fps})()  # what rig_origins reads
+    got = rig_origins(truth, np.array([0, int(1e9), int(20e9)]))
+    np.testing.assert_allclose(got, np.asarray(sc.motion.pose(np.array([0.0, 1.0, 20.0]))[1]))
+    assert np.linalg.norm(got[2]) > 2.0  # 20 s of drift: the range is not measured from where it began

@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
         births = birth_truth(frames, truth)
         match = check_truth_matches(frames, truth, births, args.bag)
         truth_points = {int(i): p for i, p in zip(births.ids, births.points) if (p == p).all()}
-        table = error_table(frames, truth_points)
+        table = error_table(frames, truth_points, ground=truth)
         for note in match.notes:
             print(f'wavy-triangulation report: note: {note}', file=sys.stderr)
     report = build_report(frames, table)

@@ -100,7 +100,17 @@ def true_points(frames: OutputFrames, sidecar: str | Path | GroundTruth) -> dict
     return {int(i): p for i, p in zip(births.ids, births.points) if np.isfinite(p).all()}
 
 
-def error_table(frames: OutputFrames, truth: dict[int, np.ndarray], origin: np.ndarray = np.zeros(3)) -> ErrorTable:
+def rig_origins(truth: GroundTruth, stamps_ns: np.ndarray) -> np.ndarray:
+    """The rig origin (N, 3) in the truth's world frame at each stamp's frame (zeros for a rig at rest)."""
+    sc = truth.scenario
+    frames = np.array([frame_index(truth, int(s)) for s in np.asarray(stamps_ns).reshape(-1)])
+    return np.asarray(sc.motion.pose(frames / sc.fps)[1], dtype=np.float64).reshape(-1, 3)
+
+
+def error_table(frames: OutputFrames, truth: dict[int, np.ndarray], origin: np.ndarray = np.zeros(3),
+                ground: GroundTruth | None = None) -> ErrorTable:
+    """Every estimate with a known truth (:class:`ErrorTable`); the relative error's range is from
+    ``origin``, or with ``ground`` from the rig's origin at each estimate's frame (a moving rig)."""
     rows = [c[np.isin(c['id'], list(truth))] for c in frames.clouds]
     stamps = np.concatenate([np.full(len(r), s, np.int64) for r, s in zip(rows, frames.stamps_ns)]) if rows \
         else np.zeros(0, np.int64)
@@ -116,6 +126,8 @@ def error_table(frames: OutputFrames, truth: dict[int, np.ndarray], origin: np.n
     lo = np.stack([est['x_min'], est['y_min'], est['z_min']], axis=1)
     hi = np.stack([est['x_max'], est['y_max'], est['z_max']], axis=1)
     err = np.linalg.norm(pts - true, axis=1)
+    if ground is not None:
+        origin = rig_origins(ground, stamps)
     rel = err / np.linalg.norm(true - origin, axis=1)
     inside = ((true >= lo) & (true <= hi)).all(axis=1)
     return ErrorTable(ids, est['n_frames'].astype(np.int64), err, rel, inside, stamps)
