@@ -1,9 +1,10 @@
 """Render a simulation scenario into a recorded rosbag2 (MCAP) bag with its ground truth.
 
-SCENARIO is a bundled name (pool, calm, ...) or a path to a scenario YAML. The
-bag directory gets the camera topics of docs/architecture.md, pressure and IMU, and a
-ground_truth.json sidecar (rig, waves, true distorted pixels of sample target
-points in every view and frame). With --stats the distortion statistics of the
+SCENARIO is a bundled name (pool, calm, buoy, drift, ...) or a path to a scenario YAML. The
+bag directory gets the camera topics of docs/architecture.md, the rig's sensors (pressure
+and IMU; a moving rig, rig.motion in the YAML, the Imu, FluidPressure and Odometry its
+motion gives) and a ground_truth.json sidecar (rig, waves, the rig's poses, true
+distorted pixels of sample target points in every view and frame). With --stats the distortion statistics of the
 scenario's waves are printed: sigma in px per view, cross-view correlation,
 lag-1 autocorrelation, correlation time and the single-frame ML triangulation
 error (eps_A of Alterman eq. 39 with one frame), from the exact true pixels of the
