@@ -136,25 +136,36 @@ class PoseBuffer:
 
     def at(self, stamp_ns: int) -> RigPose | str:
         """The pose at ``stamp_ns`` (module docstring), or the line saying why there is none."""
-        stamp = int(stamp_ns)
-        if not len(self._stamps):
-            return f'no rig pose yet for the frame at {stamp * _NS:.3f} s'
-        if stamp < self._stamps[0]:
-            return (f'no rig pose for the frame at {stamp * _NS:.3f} s: before the first pose sample kept '
-                    f'({self._stamps[0] * _NS:.3f} s)')
-        if stamp >= self._stamps[-1]:
-            age = (stamp - int(self._stamps[-1])) * _NS
-            if age > self.params.max_age_s:
-                return (f'no rig pose for the frame at {stamp * _NS:.3f} s: the newest pose sample is {age:.3f} s '
-                        f'older (max_age {self.params.max_age_s:g} s)')
-            return RigPose(stamp, quaternion_to_matrix(self._quats[-1]), self._trans[-1].copy(), self.epoch)
-        j = int(np.searchsorted(self._stamps, stamp, side='right'))
-        t0, t1 = int(self._stamps[j - 1]), int(self._stamps[j])
-        gap = (t1 - t0) * _NS
-        if gap > self.params.max_gap_s:
-            return (f'no rig pose for the frame at {stamp * _NS:.3f} s: the pose samples around it are {gap:.3f} s '
-                    f'apart (max_gap {self.params.max_gap_s:g} s)')
-        s = (stamp - t0) / (t1 - t0)
-        q = slerp(self._quats[j - 1], self._quats[j], s)
-        t = (1.0 - s) * self._trans[j - 1] + s * self._trans[j]
-        return RigPose(stamp, quaternion_to_matrix(q), t, self.epoch)
+        where = bracket(self._stamps, int(stamp_ns), self.params, thing='rig pose', sample='pose sample')
+        if isinstance(where, str):
+            return where
+        i, j, s = where
+        q = self._quats[i] if i == j else slerp(self._quats[i], self._quats[j], s)
+        t = (1.0 - s) * self._trans[i] + s * self._trans[j]
+        return RigPose(int(stamp_ns), quaternion_to_matrix(q), t, self.epoch)
+
+
+def bracket(stamps: np.ndarray, stamp: int, params: PoseBufferParams, *, thing: str, sample: str,
+            first: str | None = None) -> tuple[int, int, float] | str:
+    """Where ``stamp`` falls among the sorted sample ``stamps`` (N,): ``(i, j, s)``, the value there being
+    ``(1 - s) v_i + s v_j`` (``i == j``: the newest, held within ``max_age_s``), or the line saying why
+    there is none (no sample, before the first, stale, a gap: module docstring). ``thing`` and
+    ``sample`` name what is interpolated and its samples in that line (``first``: the words for none at
+    all, default ``thing``)."""
+    if not len(stamps):
+        return f'no {first or thing} yet for the frame at {stamp * _NS:.3f} s'
+    if stamp < stamps[0]:
+        return f'no {thing} for the frame at {stamp * _NS:.3f} s: before the first {sample} kept ({stamps[0] * _NS:.3f} s)'
+    if stamp >= stamps[-1]:
+        age = (stamp - int(stamps[-1])) * _NS
+        if age > params.max_age_s:
+            return (f'no {thing} for the frame at {stamp * _NS:.3f} s: the newest {sample} is {age:.3f} s older '
+                    f'(max_age {params.max_age_s:g} s)')
+        return len(stamps) - 1, len(stamps) - 1, 0.0
+    j = int(np.searchsorted(stamps, stamp, side='right'))
+    t0, t1 = int(stamps[j - 1]), int(stamps[j])
+    gap = (t1 - t0) * _NS
+    if gap > params.max_gap_s:
+        return (f'no {thing} for the frame at {stamp * _NS:.3f} s: the {sample}s around it are {gap:.3f} s apart '
+                f'(max_gap {params.max_gap_s:g} s)')
+    return j - 1, j, (stamp - t0) / (t1 - t0)

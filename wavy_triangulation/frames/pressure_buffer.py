@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .pose_buffer import PoseBufferParams
+from .pose_buffer import PoseBufferParams, bracket
 
 _NS = 1e-9
 
@@ -59,23 +59,9 @@ class PressureBuffer:
 
     def at(self, stamp_ns: int) -> float | str:
         """The pressure (Pa) at ``stamp_ns``, linear between the readings around it, or why there is none."""
-        stamp = int(stamp_ns)
-        if not len(self._stamps):
-            return f'no pressure reading yet for the frame at {stamp * _NS:.3f} s'
-        if stamp < self._stamps[0]:
-            return (f'no pressure for the frame at {stamp * _NS:.3f} s: before the first reading kept '
-                    f'({self._stamps[0] * _NS:.3f} s)')
-        if stamp >= self._stamps[-1]:
-            age = (stamp - int(self._stamps[-1])) * _NS
-            if age > self.params.max_age_s:
-                return (f'no pressure for the frame at {stamp * _NS:.3f} s: the newest reading is {age:.3f} s older '
-                        f'(max_age {self.params.max_age_s:g} s)')
-            return float(self._values[-1])
-        j = int(np.searchsorted(self._stamps, stamp, side='right'))
-        t0, t1 = int(self._stamps[j - 1]), int(self._stamps[j])
-        gap = (t1 - t0) * _NS
-        if gap > self.params.max_gap_s:
-            return (f'no pressure for the frame at {stamp * _NS:.3f} s: the readings around it are {gap:.3f} s apart '
-                    f'(max_gap {self.params.max_gap_s:g} s)')
-        s = (stamp - t0) / (t1 - t0)
-        return float((1.0 - s) * self._values[j - 1] + s * self._values[j])
+        where = bracket(self._stamps, int(stamp_ns), self.params, thing='pressure', sample='reading',
+                        first='pressure reading')
+        if isinstance(where, str):
+            return where
+        i, j, s = where
+        return float((1.0 - s) * self._values[i] + s * self._values[j])
