@@ -34,7 +34,7 @@ from ..column_table import Column
 from ..geometry import RefractiveCamera
 from ..geometry.small_linalg import inv3
 from .distortion_model import DistortionModel
-from .gauss_newton import JACOBIAN_STEP_M, initial_points, project_views
+from .gauss_newton import JACOBIAN_STEP_M, initial_points
 from .track_accumulator import AccumulatorConfig, TrackAccumulator, TrackBatch
 from .track_estimate import EstimateStatus
 
@@ -103,17 +103,35 @@ class WorldTrackAccumulator(TrackAccumulator):
             return
         keep = (st.lin_frame[due] >= 0) & (st.lin_age[due] < _JACOBIAN_FRAMES) & (
             np.linalg.norm(st.points[due] - st.jac_x[due], axis=1) <= self.config.relinearize_distance_m)
-        for sel, jacobian in ((due[keep], False), (due[~keep], True)):
-            if not len(sel):
-                continue
-            flat, jac, vis = project_views(self.cameras, st.points[sel], jacobian=jacobian)
-            st.lin_x[sel] = st.points[sel]
-            st.lin_f[sel], st.lin_vis[sel] = np.nan_to_num(flat), vis
-            st.lin_frame[sel] = self._frame
-            if jacobian:
-                st.lin_J[sel], st.jac_x[sel], st.lin_age[sel] = np.nan_to_num(jac), st.points[sel], 0
-            else:
-                st.lin_age[sel] += 1
+        flat, jac, vis = self._project_current(st.points[due], ~keep)
+        st.lin_x[due] = st.points[due]
+        st.lin_f[due], st.lin_vis[due] = flat, vis
+        st.lin_frame[due] = self._frame
+        fresh = due[~keep]
+        st.lin_J[fresh], st.jac_x[fresh], st.lin_age[fresh] = jac, st.points[fresh], 0
+        st.lin_age[due[keep]] += 1
+
+    def _project_current(self, points: np.ndarray, with_jacobian: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``x_flat`` (N, V, 2) and visibility (N, V) of ``points`` (N, 3) through the current cameras, and the
+        Jacobian (K, V, 2, 3) of the K rows ``with_jacobian`` (N,) by forward differences: one call per view."""
+        k = points[with_jacobian]
+        step = JACOBIAN_STEP_M
+        stacked = np.concatenate([points] + [k + step * e for e in np.eye(3)])
+        n = len(points)
+        flat = np.zeros((n, len(self.cameras), 2))
+        vis = np.zeros((n, len(self.cameras)), bool)
+        jac = np.zeros((len(k), len(self.cameras), 2, 3))
+        for v, cam in enumerate(self.cameras):
+            proj = cam.project(stacked)
+            px, ok = proj.pixels, proj.valid
+            flat[:, v], vis[:, v] = np.nan_to_num(px[:n]), ok[:n]
+            base = px[:n][with_jacobian]
+            for a in range(3):
+                jac[:, v, :, a] = (px[n + a * len(k):n + (a + 1) * len(k)] - base) / step
+            good = ok[:n][with_jacobian] & np.stack([ok[n + a * len(k):n + (a + 1) * len(k)] for a in range(3)]).all(0)
+            jac[~good, v] = 0.0
+        return flat, np.nan_to_num(jac), vis
 
     def _relinearize_slots(self, rows: np.ndarray, slots: np.ndarray) -> None:
         """Linearise window frames (``rows``, ``slots`` pairs) at their landmark's estimate, through the
@@ -270,23 +288,26 @@ class WorldTrackAccumulator(TrackAccumulator):
             if len(cold):  # no seed: the closed-form start through this frame's cameras
                 st.points[cold] = initial_points(self.cameras, np.nanmean(st.ring[cold], axis=1))
         old = rows[~fresh]
-        if len(old):
-            self._relinearize_slots(*self._stale_slots(old))
-            self._step(old)
-            self._relinearize_slots(*self._stale_slots(old))  # moved far: once more on the exact terms
-        moved = np.zeros(len(new))
-        for _ in range(_FRESH_ITERATIONS if len(new) else 0):
-            self._relinearize_slots(*self._stale_slots(new))
-            moved = self._step(new)
-            if (moved < _CONVERGED_M).all():
-                break
+        # one Gauss-Newton step for every landmark, on frames relinearised where the estimate left them
+        # (one projection call per view for all: its fixed cost dominates); new landmarks iterate on.
+        # An old landmark's frames its step moved away from are relinearised at its next update.
         done = np.concatenate([old, new])
+        moved = np.zeros(len(done))
+        todo = np.ones(len(done), bool)
+        for _ in range(_FRESH_ITERATIONS):
+            sel = done[todo]
+            if not len(sel):
+                break
+            self._relinearize_slots(*self._stale_slots(sel))
+            moved[todo] = self._step(sel)
+            todo &= (np.arange(len(done)) >= len(old)) & (moved >= _CONVERGED_M)
         if len(done):
             # the current cameras' linearisation follows a point that moved (predictions, boxes' shape)
-            far = ~(np.linalg.norm(st.points[done] - st.lin_x[done], axis=1) <= 0.5 * self.config.relinearize_distance_m)
+            far = ~(np.linalg.norm(st.points[done] - st.lin_x[done], axis=1) <= self.config.relinearize_distance_m)
             st.lin_frame[done[far]] = -1
             self._current_lin(done[far])
-            self._store(done, np.concatenate([np.ones(len(old), bool), moved < 10 * self.config.relinearize_distance_m]))
+            self._store(done, np.concatenate([np.ones(len(old), bool),
+                                              moved[len(old):] < 10 * self.config.relinearize_distance_m]))
         st.status[rows[seen < 2]] |= int(EstimateStatus.TOO_FEW_VIEWS)
 
     # ------------------------------------------------------------ results
