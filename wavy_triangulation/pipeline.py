@@ -222,6 +222,7 @@ class Pipeline:
         self._base: list[RefractiveCamera] = []  # the cameras in the rig frame (a moving rig's)
         self._epoch: int | None = None  # the pose source's discontinuity count the landmarks were made in
         self._posed_stamp: int | None = None  # the frame whose world cameras the estimators hold
+        self._pose: RigPose | None = None  # the rig's pose of the frame in hand (a moving rig)
 
     def reset(self) -> None:
         """Forget every track and landmark (the cameras are kept)."""
@@ -336,7 +337,7 @@ class Pipeline:
             problems.append(f'the rig pose source jumped (epoch {self._epoch} -> {epoch}): landmarks restarted '
                             'in the new world frame')
             self.reset()
-        self._epoch = epoch
+        self._epoch, self._pose = epoch, frame.poses[0]
         try:
             self._pose_to(self._world_cameras(frame), frame.stamp_ns)
         except GeometryError as exc:
@@ -502,6 +503,8 @@ class Pipeline:
         assert self.accumulator is not None
         if not self.params.shared.enabled:
             return pixels
+        if self._moving and self._pose is not None and not self.shared.rig_at(self._pose.translation, stamp):
+            return pixels  # the rig has moved away: the field's mean is of another geometry (SharedDistortion.rig_at)
         known = self.accumulator.known(landmarks.tolist())
         flat = np.full(pixels.shape, np.nan)
         if known.any():

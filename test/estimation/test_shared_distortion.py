@@ -102,3 +102,18 @@ def test_disabled_or_young_changes_nothing():
 def test_parameters_are_validated(kw):
     with pytest.raises(ValueError, match=next(iter(kw))):
         SharedDistortionParams(**kw)
+
+
+def test_a_rig_that_moves_away_is_not_corrected_and_one_that_heaves_is() -> None:
+    """rig_at: a buoy heaving 3 cm stays within max_rig_shift_m of its mean position; a vehicle drifting
+    0.12 m/s leaves it within a second, and the field's mean is then forgotten."""
+    heave, drift = SharedDistortion(2), SharedDistortion(2)
+    stamps = (np.arange(300) * 1e9 / 30).astype(np.int64)
+    t = stamps * 1e-9
+    buoy = [heave.rig_at(np.array([0.0, 0.0, 0.03 * np.sin(2.83 * s)]), int(n)) for s, n in zip(t, stamps)]
+    assert all(buoy)
+    drift._mean[:] = 1.0
+    moving = [drift.rig_at(np.array([0.12 * s, 0.03 * s, 0.0]), int(n)) for s, n in zip(t, stamps)]
+    first_off = moving.index(False)
+    assert 5 < first_off < 30 and not any(moving[first_off:])  # ~0.6 s at 0.12 m/s, then for good
+    assert not drift._mean.any()

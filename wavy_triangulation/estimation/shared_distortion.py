@@ -55,6 +55,11 @@ class SharedDistortionParams:
     iterations: int = 3
     tukey_c: float = 4.685    # biweight cut-off, in robust standard deviations of the residual norm
     memory_s: float = 20.0    # forgetting time of the field's time mean
+    # a moving rig: no correction while the rig is farther than this from its mean position over memory_s
+    # (SharedDistortion.rig_at): a landmark's error then moves in the image with the rig (parallax), a
+    # smooth field the fit cannot tell from the waves', and removing its change locks the error in (drift
+    # scene, 0.12 m/s, exact poses: box coverage fell from 0.98 to 0.13 over 20 s; without: >= 0.87)
+    max_rig_shift_m: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ('min_frames', 'min_anchors', 'iterations'):
@@ -64,7 +69,7 @@ class SharedDistortionParams:
         if self.min_anchors < MIN_SHIFT_ANCHORS:
             raise ValueError(f'SharedDistortionParams.min_anchors must be >= {MIN_SHIFT_ANCHORS}, '
                              f'got {self.min_anchors}')
-        for name in ('tukey_c', 'memory_s'):
+        for name in ('tukey_c', 'memory_s', 'max_rig_shift_m'):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f'SharedDistortionParams.{name} must be > 0, got {v!r}')
@@ -137,6 +142,27 @@ class SharedDistortion:
         self._mean = np.zeros((self.views, 3, 2))
         self._weight = 0.0
         self._last_ns: int | None = None
+        self._rig: tuple[np.ndarray, float, int] | None = None  # the rig's mean position, its weight, stamp
+
+    def rig_at(self, position: np.ndarray, stamp_ns: int) -> bool:
+        """A moving rig is at ``position`` (3,, world frame) at ``stamp_ns``: may this frame be corrected?
+        Not while the rig is farther than ``max_rig_shift_m`` from its mean position over ``memory_s``
+        (the field's mean is then of other viewing geometries: it is forgotten, and relearnt once the rig
+        stays put). A heaving, rolling buoy stays within it; a drifting vehicle does not."""
+        p = np.asarray(position, dtype=np.float64)
+        if self._rig is None:
+            self._rig = (p.copy(), 1.0, stamp_ns)
+            return True
+        mean, weight, last = self._rig
+        keep = np.exp(-max(stamp_ns - last, 0) * 1e-9 / self.params.memory_s)
+        weight = keep * weight + 1.0
+        mean = mean + (p - mean) / weight
+        self._rig = (mean, weight, stamp_ns)
+        if np.linalg.norm(p - mean) <= self.params.max_rig_shift_m:
+            return True
+        self._mean[:] = 0.0
+        self._weight, self._last_ns = 0.0, None
+        return False
 
     def correct(self, pixels: np.ndarray, flat: np.ndarray, frames: np.ndarray, stamp_ns: int
                 ) -> tuple[np.ndarray, list[AffineField | None]]:
