@@ -105,8 +105,9 @@ def test_parameters_are_validated(kw):
 
 
 def test_a_rig_that_moves_away_is_not_corrected_and_one_that_heaves_is() -> None:
-    """rig_at: a buoy heaving 3 cm stays within max_rig_shift_m of its mean position; a vehicle drifting
-    0.12 m/s leaves it within a second, and the field's mean is then forgotten."""
+    """rig_at: a buoy heaving 3 cm stays within max_rig_shift_m of its mean position and moves vertically
+    only; a vehicle drifting 0.12 m/s is too fast from its third frame on, and the field's mean is then
+    forgotten; one that wanders slowly (1 cm/s) is stopped once 5 cm from its mean position."""
     heave, drift = SharedDistortion(2), SharedDistortion(2)
     stamps = (np.arange(300) * 1e9 / 30).astype(np.int64)
     t = stamps * 1e-9
@@ -114,6 +115,10 @@ def test_a_rig_that_moves_away_is_not_corrected_and_one_that_heaves_is() -> None
     assert all(buoy)
     drift._mean[:] = 1.0
     moving = [drift.rig_at(np.array([0.12 * s, 0.03 * s, 0.0]), int(n)) for s, n in zip(t, stamps)]
-    first_off = moving.index(False)
-    assert 5 < first_off < 30 and not any(moving[first_off:])  # ~0.6 s at 0.12 m/s, then for good
+    assert moving[0] and not any(moving[3:])  # (no field is fitted before anchors have 6 frames anyway)
     assert not drift._mean.any()
+    slow = SharedDistortion(2)
+    later = (np.arange(900) * 1e9 / 30).astype(np.int64)
+    wander = [slow.rig_at(np.array([0.01 * n * 1e-9, 0.0, 0.0]), int(n)) for n in later]
+    first_off = wander.index(False)
+    assert 250 < first_off < 450 and not any(wander[first_off:])  # 5 cm from its mean after ~11 s

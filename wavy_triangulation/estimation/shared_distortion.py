@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 MIN_SHIFT_ANCHORS = 5
+_SPEED_S = 0.25  # smoothing time of a moving rig's horizontal speed (SharedDistortion.rig_at)
 _RIDGE_PX = 10.0  # the ridge on B weighs like anchors this far (px) from the centre: nothing for spread anchors
 
 
@@ -60,6 +61,7 @@ class SharedDistortionParams:
     # smooth field the fit cannot tell from the waves', and removing its change locks the error in (drift
     # scene, 0.12 m/s, exact poses: box coverage fell from 0.98 to 0.13 over 20 s; without: >= 0.87)
     max_rig_shift_m: float = 0.05
+    max_rig_speed_mps: float = 0.02  # ... nor while it moves horizontally faster than this (over ~0.25 s)
 
     def __post_init__(self) -> None:
         for name in ('min_frames', 'min_anchors', 'iterations'):
@@ -69,7 +71,7 @@ class SharedDistortionParams:
         if self.min_anchors < MIN_SHIFT_ANCHORS:
             raise ValueError(f'SharedDistortionParams.min_anchors must be >= {MIN_SHIFT_ANCHORS}, '
                              f'got {self.min_anchors}')
-        for name in ('tukey_c', 'memory_s', 'max_rig_shift_m'):
+        for name in ('tukey_c', 'memory_s', 'max_rig_shift_m', 'max_rig_speed_mps'):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f'SharedDistortionParams.{name} must be > 0, got {v!r}')
@@ -142,23 +144,29 @@ class SharedDistortion:
         self._mean = np.zeros((self.views, 3, 2))
         self._weight = 0.0
         self._last_ns: int | None = None
-        self._rig: tuple[np.ndarray, float, int] | None = None  # the rig's mean position, its weight, stamp
+        # a moving rig: its mean position, that mean's weight, the last stamp and position, horizontal speed
+        self._rig: tuple[np.ndarray, float, int, np.ndarray, float] | None = None
 
     def rig_at(self, position: np.ndarray, stamp_ns: int) -> bool:
         """A moving rig is at ``position`` (3,, world frame) at ``stamp_ns``: may this frame be corrected?
-        Not while the rig is farther than ``max_rig_shift_m`` from its mean position over ``memory_s``
-        (the field's mean is then of other viewing geometries: it is forgotten, and relearnt once the rig
-        stays put). A heaving, rolling buoy stays within it; a drifting vehicle does not."""
+        Not while the rig moves horizontally faster than ``max_rig_speed_mps`` (smoothed over
+        ``_SPEED_S``), nor while it is farther than ``max_rig_shift_m`` from its mean position over
+        ``memory_s``: the field's mean is then of other viewing geometries, so it is forgotten, and
+        relearnt once the rig stays put. A heaving, rolling buoy passes; a vehicle drifting at
+        0.12 m/s does not, from its third frame on (before its sixth no field is fitted anyway)."""
         p = np.asarray(position, dtype=np.float64)
         if self._rig is None:
-            self._rig = (p.copy(), 1.0, stamp_ns)
+            self._rig = (p.copy(), 1.0, stamp_ns, p.copy(), 0.0)
             return True
-        mean, weight, last = self._rig
-        keep = np.exp(-max(stamp_ns - last, 0) * 1e-9 / self.params.memory_s)
-        weight = keep * weight + 1.0
+        mean, weight, last, previous, speed = self._rig
+        dt = max(stamp_ns - last, 0) * 1e-9
+        weight = np.exp(-dt / self.params.memory_s) * weight + 1.0
         mean = mean + (p - mean) / weight
-        self._rig = (mean, weight, stamp_ns)
-        if np.linalg.norm(p - mean) <= self.params.max_rig_shift_m:
+        if dt > 0:
+            a = 1.0 - np.exp(-dt / _SPEED_S)
+            speed += a * (float(np.linalg.norm(p[:2] - previous[:2])) / dt - speed)
+        self._rig = (mean, weight, stamp_ns, p.copy(), speed)
+        if np.linalg.norm(p - mean) <= self.params.max_rig_shift_m and speed <= self.params.max_rig_speed_mps:
             return True
         self._mean[:] = 0.0
         self._weight, self._last_ns = 0.0, None
