@@ -129,17 +129,16 @@ class Track:
         self.origins.append(origin)
 
 
-def in_view_frames(truth: GroundTruth, point: np.ndarray, last: int) -> int:
-    """Frames up to ``last`` (1-based, inclusive) through which ``point`` has been in both views without a
-    break (counted back from ``last``): the oldest any landmark of it can be."""
+def in_view_frames(truth: GroundTruth, points: np.ndarray, last: int) -> np.ndarray:
+    """Per point of ``points`` (N, 3), the frames up to ``last`` (1-based, inclusive) through which it has
+    been in both views without a break, counted back from ``last``: the oldest a landmark of it can be."""
     sc = truth.scenario
-    n = 0
-    for f in range(last - 1, -1, -1):
-        cams = sc.frame_cameras(f)
-        if not all(bool(c.project(point[None]).in_image[0]) for c in cams):
-            break
-        n += 1
-    return n
+    inside = np.ones((last, len(points)), bool)
+    for f in range(last):
+        for c in sc.frame_cameras(f):
+            inside[f] &= c.project(points).in_image
+    broken = ~inside[::-1]  # from the last frame back
+    return np.where(broken.any(axis=0), broken.argmax(axis=0), last)
 
 
 def run_scene(scene: str, frames: int, size: tuple[int, int] | None, workers: int
@@ -190,7 +189,8 @@ def summarise(scene: str, tracks: dict[str, Track], frames: int) -> tuple[dict[s
         m[f'{scene}_median_age_fraction_still_{length}'] = float(np.median(st.ages[i])) / length
         ids = mv.ids[i]
         known = [j for j, lm in enumerate(ids) if np.isfinite(mv.birth.get(int(lm), np.nan)).all()]
-        frac = [ages[j] / max(in_view_frames(mv.truth, mv.birth[int(ids[j])], length), 1) for j in known]
+        span = in_view_frames(mv.truth, np.array([mv.birth[int(ids[j])] for j in known]).reshape(-1, 3), length)
+        frac = [ages[j] / max(int(n), 1) for j, n in zip(known, span)]
         m[f'{scene}_median_age_fraction_in_view_{length}'] = float(np.median(frac)) if frac else float('nan')
         m[f'{scene}_points_{length}'] = float(mv.counts[i])
         t[f'{scene}_err_ratio_{length}'] = (m[f'{scene}_err_ratio_{length}'], '<=', 1.3)
