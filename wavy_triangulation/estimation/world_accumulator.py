@@ -165,11 +165,8 @@ class WorldTrackAccumulator(TrackAccumulator):
     def _stale_slots(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(row, slot) pairs of window frames linearised farther than ``relinearize_distance_m`` from the
         estimate (or never)."""
-        st = self._state
-        has = np.isfinite(st.ring[rows]).all(axis=-1).any(axis=-1)  # (M, K)
-        far = ~(np.linalg.norm(st.slot_x[rows] - st.points[rows, None], axis=-1) <= self.config.relinearize_distance_m)
-        r, k = np.nonzero(has & far & np.isfinite(st.points[rows]).all(axis=1)[:, None])
-        return rows[r], k
+        r, k = np.nonzero(np.isfinite(self._state.ring[rows]).all(axis=-1).any(axis=-1))  # frames with a pixel
+        return self._stale_pairs(rows[r], k)
 
     # ---------------------------------------------------------- the solve
     def _weights(self, rows: np.ndarray) -> np.ndarray:
@@ -234,6 +231,8 @@ class WorldTrackAccumulator(TrackAccumulator):
         st.slot_bP[rows, slots] = st.slot_bT[rows, slots] = 0.0
 
     def _stale_pairs(self, rows: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Those of the (row, slot) pairs linearised farther than ``relinearize_distance_m`` from the
+        estimate (or never), where there is an estimate."""
         st = self._state
         far = ~(np.linalg.norm(st.slot_x[rows, slots] - st.points[rows], axis=-1) <= self.config.relinearize_distance_m)
         keep = far & np.isfinite(st.points[rows]).all(axis=1)
