@@ -50,6 +50,7 @@ from .vision.front_end import FrontEnd, FrontEndParams
 from .vision.local_distortion import LocalDistortion
 from .vision.lk_tracker import ncc, sample_patches
 from .vision.redetect import search, taken, warped
+from .vision.template_map import image_map, mapped
 
 
 @dataclass(frozen=True)
@@ -249,7 +250,7 @@ class Pipeline:
         n = self.tracks_alive
         if self.front_end is not None and n:
             fe = self.front_end
-            self._lose(fe.ids.copy(), fe.templates.copy(), ['stale'] * n, LandmarkCounts())
+            self._lose(fe.ids.copy(), fe.templates.copy(), ['stale'] * n, LandmarkCounts(), fe.template_jacobians.copy())
             fe.reset()
         self._last_stamp = self._last_measured = None
         return n
@@ -322,10 +323,12 @@ class Pipeline:
         acc.set_cameras(cameras)
         landmarks = self.landmarks.of_tracks(fe.ids)
         flat = np.full(fe.pixels.shape, np.nan)
+        jac = np.full(fe.pixels.shape + (3,), np.nan)
         known = acc.known(landmarks)
         if known.any():
             flat[known] = acc.predicted_pixels(landmarks[known])
-        fe.move(cameras, flat)
+            jac[known] = acc.flat_jacobians(landmarks[known])
+        fe.move(cameras, flat, jac)
         self._posed_stamp = stamp
 
     def _placed(self, frame: StereoFrame, problems: list[str]) -> bool:
@@ -419,12 +422,13 @@ class Pipeline:
         counts.live, counts.stale, counts.dormant = self.landmarks.counts(stamp)
         return counts
 
-    def _lose(self, tracks: np.ndarray, templates: np.ndarray, reasons: list[str], counts: LandmarkCounts) -> int:
+    def _lose(self, tracks: np.ndarray, templates: np.ndarray, reasons: list[str], counts: LandmarkCounts,
+              template_jacobians: np.ndarray | None = None) -> int:
         """Lost ``tracks``: their landmarks stay (stale, then dormant), except those still on probation,
         which are evicted (landmark_table: a birth that fails over its first frames is never published).
         Returns how many of them were established (past probation)."""
         assert self.accumulator is not None
-        lm = self.landmarks.lose(tracks, templates)
+        lm = self.landmarks.lose(tracks, templates, template_jacobians)
         doomed = np.zeros(0, np.int64)
         for r in reasons:
             counts.lost[r] = counts.lost.get(r, 0) + 1
@@ -578,8 +582,12 @@ class Pipeline:
         centre, cov = self._expected(flat, spread, fields)
         looks = self.landmarks.appearance(sel)
         tpl = looks[:, :, 0]  # the birth templates (a found landmark's new track keeps them)
+        tpl_jac = self.landmarks.template_jacobians(sel)
+        if isinstance(acc, WorldTrackAccumulator):  # searched as the rig sees them now (it may have turned)
+            looks = looks.copy()
+            looks[:, :, 0] = self._shown(tpl, tpl_jac, acc.flat_jacobians(sel))
         if p.redetect_warp > 0:
-            bank = [warped(tpl[:, v], p.redetect_warp) for v in range(tpl.shape[1])]
+            bank = [warped(looks[:, v, 0], p.redetect_warp) for v in range(tpl.shape[1])]
             looks = np.concatenate([looks, np.stack(bank, axis=1)], axis=2)
         views = len(self.models)
         px = np.full((len(sel), views, 2), np.nan)
@@ -604,12 +612,23 @@ class Pipeline:
         if not ok.any():
             return
         found = sel[ok]
-        tracks = fe.add_tracks(images, px[ok], acc.estimates(found).points, templates=tpl[ok])
+        tracks = fe.add_tracks(images, px[ok], acc.estimates(found).points, templates=tpl[ok],
+                               template_jacobians=tpl_jac[ok])
         self.landmarks.attach(tracks, found)
         acc.revive(found.tolist())
         for lm in found.tolist():
             self._misses.pop(lm, None)
         counts.redetected += len(found)
+
+    @staticmethod
+    def _shown(templates: np.ndarray, reference: np.ndarray, now: np.ndarray) -> np.ndarray:
+        """``templates`` (L, V, s, s) taken in views of Jacobians ``reference`` (L, V, 2, 3) as views of
+        Jacobians ``now`` show them (``vision.template_map``); as they are where either is not known."""
+        a = image_map(now, reference)
+        ok = np.isfinite(a).all(axis=(-2, -1))
+        out = templates.copy()
+        out[ok] = mapped(templates[ok], a[ok])
+        return out
 
     def process(self, frame: StereoFrame, lookahead: StereoFrame | None = None) -> FrameEstimates:
         """One paired frame -> the estimates of the live tracks (module docstring).
@@ -659,7 +678,8 @@ class Pipeline:
         # a mass loss is of established tracks (past probation): births that fail young are the check working
         established = len(out.ids) - int(self.landmarks.on_probation(self.landmarks.of_tracks(out.ids),
                                                                      self.params.min_frames).sum())
-        lost_established = self._lose(out.lost, out.lost_templates, out.lost_reasons, counts)
+        lost_established = self._lose(out.lost, out.lost_templates, out.lost_reasons, counts,
+                                      out.lost_template_jacobians)
         before = established + lost_established
         images = list(frame.images)
         # measured if something asks; the error scale again every SCALE_EVERY measured frames
@@ -681,7 +701,7 @@ class Pipeline:
         if len(lm):
             # the front end's stereo check and prediction follow the landmarks' estimates (and it stops refining)
             fe.set_estimates(track_ids, batch.points, self.accumulator.predicted_pixels(lm))
-            self.landmarks.measured(lm, stamp, fe.templates)
+            self.landmarks.measured(lm, stamp, fe.templates, fe.template_jacobians)
             self._take_looks(images, lm, pixels)
         evicted = self.landmarks.expire(stamp, reassociable_frames=self.params.redetect_min_frames)
         if len(evicted):

@@ -274,3 +274,10 @@ def test_aligning_to_the_birth_template_keeps_tracks_on_their_point(pool: dict) 
     # (9 calm frames: 0.16 vs 0.20 px; the long warped sequence of test_template_alignment shows the drift)
     assert np.median(e_anchor) < 0.9 * np.median(e_chain), (np.median(e_anchor), np.median(e_chain))
     assert np.median(e_anchor) < 0.25, np.median(e_anchor)
+
+
+def test_no_templates_give_an_empty_alignment_operator() -> None:
+    """A frame whose matcher found nothing adds no track: the operator of no templates is empty, not an error."""
+    from wavy_triangulation.vision.lk_tracker import AlignmentOperator
+    op = AlignmentOperator.of(np.zeros((0, 11, 11), np.float32))
+    assert op.standardised.shape == (0, 121) and op.steps.shape == (0, 2, 121) and op.textured.shape == (0,)

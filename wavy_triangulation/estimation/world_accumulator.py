@@ -319,3 +319,12 @@ class WorldTrackAccumulator(TrackAccumulator):
         """As :meth:`TrackAccumulator.prediction`, through the current frame's cameras."""
         self._current_lin(self._rows_of(np.asarray(list(track_ids), dtype=np.int64), create=False))
         return super().prediction(track_ids)
+
+    def flat_jacobians(self, track_ids: Sequence[int]) -> np.ndarray:
+        """The Jacobians ``d x_flat / dX`` (M, V, 2, 3) of :meth:`predicted_pixels` (at most
+        ``_JACOBIAN_FRAMES`` frames old); NaN where a view does not see the point or there is no estimate."""
+        rows = self._rows_of(np.asarray(list(track_ids), dtype=np.int64), create=False)
+        self._current_lin(rows)
+        st = self._state
+        ok = st.lin_vis[rows] & (st.lin_frame[rows] == self._frame)[:, None]
+        return np.where(ok[..., None, None], st.lin_J[rows], np.nan)

@@ -54,6 +54,7 @@ from .lk_tracker import (AlignmentOperator, Reason, TrackerParams, align, extrac
 from .bounded_distortion import BoundedDistortionParams
 from .feature_matching import FeatureParams
 from .redetect import search, warped
+from .template_map import image_map, mapped, usable
 from .stereo_matcher import StereoMatcher, StereoMatcherParams, StereoMatches
 
 STEREO = 100  # loss reason code beyond lk_tracker.Reason: the views no longer agree on one 3D point
@@ -68,7 +69,14 @@ TRACK_COLUMNS = (
     Column('ids', (), np.int64, -1),
     Column('pixels', ('views', 2), np.float64, np.nan),       # current pixel in every view
     Column('templates', ('views', 'patch', 'patch'), np.float32, 0.0),  # appearance reference (lk_tracker)
-    # the templates' lk_tracker.AlignmentOperator, computed when a template is set ('area': patch^2)
+    # the Jacobian (px/m) of the point's flat projection in the view the template was taken in (NaN: not
+    # known; a static rig never needs it) and the template shown through the rig's motion since then
+    # (vision.template_map: what the alignment, the appearance check and the rescue compare with) with the
+    # Jacobian it was mapped to; a static rig's ``shown`` is its template
+    Column('template_jac', ('views', 2, 3), np.float64, np.nan),
+    Column('shown', ('views', 'patch', 'patch'), np.float32, 0.0),
+    Column('shown_jac', ('views', 2, 3), np.float64, np.nan),
+    # the shown templates' lk_tracker.AlignmentOperator, computed when one is set ('area': patch^2)
     Column('align_std', ('views', 'area'), np.float32, 0.0),
     Column('align_steps', ('views', 2, 'area'), np.float32, 0.0),
     Column('align_ok', ('views',), bool, False),
@@ -144,6 +152,10 @@ class FrontEndParams:
     rescue_margin: float = 0.1
     rescue_warp: float = 0.3
     rescue_prior: float = 0.02
+    # a moving rig turns a point's neighbourhood in the image (FrontEnd.move): its template is shown through
+    # the local image map since it was taken, remapped once that map has changed by more than this (an entry
+    # of A; 0.03: a 1.7 deg turn or a 3 % scale, 0.2 px at a 15 px patch's corner). 0: never shown turned
+    template_map_step: float = 0.03
     # births matched in a background thread and adopted a few frames later (the live node: keeps the
     # matcher's ~100 ms off the frame that triggers it); off = every frame deterministic (replay)
     async_births: bool = False
@@ -181,7 +193,7 @@ class FrontEndParams:
         if not 0.0 <= self.lag1 < 1.0:
             raise ValueError(f'FrontEndParams.lag1 must be in [0, 1), got {self.lag1!r}')
         for name, lo, hi in (('rescue_ncc', -1.0, 1.0), ('rescue_margin', 0.0, 2.0), ('rescue_warp', 0.0, 0.99),
-                             ('rescue_prior', 0.0, 1.0)):
+                             ('rescue_prior', 0.0, 1.0), ('template_map_step', 0.0, 1.0)):
             if not lo <= getattr(self, name) <= hi:
                 raise ValueError(f'FrontEndParams.{name} must be in [{lo}, {hi}], got {getattr(self, name)!r}')
         for name in ('stereo_chi2', 'stereo_chi2_two_frames', 'step_sigmas', 'fb_sigmas', 'rescue_sigmas'):
@@ -197,7 +209,9 @@ class FrontEndFrame:
     ``timings_ms`` (check, tracking, stereo, matching); ``measured`` is False when the frame
     was rejected (a bad view): nothing moved, ``pixels`` are the previous frame's. ``templates``
     (N, V, s, s): the live tracks' appearance templates; ``lost_templates`` (L, V, s, s) those of
-    the ``lost`` tracks (what a re-detection of their point is compared with)."""
+    the ``lost`` tracks (what a re-detection of their point is compared with) and
+    ``lost_template_jacobians`` (L, V, 2, 3) the flat projection's Jacobians in the views they were taken
+    in (NaN: not known; ``vision.template_map``)."""
 
     index: int
     ids: np.ndarray
@@ -210,6 +224,7 @@ class FrontEndFrame:
     measured: bool = True
     templates: np.ndarray | None = None
     lost_templates: np.ndarray | None = None
+    lost_template_jacobians: np.ndarray | None = None
     rescued: int = 0  # tracks LK lost this frame that the template search where they must be found (rescue)
 
 
@@ -227,7 +242,7 @@ class FrontEnd:
             StereoMatcher(cameras, np.stack([m.covariance for m in models[:2]]), params.matcher)
         self._precision = np.stack([np.linalg.inv(m.covariance) for m in models])  # (V, 2, 2)
         self._sigma_max = np.array([np.sqrt(np.linalg.eigvalsh(m.covariance).max()) for m in models])
-        self._lost_templates: np.ndarray | None = None
+        self._lost_templates: tuple[np.ndarray, np.ndarray] | None = None  # (templates, their Jacobians)
         self._rescued = 0  # tracks of the last frame LK lost and the template search found (_rescue)
         self._checker = FrameChecker(len(cameras), params.frame_check)
         self._next_id = int(first_id)  # a rebuilt front end continues the ids: they are never reused
@@ -272,6 +287,12 @@ class FrontEnd:
     def templates(self) -> np.ndarray:
         """The live tracks' appearance templates (N, V, s, s), in the order of ``ids``."""
         return self._tracks.templates
+
+    @property
+    def template_jacobians(self) -> np.ndarray:
+        """The Jacobians (N, V, 2, 3) of the live tracks' points' flat projections in the views their
+        templates were taken in (NaN: not known), in the order of ``ids`` (``vision.template_map``)."""
+        return self._tracks.template_jac
 
     @property
     def next_id(self) -> int:
@@ -339,7 +360,7 @@ class FrontEnd:
         born = self._spawn(images, timings)
         self._previous = list(images)
         out = self._report(born, tracked.lost, tracked.lost_reasons, tracked.problems, timings)
-        out.lost_templates = tracked.lost_templates
+        out.lost_templates, out.lost_template_jacobians = tracked.lost_templates, tracked.lost_template_jacobians
         return out
 
     def _track(self, images: Sequence[np.ndarray], timings: dict[str, float]) -> tuple[np.ndarray, list[str]]:
@@ -388,7 +409,7 @@ class FrontEnd:
         reason[bad] = STEREO
         ok &= ~bad
         lost = tr.ids[~ok]
-        self._lost_templates = tr.templates[~ok].copy()
+        self._lost_templates = tr.templates[~ok].copy(), tr.template_jac[~ok].copy()
         names = [REASON_NAMES.get(int(r), str(int(r))) for r in reason[~ok]]
         tr.pixels = np.where(ok[:, None, None], new, tr.pixels)
         tr.patches = patches  # the kept tracks' patches at their new pixels
@@ -399,7 +420,8 @@ class FrontEnd:
         every = self.params.tracker.template_refresh
         for v, img in enumerate(images):
             tr.templates[:, v] = refresh_templates(tr.templates[:, v], img, tr.pixels[:, v], tr.count - 1, every)
-        if every > 0:
+        if every > 0:  # a refreshed template is seen as it is now
+            tr.shown[:], tr.template_jac[:], tr.shown_jac[:] = tr.templates, np.nan, np.nan
             self._set_aligners(np.arange(len(tr)))
         if not self._estimates_fed and self._index % self.params.refine_every == 0:
             self._refine(np.arange(len(tr)))
@@ -424,7 +446,7 @@ class FrontEnd:
             if not len(todo):
                 continue
             radius = np.full(len(todo), p.rescue_sigmas * self._sigma_max[v] * np.sqrt(1.0 - p.lag1 ** 2))
-            tpl = tr.templates[idx[todo], v]
+            tpl = tr.shown[idx[todo], v]
             if p.rescue_warp > 0:
                 tpl = np.concatenate([tpl[:, None], warped(tpl, p.rescue_warp)], axis=1)
             px, score, runner = search(img, guess[todo, v], tpl, radius, prior_sigma=radius / p.rescue_sigmas,
@@ -455,16 +477,16 @@ class FrontEnd:
                 ok, sim = np.zeros(len(idx), bool), np.ones(len(idx), np.float32)
             if not ok.all():  # not aligned: the NCC where LK left it
                 sim[~ok] = ncc(sample_patches(images[v], pixels[idx[~ok], v], p.tracker.patch_size),
-                               tr.templates[idx[~ok], v])
+                               tr.shown[idx[~ok], v])
             return sim
 
         similarity[idx] = np.min([one(v) for v in range(len(images))], axis=0)
         return similarity
 
-    def _set_aligners(self, rows: np.ndarray) -> None:
+    def _set_aligners(self, rows: np.ndarray, views: Sequence[int] | None = None) -> None:
         tr = self._tracks
-        for v in range(len(self.cameras)):
-            op = AlignmentOperator.of(tr.templates[rows, v])
+        for v in range(len(self.cameras)) if views is None else views:
+            op = AlignmentOperator.of(tr.shown[rows, v])
             tr.align_std[rows, v], tr.align_steps[rows, v], tr.align_ok[rows, v] = \
                 op.standardised, op.steps, op.textured
 
@@ -532,12 +554,15 @@ class FrontEnd:
         futures = [self._pool.submit(track, *job) for job in self._track_jobs(images)]
         self._ahead = (list(images), futures)
 
-    def move(self, cameras: Sequence[RefractiveCamera], flat: np.ndarray) -> None:
+    def move(self, cameras: Sequence[RefractiveCamera], flat: np.ndarray, jacobians: np.ndarray | None = None
+             ) -> None:
         """The rig moved: the next frame is seen through ``cameras`` (world frame, the same lenses), in
         which the live tracks' points project to ``flat`` (N, V, 2) in the order of ``ids`` (NaN: not
         known). The prediction of the next pixel follows the motion, ``x_flat' + lag1 (x - x_flat)``;
-        births, the stereo check and the track checks use the new cameras. Call before the frame's
-        :meth:`follow` (and before a :meth:`begin_tracking` of it)."""
+        births, the stereo check and the track checks use the new cameras. ``jacobians`` (N, V, 2, 3),
+        optional: those flat projections' Jacobians (NaN: not known); a track's template is then shown as
+        these cameras see its point (``vision.template_map``: the rig's turn turns it in the image). Call
+        before the frame's :meth:`follow` (and before a :meth:`begin_tracking` of it)."""
         flat = np.asarray(flat, dtype=np.float64)
         if len(cameras) != len(self.cameras) or flat.shape != self._tracks.pixels.shape:
             raise ValueError(f'move: {len(cameras)} cameras and flat pixels {flat.shape} for {len(self.cameras)} '
@@ -550,6 +575,28 @@ class FrontEnd:
         had = ok & np.isfinite(tr.flat).all(axis=(1, 2))
         tr.moved[had] += flat[had] - tr.flat[had]
         tr.flat[ok] = flat[ok]
+        if jacobians is not None:
+            self._show_templates(np.asarray(jacobians, dtype=np.float64).reshape(flat.shape[:2] + (2, 3)))
+
+    def _show_templates(self, jacobians: np.ndarray) -> None:
+        """Show the templates through the local image map ``A = J J_ref^+`` (``vision.template_map``) of the
+        tracks' points, from the view each was taken in to the cameras of ``jacobians`` (N, V, 2, 3): remapped
+        from the template itself (no resampling piles up) once ``A`` is more than ``template_map_step`` off
+        the map shown. A template of unknown view (a birth) is taken to be of these cameras."""
+        tr, step = self._tracks, self.params.template_map_step
+        now = usable(jacobians)
+        fresh = now & ~usable(tr.template_jac)
+        tr.template_jac[fresh] = tr.shown_jac[fresh] = jacobians[fresh]
+        if step <= 0:
+            return
+        a = image_map(jacobians, tr.template_jac)
+        due = now & ~fresh & (np.abs(a - image_map(tr.shown_jac, tr.template_jac)).max(axis=(-2, -1)) > step)
+        for v in range(len(self.cameras)):
+            rows = np.flatnonzero(due[:, v])
+            if len(rows):
+                tr.shown[rows, v] = mapped(tr.templates[rows, v], a[rows, v])
+                tr.shown_jac[rows, v] = jacobians[rows, v]
+                self._set_aligners(rows, [v])
 
     def set_estimates(self, ids: np.ndarray, points: np.ndarray, flat: np.ndarray) -> None:
         """Take tracks' 3D ``points`` (M, 3) and their flat pixels (M, V, 2) from an estimator.
@@ -700,13 +747,15 @@ class FrontEnd:
         self._tracks.keep(~np.isin(self._tracks.ids, np.asarray(ids, np.int64)))
 
     def add_tracks(self, images: Sequence[np.ndarray], pixels: np.ndarray, points: np.ndarray,
-                   templates: np.ndarray | None = None) -> np.ndarray:
+                   templates: np.ndarray | None = None, template_jacobians: np.ndarray | None = None) -> np.ndarray:
         """Start tracks at ``pixels`` (K, V, 2) of ``images`` with 3D ``points`` (K, 3); their new ids (K,).
 
         What a birth does; public so that tracks can also be seeded from elsewhere (a benchmark,
         a re-initialisation from known points). ``templates`` (K, V, s, s), optional: their appearance
         references (a re-detected point keeps its birth template: one taken at the re-detected pixel would
-        move the point by that detection's error); default: the patches at ``pixels``."""
+        move the point by that detection's error); default: the patches at ``pixels``. ``template_jacobians``
+        (K, V, 2, 3), optional: the point's flat-projection Jacobians in the views they were taken in (NaN:
+        not known; :meth:`move`), shown as they are until the next :meth:`move`."""
         k = len(pixels)
         ids = np.arange(self._next_id, self._next_id + k, dtype=np.int64)
         self._next_id += k
@@ -719,7 +768,9 @@ class FrontEnd:
         ops = [AlignmentOperator.of(tpl[:, v]) for v in range(len(self.cameras))]
         alike = np.min([ncc(here[:, 0], here[:, v]) for v in range(1, len(self.cameras))], axis=0) if k \
             else np.zeros(0)
-        born = dict(ids=ids, pixels=pixels, templates=tpl, patches=here, sum=pixels, points=points, alike=alike,
+        jac = np.full((k, len(self.cameras), 2, 3), np.nan) if template_jacobians is None else \
+            np.asarray(template_jacobians, np.float64).reshape(k, len(self.cameras), 2, 3)
+        born = dict(ids=ids, pixels=pixels, templates=tpl, shown=tpl, template_jac=jac, shown_jac=jac, patches=here, sum=pixels, points=points, alike=alike,
                     align_std=np.stack([o.standardised for o in ops], axis=1),
                     align_steps=np.stack([o.steps for o in ops], axis=1),
                     align_ok=np.stack([o.textured for o in ops], axis=1))
@@ -747,9 +798,12 @@ class FrontEnd:
 
     def _report(self, born: np.ndarray, lost: np.ndarray, reasons: list[str], problems: list[str],
                 timings: dict[str, float], *, measured: bool = True) -> FrontEndFrame:
+        tr = self._tracks
         lost_tpl, self._lost_templates = self._lost_templates, None
-        if lost_tpl is None or len(lost_tpl) != len(lost):  # (births(): set from the tracked frame)
-            lost_tpl = np.zeros((len(lost),) + self._tracks.templates.shape[1:], np.float32)
+        if lost_tpl is None or len(lost_tpl[0]) != len(lost):  # (births(): set from the tracked frame)
+            lost_tpl = (np.zeros((len(lost),) + tr.templates.shape[1:], np.float32),
+                        np.full((len(lost),) + tr.template_jac.shape[1:], np.nan))
         return FrontEndFrame(index=self._index, ids=self.ids.copy(), pixels=self.pixels.copy(), born=born, lost=lost,
                              lost_reasons=reasons, problems=problems, timings_ms=timings, measured=measured,
-                             templates=self._tracks.templates.copy(), lost_templates=lost_tpl)
+                             templates=tr.templates.copy(), lost_templates=lost_tpl[0],
+                             lost_template_jacobians=lost_tpl[1])

@@ -203,7 +203,7 @@ class AlignmentOperator:
         n, size = len(tpl), tpl.shape[-1]
         t = _standardised(tpl)
         gy, gx = np.gradient(t, axis=(1, 2))
-        grad = np.stack([gx.reshape(n, -1), gy.reshape(n, -1)], axis=1)  # (N, 2, s*s)
+        grad = np.stack([gx.reshape(n, size * size), gy.reshape(n, size * size)], axis=1)  # (N, 2, s*s)
         h = np.einsum('nck,ndk->ncd', grad, grad)
         det = h[:, 0, 0] * h[:, 1, 1] - h[:, 0, 1] ** 2
         textured = det > 1e-6 * np.maximum(h[:, 0, 0] + h[:, 1, 1], 1e-12) ** 2
