@@ -5,7 +5,10 @@ Scenes (``sim/scenarios``, the paper's wave regime, rendered on the fly and cach
   pipeline takes the pose from the IMU attitude and the pressure depth (``pose_source: imu``, the
   moored buoy's case);
 * ``drift``: a vehicle drifting forward and sideways while it yaws and rolls; Odometry and Imu
-  (``pose_source: odometry``).
+  (``pose_source: odometry``). Its targets are 1.3-2.0 m above: the drift carries the view past
+  everything it saw first (none of frame 0's points is in view at the end);
+* ``drift_far``: the same vehicle under a deck 5 m above, which stays in view while the yaw turns it
+  60 deg in the image (the median point in view at the end has been in view for 84 % of the frames).
 Each scene is rendered twice: moving, and with the rig held still (``sim.scenario.held_still``: the
 same waves, targets and cameras). Three pipelines run frame by frame, interleaved in this process
 (so the machine's load falls on all three alike):
@@ -22,6 +25,8 @@ origin at that frame (world frame; the still and ignored runs' rig frame is the 
 Numbers, at frame 48 and at the last frame (``L``; a causal pipeline's frame 48 of a long bag is a
 48-frame bag):
 * ``<scene>_err_ratio_<L>``: the moving run's median relative error over the still run's (<= 1.3);
+  printed beside it, ``..._age_matched``: over the still run's at the frame as old as the moving
+  run's median landmark (a landmark of a point that entered the view late has had fewer frames);
 * ``<scene>_min_coverage_<L>``: the lowest share of truths inside their boxes over frames 1..L with
   >= 20 points (>= 0.9);
 * ``<scene>_median_age_fraction_<L>``: the median age of the published ids at L over L (>= 0.7);
@@ -33,7 +38,7 @@ Numbers, at frame 48 and at the last frame (``L``; a causal pipeline's frame 48 
 A plot of error and coverage over the frames, and the rig's trajectory, goes to
 ``bench/out/moving_rig/<scene>.png``.
 
-Run: python bench/moving_rig.py [--scene buoy|drift|all] [--frames 600] [--size 320x240] [--workers 2]
+Run: python bench/moving_rig.py [--scene buoy|drift|drift_far|all] [--frames 600] [--size 320x240] [--workers 2]
 """
 from __future__ import annotations
 
@@ -63,10 +68,12 @@ from wavy_triangulation.settings.settings import Settings, load_settings  # noqa
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / 'bench' / 'out' / 'moving_rig'
 POSE_SOURCE = {'buoy': {'pose_source': 'imu', 'use_pressure': True},
-               'drift': {'pose_source': 'odometry', 'use_pressure': False}}
+               'drift': {'pose_source': 'odometry', 'use_pressure': False},
+               'drift_far': {'pose_source': 'odometry', 'use_pressure': False}}
 SHORT = 48
 MIN_POINTS = 20
 RUNS = ('moving', 'still', 'ignored')
+SCENES = tuple(POSE_SOURCE)
 
 
 def parameter_file(scene: str, raw_still: dict, run: str) -> Path:
@@ -192,6 +199,8 @@ def summarise(scene: str, tracks: dict[str, Track], frames: int) -> tuple[dict[s
         span = in_view_frames(mv.truth, np.array([mv.birth[int(ids[j])] for j in known]).reshape(-1, 3), length)
         frac = [ages[j] / max(int(n), 1) for j, n in zip(known, span)]
         m[f'{scene}_median_age_fraction_in_view_{length}'] = float(np.median(frac)) if frac else float('nan')
+        if len(ages):
+            m[f'{scene}_err_ratio_{length}_age_matched'] = err_m / st.errors[int(np.clip(np.median(ages), 1, length)) - 1]
         m[f'{scene}_points_{length}'] = float(mv.counts[i])
         t[f'{scene}_err_ratio_{length}'] = (m[f'{scene}_err_ratio_{length}'], '<=', 1.3)
         t[f'{scene}_min_coverage_{length}'] = (m[f'{scene}_min_coverage_{length}'], '>=', 0.9)
@@ -249,14 +258,14 @@ def plot(scene: str, tracks: dict[str, Track]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--scene', choices=('buoy', 'drift', 'all'), default='all')
+    ap.add_argument('--scene', choices=(*SCENES, 'all'), default='all')
     ap.add_argument('--frames', type=int, default=600)
     ap.add_argument('--size', type=parse_size, default=None)
     ap.add_argument('--workers', type=int, default=2)
     args = ap.parse_args()
     metrics: dict[str, float] = {}
     targets: dict[str, tuple] = {}
-    for scene in (('buoy', 'drift') if args.scene == 'all' else (args.scene,)):
+    for scene in (SCENES if args.scene == 'all' else (args.scene,)):
         m, t = run_scene(scene, args.frames, args.size, args.workers)
         metrics.update(m)
         targets.update(t)

@@ -469,7 +469,7 @@ class Pipeline:
             gated = innovation_d2(pixels[rows], centre, cov) <= chi2.ppf(self.params.reassociation.gate,
                                                                         2 * len(self.models))
             bi, li = np.nonzero(gated)  # ... and looks like it (if not: a new point, or one changed beyond recognition)
-            alike = self._alike(templates[rows][bi], self.landmarks.appearance(cands[li]))
+            alike = self._alike(templates[rows][bi], self._looks_now(cands)[li])
             gated[bi, li] = (alike >= self.params.reassociation.min_ncc).all(axis=1)
             if self.params.landmarks.reassociate:
                 bi, li = reassociate(pixels[rows], templates[rows], centre, cov, self.landmarks.templates(cands),
@@ -580,12 +580,9 @@ class Pipeline:
         self._tried.update((int(i), self.frames) for i in sel)
         flat, spread = acc.prediction(sel)
         centre, cov = self._expected(flat, spread, fields)
-        looks = self.landmarks.appearance(sel)
-        tpl = looks[:, :, 0]  # the birth templates (a found landmark's new track keeps them)
-        tpl_jac = self.landmarks.template_jacobians(sel)
-        if isinstance(acc, WorldTrackAccumulator):  # searched as the rig sees them now (it may have turned)
-            looks = looks.copy()
-            looks[:, :, 0] = self._shown(tpl, tpl_jac, acc.flat_jacobians(sel))
+        looks = self._looks_now(sel)
+        # the birth templates as taken (a found landmark's new track keeps them, with their views)
+        tpl, tpl_jac = self.landmarks.templates(sel), self.landmarks.template_jacobians(sel)
         if p.redetect_warp > 0:
             bank = [warped(looks[:, v, 0], p.redetect_warp) for v in range(tpl.shape[1])]
             looks = np.concatenate([looks, np.stack(bank, axis=1)], axis=2)
@@ -620,15 +617,18 @@ class Pipeline:
             self._misses.pop(lm, None)
         counts.redetected += len(found)
 
-    @staticmethod
-    def _shown(templates: np.ndarray, reference: np.ndarray, now: np.ndarray) -> np.ndarray:
-        """``templates`` (L, V, s, s) taken in views of Jacobians ``reference`` (L, V, 2, 3) as views of
-        Jacobians ``now`` show them (``vision.template_map``); as they are where either is not known."""
-        a = image_map(now, reference)
+    def _looks_now(self, landmark_ids: np.ndarray) -> np.ndarray:
+        """The looks of ``landmark_ids`` (``LandmarkTable.appearance``: (L, V, looks, s, s)), the birth
+        template shown as the current cameras see the point on a moving rig (``vision.template_map``: the rig
+        may have turned since it was taken; as taken where a view is not known)."""
+        looks = self.landmarks.appearance(landmark_ids)
+        acc = self.accumulator
+        if not isinstance(acc, WorldTrackAccumulator) or not len(landmark_ids):
+            return looks
+        a = image_map(acc.flat_jacobians(landmark_ids), self.landmarks.template_jacobians(landmark_ids))
         ok = np.isfinite(a).all(axis=(-2, -1))
-        out = templates.copy()
-        out[ok] = mapped(templates[ok], a[ok])
-        return out
+        looks[:, :, 0][ok] = mapped(looks[:, :, 0][ok], a[ok])
+        return looks
 
     def process(self, frame: StereoFrame, lookahead: StereoFrame | None = None) -> FrameEstimates:
         """One paired frame -> the estimates of the live tracks (module docstring).
