@@ -250,7 +250,7 @@ class Pipeline:
         n = self.tracks_alive
         if self.front_end is not None and n:
             fe = self.front_end
-            self._lose(fe.ids.copy(), fe.templates.copy(), ['stale'] * n, LandmarkCounts(), fe.template_jacobians.copy())
+            self._lose(fe.ids.copy(), fe.templates.copy(), ['stale'] * n, LandmarkCounts(), fe.template_views.copy())
             fe.reset()
         self._last_stamp = self._last_measured = None
         return n
@@ -423,12 +423,12 @@ class Pipeline:
         return counts
 
     def _lose(self, tracks: np.ndarray, templates: np.ndarray, reasons: list[str], counts: LandmarkCounts,
-              template_jacobians: np.ndarray | None = None) -> int:
+              template_views: np.ndarray | None = None) -> int:
         """Lost ``tracks``: their landmarks stay (stale, then dormant), except those still on probation,
         which are evicted (landmark_table: a birth that fails over its first frames is never published).
         Returns how many of them were established (past probation)."""
         assert self.accumulator is not None
-        lm = self.landmarks.lose(tracks, templates, template_jacobians)
+        lm = self.landmarks.lose(tracks, templates, template_views)
         doomed = np.zeros(0, np.int64)
         for r in reasons:
             counts.lost[r] = counts.lost.get(r, 0) + 1
@@ -582,7 +582,7 @@ class Pipeline:
         centre, cov = self._expected(flat, spread, fields)
         looks = self._looks_now(sel)
         # the birth templates as taken (a found landmark's new track keeps them, with their views)
-        tpl, tpl_jac = self.landmarks.templates(sel), self.landmarks.template_jacobians(sel)
+        tpl, tpl_view = self.landmarks.templates(sel), self.landmarks.template_views(sel)
         if p.redetect_warp > 0:
             bank = [warped(looks[:, v, 0], p.redetect_warp) for v in range(tpl.shape[1])]
             looks = np.concatenate([looks, np.stack(bank, axis=1)], axis=2)
@@ -610,7 +610,7 @@ class Pipeline:
             return
         found = sel[ok]
         tracks = fe.add_tracks(images, px[ok], acc.estimates(found).points, templates=tpl[ok],
-                               template_jacobians=tpl_jac[ok])
+                               template_views=tpl_view[ok])
         self.landmarks.attach(tracks, found)
         acc.revive(found.tolist())
         for lm in found.tolist():
@@ -625,7 +625,8 @@ class Pipeline:
         acc = self.accumulator
         if not isinstance(acc, WorldTrackAccumulator) or not len(landmark_ids):
             return looks
-        a = image_map(acc.flat_jacobians(landmark_ids), self.landmarks.template_jacobians(landmark_ids))
+        points = acc.estimates(landmark_ids).points[:, None]
+        a = image_map(acc.flat_jacobians(landmark_ids), points, self.landmarks.template_views(landmark_ids))
         ok = np.isfinite(a).all(axis=(-2, -1))
         looks[:, :, 0][ok] = mapped(looks[:, :, 0][ok], a[ok])
         return looks
@@ -679,7 +680,7 @@ class Pipeline:
         established = len(out.ids) - int(self.landmarks.on_probation(self.landmarks.of_tracks(out.ids),
                                                                      self.params.min_frames).sum())
         lost_established = self._lose(out.lost, out.lost_templates, out.lost_reasons, counts,
-                                      out.lost_template_jacobians)
+                                      out.lost_template_views)
         before = established + lost_established
         images = list(frame.images)
         # measured if something asks; the error scale again every SCALE_EVERY measured frames
@@ -701,7 +702,7 @@ class Pipeline:
         if len(lm):
             # the front end's stereo check and prediction follow the landmarks' estimates (and it stops refining)
             fe.set_estimates(track_ids, batch.points, self.accumulator.predicted_pixels(lm))
-            self.landmarks.measured(lm, stamp, fe.templates, fe.template_jacobians)
+            self.landmarks.measured(lm, stamp, fe.templates, fe.template_views)
             self._take_looks(images, lm, pixels)
         evicted = self.landmarks.expire(stamp, reassociable_frames=self.params.redetect_min_frames)
         if len(evicted):

@@ -42,9 +42,8 @@ LANDMARK_COLUMNS = (
     Column('frames', (), np.int64, 0),               # frames measured
     Column('published', (), bool, False),            # published at least once
     Column('templates', ('views', 'patch', 'patch'), np.float32, 0.0),  # appearance when last tracked
-    # the flat projection's Jacobians in the views the templates were taken in (vision.template_map; NaN:
-    # not known, a static rig)
-    Column('template_jac', ('views', 2, 3), np.float64, np.nan),
+    # the views the templates were taken in (vision.template_map.template_view; NaN: not known, a static rig)
+    Column('template_view', ('views', 3, 3), np.float64, np.nan),
     Column('looks', ('views', 'looks', 'patch', 'patch'), np.float32, 0.0),  # later looks (module docstring)
     Column('looks_n', (), np.int64, 0),              # later looks taken so far
 )
@@ -178,27 +177,26 @@ class LandmarkTable:
         self._rows.track[pos] = track_ids
         self._by_track.update(zip(np.asarray(track_ids).tolist(), np.asarray(landmark_ids).tolist()))
 
-    def lose(self, track_ids: np.ndarray, templates: np.ndarray, jacobians: np.ndarray | None = None
-             ) -> np.ndarray:
-        """The front end lost ``track_ids`` (L,) (``templates`` (L, V, s, s): their appearance, ``jacobians``
-        (L, V, 2, 3) the views they were taken in, default not known); their landmarks (L,) stop being live."""
+    def lose(self, track_ids: np.ndarray, templates: np.ndarray, views: np.ndarray | None = None) -> np.ndarray:
+        """The front end lost ``track_ids`` (L,) (``templates`` (L, V, s, s): their appearance, ``views``
+        (L, V, 3, 3) the views they were taken in, default not known); their landmarks (L,) stop being live."""
         lm = np.array([self._by_track.pop(int(t)) for t in track_ids], dtype=np.int64)
         if len(lm):
             pos = self._index(lm)
             self._rows.track[pos] = -1
             self._rows.templates[pos] = templates
-            self._rows.template_jac[pos] = np.nan if jacobians is None else jacobians
+            self._rows.template_view[pos] = np.nan if views is None else views
         return lm
 
     def measured(self, landmark_ids: np.ndarray, stamp_ns: int, templates: np.ndarray,
-                 jacobians: np.ndarray | None = None) -> None:
+                 views: np.ndarray | None = None) -> None:
         """``landmark_ids`` (M,) got a measurement at ``stamp_ns``; ``templates`` (M, V, s, s) their tracks'
-        (``jacobians`` (M, V, 2, 3): the views they were taken in, default not known)."""
+        (``views`` (M, V, 3, 3): the views they were taken in, default not known)."""
         pos = self._index(np.asarray(landmark_ids, np.int64))
         self._rows.last_ns[pos] = stamp_ns
         self._rows.frames[pos] += 1
         self._rows.templates[pos] = templates
-        self._rows.template_jac[pos] = np.nan if jacobians is None else jacobians
+        self._rows.template_view[pos] = np.nan if views is None else views
 
     def looks_due(self, landmark_ids: np.ndarray) -> np.ndarray:
         """Mask (M,): which ``landmark_ids`` take a later look now (every ``looks_every`` measured frames)."""
@@ -254,10 +252,9 @@ class LandmarkTable:
     def templates(self, landmark_ids: np.ndarray) -> np.ndarray:
         return self._rows.templates[self._index(np.asarray(landmark_ids, np.int64))]
 
-    def template_jacobians(self, landmark_ids: np.ndarray) -> np.ndarray:
-        """(L, V, 2, 3): the flat projection's Jacobians in the views the templates were taken in (NaN: not
-        known)."""
-        return self._rows.template_jac[self._index(np.asarray(landmark_ids, np.int64))]
+    def template_views(self, landmark_ids: np.ndarray) -> np.ndarray:
+        """(L, V, 3, 3): the views the templates were taken in (``vision.template_map``; NaN: not known)."""
+        return self._rows.template_view[self._index(np.asarray(landmark_ids, np.int64))]
 
     def evict(self, landmark_ids: np.ndarray) -> None:
         """Forget these (non-live) landmarks."""

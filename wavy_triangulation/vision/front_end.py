@@ -54,7 +54,7 @@ from .lk_tracker import (AlignmentOperator, Reason, TrackerParams, align, extrac
 from .bounded_distortion import BoundedDistortionParams
 from .feature_matching import FeatureParams
 from .redetect import search, warped
-from .template_map import image_map, mapped, usable
+from .template_map import image_map, mapped, template_view, usable
 from .stereo_matcher import StereoMatcher, StereoMatcherParams, StereoMatches
 
 STEREO = 100  # loss reason code beyond lk_tracker.Reason: the views no longer agree on one 3D point
@@ -69,13 +69,13 @@ TRACK_COLUMNS = (
     Column('ids', (), np.int64, -1),
     Column('pixels', ('views', 2), np.float64, np.nan),       # current pixel in every view
     Column('templates', ('views', 'patch', 'patch'), np.float32, 0.0),  # appearance reference (lk_tracker)
-    # the Jacobian (px/m) of the point's flat projection in the view the template was taken in (NaN: not
-    # known; a static rig never needs it) and the template shown through the rig's motion since then
-    # (vision.template_map: what the alignment, the appearance check and the rescue compare with) with the
-    # Jacobian it was mapped to; a static rig's ``shown`` is its template
-    Column('template_jac', ('views', 2, 3), np.float64, np.nan),
+    # the view the template was taken in (vision.template_map.template_view; NaN: not known, a static rig
+    # never needs it) and the template shown through the rig's motion since then (what the alignment, the
+    # appearance check and the rescue compare with) with the map it was shown through; a static rig's
+    # ``shown`` is its template
+    Column('template_view', ('views', 3, 3), np.float64, np.nan),
     Column('shown', ('views', 'patch', 'patch'), np.float32, 0.0),
-    Column('shown_jac', ('views', 2, 3), np.float64, np.nan),
+    Column('shown_map', ('views', 2, 2), np.float64, np.nan),
     # the shown templates' lk_tracker.AlignmentOperator, computed when one is set ('area': patch^2)
     Column('align_std', ('views', 'area'), np.float32, 0.0),
     Column('align_steps', ('views', 2, 'area'), np.float32, 0.0),
@@ -210,8 +210,8 @@ class FrontEndFrame:
     was rejected (a bad view): nothing moved, ``pixels`` are the previous frame's. ``templates``
     (N, V, s, s): the live tracks' appearance templates; ``lost_templates`` (L, V, s, s) those of
     the ``lost`` tracks (what a re-detection of their point is compared with) and
-    ``lost_template_jacobians`` (L, V, 2, 3) the flat projection's Jacobians in the views they were taken
-    in (NaN: not known; ``vision.template_map``)."""
+    ``lost_template_views`` (L, V, 3, 3) the views they were taken in (``vision.template_map``; NaN: not
+    known)."""
 
     index: int
     ids: np.ndarray
@@ -224,7 +224,7 @@ class FrontEndFrame:
     measured: bool = True
     templates: np.ndarray | None = None
     lost_templates: np.ndarray | None = None
-    lost_template_jacobians: np.ndarray | None = None
+    lost_template_views: np.ndarray | None = None
     rescued: int = 0  # tracks LK lost this frame that the template search where they must be found (rescue)
 
 
@@ -289,10 +289,10 @@ class FrontEnd:
         return self._tracks.templates
 
     @property
-    def template_jacobians(self) -> np.ndarray:
-        """The Jacobians (N, V, 2, 3) of the live tracks' points' flat projections in the views their
-        templates were taken in (NaN: not known), in the order of ``ids`` (``vision.template_map``)."""
-        return self._tracks.template_jac
+    def template_views(self) -> np.ndarray:
+        """The views (N, V, 3, 3) the live tracks' templates were taken in (``vision.template_map``; NaN: not
+        known), in the order of ``ids``."""
+        return self._tracks.template_view
 
     @property
     def next_id(self) -> int:
@@ -360,7 +360,7 @@ class FrontEnd:
         born = self._spawn(images, timings)
         self._previous = list(images)
         out = self._report(born, tracked.lost, tracked.lost_reasons, tracked.problems, timings)
-        out.lost_templates, out.lost_template_jacobians = tracked.lost_templates, tracked.lost_template_jacobians
+        out.lost_templates, out.lost_template_views = tracked.lost_templates, tracked.lost_template_views
         return out
 
     def _track(self, images: Sequence[np.ndarray], timings: dict[str, float]) -> tuple[np.ndarray, list[str]]:
@@ -409,7 +409,7 @@ class FrontEnd:
         reason[bad] = STEREO
         ok &= ~bad
         lost = tr.ids[~ok]
-        self._lost_templates = tr.templates[~ok].copy(), tr.template_jac[~ok].copy()
+        self._lost_templates = tr.templates[~ok].copy(), tr.template_view[~ok].copy()
         names = [REASON_NAMES.get(int(r), str(int(r))) for r in reason[~ok]]
         tr.pixels = np.where(ok[:, None, None], new, tr.pixels)
         tr.patches = patches  # the kept tracks' patches at their new pixels
@@ -421,7 +421,7 @@ class FrontEnd:
         for v, img in enumerate(images):
             tr.templates[:, v] = refresh_templates(tr.templates[:, v], img, tr.pixels[:, v], tr.count - 1, every)
         if every > 0:  # a refreshed template is seen as it is now
-            tr.shown[:], tr.template_jac[:], tr.shown_jac[:] = tr.templates, np.nan, np.nan
+            tr.shown[:], tr.template_view[:], tr.shown_map[:] = tr.templates, np.nan, np.nan
             self._set_aligners(np.arange(len(tr)))
         if not self._estimates_fed and self._index % self.params.refine_every == 0:
             self._refine(np.arange(len(tr)))
@@ -579,23 +579,30 @@ class FrontEnd:
             self._show_templates(np.asarray(jacobians, dtype=np.float64).reshape(flat.shape[:2] + (2, 3)))
 
     def _show_templates(self, jacobians: np.ndarray) -> None:
-        """Show the templates through the local image map ``A = J J_ref^+`` (``vision.template_map``) of the
-        tracks' points, from the view each was taken in to the cameras of ``jacobians`` (N, V, 2, 3): remapped
-        from the template itself (no resampling piles up) once ``A`` is more than ``template_map_step`` off
-        the map shown. A template of unknown view (a birth) is taken to be of these cameras."""
+        """Show the templates through the local image map ``A = |X - c| J G`` (``vision.template_map``) of
+        the tracks' points (their estimates), from the view each was taken in to the cameras of ``jacobians``
+        (N, V, 2, 3): remapped from the template itself (no resampling piles up) once ``A`` is more than
+        ``template_map_step`` off the map shown. A template of unknown view (a birth) is taken to be of these
+        cameras."""
         tr, step = self._tracks, self.params.template_map_step
-        now = usable(jacobians)
-        fresh = now & ~usable(tr.template_jac)
-        tr.template_jac[fresh] = tr.shown_jac[fresh] = jacobians[fresh]
+        centres = np.stack([cam.t_rig_cam for cam in self.cameras])  # (V, 3), world
+        points = np.broadcast_to(tr.points[:, None], jacobians.shape[:2] + (3,))
+        now = usable(jacobians) & np.isfinite(points).all(axis=-1)
+        fresh = now & ~np.isfinite(tr.template_view).all(axis=(-2, -1))
+        if fresh.any():
+            tr.template_view[fresh] = template_view(jacobians[fresh], points[fresh],
+                                                    np.broadcast_to(centres, points.shape)[fresh])
+            tr.shown_map[fresh] = np.eye(2)
         if step <= 0:
             return
-        a = image_map(jacobians, tr.template_jac)
-        due = now & ~fresh & (np.abs(a - image_map(tr.shown_jac, tr.template_jac)).max(axis=(-2, -1)) > step)
+        a = image_map(jacobians, points, tr.template_view)
+        shown = np.where(np.isfinite(tr.shown_map), tr.shown_map, np.eye(2))
+        due = now & ~fresh & np.isfinite(a).all(axis=(-2, -1)) & (np.abs(a - shown).max(axis=(-2, -1)) > step)
         for v in range(len(self.cameras)):
             rows = np.flatnonzero(due[:, v])
             if len(rows):
                 tr.shown[rows, v] = mapped(tr.templates[rows, v], a[rows, v])
-                tr.shown_jac[rows, v] = jacobians[rows, v]
+                tr.shown_map[rows, v] = a[rows, v]
                 self._set_aligners(rows, [v])
 
     def set_estimates(self, ids: np.ndarray, points: np.ndarray, flat: np.ndarray) -> None:
@@ -747,15 +754,15 @@ class FrontEnd:
         self._tracks.keep(~np.isin(self._tracks.ids, np.asarray(ids, np.int64)))
 
     def add_tracks(self, images: Sequence[np.ndarray], pixels: np.ndarray, points: np.ndarray,
-                   templates: np.ndarray | None = None, template_jacobians: np.ndarray | None = None) -> np.ndarray:
+                   templates: np.ndarray | None = None, template_views: np.ndarray | None = None) -> np.ndarray:
         """Start tracks at ``pixels`` (K, V, 2) of ``images`` with 3D ``points`` (K, 3); their new ids (K,).
 
         What a birth does; public so that tracks can also be seeded from elsewhere (a benchmark,
         a re-initialisation from known points). ``templates`` (K, V, s, s), optional: their appearance
         references (a re-detected point keeps its birth template: one taken at the re-detected pixel would
-        move the point by that detection's error); default: the patches at ``pixels``. ``template_jacobians``
-        (K, V, 2, 3), optional: the point's flat-projection Jacobians in the views they were taken in (NaN:
-        not known; :meth:`move`), shown as they are until the next :meth:`move`."""
+        move the point by that detection's error); default: the patches at ``pixels``. ``template_views``
+        (K, V, 3, 3), optional: the views they were taken in (``vision.template_map``; NaN: not known), shown
+        as they are until the next :meth:`move`."""
         k = len(pixels)
         ids = np.arange(self._next_id, self._next_id + k, dtype=np.int64)
         self._next_id += k
@@ -768,9 +775,9 @@ class FrontEnd:
         ops = [AlignmentOperator.of(tpl[:, v]) for v in range(len(self.cameras))]
         alike = np.min([ncc(here[:, 0], here[:, v]) for v in range(1, len(self.cameras))], axis=0) if k \
             else np.zeros(0)
-        jac = np.full((k, len(self.cameras), 2, 3), np.nan) if template_jacobians is None else \
-            np.asarray(template_jacobians, np.float64).reshape(k, len(self.cameras), 2, 3)
-        born = dict(ids=ids, pixels=pixels, templates=tpl, shown=tpl, template_jac=jac, shown_jac=jac, patches=here, sum=pixels, points=points, alike=alike,
+        view = np.full((k, len(self.cameras), 3, 3), np.nan) if template_views is None else \
+            np.asarray(template_views, np.float64).reshape(k, len(self.cameras), 3, 3)
+        born = dict(ids=ids, pixels=pixels, templates=tpl, shown=tpl, template_view=view, patches=here, sum=pixels, points=points, alike=alike,
                     align_std=np.stack([o.standardised for o in ops], axis=1),
                     align_steps=np.stack([o.steps for o in ops], axis=1),
                     align_ok=np.stack([o.textured for o in ops], axis=1))
@@ -802,8 +809,8 @@ class FrontEnd:
         lost_tpl, self._lost_templates = self._lost_templates, None
         if lost_tpl is None or len(lost_tpl[0]) != len(lost):  # (births(): set from the tracked frame)
             lost_tpl = (np.zeros((len(lost),) + tr.templates.shape[1:], np.float32),
-                        np.full((len(lost),) + tr.template_jac.shape[1:], np.nan))
+                        np.full((len(lost),) + tr.template_view.shape[1:], np.nan))
         return FrontEndFrame(index=self._index, ids=self.ids.copy(), pixels=self.pixels.copy(), born=born, lost=lost,
                              lost_reasons=reasons, problems=problems, timings_ms=timings, measured=measured,
                              templates=tr.templates.copy(), lost_templates=lost_tpl[0],
-                             lost_template_jacobians=lost_tpl[1])
+                             lost_template_views=lost_tpl[1])

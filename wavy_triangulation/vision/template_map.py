@@ -2,17 +2,27 @@
 
 A small displacement ``d`` of a scene point ``X`` moves its flat pixel by ``J d``, ``J`` (2, 3) the Jacobian
 of the flat projection (the refractive camera's, at ``X``). Take the texture around ``X`` to lie across the
-line of sight of the view its template was taken in (the reference, Jacobian ``J_ref``): ``d`` in the row
-space of ``J_ref``, which is orthogonal to its null space, the in-air ray. A pixel offset ``u`` from the
-point in the reference view is the displacement ``d = J_ref^+ u`` (``J_ref^+ = J_ref^T (J_ref J_ref^T)^-1``,
-the pseudo-inverse), which another view shows at ``J d``: the local image map is
+line of sight of the view its template was taken in (the reference): ``d`` in the row space of ``J_ref``,
+orthogonal to its null space, the in-air ray. A pixel offset ``u`` from the point in the reference view is
+then the displacement ``d = J_ref^+ u`` (``J^+ = J^T (J J^T)^-1``), which another view shows at ``J d``:
 
     A = J J_ref^+   (2, 2),   u' = A u.
 
-A camera turned about its axis by theta gives that rotation, one moved nearer a scale. On a moving rig the
-rig's yaw turns every point's neighbourhood in the image (3 deg/s: 30 deg in 10 s), which a template kept
-from birth for good (``FrontEndParams.tracker``) no longer matches; the front end shows each track's birth
-template through this map (``FrontEnd.move``) and re-detection a lost landmark's (``Pipeline._redetect``).
+A camera turned about its axis by theta gives that rotation, one moved nearer a scale. ``J`` falls as
+1 / range, and a young landmark's range is uncertain (tens of percent at 5 m), so ``J_ref`` and ``J`` taken
+at two different estimates of ``X`` would put that error into the map's scale. A template's view is kept
+instead as ``G = J_ref^+ / r_ref`` (3, 2), the in-air direction change per pixel, which does not depend on
+the range, and the reference camera's centre ``c``; with the current estimate ``X`` of the point,
+
+    A = |X - c| J G,
+
+the reference range and the current Jacobian at the same ``X`` (their ratio is what the scale of the
+texture changed by). On a moving rig the rig's yaw turns every point's neighbourhood in the image (3
+deg/s: 30 deg in 10 s), which a template kept from birth for good (``FrontEndParams.tracker``) no longer
+matches; the front end shows each track's birth template through this map (``FrontEnd.move``) and
+re-detection a lost landmark's (``Pipeline._looks_now``).
+
+Shapes: a view is (..., 3, 3), columns 0-1 ``G`` and column 2 ``c`` (NaN: not known).
 """
 from __future__ import annotations
 
@@ -33,19 +43,36 @@ def usable(jacobian: np.ndarray) -> np.ndarray:
     return finite & (np.linalg.det(jj) > _MIN_DET * np.maximum(np.einsum('...ii->...', jj), 1.0) ** 2)
 
 
-def image_map(jacobian: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """The local image map ``A = J J_ref^+`` (..., 2, 2) from the reference view of a point to another.
+def template_view(jacobian: np.ndarray, points: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """The view (..., 3, 3) a template is taken in: ``G = J^+ / |X - c|`` beside ``c`` (module docstring).
 
-    ``jacobian`` and ``reference`` (..., 2, 3): the flat projection's Jacobians at the point in the other
-    view and in the reference view (module docstring). NaN where either is not :func:`usable`."""
-    j, ref = np.asarray(jacobian, dtype=np.float64), np.asarray(reference, dtype=np.float64)
-    if j.shape != ref.shape:
-        raise ValueError(f'Jacobians of shapes {j.shape} and {ref.shape}')
-    ok = usable(j) & usable(ref)
-    r = np.where(ok[..., None, None], ref, np.eye(2, 3))
-    pinv = np.einsum('...ki,...kj->...ij', r, np.linalg.inv(np.einsum('...ik,...jk->...ij', r, r)))  # (..., 3, 2)
-    out = np.einsum('...ik,...kj->...ij', np.where(ok[..., None, None], j, 0.0), pinv)
-    return np.where(ok[..., None, None], out, np.nan)
+    ``jacobian`` (..., 2, 3): the flat projection's at ``points`` (..., 3) (the point's estimate) through
+    cameras centred at ``centres`` (..., 3). NaN where the Jacobian is not :func:`usable`."""
+    j = np.asarray(jacobian, dtype=np.float64)
+    if j.shape[-2:] != (2, 3):
+        raise ValueError(f'Jacobians must have shape (..., 2, 3), got {j.shape}')
+    x = np.broadcast_to(np.asarray(points, np.float64), j.shape[:-2] + (3,))
+    c = np.broadcast_to(np.asarray(centres, np.float64), j.shape[:-2] + (3,))
+    r = np.linalg.norm(x - c, axis=-1)
+    ok = usable(j) & np.isfinite(r) & (r > 0)
+    jj = np.where(ok[..., None, None], j, np.eye(2, 3))
+    pinv = np.einsum('...ki,...kj->...ij', jj, np.linalg.inv(np.einsum('...ik,...jk->...ij', jj, jj)))  # (..., 3, 2)
+    view = np.concatenate([pinv / np.where(ok, r, 1.0)[..., None, None], c[..., None]], axis=-1)
+    return np.where(ok[..., None, None], view, np.nan)
+
+
+def image_map(jacobian: np.ndarray, points: np.ndarray, view: np.ndarray) -> np.ndarray:
+    """The local image map ``A = |X - c| J G`` (..., 2, 2) from a template's ``view`` (..., 3, 3) to the view
+    of Jacobian ``jacobian`` (..., 2, 3) at the point's current estimate ``points`` (..., 3) (module
+    docstring). NaN where either view is not known."""
+    j, v = np.asarray(jacobian, dtype=np.float64), np.asarray(view, dtype=np.float64)
+    x = np.broadcast_to(np.asarray(points, np.float64), j.shape[:-2] + (3,))
+    if v.shape != j.shape[:-2] + (3, 3):
+        raise ValueError(f'views of shape {v.shape} for Jacobians {j.shape}')
+    r = np.linalg.norm(x - v[..., 2], axis=-1)
+    ok = usable(j) & np.isfinite(v).all(axis=(-2, -1)) & np.isfinite(r)
+    out = np.einsum('...ik,...kj->...ij', np.where(ok[..., None, None], j, 0.0), np.nan_to_num(v[..., :2]))
+    return np.where(ok[..., None, None], out * np.where(ok, r, 0.0)[..., None, None], np.nan)
 
 
 def mapped(templates: np.ndarray, maps: np.ndarray) -> np.ndarray:
