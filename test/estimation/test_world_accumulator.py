@@ -32,11 +32,11 @@ def drift(t: float) -> list:
     return [dataclasses.replace(c, R_rig_cam=rot @ c.R_rig_cam, t_rig_cam=shift + rot @ c.t_rig_cam) for c in CAMS]
 
 
-def run(motion, models, frames: int, n_points: int = 40, seed: int = 0):
+def run(motion, models, frames: int, n_points: int = 40, seed: int = 0, heights: tuple = (0.8, 2.0)):
     """World points seen by the moving rig: the world accumulator's and the static one's batches (the
     static one is what ignoring the motion gives)."""
     rng = np.random.default_rng(seed)
-    pts = random_points(np.random.default_rng(seed), CAMS, n_points)
+    pts = random_points(np.random.default_rng(seed), CAMS, n_points, heights=heights)
     world, static = WorldTrackAccumulator(CAMS, models, CONFIG), TrackAccumulator(CAMS, models, CONFIG)
     ids = np.arange(n_points)
     for f in range(frames):
@@ -101,3 +101,31 @@ def test_predictions_are_through_the_current_cameras() -> None:
     np.testing.assert_allclose(acc.predicted_pixels(np.arange(6)), expected, atol=1e-3)
     with pytest.raises(ValueError, match='views'):
         acc.set_cameras(later[:1])
+
+
+def test_far_landmarks_skip_relinearisations_within_half_a_deviation_at_no_cost_in_accuracy(monkeypatch) -> None:
+    """Points 4-6 m away: their estimates wander by centimetres a frame inside boxes of decimetres. Skipping
+    the window's relinearisations within half a deviation saves a share of them (29 % here, 37 % on the
+    drift_far scene) and leaves the estimates and boxes those of relinearising at every 3 cm."""
+    from wavy_triangulation.estimation import world_accumulator
+
+    calls: list[int] = []
+    original = WorldTrackAccumulator._relinearize_slots
+
+    def counted(self, rows, slots):
+        calls.append(len(rows))
+        return original(self, rows, slots)
+
+    monkeypatch.setattr(WorldTrackAccumulator, '_relinearize_slots', counted)
+    pts, skipping, _ = run(drift, GAUSS, 90, heights=(4.0, 6.0))
+    skipped = sum(calls)
+    calls.clear()
+    monkeypatch.setattr(world_accumulator, '_RELINEARIZE_SIGMAS', 0.0)
+    _, every, _ = run(drift, GAUSS, 90, heights=(4.0, 6.0))
+    assert skipped < 0.8 * sum(calls), (skipped, sum(calls))  # 71 % here
+    half = 0.5 * (every.box_max - every.box_min)
+    assert np.median(np.abs(skipping.points - every.points) / half) < 0.1
+    assert np.all(np.abs(skipping.points - every.points) < 0.5 * half)
+    np.testing.assert_allclose(skipping.box_max - skipping.box_min, every.box_max - every.box_min, rtol=0.05)
+    inside = ((pts >= skipping.box_min) & (pts <= skipping.box_max)).all(axis=1)
+    assert inside.mean() >= 0.9

@@ -41,6 +41,9 @@ from .track_estimate import EstimateStatus
 _FRESH_ITERATIONS = 6  # Gauss-Newton steps of a landmark's first solve (each relinearises its frames)
 _CONVERGED_M = 1e-4
 _JACOBIAN_FRAMES = 8  # frames a landmark's Jacobian through the current cameras is kept (_current_lin)
+# a window frame is relinearised once the estimate has moved from where it was linearised farther than
+# relinearize_distance_m and than this many of its own standard deviations along the move (_stale_pairs)
+_RELINEARIZE_SIGMAS = 0.5
 
 WORLD_COLUMNS = (
     # the cameras of each window frame: R_world_cam, t_world_cam, the water height
@@ -231,10 +234,22 @@ class WorldTrackAccumulator(TrackAccumulator):
         st.slot_bP[rows, slots] = st.slot_bT[rows, slots] = 0.0
 
     def _stale_pairs(self, rows: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Those of the (row, slot) pairs linearised farther than ``relinearize_distance_m`` from the
-        estimate (or never), where there is an estimate."""
+        """Those of the (row, slot) pairs linearised too far from the estimate (or never), where there is
+        an estimate: farther than ``relinearize_distance_m`` and than half the estimate's standard deviation
+        along the move (``_RELINEARIZE_SIGMAS``).
+
+        A linearisation that far off errs by the curvature of ``x_flat`` over the distance and its Jacobian by
+        the distance over the range (what the boxes are made of); within half a deviation both are far below
+        what the box allows. A far point's estimate wanders by centimetres a frame long after it has converged
+        to a box of tens of centimetres (drift_far, 5 m: 2600 window frames of 276 landmarks were relinearised
+        a frame, 25 % of the pipeline's time; 1660 with this); a near one's box is millimetres, and the
+        distance rules."""
         st = self._state
-        far = ~(np.linalg.norm(st.slot_x[rows, slots] - st.points[rows], axis=-1) <= self.config.relinearize_distance_m)
+        d = st.slot_x[rows, slots] - st.points[rows]
+        far = ~(np.linalg.norm(d, axis=-1) <= self.config.relinearize_distance_m)
+        info = st.info[rows]
+        known = np.einsum('nii->n', info) > 0  # a landmark's first solve has no information yet
+        far &= ~known | ~(np.einsum('ni,nij,nj->n', d, info, d) <= _RELINEARIZE_SIGMAS ** 2)
         keep = far & np.isfinite(st.points[rows]).all(axis=1)
         return rows[keep], slots[keep]
 
