@@ -245,13 +245,20 @@ class WorldTrackAccumulator(TrackAccumulator):
         a frame, 25 % of the pipeline's time; 1660 with this); a near one's box is millimetres, and the
         distance rules."""
         st = self._state
-        d = st.slot_x[rows, slots] - st.points[rows]
+        keep = self._drifted(rows, st.slot_x[rows, slots]) & np.isfinite(st.points[rows]).all(axis=1)
+        return rows[keep], slots[keep]
+
+    def _drifted(self, rows: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """(M,) bool: the estimates of ``rows`` have moved from linearisation points ``x0`` (M, 3) (NaN:
+        none) farther than ``relinearize_distance_m`` and than ``_RELINEARIZE_SIGMAS`` of their deviation
+        along the move (:meth:`_stale_pairs`)."""
+        st = self._state
+        d = x0 - st.points[rows]
         far = ~(np.linalg.norm(d, axis=-1) <= self.config.relinearize_distance_m)
         info = st.info[rows]
         known = np.einsum('nii->n', info) > 0  # a landmark's first solve has no information yet
-        far &= ~known | ~(np.einsum('ni,nij,nj->n', d, info, d) <= _RELINEARIZE_SIGMAS ** 2)
-        keep = far & np.isfinite(st.points[rows]).all(axis=1)
-        return rows[keep], slots[keep]
+        return far & (~known | ~(np.einsum('ni,nij,nj->n', np.nan_to_num(d), info, np.nan_to_num(d))
+                                 <= _RELINEARIZE_SIGMAS ** 2))
 
     # ------------------------------------------------------------- update
     def update(self, track_ids: Sequence[int], pixels: np.ndarray, starts: np.ndarray | None = None) -> TrackBatch:
@@ -317,7 +324,7 @@ class WorldTrackAccumulator(TrackAccumulator):
             todo &= (np.arange(len(done)) >= len(old)) & (moved >= _CONVERGED_M)
         if len(done):
             # the current cameras' linearisation follows a point that moved (predictions, boxes' shape)
-            far = ~(np.linalg.norm(st.points[done] - st.lin_x[done], axis=1) <= self.config.relinearize_distance_m)
+            far = self._drifted(done, st.lin_x[done])
             st.lin_frame[done[far]] = -1
             self._current_lin(done[far])
             self._store(done, np.concatenate([np.ones(len(old), bool),
