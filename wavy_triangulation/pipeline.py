@@ -469,7 +469,7 @@ class Pipeline:
             gated = innovation_d2(pixels[rows], centre, cov) <= chi2.ppf(self.params.reassociation.gate,
                                                                         2 * len(self.models))
             bi, li = np.nonzero(gated)  # ... and looks like it (if not: a new point, or one changed beyond recognition)
-            alike = self._alike(templates[rows][bi], self._looks_now(cands)[li])
+            alike = self._alike(templates[rows][bi], self._looks_now(cands[li]))
             gated[bi, li] = (alike >= self.params.reassociation.min_ncc).all(axis=1)
             if self.params.landmarks.reassociate:
                 bi, li = reassociate(pixels[rows], templates[rows], centre, cov, self.landmarks.templates(cands),
