@@ -242,7 +242,7 @@ class FrontEnd:
             StereoMatcher(cameras, np.stack([m.covariance for m in models[:2]]), params.matcher)
         self._precision = np.stack([np.linalg.inv(m.covariance) for m in models])  # (V, 2, 2)
         self._sigma_max = np.array([np.sqrt(np.linalg.eigvalsh(m.covariance).max()) for m in models])
-        self._lost_templates: tuple[np.ndarray, np.ndarray] | None = None  # (templates, their Jacobians)
+        self._lost_templates: tuple[np.ndarray, np.ndarray] | None = None  # (templates, their views)
         self._rescued = 0  # tracks of the last frame LK lost and the template search found (_rescue)
         self._checker = FrameChecker(len(cameras), params.frame_check)
         self._next_id = int(first_id)  # a rebuilt front end continues the ids: they are never reused
