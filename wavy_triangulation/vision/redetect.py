@@ -17,6 +17,8 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from .template_map import bilinear_taps
+
 
 def taken(templates: np.ndarray) -> np.ndarray:
     """Mask (...,) over templates (..., s, s): which carry texture (a look not taken yet is all zero, and a
@@ -49,12 +51,9 @@ def _warp_matrices(size: int, amount: float) -> np.ndarray:
     for j, (i, k, sign) in enumerate(_UNIT_WARPS):
         w = np.eye(2)
         w[i, k] += sign * amount
-        src = np.clip(offsets @ w.T + c, 0.0, size - 1.0)
-        lo = np.minimum(np.floor(src).astype(int), size - 2)
-        f = src - lo
-        for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1)):
-            weight = (f[:, 0] if dx else 1 - f[:, 0]) * (f[:, 1] if dy else 1 - f[:, 1])
-            np.add.at(out[j], (rows, (lo[:, 1] + dy) * size + lo[:, 0] + dx), weight)
+        index, weight = bilinear_taps(offsets @ w.T + c, size)
+        for tap in range(index.shape[-1]):
+            np.add.at(out[j], (rows, index[:, tap]), weight[:, tap])
     return out
 
 

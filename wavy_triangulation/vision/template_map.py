@@ -31,6 +31,7 @@ import numpy as np
 # J J^T of a usable Jacobian has a determinant above this (px^2/m^2 squared): a point behind the camera, not
 # projected, or at the horizon gives a zero or degenerate one
 _MIN_DET = 1e-12
+_TAPS = ((0, 0), (1, 0), (0, 1), (1, 1))  # bilinear_taps: (dx, dy) of the four neighbours
 
 
 def usable(jacobian: np.ndarray) -> np.ndarray:
@@ -92,15 +93,20 @@ def mapped(templates: np.ndarray, maps: np.ndarray) -> np.ndarray:
     y, x = np.mgrid[0:s, 0:s].astype(np.float64) - c
     offsets = np.stack([x.ravel(), y.ravel()])  # (2, s*s), (x, y)
     src = np.einsum('lij,jk->lik', np.linalg.inv(a), offsets) + c  # (L, 2, s*s)
-    sx, sy = np.clip(src[:, 0], 0.0, s - 1.0), np.clip(src[:, 1], 0.0, s - 1.0)
-    x0, y0 = np.minimum(np.floor(sx).astype(np.int64), s - 2), np.minimum(np.floor(sy).astype(np.int64), s - 2)
-    fx, fy = sx - x0, sy - y0
-    flat = tpl.reshape(n, s * s)
-    rows = np.arange(n)[:, None]
+    index, weight = bilinear_taps(np.moveaxis(src, 1, -1), s)  # (L, s*s, 4)
+    out = np.take_along_axis(tpl.reshape(n, s * s), index.reshape(n, -1), axis=1).reshape(index.shape) * weight
+    return out.sum(axis=-1).reshape(n, s, s).astype(np.float32)
 
-    def at(yy: np.ndarray, xx: np.ndarray) -> np.ndarray:
-        return flat[rows, yy * s + xx]
 
-    out = (at(y0, x0) * (1 - fx) * (1 - fy) + at(y0, x0 + 1) * fx * (1 - fy)
-           + at(y0 + 1, x0) * (1 - fx) * fy + at(y0 + 1, x0 + 1) * fx * fy)
-    return out.reshape(n, s, s).astype(np.float32)
+def bilinear_taps(points: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear sampling of a (size, size) patch raveled x fastest at ``points`` (..., 2) (x, y), clamped to
+    the patch (the border replicated): the four raveled indices (..., 4) and their weights (..., 4), taps in
+    the order (x, y), (x + 1, y), (x, y + 1), (x + 1, y + 1)."""
+    src = np.clip(np.asarray(points, dtype=np.float64), 0.0, size - 1.0)
+    lo = np.minimum(np.floor(src).astype(np.int64), size - 2)
+    f = src - lo
+    index = np.stack([(lo[..., 1] + dy) * size + lo[..., 0] + dx for dx, dy in _TAPS], axis=-1)
+    weight = np.stack([(f[..., 0] if dx else 1 - f[..., 0]) * (f[..., 1] if dy else 1 - f[..., 1])
+                       for dx, dy in _TAPS], axis=-1)
+    return index, weight
+
