@@ -47,3 +47,19 @@ def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
     reasons = Counter(skip_reason(r) for r in terminalreporter.stats.get('skipped', []))
     for reason, count in reasons.most_common():
         terminalreporter.write_line(f'{count} skipped: {reason}')
+
+
+# Modules that stand ROS participants up (nodes, players, `run`): one xdist group, run one after another
+# in one worker, so no two of them share the DDS graph at once whatever their domain ids. Every other
+# module is a group of its own (its module fixtures are built once, in one worker).
+ROS_MODULES = ('test/ros/', 'test/settings/test_readers.py', 'test/test_parameter_file_limits.py',
+               'test/test_readme.py')
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Each test's xdist group (``-n``/``--dist loadgroup`` in setup.cfg): its module, or 'ros'."""
+    for item in items:
+        module = item.nodeid.split('::', 1)[0]
+        group = 'ros' if module.startswith(ROS_MODULES) else module
+        item.add_marker(pytest.mark.xdist_group(group))
