@@ -52,9 +52,10 @@ def run(motion, models, frames: int, n_points: int = 40, seed: int = 0, heights:
 def test_a_rig_that_does_not_move_gives_the_static_answer(models: list) -> None:
     pts, world, static = run(lambda t: CAMS, models, 100)
     half = 0.5 * (static.box_max - static.box_min)
-    # the folded frames' linearisation (within relinearize_distance_m) is all that differs
+    # the linearisations are all that differs: the world's within 2 % of the range (3 cm at 1.5 m) of the
+    # estimate, the static one's Jacobian within 2 x relinearize_distance_m: a few % of information each
     assert np.all(np.abs(world.points - static.points) < 0.1 * half)
-    np.testing.assert_allclose(world.box_max - world.box_min, static.box_max - static.box_min, rtol=0.03)
+    np.testing.assert_allclose(world.box_max - world.box_min, static.box_max - static.box_min, rtol=0.04)
     assert world.usable.all() and (world.n_frames == 100).all()
 
 
@@ -103,10 +104,11 @@ def test_predictions_are_through_the_current_cameras() -> None:
         acc.set_cameras(later[:1])
 
 
-def test_far_landmarks_skip_relinearisations_within_half_a_deviation_at_no_cost_in_accuracy(monkeypatch) -> None:
+def test_far_landmarks_skip_relinearisations_within_their_range_and_deviation_at_no_cost_in_accuracy(
+        monkeypatch) -> None:
     """Points 4-6 m away: their estimates wander by centimetres a frame inside boxes of decimetres. Skipping
-    the window's relinearisations within half a deviation saves a share of them (29 % here, 37 % on the
-    drift_far scene) and leaves the estimates and boxes those of relinearising at every 3 cm."""
+    the window's relinearisations within 2 % of the range and half a deviation saves most of them (70 % on
+    the drift_far scene) and leaves the estimates and boxes those of relinearising at every 3 cm."""
     from wavy_triangulation.estimation import world_accumulator
 
     calls: list[int] = []
@@ -121,8 +123,9 @@ def test_far_landmarks_skip_relinearisations_within_half_a_deviation_at_no_cost_
     skipped = sum(calls)
     calls.clear()
     monkeypatch.setattr(world_accumulator, '_RELINEARIZE_SIGMAS', 0.0)
+    monkeypatch.setattr(world_accumulator, '_RELINEARIZE_RANGE_FRACTION', 0.0)
     _, every, _ = run(drift, GAUSS, 90, heights=(4.0, 6.0))
-    assert skipped < 0.8 * sum(calls), (skipped, sum(calls))  # 71 % here
+    assert skipped < 0.5 * sum(calls), (skipped, sum(calls))  # 20 % here
     half = 0.5 * (every.box_max - every.box_min)
     assert np.median(np.abs(skipping.points - every.points) / half) < 0.1
     assert np.all(np.abs(skipping.points - every.points) < 0.5 * half)

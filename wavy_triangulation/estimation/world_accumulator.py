@@ -8,7 +8,8 @@ finite pixel statistic summarises ``sum_t r_t^T W_t r_t``. The representation he
 
 * the last ``window`` frames are kept whole: pixels, the frame's camera poses and water height, and a
   linearisation ``x_flat_t(X) ~ f_t + J_t (X - x0_t)`` at a point ``x0_t`` near the estimate. Whenever
-  the estimate has moved more than ``relinearize_distance_m`` from a frame's ``x0_t``, that frame is
+  the estimate has moved more than ``relinearize_distance_m`` (and 2 % of its range: the same error at
+  any range, :meth:`WorldTrackAccumulator._stale_pairs`) from a frame's ``x0_t``, that frame is
   linearised again at the estimate, all such frames of all landmarks in one projection per view
   (:meth:`RefractiveCamera.project_posed`). Young landmarks, whose estimate still moves by
   centimetres, are thus always solved on their exact likelihood;
@@ -42,7 +43,9 @@ _FRESH_ITERATIONS = 6  # Gauss-Newton steps of a landmark's first solve (each re
 _CONVERGED_M = 1e-4
 _JACOBIAN_FRAMES = 8  # frames a landmark's Jacobian through the current cameras is kept (_current_lin)
 # a window frame is relinearised once the estimate has moved from where it was linearised farther than
-# relinearize_distance_m and than this many of its own standard deviations along the move (_stale_pairs)
+# relinearize_distance_m, than this fraction of its range, and than this many of its own standard
+# deviations along the move (_stale_pairs)
+_RELINEARIZE_RANGE_FRACTION = 0.02
 _RELINEARIZE_SIGMAS = 0.5
 
 WORLD_COLUMNS = (
@@ -238,23 +241,28 @@ class WorldTrackAccumulator(TrackAccumulator):
         an estimate: farther than ``relinearize_distance_m`` and than half the estimate's standard deviation
         along the move (``_RELINEARIZE_SIGMAS``).
 
-        A linearisation that far off errs by the curvature of ``x_flat`` over the distance and its Jacobian by
-        the distance over the range (what the boxes are made of); within half a deviation both are far below
-        what the box allows. A far point's estimate wanders by centimetres a frame long after it has converged
-        to a box of tens of centimetres (drift_far, 5 m: 2600 window frames of 276 landmarks were relinearised
-        a frame, 25 % of the pipeline's time; 1660 with this); a near one's box is millimetres, and the
-        distance rules."""
+        A linearisation off by ``d`` at range ``r`` errs by the curvature of ``x_flat`` over the distance and its
+        Jacobian by ``d / r`` (what the boxes are made of). The curvature falls as ``1 / r^2``, so both errors
+        depend on ``d / r`` alone: ``_RELINEARIZE_RANGE_FRACTION`` (2 %) is the 3 cm of 1.5 m (~300 px/m^2
+        there: 0.14 px, and 2 % of the frame's information) at any range. Within half a deviation both are far
+        below what the box allows. A far point's estimate wanders by centimetres a frame long after it has
+        converged (drift_far, 5 m: 2600 window frames of 276 landmarks were relinearised a frame at every 3 cm,
+        25 % of the pipeline's time; 1660 with the deviations, 800 with the range too); a near one's box is
+        millimetres, and the distance rules."""
         st = self._state
         keep = self._drifted(rows, st.slot_x[rows, slots]) & np.isfinite(st.points[rows]).all(axis=1)
         return rows[keep], slots[keep]
 
     def _drifted(self, rows: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """(M,) bool: the estimates of ``rows`` have moved from linearisation points ``x0`` (M, 3) (NaN:
-        none) farther than ``relinearize_distance_m`` and than ``_RELINEARIZE_SIGMAS`` of their deviation
-        along the move (:meth:`_stale_pairs`)."""
+        none) farther than ``relinearize_distance_m``, than ``_RELINEARIZE_RANGE_FRACTION`` of their range
+        from the current cameras and than ``_RELINEARIZE_SIGMAS`` of their deviation along the move
+        (:meth:`_stale_pairs`)."""
         st = self._state
         d = x0 - st.points[rows]
-        far = ~(np.linalg.norm(d, axis=-1) <= self.config.relinearize_distance_m)
+        rng = np.linalg.norm(st.points[rows] - self._poses[1].mean(axis=0), axis=-1)
+        far = ~(np.linalg.norm(d, axis=-1) <= np.maximum(self.config.relinearize_distance_m,
+                                                          _RELINEARIZE_RANGE_FRACTION * rng))
         info = st.info[rows]
         known = np.einsum('nii->n', info) > 0  # a landmark's first solve has no information yet
         return far & (~known | ~(np.einsum('ni,nij,nj->n', np.nan_to_num(d), info, np.nan_to_num(d))
