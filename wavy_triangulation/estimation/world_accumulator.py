@@ -164,9 +164,11 @@ class WorldTrackAccumulator(TrackAccumulator):
         z = np.where(ok[..., None], np.nan_to_num(px) - st.slot_f[rows, slots], 0.0) \
             + np.einsum('nvij,nj->nvi', jac, np.nan_to_num(st.slot_x[rows, slots]))
         for prec, h_col, b_col in ((self._precision, 'slot_HP', 'slot_bP'), (self._tail, 'slot_HT', 'slot_bT')):
-            wj = np.einsum('vab,nvbj->nvaj', prec, jac)
-            getattr(st, h_col)[rows, slots] = np.einsum('nvai,nvaj->nvij', jac, wj)
-            getattr(st, b_col)[rows, slots] = np.einsum('nvaj,nva->nvj', wj, z)
+            # the 2x2 products written out: half the time of einsum or matmul on these small axes
+            wj = prec[:, :, 0, None] * jac[:, :, None, 0] + prec[:, :, 1, None] * jac[:, :, None, 1]  # W J
+            getattr(st, h_col)[rows, slots] = jac[:, :, 0, :, None] * wj[:, :, 0, None, :] \
+                + jac[:, :, 1, :, None] * wj[:, :, 1, None, :]
+            getattr(st, b_col)[rows, slots] = wj[:, :, 0] * z[:, :, 0, None] + wj[:, :, 1] * z[:, :, 1, None]
 
     def _stale_slots(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(row, slot) pairs of window frames linearised farther than ``relinearize_distance_m`` from the
@@ -259,14 +261,16 @@ class WorldTrackAccumulator(TrackAccumulator):
         from the current cameras and than ``_RELINEARIZE_SIGMAS`` of their deviation along the move
         (:meth:`_stale_pairs`)."""
         st = self._state
-        d = x0 - st.points[rows]
-        rng = np.linalg.norm(st.points[rows] - self._poses[1].mean(axis=0), axis=-1)
+        x = st.points[rows]
+        d = x0 - x
+        rng = np.linalg.norm(x - self._poses[1].mean(axis=0), axis=-1)
         far = ~(np.linalg.norm(d, axis=-1) <= np.maximum(self.config.relinearize_distance_m,
                                                           _RELINEARIZE_RANGE_FRACTION * rng))
-        info = st.info[rows]
-        known = np.einsum('nii->n', info) > 0  # a landmark's first solve has no information yet
-        return far & (~known | ~(np.einsum('ni,nij,nj->n', np.nan_to_num(d), info, np.nan_to_num(d))
-                                 <= _RELINEARIZE_SIGMAS ** 2))
+        sel = np.flatnonzero(far)  # the deviations only of those the distance leaves (most are within it)
+        info, ds = st.info[rows[sel]], np.nan_to_num(d[sel])
+        known = np.trace(info, axis1=1, axis2=2) > 0  # a landmark's first solve has no information yet
+        far[sel] = ~known | ~(((ds[:, :, None] * info).sum(axis=1) * ds).sum(axis=1) <= _RELINEARIZE_SIGMAS ** 2)
+        return far
 
     # ------------------------------------------------------------- update
     def update(self, track_ids: Sequence[int], pixels: np.ndarray, starts: np.ndarray | None = None) -> TrackBatch:
