@@ -33,6 +33,7 @@ import numpy as np
 
 from ..column_table import Column
 from ..geometry import RefractiveCamera
+from ..geometry.posed_views import project_views_posed
 from ..geometry.small_linalg import inv3
 from .distortion_model import DistortionModel
 from .gauss_newton import JACOBIAN_STEP_M, initial_points
@@ -120,38 +121,33 @@ class WorldTrackAccumulator(TrackAccumulator):
     def _project_current(self, points: np.ndarray, with_jacobian: np.ndarray
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``x_flat`` (N, V, 2) and visibility (N, V) of ``points`` (N, 3) through the current cameras, and the
-        Jacobian (K, V, 2, 3) of the K rows ``with_jacobian`` (N,) by forward differences: one call per view."""
+        Jacobian (K, V, 2, 3) of the K rows ``with_jacobian`` (N,) by forward differences (0 where a shifted
+        point does not project): one call for all views and point sets (``project_views_posed``)."""
         k = points[with_jacobian]
         step = JACOBIAN_STEP_M
         stacked = np.concatenate([points] + [k + step * e for e in np.eye(3)])
-        n = len(points)
-        flat = np.zeros((n, len(self.cameras), 2))
-        vis = np.zeros((n, len(self.cameras)), bool)
-        jac = np.zeros((len(k), len(self.cameras), 2, 3))
-        for v, cam in enumerate(self.cameras):
-            proj = cam.project(stacked)
-            px, ok = proj.pixels, proj.valid
-            flat[:, v], vis[:, v] = np.nan_to_num(px[:n]), ok[:n]
-            base = px[:n][with_jacobian]
-            for a in range(3):
-                jac[:, v, :, a] = (px[n + a * len(k):n + (a + 1) * len(k)] - base) / step
-            good = ok[:n][with_jacobian] & np.stack([ok[n + a * len(k):n + (a + 1) * len(k)] for a in range(3)]).all(0)
-            jac[~good, v] = 0.0
-        return flat, np.nan_to_num(jac), vis
+        pose = (lambda a: np.broadcast_to(a, (len(stacked),) + a.shape))
+        proj = project_views_posed(self.cameras, stacked, *(pose(a) for a in self._poses))
+        n, nk = len(points), len(k)
+        px, ok = proj.pixels, proj.valid
+        base = px[:n][with_jacobian]
+        jac = np.stack([(px[n + a * nk:n + (a + 1) * nk] - base) / step for a in range(3)], axis=-1)
+        good = ok[:n][with_jacobian] & np.stack([ok[n + a * nk:n + (a + 1) * nk] for a in range(3)]).all(axis=0)
+        return np.nan_to_num(px[:n]), np.where(good[..., None, None], np.nan_to_num(jac), 0.0), ok[:n]
 
     def _relinearize_slots(self, rows: np.ndarray, slots: np.ndarray) -> None:
         """Linearise window frames (``rows``, ``slots`` pairs) at their landmark's estimate, through the
-        cameras of their own frame (one posed projection per view), and refresh their terms."""
+        cameras of their own frame (one posed projection for all views), and refresh their terms."""
         if not len(rows):
             return
         st = self._state
         x = st.points[rows]
-        for v, cam in enumerate(self.cameras):
-            proj = cam.project_posed(x, st.slot_R[rows, slots, v], st.slot_t[rows, slots, v],
-                                     st.slot_h[rows, slots, v], difference_step_m=JACOBIAN_STEP_M)
-            st.slot_f[rows, slots, v] = np.nan_to_num(proj.pixels)
-            st.slot_J[rows, slots, v] = np.nan_to_num(proj.jacobian)
-            st.slot_vis[rows, slots, v] = proj.valid & np.isfinite(proj.jacobian).all(axis=(1, 2))
+        proj = project_views_posed(self.cameras, x, st.slot_R[rows, slots], st.slot_t[rows, slots],
+                                   st.slot_h[rows, slots], difference_step_m=JACOBIAN_STEP_M)
+        assert proj.jacobian is not None
+        st.slot_f[rows, slots] = np.nan_to_num(proj.pixels)
+        st.slot_J[rows, slots] = np.nan_to_num(proj.jacobian)
+        st.slot_vis[rows, slots] = proj.valid & np.isfinite(proj.jacobian).all(axis=(-2, -1))
         st.slot_x[rows, slots] = x
         self._slot_terms(rows, slots)
 
