@@ -167,6 +167,7 @@ def test_seeded_tracks_get_fresh_ids_and_are_followed(pool: tuple[list, list]) -
 def test_asynchronous_births_are_adopted_later_and_still_correct(pool: tuple[list, list], worker: str) -> None:
     import dataclasses
     import time as _time
+    from concurrent.futures import wait as _wait
 
     cams, frames = pool
     sc = load_scenario('pool')
@@ -185,7 +186,9 @@ def test_asynchronous_births_are_adopted_later_and_still_correct(pool: tuple[lis
                 a, b = (points_seen(cam, sc.surface, t, sc.scene, out.pixels[rows, v]) for v, cam in
                         enumerate(sc.cameras))
                 correct.append(np.linalg.norm(a - b, axis=1) < 0.02)
-            _time.sleep(0.05)  # a live frame period: the background matcher gets to finish
+            _time.sleep(0.05)  # a live frame period: the background matcher gets to finish ...
+            if fe._births is not None:  # ... however loaded the machine (the suite runs on every core)
+                _wait([fe._births[0]], timeout=60)
     assert born_frames and born_frames[0] >= 1  # nothing is born on the frame that asked for it
     ok = np.concatenate(correct)
     assert len(ok) >= 100 and ok.mean() >= 0.95, (len(ok), ok.mean())
