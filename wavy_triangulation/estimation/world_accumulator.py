@@ -10,8 +10,8 @@ finite pixel statistic summarises ``sum_t r_t^T W_t r_t``. The representation he
   linearisation ``x_flat_t(X) ~ f_t + J_t (X - x0_t)`` at a point ``x0_t`` near the estimate. Whenever
   the estimate has moved more than ``relinearize_distance_m`` (and 2 % of its range: the same error at
   any range, :meth:`WorldTrackAccumulator._stale_pairs`) from a frame's ``x0_t``, that frame is
-  linearised again at the estimate, all such frames of all landmarks in one projection per view
-  (:meth:`RefractiveCamera.project_posed`). Young landmarks, whose estimate still moves by
+  linearised again at the estimate, all such frames of all landmarks and views in one projection call
+  (``geometry.posed_views.project_views_posed``). Young landmarks, whose estimate still moves by
   centimetres, are thus always solved on their exact likelihood;
 * a frame leaving the window is folded into the information form ``H += J^T W J``,
   ``b += J^T W (x - f + J x0)`` (3x3 + 3 per landmark: memory bounded however long it lives), with its
@@ -236,8 +236,9 @@ class WorldTrackAccumulator(TrackAccumulator):
 
     def _stale_pairs(self, rows: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Those of the (row, slot) pairs linearised too far from the estimate (or never), where there is
-        an estimate: farther than ``relinearize_distance_m`` and than half the estimate's standard deviation
-        along the move (``_RELINEARIZE_SIGMAS``).
+        an estimate: farther than ``relinearize_distance_m``, than 2 % of the range
+        (``_RELINEARIZE_RANGE_FRACTION``) and than half the estimate's standard deviation along the move
+        (``_RELINEARIZE_SIGMAS``).
 
         A linearisation off by ``d`` at range ``r`` errs by the curvature of ``x_flat`` over the distance and its
         Jacobian by ``d / r`` (what the boxes are made of). The curvature falls as ``1 / r^2``, so both errors
