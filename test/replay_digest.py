@@ -3,11 +3,22 @@
 The golden digests in ``test/data/replay_golden.json`` are ``replay`` of the shipped bags, last
 regenerated for the landmarks of issue 15 (which change the estimates on purpose); a refactor must
 leave them unchanged.
-Regenerate them only for a change that is meant to alter the estimates:
-``python test/replay_digest.py`` (writes the file and says so).
+
+They are kept per kind of machine: numpy and OpenCV pick their SIMD kernels by CPU at run time
+(``numpy._core._multiarray_umath.__cpu_dispatch__``, ``cv2.getCPUFeaturesLine()``), and their last bits
+differ between kernels, so the same code replays to other bytes on another CPU (an AVX-512 EPYC gave
+other digests than the machine the first variant was taken on, for the same commit). The test passes
+when the digests equal one recorded variant.
+
+* ``python test/replay_digest.py --add``: record this machine's digests as one more variant. Only for
+  code whose digests still match a recorded variant on a machine of that kind (a refactor), never to
+  make a changed estimate pass.
+* ``python test/replay_digest.py --replace``: a change meant to alter the estimates: this machine's
+  digests become the only variant (the others are dropped; add them again from those machines).
 """
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
 import subprocess
@@ -47,8 +58,35 @@ def replay_digests(bag: str, workdir: Path) -> dict[str, dict[str, object]]:
     return digests(out)
 
 
-if __name__ == '__main__':
+def machine() -> str:
+    """The SIMD kernels numpy and OpenCV dispatch to here: what the digests' last bits depend on."""
+    import cv2
+    import numpy as np
+    found = [k for k, on in np._core._multiarray_umath.__cpu_features__.items() if on]
+    return f'numpy {np.__version__} {" ".join(sorted(found))}; opencv {cv2.__version__} {cv2.getCPUFeaturesLine()}'
+
+
+def golden_variants() -> list[dict[str, object]]:
+    """The recorded variants: each ``{'machine': str, <bag>: digests, ...}``."""
+    return json.loads(GOLDEN.read_text())['variants']
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    mode = ap.add_mutually_exclusive_group(required=True)
+    mode.add_argument('--add', action='store_true', help="add this machine's digests as a variant")
+    mode.add_argument('--replace', action='store_true', help="this machine's digests become the only variant")
+    args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        golden = {bag: replay_digests(bag, Path(tmp)) for bag in BAGS}
-    GOLDEN.write_text(json.dumps(golden, indent=2, sort_keys=True) + '\n')
-    print(f'wrote {GOLDEN}')
+        variant: dict[str, object] = {'machine': machine(), **{bag: replay_digests(bag, Path(tmp)) for bag in BAGS}}
+    known = [] if args.replace or not GOLDEN.exists() else golden_variants()
+    same = [v for v in known if all(v[b] == variant[b] for b in BAGS)]
+    if same:
+        print(f'{GOLDEN}: these digests are recorded already (variant of {same[0]["machine"]}); nothing written')
+        return
+    GOLDEN.write_text(json.dumps({'variants': known + [variant]}, indent=2, sort_keys=True) + '\n')
+    print(f'wrote {GOLDEN}: {len(known) + 1} variant(s)')
+
+
+if __name__ == '__main__':
+    main()
