@@ -57,6 +57,7 @@ def test_a_dead_worker_fails_the_job_and_a_new_one_starts(pool: tuple[list, list
 
 def test_front_end_adopts_births_from_the_worker(pool: tuple[list, list]) -> None:
     import time
+    from concurrent.futures import wait
 
     cams, frames = pool
     params = dataclasses.replace(FrontEndParams(spawn_every=2), async_births=True, birth_worker='process')
@@ -64,5 +65,7 @@ def test_front_end_adopts_births_from_the_worker(pool: tuple[list, list]) -> Non
         born = 0
         for k in range(12):
             born += len(fe.process(frames[min(k, 3)].images).born)
-            time.sleep(0.2)
+            time.sleep(0.2)  # a few frame periods ...
+            if fe._births is not None:  # ... and the worker's match, however loaded the machine
+                wait([fe._births[0]], timeout=60)
         assert born > 50
