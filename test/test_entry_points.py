@@ -51,3 +51,25 @@ def test_the_scripts_still_run_with_the_requirements() -> None:
     done = subprocess.run([sys.executable, '-c', _script(*scripts['wavy-triangulation']), '--version'],
                           capture_output=True, text=True, timeout=60, cwd='/')
     assert done.returncode == 0 and done.stdout.startswith('wavy-triangulation '), done.stderr
+
+
+def test_ctrl_c_inside_a_c_extensions_initialisation_is_a_stop(monkeypatch: pytest.MonkeyPatch) -> None:
+    """pybind11 turns a KeyboardInterrupt during a module's initialisation (rclpy's ``_rclpy_pybind11``, hit by
+    a Ctrl-C 0.2 s into ``triangulation_node``) into ``ImportError: initialization failed`` raised from it."""
+    from wavy_triangulation import entry_points
+
+    def interrupted(name: str):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError('initialization failed') from exc
+
+    monkeypatch.setattr(entry_points.importlib, 'import_module', interrupted)
+    assert entry_points.triangulation_node() == 130
+
+    def broken(name: str):
+        raise ImportError('initialization failed')  # a real failure: still a traceback
+
+    monkeypatch.setattr(entry_points.importlib, 'import_module', broken)
+    with pytest.raises(ImportError, match='initialization failed'):
+        entry_points.triangulation_node()

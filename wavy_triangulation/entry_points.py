@@ -30,12 +30,30 @@ def _call(prog: str, module: str) -> int:
         return importlib.import_module(module).main() or 0
     except KeyboardInterrupt:  # Ctrl-C during the imports (about a second): a stop, not a crash
         return 130
-    except ModuleNotFoundError as exc:
+    except ImportError as exc:
+        # Ctrl-C inside a C extension's initialisation (rclpy's pybind11 module) reaches us as an
+        # ImportError caused by the KeyboardInterrupt: a stop as well
+        if _interrupted(exc):
+            return 130
+        if not isinstance(exc, ModuleNotFoundError):
+            raise
         missing = (exc.name or '').partition('.')[0]
         if not missing or missing == _PACKAGE:
             raise  # a broken install of this package itself: not a dependency problem
         print(missing_dependency_message(prog, missing), file=sys.stderr)
         return 1
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Was ``exc`` raised because of a KeyboardInterrupt (its cause or context, transitively)?"""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
 
 
 def missing_dependency_message(prog: str, module: str) -> str:
