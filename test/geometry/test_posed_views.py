@@ -77,3 +77,16 @@ def test_shapes_and_the_step_are_checked() -> None:
         project_views_posed(cams, pts, rot[:, :1], centre, height)
     with pytest.raises(ValueError, match='difference_step_m'):
         project_views_posed(cams, pts, rot, centre, height, difference_step_m=0.0)
+
+
+def test_jacobians_of_some_points_are_those_of_all_and_nan_elsewhere() -> None:
+    cams = _rig()
+    pts, rot, centre, height = _scene(np.random.default_rng(5), cams, 12)
+    every = project_views_posed(cams, pts, rot, centre, height, difference_step_m=1e-6)
+    some = np.arange(12) % 3 == 0
+    part = project_views_posed(cams, pts, rot, centre, height, difference_step_m=1e-6, jacobian_of=some)
+    np.testing.assert_array_equal(part.pixels, every.pixels)
+    np.testing.assert_array_equal(part.jacobian[some], every.jacobian[some])
+    assert np.isnan(part.jacobian[~some]).all()
+    with pytest.raises(ValueError, match='jacobian_of'):
+        project_views_posed(cams, pts, rot, centre, height, difference_step_m=1e-6, jacobian_of=some[:5])

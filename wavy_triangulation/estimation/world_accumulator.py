@@ -123,17 +123,11 @@ class WorldTrackAccumulator(TrackAccumulator):
         """``x_flat`` (N, V, 2) and visibility (N, V) of ``points`` (N, 3) through the current cameras, and the
         Jacobian (K, V, 2, 3) of the K rows ``with_jacobian`` (N,) by forward differences (0 where a shifted
         point does not project): one call for all views and point sets (``project_views_posed``)."""
-        k = points[with_jacobian]
-        step = JACOBIAN_STEP_M
-        stacked = np.concatenate([points] + [k + step * e for e in np.eye(3)])
-        pose = (lambda a: np.broadcast_to(a, (len(stacked),) + a.shape))
-        proj = project_views_posed(self.cameras, stacked, *(pose(a) for a in self._poses))
-        n, nk = len(points), len(k)
-        px, ok = proj.pixels, proj.valid
-        base = px[:n][with_jacobian]
-        jac = np.stack([(px[n + a * nk:n + (a + 1) * nk] - base) / step for a in range(3)], axis=-1)
-        good = ok[:n][with_jacobian] & np.stack([ok[n + a * nk:n + (a + 1) * nk] for a in range(3)]).all(axis=0)
-        return np.nan_to_num(px[:n]), np.where(good[..., None, None], np.nan_to_num(jac), 0.0), ok[:n]
+        pose = (lambda a: np.broadcast_to(a, (len(points),) + a.shape))
+        proj = project_views_posed(self.cameras, points, *(pose(a) for a in self._poses),
+                                   difference_step_m=JACOBIAN_STEP_M, jacobian_of=with_jacobian)
+        assert proj.jacobian is not None
+        return np.nan_to_num(proj.pixels), np.nan_to_num(proj.jacobian[with_jacobian]), proj.valid
 
     def _relinearize_slots(self, rows: np.ndarray, slots: np.ndarray) -> None:
         """Linearise window frames (``rows``, ``slots`` pairs) at their landmark's estimate, through the

@@ -46,13 +46,14 @@ def kernel_groups(cameras: Sequence[RefractiveCamera]) -> list[list[int]]:
 
 
 def project_views_posed(cameras: Sequence[RefractiveCamera], points: np.ndarray, rotations: np.ndarray,
-                        centres: np.ndarray, offsets: np.ndarray, *,
-                        difference_step_m: float | None = None) -> ViewProjection:
+                        centres: np.ndarray, offsets: np.ndarray, *, difference_step_m: float | None = None,
+                        jacobian_of: np.ndarray | None = None) -> ViewProjection:
     """``x_flat`` of ``points`` (N, 3) through each view ``v`` of ``cameras`` (V) placed per point at
     ``rotations`` (N, V, 3, 3) (``R_rig_cam``), ``centres`` (N, V, 3) with the interface at ``offsets`` (N, V).
 
-    With ``difference_step_m`` also the Jacobians by forward differences of that step (as
-    :meth:`RefractiveCamera.project_posed`): the point sets stacked into the same calls."""
+    With ``difference_step_m`` also the Jacobians by forward differences of that step, the shifted point
+    sets stacked into the same calls; with ``jacobian_of`` (N,) bool only of those points (the others' are
+    NaN, and cost nothing)."""
     x = np.asarray(points, dtype=np.float64)
     n, nv = len(x), len(cameras)
     rot, cen = np.asarray(rotations, dtype=np.float64), np.asarray(centres, dtype=np.float64)
@@ -60,26 +61,35 @@ def project_views_posed(cameras: Sequence[RefractiveCamera], points: np.ndarray,
     if x.shape != (n, 3) or rot.shape != (n, nv, 3, 3) or cen.shape != (n, nv, 3) or off.shape != (n, nv):
         raise ValueError(f'project_views_posed: points (N, 3), rotations (N, {nv}, 3, 3), centres (N, {nv}, 3), '
                          f'offsets (N, {nv}), got {x.shape}, {rot.shape}, {cen.shape}, {off.shape}')
-    sets = [x]
+    rows = np.arange(n)
     if difference_step_m is not None:
         step = float(difference_step_m)
         if not (np.isfinite(step) and step > 0.0):
             raise ValueError(f'difference_step_m must be a positive number, got {difference_step_m!r}')
-        sets += [x + step * e for e in np.eye(3)]
-    s = len(sets)
-    pixels = np.full((s, n, nv, 2), np.nan)
-    valid = np.zeros((s, n, nv), bool)
+        sel = np.ones(n, bool) if jacobian_of is None else np.asarray(jacobian_of, dtype=bool)
+        if sel.shape != (n,):
+            raise ValueError(f'project_views_posed: jacobian_of must have shape ({n},), got {sel.shape}')
+        shifted = np.flatnonzero(sel)
+        rows = np.concatenate([rows] + [shifted] * 3)  # the point of each stacked row, and its poses
+        x = np.concatenate([x] + [x[shifted] + step * e for e in np.eye(3)])
+    pixels = np.full((len(rows), nv, 2), np.nan)
+    valid = np.zeros((len(rows), nv), bool)
     for g in kernel_groups(cameras):
+        # (rows, views of the group) flattened: each stacked point against each view's pose
         k = len(g)
-        # (S, N, k) flattened: each point set against each view's pose of the group
-        xs = np.broadcast_to(np.stack(sets)[:, :, None], (s, n, k, 3)).reshape(-1, 3)
-        tile = (lambda a: np.broadcast_to(a[:, g], (s,) + a[:, g].shape).reshape((-1,) + a.shape[2:]))
-        m, ok = cameras[g[0]].project_normalized_posed(xs, tile(rot), tile(cen), tile(off))
-        m, ok = m.reshape(s, n, k, 2), ok.reshape(s, n, k)
+        m, ok = cameras[g[0]].project_normalized_posed(
+            np.repeat(x, k, axis=0), rot[rows][:, g].reshape(-1, 3, 3), cen[rows][:, g].reshape(-1, 3),
+            off[rows][:, g].reshape(-1))
+        m, ok = m.reshape(len(rows), k, 2), ok.reshape(len(rows), k)
         for j, v in enumerate(g):
-            pixels[:, :, v] = cameras[v].lens.normalized_to_pixel(m[:, :, j])
-            valid[:, :, v] = ok[:, :, j]
-    if s == 1:
-        return ViewProjection(pixels[0], valid[0])
-    jac = np.stack([(pixels[a] - pixels[0]) / step for a in (1, 2, 3)], axis=-1)
-    return ViewProjection(pixels[0], valid[0], np.where(valid.all(axis=0)[..., None, None], jac, np.nan))
+            pixels[:, v] = cameras[v].lens.normalized_to_pixel(m[:, j])
+            valid[:, v] = ok[:, j]
+    if difference_step_m is None:
+        return ViewProjection(pixels, valid)
+    nk = len(shifted)
+    base, part = pixels[shifted], [slice(n + a * nk, n + (a + 1) * nk) for a in range(3)]
+    d = np.stack([(pixels[q] - base) / step for q in part], axis=-1)
+    good = valid[shifted] & np.stack([valid[q] for q in part]).all(axis=0)
+    jac = np.full((n, nv, 2, 3), np.nan)
+    jac[shifted] = np.where(good[..., None, None], d, np.nan)
+    return ViewProjection(pixels[:n], valid[:n], jac)

@@ -342,23 +342,14 @@ class RefractiveCamera(ValueEquality):
         ``centres`` (N, 3) with the interface at ``offsets`` (N,) (:meth:`project_normalized_posed`).
 
         With ``difference_step_m`` also the Jacobian (N, 2, 3) by forward differences of that step,
-        the four point sets projected in one call (as :meth:`project`)."""
-        x = np.asarray(points, dtype=np.float64)
-        if difference_step_m is None:
-            m, valid = self.project_normalized_posed(x, rotations, centres, offsets)
-            pixels = self.lens.normalized_to_pixel(m)
-            return Projection(pixels, valid, self._in_image(pixels, valid))
-        step = float(difference_step_m)
-        if not (np.isfinite(step) and step > 0.0):
-            raise ValueError(f'difference_step_m must be a positive number, got {difference_step_m!r}')
-        stacked = np.concatenate([x, x + [step, 0.0, 0.0], x + [0.0, step, 0.0], x + [0.0, 0.0, step]])
-        four = (lambda a: np.concatenate([np.asarray(a, dtype=np.float64)] * 4))
-        m, ok = self.project_normalized_posed(stacked, four(rotations), four(centres), four(offsets))
-        px = self.lens.normalized_to_pixel(m).reshape(4, len(x), 2)
-        ok = ok.reshape(4, len(x))
-        jac = np.stack([(px[k] - px[0]) / step for k in (1, 2, 3)], axis=-1)
-        jac = np.where(ok.all(axis=0)[:, None, None], jac, np.nan)
-        return Projection(px[0], ok[0], self._in_image(px[0], ok[0]), jac)
+        the four point sets projected in one call (``posed_views.project_views_posed`` of this one view)."""
+        from .posed_views import project_views_posed  # it builds on this class
+        one = (lambda arr: np.asarray(arr, dtype=np.float64)[:, None])
+        out = project_views_posed([self], np.asarray(points, dtype=np.float64), one(rotations), one(centres),
+                                  one(offsets), difference_step_m=difference_step_m)
+        pixels, valid = out.pixels[:, 0], out.valid[:, 0]
+        jac = None if out.jacobian is None else out.jacobian[:, 0]
+        return Projection(pixels, valid, self._in_image(pixels, valid), jac)
 
     def _project_differenced(self, x: np.ndarray, step: float) -> Projection:
         if not (np.isfinite(step) and step > 0.0):
