@@ -211,9 +211,10 @@ class Scorer:
 
 # ------------------------------------------------------------------ replay
 def replay_scored(bag: Path, params: Path, truth: GroundTruth, *, frames: int,
-                  on_frame=None) -> tuple[list[FrameScore], Scorer]:  # type: ignore[no-untyped-def]
+                  on_frame=None, on_estimate=None) -> tuple[list[FrameScore], Scorer]:  # type: ignore[no-untyped-def]
     """Every frame of ``bag`` through one ``Pipeline``, timed, then scored (module docstring).
-    ``on_frame(k, score, scorer)`` is called after each scored frame (CRLB snapshots)."""
+    ``on_frame(k, score, scorer)`` is called after each scored frame (CRLB snapshots), ``on_estimate(k, est)``
+    with the frame's ``FrameEstimates``."""
     settings = load_settings(params)
     rig, pairing = settings.rig, settings.pairing
     scorer = Scorer(truth)
@@ -237,6 +238,8 @@ def replay_scored(bag: Path, params: Path, truth: GroundTruth, *, frames: int,
                 scores.append(score)
                 if on_frame is not None:
                     on_frame(k, score, scorer)
+                if on_estimate is not None:
+                    on_estimate(k, est)
                 bar.update()
     return scores, scorer
 

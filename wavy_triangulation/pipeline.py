@@ -27,7 +27,7 @@ on a bad frame.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -40,6 +40,7 @@ from .estimation.track_accumulator import BATCH_COLUMNS, AccumulatorConfig, Trac
 from .estimation.world_accumulator import WorldTrackAccumulator
 from .estimation.landmark_table import LandmarkCounts, LandmarkParams, LandmarkTable
 from .estimation.reassociation import ReassociationParams, innovation_d2, reassociate
+from .estimation.online_distortion import DistortionStatistics, OnlineDistortion, OnlineDistortionParams
 from .estimation.shared_distortion import SharedDistortion, SharedDistortionParams
 from .estimation.track_estimate import EstimateStatus
 from .geometry import LensModel
@@ -88,6 +89,10 @@ class PipelineParams:
     local_radius_px: float = 60.0   # the tracks this near predict a lost point's distortion now (local_distortion)
     # each frame's distortion shared by a whole view, removed before accumulating (shared_distortion)
     shared: SharedDistortionParams = field(default_factory=SharedDistortionParams)
+    # Sigma_x and the lag-1 followed online (estimation.online_distortion); the settings' distortion.online,
+    # distortion.forgetting
+    online: OnlineDistortionParams = field(default_factory=lambda: OnlineDistortionParams(
+        enabled=default('distortion.online'), forgetting_s=default('distortion.forgetting')))
 
     def __post_init__(self) -> None:
         for name in ('min_frames', 'redetect_misses'):
@@ -132,6 +137,7 @@ class FrameEstimates:
     skipped: bool = False   # the frame was dropped (duplicate or out-of-order stamp): nothing to publish
     landmarks: LandmarkCounts = field(default_factory=LandmarkCounts)
     pose: RigPose | None = None  # the rig's pose in the world used for this frame (a pose source; its first camera's)
+    distortion: DistortionStatistics | None = None  # the distortion statistics in use after this frame (online)
 
     @classmethod
     def empty(cls, stamp_ns: int, problems: list[str] | None = None) -> 'FrameEstimates':
@@ -224,6 +230,10 @@ class Pipeline:
         self._epoch: int | None = None  # the pose source's discontinuity count the landmarks were made in
         self._posed_stamp: int | None = None  # the frame whose world cameras the estimators hold
         self._pose: RigPose | None = None  # the rig's pose of the frame in hand (a moving rig)
+        self.online = OnlineDistortion(np.stack([m.covariance for m in self.models]), params.accumulator.lag1,
+                                       params.online) if params.online.enabled else None
+        self._in_use = self.online.current if self.online is not None else None  # what the estimators weigh with
+        self._residuals: tuple[int, np.ndarray, np.ndarray] | None = None  # (stamp, landmarks, their residuals)
 
     def reset(self) -> None:
         """Forget every track and landmark (the cameras are kept)."""
@@ -295,6 +305,8 @@ class Pipeline:
             first_id = self.front_end.next_id
         self._moving, self._base, self._posed_stamp = moving, [cams[n] for n in names], None
         self.front_end = FrontEnd(self._base, self.models, self.params.front_end, first_id=first_id)
+        if self._in_use is not None:  # the statistics learnt so far are the sea's, not the cameras'
+            self.front_end.set_distortion(self.models, float(np.mean(self._in_use.lag1)))
         self.accumulator = self._new_accumulator(self.front_end.cameras)
         self.landmarks.reset()  # their statistics were in the old cameras' pixels
         self.shared.reset()
@@ -302,6 +314,41 @@ class Pipeline:
         self._scales = None
         self._lenses, self._surface = lenses, surface
         return True
+
+    def _learn_distortion(self, landmarks: np.ndarray, pixels: np.ndarray, stamp: int, problems: list[str]) -> None:
+        """Add this frame's residuals ``x - x_flat(A_hat)`` of the mature ``landmarks`` (N,) at ``pixels``
+        (N, V, 2, as tracked: the raw distortion is what Sigma_x describes) to the online statistics, and give
+        the estimators the new ones once they differ from those in use (``online_distortion``)."""
+        online, acc = self.online, self.accumulator
+        assert online is not None and acc is not None
+        last, self._residuals = self._residuals, None
+        rows = self.landmarks.frames_of(landmarks) >= online.params.min_frames
+        mature = landmarks[rows]
+        if not len(mature):
+            return
+        resid = pixels[rows] - acc.predicted_pixels(mature)
+        self._residuals = (stamp, mature, resid)
+        if last is None or stamp <= last[0]:
+            return
+        prev = np.full(resid.shape, np.nan)
+        hit = np.isin(mature, last[1])
+        if hit.any():
+            order = np.argsort(last[1])
+            prev[hit] = last[2][order[np.searchsorted(last[1], mature[hit], sorter=order)]]
+        stats, lines = online.update(resid, acc.absorbed(mature), prev, (stamp - last[0]) / 1e9)
+        problems += [f'distortion: {line}' for line in lines]
+        assert self._in_use is not None
+        if stats.differs(self._in_use, online.params.tolerance):
+            self._use(stats)
+
+    def _use(self, stats: DistortionStatistics) -> None:
+        """The front end, the accumulator and re-detection weigh with ``stats`` from now on."""
+        self.models = [replace(m, covariance=stats.covariance[v]) for v, m in enumerate(self.models)]
+        self._in_use = stats
+        if self.front_end is not None:
+            self.front_end.set_distortion(self.models, float(np.mean(stats.lag1)))
+        if self.accumulator is not None:
+            self.accumulator.set_models(self.models)
 
     def _new_accumulator(self, cameras: list[RefractiveCamera]) -> TrackAccumulator:
         kind = WorldTrackAccumulator if self._moving else TrackAccumulator
@@ -640,6 +687,8 @@ class Pipeline:
         est = self._process(frame, lookahead)
         if frame.poses:
             est.pose = frame.poses[0]
+        if self.online is not None:
+            est.distortion = self.online.current
         return est
 
     def _process(self, frame: StereoFrame, lookahead: StereoFrame | None) -> FrameEstimates:
@@ -704,6 +753,8 @@ class Pipeline:
             fe.set_estimates(track_ids, batch.points, self.accumulator.predicted_pixels(lm))
             self.landmarks.measured(lm, stamp, fe.templates, fe.template_views)
             self._take_looks(images, lm, pixels)
+            if self.online is not None:
+                self._learn_distortion(lm, pixels, stamp, problems)
         evicted = self.landmarks.expire(stamp, reassociable_frames=self.params.redetect_min_frames)
         if len(evicted):
             self.accumulator.drop(evicted.tolist())

@@ -46,7 +46,7 @@ from ..bag.stereo_frames import stereo_frames
 from ..bag.writer import BagWriter
 from ..errors import InputError, ParameterError, WavyError
 from ..frames import InputReport, compressed_topic
-from ..outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics
+from ..outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics, distortion_diagnostics
 from ..outputs.topics import DIAGNOSTICS, INPUT_BAG_KEY, PARAMS_KEY
 from ..pipeline import FrameEstimates, Pipeline
 from ..prefetch import prefetch
@@ -211,7 +211,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
                     if not est.skipped:  # a dropped duplicate / older stamp: nothing to publish
                         tally.measured += est.measured
                         tally.published += len(est)
-                        _write_frame(out, est, encoder)
+                        _write_frame(out, est, encoder, [c.name for c in rig.cameras])
                     out.flush()  # a killed replay leaves everything up to this frame readable
                     bar.update()
                     if broken is not None:
@@ -262,8 +262,9 @@ def output_encoder(settings: Settings) -> OutputEncoder:
                          world_frame_id=settings.pose.world_frame_id if settings.pose is not None else None)
 
 
-def _write_frame(out: BagWriter, est: FrameEstimates, encoder: OutputEncoder) -> None:
-    """A frame's outputs into the bag: the bytes the node publishes, under the topics' bag names."""
+def _write_frame(out: BagWriter, est: FrameEstimates, encoder: OutputEncoder, cameras: list[str]) -> None:
+    """A frame's outputs into the bag: the bytes the node publishes, under the topics' bag names (and the
+    distortion statistics in use, ``cameras`` the views' names)."""
     stamp = est.stamp_ns
     for topic, data in encoder.frame(est).items():
         out.write_serialized(topic.bag_name, stamp, topic.msgtype, data)
@@ -273,3 +274,6 @@ def _write_frame(out: BagWriter, est: FrameEstimates, encoder: OutputEncoder) ->
         hardware_id='wavy_triangulation',
         values={'tracks_alive': est.tracks_alive, 'points_published': len(est), **est.landmarks.as_values(),
                 **{f'{k}_ms': f'{v:.2f}' for k, v in est.timings_ms.items()}}))
+    if est.distortion is not None:
+        out.write_serialized(DIAGNOSTICS.bag_name, stamp, DIAGNOSTICS.msgtype, distortion_diagnostics(
+            est.distortion, stamp_ns=stamp, cameras=cameras))

@@ -179,22 +179,42 @@ class TrackAccumulator:
         self.models = list(models)
         self.config = config
         self._mixture = any(m.kind is DistortionKind.MIXTURE and m.alpha < 1.0 for m in models)
-        self._precision = np.stack([m.precision for m in models])
-        self._tail = np.stack([m.tail_precision for m in models])
-        self._inv_chol = np.stack([np.linalg.inv(np.linalg.cholesky(m.covariance)) for m in models])
+        self._weigh(models)
         self._threshold = uncertainty_threshold(config.tau)
         self._rows: dict[int, int] = {}
         self._sorted_ids = np.zeros(0, dtype=np.int64)
         self._sorted_rows = np.zeros(0, dtype=np.int64)
         self._free: list[int] = []
         self._prior = ar1_autocorrelation(config.lag1, config.window - 1)
-        self._cross = self._cross_view_weights(config.cross_view)
         self._rho = self._prior.copy()
         self._correlation: CorrelationEstimate | None = None
         self._updates = 0
         self._state = ColumnTable(STATE_COLUMNS + self.EXTRA_COLUMNS,
                                   sizes={'views': len(self.cameras), 'window': config.window})
         self._allocate(config.capacity)
+
+    def _weigh(self, models: Sequence[DistortionModel]) -> None:
+        """The per-view weights of ``models``: precisions (core, tail), whitening, cross-view terms."""
+        self.models = list(models)
+        self._precision = np.stack([m.precision for m in models])
+        self._tail = np.stack([m.tail_precision for m in models])
+        self._inv_chol = np.stack([np.linalg.inv(np.linalg.cholesky(m.covariance)) for m in models])
+        self._cross = self._cross_view_weights(self.config.cross_view)
+
+    def set_models(self, models: Sequence[DistortionModel]) -> None:
+        """The distortion statistics changed (``online_distortion``): weigh the frames still in the window
+        with ``models`` from now on; the frames already folded keep the weights of their own time.
+
+        That is the likelihood of a sea whose statistics change: each frame with its own ``Sigma_x``
+        (re-weighting old calm frames with today's rough statistics would throw their information
+        away, and old rough frames with today's calm ones would overstate it). The window's frames are
+        the recent ones, whose statistics are still being learnt (``window`` frames, ~1 s), so they take
+        the newest estimate, also the first frames of a landmark born while the estimate settles."""
+        if len(models) != len(self.cameras) or any(m.kind is not o.kind or m.alpha != o.alpha
+                                                   or m.tail_scale != o.tail_scale
+                                                   for m, o in zip(models, self.models)):
+            raise ValueError('set_models: one model per view, of the same kind, alpha and tail as before')
+        self._weigh(models)
 
     # ------------------------------------------------------------ storage
     def _allocate(self, capacity: int) -> None:
@@ -288,7 +308,7 @@ class TrackAccumulator:
         leaving = self._state.ring[rows, slot]  # (M, V, 2) frame that drops out of the window
         self._state.ring[rows, slot] = px
         self._state.frames[rows] += ok.any(axis=1)
-        self._fold(rows, px if not self._mixture else leaving, mixture_fold=self._mixture)
+        self._fold(rows, leaving, mixture_fold=self._mixture)
         self._solve(rows)
         self._updates += 1
         if self.config.correct_correlation and self._correlation_due():
@@ -319,11 +339,12 @@ class TrackAccumulator:
         st = self._state
         base = QuadraticStats(st.stats_A[rows].copy(), st.stats_b[rows].copy(), st.stats_c[rows].copy(),
                               st.stats_n[rows].copy())
-        if not self._mixture:
-            return base
         ring = self._state.ring[rows]  # (M, K, V, 2)
-        g = self._core_weights(self._predicted_flat(rows)[:, None], ring)
-        win = QuadraticStats.from_mixture(ring, g, self._precision, self._tail)
+        if self._mixture:
+            g = self._core_weights(self._predicted_flat(rows)[:, None], ring)
+            win = QuadraticStats.from_mixture(ring, g, self._precision, self._tail)
+        else:
+            win = QuadraticStats.from_pixels(ring, self._precision)
         return QuadraticStats(base.A + win.A, base.b + win.b, base.c + win.c, base.n + win.n)
 
     def _predicted_flat(self, rows: np.ndarray) -> np.ndarray:
@@ -357,8 +378,7 @@ class TrackAccumulator:
     def _solve(self, rows: np.ndarray) -> None:
         st = self._state
         fresh = ~np.isfinite(st.points[rows]).all(axis=1)
-        seen = (st.stats_n[rows] > 0).sum(axis=1) if not self._mixture else \
-            np.isfinite(st.ring[rows]).all(axis=-1).any(axis=1).sum(axis=1) + (st.stats_n[rows] > 0).sum(axis=1)
+        seen = np.isfinite(st.ring[rows]).all(axis=-1).any(axis=1).sum(axis=1) + (st.stats_n[rows] > 0).sum(axis=1)
         new = rows[fresh & (seen >= 2)]
         converged = np.ones(len(new), dtype=bool)
         if len(new):
@@ -525,6 +545,15 @@ class TrackAccumulator:
         flat = self._predicted_flat(rows)
         ok = self._state.lin_vis[rows] & np.isfinite(self._state.points[rows]).all(axis=1)[:, None]
         return np.where(ok[..., None], flat, np.nan)
+
+    def absorbed(self, track_ids: Sequence[int]) -> np.ndarray:
+        """``J C J^T`` (M, V, 2, 2) with ``C`` the inverse of the stacked frames' information (no
+        correlation or cross-view widening): the part of a frame's distortion its own fit absorbs, for
+        independent frames ``Cov(x - x_flat(A_hat)) = Sigma_x - J C J^T`` (``online_distortion``); 0 where
+        unknown."""
+        rows = self._rows_of(np.asarray(list(track_ids), dtype=np.int64), create=False)
+        jac, cov = self._state.lin_J[rows], np.nan_to_num(self._state.cov[rows])
+        return np.einsum('mvij,mjk,mvlk->mvil', jac, cov, jac)
 
     def prediction(self, track_ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         """Where the tracks' points should appear: ``x_flat`` (M, V, 2) of their estimates (as

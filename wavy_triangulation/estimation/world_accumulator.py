@@ -97,6 +97,16 @@ class WorldTrackAccumulator(TrackAccumulator):
         self._poses = self._pose_arrays(self.cameras)
         self._frame += 1
 
+    def set_models(self, models: Sequence[DistortionModel]) -> None:
+        """As :meth:`TrackAccumulator.set_models`; the window frames' terms ``J^T W J``, ``J^T W z`` are
+        weighed again with the new ``W`` (their linearisations kept: no projection)."""
+        super().set_models(models)
+        st = self._state
+        live = np.fromiter(self._rows.values(), dtype=np.int64, count=len(self._rows))
+        rows, slots = np.nonzero(np.isfinite(st.ring[live]).all(axis=-1).any(axis=-1))
+        if len(rows):
+            self._slot_terms(live[rows], slots)
+
     # ------------------------------------------------------ linearisations
     def _current_lin(self, rows: np.ndarray) -> None:
         """Linearise ``x_flat`` through the current cameras at the estimates of ``rows`` not yet done this

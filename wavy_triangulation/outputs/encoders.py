@@ -8,7 +8,8 @@ conversion of 200 markers costs ~50 ms).
 
 :class:`OutputEncoder` gives a frame's ``points``, ``boxes`` and ``track_pixels``, and its
 ``rig_pose`` (a geometry_msgs/PoseStamped in the world frame) when the frame used one;
-:func:`diagnostics` a DiagnosticArray of one status (the node's or the replay's).
+:func:`diagnostics` a DiagnosticArray of one status (the node's or the replay's);
+:func:`distortion_diagnostics` the one of the distortion statistics in use (both write it).
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from ..estimation.online_distortion import DistortionStatistics
 from ..frames.pose_buffer import RigPose
 from ..geometry.rotations import matrix_to_quaternion
 from ..settings.table import default
@@ -119,3 +121,28 @@ def diagnostics(*, stamp_ns: int, level: DiagnosticLevel, name: str, message: st
         values=[kv(key=str(k), value=_value_text(v)) for k, v in values.items()])
     msg = types[DIAGNOSTICS.msgtype](header=header(stamp_ns, ''), status=[status])
     return bytes(TYPESTORE.serialize_cdr(msg, DIAGNOSTICS.msgtype))
+
+
+DISTORTION_STATUS = 'wavy_triangulation: distortion'  # the status name readers (the report) look for
+
+
+def distortion_values(stats: DistortionStatistics, cameras: list[str]) -> dict[str, float]:
+    """Per camera: ``<camera>.sigma_x_px``, ``.sigma_y_px``, ``.xy_correlation``, ``.lag1``, ``.residuals``."""
+    sigma, xy = stats.sigma, stats.xy_correlation
+    values: dict[str, float] = {}
+    for v, name in enumerate(cameras):
+        values.update({f'{name}.sigma_x_px': float(sigma[v, 0]), f'{name}.sigma_y_px': float(sigma[v, 1]),
+                       f'{name}.xy_correlation': float(xy[v]), f'{name}.lag1': float(stats.lag1[v]),
+                       f'{name}.residuals': float(stats.residuals[v]) if len(stats.residuals) else 0.0})
+    return values
+
+
+def distortion_diagnostics(stats: DistortionStatistics, *, stamp_ns: int, cameras: list[str],
+                           hardware_id: str = 'wavy_triangulation') -> bytes:
+    """A DiagnosticArray with the status ``DISTORTION_STATUS``: each view's online Sigma_x (sigma x, y and
+    their correlation) and lag-1 (:func:`distortion_values`); WARN while a sudden change is followed."""
+    sudden = [name for name, flag in zip(cameras, stats.sudden) if flag]
+    level = DiagnosticLevel.WARN if sudden else DiagnosticLevel.OK
+    message = f'sudden change of the distortion in {", ".join(sudden)}: following it' if sudden else 'online'
+    return diagnostics(stamp_ns=stamp_ns, level=level, name=DISTORTION_STATUS, message=message,
+                       hardware_id=hardware_id, values=distortion_values(stats, cameras))

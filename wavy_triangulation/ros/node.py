@@ -55,7 +55,7 @@ from std_srvs.srv import Trigger
 from ..errors import ParameterError, WavyError
 from ..frames import FrameAssembler, InputProblem, StereoFrame, compressed_topic
 from ..frames.stamps import stamp_ns
-from ..outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics
+from ..outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics, distortion_diagnostics
 from ..outputs.topics import BOXES, DIAGNOSTICS, OUTPUT_TOPICS, POINTS, RIG_POSE, TRACK_PIXELS
 from ..pipeline import FrameEstimates, Pipeline
 from ..vision import birth_worker
@@ -464,9 +464,15 @@ class TriangulationNode(Node):
             level, message = DiagnosticLevel.WARN, ' and '.join(parts) + ' in the last period'
         else:
             level, message = DiagnosticLevel.OK, f'{values["rate_hz"]:.1f} Hz, {st.tracks_alive} tracks'
+        now = self.get_clock().now().nanoseconds
         self.output_pubs[DIAGNOSTICS].publish(diagnostics(
-            stamp_ns=self.get_clock().now().nanoseconds, level=level, name=f'{NODE_NAME}: triangulation',
+            stamp_ns=now, level=level, name=f'{NODE_NAME}: triangulation',
             message=message, hardware_id=self.output_frame_id, values=values))
+        online = self.pipeline.online  # its statistics are replaced whole each frame: this read is consistent
+        if online is not None:
+            self.output_pubs[DIAGNOSTICS].publish(distortion_diagnostics(
+                online.current, stamp_ns=now, cameras=[c.name for c in self.settings.rig.cameras],
+                hardware_id=self.output_frame_id))
 
     def destroy_node(self) -> None:
         """Stop the worker (the frame in hand is finished), close the pipeline, destroy the node."""

@@ -307,6 +307,8 @@ def settings_from_dotted(dotted: Mapping[str, Any]) -> Settings:
     pipeline = replace(base, min_frames=values['min_frames'],
                        front_end=replace(base.front_end, max_tracks=values['max_tracks'],
                                          lag1=values['distortion.lag1']),
+                       online=replace(base.online, enabled=values['distortion.online'],
+                                      forgetting_s=values['distortion.forgetting']),
                        time_jump_s=values['time_jump'], max_gap_s=values['max_frame_gap'],
                        landmarks=replace(base.landmarks, publish_lost_s=values['landmarks.publish_lost'],
                                          retain_s=values['landmarks.retain'],

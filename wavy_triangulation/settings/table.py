@@ -131,6 +131,11 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter('distortion.lag1', _P, _D, 0.7, "AR(1) lag-1 temporal autocorrelation of the distortion: the "
               "boxes' correlation correction starts from it until the tracks' own residuals inform it "
               '(learn-distortion measures it)', low=0.0, high=0.99),
+    Parameter('distortion.online', _P, _B, True, "estimate each view's Sigma_x and the lag-1 correlation online "
+              "from the landmarks' residuals (the cameras' distortion.covariance and distortion.lag1 are the "
+              'prior it starts from); false: keep them fixed'),
+    Parameter('distortion.forgetting', _P, _D, 2.0, 'forgetting time of the online distortion statistics: '
+              'frames older than this weigh 1/e', 's', 0.1, 600.0),
     Parameter('distortion.cross_view', _P, _DA, [0.0, 0.0], 'correlation of the distortion between the views '
               '(corresponding pixels, image x and y, each in (-1, 1)): the boxes account for it (learn-distortion '
               'measures it)', length=2),

@@ -37,7 +37,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -240,8 +240,7 @@ class FrontEnd:
         self.cameras, self.models, self.params = list(cameras), list(models), params
         self.matcher = matcher if matcher is not None else \
             StereoMatcher(cameras, np.stack([m.covariance for m in models[:2]]), params.matcher)
-        self._precision = np.stack([np.linalg.inv(m.covariance) for m in models])  # (V, 2, 2)
-        self._sigma_max = np.array([np.sqrt(np.linalg.eigvalsh(m.covariance).max()) for m in models])
+        self._weigh(models)
         self._lost_templates: tuple[np.ndarray, np.ndarray] | None = None  # (templates, their views)
         self._rescued = 0  # tracks of the last frame LK lost and the template search found (_rescue)
         self._checker = FrameChecker(len(cameras), params.frame_check)
@@ -257,6 +256,23 @@ class FrontEnd:
         if params.async_births and params.birth_worker == 'process':
             birth_worker.warm_up()
         self.reset()
+
+    def _weigh(self, models: Sequence[DistortionModel]) -> None:
+        self.models = list(models)
+        self._precision = np.stack([np.linalg.inv(m.covariance) for m in models])  # (V, 2, 2)
+        self._sigma_max = np.array([np.sqrt(np.linalg.eigvalsh(m.covariance).max()) for m in models])
+
+    def set_distortion(self, models: Sequence[DistortionModel], lag1: float) -> None:
+        """The distortion statistics changed (``estimation.online_distortion``): the gates (stereo check,
+        step and forward-backward limits, rescue window, the births' refractive gate) and the prediction's
+        lag-1 use ``models`` and ``lag1`` from the next frame on."""
+        if len(models) != len(self.cameras):
+            raise ValueError(f'set_distortion: {len(models)} models for {len(self.cameras)} views')
+        if not 0.0 <= lag1 < 1.0:
+            raise ValueError(f'set_distortion: lag1 must be in [0, 1), got {lag1!r}')
+        self._weigh(models)
+        self.params = replace(self.params, lag1=float(lag1))
+        self.matcher.gate = replace(self.matcher.gate, covariances=np.stack([m.covariance for m in models[:2]]))
 
     @property
     def ids(self) -> np.ndarray:

@@ -1,0 +1,239 @@
+"""Σ_x and the lag-1 temporal correlation of the distortion, estimated online from the landmarks.
+
+Alterman §3.1 and §5 learn ``Sigma_x`` (eq. 13) and the temporal correlation from a static scene
+beforehand; the sea changes within minutes, so here they are re-estimated every measured frame
+from the residuals ``r = x(t) - x_flat(A_hat)`` of the mature landmarks, per view:
+
+* **Robust.** Per frame and view, a scale from the median of the Mahalanobis distances
+  ``d^2 = r^T Sigma^-1 r`` under the current estimate (for ``d ~ N(0, s Sigma)`` in 2-D,
+  ``median(d^2) = 2 ln 2 s``), so the frame's cut-off is right whatever the current estimate's
+  scale; then the moments of the residuals inside ``d^2 / s < q`` (a mis-tracked point falls
+  outside), made consistent for the truncation: for a 2-D Gaussian
+  ``E[r r^T | d^2 < q] = Sigma P(chi2_4 < q) / P(chi2_2 < q)`` (the moments of a truncated
+  normal), so a frame's ``Sigma`` is ``sum_in (r r^T / kappa) / n_in``, ``kappa`` that ratio.
+  The long tail of the mixture (eq. 40) mostly falls outside the cut-off: what is estimated is the
+  core covariance, the mixture's ``Sigma_x``.
+* **Corrected for what the estimate absorbs.** The residual of a frame that is part of the fit is
+  short of the distortion by the fit's own error: ``Cov(r) = Sigma - J C J^T`` (``C`` the
+  covariance of the point, ``J`` the Jacobian of ``x_flat``; exact for independent frames, since
+  ``Cov(e_t, J (A_hat - X)) = J C J^T``), so ``J C J^T`` is added back per residual. Only landmarks
+  with ``min_frames`` frames are used, where this is a few percent.
+* **Pooled with forgetting.** The frames' sums are pooled over landmarks and decay by
+  ``exp(-dt / forgetting_s)``, so the estimate follows a changing sea; a frame whose short-term
+  scale departs from the estimate by more than ``sudden_ratio`` (a boat wake) is a sudden change:
+  reported once, and the memory is shortened to ``sudden_window_s`` until the estimate has caught up.
+* **The parameter file's value is the prior**, worth ``prior_samples`` residuals of a first frame
+  (they decay like any frame's): it is the estimate until the landmarks are mature, and it is soon
+  outweighed; a prior that never decayed would bias the estimate by its weight for good.
+
+The lag-1 correlation per view is pooled likewise from the products of a landmark's whitened
+residuals in consecutive frames, ``rho_1 = sum r_t . r_{t-1} / sum |r|^2`` (the AR(1) of eq. 13's
+distortion in time, Alterman §5), with the same absorbed part added to both sums.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# the median of a chi-square with 2 degrees of freedom: 2 ln 2
+_MEDIAN_CHI2_2 = 2.0 * math.log(2.0)
+
+
+def _chi2_2_cdf(q: float) -> float:
+    return 1.0 - math.exp(-0.5 * q)
+
+
+def _chi2_4_cdf(q: float) -> float:
+    return 1.0 - math.exp(-0.5 * q) * (1.0 + 0.5 * q)
+
+
+@dataclass(frozen=True)
+class OnlineDistortionParams:
+    """Settings of :class:`OnlineDistortion` (validated on construction).
+
+    ``forgetting_s``: time constant of the exponential forgetting (s); ``min_frames``: landmarks with at
+    least this many frames give residuals; ``prior_samples``: the prior's weight in residuals (decaying);
+    ``cutoff``: the ``d^2`` cut-off (chi-square, 2 dof: 9.21 is its 0.99 quantile); ``min_residuals``:
+    fewest residuals of a view in a frame for that frame to count; ``sudden_ratio``: a frame's scale
+    (standard deviation) this many times the estimate's, or its inverse, is a sudden change;
+    ``sudden_window_s``: the forgetting time while one is being followed; ``tolerance``: the relative
+    change of a standard deviation (or the absolute change of a correlation) beyond which the
+    estimators are given the new statistics (:meth:`DistortionStatistics.differs`)."""
+
+    enabled: bool = True
+    forgetting_s: float = 2.0
+    min_frames: int = 10
+    prior_samples: float = 200.0
+    cutoff: float = 9.21
+    min_residuals: int = 12
+    sudden_ratio: float = 1.5
+    sudden_window_s: float = 0.3
+    tolerance: float = 0.03
+
+    def __post_init__(self) -> None:
+        for name in ('forgetting_s', 'prior_samples', 'cutoff', 'sudden_window_s', 'tolerance'):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f'OnlineDistortionParams.{name} must be a finite number > 0, got {value!r}')
+        if not self.sudden_ratio > 1.0:
+            raise ValueError(f'OnlineDistortionParams.sudden_ratio must be > 1, got {self.sudden_ratio!r}')
+        for name in ('min_frames', 'min_residuals'):
+            if int(getattr(self, name)) < 2:
+                raise ValueError(f'OnlineDistortionParams.{name} must be >= 2, got {getattr(self, name)!r}')
+
+
+@dataclass(frozen=True, eq=False)
+class DistortionStatistics:
+    """The distortion statistics of every view at one frame.
+
+    ``covariance`` (V, 2, 2) px^2; ``lag1`` (V,) the lag-1 temporal correlation; ``residuals`` (V,) the
+    residuals the estimate rests on (after forgetting; 0: the prior alone); ``sudden`` (V,) a sudden
+    change is being followed in that view."""
+
+    covariance: np.ndarray
+    lag1: np.ndarray
+    residuals: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sudden: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """Standard deviations (V, 2) px along image x and y."""
+        return np.sqrt(np.einsum('vii->vi', self.covariance))
+
+    @property
+    def xy_correlation(self) -> np.ndarray:
+        """Correlation (V,) of a view's x and y distortion."""
+        s = self.sigma
+        return self.covariance[:, 0, 1] / (s[:, 0] * s[:, 1])
+
+    def differs(self, other: 'DistortionStatistics', tolerance: float) -> bool:
+        """Whether the standard deviations differ by more than ``tolerance`` (relative), or the x-y or
+        lag-1 correlations by more than ``tolerance`` (absolute)."""
+        rel = np.abs(self.sigma / other.sigma - 1.0)
+        return bool((rel > tolerance).any() or (np.abs(self.xy_correlation - other.xy_correlation) > tolerance).any()
+                    or (np.abs(self.lag1 - other.lag1) > tolerance).any())
+
+
+class OnlineDistortion:
+    """The running estimate of every view's distortion statistics (module docstring).
+
+    ``prior`` (V, 2, 2): the parameter file's ``Sigma_x`` per view; ``prior_lag1``: its lag-1."""
+
+    def __init__(self, prior: np.ndarray, prior_lag1: float,
+                 params: OnlineDistortionParams = OnlineDistortionParams()) -> None:
+        cov = np.asarray(prior, dtype=np.float64)
+        if cov.ndim != 3 or cov.shape[1:] != (2, 2) or not np.isfinite(cov).all() \
+                or (np.linalg.eigvalsh(cov)[:, 0] <= 0).any():
+            raise ValueError(f'OnlineDistortion: prior must be (V, 2, 2) positive definite, got shape {cov.shape}')
+        if not 0.0 <= prior_lag1 < 1.0:
+            raise ValueError(f'OnlineDistortion: prior_lag1 must be in [0, 1), got {prior_lag1!r}')
+        self.params = params
+        self._prior = cov.copy()
+        self._prior_lag1 = float(prior_lag1)
+        q = params.cutoff
+        self._kappa = _chi2_4_cdf(q) / _chi2_2_cdf(q)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the prior (a new sea, a new rig)."""
+        views, w = len(self._prior), self.params.prior_samples
+        # the prior enters as w residuals of its own, decaying with the data like an early frame's
+        self._sum = w * self._prior.copy()   # decayed sums of r r^T / kappa + J C J^T over the residuals in
+        self._count = np.full(views, w)      # ... and their number
+        self._lag_num = np.full(views, w * self._prior_lag1)  # ... of whitened r_t . r_{t-1} (+ absorbed)
+        self._lag_den = np.full(views, w)    # ... and of |r|^2 (+ absorbed), per axis
+        self._short = np.ones(views)         # short-term variance ratio of the frames to the estimate
+        self._sudden = np.zeros(views, bool)
+        self._since = np.zeros(views)        # time a sudden change has been followed (s)
+        self._current = self._statistics()
+
+    @property
+    def current(self) -> DistortionStatistics:
+        """The statistics as of the last :meth:`update`."""
+        return self._current
+
+    def _statistics(self) -> DistortionStatistics:
+        cov = self._sum / self._count[:, None, None]
+        lag1 = self._lag_num / self._lag_den
+        return DistortionStatistics(covariance=cov, lag1=np.clip(lag1, 0.0, 0.95), residuals=self._count.copy(),
+                                    sudden=self._sudden.copy())
+
+    def update(self, residuals: np.ndarray, absorbed: np.ndarray, previous: np.ndarray, dt_s: float
+               ) -> tuple[DistortionStatistics, list[str]]:
+        """Add one measured frame and return the statistics and the lines of any sudden change.
+
+        Args:
+            residuals: (N, V, 2) ``x - x_flat(A_hat)`` of the mature landmarks (px; NaN: no pixel).
+            absorbed: (N, V, 2, 2) ``J C J^T``, the part of the distortion the estimate absorbs (px^2).
+            previous: (N, V, 2) the same landmarks' residuals in the previous measured frame (NaN: none).
+            dt_s: time since the previous measured frame (s), > 0.
+        """
+        r = np.asarray(residuals, dtype=np.float64)
+        views = len(self._prior)
+        if r.ndim != 3 or r.shape[1:] != (views, 2):
+            raise ValueError(f'residuals must have shape (N, {views}, 2), got {r.shape}')
+        a = np.broadcast_to(np.asarray(absorbed, dtype=np.float64), r.shape + (2,))
+        prev = np.broadcast_to(np.asarray(previous, dtype=np.float64), r.shape)
+        if not (math.isfinite(dt_s) and dt_s > 0):
+            raise ValueError(f'dt_s must be a finite time > 0, got {dt_s!r}')
+        lines: list[str] = []
+        for v in range(views):
+            line = self._update_view(v, r[:, v], a[:, v], prev[:, v], dt_s)
+            if line:
+                lines.append(line)
+        self._current = self._statistics()
+        return self._current, lines
+
+    def _update_view(self, v: int, r: np.ndarray, a: np.ndarray, prev: np.ndarray, dt_s: float) -> str | None:
+        p = self.params
+        ok = np.isfinite(r).all(axis=1) & np.isfinite(a).all(axis=(1, 2))
+        if ok.sum() < p.min_residuals:
+            return None
+        r, a, prev = r[ok], a[ok], prev[ok]
+        cov = self._current.covariance[v]
+        prec = np.linalg.inv(cov)
+        d2 = np.einsum('ni,ij,nj->n', r, prec, r)
+        scale = float(np.median(d2)) / _MEDIAN_CHI2_2  # this frame's variance over the estimate's
+        inside = d2 < p.cutoff * max(scale, 1e-12)
+        n_in = int(inside.sum())
+        if n_in < p.min_residuals:
+            return None
+        line = None
+        # a sudden change: the short-term scale (over sudden_window_s) leaves the estimate's band
+        short = math.exp(-dt_s / p.sudden_window_s)
+        self._short[v] = short * self._short[v] + (1.0 - short) * scale
+        band = p.sudden_ratio ** 2
+        if not self._sudden[v] and not 1.0 / band < self._short[v] < band:
+            self._sudden[v], self._since[v] = True, 0.0
+            # what was learnt before the change weighs as one short memory's worth, not forgetting_s's
+            cut = min(1.0, n_in * p.sudden_window_s / dt_s / self._count[v])
+            self._sum[v] *= cut
+            self._count[v] *= cut
+            self._lag_num[v] *= cut
+            self._lag_den[v] *= cut
+            line = (f'view {v}: the distortion changed suddenly (sigma x{math.sqrt(self._short[v]):.2f} within '
+                    f'{p.sudden_window_s:g} s; e.g. a wake): following it')
+        elif self._sudden[v]:
+            # followed for three short memories (the frames before the change then weigh < 5 %) and caught up
+            self._since[v] += dt_s
+            if self._since[v] >= 3.0 * p.sudden_window_s and abs(math.log(self._short[v])) < math.log(
+                    1.0 + 2.0 * p.tolerance):
+                self._sudden[v] = False
+        tau = p.sudden_window_s if self._sudden[v] else p.forgetting_s
+        keep = math.exp(-dt_s / tau)
+        ri, ai = r[inside], a[inside]
+        frame_sum = np.einsum('ni,nj->ij', ri, ri) / self._kappa + ai.sum(axis=0)
+        self._sum[v] = keep * self._sum[v] + frame_sum
+        self._count[v] = keep * self._count[v] + n_in
+        # lag-1 of the whitened residuals in consecutive frames, both inside the cut-off
+        chol = np.linalg.inv(np.linalg.cholesky(cov))
+        both = inside & np.isfinite(prev).all(axis=1)
+        both[both] &= np.einsum('ni,ij,nj->n', prev[both], prec, prev[both]) < p.cutoff * max(scale, 1e-12)
+        wa = 0.5 * np.einsum('ij,nij->n', prec, a[both])  # absorbed share per axis, whitened
+        wr, wp = r[both] @ chol.T, prev[both] @ chol.T
+        self._lag_num[v] = keep * self._lag_num[v] + float(0.5 * np.einsum('ni,ni->n', wr, wp).sum() + wa.sum())
+        self._lag_den[v] = keep * self._lag_den[v] + float(
+            0.25 * (np.einsum('ni,ni->n', wr, wr) + np.einsum('ni,ni->n', wp, wp)).sum() + wa.sum())
+        return line
