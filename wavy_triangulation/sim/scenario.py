@@ -22,6 +22,8 @@ Layout (all lengths in metres, angles in degrees)::
       peak_to_peak: 0.02
       seed: 1
       ripples: [[0.002, 0.08, 0.0, 0.0]]   # lab mode: amplitude, wavelength, direction (deg), phase
+      ramp: {start_s: 0.0, duration_s: 20.0, factor: 4.0}   # optional (spectral, lab): the elevation times
+                               # a(t) = 1 + (factor - 1) clip((t - start_s) / duration_s, 0, 1) (sim/wave_ramp.py)
     targets:
       - {center: [0.0, 0.0, 1.45], size: [1.2, 0.9], texture: grace_hopper.jpg}   # or 'checkerboard 10x8', 'noise 7'
       # optional rpy: [roll, pitch, yaw] (degrees): the board turned by Rz(yaw) Ry(pitch) Rx(roll)
@@ -125,15 +127,13 @@ def held_still(scenario: Scenario) -> Scenario:
 
 
 def sample_points(scenario: Scenario, per_side: int, frame: int = 0) -> np.ndarray:
-    """A ``per_side`` x ``per_side`` grid on each target of frame ``frame`` (inner 80 %), (P, 3)."""
-    pts = []
+    """A ``per_side`` x ``per_side`` grid on each target of frame ``frame`` (inner 80 %), (P, 3): per target
+    ``center + 0.8 (a w u + b h v)`` for ``a``, ``b`` in ``(k + 0.5) / per_side - 0.5`` (``a`` the slower index)."""
     grid = (np.arange(per_side) + 0.5) / per_side - 0.5
-    for target in scenario.scene_at(frame).targets:
-        for a in grid:
-            for b in grid:  # a handful of points per target
-                offset = a * target.size[0] * target.u_axis + b * target.size[1] * target.v_axis
-                pts.append(target.center + 0.8 * offset)
-    return np.array(pts)
+    a, b = (g.reshape(-1, 1) for g in np.meshgrid(grid, grid, indexing='ij'))
+    pts = [target.center + 0.8 * (a * target.size[0] * target.u_axis + b * target.size[1] * target.v_axis)
+           for target in scenario.scene_at(frame).targets]
+    return np.concatenate(pts) if pts else np.empty((0, 3))
 
 
 def _number(spec: Mapping[str, Any], key: str, where: str, default: float | None = None) -> float:
@@ -183,6 +183,20 @@ def _cameras(rig: Mapping[str, Any]) -> tuple[RefractiveCamera, ...]:
 
 
 def _surface(waves: Mapping[str, Any]) -> HeightField:
+    """The scenario's water surface: its waves (:func:`_waves`), ramped in time by ``waves.ramp`` if given
+    (``wave_ramp``: ``eta_r = a(t) eta``); without a ramp, the very surface of the waves."""
+    if not isinstance(waves, Mapping) or 'ramp' not in waves:
+        return _waves(waves)
+    from .wave_ramp import RampedSurface, ramp_from_spec
+
+    ramp = ramp_from_spec(waves['ramp'])
+    base = _waves({k: v for k, v in waves.items() if k != 'ramp'})
+    if isinstance(base, FlatSurface):
+        raise InputError('scenario waves.ramp needs waves to ramp: mode flat has none (drop the ramp)')
+    return RampedSurface(base, ramp)
+
+
+def _waves(waves: Mapping[str, Any]) -> HeightField:
     mode = waves.get('mode', 'spectral')
     if mode == 'flat':
         return FlatSurface()
@@ -200,7 +214,7 @@ def _surface(waves: Mapping[str, Any]) -> HeightField:
             'wind_direction')
     unknown = sorted(set(waves) - set(keys) - {'mode'})
     if unknown:
-        raise InputError(f'scenario waves has unknown keys {unknown} (known: mode, {", ".join(keys)})')
+        raise InputError(f'scenario waves has unknown keys {unknown} (known: mode, {", ".join(keys)}, ramp)')
     params = {k: waves[k] for k in keys if k in waves}
     if 'wind_direction' in params:  # degrees in the file, like every other scenario angle
         params['wind_direction'] = np.radians(float(params['wind_direction']))

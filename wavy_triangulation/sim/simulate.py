@@ -11,7 +11,9 @@ those of the frame time in every view). The ground-truth sidecar ``ground_truth.
 directory holds the rig, the waves, and for a grid of sample points on every target (world
 frame ``odom``; per frame: targets may move) their flat pixel ``x_flat`` and true distorted
 pixel ``x(t)`` in every view and frame (eq. 12) through that frame's cameras, every target's
-pose per frame, and per frame and camera the rig pose used (``rig_poses``).
+pose per frame, per frame and camera the rig pose used (``rig_poses``), and per frame and view the
+true distortion sigma in px (x, y) over a denser grid of target points (``distortion_sigma_px``,
+frames x views x 2; ``distortion_sigma``: its definition, and its reader).
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ from ..bag.writer import BagWriter, camera_info, compressed_image, fluid_pressur
 from ..progress import ProgressBar
 from ..rig import GRAVITY
 from .distorted_projection import project_through_surface
+from .distortion_sigma import scenario_frame_sigma, sigma_json
 from .distortion_statistics import DistortionStatistics, distortion_statistics
 from .radiance_frames import RadianceFrames
 from .renderer import RenderSettings, sensor_image
@@ -84,6 +87,7 @@ def simulate_bag(scenario: Scenario, output: str | Path, *, raw_images: bool = F
     flat = np.stack([np.stack([q.pixels for q in row]) for row in proj])  # (F, V, P, 2), each camera at its stamp
     inside = np.stack([np.stack([q.in_image for q in row]) for row in proj])  # (F, V, P)
     distorted = np.full(flat.shape, np.nan)
+    sigma = np.full((scenario.frames, len(cams), 2), np.nan)  # the true distortion sigma per frame and view
     period_ns = 1e9 / scenario.fps
     end_ns = START_NS + int(round(scenario.frames * period_ns))
     if scenario.motion.moving:
@@ -114,6 +118,7 @@ def simulate_bag(scenario: Scenario, output: str | Path, *, raw_images: bool = F
                 pending.append((s, topic, msg))
                 pending.append((s, f'/stereo/{name}/camera_info', camera_info(cam.lens, s, frame_id)))
                 distorted[f, i] = project_through_surface(cam, scenario.surface, t, pts[f])[0]
+            sigma[f] = scenario_frame_sigma(scenario, f)
             bar.update()
             # the log stays in stamp order: write everything stamped before the next frame (after the last: all,
             # the sensors' samples up to the first at or after the bag's end)
@@ -134,15 +139,16 @@ def simulate_bag(scenario: Scenario, output: str | Path, *, raw_images: bool = F
         # statistics are over the samples in the image; a rig at rest keeps every sample, as ever
         stats = distortion_statistics(flat, np.where(inside[:n, ..., None], distorted, np.nan)
                                       if scenario.motion.moving else distorted)
-        truth = _truth(scenario, names, pts, flat, distorted, stats)
+        truth = _truth(scenario, names, pts, flat, distorted, stats, sigma[:n])
         (bag.directory / 'ground_truth.json').write_text(json.dumps(truth, allow_nan=False, default=float))
     return SimulatedBag(writer.location, rendered, rendered == scenario.frames), stats
 
 
 def _truth(scenario: Scenario, names: list[str], pts: np.ndarray, flat: np.ndarray, distorted: np.ndarray,
-           stats: DistortionStatistics) -> dict[str, Any]:
+           stats: DistortionStatistics, sigma: np.ndarray) -> dict[str, Any]:
     """The ground-truth sidecar of the ``len(pts)`` frames rendered (world frame ``odom``: the rig
-    frame at rest; ``cameras`` are posed in the rig, ``rig_poses`` carry them per frame)."""
+    frame at rest; ``cameras`` are posed in the rig, ``rig_poses`` carry them per frame; ``sigma``
+    (F, V, 2) the true distortion sigma per frame and view, ``distortion_sigma``)."""
     cams = scenario.cameras
     frames = len(pts)
     period_ns = 1e9 / scenario.fps
@@ -165,4 +171,5 @@ def _truth(scenario: Scenario, names: list[str], pts: np.ndarray, flat: np.ndarr
         'distorted_pixels': np.where(np.isfinite(distorted), distorted, None).tolist(),
         'rig_poses': poses,
         'statistics': stats.as_dict(),
+        'distortion_sigma_px': sigma_json(sigma),
     }
