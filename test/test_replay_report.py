@@ -28,9 +28,10 @@ def pool_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_replay_writes_every_output_topic_once_per_frame(pool_out: Path) -> None:
     counts = Counter(m.topic for m in read_messages(pool_out))
     truth = json.loads((REPO / 'bags' / 'pool' / 'ground_truth.json').read_text())
-    for topic in ('/wavy_triangulation/points', '/wavy_triangulation/boxes', '/diagnostics',
-                  '/wavy_triangulation/track_pixels'):
+    for topic in ('/wavy_triangulation/points', '/wavy_triangulation/boxes', '/wavy_triangulation/track_pixels'):
         assert counts[topic] == truth['frames'], topic
+    # /diagnostics: the pipeline's status and the distortion statistics in use, per frame
+    assert counts['/diagnostics'] == 2 * truth['frames']
 
 
 def test_replay_estimates_match_the_ground_truth(pool_out: Path) -> None:

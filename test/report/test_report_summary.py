@@ -35,13 +35,16 @@ def test_summary_names_its_sources_explains_its_tables_and_links_the_plots(pool_
     assert 'checked against the output: stamps (30 frames)' in md
     # each table comes after a sentence saying what its numbers are
     tables = [i for i, line in enumerate(lines) if line.startswith('| ') and not lines[i - 1].startswith('|')]
-    assert len(tables) == 2
+    assert len(tables) == 3  # the output, against the truth, the online distortion statistics
     for i in tables:
         assert lines[i - 1] == '' and len(lines[i - 2]) > 80, lines[i - 2]
     assert 'full widths (max − min, not half widths)' in md and 'median over the tracks' in md
     assert 'medians over the row\'s estimates' in md and 'nominal 99 %' in md
+    distortion = md[md.index('## Distortion statistics (online)'):md.index('## Plots')]
+    assert '| left | ' in distortion and '| right | ' in distortion and 'in WARN' in distortion
     linked = _linked_plots(md)
-    assert sorted(linked) == ['error_vs_frames.png', 'points_and_boxes.png', 'uncertainty_over_time.png']
+    assert sorted(linked) == ['distortion_sigma.png', 'error_vs_frames.png', 'points_and_boxes.png',
+                              'uncertainty_over_time.png']
     for name in linked:
         assert (out / name).read_bytes()[:8] == PNG and (out / name).stat().st_size > 20_000, name
 
@@ -54,7 +57,7 @@ def test_summary_without_truth_says_so_and_links_only_its_plots(pool_out: Path, 
     assert 'ground truth: none given' in md
     # replay records what it was made from in the output's metadata
     assert 'config/pool_rig.yaml' in md and 'bags/pool' in md and 'not recorded' not in md
-    assert sorted(_linked_plots(md)) == ['points_and_boxes.png', 'uncertainty_over_time.png']
+    assert sorted(_linked_plots(md)) == ['distortion_sigma.png', 'points_and_boxes.png', 'uncertainty_over_time.png']
     assert not (out / 'error_vs_frames.png').exists()
 
 

@@ -33,7 +33,7 @@ def _moving_rig_output(path: Path, frames: int = 40) -> tuple[np.ndarray, np.nda
                                                                             -1.5 + 0.05 * np.sin(3 * a)]))
                 positions.append(est.pose.translation)
                 quats.append(rot.as_quat())
-            _write_frame(out, est, encoder)
+            _write_frame(out, est, encoder, ['left', 'right'])
     return np.array(positions), np.array(quats)
 
 

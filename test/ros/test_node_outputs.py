@@ -87,7 +87,7 @@ def test_live_and_replay_outputs_are_the_same_bytes(tmp_path: Path) -> None:
     encoder = output_encoder(settings)  # as replay builds it
     with BagWriter(tmp_path / 'out', command='test') as out:
         for est in frames:
-            _write_frame(out, est, encoder)
+            _write_frame(out, est, encoder, ['left', 'right'])
     written: dict[str, list[tuple[int, bytes]]] = {}
     with Reader(tmp_path / 'out') as reader:
         msgtypes = {c.topic: c.msgtype for c in reader.connections}
@@ -101,8 +101,9 @@ def test_live_and_replay_outputs_are_the_same_bytes(tmp_path: Path) -> None:
     assert msgtypes[RIG_POSE.bag_name] == RIG_POSE.msgtype and len(posed) == len(frames) - 1
     assert [stamp for stamp, _ in written[RIG_POSE.bag_name]] == posed
     assert [raw for _, raw in written[RIG_POSE.bag_name]] == recorders[RIG_POSE].sent
-    assert len(recorders[DIAGNOSTICS].sent) == 1  # the node's own diagnostics, through the same encoder
-    assert len(written[DIAGNOSTICS.bag_name]) == len(frames)  # replay's: the pipeline's, per frame
+    # the node's own diagnostics and the distortion statistics, through the same encoders
+    assert len(recorders[DIAGNOSTICS].sent) == 2
+    assert len(written[DIAGNOSTICS.bag_name]) == 2 * len(frames)  # replay's: the pipeline's and those, per frame
 
 
 def test_under_a_namespace_the_outputs_move_and_diagnostics_stay(tmp_path: Path) -> None:

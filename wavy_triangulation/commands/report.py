@@ -73,6 +73,9 @@ def _write_report(out: Path, frames: OutputFrames, report: Report, table: ErrorT
         written.append('rig_trajectory.png')
     plots.uncertainty_over_time(frames, out / 'uncertainty_over_time.png', src.name)
     written.append('uncertainty_over_time.png')
+    if frames.distortion is not None:
+        plots.distortion_over_time(frames.distortion, out / 'distortion_sigma.png', src.name, truth)
+        written.append('distortion_sigma.png')
     if table is not None:
         plots.error_vs_frames(table, out / 'error_vs_frames.png', src.name,
                               truth.autocorrelation if truth else (), NOMINAL_COVERAGE)

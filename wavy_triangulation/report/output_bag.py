@@ -12,7 +12,8 @@ from .. import yaml_io
 from ..bag.reader import read_messages
 from ..errors import InputError
 from ..outputs.layout import CLOUD_DTYPE, TRACK_DTYPE, decode_cloud
-from ..outputs.topics import POINTS, RIG_POSE, TRACK_PIXELS
+from ..outputs.topics import DIAGNOSTICS, POINTS, RIG_POSE, TRACK_PIXELS
+from .distortion import DistortionSeries, DistortionStatus, distortion_series, distortion_status
 
 
 @dataclass
@@ -34,8 +35,9 @@ class OutputFrames:
     """Per frame (stamp order): ``stamps_ns`` (F,), ``clouds`` list of CLOUD_DTYPE arrays and,
     where the bag has them, ``tracks`` (stamp -> TRACK_DTYPE array), ``camera_infos`` (topic -> the
     first CameraInfo of each camera-info topic asked for and present, e.g. with ``replay --with-inputs``),
-    ``custom_data`` (metadata.yaml's ``custom_data``, string keys and values), the clouds' ``frame_id``
-    and the rig's ``trajectory`` (None: no rig_pose messages, a static rig)."""
+    ``custom_data`` (metadata.yaml's ``custom_data``, string keys and values), the clouds' ``frame_id``,
+    the rig's ``trajectory`` (None: no rig_pose messages, a static rig) and the online ``distortion``
+    statistics of its ``/diagnostics`` (None: it has no distortion statuses, e.g. an older output)."""
 
     stamps_ns: np.ndarray
     clouds: list[np.ndarray]
@@ -44,6 +46,7 @@ class OutputFrames:
     custom_data: dict[str, str] = field(default_factory=dict)
     frame_id: str = ''
     trajectory: RigTrajectory | None = None
+    distortion: DistortionSeries | None = None
 
     @property
     def n_points(self) -> np.ndarray:
@@ -75,14 +78,21 @@ def custom_data(path: str | Path) -> dict[str, str]:
 
 
 def read_output_bag(path: str | Path, camera_info_topics: Iterable[str] = ()) -> OutputFrames:
-    """The estimate clouds (and track pixels, the rig poses, and the first message of each of
-    ``camera_info_topics`` present) of an output bag; InputError if it has no estimates."""
+    """The estimate clouds (and track pixels, the rig poses, the distortion statuses of ``/diagnostics``, and
+    the first message of each of ``camera_info_topics`` present) of an output bag; InputError if it has no
+    estimates or a distortion status is malformed."""
     infos = set(camera_info_topics)
     stamps, clouds, tracks, cams, poses = [], [], {}, {}, []
+    statuses: list[DistortionStatus] = []
     frame_id = ''
-    for item in read_messages(path, topics=[POINTS.bag_name, TRACK_PIXELS.bag_name, RIG_POSE.bag_name, *infos]):
+    topics = [POINTS.bag_name, TRACK_PIXELS.bag_name, RIG_POSE.bag_name, DIAGNOSTICS.bag_name, *infos]
+    for item in read_messages(path, topics=topics):
         m = item.message
-        if item.topic == POINTS.bag_name:
+        if item.topic == DIAGNOSTICS.bag_name:
+            status = distortion_status(m)
+            if status is not None:
+                statuses.append(status)
+        elif item.topic == POINTS.bag_name:
             stamps.append(_stamp(m))
             clouds.append(decode_cloud(m.data, int(m.point_step), int(m.width), CLOUD_DTYPE))
             frame_id = frame_id or str(m.header.frame_id)
@@ -96,7 +106,23 @@ def read_output_bag(path: str | Path, camera_info_topics: Iterable[str] = ()) ->
         raise InputError(f'{path}: no {POINTS.bag_name} messages (not an output bag of wavy-triangulation?)')
     order = np.argsort(stamps, kind='stable')
     return OutputFrames(np.asarray(stamps)[order], [clouds[i] for i in order], tracks, cams, custom_data(path),
-                        frame_id, _trajectory(poses))
+                        frame_id, _trajectory(poses), _distortion(statuses, path))
+
+
+def read_distortion(path: str | Path) -> DistortionSeries | None:
+    """Only the distortion statuses of an output bag's ``/diagnostics`` (None: it has none), as
+    :func:`read_output_bag` gives them in ``OutputFrames.distortion``."""
+    messages = read_messages(path, topics=[DIAGNOSTICS.bag_name])
+    return _distortion([s for s in (distortion_status(item.message) for item in messages) if s is not None], path)
+
+
+def _distortion(statuses: list[DistortionStatus], path: str | Path) -> DistortionSeries | None:
+    """The series of the bag's distortion statuses (None: there are none); a malformed one is an InputError
+    naming the bag."""
+    try:
+        return distortion_series(statuses)
+    except InputError as exc:
+        raise InputError(f'{path}: /diagnostics: {exc}') from None
 
 
 def _trajectory(messages: list[object]) -> RigTrajectory | None:

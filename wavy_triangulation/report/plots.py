@@ -1,5 +1,5 @@
 """The report's figures (matplotlib, Agg): points with boxes, the rig's trajectory (with a pose source),
-uncertainty over time, error vs frames."""
+uncertainty over time, error vs frames, the online distortion statistics over time (with their statuses)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,6 +8,7 @@ import numpy as np
 
 from ..estimation.autocorrelation import variance_inflation
 from ..geometry.rotations import quaternion_to_matrix
+from .distortion import DistortionSeries, TrueSigma, true_sigma, warn_intervals
 from .ground_truth import ErrorTable
 from .output_bag import OutputFrames
 from .truth_file import GroundTruth
@@ -231,6 +232,67 @@ def error_vs_frames(table: ErrorTable, path: Path, name: str, autocorrelation: t
     ax[0].yaxis.set_major_formatter(FormatStrFormatter('%g'))
     ax[0].yaxis.set_minor_formatter(NullFormatter())
     fig.suptitle(f'{name}: against the ground truth', fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+WARN_COLOR = 'tab:red'  # the cameras are C0, C1, ...: not one of theirs
+
+
+def _shade_warn(axes, intervals: np.ndarray) -> None:  # type: ignore[no-untyped-def]
+    """Shade the WARN ``intervals`` (S, 2) (s) on every axis; the first one's first labelled for the legend."""
+    for a, ax in enumerate(axes):
+        for k, (start, end) in enumerate(intervals):
+            ax.axvspan(start, end, color=WARN_COLOR, alpha=0.15, lw=0,
+                       label='WARN: a sudden change being followed' if a == 0 and k == 0 else None)
+
+
+def _plot_sigma(ax, series: DistortionSeries, truth: TrueSigma | None) -> None:  # type: ignore[no-untyped-def]
+    """Each camera's sigma x (solid) and y (dashed) over time, one colour per camera; the true sigma thin."""
+    t = series.seconds
+    for c, cam in enumerate(series.cameras):
+        color = f'C{c}'
+        ax.plot(t, cam.sigma_px[:, 0], '-', color=color, lw=1.3, label=f'{cam.name}: sigma x')
+        ax.plot(t, cam.sigma_px[:, 1], '--', color=color, lw=1.3, label=f'{cam.name}: sigma y')
+        if truth is not None:
+            ax.plot(truth.seconds, truth.sigma_px[:, c, 0], '-', color=color, lw=0.7, alpha=0.5,
+                    label=f'{cam.name}: true sigma x')
+            ax.plot(truth.seconds, truth.sigma_px[:, c, 1], '--', color=color, lw=0.7, alpha=0.5,
+                    label=f'{cam.name}: true sigma y')
+    ax.set_ylabel('distortion sigma (px)')
+    ax.set_ylim(bottom=0)
+    ax.set_title('Sigma_x: standard deviation along image x and y' +
+                 (' (thin: the ground truth per frame)' if truth is not None else ''), fontsize=10)
+
+
+def _plot_correlations(ax, series: DistortionSeries) -> None:  # type: ignore[no-untyped-def]
+    """Each camera's lag-1 temporal correlation (solid) and x-y correlation (dotted) over time."""
+    t = series.seconds
+    for c, cam in enumerate(series.cameras):
+        ax.plot(t, cam.lag1, '-', color=f'C{c}', lw=1.3, label=f'{cam.name}: lag-1')
+        ax.plot(t, cam.xy_correlation, ':', color=f'C{c}', lw=1.0, label=f'{cam.name}: x-y correlation')
+    ax.axhline(0.0, color='0.5', lw=0.6)
+    ax.set_xlabel('time since the first frame (s)')
+    ax.set_ylabel('correlation')
+    ax.set_title('lag-1 temporal correlation (and x-y correlation, dotted)', fontsize=10)
+
+
+def distortion_over_time(series: DistortionSeries, path: Path, name: str, truth: GroundTruth | None = None) -> None:
+    """The online distortion statistics per camera over time: sigma x and y (with the truth's per-frame sigma
+    when the sidecar has it), the lag-1 and x-y correlations below; the WARN stretches shaded."""
+    if not len(series):
+        raise ValueError('distortion_over_time: the output has no distortion statuses')
+    plt = _plt()
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6.4), sharex=True, gridspec_kw={'height_ratios': [1.4, 1]})
+    _plot_sigma(ax[0], series, true_sigma(truth, series))
+    _plot_correlations(ax[1], series)
+    _shade_warn(list(ax), warn_intervals(series))
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7, loc='best', ncol=2)
+    fig.suptitle(f'{name}: the distortion statistics in use, estimated online ({len(series)} frames, '
+                 f'{int(series.warn.sum())} in WARN)', fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..outputs.topics import INPUT_BAG_KEY, PARAMS_KEY
+from .distortion import DistortionSeries, runs
 from .ground_truth import ErrorTable
 from .output_bag import OutputFrames
 from .truth_file import GroundTruth
@@ -18,7 +19,9 @@ PLOTS = (('points_and_boxes.png', 'every track\'s last estimate and its uncertai
          ('rig_trajectory.png', "the rig's trajectory in the world frame: top view and height over time "
           '(with a pose source)'),
          ('uncertainty_over_time.png', 'median box volume and points published per frame'),
-         ('error_vs_frames.png', 'error and box coverage against the frames accumulated (with --truth)'))
+         ('error_vs_frames.png', 'error and box coverage against the frames accumulated (with --truth)'),
+         ('distortion_sigma.png', 'the distortion statistics estimated online over time: sigma x, y and the lag-1 '
+          'per camera, WARN stretches shaded (with distortion statuses in /diagnostics)'))
 
 
 @dataclass
@@ -128,6 +131,28 @@ def _sources_lines(src: Sources, n_estimates: int, frames: OutputFrames) -> list
     return lines
 
 
+DISTORTION_SENTENCE = ('The distortion statistics the estimators used, as the output\'s /diagnostics status '
+                       '"wavy_triangulation: distortion" logged them each frame (4 significant digits): per camera the '
+                       'standard deviation of the distortion along image x and y (px) at the first and the last frame, '
+                       'the lag-1 temporal correlation at the last frame, and the frames in WARN (a sudden change of '
+                       'the distortion in that camera, e.g. a boat wake, being followed).')
+
+
+def distortion_rows(series: DistortionSeries) -> list[str]:
+    """The distortion section's table (one row per camera) and a line on the WARN stretches."""
+    rows = ['| camera | sigma x, first (px) | sigma y, first (px) | sigma x, last (px) | sigma y, last (px) '
+            '| lag-1, last | frames in WARN |', '|---|---|---|---|---|---|---|']
+    for cam in series.cameras:
+        first, last = cam.sigma_px[0], cam.sigma_px[-1]
+        rows.append(f'| {cam.name} | {first[0]:.4g} | {first[1]:.4g} | {last[0]:.4g} | {last[1]:.4g} | '
+                    f'{cam.lag1[-1]:.4g} | {int(cam.sudden.sum())} |')
+    stretches = len(runs(series.warn))
+    warn = f'{int(series.warn.sum())} in WARN, in {stretches} stretch{"es" if stretches > 1 else ""}' \
+        if stretches else 'none in WARN'
+    rows += ['', f'Over {len(series)} frames ({float(series.seconds[-1]):.2f} s): {warn}.']
+    return rows
+
+
 def summary_markdown(report: Report, src: Sources, frames: OutputFrames, plots: list[str]) -> str:
     """``summary.md``: title, what it is about, each table after its sentence, links to the plots."""
     n_est = int(frames.n_points.sum())
@@ -135,6 +160,9 @@ def summary_markdown(report: Report, src: Sources, frames: OutputFrames, plots: 
           '## Output', '', OUTPUT_SENTENCE, '', *report.output_rows, '']
     if report.truth_rows:
         md += ['## Against the ground truth', '', TRUTH_SENTENCE, '', *report.truth_rows, '']
+    if frames.distortion is not None:
+        md += ['## Distortion statistics (online)', '', DISTORTION_SENTENCE, '', *distortion_rows(frames.distortion),
+               '']
     md += ['## Plots', '']
     md += [f'- [{desc}]({name})' for name, desc in PLOTS if name in plots]
     return '\n'.join(md) + '\n'

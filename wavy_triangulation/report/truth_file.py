@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import InputError, WavyError
 from ..sim.scenario import Scenario, scenario_from_spec
+from ..sim.distortion_sigma import SIDECAR_KEY, distortion_sigma
 
 REQUIRED = ('scenario', 'fps', 'frames', 'start_ns', 'right_delay_ns', 'views', 'cameras')
 
@@ -34,8 +35,9 @@ class CameraTruth:
 @dataclass(frozen=True)
 class GroundTruth:
     """A validated sidecar: ``path``, scenario ``name``, ``fps``, ``frames``, ``start_ns``,
-    ``right_delay_ns``, view ``names`` and ``cameras``, the ``scenario`` rebuilt from it and, when
-    its ``statistics`` hold it, the ``autocorrelation`` of the true distortion."""
+    ``right_delay_ns``, view ``names`` and ``cameras``, the ``scenario`` rebuilt from it, when
+    its ``statistics`` hold it, the ``autocorrelation`` of the true distortion, and when it has them the
+    true distortion's sigma per frame, view and image axis (``sim.distortion_sigma``)."""
 
     path: Path
     name: str
@@ -47,6 +49,7 @@ class GroundTruth:
     cameras: tuple[CameraTruth, ...]
     scenario: Scenario
     autocorrelation: tuple[float, ...] = ()  # of the true distortion over lags 0, 1, .. (statistics), if given
+    distortion_sigma_px: np.ndarray | None = None  # (F, V, 2) the true distortion's sigma per frame, if given
 
     def frame_stamp_ns(self, k: int | np.ndarray) -> np.ndarray:
         """The left camera's stamp of frame ``k``: ``start_ns + k / fps``."""
@@ -123,7 +126,8 @@ def _parse(data: object, path: Path) -> GroundTruth:
         raise InputError(f'its scenario has {len(scenario.cameras)} cameras but it lists {len(cameras)}')
     return GroundTruth(path=path, name=scenario.name, fps=fps, frames=int(frames), start_ns=int(start),
                        right_delay_ns=int(delay), views=tuple(views), cameras=cameras, scenario=scenario,
-                       autocorrelation=_autocorrelation(data.get('statistics')))
+                       autocorrelation=_autocorrelation(data.get('statistics')),
+                       distortion_sigma_px=distortion_sigma(data) if SIDECAR_KEY in data else None)
 
 
 def _autocorrelation(stats: object) -> tuple[float, ...]:
