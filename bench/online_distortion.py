@@ -112,6 +112,10 @@ def replay(bag: Path, params: Path, frames: int) -> Run:
     run = Run()
     run.scores, _ = replay_scored(bag, params, load_truth(bag / 'ground_truth.json'), frames=frames,
                                   on_estimate=run.on_estimate)
+    last = run.scores[-1]
+    sigma = np.round(run.sigma[-1], 2).tolist() if np.isfinite(run.sigma[-1]).all() else 'fixed'
+    print(f'  {params.stem}: {len(run.scores)} frames, at the end {last.published} points, median error '
+          f'{last.median_relative:.4f}, coverage {last.coverage:.3f}; sigma {sigma}', flush=True)
     return run
 
 

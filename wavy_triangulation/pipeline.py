@@ -40,6 +40,7 @@ from .estimation.track_accumulator import BATCH_COLUMNS, AccumulatorConfig, Trac
 from .estimation.world_accumulator import WorldTrackAccumulator
 from .estimation.landmark_table import LandmarkCounts, LandmarkParams, LandmarkTable
 from .estimation.reassociation import ReassociationParams, innovation_d2, reassociate
+from .estimation.distortion_model import DistortionModel
 from .estimation.online_distortion import DistortionStatistics, OnlineDistortion, OnlineDistortionParams
 from .estimation.shared_distortion import SharedDistortion, SharedDistortionParams
 from .estimation.track_estimate import EstimateStatus
@@ -233,6 +234,7 @@ class Pipeline:
         self.online = OnlineDistortion(np.stack([m.covariance for m in self.models]), params.accumulator.lag1,
                                        params.online) if params.online.enabled else None
         self._in_use = self.online.current if self.online is not None else None  # what the estimators weigh with
+        self._gate_in_use = self._gate_stats(self._in_use) if self._in_use is not None else None  # the front end's
         self._residuals: tuple[int, np.ndarray, np.ndarray] | None = None  # (stamp, landmarks, their residuals)
 
     def reset(self) -> None:
@@ -305,8 +307,8 @@ class Pipeline:
             first_id = self.front_end.next_id
         self._moving, self._base, self._posed_stamp = moving, [cams[n] for n in names], None
         self.front_end = FrontEnd(self._base, self.models, self.params.front_end, first_id=first_id)
-        if self._in_use is not None:  # the statistics learnt so far are the sea's, not the cameras'
-            self.front_end.set_distortion(self.models, float(np.mean(self._in_use.lag1)))
+        if self._gate_in_use is not None:  # the statistics learnt so far are the sea's, not the cameras'
+            self.front_end.set_distortion(self._with(self._gate_in_use), float(np.mean(self._gate_in_use.lag1)))
         self.accumulator = self._new_accumulator(self.front_end.cameras)
         self.landmarks.reset()  # their statistics were in the old cameras' pixels
         self.shared.reset()
@@ -337,18 +339,29 @@ class Pipeline:
             prev[hit] = last[2][order[np.searchsorted(last[1], mature[hit], sorter=order)]]
         stats, lines = online.update(resid, acc.absorbed(mature), prev, (stamp - last[0]) / 1e9)
         problems += [f'distortion: {line}' for line in lines]
-        assert self._in_use is not None
-        if stats.differs(self._in_use, online.params.tolerance):
-            self._use(stats)
+        assert self._in_use is not None and self._gate_in_use is not None
+        tol = online.params.tolerance
+        if stats.differs(self._in_use, tol):  # the likelihood, the boxes and re-detection
+            self._in_use = stats
+            self.models = self._with(stats)
+            if self.accumulator is not None:
+                self.accumulator.set_models(self.models)
+        gate = self._gate_stats(stats)
+        if gate.differs(self._gate_in_use, tol):  # the front end's gates and prediction
+            self._gate_in_use = gate
+            if self.front_end is not None:
+                self.front_end.set_distortion(self._with(gate), float(np.mean(gate.lag1)))
 
-    def _use(self, stats: DistortionStatistics) -> None:
-        """The front end, the accumulator and re-detection weigh with ``stats`` from now on."""
-        self.models = [replace(m, covariance=stats.covariance[v]) for v, m in enumerate(self.models)]
-        self._in_use = stats
-        if self.front_end is not None:
-            self.front_end.set_distortion(self.models, float(np.mean(stats.lag1)))
-        if self.accumulator is not None:
-            self.accumulator.set_models(self.models)
+    def _gate_stats(self, stats: DistortionStatistics) -> DistortionStatistics:
+        """``stats`` with the gates' covariance (``DistortionStatistics.gate_covariance``: wider while the prior
+        still weighs)."""
+        assert self.online is not None
+        return DistortionStatistics(covariance=stats.gate_covariance(self.online.params.prior_spread),
+                                    lag1=stats.lag1, residuals=stats.residuals, sudden=stats.sudden)
+
+    def _with(self, stats: DistortionStatistics) -> list[DistortionModel]:
+        """The distortion models of the views with the covariances of ``stats``."""
+        return [replace(m, covariance=stats.covariance[v]) for v, m in enumerate(self.models)]
 
     def _new_accumulator(self, cameras: list[RefractiveCamera]) -> TrackAccumulator:
         kind = WorldTrackAccumulator if self._moving else TrackAccumulator

@@ -131,3 +131,15 @@ def test_differs_by_the_tolerance() -> None:
     assert b.differs(a, 0.03) and not b.differs(a, 0.05)
     c = DistortionStatistics(covariance=TRUE.copy(), lag1=np.array([0.5, 0.55]))
     assert c.differs(a, 0.03)
+
+
+def test_the_gates_allow_for_the_prior_until_the_data_decide() -> None:
+    """``prior_share`` is 1 before any data and decays with them; the gate covariance is the estimate times
+    ``spread^share``."""
+    od = OnlineDistortion(TRUE * 0.25, 0.5)
+    assert np.allclose(od.current.prior_share, 1.0)
+    np.testing.assert_allclose(od.current.gate_covariance(4.0), TRUE)  # the prior widened back to the truth
+    history, _ = _run(0.25, frames=90)
+    shares = np.array([h.prior_share for h in history])
+    assert (np.diff(shares, axis=0) <= 1e-12).all() and shares[-1].max() < 0.01
+    np.testing.assert_allclose(history[-1].gate_covariance(4.0), history[-1].covariance, rtol=0.02)

@@ -24,7 +24,9 @@ from the residuals ``r = x(t) - x_flat(A_hat)`` of the mature landmarks, per vie
   reported once, and the memory is shortened to ``sudden_window_s`` until the estimate has caught up.
 * **The parameter file's value is the prior**, worth ``prior_samples`` residuals of a first frame
   (they decay like any frame's): it is the estimate until the landmarks are mature, and it is soon
-  outweighed; a prior that never decayed would bias the estimate by its weight for good.
+  outweighed; a prior that never decayed would bias the estimate by its weight for good. The memory
+  grows with the data over the first ``forgetting_s`` (so a wrong prior is left as fast as the data
+  allow, and is not taken for a sudden change of the sea), then stays ``forgetting_s``.
 
 The lag-1 correlation per view is pooled likewise from the products of a landmark's whitened
 residuals in consecutive frames, ``rho_1 = sum r_t . r_{t-1} / sum |r|^2`` (the AR(1) of eq. 13's
@@ -37,16 +39,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .covariance_fit import trim_consistency_factor
+
 # the median of a chi-square with 2 degrees of freedom: 2 ln 2
 _MEDIAN_CHI2_2 = 2.0 * math.log(2.0)
-
-
-def _chi2_2_cdf(q: float) -> float:
-    return 1.0 - math.exp(-0.5 * q)
-
-
-def _chi2_4_cdf(q: float) -> float:
-    return 1.0 - math.exp(-0.5 * q) * (1.0 + 0.5 * q)
 
 
 @dataclass(frozen=True)
@@ -60,23 +56,28 @@ class OnlineDistortionParams:
     (standard deviation) this many times the estimate's, or its inverse, is a sudden change;
     ``sudden_window_s``: the forgetting time while one is being followed; ``tolerance``: the relative
     change of a standard deviation (or the absolute change of a correlation) beyond which the
-    estimators are given the new statistics (:meth:`DistortionStatistics.differs`)."""
+    estimators are given the new statistics (:meth:`DistortionStatistics.differs`); ``prior_spread``: the
+    factor (variance) by which the prior may be off either way: the gates widen by it while the prior
+    still weighs (:meth:`DistortionStatistics.gate_covariance`)."""
 
     enabled: bool = True
     forgetting_s: float = 2.0
-    min_frames: int = 10
+    min_frames: int = 8
     prior_samples: float = 200.0
     cutoff: float = 9.21
     min_residuals: int = 12
     sudden_ratio: float = 1.5
     sudden_window_s: float = 0.3
     tolerance: float = 0.03
+    prior_spread: float = 4.0
 
     def __post_init__(self) -> None:
         for name in ('forgetting_s', 'prior_samples', 'cutoff', 'sudden_window_s', 'tolerance'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f'OnlineDistortionParams.{name} must be a finite number > 0, got {value!r}')
+        if not (math.isfinite(self.prior_spread) and self.prior_spread >= 1.0):
+            raise ValueError(f'OnlineDistortionParams.prior_spread must be >= 1, got {self.prior_spread!r}')
         if not self.sudden_ratio > 1.0:
             raise ValueError(f'OnlineDistortionParams.sudden_ratio must be > 1, got {self.sudden_ratio!r}')
         for name in ('min_frames', 'min_residuals'):
@@ -96,6 +97,17 @@ class DistortionStatistics:
     lag1: np.ndarray
     residuals: np.ndarray = field(default_factory=lambda: np.zeros(0))
     sudden: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    prior_share: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def gate_covariance(self, spread: float) -> np.ndarray:
+        """The covariance (V, 2, 2) for the gates: ``covariance * spread^share``, ``share`` the prior's part of
+        the estimate (1 at first, 0 once the data decide). A gate narrower than the distortion kills the very
+        tracks the estimate would learn from, and those it keeps are the ones that happened to be distorted
+        least (their landmarks stay worse for the whole sequence: a prior 4x too small (variance) left the
+        median error ~50 % higher 600 frames later, the same prior given to the likelihood alone ~1.5 %):
+        while the prior is unconfirmed, the gates allow for it being off by ``spread``."""
+        share = self.prior_share if len(self.prior_share) else np.zeros(len(self.covariance))
+        return self.covariance * (float(spread) ** share)[:, None, None]
 
     @property
     def sigma(self) -> np.ndarray:
@@ -132,8 +144,7 @@ class OnlineDistortion:
         self.params = params
         self._prior = cov.copy()
         self._prior_lag1 = float(prior_lag1)
-        q = params.cutoff
-        self._kappa = _chi2_4_cdf(q) / _chi2_2_cdf(q)
+        self._kappa = 1.0 / trim_consistency_factor(params.cutoff)  # P(chi2_4 < q) / P(chi2_2 < q)
         self.reset()
 
     def reset(self) -> None:
@@ -144,9 +155,12 @@ class OnlineDistortion:
         self._count = np.full(views, w)      # ... and their number
         self._lag_num = np.full(views, w * self._prior_lag1)  # ... of whitened r_t . r_{t-1} (+ absorbed)
         self._lag_den = np.full(views, w)    # ... and of |r|^2 (+ absorbed), per axis
-        self._short = np.ones(views)         # short-term variance ratio of the frames to the estimate
+        self._prior_left = np.full(views, w)  # the prior's weight in _count, decayed
+        self._short = np.ones(views)         # the frames' variance (px^2 per axis) over the last sudden_window_s
+        self._history: list[list[tuple[float, float]]] = [[] for _ in range(views)]  # (time, estimate's level)
         self._sudden = np.zeros(views, bool)
         self._since = np.zeros(views)        # time a sudden change has been followed (s)
+        self._elapsed = np.zeros(views)      # time since the first frame that counted (s)
         self._current = self._statistics()
 
     @property
@@ -158,7 +172,7 @@ class OnlineDistortion:
         cov = self._sum / self._count[:, None, None]
         lag1 = self._lag_num / self._lag_den
         return DistortionStatistics(covariance=cov, lag1=np.clip(lag1, 0.0, 0.95), residuals=self._count.copy(),
-                                    sudden=self._sudden.copy())
+                                    sudden=self._sudden.copy(), prior_share=self._prior_left / self._count)
 
     def update(self, residuals: np.ndarray, absorbed: np.ndarray, previous: np.ndarray, dt_s: float
                ) -> tuple[DistortionStatistics, list[str]]:
@@ -201,11 +215,22 @@ class OnlineDistortion:
         if n_in < p.min_residuals:
             return None
         line = None
-        # a sudden change: the short-term scale (over sudden_window_s) leaves the estimate's band
+        # a sudden change: this view's variance over the last sudden_window_s leaves the band about the
+        # estimate as it was 2 sudden_window_s ago (the estimate itself moves towards a change as it comes)
+        level = 0.5 * float(np.trace(cov))
         short = math.exp(-dt_s / p.sudden_window_s)
-        self._short[v] = short * self._short[v] + (1.0 - short) * scale
+        self._short[v] = short * self._short[v] + (1.0 - short) * scale * level if self._elapsed[v] > 0 \
+            else scale * level
+        self._elapsed[v] += dt_s
+        now = self._elapsed[v]
+        history = self._history[v]
+        history.append((now, level))
+        while len(history) > 1 and history[1][0] <= now - 2.0 * p.sudden_window_s:
+            history.pop(0)
+        ratio = self._short[v] / history[0][1]
         band = p.sudden_ratio ** 2
-        if not self._sudden[v] and not 1.0 / band < self._short[v] < band:
+        starting = now < p.forgetting_s  # still leaving the prior: not a change of the sea
+        if not starting and not self._sudden[v] and not 1.0 / band < ratio < band:
             self._sudden[v], self._since[v] = True, 0.0
             # what was learnt before the change weighs as one short memory's worth, not forgetting_s's
             cut = min(1.0, n_in * p.sudden_window_s / dt_s / self._count[v])
@@ -213,20 +238,24 @@ class OnlineDistortion:
             self._count[v] *= cut
             self._lag_num[v] *= cut
             self._lag_den[v] *= cut
-            line = (f'view {v}: the distortion changed suddenly (sigma x{math.sqrt(self._short[v]):.2f} within '
-                    f'{p.sudden_window_s:g} s; e.g. a wake): following it')
+            self._prior_left[v] *= cut
+            line = (f'view {v}: the distortion changed suddenly (sigma x{math.sqrt(ratio):.2f} within '
+                    f'{2 * p.sudden_window_s:g} s; e.g. a wake): following it')
         elif self._sudden[v]:
             # followed for three short memories (the frames before the change then weigh < 5 %) and caught up
             self._since[v] += dt_s
-            if self._since[v] >= 3.0 * p.sudden_window_s and abs(math.log(self._short[v])) < math.log(
+            if self._since[v] >= 3.0 * p.sudden_window_s and abs(math.log(self._short[v] / level)) < math.log(
                     1.0 + 2.0 * p.tolerance):
                 self._sudden[v] = False
-        tau = p.sudden_window_s if self._sudden[v] else p.forgetting_s
+        # a memory growing with the data at first (the prior is left as fast as the data allow), then
+        # forgetting_s; the short one while a sudden change is followed
+        tau = p.sudden_window_s if self._sudden[v] else max(p.sudden_window_s, min(self._elapsed[v], p.forgetting_s))
         keep = math.exp(-dt_s / tau)
         ri, ai = r[inside], a[inside]
         frame_sum = np.einsum('ni,nj->ij', ri, ri) / self._kappa + ai.sum(axis=0)
         self._sum[v] = keep * self._sum[v] + frame_sum
         self._count[v] = keep * self._count[v] + n_in
+        self._prior_left[v] *= keep
         # lag-1 of the whitened residuals in consecutive frames, both inside the cut-off
         chol = np.linalg.inv(np.linalg.cholesky(cov))
         both = inside & np.isfinite(prev).all(axis=1)
