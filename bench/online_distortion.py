@@ -16,14 +16,14 @@ same ``Pipeline`` object ``replay`` drives and scored against the truth as ``lon
 Metrics (``<scene>_<run>_<name>``):
 * ``sigma_error_90``: the largest ``|sigma_hat / sigma - 1|`` over views and image axes at frame 90 (3 s);
 * ``err_ratio``: the median over frames 90..600 of the per-frame median relative error, over the
-  reference's; ``err_deviation`` its distance from 1;
+  reference's (the target: at most 10 % worse; a lower error is not a miss);
 * ``volume_ratio``: the same for the median box volume; ``volume_deviation`` its distance from 1;
 * ``min_coverage``: the lowest share of truths inside their boxes over frames 90..600 with >= 20
   points (``min_coverage_from_1``: over every frame, printed);
 * growing sea: ``min_coverage_from_30`` and ``min_points_from_30`` (published points) from frame 30 on.
 
-Targets (issue 17): paper small and large: sigma_error_90 <= 0.15, err_deviation <= 0.10,
-volume_deviation <= 0.25, min_coverage >= 0.9; growing_sea online: min_coverage_from_30 >= 0.9 and
+Targets (issue 17): paper small and large: sigma_error_90 <= 0.15, err_ratio <= 1.10,
+volume_deviation <= 0.25 (boxes neither 25 % larger, less informative, nor 25 % smaller), min_coverage >= 0.9; growing_sea online: min_coverage_from_30 >= 0.9 and
 min_points_from_30 >= 150.
 
 A plot of sigma (estimated and true), error, box volume and coverage over the frames goes to
@@ -163,11 +163,10 @@ def static_scene(frames: int, size: tuple[int, int] | None, workers: int
             m[f'{key}_sigma_error_90'] = float(np.abs(run.sigma[at] / truth_sd - 1.0).max())
             m[f'{key}_sigma_error_end'] = float(np.abs(run.sigma[-1] / truth_sd - 1.0).max())
             m[f'{key}_lag1_end'] = float(np.mean(run.lag1[-1]))
-            m[f'{key}_err_deviation'] = abs(m[f'{key}_err_ratio'] - 1.0)
             m[f'{key}_volume_deviation'] = abs(m[f'{key}_volume_ratio'] - 1.0)
             m[f'{key}_sudden_warnings'] = float(run.warnings)
             t[f'{key}_sigma_error_90'] = (m[f'{key}_sigma_error_90'], '<=', 0.15)
-            t[f'{key}_err_deviation'] = (m[f'{key}_err_deviation'], '<=', 0.10)
+            t[f'{key}_err_ratio'] = (m[f'{key}_err_ratio'], '<=', 1.10)
             t[f'{key}_volume_deviation'] = (m[f'{key}_volume_deviation'], '<=', 0.25)
             t[f'{key}_min_coverage'] = (m[f'{key}_min_coverage'], '>=', 0.9)
     m['paper_true_lag1'] = float(rho[1])

@@ -83,9 +83,11 @@ def test_the_lab_tanks_bag_is_refused_with_the_pools_truth(lab_out: Path, lab_ou
     # with its CameraInfo in the output, the cameras already differ (the pool's lens has distortion)
     _one_line_error(run_cli('report', str(lab_out_with_inputs), '--truth', str(POOL_TRUTH)),
                     '/stereo/left/camera_info', 'distortion')
-    # its own truth matches (and then there is nothing to score: the pool's parameters give no estimates there)
-    err = _one_line_error(run_cli('report', str(lab_out_with_inputs), '--truth', str(LAB_TRUTH)))
-    assert 'does not match' not in err and 'no estimates' in err
+    # its own truth matches (the pool's Sigma_x is far below the tank's, but the gates allow for an unconfirmed
+    # prior: a few estimates are published and scored)
+    done = run_cli('report', str(lab_out_with_inputs), '--truth', str(LAB_TRUTH))
+    assert done.returncode == 0 and 'does not match' not in done.stderr, done.stderr
+    assert 'estimates with a known true point' in done.stdout
 
 
 @pytest.mark.parametrize('shift_ns, what', [(10_000_000, '10.0 ms off'), (33_333_333, "before the truth's first")])

@@ -32,6 +32,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
+from wavy_triangulation.outputs.encoders import DISTORTION_STATUS  # noqa: E402
 from wavy_triangulation.outputs.layout import decode_cloud  # noqa: E402
 from wavy_triangulation.ros.node import TriangulationNode  # noqa: E402
 from wavy_triangulation.ros.player import BagPlayer  # noqa: E402
@@ -125,10 +126,13 @@ def test_boxes_and_diagnostics(live):
     boxes = live['boxes'][-1].markers
     assert boxes[0].action == boxes[0].DELETEALL
     assert len(boxes) - 1 == live['points'][-1].width
-    status = live['diag'][-1].status[0]
-    values = {kv.key: kv.value for kv in status.values}
+    statuses = {msg.status[0].name: msg.status[0] for msg in live['diag']}  # the latest of each name
+    values = {kv.key: kv.value for kv in statuses['triangulation_node: triangulation'].values}
     for key in ('rate_hz', 'tracks_alive', 'latency_p50_ms', 'latency_p95_ms', 'drops'):
         assert key in values
+    # the distortion statistics in use, per camera, beside it
+    distortion = {kv.key: float(kv.value) for kv in statuses[DISTORTION_STATUS].values}
+    assert all(distortion[f'{c}.sigma_x_px'] > 0 and 0 <= distortion[f'{c}.lag1'] < 1 for c in ('left', 'right'))
     lat = np.asarray(live['node'].latencies_ms)
     print(f'\nlive latency p50 {np.percentile(lat, 50):.1f} ms, p95 {np.percentile(lat, 95):.1f} ms; '
           f'processed {live["node"].stats.frames_processed}, dropped {values["drops"]}')
