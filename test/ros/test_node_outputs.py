@@ -101,9 +101,10 @@ def test_live_and_replay_outputs_are_the_same_bytes(tmp_path: Path) -> None:
     assert msgtypes[RIG_POSE.bag_name] == RIG_POSE.msgtype and len(posed) == len(frames) - 1
     assert [stamp for stamp, _ in written[RIG_POSE.bag_name]] == posed
     assert [raw for _, raw in written[RIG_POSE.bag_name]] == recorders[RIG_POSE].sent
-    # the node's own diagnostics and the distortion statistics, through the same encoders
+    # the node's own diagnostics and its pipeline's distortion statistics, through the same encoders
     assert len(recorders[DIAGNOSTICS].sent) == 2
-    assert len(written[DIAGNOSTICS.bag_name]) == 2 * len(frames)  # replay's: the pipeline's and those, per frame
+    # replay's: the pipeline's state per frame, and the distortion statistics of the frames that carry them
+    assert len(written[DIAGNOSTICS.bag_name]) == len(frames) + sum(e.distortion is not None for e in frames)
 
 
 def test_under_a_namespace_the_outputs_move_and_diagnostics_stay(tmp_path: Path) -> None:
