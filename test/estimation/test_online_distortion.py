@@ -99,9 +99,10 @@ def test_a_ramped_sea_is_followed_within_the_forgetting_lag() -> None:
 def test_a_sudden_change_is_said_once_and_followed_fast() -> None:
     jump = (lambda t: 1.0 if t < 60 else 2.0)
     history, said = _run(1.0, frames=120, scale=jump)
-    assert len(said) == 2 and all(t >= 60 for t, _ in said)  # once per view
+    assert len(said) == 2 and all(60 < t <= 75 for t, _ in said)  # once per view, within half a second
     assert 'suddenly' in said[0][1]
-    assert _sigma_error(history[60 + 30], 2.0) < 0.05  # within a second, not the 2 s forgetting
+    assert _sigma_error(history[60 + 30], 2.0) < 0.06  # within a second, not the 2 s forgetting
+    assert _sigma_error(history[60 + 45], 2.0) < 0.04
     assert not history[-1].sudden.any()
 
 
@@ -143,3 +144,11 @@ def test_the_gates_allow_for_the_prior_until_the_data_decide() -> None:
     shares = np.array([h.prior_share for h in history])
     assert (np.diff(shares, axis=0) <= 1e-12).all() and shares[-1].max() < 0.01
     np.testing.assert_allclose(history[-1].gate_covariance(4.0), history[-1].covariance, rtol=0.02)
+
+
+def test_a_burst_shorter_than_the_short_memory_is_no_sudden_change() -> None:
+    """A wave group: sigma x3 for 3 frames (0.1 s), then back; not a wake (the short-term variance leaves
+    the band, for less than the short memory)."""
+    burst = (lambda t: 3.0 if 80 <= t < 83 else 1.0)
+    _, said = _run(1.0, frames=140, scale=burst)
+    assert not said

@@ -20,8 +20,9 @@ from the residuals ``r = x(t) - x_flat(A_hat)`` of the mature landmarks, per vie
   with ``min_frames`` frames are used, where this is a few percent.
 * **Pooled with forgetting.** The frames' sums are pooled over landmarks and decay by
   ``exp(-dt / forgetting_s)``, so the estimate follows a changing sea; a frame whose short-term
-  scale departs from the estimate by more than ``sudden_ratio`` (a boat wake) is a sudden change:
-  reported once, and the memory is shortened to ``sudden_window_s`` until the estimate has caught up.
+  scale departs from the estimate by more than ``sudden_ratio`` for ``sudden_window_s`` on end (a boat
+  wake, not a wave group's burst) is a sudden change: reported once, and the memory is shortened to
+  ``sudden_window_s`` until the estimate has caught up.
 * **The parameter file's value is the prior**, worth ``prior_samples`` residuals of a first frame
   (they decay like any frame's): it is the estimate until the landmarks are mature, and it is soon
   outweighed; a prior that never decayed would bias the estimate by its weight for good. The memory
@@ -161,6 +162,7 @@ class OnlineDistortion:
         self._sudden = np.zeros(views, bool)
         self._since = np.zeros(views)        # time a sudden change has been followed (s)
         self._elapsed = np.zeros(views)      # time since the first frame that counted (s)
+        self._outside = np.zeros(views)      # time the short-term variance has been outside the band (s)
         self._current = self._statistics()
 
     @property
@@ -230,7 +232,10 @@ class OnlineDistortion:
         ratio = self._short[v] / history[0][1]
         band = p.sudden_ratio ** 2
         starting = now < p.forgetting_s  # still leaving the prior: not a change of the sea
-        if not starting and not self._sudden[v] and not 1.0 / band < ratio < band:
+        # ... outside the band for a short memory on end (a wave group's burst is not a wake)
+        outside = not 1.0 / band < ratio < band
+        self._outside[v] = self._outside[v] + dt_s if outside else 0.0
+        if not starting and not self._sudden[v] and self._outside[v] >= p.sudden_window_s:
             self._sudden[v], self._since[v] = True, 0.0
             # what was learnt before the change weighs as one short memory's worth, not forgetting_s's
             cut = min(1.0, n_in * p.sudden_window_s / dt_s / self._count[v])
