@@ -30,6 +30,7 @@ A plot of sigma (estimated and true), error, box volume and coverage over the fr
 ``bench/out/online_distortion/<scene>.png``.
 
 Run: python bench/online_distortion.py [--scene paper|growing_sea|all] [--frames N] [--size 320x240]
+(default: the scenes' own 640x480, the paper regime's sigma ~7 px; 320x240 halves sigma)
 """
 from __future__ import annotations
 
@@ -243,7 +244,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--scene', choices=('paper', 'growing_sea', 'all'), default='all')
     ap.add_argument('--frames', type=int, default=600)
-    ap.add_argument('--size', type=parse_size, default=parse_size('320x240'))
+    ap.add_argument('--size', type=parse_size, default=None, help="image size (default: the scenes' own, 640x480)")
     ap.add_argument('--workers', type=int, default=2)
     args = ap.parse_args()
     metrics: dict[str, float] = {}
