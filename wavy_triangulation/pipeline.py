@@ -249,6 +249,7 @@ class Pipeline:
         self._forget_searches()
         self._scales = None
         self._last_stamp = self._last_measured = None
+        self._residuals = None  # the distortion statistics stay: they are the sea's, not the tracks'
 
     @property
     def tracks_alive(self) -> int:
