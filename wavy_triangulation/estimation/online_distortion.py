@@ -216,10 +216,34 @@ class OnlineDistortion:
         n_in = int(inside.sum())
         if n_in < p.min_residuals:
             return None
+        line = self._sudden_change(v, scale, 0.5 * float(np.trace(cov)), n_in, dt_s)
+        # a memory growing with the data at first (the prior is left as fast as the data allow), then
+        # forgetting_s; the short one while a sudden change is followed
+        tau = p.sudden_window_s if self._sudden[v] else max(p.sudden_window_s, min(self._elapsed[v], p.forgetting_s))
+        keep = math.exp(-dt_s / tau)
+        ri, ai = r[inside], a[inside]
+        frame_sum = np.einsum('ni,nj->ij', ri, ri) / self._kappa + ai.sum(axis=0)
+        self._sum[v] = keep * self._sum[v] + frame_sum
+        self._count[v] = keep * self._count[v] + n_in
+        self._prior_left[v] *= keep
+        # lag-1 of the whitened residuals in consecutive frames, both inside the cut-off
+        chol = np.linalg.inv(np.linalg.cholesky(cov))
+        both = inside & np.isfinite(prev).all(axis=1)
+        both[both] &= np.einsum('ni,ij,nj->n', prev[both], prec, prev[both]) < p.cutoff * max(scale, 1e-12)
+        wa = 0.5 * np.einsum('ij,nij->n', prec, a[both])  # absorbed share per axis, whitened
+        wr, wp = r[both] @ chol.T, prev[both] @ chol.T
+        self._lag_num[v] = keep * self._lag_num[v] + float(0.5 * np.einsum('ni,ni->n', wr, wp).sum() + wa.sum())
+        self._lag_den[v] = keep * self._lag_den[v] + float(
+            0.25 * (np.einsum('ni,ni->n', wr, wr) + np.einsum('ni,ni->n', wp, wp)).sum() + wa.sum())
+        return line
+
+    def _sudden_change(self, v: int, scale: float, level: float, n_in: int, dt_s: float) -> str | None:
+        """Follow view ``v``'s short-term variance (``scale`` times the estimate's per-axis ``level``, px^2) and
+        say a sudden change (module docstring): the line, or None."""
+        p = self.params
         line = None
         # a sudden change: this view's variance over the last sudden_window_s leaves the band about the
         # estimate as it was 2 sudden_window_s ago (the estimate itself moves towards a change as it comes)
-        level = 0.5 * float(np.trace(cov))
         short = math.exp(-dt_s / p.sudden_window_s)
         self._short[v] = short * self._short[v] + (1.0 - short) * scale * level if self._elapsed[v] > 0 \
             else scale * level
@@ -252,22 +276,4 @@ class OnlineDistortion:
             if self._since[v] >= 3.0 * p.sudden_window_s and abs(math.log(self._short[v] / level)) < math.log(
                     1.0 + 2.0 * p.tolerance):
                 self._sudden[v] = False
-        # a memory growing with the data at first (the prior is left as fast as the data allow), then
-        # forgetting_s; the short one while a sudden change is followed
-        tau = p.sudden_window_s if self._sudden[v] else max(p.sudden_window_s, min(self._elapsed[v], p.forgetting_s))
-        keep = math.exp(-dt_s / tau)
-        ri, ai = r[inside], a[inside]
-        frame_sum = np.einsum('ni,nj->ij', ri, ri) / self._kappa + ai.sum(axis=0)
-        self._sum[v] = keep * self._sum[v] + frame_sum
-        self._count[v] = keep * self._count[v] + n_in
-        self._prior_left[v] *= keep
-        # lag-1 of the whitened residuals in consecutive frames, both inside the cut-off
-        chol = np.linalg.inv(np.linalg.cholesky(cov))
-        both = inside & np.isfinite(prev).all(axis=1)
-        both[both] &= np.einsum('ni,ij,nj->n', prev[both], prec, prev[both]) < p.cutoff * max(scale, 1e-12)
-        wa = 0.5 * np.einsum('ij,nij->n', prec, a[both])  # absorbed share per axis, whitened
-        wr, wp = r[both] @ chol.T, prev[both] @ chol.T
-        self._lag_num[v] = keep * self._lag_num[v] + float(0.5 * np.einsum('ni,ni->n', wr, wp).sum() + wa.sum())
-        self._lag_den[v] = keep * self._lag_den[v] + float(
-            0.25 * (np.einsum('ni,ni->n', wr, wr) + np.einsum('ni,ni->n', wp, wp)).sum() + wa.sum())
         return line
