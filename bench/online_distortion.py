@@ -20,7 +20,11 @@ Metrics (``<scene>_<run>_<name>``):
 * ``volume_ratio``: the same for the median box volume; ``volume_deviation`` its distance from 1;
 * ``min_coverage``: the lowest share of truths inside their boxes over frames 90..600 with >= 20
   points (``min_coverage_from_1``: over every frame, printed);
-* growing sea: ``min_coverage_from_30`` and ``min_points_from_30`` (published points) from frame 30 on.
+* growing sea: ``min_coverage_from_30`` and ``min_points_from_30`` (published points) from frame 30 on;
+* printed, not targets: ``paper_true_sigma_at_tracks_over_global``, the true sigma where the reference run's
+  landmarks are tracked (each tracked pixel's nearest sidecar sample point) over the sequence-wide one (the
+  distortion grows from the image centre outwards, and the tracked texture is nearer the centre than the
+  sample points), and ``..._sigma_over_true_at_tracks_end``, the online sigma at the end over that.
 
 Targets (issue 17): paper small and large: sigma_error_90 <= 0.15, err_ratio <= 1.10,
 volume_deviation <= 0.25 (boxes neither 25 % larger, less informative, nor 25 % smaller), min_coverage >= 0.9; growing_sea online: min_coverage_from_30 >= 0.9 and
@@ -87,17 +91,36 @@ def parameter_file(name: str, sigma: np.ndarray, lag1: float, *, online: bool, c
     return path
 
 
+def point_variance(truth: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Each sidecar sample point's mean image position (V, P, 2) and its true distortion variance per axis
+    (V, P, 2) over the sequence (about its mean; NaN: never in the image)."""
+    flat = np.array(truth['flat_pixels'], dtype=float)
+    d = np.array(truth['distorted_pixels'], dtype=float) - flat
+    size = np.array([c['size'] for c in truth['cameras']], dtype=float)[None, :, None]
+    seen = ((flat >= 0.0) & (flat <= size - 1.0)).all(axis=-1, keepdims=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)
+        d = np.where(seen, d, np.nan)
+        d = d - np.nanmean(d, axis=0, keepdims=True)
+        return np.nanmean(np.where(seen, flat, np.nan), axis=0), np.nanmean(d * d, axis=0)
+
+
 @dataclass
 class Run:
-    """One replay's per-frame numbers."""
+    """One replay's per-frame numbers; with ``points`` (a sidecar's ``point_variance``), also the true
+    variance at the tracked pixels (that of the nearest sample point) summed per view."""
 
     scores: list[FrameScore] = field(default_factory=list)
     volume: list[float] = field(default_factory=list)          # median box volume (m^3) of the published
     sigma: list[np.ndarray] = field(default_factory=list)      # (V, 2) the statistics in use (NaN: fixed)
     lag1: list[np.ndarray] = field(default_factory=list)
     warnings: int = 0
+    points: tuple[np.ndarray, np.ndarray] | None = None
+    tracked_variance: list[np.ndarray] = field(default_factory=list)  # per frame (V, 2) at the tracked pixels
 
     def on_estimate(self, k: int, est: FrameEstimates) -> None:
+        if self.points is not None:
+            self.tracked_variance.append(self._at_tracks(np.asarray(est.track_pixels, dtype=float)))
         size = np.asarray(est.box_max) - np.asarray(est.box_min)
         self.volume.append(float(np.median(np.prod(size, axis=1))) if len(size) else float('nan'))
         stats = est.distortion
@@ -105,12 +128,23 @@ class Run:
         self.lag1.append(stats.lag1.copy() if stats is not None else np.full(2, np.nan))
         self.warnings += sum('changed suddenly' in p for p in est.problems)
 
+    def _at_tracks(self, pixels: np.ndarray) -> np.ndarray:
+        assert self.points is not None
+        pos, var = self.points
+        out = np.full(var.shape[::2], np.nan)
+        for v in range(len(pos)):
+            px = pixels[:, v][np.isfinite(pixels[:, v]).all(axis=1)] if len(pixels) else np.zeros((0, 2))
+            if len(px):
+                dist = np.nan_to_num(np.linalg.norm(px[:, None] - pos[v][None], axis=-1), nan=np.inf)
+                out[v] = np.nanmean(var[v][np.argmin(dist, axis=1)], axis=0)
+        return out
+
     def series(self, name: str) -> np.ndarray:
         return np.array([getattr(s, name) for s in self.scores], dtype=float)
 
 
-def replay(bag: Path, params: Path, frames: int) -> Run:
-    run = Run()
+def replay(bag: Path, params: Path, frames: int, points: tuple[np.ndarray, np.ndarray] | None = None) -> Run:
+    run = Run(points=points)
     run.scores, _ = replay_scored(bag, params, load_truth(bag / 'ground_truth.json'), frames=frames,
                                   on_estimate=run.on_estimate)
     last = run.scores[-1]
@@ -143,9 +177,10 @@ def static_scene(frames: int, size: tuple[int, int] | None, workers: int
     runs: dict[str, Run] = {}
     plan = {'reference': (1.0, False), 'small': (0.25, True), 'large': (4.0, True),
             'small_fixed': (0.25, False), 'large_fixed': (4.0, False)}
+    points = point_variance(raw)
     for name, (factor, online) in plan.items():
         runs[name] = replay(bag, parameter_file(f'paper_{name}', sigma * factor, rho[1], online=online,
-                                                cameras=cams), frames)
+                                                cameras=cams), frames, points if name == 'reference' else None)
     m: dict[str, float] = {}
     t: dict[str, tuple] = {}
     ref = runs['reference']
@@ -170,6 +205,12 @@ def static_scene(frames: int, size: tuple[int, int] | None, workers: int
             t[f'{key}_err_ratio'] = (m[f'{key}_err_ratio'], '<=', 1.10)
             t[f'{key}_volume_deviation'] = (m[f'{key}_volume_deviation'], '<=', 0.25)
             t[f'{key}_min_coverage'] = (m[f'{key}_min_coverage'], '>=', 0.9)
+    # the distortion grows from the image centre outwards: the truth where the landmarks are tracked (the
+    # nearest sample point's variance, over the reference's frames 90..) against the sequence-wide one
+    at_tracks = np.sqrt(np.nanmean(np.array(ref.tracked_variance[FROM - 1:]), axis=0))
+    m['paper_true_sigma_at_tracks_over_global'] = float(np.nanmean(at_tracks / truth_sd))
+    for name in ('small', 'large'):
+        m[f'paper_{name}_sigma_over_true_at_tracks_end'] = float(np.nanmean(runs[name].sigma[-1] / at_tracks))
     m['paper_true_lag1'] = float(rho[1])
     m['paper_reference_median_error'] = float(ref_err)
     return m, t, runs, np.broadcast_to(truth_sd, (frames,) + truth_sd.shape)
