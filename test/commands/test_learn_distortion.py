@@ -51,14 +51,16 @@ def test_the_correlations_written_are_the_scenes(tmp_path: Path, capsys: pytest.
     """The lag-1 and the cross-view correlation learnt from the tracker's pixels of the rendered bag are
     those of the bag's exact true pixels (its sidecar: no images, no tracker) fitted the same way, and the
     file gives them to the accumulator."""
-    from wavy_triangulation.vision.distortion_learning import learn_distortion
+    from wavy_triangulation.vision.distortion_learning import learn_distortion, learn_online
 
     out = tmp_path / 'learned.yaml'
     assert main(['learn-distortion', str(REPO / 'bags' / 'static'), '--params', str(REPO / 'config' / 'pool_rig.yaml'),
                  '--output', str(out)]) == 0
     printed = float(re.search(r'AR\(1\) lag-1 ([\d.]+)', capsys.readouterr().out).group(1))
     true_pixels = np.array(json.loads((REPO / 'bags' / 'static' / 'ground_truth.json').read_text())['distorted_pixels'])
-    truth = learn_distortion(true_pixels.transpose(2, 0, 1, 3), min_frames=8)  # (F, V, P, 2) -> (P, F, V, 2)
+    exact = true_pixels.transpose(2, 0, 1, 3)  # (F, V, P, 2) -> (P, F, V, 2)
+    truth = learn_distortion(exact, min_frames=8)  # the batch fit: the cross-view correlation
+    true_lag1 = float(np.mean(learn_online(exact, np.stack([np.eye(2) * 9.0] * 2), 0.7).lag1))  # the online one
     written = load_settings(out).pipeline.accumulator
-    assert written.lag1 == pytest.approx(printed, abs=5e-4) and written.lag1 == pytest.approx(truth.lag1, abs=0.06)
+    assert written.lag1 == pytest.approx(printed, abs=5e-4) and written.lag1 == pytest.approx(true_lag1, abs=0.06)
     assert written.cross_view == pytest.approx(truth.cross_view, abs=0.1)

@@ -2,11 +2,14 @@
 
 The rig and the scene must hold still (paper §3.1, §7.1): points are tracked
 in every view for the length of the bag, and the scatter of each track about
-its mean is the refractive distortion. The fitted Sigma_x of every camera is
+its mean is the refractive distortion. Sigma_x and the lag-1 are the pipeline's
+own online estimator (estimation.online_distortion) run over those tracks with
+no forgetting, the flat pixel being each track's mean (vision.distortion_learning
+.learn_online): the Sigma_x of every camera is
 written into a copy of the parameter file as <camera>.distortion.covariance
-(px^2, row-major 2x2), the AR(1) lag-1 of the distortion's temporal
-correlation (pooled over cameras and axes, de-biased for the removal of each
-track's mean) as distortion.lag1, clipped to its range [0, 0.99], and the
+(px^2, row-major 2x2), the lag-1 of the distortion's temporal
+correlation (pooled over cameras, corrected for what each track's mean
+absorbs) as distortion.lag1, clipped to its range [0, 0.99], and the
 correlation between the first two cameras' distortions (image x, y) as
 distortion.cross_view: the value replaced where the file has it, a line added
 where it has none; everything else in the file (comments, layout) is kept as is.
@@ -28,7 +31,7 @@ from ..errors import InputError, OutputError, WavyError
 from ..param_file_edit import set_parameters
 from ..settings.settings import load_settings
 from ..settings.table import BY_NAME
-from ..vision.distortion_learning import describe, learn_distortion, track_table
+from ..vision.distortion_learning import describe_online, learn_distortion, learn_online, track_table
 from ..vision.front_end import FrontEnd
 
 
@@ -70,11 +73,13 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f'{args.bag}: no usable frames (no image pairs with CameraInfo)')
     front.close()
     _, table = track_table(outputs, len(rig.cameras))
-    learned = learn_distortion(table, min_frames=args.min_frames)
-    print(describe(learned, [c.name for c in rig.cameras]))
-    _write(Path(args.params), Path(args.output), args.node, {c.name: f.covariance for c, f in
-                                                             zip(rig.cameras, learned.fits)}, learned.lag1,
-           learned.cross_view)
+    batch = learn_distortion(table, min_frames=args.min_frames)  # the cross-view correlation, and a comparison
+    learned = learn_online(table, np.stack([c.distortion.covariance for c in rig.cameras]),
+                           settings.pipeline.accumulator.lag1, min_frames=args.min_frames)
+    print(describe_online(learned, batch, [c.name for c in rig.cameras]))
+    _write(Path(args.params), Path(args.output), args.node,
+           {c.name: learned.covariance[v] for v, c in enumerate(rig.cameras)}, float(np.mean(learned.lag1)),
+           batch.cross_view)
     print(f'wrote {args.output}')
     return 0
 

@@ -23,7 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..estimation.autocorrelation import ar1_autocorrelation, variance_inflation
 from ..estimation.covariance_fit import FitResult, fit_distortion
+from ..estimation.online_distortion import DistortionStatistics, OnlineDistortion, OnlineDistortionParams
 from ..estimation.distortion_field import cross_view_correlation
 from .front_end import FrontEndFrame
 
@@ -74,6 +76,36 @@ def learn_distortion(pixels: np.ndarray, *, min_frames: int = 8, kind: str = 'mi
     return LearnedDistortion(fits, np.asarray(cross), len(use), use.shape[1], pooled_lag1(fits))
 
 
+def learn_online(pixels: np.ndarray, prior: np.ndarray, prior_lag1: float, *, min_frames: int = 8,
+                 frame_period_s: float = 1.0 / 30.0) -> DistortionStatistics:
+    """Sigma_x and the lag-1 of static tracks ``pixels`` (P, F, V, 2) by the pipeline's own online estimator
+    (``estimation.online_distortion``) run over their frames with no forgetting: the special case of a scene
+    that holds still, whose flat pixel is each track's mean (§3.1). That mean absorbs ``Sigma VIF(n) / n`` of
+    each frame's distortion (``autocorrelation.variance_inflation`` of the AR(1) at the current lag-1), given
+    as the absorbed part. ``prior`` (V, 2, 2) and ``prior_lag1``: where it starts (a parameter file's), worth
+    one residual."""
+    if pixels.ndim != 4 or pixels.shape[-1] != 2:
+        raise ValueError(f'pixels must be (P, F, V, 2), got {pixels.shape}')
+    seen = np.isfinite(pixels).all(axis=3)  # (P, F, V)
+    use = pixels[seen.all(axis=2).sum(axis=1) >= min_frames]
+    if len(use) < 3:
+        raise InputError(f'only {len(use)} tracks lasted {min_frames} frames or more; a static scene must be '
+                         'tracked for longer (or lower min_frames)')
+    n = np.isfinite(use).all(axis=3).sum(axis=1).astype(np.float64)  # (P, V) frames per track and view
+    with np.errstate(invalid='ignore'):
+        resid = use - np.nanmean(use, axis=1, keepdims=True)  # (P, F, V, 2)
+    online = OnlineDistortion(prior, float(np.clip(prior_lag1, 0.0, 0.95)), OnlineDistortionParams(
+        forgetting_s=1e9, prior_samples=1.0, min_residuals=3))
+    previous = np.full(resid[:, 0].shape, np.nan)
+    for f in range(resid.shape[1]):
+        stats = online.current
+        share = np.stack([variance_inflation(ar1_autocorrelation(float(stats.lag1[v]), resid.shape[1]), n[:, v])
+                          / np.maximum(n[:, v], 1.0) for v in range(resid.shape[2])], axis=1)  # (P, V)
+        online.update(resid[:, f], share[..., None, None] * stats.covariance[None], previous, frame_period_s)
+        previous = resid[:, f]
+    return online.current
+
+
 def pooled_lag1(fits: Sequence[FitResult]) -> float:
     """The mean of the views' and axes' lag-1 (their ``lag1_autocorrelation``), each weighted by the
     consecutive pairs its view had (finite ones only; NaN if none)."""
@@ -97,4 +129,18 @@ def describe(learned: LearnedDistortion, names: Sequence[str]) -> str:
                     f'{fit.lag1_autocorrelation[1]:.2f}; outliers {100 * fit.outlier_fraction:.1f}%')
     rows.append(f'  cross-view correlation: {learned.cross_view[0]:.3f} (x), {learned.cross_view[1]:.3f} (y)')
     rows.append(f'  temporal correlation: AR(1) lag-1 {learned.lag1:.3f} (pooled over the views and axes)')
+    return '\n'.join(rows)
+
+
+def describe_online(learned: DistortionStatistics, batch: LearnedDistortion, names: Sequence[str]) -> str:
+    """What ``learn-distortion`` found: the online estimator's Sigma_x and lag-1 per camera (what is written),
+    the batch fit's cross-view correlation, and the batch fit's sigma beside them for comparison."""
+    rows = [f'{batch.n_tracks} static tracks over {batch.n_frames} frames']
+    sigma, xy = learned.sigma, learned.xy_correlation
+    for v, name in enumerate(names):
+        rows.append(f'  {name}: sigma = {sigma[v, 0]:.2f} px (x), {sigma[v, 1]:.2f} px (y), correlation '
+                    f'{xy[v]:+.2f}; lag-1 {learned.lag1[v]:.2f} (batch fit: sigma {batch.fits[v].sigma[0]:.2f} / '
+                    f'{batch.fits[v].sigma[1]:.2f} px, outliers {100 * batch.fits[v].outlier_fraction:.1f}%)')
+    rows.append(f'  cross-view correlation: {batch.cross_view[0]:.3f} (x), {batch.cross_view[1]:.3f} (y)')
+    rows.append(f'  temporal correlation: AR(1) lag-1 {float(np.mean(learned.lag1)):.3f} (pooled over the views)')
     return '\n'.join(rows)
