@@ -366,7 +366,17 @@ class Pipeline:
 
     def _new_accumulator(self, cameras: list[RefractiveCamera]) -> TrackAccumulator:
         kind = WorldTrackAccumulator if self._moving else TrackAccumulator
-        return kind(cameras, self.models, self.params.accumulator)
+        acc = kind(cameras, self.models, self.params.accumulator)
+        if self.online is not None:
+            acc.set_box_scale(self._box_scale(self.online.current))
+        return acc
+
+    def _box_scale(self, stats: DistortionStatistics) -> float:
+        """How much wider (variance) the boxes are than ``stats`` alone make them: ``prior_spread^share``, the
+        uncertainty of a Sigma_x still resting on the prior (the widest view's), as the gates'."""
+        assert self.online is not None
+        share = stats.prior_share if len(stats.prior_share) else np.zeros(1)
+        return float(self.online.params.prior_spread ** np.max(share))
 
     def _world_cameras(self, frame: StereoFrame) -> list[RefractiveCamera]:
         """A moving rig's cameras in the world at ``frame`` (its poses and world water height)."""
@@ -759,6 +769,9 @@ class Pipeline:
             self._scales = (self.frames, [f.sigma for f in fields.views()])
         track_ids, pixels = fe.ids.copy(), fe.pixels.copy()
         lm = self.landmarks.of_tracks(track_ids)
+        if self.online is not None:  # set before the update: the boxes of this frame and of the unmeasured
+            # frames after it are all of one scale
+            self.accumulator.set_box_scale(self._box_scale(self.online.current))
         # the front end's points (the birth matcher's ML points) start new landmarks' first solve
         batch = self.accumulator.update(lm, self._without_shared(lm, pixels, stamp), starts=fe.points) \
             if len(lm) else TrackBatch()

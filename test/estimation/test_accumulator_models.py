@@ -76,3 +76,18 @@ def test_models_of_another_kind_are_refused() -> None:
         acc.set_models(_models(2.0, 'gaussian'))
     with pytest.raises(ValueError, match='one model per view'):
         acc.set_models(_models(2.0, 'mixture')[:1])
+
+
+def test_the_box_scale_widens_live_boxes_and_a_lost_landmark_keeps_its_own() -> None:
+    pts, px = _pixels(12)
+    acc = TrackAccumulator(CAMS, _models(2.0, 'gaussian'), CONFIG)
+    before = _feed(acc, px, pts)
+    acc.mark_lost([0])
+    acc.set_box_scale(4.0)  # variance: boxes twice as wide
+    after = acc.estimates(np.arange(px.shape[1]))
+    width = (lambda b: b.box_max - b.box_min)
+    np.testing.assert_allclose(width(after)[1:], 2.0 * width(before)[1:], rtol=1e-9)
+    np.testing.assert_allclose(width(after)[0], width(before)[0], rtol=1e-9)  # lost before the change
+    np.testing.assert_array_equal(after.points, before.points)
+    with pytest.raises(ValueError, match='>= 1'):
+        acc.set_box_scale(0.5)

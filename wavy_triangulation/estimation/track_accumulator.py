@@ -79,6 +79,7 @@ STATE_COLUMNS = (
     Column('status', (), np.int64, 0),                           # EstimateStatus flags
     Column('lost', (), bool, False),                             # the tracker lost it: no more updates
     Column('lost_vif', (), np.float64, 1.0),                     # its variance inflation when it was lost
+    Column('lost_scale', (), np.float64, 1.0),                   # ... and the box scale (set_box_scale) then
     # the linearisation of x_flat: at point lin_x value lin_f, Jacobian lin_J (taken at jac_x,
     # lin_age frames ago), visibility lin_vis per view
     Column('lin_x', (3,), np.float64, np.nan),
@@ -187,6 +188,7 @@ class TrackAccumulator:
         self._free: list[int] = []
         self._prior = ar1_autocorrelation(config.lag1, config.window - 1)
         self._rho = self._prior.copy()
+        self._box_scale = 1.0
         self._correlation: CorrelationEstimate | None = None
         self._updates = 0
         self._state = ColumnTable(STATE_COLUMNS + self.EXTRA_COLUMNS,
@@ -200,6 +202,14 @@ class TrackAccumulator:
         self._tail = np.stack([m.tail_precision for m in models])
         self._inv_chol = np.stack([np.linalg.inv(np.linalg.cholesky(m.covariance)) for m in models])
         self._cross = self._cross_view_weights(self.config.cross_view)
+
+    def set_box_scale(self, scale: float) -> None:
+        """Widen the live estimates' covariances (and boxes) by ``scale`` (>= 1, variance) from now on: the
+        uncertainty of Sigma_x itself while it is still the unconfirmed prior
+        (``online_distortion.DistortionStatistics.gate_covariance``). A landmark lost keeps the scale it had."""
+        if not (np.isfinite(scale) and scale >= 1.0):
+            raise ValueError(f'set_box_scale: scale must be a finite number >= 1, got {scale!r}')
+        self._box_scale = float(scale)
 
     def set_models(self, models: Sequence[DistortionModel]) -> None:
         """The distortion statistics changed (``online_distortion``): weigh the frames still in the window
@@ -262,6 +272,7 @@ class TrackAccumulator:
                 row = self._rows[tid]
                 if not self._state.lost[row]:
                     self._state.lost_vif[row] = variance_inflation(self._rho, self._state.frames[row])
+                    self._state.lost_scale[row] = self._box_scale
                 self._state.lost[row] = True
                 self._state.status[row] |= int(EstimateStatus.LOST)
 
@@ -528,6 +539,8 @@ class TrackAccumulator:
             vif = np.where(self._state.lost[rows], self._state.lost_vif[rows],
                            variance_inflation(self._rho, self._state.frames[rows]))
             cov = cov * vif[:, None, None]
+        if self._box_scale != 1.0 or self._state.lost[rows].any():
+            cov = cov * np.where(self._state.lost[rows], self._state.lost_scale[rows], self._box_scale)[:, None, None]
         with np.errstate(invalid='ignore'):
             half = np.sqrt(self._threshold * np.maximum(np.einsum('mii->mi', cov), 0.0))
         status = self._state.status[rows].copy()
