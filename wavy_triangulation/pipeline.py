@@ -138,7 +138,7 @@ class FrameEstimates:
     skipped: bool = False   # the frame was dropped (duplicate or out-of-order stamp): nothing to publish
     landmarks: LandmarkCounts = field(default_factory=LandmarkCounts)
     pose: RigPose | None = None  # the rig's pose in the world used for this frame (a pose source; its first camera's)
-    distortion: DistortionStatistics | None = None  # the distortion statistics in use after this frame (online)
+    distortion: DistortionStatistics | None = None  # the online distortion estimate after this frame
 
     @classmethod
     def empty(cls, stamp_ns: int, problems: list[str] | None = None) -> 'FrameEstimates':
@@ -345,13 +345,12 @@ class Pipeline:
         if stats.differs(self._in_use, tol):  # the likelihood, the boxes and re-detection
             self._in_use = stats
             self.models = self._with(stats)
-            if self.accumulator is not None:
-                self.accumulator.set_models(self.models)
+            acc.set_models(self.models)
         gate = self._gate_stats(stats)
         if gate.differs(self._gate_in_use, tol):  # the front end's gates and prediction
+            assert self.front_end is not None
             self._gate_in_use = gate
-            if self.front_end is not None:
-                self.front_end.set_distortion(self._with(gate), float(np.mean(gate.lag1)))
+            self.front_end.set_distortion(self._with(gate), float(np.mean(gate.lag1)))
 
     def _gate_stats(self, stats: DistortionStatistics) -> DistortionStatistics:
         """``stats`` with the gates' covariance (``DistortionStatistics.gate_covariance``: wider while the prior

@@ -50,7 +50,8 @@ _MEDIAN_CHI2_2 = 2.0 * math.log(2.0)
 class OnlineDistortionParams:
     """Settings of :class:`OnlineDistortion` (validated on construction).
 
-    ``forgetting_s``: time constant of the exponential forgetting (s); ``min_frames``: landmarks with at
+    ``enabled``: whether the pipeline follows the statistics at all (the settings' ``distortion.online``;
+    off: the parameter file's values stay); ``forgetting_s``: time constant of the exponential forgetting (s); ``min_frames``: landmarks with at
     least this many frames give residuals; ``prior_samples``: the prior's weight in residuals (decaying);
     ``cutoff``: the ``d^2`` cut-off (chi-square, 2 dof: 9.21 is its 0.99 quantile); ``min_residuals``:
     fewest residuals of a view in a frame for that frame to count; ``sudden_ratio``: a frame's scale

@@ -539,8 +539,7 @@ class TrackAccumulator:
             vif = np.where(self._state.lost[rows], self._state.lost_vif[rows],
                            variance_inflation(self._rho, self._state.frames[rows]))
             cov = cov * vif[:, None, None]
-        if self._box_scale != 1.0 or self._state.lost[rows].any():
-            cov = cov * np.where(self._state.lost[rows], self._state.lost_scale[rows], self._box_scale)[:, None, None]
+        cov = cov * np.where(self._state.lost[rows], self._state.lost_scale[rows], self._box_scale)[:, None, None]
         with np.errstate(invalid='ignore'):
             half = np.sqrt(self._threshold * np.maximum(np.einsum('mii->mi', cov), 0.0))
         status = self._state.status[rows].copy()
