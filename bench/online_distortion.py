@@ -5,10 +5,17 @@ same ``Pipeline`` object ``replay`` drives and scored against the truth as ``lon
 (``long_horizon.replay_scored``: the truth of a published id is the scene point its first left pixel saw):
 
 * ``paper`` (600 frames), static. The true Sigma_x per view and the lag-1 are measured from the sidecar's
-  exact distorted minus flat pixels (``_crlb.measured_statistics``). Runs, each its own pipeline:
-  ``reference``: the true Sigma_x, held fixed (``distortion.online: false``); ``small`` / ``large``: the
-  parameter file's Sigma_x 4x too small / too large (variance), followed online (the default); printed
-  beside them, not targets: the same wrong values held fixed (what the issue measured before).
+  exact distorted minus flat pixels (``_crlb.measured_statistics``), and how the variance varies over each
+  image (``true_shape``: the sample points' variance per cell of the pipeline's grid over their mean; behind
+  the flat ports it grows outwards, sigma 0.85x to 1.2x the mean). Runs, each its own pipeline:
+  ``reference``: the truth, Sigma_x and its shape (``<camera>.distortion.shape``), held fixed
+  (``distortion.online: false``); ``small`` / ``large``: the parameter file's Sigma_x 4x too small / too
+  large (variance) and no shape, both followed online (the default); printed beside them, not targets:
+  ``reference_uniform``, the true Sigma_x without its shape (one for the whole image, the reference before
+  the shape was followed: the landmarks sit where the distortion is ~7 % below the mean, so its boxes are
+  ~20 % larger in volume than the truth makes them); ``reference_jitter``, the reference times 1.001 (how far a
+  run moves by chance: another set of tracks, ~3 % in the median error); the wrong values held fixed (what
+  the issue measured before).
 * ``growing_sea`` (600 frames): the waves ramped so that sigma grows 4x over 20 s. The parameter file
   has the sea's Sigma_x of its first second (from the sidecar); ``online``: followed (the default),
   ``fixed``: held (printed beside).
@@ -21,7 +28,8 @@ Metrics (``<scene>_<run>_<name>``):
 * ``min_coverage``: the lowest share of truths inside their boxes over frames 90..600 with >= 20
   points (``min_coverage_from_1``: over every frame, printed);
 * growing sea: ``min_coverage_from_30`` and ``min_points_from_30`` (published points) from frame 30 on;
-* printed, not targets: ``paper_true_sigma_at_tracks_over_global``, the true sigma where the reference run's
+* printed, not targets: ``paper_<run>_err_over_reference_uniform`` / ``_volume_over_reference_uniform``;
+  ``paper_true_sigma_at_tracks_over_global``, the true sigma where the reference run's
   landmarks are tracked (each tracked pixel's nearest sidecar sample point) over the sequence-wide one (the
   distortion grows from the image centre outwards, and the tracked texture is nearer the centre than the
   sample points), and ``..._sigma_over_true_at_tracks_end``, the online sigma at the end over that.
@@ -53,6 +61,7 @@ from _long_scenes import parse_size, scene_bag  # noqa: E402
 from _report import emit  # noqa: E402
 from long_horizon import FrameScore, replay_scored  # noqa: E402
 
+from wavy_triangulation.estimation.distortion_shape import SHAPE_CELLS, DistortionShape  # noqa: E402
 from wavy_triangulation.param_file_edit import set_parameters  # noqa: E402
 from wavy_triangulation.pipeline import FrameEstimates  # noqa: E402
 from wavy_triangulation.report.truth_file import load_truth  # noqa: E402
@@ -78,11 +87,15 @@ def true_sigma_per_frame(truth: dict) -> np.ndarray:
         return np.sqrt(np.nanmean(d * d, axis=2))
 
 
-def parameter_file(name: str, sigma: np.ndarray, lag1: float, *, online: bool, cameras: list[str]) -> Path:
-    """``config/pool_rig.yaml`` with each camera's Sigma_x ``sigma`` (V, 2, 2), ``distortion.lag1`` and
-    ``distortion.online`` set, in bench/out/online_distortion."""
+def parameter_file(name: str, sigma: np.ndarray, lag1: float, *, online: bool, cameras: list[str],
+                   shape: np.ndarray | None = None) -> Path:
+    """``config/pool_rig.yaml`` with each camera's Sigma_x ``sigma`` (V, 2, 2) (and its ``distortion.shape``,
+    ``shape`` (V, ny, nx)), ``distortion.lag1`` and ``distortion.online`` set, in bench/out/online_distortion."""
     values: dict[str, object] = {f'{c}.distortion.covariance': [float(x) for x in sigma[v].reshape(-1)]
                                  for v, c in enumerate(cameras)}
+    if shape is not None:
+        values.update({f'{c}.distortion.shape': [round(float(x), 4) for x in shape[v].reshape(-1)]
+                       for v, c in enumerate(cameras)})
     values['distortion.lag1'] = float(np.clip(lag1, 0.0, 0.99))
     values['distortion.online'] = online
     OUT.mkdir(parents=True, exist_ok=True)
@@ -103,6 +116,24 @@ def point_variance(truth: dict) -> tuple[np.ndarray, np.ndarray]:
         d = np.where(seen, d, np.nan)
         d = d - np.nanmean(d, axis=0, keepdims=True)
         return np.nanmean(np.where(seen, flat, np.nan), axis=0), np.nanmean(d * d, axis=0)
+
+
+def true_shape(truth: dict) -> np.ndarray:
+    """The true variance ratio (V, ny, nx) over each image on the pipeline's grid (``SHAPE_CELLS``): the mean
+    variance (per axis, about each point's mean) of the sidecar's sample points in a cell over that of all
+    of them, the normalisation of ``measured_statistics``' Sigma_x (1 in a cell without any)."""
+    pos, var = point_variance(truth)
+    sizes = np.array([c['size'] for c in truth['cameras']], dtype=float)
+    nx, ny = SHAPE_CELLS
+    out = np.ones((len(pos), ny, nx))
+    for v in range(len(pos)):
+        level = var[v].mean(axis=1)  # (P,)
+        ok = np.isfinite(level) & np.isfinite(pos[v]).all(axis=1)
+        cell = DistortionShape.uniform(sizes, SHAPE_CELLS).cell_of(v, pos[v][ok])
+        mean = float(level[ok].mean())
+        for c in np.unique(cell[cell >= 0]):
+            out[v].reshape(-1)[c] = float(level[ok][cell == c].mean()) / mean
+    return out
 
 
 @dataclass
@@ -175,12 +206,18 @@ def static_scene(frames: int, size: tuple[int, int] | None, workers: int
     cams = raw['views']
     print(f'paper: bag {bag}; true sigma {np.round(truth_sd, 2).tolist()} px, lag-1 {rho[1]:.3f}')
     runs: dict[str, Run] = {}
-    plan = {'reference': (1.0, False), 'small': (0.25, True), 'large': (4.0, True),
-            'small_fixed': (0.25, False), 'large_fixed': (4.0, False)}
+    shape = true_shape(raw)
+    print(f'  true sigma over the image (per cell, over the mean): {np.round(np.sqrt(shape), 2).tolist()}')
+    # (factor on Sigma_x, online, the true shape given): the reference is given the whole truth, Sigma_x and
+    # how it varies over the image, held fixed; the online runs start from a wrong Sigma_x and no shape
+    plan = {'reference': (1.0, False, True), 'small': (0.25, True, False), 'large': (4.0, True, False),
+            'reference_uniform': (1.0, False, False), 'reference_jitter': (1.001, False, True),
+            'small_fixed': (0.25, False, False), 'large_fixed': (4.0, False, False)}
     points = point_variance(raw)
-    for name, (factor, online) in plan.items():
-        runs[name] = replay(bag, parameter_file(f'paper_{name}', sigma * factor, rho[1], online=online,
-                                                cameras=cams), frames, points if name == 'reference' else None)
+    for name, (factor, online, shaped) in plan.items():
+        runs[name] = replay(bag, parameter_file(f'paper_{name}', sigma * factor, rho[1], online=online, cameras=cams,
+                                                shape=shape if shaped else None),
+                            frames, points if name == 'reference' else None)
     m: dict[str, float] = {}
     t: dict[str, tuple] = {}
     ref = runs['reference']
@@ -211,6 +248,14 @@ def static_scene(frames: int, size: tuple[int, int] | None, workers: int
     m['paper_true_sigma_at_tracks_over_global'] = float(np.nanmean(at_tracks / truth_sd))
     for name in ('small', 'large'):
         m[f'paper_{name}_sigma_over_true_at_tracks_end'] = float(np.nanmean(runs[name].sigma[-1] / at_tracks))
+        # printed: against the reference given one Sigma_x for the whole image (as before the shape)
+        uniform = runs['reference_uniform']
+        m[f'paper_{name}_err_over_reference_uniform'] = float(
+            np.nanmedian(_window(runs[name].series('median_relative'), FROM))
+            / np.nanmedian(_window(uniform.series('median_relative'), FROM)))
+        m[f'paper_{name}_volume_over_reference_uniform'] = float(
+            np.nanmedian(_window(np.array(runs[name].volume), FROM)) / np.nanmedian(_window(np.array(uniform.volume),
+                                                                                          FROM)))
     m['paper_true_lag1'] = float(rho[1])
     m['paper_reference_median_error'] = float(ref_err)
     return m, t, runs, np.broadcast_to(truth_sd, (frames,) + truth_sd.shape)

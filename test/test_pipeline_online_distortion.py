@@ -101,3 +101,34 @@ def test_the_statistics_go_to_diagnostics(runs: dict) -> None:
     values = {kv.key: float(kv.value) for kv in status.values}
     np.testing.assert_allclose(values['right.sigma_x_px'], stats.sigma[1, 0], rtol=1e-3)
     np.testing.assert_allclose(values['left.lag1'], stats.lag1[0], rtol=1e-3)
+
+
+SHAPE = [round(0.5 + 0.1 * k, 2) for k in range(12)]  # a file's shape: 0.5 at the top left ... 1.6 bottom right
+
+
+def test_the_files_shape_is_held_when_not_followed_and_is_the_prior_when_followed() -> None:
+    shape = {'left.distortion.shape': SHAPE, 'right.distortion.shape': SHAPE[::-1]}
+    for extra, followed in (({'distortion.online': False}, False), ({'distortion.online_shape': False}, False),
+                            ({}, True)):
+        s = _settings(1.0, **shape, **extra)
+        with Pipeline(s.rig, s.pipeline) as p:
+            for f in list(stereo_frames(BAG, s.rig))[:12]:
+                est = p.process(f)
+            held = p.front_end._shape
+            assert held is not None and p.accumulator._shape is held or followed
+            if not followed:  # the file's ratios, exactly, in the front end's and the accumulator's
+                np.testing.assert_array_equal(held.ratios[0].reshape(-1), SHAPE)
+                np.testing.assert_array_equal(held.ratios[1].reshape(-1), SHAPE[::-1])
+            else:  # the online estimate started from them: after 12 frames, still near them
+                ratios = est.distortion.shape.ratios
+                assert np.corrcoef(ratios[0].reshape(-1), SHAPE)[0, 1] > 0.8
+                assert np.corrcoef(ratios[1].reshape(-1), SHAPE[::-1])[0, 1] > 0.8
+
+
+def test_a_shape_of_the_wrong_length_is_refused() -> None:
+    from wavy_triangulation.errors import ParameterError
+
+    with pytest.raises(ParameterError, match='left.distortion.shape must be'):
+        _settings(1.0, **{'left.distortion.shape': [1.0] * 5})
+    with pytest.raises(ParameterError, match='right.distortion.shape must be'):
+        _settings(1.0, **{'right.distortion.shape': [1.0] * 11 + [0.0]})

@@ -41,6 +41,7 @@ from .estimation.world_accumulator import WorldTrackAccumulator
 from .estimation.landmark_table import LandmarkCounts, LandmarkParams, LandmarkTable
 from .estimation.reassociation import ReassociationParams, innovation_d2, reassociate
 from .estimation.distortion_model import DistortionModel
+from .estimation.distortion_shape import SHAPE_CELLS, DistortionShape
 from .estimation.online_distortion import DistortionStatistics, OnlineDistortion, OnlineDistortionParams
 from .estimation.shared_distortion import SharedDistortion, SharedDistortionParams
 from .estimation.track_estimate import EstimateStatus
@@ -91,9 +92,10 @@ class PipelineParams:
     # each frame's distortion shared by a whole view, removed before accumulating (shared_distortion)
     shared: SharedDistortionParams = field(default_factory=SharedDistortionParams)
     # Sigma_x and the lag-1 followed online (estimation.online_distortion); the settings' distortion.online,
-    # distortion.forgetting
+    # distortion.forgetting, distortion.online_shape (false: shape_cells (1, 1))
     online: OnlineDistortionParams = field(default_factory=lambda: OnlineDistortionParams(
-        enabled=default('distortion.online'), forgetting_s=default('distortion.forgetting')))
+        enabled=default('distortion.online'), forgetting_s=default('distortion.forgetting'),
+        shape_cells=SHAPE_CELLS if default('distortion.online_shape') else (1, 1)))
 
     def __post_init__(self) -> None:
         for name in ('min_frames', 'redetect_misses'):
@@ -231,8 +233,17 @@ class Pipeline:
         self._epoch: int | None = None  # the pose source's discontinuity count the landmarks were made in
         self._posed_stamp: int | None = None  # the frame whose world cameras the estimators hold
         self._pose: RigPose | None = None  # the rig's pose of the frame in hand (a moving rig)
+        # the parameter file's shape over the image (ratios (V, ny, nx), 1 for a camera without; None: no camera
+        # has one), the prior of the online shape or, not followed, the shape in use throughout
+        nx, ny = SHAPE_CELLS
+        self._file_shape = None if not any(c.distortion_shape for c in rig.cameras) else np.stack([
+            np.reshape(c.distortion_shape, (ny, nx)) if c.distortion_shape else np.ones((ny, nx))
+            for c in rig.cameras])
+        self._fixed_shape: DistortionShape | None = None  # that shape once the image sizes are known
+        follow = params.online.shape_cells == SHAPE_CELLS
         self.online = OnlineDistortion(np.stack([m.covariance for m in self.models]), params.accumulator.lag1,
-                                       params.online) if params.online.enabled else None
+                                       params.online, prior_shape=self._file_shape if follow else None
+                                       ) if params.online.enabled else None
         self._in_use = self.online.current if self.online is not None else None  # what the estimators weigh with
         self._gate_in_use = self._gate_stats(self._in_use) if self._in_use is not None else None  # the front end's
         self._residuals: tuple[int, np.ndarray, np.ndarray] | None = None  # (stamp, landmarks, their residuals)
@@ -308,8 +319,7 @@ class Pipeline:
             first_id = self.front_end.next_id
         self._moving, self._base, self._posed_stamp = moving, [cams[n] for n in names], None
         self.front_end = FrontEnd(self._base, self.models, self.params.front_end, first_id=first_id)
-        if self._gate_in_use is not None:  # the statistics learnt so far are the sea's, not the cameras'
-            self.front_end.set_distortion(self._with(self._gate_in_use), float(np.mean(self._gate_in_use.lag1)))
+        self._shape_images(np.array([[c.lens.width, c.lens.height] for c in self._base], dtype=float))
         self.accumulator = self._new_accumulator(self.front_end.cameras)
         self.landmarks.reset()  # their statistics were in the old cameras' pixels
         self.shared.reset()
@@ -329,7 +339,8 @@ class Pipeline:
         mature = landmarks[rows]
         if not len(mature):
             return
-        resid = pixels[rows] - acc.predicted_pixels(mature)
+        flat = acc.predicted_pixels(mature)
+        resid = pixels[rows] - flat
         self._residuals = (stamp, mature, resid)
         if last is None or stamp <= last[0]:
             return
@@ -338,26 +349,49 @@ class Pipeline:
         if hit.any():
             order = np.argsort(last[1])
             prev[hit] = last[2][order[np.searchsorted(last[1], mature[hit], sorter=order)]]
-        stats, lines = online.update(resid, acc.absorbed(mature), prev, (stamp - last[0]) / 1e9)
+        stats, lines = online.update(resid, acc.absorbed(mature), prev, (stamp - last[0]) / 1e9, flat=flat)
+        if stats.shape is None and self._fixed_shape is not None:  # the shape is not followed: the file's stays
+            stats = replace(stats, shape=self._fixed_shape)
         problems += [f'distortion: {line}' for line in lines]
         assert self._in_use is not None and self._gate_in_use is not None
         tol = online.params.tolerance
         if stats.differs(self._in_use, tol):  # the likelihood, the boxes and re-detection
             self._in_use = stats
             self.models = self._with(stats)
-            acc.set_models(self.models)
+            acc.set_models(self.models, stats.shape)
         gate = self._gate_stats(stats)
         if gate.differs(self._gate_in_use, tol):  # the front end's gates and prediction
             assert self.front_end is not None
             self._gate_in_use = gate
-            self.front_end.set_distortion(self._with(gate), float(np.mean(gate.lag1)))
+            self.front_end.set_distortion(self._with(gate), float(np.mean(gate.lag1)), gate.shape)
+
+    def _shape_images(self, sizes: np.ndarray) -> None:
+        """The cameras' image ``sizes`` (V, 2) are known: the shape over the image (the online one, kept while
+        the sizes are, or the parameter file's held fixed) goes to the front end with the statistics learnt so
+        far (they are the sea's, not the cameras')."""
+        fe = self.front_end
+        assert fe is not None
+        if self.online is not None:
+            self.online.set_image_sizes(sizes)
+        followed = self.online is not None and self.online.current.shape is not None
+        self._fixed_shape = DistortionShape(self._file_shape, sizes) \
+            if self._file_shape is not None and not followed else None
+        if self.online is not None:
+            assert self._in_use is not None and self._gate_in_use is not None
+            shape = self.online.current.shape or self._fixed_shape
+            self._in_use = replace(self._in_use, shape=shape)
+            self._gate_in_use = replace(self._gate_in_use, shape=shape)
+            fe.set_distortion(self._with(self._gate_in_use), float(np.mean(self._gate_in_use.lag1)), shape)
+        elif self._fixed_shape is not None:
+            fe.set_distortion(self.models, fe.params.lag1, self._fixed_shape)
 
     def _gate_stats(self, stats: DistortionStatistics) -> DistortionStatistics:
         """``stats`` with the gates' covariance (``DistortionStatistics.gate_covariance``: wider while the prior
         still weighs)."""
         assert self.online is not None
         return DistortionStatistics(covariance=stats.gate_covariance(self.online.params.prior_spread),
-                                    lag1=stats.lag1, residuals=stats.residuals, sudden=stats.sudden)
+                                    lag1=stats.lag1, residuals=stats.residuals, sudden=stats.sudden,
+                                    shape=stats.shape)
 
     def _with(self, stats: DistortionStatistics) -> list[DistortionModel]:
         """The distortion models of the views with the covariances of ``stats``."""
@@ -368,6 +402,9 @@ class Pipeline:
         acc = kind(cameras, self.models, self.params.accumulator)
         if self.online is not None:
             acc.set_box_scale(self._box_scale(self.online.current))
+        shape = self._in_use.shape if self._in_use is not None else self._fixed_shape
+        if shape is not None:
+            acc.set_models(self.models, shape)
         return acc
 
     def _box_scale(self, stats: DistortionStatistics) -> float:

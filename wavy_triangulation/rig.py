@@ -52,6 +52,8 @@ class CameraConfig:
     rpy: np.ndarray
     housing: FlatPortHousing
     distortion: DistortionModel
+    # the variance's ratio to Sigma_x over the image, SHAPE_CELLS row by row from the top left (): the same everywhere)
+    distortion_shape: tuple[float, ...] = ()
 
     @property
     def R_rig_cam(self) -> np.ndarray:

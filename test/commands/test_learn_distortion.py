@@ -32,10 +32,12 @@ def test_comments_and_other_lines_survive(tmp_path: Path, capsys: pytest.Capture
     changed = [ln for ln in old_lines if ln not in new_lines]
     assert changed == ['        covariance: [4.0, 0.0, 0.0, 4.0]   # px^2, a first guess\n'], changed
     added = [ln for ln in new_lines if ln not in old_lines]
-    assert len(added) == 4 and added[0].endswith('   # px^2, a first guess\n'), added
-    assert added[1].startswith('      distortion.covariance: [')  # right: a new line in its own block
-    assert added[2].startswith('    distortion.lag1: ')  # new lines of ros__parameters
-    assert added[3].startswith('    distortion.cross_view: [')
+    assert len(added) == 6 and added[0].endswith('   # px^2, a first guess\n'), added
+    assert added[1].startswith('        shape: [')  # left: a new line in its distortion block
+    assert added[2].startswith('      distortion.covariance: [')  # right: new lines in its own block
+    assert added[3].startswith('      distortion.shape: [')
+    assert added[4].startswith('    distortion.lag1: ')  # new lines of ros__parameters
+    assert added[5].startswith('    distortion.cross_view: [')
     # everything else, in order and byte for byte
     assert [ln for ln in new_lines if ln not in added] == [ln for ln in old_lines if ln not in changed]
     rig = load_settings(out).rig
@@ -45,6 +47,8 @@ def test_comments_and_other_lines_survive(tmp_path: Path, capsys: pytest.Capture
     truth = json.loads((REPO / 'bags' / 'static' / 'ground_truth.json').read_text())['statistics']['sigma_px']
     learned = np.array([c.distortion.sigma for c in rig.cameras])
     assert learned == pytest.approx(np.array(truth), rel=0.2)  # ... and near the simulated one
+    for cam in rig.cameras:  # the shape over the image is read back: 12 ratios about 1
+        assert len(cam.distortion_shape) == 12 and 0.7 < min(cam.distortion_shape) <= max(cam.distortion_shape) < 1.4
 
 
 def test_the_correlations_written_are_the_scenes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -91,3 +91,27 @@ def test_the_box_scale_widens_live_boxes_and_a_lost_landmark_keeps_its_own() -> 
     np.testing.assert_array_equal(after.points, before.points)
     with pytest.raises(ValueError, match='>= 1'):
         acc.set_box_scale(0.5)
+
+
+@pytest.mark.parametrize('kind', ['gaussian', 'mixture'])
+@pytest.mark.parametrize('acc_kind', sorted(KINDS))
+def test_a_shape_weighs_as_sigma_times_its_ratio(acc_kind: str, kind: str) -> None:
+    """A shape of ratio 4 over the left image and 0.5 over the right one (every cell) gives the estimates and
+    boxes of the models 4 Sigma and 0.5 Sigma: ``Sigma_v s_v(x_flat)`` (the mixture's responsibilities too);
+    50 frames, so the window has folded 18 of them."""
+    from wavy_triangulation.estimation.distortion_shape import DistortionShape
+
+    pts, px = _pixels(50)
+    cls = KINDS[acc_kind]
+    sizes = np.array([[c.lens.width, c.lens.height] for c in CAMS], dtype=float)
+    shape = DistortionShape(np.stack([np.full((3, 4), 4.0), np.full((3, 4), 0.5)]), sizes)
+    shaped = cls(CAMS, _models(3.0, kind), CONFIG)
+    shaped.set_models(_models(3.0, kind), shape)
+    scaled = [DistortionModel.isotropic(6.0, kind=kind), DistortionModel.isotropic(3.0 * np.sqrt(0.5), kind=kind)]
+    a, b = _feed(shaped, px, pts), _feed(cls(CAMS, scaled, CONFIG), px, pts)
+    half = 0.5 * (b.box_max - b.box_min)
+    assert np.all(np.abs(a.points - b.points) <= 1e-6 * half)
+    np.testing.assert_allclose(a.box_max - a.box_min, b.box_max - b.box_min, rtol=1e-6)
+    # ... and unlike the shape's absence
+    plain = _feed(cls(CAMS, _models(3.0, kind), CONFIG), px, pts)
+    assert not np.allclose(plain.box_max - plain.box_min, b.box_max - b.box_min, rtol=0.05)

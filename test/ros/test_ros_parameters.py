@@ -195,8 +195,11 @@ def test_every_parameter_is_declared_with_the_tables_type_range_and_default(ctx_
                 assert (r.from_value, r.to_value, r.step) == (entry.low, entry.high, 1), name
             else:
                 assert not d.floating_point_range and not d.integer_range, name
-            value = node.get_parameter(name).value
             expected = file_values.get(name, entry.default_for(name.partition('.')[0]))
+            if expected is None:  # no default and not in the file (a camera's distortion.shape): declared, unset
+                assert node.describe_parameter(name).type == ROS_TYPES[entry.kind].value, name
+                continue
+            value = node.get_parameter(name).value
             if expected is not None:
                 assert list(value) == expected if isinstance(expected, list) else value == expected, name
         assert node.describe_parameter('max_tracks').integer_range[0].to_value == 5000

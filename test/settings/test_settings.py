@@ -40,7 +40,7 @@ def test_the_pool_file_gives_every_group() -> None:
     assert s.outputs.box_color_scale == 0.2 and s.node.processing_queue == 1
     # every parameter of the table is in the validated values except those whose default depends on others
     assert set(s.values) == {n for n in parameter_names(['left', 'right'])
-                             if not n.endswith(('housing.distances', 'housing.indices'))} | {
+                             if not n.endswith(('housing.distances', 'housing.indices', 'distortion.shape'))} | {
         f'{c}.housing.{k}' for c in ('left', 'right') for k in ('distances', 'indices')}
 
 

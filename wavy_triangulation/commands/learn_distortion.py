@@ -60,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
                       f'{", ".join(missing)}', file=sys.stderr)
                 continue
             cams = rig.build_cameras(frame.lenses, surface_height=frame.surface_height)
+            sizes = np.array([[cams[c.name].lens.width, cams[c.name].lens.height] for c in rig.cameras], float)
             front = FrontEnd([cams[c.name] for c in rig.cameras], [c.distortion for c in rig.cameras])
         out = front.process(frame.images)
         for p in out.problems:
@@ -75,26 +76,29 @@ def run(args: argparse.Namespace) -> int:
     _, table = track_table(outputs, len(rig.cameras))
     batch = learn_distortion(table, min_frames=args.min_frames)  # the cross-view correlation, and a comparison
     learned = learn_online(table, np.stack([c.distortion.covariance for c in rig.cameras]),
-                           settings.pipeline.accumulator.lag1, min_frames=args.min_frames)
+                           settings.pipeline.accumulator.lag1, min_frames=args.min_frames, image_sizes=sizes)
     print(describe_online(learned, batch, [c.name for c in rig.cameras]))
+    shapes = {} if learned.shape is None else {c.name: learned.shape.ratios[v] for v, c in enumerate(rig.cameras)}
     _write(Path(args.params), Path(args.output), args.node,
            {c.name: learned.covariance[v] for v, c in enumerate(rig.cameras)}, float(np.mean(learned.lag1)),
-           batch.cross_view)
+           batch.cross_view, shapes)
     print(f'wrote {args.output}')
     return 0
 
 
 def _write(src: Path, dst: Path, node: str | None, covariances: dict[str, Any], lag1: float,
-           cross_view: np.ndarray) -> None:
-    """``src`` with each camera's <camera>.distortion.covariance, distortion.lag1 and
-    distortion.cross_view (each unless NaN: too few frames for it) set in its text (comments,
-    layout and every other line kept), written to ``dst``."""
+           cross_view: np.ndarray, shapes: dict[str, np.ndarray]) -> None:
+    """``src`` with each camera's <camera>.distortion.covariance and .distortion.shape (``shapes``: the ratios
+    over the image), distortion.lag1 and distortion.cross_view (each unless NaN: too few frames for it) set
+    in its text (comments, layout and every other line kept), written to ``dst``."""
     try:
         text = src.read_text(encoding='utf-8')
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f'{src}: cannot be read ({getattr(exc, "strerror", None) or exc})') from None
     values: dict[str, Any] = {f'{name}.distortion.covariance': [round(float(v), 4) for v in cov.reshape(-1)]
                               for name, cov in covariances.items()}
+    values.update({f'{name}.distortion.shape': [round(float(v), 3) for v in ratios.reshape(-1)]
+                   for name, ratios in shapes.items()})
     if np.isfinite(lag1):
         param = BY_NAME['distortion.lag1']
         values['distortion.lag1'] = round(float(np.clip(lag1, param.low, param.high)), 3)

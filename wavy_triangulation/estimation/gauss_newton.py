@@ -78,6 +78,14 @@ class QuadraticStats:
         b = np.einsum('vij,tvj->tvi', core, gx) + np.einsum('vij,tvj->tvi', tail, hx)
         return cls(a, b, quad.sum(axis=-1).T, n)
 
+    def weighted(self, weights: np.ndarray | None) -> 'QuadraticStats':
+        """The form with each track's view weighed by ``weights`` (T, V) (its precision times the weight;
+        None: unchanged)."""
+        if weights is None:
+            return self
+        w = np.asarray(weights, dtype=np.float64)
+        return QuadraticStats(self.A * w[..., None, None], self.b * w[..., None], self.c * w, self.n)
+
     def take(self, idx: np.ndarray) -> 'QuadraticStats':
         return QuadraticStats(self.A[idx], self.b[idx], self.c[idx], self.n[idx])
 

@@ -32,6 +32,14 @@ from the residuals ``r = x(t) - x_flat(A_hat)`` of the mature landmarks, per vie
 The lag-1 correlation per view is pooled likewise from the products of a landmark's whitened
 residuals in consecutive frames, ``rho_1 = sum r_t . r_{t-1} / sum |r|^2`` (the AR(1) of eq. 13's
 distortion in time, Alterman §5), with the same absorbed part added to both sums.
+
+**Over the image** (``distortion_shape``): given where the residuals are (their flat pixels), each
+view's variance ratio ``s`` per cell of a coarse grid is pooled too, from ``q = (r^T Sigma^-1 r / kappa
++ tr(Sigma^-1 J C J^T)) / 2`` (``E[q] = s``), with a longer memory (``shape_forgetting_s``: the shape is
+set by the geometry, incidence angles, more than by the sea) and shrunk towards 1 by
+``shape_prior_samples`` residuals per cell; the ratios are normalised to a mean of 1 over the residuals,
+so ``Sigma_x`` stays the view's mean and the shape only says where it is more or less. A residual is
+trimmed against its own cell's variance, so a strongly distorted place is not taken for outliers.
 """
 from __future__ import annotations
 
@@ -41,6 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .covariance_fit import trim_consistency_factor
+from .distortion_shape import SHAPE_CELLS, DistortionShape
 
 # the median of a chi-square with 2 degrees of freedom: 2 ln 2
 _MEDIAN_CHI2_2 = 2.0 * math.log(2.0)
@@ -60,7 +69,9 @@ class OnlineDistortionParams:
     change of a standard deviation (or the absolute change of a correlation) beyond which the
     estimators are given the new statistics (:meth:`DistortionStatistics.differs`); ``prior_spread``: the
     factor (variance) by which the prior may be off either way: the gates widen by it while the prior
-    still weighs (:meth:`DistortionStatistics.gate_covariance`)."""
+    still weighs (:meth:`DistortionStatistics.gate_covariance`); ``shape_cells`` (nx, ny): the grid of the
+    variance ratio over the image ((1, 1): one ``Sigma_x`` per view); ``shape_forgetting_s`` its memory
+    (s); ``shape_prior_samples`` the residuals of ratio 1 each cell starts with (module docstring)."""
 
     enabled: bool = True
     forgetting_s: float = 2.0
@@ -72,9 +83,13 @@ class OnlineDistortionParams:
     sudden_window_s: float = 0.3
     tolerance: float = 0.03
     prior_spread: float = 4.0
+    shape_cells: tuple[int, int] = SHAPE_CELLS
+    shape_forgetting_s: float = 20.0
+    shape_prior_samples: float = 200.0
 
     def __post_init__(self) -> None:
-        for name in ('forgetting_s', 'prior_samples', 'cutoff', 'sudden_window_s', 'tolerance'):
+        for name in ('forgetting_s', 'prior_samples', 'cutoff', 'sudden_window_s', 'tolerance', 'shape_forgetting_s',
+                     'shape_prior_samples'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f'OnlineDistortionParams.{name} must be a finite number > 0, got {value!r}')
@@ -82,6 +97,9 @@ class OnlineDistortionParams:
             raise ValueError(f'OnlineDistortionParams.prior_spread must be >= 1, got {self.prior_spread!r}')
         if not self.sudden_ratio > 1.0:
             raise ValueError(f'OnlineDistortionParams.sudden_ratio must be > 1, got {self.sudden_ratio!r}')
+        cells = self.shape_cells
+        if not (isinstance(cells, tuple) and len(cells) == 2 and all(isinstance(c, int) and c >= 1 for c in cells)):
+            raise ValueError(f'OnlineDistortionParams.shape_cells must be two whole numbers >= 1, got {cells!r}')
         for name in ('min_frames', 'min_residuals'):
             if int(getattr(self, name)) < 2:
                 raise ValueError(f'OnlineDistortionParams.{name} must be >= 2, got {getattr(self, name)!r}')
@@ -93,13 +111,15 @@ class DistortionStatistics:
 
     ``covariance`` (V, 2, 2) px^2; ``lag1`` (V,) the lag-1 temporal correlation; ``residuals`` (V,) the
     residuals the estimate rests on (after forgetting; 0: the prior alone); ``sudden`` (V,) a sudden
-    change is being followed in that view."""
+    change is being followed in that view; ``shape`` how the variance varies over each image (None: it
+    does not)."""
 
     covariance: np.ndarray
     lag1: np.ndarray
     residuals: np.ndarray = field(default_factory=lambda: np.zeros(0))
     sudden: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     prior_share: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    shape: DistortionShape | None = None
 
     def gate_covariance(self, spread: float) -> np.ndarray:
         """The covariance (V, 2, 2) for the gates: ``covariance * spread^share``, ``share`` the prior's part of
@@ -126,17 +146,25 @@ class DistortionStatistics:
         """Whether the standard deviations differ by more than ``tolerance`` (relative), or the x-y or
         lag-1 correlations by more than ``tolerance`` (absolute)."""
         rel = np.abs(self.sigma / other.sigma - 1.0)
+        if (self.shape is None) != (other.shape is None):
+            return True
+        shaped = self.shape is not None and other.shape is not None and (
+            np.abs(np.sqrt(self.shape.ratios / other.shape.ratios) - 1.0) > tolerance).any()
         return bool((rel > tolerance).any() or (np.abs(self.xy_correlation - other.xy_correlation) > tolerance).any()
-                    or (np.abs(self.lag1 - other.lag1) > tolerance).any())
+                    or (np.abs(self.lag1 - other.lag1) > tolerance).any() or shaped)
 
 
 class OnlineDistortion:
     """The running estimate of every view's distortion statistics (module docstring).
 
-    ``prior`` (V, 2, 2): the parameter file's ``Sigma_x`` per view; ``prior_lag1``: its lag-1."""
+    ``prior`` (V, 2, 2): the parameter file's ``Sigma_x`` per view; ``prior_lag1``: its lag-1;
+    ``image_sizes`` (V, 2) each view's (width, height) px: with them (and ``params.shape_cells`` more than
+    one cell) the variance's shape over the image is followed too, from ``prior_shape`` (V, ny, nx) (the
+    parameter file's; None: 1 everywhere)."""
 
     def __init__(self, prior: np.ndarray, prior_lag1: float,
-                 params: OnlineDistortionParams = OnlineDistortionParams()) -> None:
+                 params: OnlineDistortionParams = OnlineDistortionParams(), *,
+                 image_sizes: np.ndarray | None = None, prior_shape: np.ndarray | None = None) -> None:
         cov = np.asarray(prior, dtype=np.float64)
         if cov.ndim != 3 or cov.shape[1:] != (2, 2) or not np.isfinite(cov).all() \
                 or (np.linalg.eigvalsh(cov)[:, 0] <= 0).any():
@@ -147,7 +175,36 @@ class OnlineDistortion:
         self._prior = cov.copy()
         self._prior_lag1 = float(prior_lag1)
         self._kappa = 1.0 / trim_consistency_factor(params.cutoff)  # P(chi2_4 < q) / P(chi2_2 < q)
+        self._sizes: np.ndarray | None = None
+        nx, ny = params.shape_cells
+        ratios = np.ones((len(cov), ny, nx)) if prior_shape is None else np.asarray(prior_shape, dtype=np.float64)
+        if ratios.shape != (len(cov), ny, nx) or not np.isfinite(ratios).all() or (ratios <= 0).any():
+            raise ValueError(f'OnlineDistortion: prior_shape must be ({len(cov)}, {ny}, {nx}) ratios > 0, '
+                             f'got shape {ratios.shape}')
+        self._prior_ratio = ratios.reshape(len(cov), -1)
         self.reset()
+        if image_sizes is not None:
+            self.set_image_sizes(image_sizes)
+
+    def set_image_sizes(self, image_sizes: np.ndarray) -> None:
+        """The views' (width, height) px (V, 2): the shape over the image starts anew when they change (and
+        is not followed with ``params.shape_cells`` (1, 1))."""
+        sizes = np.asarray(image_sizes, dtype=np.float64).reshape(-1, 2)
+        if len(sizes) != len(self._prior):
+            raise ValueError(f'set_image_sizes: {len(sizes)} sizes for {len(self._prior)} views')
+        if self.params.shape_cells == (1, 1) or (self._sizes is not None and np.array_equal(sizes, self._sizes)):
+            return
+        self._sizes = DistortionShape.uniform(sizes, self.params.shape_cells).image_sizes
+        self._shape_sum[:] = 0.0
+        self._shape_count[:] = 0.0
+        self._shape = self._prior_shape()
+        self._current = self._statistics()
+
+    def _prior_shape(self) -> DistortionShape | None:
+        if self._sizes is None:
+            return None
+        nx, ny = self.params.shape_cells
+        return DistortionShape(self._prior_ratio.reshape(-1, ny, nx), self._sizes)
 
     def reset(self) -> None:
         """Back to the prior (a new sea, a new rig)."""
@@ -164,6 +221,10 @@ class OnlineDistortion:
         self._since = np.zeros(views)        # time a sudden change has been followed (s)
         self._elapsed = np.zeros(views)      # time since the first frame that counted (s)
         self._outside = np.zeros(views)      # time the short-term variance has been outside the band (s)
+        cells = self.params.shape_cells[0] * self.params.shape_cells[1]
+        self._shape_sum = np.zeros((views, cells))    # decayed sums of q (module docstring) per cell
+        self._shape_count = np.zeros((views, cells))  # ... and the residuals'
+        self._shape = self._prior_shape()
         self._current = self._statistics()
 
     @property
@@ -175,10 +236,22 @@ class OnlineDistortion:
         cov = self._sum / self._count[:, None, None]
         lag1 = self._lag_num / self._lag_den
         return DistortionStatistics(covariance=cov, lag1=np.clip(lag1, 0.0, 0.95), residuals=self._count.copy(),
-                                    sudden=self._sudden.copy(), prior_share=self._prior_left / self._count)
+                                    sudden=self._sudden.copy(), prior_share=self._prior_left / self._count,
+                                    shape=self._shape)
 
-    def update(self, residuals: np.ndarray, absorbed: np.ndarray, previous: np.ndarray, dt_s: float
-               ) -> tuple[DistortionStatistics, list[str]]:
+    def _shape_now(self) -> DistortionShape | None:
+        """The cells' pooled ratios shrunk towards the prior's, normalised to a mean of 1 over the residuals."""
+        if self._shape is None:
+            return None
+        n0 = self.params.shape_prior_samples
+        ratio = (self._shape_sum + n0 * self._prior_ratio) / (self._shape_count + n0)
+        weight = self._shape_count + n0
+        ratio = ratio / ((ratio * weight).sum(axis=1, keepdims=True) / weight.sum(axis=1, keepdims=True))
+        nx, ny = self.params.shape_cells
+        return DistortionShape(ratio.reshape(len(ratio), ny, nx), self._shape.image_sizes)
+
+    def update(self, residuals: np.ndarray, absorbed: np.ndarray, previous: np.ndarray, dt_s: float, *,
+               flat: np.ndarray | None = None) -> tuple[DistortionStatistics, list[str]]:
         """Add one measured frame and return the statistics and the lines of any sudden change.
 
         Args:
@@ -186,6 +259,8 @@ class OnlineDistortion:
             absorbed: (N, V, 2, 2) ``J C J^T``, the part of the distortion the estimate absorbs (px^2).
             previous: (N, V, 2) the same landmarks' residuals in the previous measured frame (NaN: none).
             dt_s: time since the previous measured frame (s), > 0.
+            flat: (N, V, 2) where the residuals are, their flat pixels ``x_flat(A_hat)`` (px); None: the
+                shape over the image is not updated.
         """
         r = np.asarray(residuals, dtype=np.float64)
         views = len(self._prior)
@@ -195,15 +270,21 @@ class OnlineDistortion:
         prev = np.broadcast_to(np.asarray(previous, dtype=np.float64), r.shape)
         if not (math.isfinite(dt_s) and dt_s > 0):
             raise ValueError(f'dt_s must be a finite time > 0, got {dt_s!r}')
+        where = None if flat is None or self._shape is None else \
+            np.broadcast_to(np.asarray(flat, dtype=np.float64), r.shape)
         lines: list[str] = []
         for v in range(views):
-            line = self._update_view(v, r[:, v], a[:, v], prev[:, v], dt_s)
+            line = self._update_view(v, r[:, v], a[:, v], prev[:, v], dt_s,
+                                     None if where is None else where[:, v])
             if line:
                 lines.append(line)
+        if where is not None:
+            self._shape = self._shape_now()
         self._current = self._statistics()
         return self._current, lines
 
-    def _update_view(self, v: int, r: np.ndarray, a: np.ndarray, prev: np.ndarray, dt_s: float) -> str | None:
+    def _update_view(self, v: int, r: np.ndarray, a: np.ndarray, prev: np.ndarray, dt_s: float,
+                     flat: np.ndarray | None) -> str | None:
         p = self.params
         ok = np.isfinite(r).all(axis=1) & np.isfinite(a).all(axis=(1, 2))
         if ok.sum() < p.min_residuals:
@@ -212,8 +293,10 @@ class OnlineDistortion:
         cov = self._current.covariance[v]
         prec = np.linalg.inv(cov)
         d2 = np.einsum('ni,ij,nj->n', r, prec, r)
-        scale = float(np.median(d2)) / _MEDIAN_CHI2_2  # this frame's variance over the estimate's
-        inside = d2 < p.cutoff * max(scale, 1e-12)
+        # each residual against its own place's variance (the shape in use)
+        local = np.ones(len(r)) if flat is None or self._shape is None else self._shape.scale_at(v, flat[ok])
+        scale = float(np.median(d2 / local)) / _MEDIAN_CHI2_2  # this frame's variance over the estimate's
+        inside = d2 / local < p.cutoff * max(scale, 1e-12)
         n_in = int(inside.sum())
         if n_in < p.min_residuals:
             return None
@@ -227,6 +310,14 @@ class OnlineDistortion:
         self._sum[v] = keep * self._sum[v] + frame_sum
         self._count[v] = keep * self._count[v] + n_in
         self._prior_left[v] *= keep
+        if flat is not None and self._shape is not None:
+            keep_shape = math.exp(-dt_s / p.shape_forgetting_s)
+            cell = self._shape.cell_of(v, flat[ok][inside])
+            q = 0.5 * (d2[inside] / self._kappa + np.einsum('ij,nji->n', prec, ai))
+            use = cell >= 0
+            cells = self._shape_sum.shape[1]
+            self._shape_sum[v] = keep_shape * self._shape_sum[v] + np.bincount(cell[use], q[use], minlength=cells)
+            self._shape_count[v] = keep_shape * self._shape_count[v] + np.bincount(cell[use], minlength=cells)
         # lag-1 of the whitened residuals in consecutive frames, both inside the cut-off
         chol = np.linalg.inv(np.linalg.cholesky(cov))
         both = inside & np.isfinite(prev).all(axis=1)

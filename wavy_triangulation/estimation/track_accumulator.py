@@ -59,6 +59,7 @@ from ..geometry import RefractiveCamera
 from ..geometry.small_linalg import inv3
 from .autocorrelation import CorrelationEstimate, ar1_autocorrelation, shrunk_autocorrelation, variance_inflation
 from .distortion_model import DistortionKind, DistortionModel, uncertainty_threshold
+from .distortion_shape import DistortionShape
 from .gauss_newton import QuadraticStats, initial_points, levenberg_marquardt, normal_equations, project_views
 from .track_estimate import EstimateStatus, TrackEstimate, usable
 
@@ -189,6 +190,7 @@ class TrackAccumulator:
         self._prior = ar1_autocorrelation(config.lag1, config.window - 1)
         self._rho = self._prior.copy()
         self._box_scale = 1.0
+        self._shape: DistortionShape | None = None  # the variance over the image (None: one per view)
         self._correlation: CorrelationEstimate | None = None
         self._updates = 0
         self._state = ColumnTable(STATE_COLUMNS + self.EXTRA_COLUMNS,
@@ -211,9 +213,11 @@ class TrackAccumulator:
             raise ValueError(f'set_box_scale: scale must be a finite number >= 1, got {scale!r}')
         self._box_scale = float(scale)
 
-    def set_models(self, models: Sequence[DistortionModel]) -> None:
+    def set_models(self, models: Sequence[DistortionModel], shape: DistortionShape | None = None) -> None:
         """The distortion statistics changed (``online_distortion``): weigh the frames still in the window
-        with ``models`` from now on; the frames already folded keep the weights of their own time.
+        with ``models`` from now on, and each track's view with the variance ratio ``shape`` gives at its
+        flat pixel (``distortion_shape``: ``Sigma_v s_v(x_flat)``; None: ``Sigma_v``); the frames already
+        folded keep the weights of their own time.
 
         That is the likelihood of a sea whose statistics change: each frame with its own ``Sigma_x``
         (re-weighting old calm frames with today's rough statistics would throw their information
@@ -224,7 +228,17 @@ class TrackAccumulator:
                                                    or m.tail_scale != o.tail_scale
                                                    for m, o in zip(models, self.models)):
             raise ValueError('set_models: one model per view, of the same kind, alpha and tail as before')
+        if shape is not None and len(shape.ratios) != len(self.cameras):
+            raise ValueError(f'set_models: a shape of {len(shape.ratios)} views for {len(self.cameras)}')
         self._weigh(models)
+        self._shape = shape
+
+    def _view_weights(self, rows: np.ndarray) -> np.ndarray | None:
+        """``1 / s_v(x_flat)`` (M, V) of ``rows`` at their linearisation's flat pixels (None: no shape)."""
+        if self._shape is None:
+            return None
+        flat = np.where(self._state.lin_vis[rows][..., None], self._state.lin_f[rows], np.nan)
+        return 1.0 / self._shape.scales(flat)
 
     # ------------------------------------------------------------ storage
     def _allocate(self, capacity: int) -> None:
@@ -331,19 +345,24 @@ class TrackAccumulator:
         ok = np.isfinite(px).all(axis=-1)
         if not ok.any():
             return
+        w = self._view_weights(rows)
         if mixture_fold:
-            g = self._core_weights(self._predicted_flat(rows)[:, None], px[:, None])
+            g = self._core_weights(self._predicted_flat(rows)[:, None], px[:, None], None if w is None else w[:, None])
             add = QuadraticStats.from_mixture(px[:, None], g, self._precision, self._tail)
         else:
             add = QuadraticStats.from_pixels(px[:, None], self._precision)
+        add = add.weighted(w)
         self._state.stats_A[rows] += add.A
         self._state.stats_b[rows] += add.b
         self._state.stats_c[rows] += add.c
         self._state.stats_n[rows] += add.n
 
-    def _core_weights(self, flat: np.ndarray, pixels: np.ndarray) -> np.ndarray:
-        """Core responsibilities (M, F, V) of pixels (M, F, V, 2) around flat pixels (M, 1, V, 2)."""
+    def _core_weights(self, flat: np.ndarray, pixels: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+        """Core responsibilities (M, F, V) of pixels (M, F, V, 2) around flat pixels (M, 1, V, 2); ``weights``
+        (M, F, V) the views' precision weights (``_view_weights``; None: 1)."""
         resid = np.nan_to_num(flat - pixels)
+        if weights is not None:
+            resid = resid * np.sqrt(weights)[..., None]
         return np.stack([m.core_responsibility(resid[:, :, i]) for i, m in enumerate(self.models)], axis=2)
 
     def _window_stats(self, rows: np.ndarray) -> QuadraticStats:
@@ -351,11 +370,13 @@ class TrackAccumulator:
         base = QuadraticStats(st.stats_A[rows].copy(), st.stats_b[rows].copy(), st.stats_c[rows].copy(),
                               st.stats_n[rows].copy())
         ring = self._state.ring[rows]  # (M, K, V, 2)
+        w = self._view_weights(rows)
         if self._mixture:
-            g = self._core_weights(self._predicted_flat(rows)[:, None], ring)
+            g = self._core_weights(self._predicted_flat(rows)[:, None], ring, None if w is None else w[:, None])
             win = QuadraticStats.from_mixture(ring, g, self._precision, self._tail)
         else:
             win = QuadraticStats.from_pixels(ring, self._precision)
+        win = win.weighted(w)
         return QuadraticStats(base.A + win.A, base.b + win.b, base.c + win.c, base.n + win.n)
 
     def _predicted_flat(self, rows: np.ndarray) -> np.ndarray:

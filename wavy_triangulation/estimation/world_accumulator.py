@@ -36,6 +36,7 @@ from ..geometry import RefractiveCamera
 from ..geometry.posed_views import project_views_posed
 from ..geometry.small_linalg import inv3
 from .distortion_model import DistortionModel
+from .distortion_shape import DistortionShape
 from .gauss_newton import JACOBIAN_STEP_M, initial_points
 from .track_accumulator import AccumulatorConfig, TrackAccumulator, TrackBatch
 from .track_estimate import EstimateStatus
@@ -97,10 +98,11 @@ class WorldTrackAccumulator(TrackAccumulator):
         self._poses = self._pose_arrays(self.cameras)
         self._frame += 1
 
-    def set_models(self, models: Sequence[DistortionModel]) -> None:
+    def set_models(self, models: Sequence[DistortionModel], shape: DistortionShape | None = None) -> None:
         """As :meth:`TrackAccumulator.set_models`; the window frames' terms ``J^T W J``, ``J^T W z`` are
-        weighed again with the new ``W`` (their linearisations kept: no projection)."""
-        super().set_models(models)
+        weighed again with the new ``W`` (their linearisations kept: no projection), each frame's view by
+        ``shape``'s ratio at its own flat pixel (the rig moves: a landmark crosses the image)."""
+        super().set_models(models, shape)
         st = self._state
         live = np.fromiter(self._rows.values(), dtype=np.int64, count=len(self._rows))
         rows, slots = np.nonzero(np.isfinite(st.ring[live]).all(axis=-1).any(axis=-1))
@@ -163,6 +165,9 @@ class WorldTrackAccumulator(TrackAccumulator):
         jac = st.slot_J[rows, slots] * ok[..., None, None]
         z = np.where(ok[..., None], np.nan_to_num(px) - st.slot_f[rows, slots], 0.0) \
             + np.einsum('nvij,nj->nvi', jac, np.nan_to_num(st.slot_x[rows, slots]))
+        if self._shape is not None:  # W / s (s the place's variance ratio): J and z over sqrt(s)
+            root = np.sqrt(self._shape.scales(np.where(ok[..., None], st.slot_f[rows, slots], np.nan)))
+            jac, z = jac / root[..., None, None], z / root[..., None]
         for prec, h_col, b_col in ((self._precision, 'slot_HP', 'slot_bP'), (self._tail, 'slot_HT', 'slot_bT')):
             # the 2x2 products written out: half the time of einsum or matmul on these small axes
             wj = prec[:, :, 0, None] * jac[:, :, None, 0] + prec[:, :, 1, None] * jac[:, :, None, 1]  # W J
@@ -181,7 +186,10 @@ class WorldTrackAccumulator(TrackAccumulator):
         """Core weights ``g`` (M, K, V) of the window frames at the current estimates (1: Gaussian)."""
         if not self._mixture:
             return np.ones(self._state.ring[rows].shape[:3])
-        return self._core_weights(np.zeros((len(rows), 1, len(self.cameras), 2)), -self._window_residuals(rows))
+        st = self._state
+        w = None if self._shape is None else 1.0 / self._shape.scales(
+            np.where(st.slot_vis[rows][..., None], st.slot_f[rows], np.nan))
+        return self._core_weights(np.zeros((len(rows), 1, len(self.cameras), 2)), -self._window_residuals(rows), w)
 
     def _window_residuals(self, rows: np.ndarray) -> np.ndarray:
         st = self._state
@@ -229,7 +237,8 @@ class WorldTrackAccumulator(TrackAccumulator):
         if self._mixture:  # the leaving frame's own IRLS weight at the estimate
             d = np.nan_to_num(st.points[rows] - st.slot_x[rows, slots])
             flat = st.slot_f[rows, slots] + np.einsum('nvij,nj->nvi', st.slot_J[rows, slots], d)
-            g = self._core_weights(flat[:, None], st.ring[rows, slots][:, None])[:, 0]
+            w = None if self._shape is None else 1.0 / self._shape.scales(flat)[:, None]
+            g = self._core_weights(flat[:, None], st.ring[rows, slots][:, None], w)[:, 0]
         gg = g[..., None, None]
         st.fold_H[rows] += (gg * st.slot_HP[rows, slots] + (1 - gg) * st.slot_HT[rows, slots]).sum(axis=1)
         st.fold_b[rows] += (g[..., None] * st.slot_bP[rows, slots] + (1 - g[..., None]) * st.slot_bT[rows, slots]

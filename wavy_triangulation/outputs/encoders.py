@@ -127,13 +127,18 @@ DISTORTION_STATUS = 'wavy_triangulation: distortion'  # the status name readers 
 
 
 def distortion_values(stats: DistortionStatistics, cameras: list[str]) -> dict[str, float]:
-    """Per camera: ``<camera>.sigma_x_px``, ``.sigma_y_px``, ``.xy_correlation``, ``.lag1``, ``.residuals``."""
+    """Per camera: ``<camera>.sigma_x_px``, ``.sigma_y_px``, ``.xy_correlation``, ``.lag1``, ``.residuals``;
+    with a shape over the image (``estimation.distortion_shape``) also ``.sigma_ratio_min`` and
+    ``.sigma_ratio_max``, the least and most distorted cell's sigma over the view's."""
     sigma, xy = stats.sigma, stats.xy_correlation
     values: dict[str, float] = {}
     for v, name in enumerate(cameras):
         values.update({f'{name}.sigma_x_px': float(sigma[v, 0]), f'{name}.sigma_y_px': float(sigma[v, 1]),
                        f'{name}.xy_correlation': float(xy[v]), f'{name}.lag1': float(stats.lag1[v]),
                        f'{name}.residuals': float(stats.residuals[v]) if len(stats.residuals) else 0.0})
+        if stats.shape is not None:
+            values.update({f'{name}.sigma_ratio_min': float(np.sqrt(stats.shape.ratios[v].min())),
+                           f'{name}.sigma_ratio_max': float(np.sqrt(stats.shape.ratios[v].max()))})
     return values
 
 

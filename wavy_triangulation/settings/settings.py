@@ -26,6 +26,7 @@ import numpy as np
 
 from ..errors import GeometryError, ParameterError
 from ..estimation.distortion_model import DistortionModel
+from ..estimation.distortion_shape import SHAPE_CELLS
 from ..frames.pose_buffer import PoseBufferParams
 from ..frames.rig_pose_source import PoseSourceParams
 from ..geometry import FlatPortHousing
@@ -251,6 +252,11 @@ def _rig(values: Mapping[str, Any]) -> RigConfig:
                                          tail_scale=values['distortion.tail_scale'])
         except ParameterError as exc:  # DistortionModel's own checks (not positive definite, ...)
             raise ParameterError(f'parameters {p}distortion.covariance / distortion.*: {exc}') from None
+        shape = tuple(float(x) for x in values.get(p + 'distortion.shape', []))
+        cells = SHAPE_CELLS[0] * SHAPE_CELLS[1]
+        if shape and (len(shape) != cells or not all(np.isfinite(x) and x > 0 for x in shape)):
+            raise ParameterError(f'parameter {p}distortion.shape must be [] or {cells} numbers > 0 (a '
+                                 f'{SHAPE_CELLS[0]} x {SHAPE_CELLS[1]} grid), got {list(shape)}')
         position = np.asarray(values[p + 'position'], dtype=np.float64)
         # with odometry the parameter is a world z, which the rig frame's positions cannot be held against
         if values['pose_source'] != 'odometry' and position[2] >= water.surface_height:
@@ -259,7 +265,7 @@ def _rig(values: Mapping[str, Any]) -> RigConfig:
         cameras.append(CameraConfig(name=cam, camera_info_topic=values[p + 'camera_info_topic'],
                                     image_topic=values[p + 'image_topic'], position=position,
                                     rpy=np.asarray(values[p + 'rpy'], dtype=np.float64), housing=housing,
-                                    distortion=distortion))
+                                    distortion=distortion, distortion_shape=shape))
     return RigConfig(frame_id=values['frame_id'], water=water, cameras=tuple(cameras))
 
 
@@ -308,7 +314,8 @@ def settings_from_dotted(dotted: Mapping[str, Any]) -> Settings:
                        front_end=replace(base.front_end, max_tracks=values['max_tracks'],
                                          lag1=values['distortion.lag1']),
                        online=replace(base.online, enabled=values['distortion.online'],
-                                      forgetting_s=values['distortion.forgetting']),
+                                      forgetting_s=values['distortion.forgetting'],
+                                      shape_cells=SHAPE_CELLS if values['distortion.online_shape'] else (1, 1)),
                        time_jump_s=values['time_jump'], max_gap_s=values['max_frame_gap'],
                        landmarks=replace(base.landmarks, publish_lost_s=values['landmarks.publish_lost'],
                                          retain_s=values['landmarks.retain'],

@@ -136,6 +136,9 @@ PARAMETERS: tuple[Parameter, ...] = (
               'prior it starts from); false: keep them fixed'),
     Parameter('distortion.forgetting', _P, _D, 2.0, 'forgetting time of the online distortion statistics: '
               'frames older than this weigh 1/e', 's', 0.1, 600.0),
+    Parameter('distortion.online_shape', _P, _B, True, 'with distortion.online: also follow how the distortion '
+              "varies over each image (the cameras' distortion.shape, a grid of variance ratios to Sigma_x, is the "
+              'prior it starts from); false: keep the shape fixed'),
     Parameter('distortion.cross_view', _P, _DA, [0.0, 0.0], 'correlation of the distortion between the views '
               '(corresponding pixels, image x and y, each in (-1, 1)): the boxes account for it (learn-distortion '
               'measures it)', length=2),
@@ -156,6 +159,10 @@ PARAMETERS: tuple[Parameter, ...] = (
               default_text='[water.index]'),
     Parameter('distortion.covariance', _C, _DA, [9.0, 0.0, 0.0, 9.0], 'Sigma_x, row-major 2x2 (learn-distortion '
               'measures it)', 'px^2', length=4),
+    Parameter('distortion.shape', _C, _DA, None, "how the distortion varies over the image: the variance's ratio "
+              'to Sigma_x on a grid of 4 x 3 cells, row by row from the top left (12 numbers > 0; the gates, the '
+              "likelihood and the boxes weigh each landmark with its place's; learn-distortion measures it)",
+              default_text='[] (the same everywhere)'),
     # the pipeline
     Parameter('min_frames', _P, _INT, 3, 'publish a track from this many frames on', low=1, high=1000),
     Parameter('max_tracks', _P, _INT, 300, 'most tracks kept at once', low=1, high=5000),

@@ -77,13 +77,14 @@ def learn_distortion(pixels: np.ndarray, *, min_frames: int = 8, kind: str = 'mi
 
 
 def learn_online(pixels: np.ndarray, prior: np.ndarray, prior_lag1: float, *, min_frames: int = 8,
-                 frame_period_s: float = 1.0 / 30.0) -> DistortionStatistics:
+                 frame_period_s: float = 1.0 / 30.0, image_sizes: np.ndarray | None = None) -> DistortionStatistics:
     """Sigma_x and the lag-1 of static tracks ``pixels`` (P, F, V, 2) by the pipeline's own online estimator
     (``estimation.online_distortion``) run over their frames with no forgetting: the special case of a scene
     that holds still, whose flat pixel is each track's mean (§3.1). That mean absorbs ``Sigma VIF(n) / n`` of
     each frame's distortion (``autocorrelation.variance_inflation`` of the AR(1) at the current lag-1), given
     as the absorbed part. ``prior`` (V, 2, 2) and ``prior_lag1``: where it starts (a parameter file's), worth
-    one residual."""
+    one residual. With ``image_sizes`` (V, 2) px also the shape over the image (``distortion_shape``), each
+    residual at its track's mean pixel."""
     if pixels.ndim != 4 or pixels.shape[-1] != 2:
         raise ValueError(f'pixels must be (P, F, V, 2), got {pixels.shape}')
     seen = np.isfinite(pixels).all(axis=3)  # (P, F, V)
@@ -95,13 +96,16 @@ def learn_online(pixels: np.ndarray, prior: np.ndarray, prior_lag1: float, *, mi
     with np.errstate(invalid='ignore'):
         resid = use - np.nanmean(use, axis=1, keepdims=True)  # (P, F, V, 2)
     online = OnlineDistortion(prior, float(np.clip(prior_lag1, 0.0, 0.95)), OnlineDistortionParams(
-        forgetting_s=1e9, prior_samples=1.0, min_residuals=3))
+        forgetting_s=1e9, prior_samples=1.0, min_residuals=3, shape_forgetting_s=1e9), image_sizes=image_sizes)
+    with np.errstate(invalid='ignore'):
+        flat = np.nanmean(use, axis=1)  # (P, V, 2)
     previous = np.full(resid[:, 0].shape, np.nan)
     for f in range(resid.shape[1]):
         stats = online.current
         share = np.stack([variance_inflation(ar1_autocorrelation(float(stats.lag1[v]), resid.shape[1]), n[:, v])
                           / np.maximum(n[:, v], 1.0) for v in range(resid.shape[2])], axis=1)  # (P, V)
-        online.update(resid[:, f], share[..., None, None] * stats.covariance[None], previous, frame_period_s)
+        online.update(resid[:, f], share[..., None, None] * stats.covariance[None], previous, frame_period_s,
+                      flat=flat)
         previous = resid[:, f]
     return online.current
 
@@ -141,6 +145,10 @@ def describe_online(learned: DistortionStatistics, batch: LearnedDistortion, nam
         rows.append(f'  {name}: sigma = {sigma[v, 0]:.2f} px (x), {sigma[v, 1]:.2f} px (y), correlation '
                     f'{xy[v]:+.2f}; lag-1 {learned.lag1[v]:.2f} (batch fit: sigma {batch.fits[v].sigma[0]:.2f} / '
                     f'{batch.fits[v].sigma[1]:.2f} px, outliers {100 * batch.fits[v].outlier_fraction:.1f}%)')
+    if learned.shape is not None:
+        for v, name in enumerate(names):
+            rows.append(f'  {name}: sigma over the image {np.sqrt(learned.shape.ratios[v].min()):.2f}x to '
+                        f'{np.sqrt(learned.shape.ratios[v].max()):.2f}x its mean')
     rows.append(f'  cross-view correlation: {batch.cross_view[0]:.3f} (x), {batch.cross_view[1]:.3f} (y)')
     rows.append(f'  temporal correlation: AR(1) lag-1 {float(np.mean(learned.lag1)):.3f} (pooled over the views)')
     return '\n'.join(rows)
