@@ -114,9 +114,9 @@ def test_the_files_shape_is_held_when_not_followed_and_is_the_prior_when_followe
         with Pipeline(s.rig, s.pipeline) as p:
             for f in list(stereo_frames(BAG, s.rig))[:12]:
                 est = p.process(f)
-            held = p.front_end._shape
-            assert held is not None and p.accumulator._shape is held or followed
-            if not followed:  # the file's ratios, exactly, in the front end's and the accumulator's
+            held = p.accumulator._shape
+            assert held is not None
+            if not followed:  # the file's ratios, exactly, in the accumulator's
                 np.testing.assert_array_equal(held.ratios[0].reshape(-1), SHAPE)
                 np.testing.assert_array_equal(held.ratios[1].reshape(-1), SHAPE[::-1])
             else:  # the online estimate started from them: after 12 frames, still near them

@@ -363,12 +363,12 @@ class Pipeline:
         if gate.differs(self._gate_in_use, tol):  # the front end's gates and prediction
             assert self.front_end is not None
             self._gate_in_use = gate
-            self.front_end.set_distortion(self._with(gate), float(np.mean(gate.lag1)), gate.shape)
+            self.front_end.set_distortion(self._with(gate), float(np.mean(gate.lag1)))
 
     def _shape_images(self, sizes: np.ndarray) -> None:
-        """The cameras' image ``sizes`` (V, 2) are known: the shape over the image (the online one, kept while
-        the sizes are, or the parameter file's held fixed) goes to the front end with the statistics learnt so
-        far (they are the sea's, not the cameras')."""
+        """The cameras' image ``sizes`` (V, 2) are known: the shape over the image is the online one (kept while
+        the sizes are) or the parameter file's held fixed, for the accumulator made next; the front end is
+        given the statistics learnt so far (they are the sea's, not the cameras')."""
         fe = self.front_end
         assert fe is not None
         if self.online is not None:
@@ -378,20 +378,15 @@ class Pipeline:
             if self._file_shape is not None and not followed else None
         if self.online is not None:
             assert self._in_use is not None and self._gate_in_use is not None
-            shape = self.online.current.shape or self._fixed_shape
-            self._in_use = replace(self._in_use, shape=shape)
-            self._gate_in_use = replace(self._gate_in_use, shape=shape)
-            fe.set_distortion(self._with(self._gate_in_use), float(np.mean(self._gate_in_use.lag1)), shape)
-        elif self._fixed_shape is not None:
-            fe.set_distortion(self.models, fe.params.lag1, self._fixed_shape)
+            self._in_use = replace(self._in_use, shape=self.online.current.shape or self._fixed_shape)
+            fe.set_distortion(self._with(self._gate_in_use), float(np.mean(self._gate_in_use.lag1)))
 
     def _gate_stats(self, stats: DistortionStatistics) -> DistortionStatistics:
         """``stats`` with the gates' covariance (``DistortionStatistics.gate_covariance``: wider while the prior
         still weighs)."""
         assert self.online is not None
         return DistortionStatistics(covariance=stats.gate_covariance(self.online.params.prior_spread),
-                                    lag1=stats.lag1, residuals=stats.residuals, sudden=stats.sudden,
-                                    shape=stats.shape)
+                                    lag1=stats.lag1, residuals=stats.residuals, sudden=stats.sudden)
 
     def _with(self, stats: DistortionStatistics) -> list[DistortionModel]:
         """The distortion models of the views with the covariances of ``stats``."""

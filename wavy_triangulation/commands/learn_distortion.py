@@ -7,7 +7,9 @@ own online estimator (estimation.online_distortion) run over those tracks with
 no forgetting, the flat pixel being each track's mean (vision.distortion_learning
 .learn_online): the Sigma_x of every camera is
 written into a copy of the parameter file as <camera>.distortion.covariance
-(px^2, row-major 2x2), the lag-1 of the distortion's temporal
+(px^2, row-major 2x2) and how it varies over the image as
+<camera>.distortion.shape (the variance's ratio on a 4 x 3 grid,
+estimation.distortion_shape), the lag-1 of the distortion's temporal
 correlation (pooled over cameras, corrected for what each track's mean
 absorbs) as distortion.lag1, clipped to its range [0, 0.99], and the
 correlation between the first two cameras' distortions (image x, y) as

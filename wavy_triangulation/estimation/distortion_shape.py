@@ -2,11 +2,9 @@
 
 Alterman et al. 2017 §3.1: ``Sigma_x`` "depends ... somewhat on x_flat". Behind a flat port the
 deviation a surface slope gives a line of sight grows with its incidence angle, so the distortion is
-stronger towards the image's edges (on the paper scene per target 6.4 to 8.8 px against a mean of
-7 px). One ``Sigma_x`` per view then over-weights and over-gates the landmarks there: a stereo gate
-at chi-square 0.999 for ``Sigma_x`` kills a track whose true variance is 1.5x that ~1 % of its frames
-instead of 0.1 %, so the strongly distorted places lose their long tracks, and the online estimate,
-learning from the survivors, settles below the mean.
+stronger towards the image's edges (on the paper scene sigma 0.8x to 1.14x the mean per cell). One
+``Sigma_x`` per view then makes the boxes of the landmarks there too small and those near the centre
+too large, and weighs the views of a landmark as if both saw it alike.
 
 :class:`DistortionShape` is a view's variance ratio ``s(x_flat)`` on a coarse grid of cells over its
 image, interpolated bilinearly between the cell centres (held constant beyond the outermost ones); a

@@ -18,8 +18,7 @@ Each frame (one grey image per view):
    a track whose ``d2`` exceeds ``stereo_chi2``, or whose last two frames' ``d2`` sum
    exceeds ``stereo_chi2_two_frames`` (chi-square with 4V dof: a jump that one frame
    cannot prove, two usually can), has jumped to another point in some view and is
-   aborted (a detected loss is far better than a silent one, paper Figs. 11-12); each
-   view weighs with the variance ratio of its place (``estimation.distortion_shape``);
+   aborted (a detected loss is far better than a silent one, paper Figs. 11-12);
 4. new tracks are born from the stereo matcher (``stereo_matcher``, ORB features)
    in image cells not covered by live tracks, every ``spawn_every`` frames or when
    fewer than ``respawn_below`` x ``max_tracks`` are alive and matching still gives
@@ -45,7 +44,6 @@ import numpy as np
 
 from ..column_table import Column, ColumnTable
 from ..estimation.distortion_model import DistortionModel
-from ..estimation.distortion_shape import DistortionShape
 from ..estimation.gauss_newton import JACOBIAN_STEP_M
 from ..geometry import RefractiveCamera
 from ..settings.table import default
@@ -261,22 +259,20 @@ class FrontEnd:
 
     def _weigh(self, models: Sequence[DistortionModel]) -> None:
         self.models = list(models)
-        self._shape: DistortionShape | None = None
         self._precision = np.stack([np.linalg.inv(m.covariance) for m in models])  # (V, 2, 2)
         self._sigma_max = np.array([np.sqrt(np.linalg.eigvalsh(m.covariance).max()) for m in models])
 
-    def set_distortion(self, models: Sequence[DistortionModel], lag1: float,
-                       shape: DistortionShape | None = None) -> None:
+    def set_distortion(self, models: Sequence[DistortionModel], lag1: float) -> None:
         """The distortion statistics changed (``estimation.online_distortion``): the gates (stereo check,
         step and forward-backward limits, rescue window, the births' refractive gate) and the prediction's
-        lag-1 use ``models`` and ``lag1`` from the next frame on; the stereo check weighs each track's view
-        with the variance ratio ``shape`` gives at its flat pixel (``estimation.distortion_shape``)."""
+        lag-1 use ``models`` and ``lag1`` from the next frame on. The view's, not its places' (the shape over
+        the image, ``estimation.distortion_shape``): the stereo check at each place's variance raised the
+        paper scene's median error by ~4 % (its central tracks, the most, lived shorter)."""
         if len(models) != len(self.cameras):
             raise ValueError(f'set_distortion: {len(models)} models for {len(self.cameras)} views')
         if not 0.0 <= lag1 < 1.0:
             raise ValueError(f'set_distortion: lag1 must be in [0, 1), got {lag1!r}')
         self._weigh(models)
-        self._shape = shape
         self.params = replace(self.params, lag1=float(lag1))
         self.matcher.gate = replace(self.matcher.gate, covariances=np.stack([m.covariance for m in models[:2]]))
 
@@ -652,10 +648,7 @@ class FrontEnd:
         The flat projections are cached (column ``flat``): the points only move when refined."""
         inflate = 1.0 / (1.0 + 1.0 / np.maximum(self._tracks.count, 1))
         r = pixels - self._tracks.flat  # (N, V, 2)
-        d2 = np.einsum('nvi,vij,nvj->nv', r, self._precision, r)
-        if self._shape is not None:
-            d2 = d2 / self._shape.scales(self._tracks.flat)
-        d2 = d2.sum(axis=1) * inflate
+        d2 = np.einsum('nvi,vij,nvj->n', r, self._precision, r) * inflate
         return np.where(np.isfinite(d2), d2, np.inf)
 
     def _project(self, points: np.ndarray) -> np.ndarray:
