@@ -13,6 +13,7 @@ frames at 640x480 take about 7 minutes of one core.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import json
@@ -20,7 +21,7 @@ from pathlib import Path
 
 from wavy_triangulation.errors import ParameterError
 from wavy_triangulation.sim.renderer import RenderSettings
-from wavy_triangulation.sim.scenario import Scenario, held_still, load_scenario, scaled
+from wavy_triangulation.sim.scenario import Scenario, held_still, load_scenario, scaled, scenario_from_spec
 from wavy_triangulation.sim.simulate import simulate_bag
 
 REPO = Path(__file__).resolve().parents[1]
@@ -38,12 +39,19 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def long_scenario(name: str, frames: int, size: tuple[int, int] | None = None, *, still: bool = False) -> Scenario:
+def long_scenario(name: str, frames: int, size: tuple[int, int] | None = None, *, still: bool = False,
+                  wave_seed: int | None = None) -> Scenario:
     """The bundled scenario ``name`` with ``frames`` frames, scaled to ``size`` (width, height) if given;
-    ``still``: its rig held still (``sim.scenario.held_still``: the same waves and targets)."""
+    ``still``: its rig held still (``sim.scenario.held_still``: the same waves and targets); ``wave_seed``:
+    another realisation of its sea (``waves.seed``; None: its own)."""
     if frames < 1:
         raise ParameterError(f'frames must be >= 1, got {frames}')
-    sc = dataclasses.replace(load_scenario(name), frames=frames)
+    sc = load_scenario(name)
+    if wave_seed is not None:
+        spec = copy.deepcopy(sc.spec)
+        spec['waves']['seed'] = int(wave_seed)
+        sc = scenario_from_spec(spec, default_name=name)
+    sc = dataclasses.replace(sc, frames=frames)
     if still:
         sc = held_still(sc)
     width, height = sc.cameras[0].lens.width, sc.cameras[0].lens.height
@@ -72,12 +80,13 @@ def _complete(path: Path, frames: int) -> bool:
 
 
 def scene_bag(name: str, frames: int, *, size: tuple[int, int] | None = None, workers: int = 2,
-              show_progress: bool = True, still: bool = False) -> Path:
+              show_progress: bool = True, still: bool = False, wave_seed: int | None = None) -> Path:
     """The cached bag of scene ``name`` over ``frames`` frames (module docstring), rendered if missing;
-    ``still``: with its rig held still."""
-    sc = long_scenario(name, frames, size, still=still)
+    ``still``: with its rig held still; ``wave_seed``: another realisation of its sea."""
+    sc = long_scenario(name, frames, size, still=still, wave_seed=wave_seed)
     width, height = sc.cameras[0].lens.width, sc.cameras[0].lens.height
-    path = CACHE / f'{name}{"_still" if still else ""}_{frames}_{width}x{height}_{cache_key(sc)}'
+    seed = '' if wave_seed is None else f'_seed{wave_seed}'
+    path = CACHE / f'{name}{"_still" if still else ""}{seed}_{frames}_{width}x{height}_{cache_key(sc)}'
     if _complete(path, frames):
         return path
     CACHE.mkdir(parents=True, exist_ok=True)

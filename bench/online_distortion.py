@@ -34,14 +34,20 @@ Metrics (``<scene>_<run>_<name>``):
   distortion grows from the image centre outwards, and the tracked texture is nearer the centre than the
   sample points), and ``..._sigma_over_true_at_tracks_end``, the online sigma at the end over that.
 
-Targets (issue 17): paper small and large: sigma_error_90 <= 0.15, err_ratio <= 1.10,
-volume_deviation <= 0.25 (boxes neither 25 % larger, less informative, nor 25 % smaller), min_coverage >= 0.9; growing_sea online: min_coverage_from_30 >= 0.9 and
-min_points_from_30 >= 150.
+The paper scene is run on ``--seeds`` realisations of its sea (``waves.seed`` 11, its own, then 12, 13, ...;
+``paper_seed<k>_*`` per realisation, the first's as ``paper_*``, the printed-beside runs on the first only):
+one realisation's ~380 landmarks are one sample of the median error, and the reference given its truth times
+1.001 already moves it by 3-5 % (``paper_reference_jitter_err_ratio``), half the target's margin.
+
+Targets (issue 17), ``paper_all_<small|large>_*``: sigma_error_90 <= 0.15 (the largest over the
+realisations), err_ratio <= 1.10 (the geometric mean over them), volume_deviation <= 0.25 (of the geometric
+mean: boxes neither 25 % larger, less informative, nor 25 % smaller), min_coverage >= 0.9 (the lowest);
+growing_sea online: min_coverage_from_30 >= 0.9 and min_points_from_30 >= 150.
 
 A plot of sigma (estimated and true), error, box volume and coverage over the frames goes to
 ``bench/out/online_distortion/<scene>.png``.
 
-Run: python bench/online_distortion.py [--scene paper|growing_sea|all] [--frames N] [--size 320x240]
+Run: python bench/online_distortion.py [--scene paper|growing_sea|all] [--frames N] [--size 320x240] [--seeds K]
 (default: the scenes' own 640x480, the paper regime's sigma ~7 px; 320x240 halves sigma)
 """
 from __future__ import annotations
@@ -197,68 +203,96 @@ def _min(values: np.ndarray) -> float:
     return float(values.min()) if len(values) else float('nan')
 
 
-def static_scene(frames: int, size: tuple[int, int] | None, workers: int
-                 ) -> tuple[dict[str, float], dict[str, tuple], dict[str, Run], np.ndarray]:
-    bag = scene_bag('paper', frames, size=size, workers=workers)
+def _seed_runs(frames: int, size: tuple[int, int] | None, workers: int, wave_seed: int | None, *, extras: bool
+               ) -> tuple[dict[str, Run], np.ndarray, float, Path]:
+    """The paper scene's runs on one realisation of its sea (``wave_seed``; None: its own); ``extras``: also
+    the runs printed beside the targets. Returns the runs, the true sigma (V, 2) and lag-1, and the bag."""
+    bag = scene_bag('paper', frames, size=size, workers=workers, wave_seed=wave_seed)
     raw = json.loads((bag / 'ground_truth.json').read_text())
     sigma, rho = measured_statistics(raw)
     truth_sd = np.sqrt(np.einsum('vii->vi', sigma))
     cams = raw['views']
-    print(f'paper: bag {bag}; true sigma {np.round(truth_sd, 2).tolist()} px, lag-1 {rho[1]:.3f}')
-    runs: dict[str, Run] = {}
     shape = true_shape(raw)
-    print(f'  true sigma over the image (per cell, over the mean): {np.round(np.sqrt(shape), 2).tolist()}')
+    print(f'paper (waves seed {wave_seed or "own"}): bag {bag}; true sigma {np.round(truth_sd, 2).tolist()} px, '
+          f'lag-1 {rho[1]:.3f}; over the image (per cell, over the mean) {np.round(np.sqrt(shape), 2).tolist()}')
     # (factor on Sigma_x, online, the true shape given): the reference is given the whole truth, Sigma_x and
     # how it varies over the image, held fixed; the online runs start from a wrong Sigma_x and no shape
-    plan = {'reference': (1.0, False, True), 'small': (0.25, True, False), 'large': (4.0, True, False),
-            'reference_uniform': (1.0, False, False), 'reference_jitter': (1.001, False, True),
-            'small_fixed': (0.25, False, False), 'large_fixed': (4.0, False, False)}
+    plan = {'reference': (1.0, False, True), 'small': (0.25, True, False), 'large': (4.0, True, False)}
+    if extras:
+        plan.update({'reference_uniform': (1.0, False, False), 'reference_jitter': (1.001, False, True),
+                     'small_fixed': (0.25, False, False), 'large_fixed': (4.0, False, False)})
     points = point_variance(raw)
-    for name, (factor, online, shaped) in plan.items():
-        runs[name] = replay(bag, parameter_file(f'paper_{name}', sigma * factor, rho[1], online=online, cameras=cams,
-                                                shape=shape if shaped else None),
-                            frames, points if name == 'reference' else None)
+    tag = '' if wave_seed is None else f'_seed{wave_seed}'
+    runs = {name: replay(bag, parameter_file(f'paper{tag}_{name}', sigma * factor, rho[1], online=online,
+                                             cameras=cams, shape=shape if shaped else None),
+                         frames, points if name == 'reference' else None)
+            for name, (factor, online, shaped) in plan.items()}
+    return runs, truth_sd, float(rho[1]), bag
+
+
+def _median(run: Run, lo: int = FROM) -> tuple[float, float]:
+    """The median over frames lo.. of the per-frame median error and median box volume."""
+    return (float(np.nanmedian(_window(run.series('median_relative'), lo))),
+            float(np.nanmedian(_window(np.array(run.volume), lo))))
+
+
+def static_scene(frames: int, size: tuple[int, int] | None, workers: int, seeds: int = 3
+                 ) -> tuple[dict[str, float], dict[str, tuple], dict[str, Run], np.ndarray]:
+    """The paper scene on ``seeds`` realisations of its sea: the targets' ratios are the geometric means over
+    them (one realisation's landmarks are one sample: a run given the reference's truth times 1.001 moves
+    its median error by 3-5 %), sigma's error the largest and the coverage the lowest of any."""
     m: dict[str, float] = {}
     t: dict[str, tuple] = {}
-    ref = runs['reference']
-    ref_err = np.nanmedian(_window(ref.series('median_relative'), FROM))
-    ref_vol = np.nanmedian(_window(np.array(ref.volume), FROM))
-    for name, run in runs.items():
-        key = f'paper_{name}'
-        counts = run.series('with_truth')
-        m[f'{key}_err_ratio'] = float(np.nanmedian(_window(run.series('median_relative'), FROM)) / ref_err)
-        m[f'{key}_volume_ratio'] = float(np.nanmedian(_window(np.array(run.volume), FROM)) / ref_vol)
-        m[f'{key}_min_coverage'] = _min(_window(run.series('coverage'), FROM, counts))
-        m[f'{key}_min_coverage_from_1'] = _min(_window(run.series('coverage'), 1, counts))
-        m[f'{key}_published_end'] = float(run.scores[-1].published)
-        if name in ('small', 'large'):
-            at = min(FROM, len(run.sigma)) - 1
-            m[f'{key}_sigma_error_90'] = float(np.abs(run.sigma[at] / truth_sd - 1.0).max())
-            m[f'{key}_sigma_error_end'] = float(np.abs(run.sigma[-1] / truth_sd - 1.0).max())
-            m[f'{key}_lag1_end'] = float(np.mean(run.lag1[-1]))
-            m[f'{key}_volume_deviation'] = abs(m[f'{key}_volume_ratio'] - 1.0)
-            m[f'{key}_sudden_warnings'] = float(run.warnings)
-            t[f'{key}_sigma_error_90'] = (m[f'{key}_sigma_error_90'], '<=', 0.15)
-            t[f'{key}_err_ratio'] = (m[f'{key}_err_ratio'], '<=', 1.10)
-            t[f'{key}_volume_deviation'] = (m[f'{key}_volume_deviation'], '<=', 0.25)
-            t[f'{key}_min_coverage'] = (m[f'{key}_min_coverage'], '>=', 0.9)
-    # the distortion grows from the image centre outwards: the truth where the landmarks are tracked (the
-    # nearest sample point's variance, over the reference's frames 90..) against the sequence-wide one
-    at_tracks = np.sqrt(np.nanmean(np.array(ref.tracked_variance[FROM - 1:]), axis=0))
-    m['paper_true_sigma_at_tracks_over_global'] = float(np.nanmean(at_tracks / truth_sd))
-    for name in ('small', 'large'):
-        m[f'paper_{name}_sigma_over_true_at_tracks_end'] = float(np.nanmean(runs[name].sigma[-1] / at_tracks))
-        # printed: against the reference given one Sigma_x for the whole image (as before the shape)
-        uniform = runs['reference_uniform']
-        m[f'paper_{name}_err_over_reference_uniform'] = float(
-            np.nanmedian(_window(runs[name].series('median_relative'), FROM))
-            / np.nanmedian(_window(uniform.series('median_relative'), FROM)))
-        m[f'paper_{name}_volume_over_reference_uniform'] = float(
-            np.nanmedian(_window(np.array(runs[name].volume), FROM)) / np.nanmedian(_window(np.array(uniform.volume),
-                                                                                          FROM)))
-    m['paper_true_lag1'] = float(rho[1])
-    m['paper_reference_median_error'] = float(ref_err)
-    return m, t, runs, np.broadcast_to(truth_sd, (frames,) + truth_sd.shape)
+    first: dict[str, Run] = {}
+    first_sd = np.zeros((2, 2))
+    pooled: dict[str, list[dict[str, float]]] = {'small': [], 'large': []}
+    for k, wave_seed in enumerate([None] + [12 + i for i in range(seeds - 1)]):
+        runs, truth_sd, lag1, _ = _seed_runs(frames, size, workers, wave_seed, extras=k == 0)
+        key0 = 'paper' if wave_seed is None else f'paper_seed{wave_seed}'
+        ref_err, ref_vol = _median(runs['reference'])
+        for name, run in runs.items():
+            key = f'{key0}_{name}'
+            err, vol = _median(run)
+            counts = run.series('with_truth')
+            m[f'{key}_err_ratio'] = err / ref_err
+            m[f'{key}_volume_ratio'] = vol / ref_vol
+            m[f'{key}_min_coverage'] = _min(_window(run.series('coverage'), FROM, counts))
+            m[f'{key}_min_coverage_from_1'] = _min(_window(run.series('coverage'), 1, counts))
+            m[f'{key}_published_end'] = float(run.scores[-1].published)
+            if name in pooled:
+                at = min(FROM, len(run.sigma)) - 1
+                m[f'{key}_sigma_error_90'] = float(np.abs(run.sigma[at] / truth_sd - 1.0).max())
+                m[f'{key}_sigma_error_end'] = float(np.abs(run.sigma[-1] / truth_sd - 1.0).max())
+                m[f'{key}_lag1_end'] = float(np.mean(run.lag1[-1]))
+                m[f'{key}_sudden_warnings'] = float(run.warnings)
+                pooled[name].append({n: m[f'{key}_{n}'] for n in ('err_ratio', 'volume_ratio', 'min_coverage',
+                                                                   'sigma_error_90')})
+        m[f'{key0}_reference_median_error'] = ref_err
+        m[f'{key0}_true_lag1'] = lag1
+        # the distortion grows from the image centre outwards: the truth where the landmarks are tracked (the
+        # nearest sample point's variance, over the reference's frames 90..) against the sequence-wide one
+        at_tracks = np.sqrt(np.nanmean(np.array(runs['reference'].tracked_variance[FROM - 1:]), axis=0))
+        m[f'{key0}_true_sigma_at_tracks_over_global'] = float(np.nanmean(at_tracks / truth_sd))
+        if k == 0:
+            first, first_sd = runs, truth_sd
+            uniform_err, uniform_vol = _median(runs['reference_uniform'])
+            for name in pooled:  # printed: against the reference given one Sigma_x for the whole image
+                err, vol = _median(runs[name])
+                m[f'paper_{name}_err_over_reference_uniform'] = err / uniform_err
+                m[f'paper_{name}_volume_over_reference_uniform'] = vol / uniform_vol
+    for name, rows in pooled.items():
+        key = f'paper_all_{name}'
+        m[f'{key}_err_ratio'] = float(np.exp(np.mean([np.log(r['err_ratio']) for r in rows])))
+        m[f'{key}_volume_ratio'] = float(np.exp(np.mean([np.log(r['volume_ratio']) for r in rows])))
+        m[f'{key}_volume_deviation'] = abs(m[f'{key}_volume_ratio'] - 1.0)
+        m[f'{key}_min_coverage'] = min(r['min_coverage'] for r in rows)
+        m[f'{key}_sigma_error_90'] = max(r['sigma_error_90'] for r in rows)
+        t[f'{key}_sigma_error_90'] = (m[f'{key}_sigma_error_90'], '<=', 0.15)
+        t[f'{key}_err_ratio'] = (m[f'{key}_err_ratio'], '<=', 1.10)
+        t[f'{key}_volume_deviation'] = (m[f'{key}_volume_deviation'], '<=', 0.25)
+        t[f'{key}_min_coverage'] = (m[f'{key}_min_coverage'], '>=', 0.9)
+    m['paper_seeds'] = float(seeds)
+    return m, t, first, np.broadcast_to(first_sd, (frames,) + first_sd.shape)
 
 
 def growing_scene(frames: int, size: tuple[int, int] | None, workers: int
@@ -332,13 +366,16 @@ def main() -> None:
     ap.add_argument('--frames', type=int, default=600)
     ap.add_argument('--size', type=parse_size, default=None, help="image size (default: the scenes' own, 640x480)")
     ap.add_argument('--workers', type=int, default=2)
+    ap.add_argument('--seeds', type=int, default=3, help='realisations of the paper scene\'s sea (default 3)')
     args = ap.parse_args()
     metrics: dict[str, float] = {}
     targets: dict[str, tuple] = {}
     scenes = ('paper', 'growing_sea') if args.scene == 'all' else (args.scene,)
     for scene in scenes:
-        run = static_scene if scene == 'paper' else growing_scene
-        m, t, runs, truth_sd = run(args.frames, args.size, args.workers)
+        if scene == 'paper':
+            m, t, runs, truth_sd = static_scene(args.frames, args.size, args.workers, max(1, args.seeds))
+        else:
+            m, t, runs, truth_sd = growing_scene(args.frames, args.size, args.workers)
         plot(scene, runs, truth_sd)
         for key, value in m.items():
             print(f'{key}: {value:.4g}')
