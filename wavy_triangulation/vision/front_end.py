@@ -107,7 +107,11 @@ class FrontEndParams:
     respawn_yield: float = 0.02
     cell_px: int = 10               # an image cell with a live track gets no new one
     stereo_chi2: float = 18.5       # chi-square(4) at 0.999: false aborts on correct tracks ~1e-3 per frame
-    stereo_chi2_two_frames: float = 26.1  # chi-square(8) at 0.999 on the sum of the last two frames' d2
+    # chi-square(8) at 0.999 on the sum of the last two frames' d2, as if independent; under the distortion's
+    # lag-1 rho the sum is (1 + rho) chi2(4) + (1 - rho) chi2(4): at rho 0.59 it aborts ~4e-3 of correct tracks
+    # a frame (its 0.999 quantile is 31.2). The exact threshold left the paper scene's median error no lower
+    # (one run, 6.5 % higher: within the run-to-run spread), so this one stays
+    stereo_chi2_two_frames: float = 26.1
     refine_every: int = 5
     # a static point's pixel is x_flat(A) plus a distortion of lag-1 correlation ``lag1``: LK starts at
     # x_flat + lag1 (x(t-1) - x_flat) (its expectation given the last frame) and a jump is measured from
