@@ -204,9 +204,9 @@ def _min(values: np.ndarray) -> float:
 
 
 def _seed_runs(frames: int, size: tuple[int, int] | None, workers: int, wave_seed: int | None, *, extras: bool
-               ) -> tuple[dict[str, Run], np.ndarray, float, Path]:
+               ) -> tuple[dict[str, Run], np.ndarray, float]:
     """The paper scene's runs on one realisation of its sea (``wave_seed``; None: its own); ``extras``: also
-    the runs printed beside the targets. Returns the runs, the true sigma (V, 2) and lag-1, and the bag."""
+    the runs printed beside the targets. Returns the runs, the true sigma (V, 2) and the lag-1."""
     bag = scene_bag('paper', frames, size=size, workers=workers, wave_seed=wave_seed)
     raw = json.loads((bag / 'ground_truth.json').read_text())
     sigma, rho = measured_statistics(raw)
@@ -227,7 +227,7 @@ def _seed_runs(frames: int, size: tuple[int, int] | None, workers: int, wave_see
                                              cameras=cams, shape=shape if shaped else None),
                          frames, points if name == 'reference' else None)
             for name, (factor, online, shaped) in plan.items()}
-    return runs, truth_sd, float(rho[1]), bag
+    return runs, truth_sd, float(rho[1])
 
 
 def _median(run: Run, lo: int = FROM) -> tuple[float, float]:
@@ -247,7 +247,7 @@ def static_scene(frames: int, size: tuple[int, int] | None, workers: int, seeds:
     first_sd = np.zeros((2, 2))
     pooled: dict[str, list[dict[str, float]]] = {'small': [], 'large': []}
     for k, wave_seed in enumerate([None] + [12 + i for i in range(seeds - 1)]):
-        runs, truth_sd, lag1, _ = _seed_runs(frames, size, workers, wave_seed, extras=k == 0)
+        runs, truth_sd, lag1 = _seed_runs(frames, size, workers, wave_seed, extras=k == 0)
         key0 = 'paper' if wave_seed is None else f'paper_seed{wave_seed}'
         ref_err, ref_vol = _median(runs['reference'])
         for name, run in runs.items():

@@ -194,7 +194,7 @@ class OnlineDistortion:
             raise ValueError(f'set_image_sizes: {len(sizes)} sizes for {len(self._prior)} views')
         if self.params.shape_cells == (1, 1) or (self._sizes is not None and np.array_equal(sizes, self._sizes)):
             return
-        self._sizes = DistortionShape.uniform(sizes, self.params.shape_cells).image_sizes
+        self._sizes = sizes  # validated by the DistortionShape _prior_shape makes of them
         self._shape_sum[:] = 0.0
         self._shape_count[:] = 0.0
         self._shape = self._prior_shape()
@@ -290,11 +290,13 @@ class OnlineDistortion:
         if ok.sum() < p.min_residuals:
             return None
         r, a, prev = r[ok], a[ok], prev[ok]
+        shaped = flat is not None and self._shape is not None
+        where = flat[ok] if shaped else None
         cov = self._current.covariance[v]
         prec = np.linalg.inv(cov)
         d2 = np.einsum('ni,ij,nj->n', r, prec, r)
         # each residual against its own place's variance (the shape in use)
-        local = np.ones(len(r)) if flat is None or self._shape is None else self._shape.scale_at(v, flat[ok])
+        local = self._shape.scale_at(v, where) if shaped else np.ones(len(r))
         scale = float(np.median(d2 / local)) / _MEDIAN_CHI2_2  # this frame's variance over the estimate's
         inside = d2 / local < p.cutoff * max(scale, 1e-12)
         n_in = int(inside.sum())
@@ -310,9 +312,9 @@ class OnlineDistortion:
         self._sum[v] = keep * self._sum[v] + frame_sum
         self._count[v] = keep * self._count[v] + n_in
         self._prior_left[v] *= keep
-        if flat is not None and self._shape is not None:
+        if shaped:
             keep_shape = math.exp(-dt_s / p.shape_forgetting_s)
-            cell = self._shape.cell_of(v, flat[ok][inside])
+            cell = self._shape.cell_of(v, where[inside])
             q = 0.5 * (d2[inside] / self._kappa + np.einsum('ij,nji->n', prec, ai))
             use = cell >= 0
             cells = self._shape_sum.shape[1]
