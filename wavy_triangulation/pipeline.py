@@ -603,20 +603,25 @@ class Pipeline:
         patches = np.stack([sample_patches(images[v], pixels[due, v], size) for v in range(len(images))], axis=1)
         self.landmarks.add_looks(landmarks[due], patches)
 
-    def _without_shared(self, landmarks: np.ndarray, pixels: np.ndarray, stamp: int) -> np.ndarray:
-        """``pixels`` (N, V, 2) of the live ``landmarks`` (N,) without this frame's shared distortion
-        (``shared_distortion``, fitted to the mature ones), for the likelihood."""
-        assert self.accumulator is not None
+    def _record_shared(self, landmarks: np.ndarray, pixels: np.ndarray, stamp: int) -> None:
+        """This frame's shared distortion (``shared_distortion``, fitted to the mature landmarks) at the live
+        ``landmarks`` (N,) seen at ``pixels`` (N, V, 2), recorded in the accumulator before the frame is
+        added: their published points are of the pixels without it, their likelihood of the measured ones."""
+        acc = self.accumulator
+        assert acc is not None
         if not self.params.shared.enabled:
-            return pixels
-        if self._moving and self._pose is not None and not self.shared.rig_at(self._pose.translation, stamp):
-            return pixels  # the rig has moved away: the field's mean is of another geometry (SharedDistortion.rig_at)
-        known = self.accumulator.known(landmarks.tolist())
-        flat = np.full(pixels.shape, np.nan)
+            return
+        corrected = not (self._moving and self._pose is not None
+                         and not self.shared.rig_at(self._pose.translation, stamp))
+        known = acc.known(landmarks.tolist())
+        n, views = pixels.shape[:2]
+        flat, jac, points = np.full((n, views, 2), np.nan), np.full((n, views, 2, 3), np.nan), np.full((n, 3), np.nan)
         if known.any():
-            flat[known] = self.accumulator.predicted_pixels(landmarks[known].tolist())
-        corrected, _ = self.shared.correct(pixels, flat, self.landmarks.frames_of(landmarks), stamp)
-        return corrected
+            flat[known], jac[known], points[known] = acc.linearisation(landmarks[known].tolist())
+        shifts, _ = self.shared.shifts(landmarks, pixels, flat, jac, points, self.landmarks.frames_of(landmarks),
+                                       corrected=corrected)
+        acc.add_shifts(landmarks.tolist(), shifts)
+        acc.set_shift_reference(self.shared.reference)
 
     @staticmethod
     def _alike(patches: np.ndarray, looks: np.ndarray) -> np.ndarray:
@@ -804,8 +809,9 @@ class Pipeline:
             # frames after it are all of one scale
             self.accumulator.set_box_scale(self._box_scale(self.online.current))
         # the front end's points (the birth matcher's ML points) start new landmarks' first solve
-        batch = self.accumulator.update(lm, self._without_shared(lm, pixels, stamp), starts=fe.points) \
-            if len(lm) else TrackBatch()
+        if len(lm):
+            self._record_shared(lm, pixels, stamp)
+        batch = self.accumulator.update(lm, pixels, starts=fe.points) if len(lm) else TrackBatch()
         if len(lm):
             # the front end's stereo check and prediction follow the landmarks' estimates (and it stops refining)
             fe.set_estimates(track_ids, batch.points, self.accumulator.predicted_pixels(lm))

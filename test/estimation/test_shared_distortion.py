@@ -45,29 +45,52 @@ def test_few_anchors_give_a_shift_then_nothing():
     assert fit_affine(px[:4], (px - flat)[:4], SharedDistortionParams()) is None
 
 
-def run(frames: int, static: np.ndarray, *, params=SharedDistortionParams()):
-    """Mature landmarks (exact estimates) seen through a fluctuating shared field plus a static common error."""
+def _shifts(sd: SharedDistortion, px: np.ndarray, flat: np.ndarray, frames: int, points: np.ndarray | None = None,
+            jac: np.ndarray | None = None):
+    """``sd.shifts`` for landmarks 0.. with estimates whose pixels are ``flat`` (M, V, 2)."""
+    m, views = flat.shape[:2]
+    jac = np.zeros((m, views, 2, 3)) if jac is None else jac
+    points = np.zeros((m, 3)) if points is None else points
+    return sd.shifts(np.arange(m), px, flat, jac, points, np.full(m, frames))
+
+
+def test_the_reference_follows_the_estimates_common_move():
+    """Estimates that all move by 3 px to the right (and spread 1 %) over 10 frames: D(now) - D(t) is the
+    field their residuals of frame t would have had against the estimates of now, -(their move since t)."""
+    flat0 = scene(100)
+    jac = np.zeros((100, 1, 2, 3))
+    jac[:, 0, 0, 0] = jac[:, 0, 1, 1] = 1.0  # a point's x, y move its pixel one to one
+    sd = SharedDistortion(1)
+    refs = []
+    for t in range(11):
+        move = np.array([0.3, 0.0]) * t + 0.001 * t * (flat0 - [320.0, 240.0])
+        points = np.c_[flat0 + move, np.zeros(100)]
+        _shifts(sd, (flat0 + move)[:, None], (flat0 + move)[:, None], 50, points, jac)
+        refs.append(sd.reference[0])
+    probe = np.array([[100.0, 100.0], [500.0, 400.0]])
+    at = lambda coef: coef[0] + probe @ coef[1:]  # noqa: E731
+    for t in (0, 4):
+        since = np.array([0.3, 0.0]) * (10 - t) + 0.001 * (10 - t) * (probe - [320.0, 240.0])
+        np.testing.assert_allclose(at(refs[10]) - at(refs[t]), -since, atol=0.05)  # the ridge on B: 0.5 %
+
+
+def test_a_landmark_gets_the_field_and_the_estimates_frame_by_frame():
+    """Mature landmarks, exact estimates, a 4 px shared shift a frame plus a 1 px rest: the record of a
+    frame is the shift (the rest is left), for a new landmark as for the anchors."""
     flat = scene(150)
-    sd = SharedDistortion(2, params)
-    errors = []
-    for t in range(frames):
+    sd = SharedDistortion(2)
+    for t in range(30):
         a = RNG.normal(0, 4.0, (2, 2))
-        px = np.stack([flat + field(flat, a[v], np.zeros((2, 2))) + static[v] + RNG.normal(0, 1.0, flat.shape)
-                       for v in range(2)], axis=1)
+        px = np.stack([flat + a[v] + RNG.normal(0, 1.0, flat.shape) for v in range(2)], axis=1)
         flat2 = np.stack([flat, flat], axis=1)
-        out, fields = sd.correct(px, flat2, np.full(len(flat), 50), t * S // 30)
-        errors.append(out - flat2)
-    return np.array(errors)
-
-
-def test_only_the_fluctuation_is_removed_and_the_time_mean_stays():
-    static = np.array([[2.0, 0.0], [-2.0, 0.0]])  # the landmarks' common error (e.g. all too close): kept
-    err = run(300, static)
-    late = err[100:]
-    # the 4 px per-frame shift is gone: what is left is the 1 px rest ...
-    assert np.std(late - late.mean(axis=0), axis=(0, 1, 2)).max() < 1.3
-    # ... around the uncorrected time mean, not around the estimates (that would lock their error in)
-    np.testing.assert_allclose(late.mean(axis=(0, 1)), static, atol=0.6)
+        flat2[-1] = np.nan  # the last one is new: no estimate yet
+        frames = np.full(len(flat), 50)
+        frames[-1] = 1
+        out, fields = sd.shifts(np.arange(len(flat)), px, flat2, np.zeros((len(flat), 2, 2, 3)),
+                                np.zeros((len(flat), 3)), frames)
+        np.testing.assert_allclose(out[:-1].mean(axis=0), a, atol=0.35)
+        assert np.std(out[:-1] - a[None], axis=0).max() < 0.35  # the field is one for all, the rest not in it
+        np.testing.assert_allclose(out[-1], [fields[v].at(px[-1:, v])[0] for v in range(2)], atol=1e-9)
 
 
 def test_an_anchor_is_corrected_by_the_field_of_the_others():
@@ -77,24 +100,24 @@ def test_an_anchor_is_corrected_by_the_field_of_the_others():
     px = flat + field(flat, np.array([4.0, -2.0]), np.array([[0.01, 0.0], [0.0, -0.02]])) + RNG.normal(0, 1.5, (n, 2))
     px[0] += [4.0, 0.0]  # an anchor off its estimate: its own residual must not correct it
     sd = SharedDistortion(1)
-    out, (f,) = sd.correct(px[:, None], flat[:, None], np.full(n, 50), 0)
+    out, (f,) = _shifts(sd, px[:, None], flat[:, None], 50)
     design = np.c_[np.ones(n), px - f.centre]
     ridge = np.diag([0.0, 100.0, 100.0]) * f.weights.sum() / n
     w = f.weights.copy()
     w[0] = 0.0
     coef = np.linalg.solve(design.T @ (design * w[:, None]) + ridge, (design * w[:, None]).T @ (px - flat))
-    # the frame's time mean is (first frame) its own field: the anchor keeps its difference from the others' field
-    want = flat[0] + (px[0] - flat[0]) - design[0] @ coef + f.at(px[:1])[0]
-    np.testing.assert_allclose(out[0, 0], want, atol=1e-9)
+    np.testing.assert_allclose(out[0, 0], design[0] @ coef, atol=1e-9)
 
 
-def test_disabled_or_young_changes_nothing():
+def test_disabled_young_or_moved_away_records_no_field():
     flat = scene(50)
     px = (flat + [5.0, 5.0])[:, None]
-    for sd, frames in ((SharedDistortion(1, SharedDistortionParams(enabled=False)), 50),
-                       (SharedDistortion(1), 2)):
-        out, fields = sd.correct(px, flat[:, None], np.full(50, frames), 0)
-        np.testing.assert_array_equal(out, px)
+    for sd, frames, corrected in ((SharedDistortion(1, SharedDistortionParams(enabled=False)), 50, True),
+                                  (SharedDistortion(1), 2, True), (SharedDistortion(1), 50, False)):
+        m = len(flat)
+        out, fields = sd.shifts(np.arange(m), px, flat[:, None], np.zeros((m, 1, 2, 3)), np.zeros((m, 3)),
+                                np.full(m, frames), corrected=corrected)
+        np.testing.assert_array_equal(out, 0.0)
         assert fields == [None]
 
 
@@ -106,17 +129,14 @@ def test_parameters_are_validated(kw):
 
 def test_a_rig_that_moves_away_is_not_corrected_and_one_that_heaves_is() -> None:
     """rig_at: a buoy heaving 3 cm stays within max_rig_shift_m of its mean position and moves vertically
-    only; a vehicle drifting 0.12 m/s is too fast from its third frame on, and the field's mean is then
-    forgotten; one that wanders slowly (1 cm/s) is stopped once 5 cm from its mean position."""
+    only; a vehicle drifting 0.12 m/s is too fast from its third frame on; one that wanders slowly (1 cm/s) is stopped once 5 cm from its mean position."""
     heave, drift = SharedDistortion(2), SharedDistortion(2)
     stamps = (np.arange(300) * 1e9 / 30).astype(np.int64)
     t = stamps * 1e-9
     buoy = [heave.rig_at(np.array([0.0, 0.0, 0.03 * np.sin(2.83 * s)]), int(n)) for s, n in zip(t, stamps)]
     assert all(buoy)
-    drift._mean[:] = 1.0
     moving = [drift.rig_at(np.array([0.12 * s, 0.03 * s, 0.0]), int(n)) for s, n in zip(t, stamps)]
     assert moving[0] and not any(moving[3:])  # (no field is fitted before anchors have 6 frames anyway)
-    assert not drift._mean.any()
     slow = SharedDistortion(2)
     later = (np.arange(900) * 1e9 / 30).astype(np.int64)
     wander = [slow.rig_at(np.array([0.01 * n * 1e-9, 0.0, 0.0]), int(n)) for n in later]

@@ -20,19 +20,30 @@ Every frame, the live landmarks with at least ``min_frames`` frames measure the 
 ``r_i = x_i - x_flat_v(A_hat_i)`` are fitted by weighted least squares (Tukey's biweight on the residual
 norm, scaled by the per-axis sigma its median implies, ``iterations`` rounds), with a weak ridge on ``B`` so that
 clustered anchors cannot tilt the field. The fit is an affine field from ``min_anchors`` anchors on, the shift
-``a`` alone from ``MIN_SHIFT_ANCHORS``, and nothing with fewer. The pixels the likelihood gets are
-``x - (field(x) - mean field)``:
+``a`` alone from ``MIN_SHIFT_ANCHORS``, and nothing with fewer. An anchor's own field leaves it out
+(leave-one-out through the weighted hat matrix, ``e_i / (1 - h_ii)``), so a landmark never corrects itself
+towards its own estimate.
 
-* ``mean field`` is the field averaged over the frames (``memory_s`` forgetting). The waves average to the
-  flat surface, so the time mean of the true field is zero. A non-zero mean can only be the landmarks' own
-  common error, for example every point estimated too close. Removing it too would lock that error in: each
-  new frame would be corrected to agree with it. So only the fluctuation is removed, and the likelihood
-  keeps its time average.
-* An anchor's own correction leaves it out (leave-one-out through the weighted hat matrix,
-  ``e_i / (1 - h_ii)``), so a landmark never corrects itself towards its own estimate.
+The field is not removed from the pixels the likelihood gets. The estimates are those of the measured
+pixels, and each landmark's published point is moved by the field averaged over its own frames (the
+accumulator's ``add_shifts``, a linearised step). Two reasons, both measured:
+
+* A field is measured against the estimates of its time. Fed back into the likelihood, a common error of
+  the estimates (every point too close, say) enters the next fields and is removed as if it were waves,
+  so it is never corrected. With the field's time mean kept (the first design) that loop only slowed:
+  on two other realisations of the paper sea the median error rose 6x and 3x, and the boxes covered 68 %.
+* Each frame's field is re-referred to the estimates of now. ``reference`` ``D(t)`` (per view, affine)
+  accumulates how the anchors' estimates moved in the image (``J dA``, a robust affine fit each frame);
+  a landmark records ``field(t) - D(t)`` and its step adds ``D(now)``: the field of frame ``t`` as the
+  estimates of now would have measured it. Without that, a landmark keeps the errors its first anchors
+  had when they were young.
+
+The boxes stay those of the measured pixels (their correlation included): a landmark that lives with its
+anchors shares their error, and on the paper seas the step leaves those errors about as they were. The
+gain is in the landmarks younger than the anchors (rough scene: births and losses every second).
 
 Shapes: per view, ``anchors`` (N, 2) pixels and ``residuals`` (N, 2); the field is ``coef`` (3, 2), rows
-``a`` then ``B^T``, about ``centre`` (2,).
+``a`` then ``B^T``, about ``centre`` (2,); a reference ``(V, 3, 2)`` about the image origin.
 """
 from __future__ import annotations
 
@@ -55,7 +66,7 @@ class SharedDistortionParams:
     min_anchors: int = 12     # per view, for the affine field (6 numbers); fewer: the shift only
     iterations: int = 3
     tukey_c: float = 4.685    # biweight cut-off, in robust standard deviations of the residual norm
-    memory_s: float = 20.0    # forgetting time of the field's time mean
+    memory_s: float = 20.0    # forgetting time of a moving rig's mean position (rig_at)
     # a moving rig: no correction while the rig is farther than this from its mean position over memory_s
     # (SharedDistortion.rig_at): a landmark's error then moves in the image with the rig (parallax), a
     # smooth field the fit cannot tell from the waves', and removing its change locks the error in (drift
@@ -141,18 +152,23 @@ class SharedDistortion:
         self.reset()
 
     def reset(self) -> None:
-        self._mean = np.zeros((self.views, 3, 2))
-        self._weight = 0.0
-        self._last_ns: int | None = None
+        self._reference = np.zeros((self.views, 3, 2))
+        self._prev_ids = np.zeros(0, dtype=np.int64)   # the landmarks whose estimates the reference follows
+        self._prev_points = np.zeros((0, 3))
         # a moving rig: its mean position, that mean's weight, the last stamp and position, horizontal speed
         self._rig: tuple[np.ndarray, float, int, np.ndarray, float] | None = None
+
+    @property
+    def reference(self) -> np.ndarray:
+        """``D(now)`` (V, 3, 2) about the image origin (module docstring)."""
+        return self._reference.copy()
 
     def rig_at(self, position: np.ndarray, stamp_ns: int) -> bool:
         """A moving rig is at ``position`` (3,, world frame) at ``stamp_ns``: may this frame be corrected?
         Not while the rig moves horizontally faster than ``max_rig_speed_mps`` (smoothed over
         ``_SPEED_S``), nor while it is farther than ``max_rig_shift_m`` from its mean position over
-        ``memory_s``: the field's mean is then of other viewing geometries, so it is forgotten, and
-        relearnt once the rig stays put. A heaving, rolling buoy passes; a vehicle drifting at
+        ``memory_s``: the landmarks' errors then move in the image with the rig (parallax), a smooth field
+        the fit cannot tell from the waves'. A heaving, rolling buoy passes; a vehicle drifting at
         0.12 m/s does not, from its third frame on (before its sixth no field is fitted anyway)."""
         p = np.asarray(position, dtype=np.float64)
         if self._rig is None:
@@ -166,37 +182,34 @@ class SharedDistortion:
             a = 1.0 - np.exp(-dt / _SPEED_S)
             speed += a * (float(np.linalg.norm(p[:2] - previous[:2])) / dt - speed)
         self._rig = (mean, weight, stamp_ns, p.copy(), speed)
-        if np.linalg.norm(p - mean) <= self.params.max_rig_shift_m and speed <= self.params.max_rig_speed_mps:
-            return True
-        self._mean[:] = 0.0
-        self._weight, self._last_ns = 0.0, None
-        return False
+        return bool(np.linalg.norm(p - mean) <= self.params.max_rig_shift_m
+                    and speed <= self.params.max_rig_speed_mps)
 
-    def correct(self, pixels: np.ndarray, flat: np.ndarray, frames: np.ndarray, stamp_ns: int
-                ) -> tuple[np.ndarray, list[AffineField | None]]:
-        """Live tracks' ``pixels`` (M, V, 2) with this frame's shared fluctuation removed, and the fields.
+    def shifts(self, ids: np.ndarray, pixels: np.ndarray, flat: np.ndarray, jac: np.ndarray,
+               points: np.ndarray, frames: np.ndarray, *, corrected: bool = True
+               ) -> tuple[np.ndarray, list[AffineField | None]]:
+        """This frame's record ``field(x) - D(t)(x)`` (M, V, 2) of live landmarks ``ids`` (M,) at their
+        ``pixels`` (M, V, 2) (NaN where a view has none), and the fields (module docstring).
 
-        ``flat`` (M, V, 2): their landmarks' ``x_flat(A_hat)`` before this frame (NaN: none yet); ``frames``
-        (M,): the landmarks' frame counts."""
-        out = np.array(pixels, dtype=np.float64, copy=True)
-        fields = self.fit(pixels, flat, frames)
-        have = np.array([f is not None for f in fields])
-        if not have.any():
-            return out, fields
-        fitted = np.zeros((self.views, 3, 2))
-        for v in np.flatnonzero(have):
-            fitted[v] = _about(fields[v], np.zeros(2))  # type: ignore[arg-type]
-        self._remember(fitted, have, stamp_ns)
-        for v in np.flatnonzero(have):
+        ``flat`` (M, V, 2), ``jac`` (M, V, 2, 3) and ``points`` (M, 3): their estimates' ``x_flat``, its
+        Jacobian and the point before this frame (NaN: none yet); ``frames`` (M,): their frame counts.
+        ``corrected`` False (a rig that moved away, ``rig_at``): no field this frame, only the reference
+        (the record is then ``-D(t)(x)``: a zero field as the estimates of ``t`` saw it)."""
+        px = np.asarray(pixels, dtype=np.float64)
+        self._follow(np.asarray(ids, dtype=np.int64), flat, jac, points, frames)
+        fields = self.fit(px, flat, frames) if corrected else [None] * self.views
+        out = np.full(px.shape, np.nan)
+        for v in range(self.views):
+            ok = np.isfinite(px[:, v]).all(axis=1)
+            out[ok, v] = -_at_origin(self._reference[v], px[ok, v])
             f = fields[v]
-            assert f is not None
-            mean = self._mean[v]
-            ok = np.isfinite(pixels[:, v]).all(axis=1)
-            out[ok, v] = pixels[ok, v] - (f.at(pixels[ok, v]) - _at_origin(mean, pixels[ok, v]))
+            if f is None:
+                continue
+            out[ok, v] += f.at(px[ok, v])
             # anchors: leave-one-out, so a landmark is not pulled towards its own estimate
-            res, use = self._anchors(pixels, flat, frames, v)
-            loo = (res[use] - f.at(pixels[use, v])) / np.maximum(1.0 - f.leverage, 0.05)[:, None]
-            out[use, v] = flat[use, v] + loo + _at_origin(mean, pixels[use, v])
+            res, use = self._anchors(px, flat, frames, v)
+            loo = (res[use] - f.at(px[use, v])) / np.maximum(1.0 - f.leverage, 0.05)[:, None]
+            out[use, v] += res[use] - loo - f.at(px[use, v])
         return out, fields
 
     def fit(self, pixels: np.ndarray, flat: np.ndarray, frames: np.ndarray) -> list[AffineField | None]:
@@ -217,14 +230,23 @@ class SharedDistortion:
         res = pixels[:, v] - flat[:, v]
         return res, (frames >= self.params.min_frames) & np.isfinite(res).all(axis=1)
 
-    def _remember(self, fitted: np.ndarray, have: np.ndarray, stamp_ns: int) -> None:
-        """The fields' time mean (about the image origin), exponentially forgetting over ``memory_s``."""
-        dt = 0.0 if self._last_ns is None else max((stamp_ns - self._last_ns) * 1e-9, 0.0)
-        self._last_ns = stamp_ns
-        keep = np.exp(-dt / self.params.memory_s)
-        self._weight = keep * self._weight + 1.0
-        gain = 1.0 / self._weight
-        self._mean[have] += gain * (fitted[have] - self._mean[have])
+    def _follow(self, ids: np.ndarray, flat: np.ndarray, jac: np.ndarray, points: np.ndarray,
+                frames: np.ndarray) -> None:
+        """``D(t) = D(t-1) - fit(J (A_hat(t) - A_hat(t-1)))`` over the anchors known at both frames (module
+        docstring): the common move of the estimates in the image, robust, per view."""
+        mature = (frames >= self.params.min_frames) & np.isfinite(points).all(axis=1)
+        pos = np.searchsorted(self._prev_ids, ids)
+        pos = np.minimum(pos, max(len(self._prev_ids) - 1, 0))
+        both = mature & (self._prev_ids[pos] == ids) if len(self._prev_ids) else np.zeros(len(ids), bool)
+        if both.any():
+            moved = np.einsum('mvij,mj->mvi', jac[both], points[both] - self._prev_points[pos[both]])
+            for v in range(self.views):
+                ok = np.isfinite(moved[:, v]).all(axis=1) & np.isfinite(flat[both, v]).all(axis=1)
+                f = fit_affine(flat[both, v][ok], moved[ok, v], self.params)
+                if f is not None:
+                    self._reference[v] -= _about(f, np.zeros(2))
+        order = np.argsort(ids[mature])
+        self._prev_ids, self._prev_points = ids[mature][order], points[mature][order]
 
 
 def _at_origin(coef: np.ndarray, pixels: np.ndarray) -> np.ndarray:

@@ -81,6 +81,7 @@ STATE_COLUMNS = (
     Column('lost', (), bool, False),                             # the tracker lost it: no more updates
     Column('lost_vif', (), np.float64, 1.0),                     # its variance inflation when it was lost
     Column('lost_scale', (), np.float64, 1.0),                   # ... and the box scale (set_box_scale) then
+    Column('step', (3,), np.float64, 0.0),                       # the shift step of its last update (add_shifts)
     # the linearisation of x_flat: at point lin_x value lin_f, Jacobian lin_J (taken at jac_x,
     # lin_age frames ago), visibility lin_vis per view
     Column('lin_x', (3,), np.float64, np.nan),
@@ -90,6 +91,9 @@ STATE_COLUMNS = (
     Column('lin_vis', ('views',), bool, False),
     Column('lin_age', (), np.int64, 0),
     Column('seed', (3,), np.float64, np.nan),                    # a start for the first solve (birth ML point)
+    # what the caller removed from the pixels it gave (add_shifts): its sum and count per view
+    Column('shift_sum', ('views', 2), np.float64, 0.0),
+    Column('shift_n', ('views',), np.float64, 0.0),
 )
 
 
@@ -191,6 +195,7 @@ class TrackAccumulator:
         self._rho = self._prior.copy()
         self._box_scale = 1.0
         self._shape: DistortionShape | None = None  # the variance over the image (None: one per view)
+        self._shift_reference: np.ndarray | None = None  # add_shifts' reference field (V, 3, 2)
         self._correlation: CorrelationEstimate | None = None
         self._updates = 0
         self._state = ColumnTable(STATE_COLUMNS + self.EXTRA_COLUMNS,
@@ -280,15 +285,14 @@ class TrackAccumulator:
         return np.isin(np.asarray(track_ids, dtype=np.int64), self._sorted_ids)
 
     def mark_lost(self, track_ids: Sequence[int]) -> None:
-        """The tracker lost these tracks: keep their estimates, stop updating them."""
-        for tid in track_ids:
-            if tid in self._rows:
-                row = self._rows[tid]
-                if not self._state.lost[row]:
-                    self._state.lost_vif[row] = variance_inflation(self._rho, self._state.frames[row])
-                    self._state.lost_scale[row] = self._box_scale
-                self._state.lost[row] = True
-                self._state.status[row] |= int(EstimateStatus.LOST)
+        """The tracker lost these tracks: keep their estimates (and boxes, and shift steps), stop updating them."""
+        rows = np.array([self._rows[t] for t in track_ids if t in self._rows], dtype=np.int64)
+        st = self._state
+        fresh = rows[~st.lost[rows]]
+        st.lost_vif[fresh] = variance_inflation(self._rho, st.frames[fresh])
+        st.lost_scale[fresh] = self._box_scale
+        st.lost[rows] = True
+        st.status[rows] |= int(EstimateStatus.LOST)
 
     def revive(self, track_ids: Sequence[int]) -> None:
         """A new track continues these (lost) ones: they take updates again, their statistics kept."""
@@ -338,7 +342,7 @@ class TrackAccumulator:
         self._updates += 1
         if self.config.correct_correlation and self._correlation_due():
             self._refresh_correlation()
-        return self._batch(ids[live], rows)
+        return self._batch(ids[live], rows, updated=True)
 
     def _fold(self, rows: np.ndarray, px: np.ndarray, *, mixture_fold: bool) -> None:
         """Add frames (M, V, 2) to the quadratic form (mixture: with their current IRLS weight)."""
@@ -551,7 +555,9 @@ class TrackAccumulator:
                     out[v, w] = self._precision[v] @ np.diag(corr * sd[v] * sd[w]) @ self._precision[w]
         return out
 
-    def _batch(self, ids: np.ndarray, rows: np.ndarray) -> TrackBatch:
+    def _batch(self, ids: np.ndarray, rows: np.ndarray, *, updated: bool = False) -> TrackBatch:
+        """The estimates of ``rows``; ``updated``: they were just updated (their shift steps are kept for
+        when they are lost: a lost track's estimate does not change, whatever the statistics do since)."""
         cov = self._state.cov[rows]
         if self._cross is not None:  # the sandwich of cross-view correlated distortion
             n = self._state.frames[rows].astype(np.float64)[:, None, None]
@@ -566,8 +572,12 @@ class TrackAccumulator:
         status = self._state.status[rows].copy()
         status[self._state.frames[rows] == 0] |= int(EstimateStatus.NO_FRAMES)
         status[~np.isfinite(cov).all(axis=(1, 2))] |= int(EstimateStatus.NOT_CONVERGED)
-        pts = self._state.points[rows]
-        return TrackBatch(ids=ids, points=pts.copy(), box_min=pts - half, box_max=pts + half, covariance=cov,
+        lost = self._state.lost[rows]
+        steps = np.where(lost[:, None], self._state.step[rows], self._shift_steps(rows))
+        if updated:
+            self._state.step[rows] = steps
+        pts = self._state.points[rows] - steps
+        return TrackBatch(ids=ids, points=pts, box_min=pts - half, box_max=pts + half, covariance=cov,
                           n_frames=self._state.frames[rows].copy(), status=status)
 
     def predicted_pixels(self, track_ids: Sequence[int]) -> np.ndarray:
@@ -578,6 +588,62 @@ class TrackAccumulator:
         flat = self._predicted_flat(rows)
         ok = self._state.lin_vis[rows] & np.isfinite(self._state.points[rows]).all(axis=1)[:, None]
         return np.where(ok[..., None], flat, np.nan)
+
+    def linearisation(self, track_ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The estimates of the measured pixels (no shifts, :meth:`add_shifts`): ``x_flat`` (M, V, 2) as
+        :meth:`predicted_pixels`, its Jacobians (M, V, 2, 3) and the points (M, 3); NaN where unknown."""
+        ids = np.asarray(list(track_ids), dtype=np.int64)
+        flat = self.predicted_pixels(ids)
+        rows = self._rows_of(ids, create=False)
+        jac = np.where(np.isfinite(flat).all(axis=-1)[..., None, None], self._state.lin_J[rows], np.nan)
+        return flat, jac, self._state.points[rows].copy()
+
+    def add_shifts(self, track_ids: Sequence[int], shifts: np.ndarray) -> None:
+        """This frame's ``shifts`` (M, V, 2) of ``track_ids`` (M,) (NaN: none in that view), to be taken off
+        their measured pixels in the published estimates (``shared_distortion``): the estimates stay those
+        of the measured pixels, and :meth:`estimates` moves each point by the linearised step of its views'
+        mean shift plus the reference (:meth:`set_shift_reference`). New ids get rows (call before
+        :meth:`update`)."""
+        rows = self._rows_of(np.asarray(list(track_ids), dtype=np.int64), create=True)
+        d = np.asarray(shifts, dtype=np.float64)
+        ok = np.isfinite(d).all(axis=-1)
+        np.add.at(self._state.shift_sum, rows, np.where(ok[..., None], d, 0.0))
+        np.add.at(self._state.shift_n, rows, ok.astype(np.float64))
+
+    def set_shift_reference(self, reference: np.ndarray) -> None:
+        """The affine field (V, 3, 2) about the image origin added to every track's mean shift (in the views it
+        has shifts in), at its flat pixel: ``shared_distortion``'s ``D(now)``."""
+        ref = np.asarray(reference, dtype=np.float64)
+        if ref.shape != (len(self.cameras), 3, 2) or not np.isfinite(ref).all():
+            raise ValueError(f'set_shift_reference: a finite ({len(self.cameras)}, 3, 2) field, got {ref.shape}')
+        self._shift_reference = ref.copy()
+
+    def _shift_steps(self, rows: np.ndarray) -> np.ndarray:
+        """The step (M, 3) the views' mean shifts ``d_v`` move each point by (:meth:`add_shifts`):
+        ``G^-1 sum_v J_v^T W_v d_v`` with ``G = sum_v J_v^T W_v J_v`` one frame's information (the
+        linearised least squares are linear in the pixels); 0 without shifts."""
+        st = self._state
+        n = st.shift_n[rows]
+        steps = np.zeros((len(rows), 3))
+        have = (n > 0).any(axis=1) & np.isfinite(st.points[rows]).all(axis=1)
+        if not have.any():
+            return steps
+        r, n = rows[have], n[have]
+        seen = st.lin_vis[r] & (n > 0)
+        mean = st.shift_sum[r] / np.maximum(n, 1.0)[..., None]
+        if self._shift_reference is not None:
+            flat = st.lin_f[r]
+            mean = mean + self._shift_reference[None, :, 0] + np.einsum('mvi,vij->mvj', flat, self._shift_reference[:, 1:])
+        weights = self._view_weights(r)
+        prec = self._precision[None] * (1.0 if weights is None else np.nan_to_num(weights)[..., None, None])
+        jac = st.lin_J[r] * seen[..., None, None]
+        info = np.einsum('mvai,mvab,mvbj->mij', jac, prec, jac)
+        grad = np.einsum('mvai,mvab,mvb->mi', jac, prec, np.where(seen[..., None], mean, 0.0))
+        with np.errstate(all='ignore'):
+            inverse, det = inv3(info)
+            step = np.einsum('mij,mj->mi', inverse, grad)
+        steps[have] = np.where((np.isfinite(step).all(axis=1) & (np.abs(det) > 0))[:, None], step, 0.0)
+        return steps
 
     def absorbed(self, track_ids: Sequence[int]) -> np.ndarray:
         """``J C J^T`` (M, V, 2, 2) with ``C`` the inverse of the stacked frames' information (no

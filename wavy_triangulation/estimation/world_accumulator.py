@@ -316,7 +316,7 @@ class WorldTrackAccumulator(TrackAccumulator):
         self._updates += 1
         if self.config.correct_correlation and self._correlation_due():
             self._refresh_correlation()
-        return self._batch(ids[live], rows)
+        return self._batch(ids[live], rows, updated=True)
 
     def _solve(self, rows: np.ndarray) -> None:
         st = self._state
