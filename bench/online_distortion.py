@@ -153,6 +153,8 @@ class Run:
     lag1: list[np.ndarray] = field(default_factory=list)
     warnings: int = 0
     points: tuple[np.ndarray, np.ndarray] | None = None
+    samples: np.ndarray | None = None  # the sidecar's sample points' mean pixels (V, P, 2; NaN: not seen)
+    sigma_image: list[np.ndarray] = field(default_factory=list)  # (V, 2) over the samples (sigma_over_image)
     tracked_variance: list[np.ndarray] = field(default_factory=list)  # per frame (V, 2) at the tracked pixels
 
     def on_estimate(self, k: int, est: FrameEstimates) -> None:
@@ -163,6 +165,8 @@ class Run:
         stats = est.distortion
         self.sigma.append(stats.sigma.copy() if stats is not None else np.full((2, 2), np.nan))
         self.lag1.append(stats.lag1.copy() if stats is not None else np.full(2, np.nan))
+        self.sigma_image.append(self.sigma[-1] if stats is None or self.samples is None
+                                else sigma_over_image(stats.sigma, stats.shape, self.samples))
         self.warnings += sum('changed suddenly' in p for p in est.problems)
 
     def _at_tracks(self, pixels: np.ndarray) -> np.ndarray:
@@ -180,8 +184,23 @@ class Run:
         return np.array([getattr(s, name) for s in self.scores], dtype=float)
 
 
-def replay(bag: Path, params: Path, frames: int, points: tuple[np.ndarray, np.ndarray] | None = None) -> Run:
-    run = Run(points=points)
+def sigma_over_image(sigma: np.ndarray, shape: DistortionShape | None, samples: np.ndarray) -> np.ndarray:
+    """The estimate's sigma (V, 2) where the truth is measured: ``sigma_v sqrt(mean_p s_v(x_p))`` over the
+    sidecar's sample points ``samples`` (V, P, 2) seen by view v, the normalisation of the truth's Sigma_x
+    (``measured_statistics``: the mean variance of the sample points). Sigma_x alone is the variance where
+    the landmarks are (the shape's mean over their residuals is 1), ~7 % below that on the paper scene."""
+    if shape is None:
+        return np.asarray(sigma, dtype=float).copy()
+    out = np.array(sigma, dtype=float)
+    for v in range(len(out)):
+        seen = samples[v][np.isfinite(samples[v]).all(axis=1)]
+        out[v] = out[v] * np.sqrt(float(np.mean(shape.scale_at(v, seen)))) if len(seen) else np.nan
+    return out
+
+
+def replay(bag: Path, params: Path, frames: int, points: tuple[np.ndarray, np.ndarray] | None = None,
+           samples: np.ndarray | None = None) -> Run:
+    run = Run(points=points, samples=samples)
     run.scores, _ = replay_scored(bag, params, load_truth(bag / 'ground_truth.json'), frames=frames,
                                   on_estimate=run.on_estimate)
     last = run.scores[-1]
@@ -225,7 +244,7 @@ def _seed_runs(frames: int, size: tuple[int, int] | None, workers: int, wave_see
     tag = '' if wave_seed is None else f'_seed{wave_seed}'
     runs = {name: replay(bag, parameter_file(f'paper{tag}_{name}', sigma * factor, rho[1], online=online,
                                              cameras=cams, shape=shape if shaped else None),
-                         frames, points if name == 'reference' else None)
+                         frames, points if name == 'reference' else None, samples=points[0])
             for name, (factor, online, shaped) in plan.items()}
     return runs, truth_sd, float(rho[1])
 
@@ -261,8 +280,9 @@ def static_scene(frames: int, size: tuple[int, int] | None, workers: int, seeds:
             m[f'{key}_published_end'] = float(run.scores[-1].published)
             if name in pooled:
                 at = min(FROM, len(run.sigma)) - 1
-                m[f'{key}_sigma_error_90'] = float(np.abs(run.sigma[at] / truth_sd - 1.0).max())
-                m[f'{key}_sigma_error_end'] = float(np.abs(run.sigma[-1] / truth_sd - 1.0).max())
+                m[f'{key}_sigma_error_90'] = float(np.abs(run.sigma_image[at] / truth_sd - 1.0).max())
+                m[f'{key}_sigma_error_end'] = float(np.abs(run.sigma_image[-1] / truth_sd - 1.0).max())
+                m[f'{key}_sigma_x_error_90'] = float(np.abs(run.sigma[at] / truth_sd - 1.0).max())  # printed
                 m[f'{key}_lag1_end'] = float(np.mean(run.lag1[-1]))
                 m[f'{key}_sudden_warnings'] = float(run.warnings)
                 pooled[name].append({n: m[f'{key}_{n}'] for n in ('err_ratio', 'volume_ratio', 'min_coverage',
