@@ -142,3 +142,54 @@ def test_a_rig_that_moves_away_is_not_corrected_and_one_that_heaves_is() -> None
     wander = [slow.rig_at(np.array([0.01 * n * 1e-9, 0.0, 0.0]), int(n)) for n in later]
     first_off = wander.index(False)
     assert 250 < first_off < 450 and not any(wander[first_off:])  # 5 cm from its mean after ~11 s
+
+
+def _drive(corrected: bool, seed: int = 21):
+    """A static rig, 60 landmarks from frame 0 and 60 born at frame 200, through a shared shift per view
+    (AR(1), lag-1 0.9, 5 px) plus a 2 px local rest; the accumulator and the shared distortion driven as
+    the pipeline drives them. Returns the errors (m) and box coverage of the old and of the young at the end."""
+    from wavy_triangulation.estimation import DistortionModel
+    from wavy_triangulation.estimation.synthetic_tracks import pool_rig, random_points
+    from wavy_triangulation.estimation.track_accumulator import AccumulatorConfig, TrackAccumulator
+    rng = np.random.default_rng(seed)
+    cams = pool_rig()
+    pts = random_points(np.random.default_rng(seed), cams, 120, heights=(1.0, 2.0))
+    flat = np.stack([c.project(pts).pixels for c in cams], axis=1)
+    frames, born = 240, 200
+    shared = np.zeros((frames, 2, 2))
+    shared[0] = rng.normal(0.0, 5.0, (2, 2))
+    for t in range(1, frames):
+        shared[t] = 0.9 * shared[t - 1] + np.sqrt(1 - 0.9 ** 2) * rng.normal(0.0, 5.0, (2, 2))
+    acc = TrackAccumulator(cams, [DistortionModel.isotropic(float(np.hypot(5.0, 2.0)))] * 2,
+                           AccumulatorConfig(lag1=0.9))
+    sd = SharedDistortion(2)
+    counts = np.zeros(120, dtype=np.int64)
+    for t in range(frames):
+        ids = np.arange(120) if t >= born else np.arange(60)
+        px = flat[ids] + shared[t][None] + rng.normal(0.0, 2.0, (len(ids), 2, 2))
+        if corrected:
+            lin = [np.full((len(ids), 2, 2), np.nan), np.full((len(ids), 2, 2, 3), np.nan), np.full((len(ids), 3), np.nan)]
+            known = acc.known(ids)
+            if known.any():
+                for a, b in zip(lin, acc.linearisation(ids[known])):
+                    a[known] = b
+            shifts, _ = sd.shifts(ids, px, *lin, counts[ids])
+            acc.add_shifts(ids, shifts)
+            acc.set_shift_reference(sd.reference)
+        est = acc.update(ids, px, starts=pts[ids] if t in (0, born) else None)
+        counts[ids] += 1
+    err = np.linalg.norm(est.points - pts, axis=1)
+    inside = ((pts >= est.box_min) & (pts <= est.box_max)).all(axis=1)
+    return err[:60], err[60:], inside[:60].mean(), inside[60:].mean()
+
+
+def test_the_young_are_helped_the_old_are_not_hurt_and_the_boxes_hold():
+    """Against the truth, over 8 realisations of the sea (a common error is one sample per realisation:
+    the old landmarks' boxes hold or not all together): the young (40 frames) take the old ones' view of
+    the shared shift, so their error falls; the old, which share it, keep theirs; the boxes hold."""
+    runs = [(_drive(False, seed), _drive(True, seed)) for seed in range(21, 29)]
+    ratio = np.array([[np.median(c[g]) / np.median(r[g]) for g in (0, 1)] for r, c in runs])
+    old, young = np.exp(np.log(ratio).mean(axis=0))
+    assert young < 0.8 and old < 1.1, (old, young)  # 0.67 and 0.98 measured
+    coverage = np.array([[c[2], c[3]] for _, c in runs]).mean(axis=0)
+    assert (coverage >= 0.8).all(), coverage  # 0.84 and 0.99 (without the correction 0.88 and 1.0)

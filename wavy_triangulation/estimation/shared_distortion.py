@@ -107,9 +107,11 @@ class AffineField:
         return self.coef[0] + (np.asarray(pixels, dtype=np.float64) - self.centre) @ self.coef[1:]
 
 
-def fit_affine(anchors: np.ndarray, residuals: np.ndarray, params: SharedDistortionParams) -> AffineField | None:
+def fit_affine(anchors: np.ndarray, residuals: np.ndarray, params: SharedDistortionParams,
+               prior: np.ndarray | None = None) -> AffineField | None:
     """The robust affine (or shift-only) field of ``residuals`` (N, 2) at ``anchors`` (N, 2) (module
-    docstring); None with fewer than ``MIN_SHIFT_ANCHORS`` anchors."""
+    docstring), each anchor's biweight times its ``prior`` weight (N,) (None: 1); None with fewer than
+    ``MIN_SHIFT_ANCHORS`` anchors."""
     n = len(anchors)
     if n < MIN_SHIFT_ANCHORS:
         return None
@@ -118,7 +120,8 @@ def fit_affine(anchors: np.ndarray, residuals: np.ndarray, params: SharedDistort
     design = np.c_[np.ones(n), anchors - centre] if affine else np.ones((n, 1))
     ridge = np.zeros(design.shape[1])
     ridge[1:] = _RIDGE_PX ** 2
-    w = np.ones(n)
+    base = np.ones(n) if prior is None else np.asarray(prior, dtype=np.float64)
+    w = base.copy()
     for _ in range(params.iterations + 1):
         dw = design * w[:, None]
         normal = design.T @ dw + np.diag(ridge * w.sum() / n)
@@ -126,9 +129,9 @@ def fit_affine(anchors: np.ndarray, residuals: np.ndarray, params: SharedDistort
         err = np.linalg.norm(residuals - design @ coef, axis=1)
         scale = np.median(err) / np.sqrt(2.0 * np.log(2.0))  # per-axis sigma of a 2D Gaussian from its median radius
         u = err / max(params.tukey_c * scale, 1e-9)
-        w = np.where(u < 1.0, (1.0 - u * u) ** 2, 0.0)
-        if w.sum() < MIN_SHIFT_ANCHORS:
-            w = np.ones(n)
+        w = base * np.where(u < 1.0, (1.0 - u * u) ** 2, 0.0)
+        if np.count_nonzero(w) < MIN_SHIFT_ANCHORS:
+            w = base.copy()
             break
     dw = design * w[:, None]
     normal = design.T @ dw + np.diag(ridge * w.sum() / n)
@@ -233,16 +236,20 @@ class SharedDistortion:
     def _follow(self, ids: np.ndarray, flat: np.ndarray, jac: np.ndarray, points: np.ndarray,
                 frames: np.ndarray) -> None:
         """``D(t) = D(t-1) - fit(J (A_hat(t) - A_hat(t-1)))`` over the anchors known at both frames (module
-        docstring): the common move of the estimates in the image, robust, per view."""
+        docstring): the common move of the estimates in the image, robust, per view. Each anchor weighs as
+        the number of past fields it measured (``frames - min_frames``): ``D`` re-refers all past fields at
+        once, and a young anchor, whose estimate still moves fast, was in few of them (weighed alike, its
+        settling was added to every older landmark's frames)."""
         mature = (frames >= self.params.min_frames) & np.isfinite(points).all(axis=1)
         pos = np.searchsorted(self._prev_ids, ids)
         pos = np.minimum(pos, max(len(self._prev_ids) - 1, 0))
         both = mature & (self._prev_ids[pos] == ids) if len(self._prev_ids) else np.zeros(len(ids), bool)
         if both.any():
             moved = np.einsum('mvij,mj->mvi', jac[both], points[both] - self._prev_points[pos[both]])
+            fields_in = (frames[both] - self.params.min_frames).astype(np.float64)
             for v in range(self.views):
-                ok = np.isfinite(moved[:, v]).all(axis=1) & np.isfinite(flat[both, v]).all(axis=1)
-                f = fit_affine(flat[both, v][ok], moved[ok, v], self.params)
+                ok = np.isfinite(moved[:, v]).all(axis=1) & np.isfinite(flat[both, v]).all(axis=1) & (fields_in > 0)
+                f = fit_affine(flat[both, v][ok], moved[ok, v], self.params, fields_in[ok])
                 if f is not None:
                     self._reference[v] -= _about(f, np.zeros(2))
         order = np.argsort(ids[mature])
