@@ -21,7 +21,12 @@ same ``Pipeline`` object ``replay`` drives and scored against the truth as ``lon
   ``fixed``: held (printed beside).
 
 Metrics (``<scene>_<run>_<name>``):
-* ``sigma_error_90``: the largest ``|sigma_hat / sigma - 1|`` over views and image axes at frame 90 (3 s);
+* ``sigma_error_90``: the largest ``|sigma_hat / sigma - 1|`` over views and image axes at frame 90 (3 s),
+  ``sigma_hat`` the estimate over the image (``sigma_over_image``) and ``sigma`` the sea the frames so far
+  showed (``seen_so_far``; ``sigma_error_end`` likewise at frame 600, where that is the whole sequence's).
+  A stationary sea's sigma over 2-3 s departs from its 20 s value by up to 15-35 % (a wave group; paper
+  seas 11-13, frames 30-90 against 1-600: 0.85 to 1.17 per view and axis), which no estimate of the sea
+  as it is can follow: against the whole sequence's it is printed, ``sigma_error_90_vs_sequence``;
 * ``err_ratio``: the median over frames 90..600 of the per-frame median relative error, over the
   reference's (the target: at most 10 % worse; a lower error is not a miss);
 * ``volume_ratio``: the same for the median box volume; ``volume_deviation`` its distance from 1;
@@ -91,6 +96,13 @@ def true_sigma_per_frame(truth: dict) -> np.ndarray:
         warnings.simplefilter('ignore', RuntimeWarning)
         d = d - np.nanmean(d, axis=0, keepdims=True)
         return np.sqrt(np.nanmean(d * d, axis=2))
+
+
+def seen_so_far(truth: dict) -> np.ndarray:
+    """The true sigma (F, V, 2) over the frames seen by frame k = 1..F: the root mean of
+    ``true_sigma_per_frame``'s variances over frames 1..k (the sea those frames showed)."""
+    var = true_sigma_per_frame(truth) ** 2
+    return np.sqrt(np.cumsum(var, axis=0) / np.arange(1, len(var) + 1)[:, None, None])
 
 
 def parameter_file(name: str, sigma: np.ndarray, lag1: float, *, online: bool, cameras: list[str],
@@ -223,9 +235,10 @@ def _min(values: np.ndarray) -> float:
 
 
 def _seed_runs(frames: int, size: tuple[int, int] | None, workers: int, wave_seed: int | None, *, extras: bool
-               ) -> tuple[dict[str, Run], np.ndarray, float]:
+               ) -> tuple[dict[str, Run], np.ndarray, float, np.ndarray]:
     """The paper scene's runs on one realisation of its sea (``wave_seed``; None: its own); ``extras``: also
-    the runs printed beside the targets. Returns the runs, the true sigma (V, 2) and the lag-1."""
+    the runs printed beside the targets. Returns the runs, the true sigma (V, 2), the lag-1 and the true
+    sigma over the frames seen so far (F, V, 2, ``seen_so_far``)."""
     bag = scene_bag('paper', frames, size=size, workers=workers, wave_seed=wave_seed)
     raw = json.loads((bag / 'ground_truth.json').read_text())
     sigma, rho = measured_statistics(raw)
@@ -246,7 +259,7 @@ def _seed_runs(frames: int, size: tuple[int, int] | None, workers: int, wave_see
                                              cameras=cams, shape=shape if shaped else None),
                          frames, points if name == 'reference' else None, samples=points[0])
             for name, (factor, online, shaped) in plan.items()}
-    return runs, truth_sd, float(rho[1])
+    return runs, truth_sd, float(rho[1]), seen_so_far(raw)
 
 
 def _median(run: Run, lo: int = FROM) -> tuple[float, float]:
@@ -263,10 +276,10 @@ def static_scene(frames: int, size: tuple[int, int] | None, workers: int, seeds:
     m: dict[str, float] = {}
     t: dict[str, tuple] = {}
     first: dict[str, Run] = {}
-    first_sd = np.zeros((2, 2))
+    first_sd = np.zeros((frames, 2, 2))
     pooled: dict[str, list[dict[str, float]]] = {'small': [], 'large': []}
     for k, wave_seed in enumerate([None] + [12 + i for i in range(seeds - 1)]):
-        runs, truth_sd, lag1 = _seed_runs(frames, size, workers, wave_seed, extras=k == 0)
+        runs, truth_sd, lag1, seen = _seed_runs(frames, size, workers, wave_seed, extras=k == 0)
         key0 = 'paper' if wave_seed is None else f'paper_seed{wave_seed}'
         ref_err, ref_vol = _median(runs['reference'])
         for name, run in runs.items():
@@ -280,9 +293,11 @@ def static_scene(frames: int, size: tuple[int, int] | None, workers: int, seeds:
             m[f'{key}_published_end'] = float(run.scores[-1].published)
             if name in pooled:
                 at = min(FROM, len(run.sigma)) - 1
-                m[f'{key}_sigma_error_90'] = float(np.abs(run.sigma_image[at] / truth_sd - 1.0).max())
-                m[f'{key}_sigma_error_end'] = float(np.abs(run.sigma_image[-1] / truth_sd - 1.0).max())
-                m[f'{key}_sigma_x_error_90'] = float(np.abs(run.sigma[at] / truth_sd - 1.0).max())  # printed
+                m[f'{key}_sigma_error_90'] = float(np.abs(run.sigma_image[at] / seen[at] - 1.0).max())
+                m[f'{key}_sigma_error_end'] = float(np.abs(run.sigma_image[-1] / seen[-1] - 1.0).max())
+                # printed: against the whole sequence's sigma, and Sigma_x alone (where the landmarks are)
+                m[f'{key}_sigma_error_90_vs_sequence'] = float(np.abs(run.sigma_image[at] / truth_sd - 1.0).max())
+                m[f'{key}_sigma_x_error_90'] = float(np.abs(run.sigma[at] / seen[at] - 1.0).max())
                 m[f'{key}_lag1_end'] = float(np.mean(run.lag1[-1]))
                 m[f'{key}_sudden_warnings'] = float(run.warnings)
                 pooled[name].append({n: m[f'{key}_{n}'] for n in ('err_ratio', 'volume_ratio', 'min_coverage',
@@ -294,7 +309,7 @@ def static_scene(frames: int, size: tuple[int, int] | None, workers: int, seeds:
         at_tracks = np.sqrt(np.nanmean(np.array(runs['reference'].tracked_variance[FROM - 1:]), axis=0))
         m[f'{key0}_true_sigma_at_tracks_over_global'] = float(np.nanmean(at_tracks / truth_sd))
         if k == 0:
-            first, first_sd = runs, truth_sd
+            first, first_sd = runs, seen
             uniform_err, uniform_vol = _median(runs['reference_uniform'])
             for name in pooled:  # printed: against the reference given one Sigma_x for the whole image
                 err, vol = _median(runs[name])
@@ -312,7 +327,7 @@ def static_scene(frames: int, size: tuple[int, int] | None, workers: int, seeds:
         t[f'{key}_volume_deviation'] = (m[f'{key}_volume_deviation'], '<=', 0.25)
         t[f'{key}_min_coverage'] = (m[f'{key}_min_coverage'], '>=', 0.9)
     m['paper_seeds'] = float(seeds)
-    return m, t, first, np.broadcast_to(first_sd, (frames,) + first_sd.shape)
+    return m, t, first, first_sd
 
 
 def growing_scene(frames: int, size: tuple[int, int] | None, workers: int
@@ -358,7 +373,7 @@ def plot(scene: str, runs: dict[str, Run], truth_sd: np.ndarray) -> None:
     for v, style in enumerate(('-', '--')):
         ax[0].plot(frames, truth_sd[:, v].mean(axis=1), 'k' + style, lw=0.8, label=f'true, view {v}')
     for name, run in runs.items():
-        sig = np.array(run.sigma)
+        sig = np.array(run.sigma_image)
         if np.isfinite(sig).any():
             for v, style in enumerate(('-', '--')):
                 ax[0].plot(np.arange(1, len(sig) + 1), sig[:, v].mean(axis=1), style, label=f'{name}, view {v}')
@@ -366,7 +381,7 @@ def plot(scene: str, runs: dict[str, Run], truth_sd: np.ndarray) -> None:
         ax[1].plot(k, run.series('median_relative'), label=name)
         ax[2].semilogy(k, np.array(run.volume) * 1e6, label=name)
         ax[3].plot(k, run.series('coverage'), label=name)
-    ax[0].set_ylabel('sigma (px, mean of x, y)')
+    ax[0].set_ylabel('sigma over the image (px, mean of x, y)')
     ax[1].set_ylabel('median rel. error')
     ax[2].set_ylabel('median box volume (cm^3)')
     ax[3].set_ylabel('box coverage')

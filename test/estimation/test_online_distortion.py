@@ -87,9 +87,10 @@ def test_what_the_fit_absorbed_is_added_back() -> None:
 def test_a_ramped_sea_is_followed_within_the_forgetting_lag() -> None:
     """sigma growing 4x over 20 s: the estimate lags by about the forgetting time, never more."""
     grow = (lambda t: 1.0 + 3.0 * min(t * DT / 20.0, 1.0))
-    history, said = _run(1.0, frames=660, scale=grow)
+    forgetting = OnlineDistortionParams().forgetting_s
+    history, said = _run(1.0, frames=600 + int(4 * forgetting / DT), scale=grow)
     for t in (150, 300, 450, 599):
-        lagged = grow(t - 2.0 / DT)  # the scale one forgetting time ago
+        lagged = grow(t - forgetting / DT)  # the scale one forgetting time ago
         err = history[t].sigma / np.sqrt(np.einsum('vii->vi', TRUE))
         assert (err > 0.95 * lagged).all() and (err < 1.02 * grow(t)).all()
     assert _sigma_error(history[-1], 4.0) < 0.05  # caught up once the ramp ends
@@ -97,12 +98,15 @@ def test_a_ramped_sea_is_followed_within_the_forgetting_lag() -> None:
 
 
 def test_a_sudden_change_is_said_once_and_followed_fast() -> None:
-    jump = (lambda t: 1.0 if t < 60 else 2.0)
-    history, said = _run(1.0, frames=120, scale=jump)
-    assert len(said) == 2 and all(60 < t <= 75 for t, _ in said)  # once per view, within half a second
+    """After the first forgetting time (before it, the memory is still growing and a departure is a
+    wrong prior being left, not a change of the sea)."""
+    at = int(OnlineDistortionParams().forgetting_s / DT) + 60
+    jump = (lambda t: 1.0 if t < at else 2.0)
+    history, said = _run(1.0, frames=at + 60, scale=jump)
+    assert len(said) == 2 and all(at < t <= at + 15 for t, _ in said)  # once per view, within half a second
     assert 'suddenly' in said[0][1]
-    assert _sigma_error(history[60 + 30], 2.0) < 0.06  # within a second, not the 2 s forgetting
-    assert _sigma_error(history[60 + 45], 2.0) < 0.04
+    assert _sigma_error(history[at + 30], 2.0) < 0.06  # within a second, not the forgetting time
+    assert _sigma_error(history[at + 45], 2.0) < 0.05
     assert not history[-1].sudden.any()
 
 

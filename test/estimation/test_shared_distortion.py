@@ -129,7 +129,8 @@ def test_parameters_are_validated(kw):
 
 def test_a_rig_that_moves_away_is_not_corrected_and_one_that_heaves_is() -> None:
     """rig_at: a buoy heaving 3 cm stays within max_rig_shift_m of its mean position and moves vertically
-    only; a vehicle drifting 0.12 m/s is too fast from its third frame on; one that wanders slowly (1 cm/s) is stopped once 5 cm from its mean position."""
+    only; a vehicle drifting 0.12 m/s is too fast from its third frame on; one that wanders slowly
+    (1 cm/s) is stopped once 5 cm from its mean position."""
     heave, drift = SharedDistortion(2), SharedDistortion(2)
     stamps = (np.arange(300) * 1e9 / 30).astype(np.int64)
     t = stamps * 1e-9
@@ -168,7 +169,8 @@ def _drive(corrected: bool, seed: int = 21):
         ids = np.arange(120) if t >= born else np.arange(60)
         px = flat[ids] + shared[t][None] + rng.normal(0.0, 2.0, (len(ids), 2, 2))
         if corrected:
-            lin = [np.full((len(ids), 2, 2), np.nan), np.full((len(ids), 2, 2, 3), np.nan), np.full((len(ids), 3), np.nan)]
+            m = len(ids)
+            lin = [np.full((m, 2, 2), np.nan), np.full((m, 2, 2, 3), np.nan), np.full((m, 3), np.nan)]
             known = acc.known(ids)
             if known.any():
                 for a, b in zip(lin, acc.linearisation(ids[known])):

@@ -74,7 +74,7 @@ class OnlineDistortionParams:
     (s); ``shape_prior_samples`` the residuals of ratio 1 each cell starts with (module docstring)."""
 
     enabled: bool = True
-    forgetting_s: float = 2.0
+    forgetting_s: float = 5.0  # distortion.forgetting's default; docs/architecture.md step 7 says why not 2 s
     min_frames: int = 8
     prior_samples: float = 200.0
     cutoff: float = 9.21

@@ -631,9 +631,9 @@ class TrackAccumulator:
         r, n = rows[have], n[have]
         seen = st.lin_vis[r] & (n > 0)
         mean = st.shift_sum[r] / np.maximum(n, 1.0)[..., None]
-        if self._shift_reference is not None:
-            flat = st.lin_f[r]
-            mean = mean + self._shift_reference[None, :, 0] + np.einsum('mvi,vij->mvj', flat, self._shift_reference[:, 1:])
+        ref = self._shift_reference
+        if ref is not None:  # D(now) at the flat pixel
+            mean = mean + ref[None, :, 0] + np.einsum('mvi,vij->mvj', st.lin_f[r], ref[:, 1:])
         weights = self._view_weights(r)
         prec = self._precision[None] * (1.0 if weights is None else np.nan_to_num(weights)[..., None, None])
         jac = st.lin_J[r] * seen[..., None, None]

@@ -134,7 +134,7 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter('distortion.online', _P, _B, True, "estimate each view's Sigma_x and the lag-1 correlation online "
               "from the landmarks' residuals (the cameras' distortion.covariance and distortion.lag1 are the "
               'prior it starts from); false: keep them fixed'),
-    Parameter('distortion.forgetting', _P, _D, 2.0, 'forgetting time of the online distortion statistics: '
+    Parameter('distortion.forgetting', _P, _D, 5.0, 'forgetting time of the online distortion statistics: '
               'frames older than this weigh 1/e', 's', 0.1, 600.0),
     Parameter('distortion.online_shape', _P, _B, True, 'with distortion.online: also follow how the distortion '
               "varies over each image (the cameras' distortion.shape, a grid of variance ratios to Sigma_x, is the "
