@@ -46,6 +46,12 @@ Jacobian that is
 both views' standard deviations). Positively correlated views (a short baseline) move
 together: the point shifts sideways and its depth is better known than independent
 views say; anti-correlated ones change the disparity, and the depth is worse.
+
+The published points may be of other pixels than the likelihood's (``add_shifts``): a caller that
+knows a part of each frame's distortion (``shared_distortion``) records it per track, and the
+estimate is moved by the linearised step of its views' mean, ``G^-1 sum_v J_v^T W_v d_v`` (``G`` one
+frame's information), while the likelihood, the boxes and the predictions stay those of the measured
+pixels; a lost track keeps the step of its last update.
 """
 from __future__ import annotations
 
