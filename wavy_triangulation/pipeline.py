@@ -620,7 +620,7 @@ class Pipeline:
             flat[known], jac[known], points[known] = acc.linearisation(landmarks[known].tolist())
         shifts, _ = self.shared.shifts(landmarks, pixels, flat, jac, points, self.landmarks.frames_of(landmarks),
                                        corrected=corrected)
-        acc.add_shifts(landmarks.tolist(), shifts)
+        acc.add_shifts(landmarks.tolist(), shifts, np.isfinite(pixels).all(axis=-1))
         acc.set_shift_reference(self.shared.reference)
 
     @staticmethod

@@ -23,7 +23,7 @@ def _feed(acc: TrackAccumulator, frames: np.ndarray, pts: np.ndarray, shifts: np
         if isinstance(acc, WorldTrackAccumulator):
             acc.set_cameras(CAMS)
         if shifts is not None:
-            acc.add_shifts(ids, shifts[f])
+            acc.add_shifts(ids, shifts[f], np.isfinite(px).all(axis=-1))
         batch = acc.update(ids, px, starts=pts if f == 0 else None)
     return batch
 
@@ -77,10 +77,25 @@ def test_the_reference_is_added_to_every_frame_of_a_landmark() -> None:
     got = None
     ids = np.arange(px.shape[1])
     for f in range(len(px)):
-        shifted.add_shifts(ids, shifts[f] - drift[f][None])
+        shifted.add_shifts(ids, shifts[f] - drift[f][None], np.ones((len(ids), 2), bool))
         shifted.set_shift_reference(np.concatenate([drift[f][:, None], np.zeros((2, 2, 2))], axis=1))
         got = shifted.update(ids, px[f], starts=pts if f == 0 else None)
     want = _feed(plain, px - (shifts + drift[-1][None, None] - drift[:, None]), pts)
+    moved = np.abs(_feed(_accumulators('static', False)[0], px, pts).points - want.points).max()
+    assert moved > 2e-3
+    assert np.abs(got.points - want.points).max() < 0.08 * moved
+
+
+def test_a_frame_with_nothing_known_counts_as_no_shift() -> None:
+    """Every third frame has no shift (NaN, the view measured): the estimate is as if those frames had
+    been given as measured and the others without their shifts."""
+    pts, px, shifts = _scene(6)
+    unknown = np.zeros(len(px), bool)
+    unknown[::3] = True
+    given = np.where(unknown[:, None, None, None], np.nan, shifts)
+    shifted, plain = _accumulators('static', False)
+    got = _feed(shifted, px, pts, given)
+    want = _feed(plain, px - np.nan_to_num(given), pts)
     moved = np.abs(_feed(_accumulators('static', False)[0], px, pts).points - want.points).max()
     assert moved > 2e-3
     assert np.abs(got.points - want.points).max() < 0.08 * moved

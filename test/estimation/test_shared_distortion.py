@@ -117,7 +117,7 @@ def test_disabled_young_or_moved_away_records_no_field():
         m = len(flat)
         out, fields = sd.shifts(np.arange(m), px, flat[:, None], np.zeros((m, 1, 2, 3)), np.zeros((m, 3)),
                                 np.full(m, frames), corrected=corrected)
-        np.testing.assert_array_equal(out, 0.0)
+        assert np.isnan(out).all()  # nothing known of the field: not a field of zero
         assert fields == [None]
 
 
@@ -176,7 +176,7 @@ def _drive(corrected: bool, seed: int = 21):
                 for a, b in zip(lin, acc.linearisation(ids[known])):
                     a[known] = b
             shifts, _ = sd.shifts(ids, px, *lin, counts[ids])
-            acc.add_shifts(ids, shifts)
+            acc.add_shifts(ids, shifts, np.ones((len(ids), 2), bool))
             acc.set_shift_reference(sd.reference)
         est = acc.update(ids, px, starts=pts[ids] if t in (0, born) else None)
         counts[ids] += 1

@@ -196,19 +196,19 @@ class SharedDistortion:
 
         ``flat`` (M, V, 2), ``jac`` (M, V, 2, 3) and ``points`` (M, 3): their estimates' ``x_flat``, its
         Jacobian and the point before this frame (NaN: none yet); ``frames`` (M,): their frame counts.
-        ``corrected`` False (a rig that moved away, ``rig_at``): no field this frame, only the reference
-        (the record is then ``-D(t)(x)``: a zero field as the estimates of ``t`` saw it)."""
+        ``corrected`` False (a rig that moved away, ``rig_at``): no field this frame. NaN where there is
+        no field (too few anchors, none this frame) or no pixel: nothing is known of that frame's field,
+        which is not a field of zero (the frame still counts in the landmark's mean, ``add_shifts``)."""
         px = np.asarray(pixels, dtype=np.float64)
         self._follow(np.asarray(ids, dtype=np.int64), flat, jac, points, frames)
         fields = self.fit(px, flat, frames) if corrected else [None] * self.views
         out = np.full(px.shape, np.nan)
         for v in range(self.views):
-            ok = np.isfinite(px[:, v]).all(axis=1)
-            out[ok, v] = -_at_origin(self._reference[v], px[ok, v])
             f = fields[v]
             if f is None:
                 continue
-            out[ok, v] += f.at(px[ok, v])
+            ok = np.isfinite(px[:, v]).all(axis=1)
+            out[ok, v] = f.at(px[ok, v]) - _at_origin(self._reference[v], px[ok, v])
             # anchors: leave-one-out, so a landmark is not pulled towards its own estimate
             res, use = self._anchors(px, flat, frames, v)
             loo = (res[use] - f.at(px[use, v])) / np.maximum(1.0 - f.leverage, 0.05)[:, None]

@@ -97,9 +97,10 @@ STATE_COLUMNS = (
     Column('lin_vis', ('views',), bool, False),
     Column('lin_age', (), np.int64, 0),
     Column('seed', (3,), np.float64, np.nan),                    # a start for the first solve (birth ML point)
-    # what the caller removed from the pixels it gave (add_shifts): its sum and count per view
+    # add_shifts, per view: the shifts' sum, the frames with one, and all the frames measured
     Column('shift_sum', ('views', 2), np.float64, 0.0),
     Column('shift_n', ('views',), np.float64, 0.0),
+    Column('shift_frames', ('views',), np.float64, 0.0),
 )
 
 
@@ -604,17 +605,20 @@ class TrackAccumulator:
         jac = np.where(np.isfinite(flat).all(axis=-1)[..., None, None], self._state.lin_J[rows], np.nan)
         return flat, jac, self._state.points[rows].copy()
 
-    def add_shifts(self, track_ids: Sequence[int], shifts: np.ndarray) -> None:
-        """This frame's ``shifts`` (M, V, 2) of ``track_ids`` (M,) (NaN: none in that view), to be taken off
-        their measured pixels in the published estimates (``shared_distortion``): the estimates stay those
-        of the measured pixels, and :meth:`estimates` moves each point by the linearised step of its views'
-        mean shift plus the reference (:meth:`set_shift_reference`). New ids get rows (call before
-        :meth:`update`)."""
+    def add_shifts(self, track_ids: Sequence[int], shifts: np.ndarray, measured: np.ndarray) -> None:
+        """This frame's ``shifts`` (M, V, 2) of ``track_ids`` (M,), to be taken off their measured pixels in
+        the published estimates (``shared_distortion``); ``measured`` (M, V): the views that saw them this
+        frame (a NaN shift in a measured view: nothing known to take off, the frame still counts). The
+        estimates stay those of the measured pixels, and :meth:`estimates` moves each point by the
+        linearised step of its views' shifts, summed with the reference (:meth:`set_shift_reference`) once
+        per shift and averaged over all its measured frames. New ids get rows (call before :meth:`update`)."""
         rows = self._rows_of(np.asarray(list(track_ids), dtype=np.int64), create=True)
         d = np.asarray(shifts, dtype=np.float64)
-        ok = np.isfinite(d).all(axis=-1)
+        seen = np.asarray(measured, dtype=bool)
+        ok = np.isfinite(d).all(axis=-1) & seen
         np.add.at(self._state.shift_sum, rows, np.where(ok[..., None], d, 0.0))
         np.add.at(self._state.shift_n, rows, ok.astype(np.float64))
+        np.add.at(self._state.shift_frames, rows, seen.astype(np.float64))
 
     def set_shift_reference(self, reference: np.ndarray) -> None:
         """The affine field (V, 3, 2) about the image origin added to every track's mean shift (in the views it
@@ -625,7 +629,8 @@ class TrackAccumulator:
         self._shift_reference = ref.copy()
 
     def _shift_steps(self, rows: np.ndarray) -> np.ndarray:
-        """The step (M, 3) the views' mean shifts ``d_v`` move each point by (:meth:`add_shifts`):
+        """The step (M, 3) the views' mean shifts ``d_v`` (over all the measured frames, 0 where none was
+        known) move each point by (:meth:`add_shifts`):
         ``G^-1 sum_v J_v^T W_v d_v`` with ``G = sum_v J_v^T W_v J_v`` one frame's information (the
         linearised least squares are linear in the pixels); 0 without shifts."""
         st = self._state
@@ -636,10 +641,11 @@ class TrackAccumulator:
             return steps
         r, n = rows[have], n[have]
         seen = st.lin_vis[r] & (n > 0)
-        mean = st.shift_sum[r] / np.maximum(n, 1.0)[..., None]
+        total = st.shift_sum[r]
         ref = self._shift_reference
-        if ref is not None:  # D(now) at the flat pixel
-            mean = mean + ref[None, :, 0] + np.einsum('mvi,vij->mvj', st.lin_f[r], ref[:, 1:])
+        if ref is not None:  # D(now) at the flat pixel, once per shift
+            total = total + n[..., None] * (ref[None, :, 0] + np.einsum('mvi,vij->mvj', st.lin_f[r], ref[:, 1:]))
+        mean = total / np.maximum(st.shift_frames[r], n)[..., None]
         weights = self._view_weights(r)
         prec = self._precision[None] * (1.0 if weights is None else np.nan_to_num(weights)[..., None, None])
         jac = st.lin_J[r] * seen[..., None, None]
