@@ -26,7 +26,6 @@ on a bad frame.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -36,6 +35,7 @@ from scipy.stats import chi2
 from .frames.pose_buffer import RigPose
 from .frames.stereo_frame import StereoFrame
 from .errors import GeometryError
+from .stage_clock import StageClock
 from .estimation.track_accumulator import BATCH_COLUMNS, AccumulatorConfig, TrackAccumulator, TrackBatch
 from .estimation.world_accumulator import WorldTrackAccumulator
 from .estimation.landmark_table import LandmarkCounts, LandmarkParams, LandmarkTable
@@ -752,7 +752,6 @@ class Pipeline:
         return est
 
     def _process(self, frame: StereoFrame, lookahead: StereoFrame | None) -> FrameEstimates:
-        t0 = time.perf_counter()
         self.frames += 1
         problems = list(frame.problems)
         stamp = frame.stamp_ns
@@ -777,30 +776,31 @@ class Pipeline:
             return self._unchanged(stamp, problems)  # no pose (the assembler said why): no measurement
         self._last_stamp = stamp
         assert self.front_end is not None and self.accumulator is not None
-        fe = self.front_end
-        out = fe.follow(frame.images)
+        fe, clock = self.front_end, StageClock()
+        with clock('follow'):
+            out = fe.follow(frame.images)
         problems += out.problems
         if not out.measured:  # a view was rejected: no new measurement, nothing changes
             return self._unchanged(stamp, problems, out.timings_ms)
         self._last_measured = stamp
-        t1 = time.perf_counter()
         counts = LandmarkCounts(rescued=out.rescued)
-        # a mass loss is of established tracks (past probation): births that fail young are the check working
-        established = len(out.ids) - int(self.landmarks.on_probation(self.landmarks.of_tracks(out.ids),
-                                                                     self.params.min_frames).sum())
-        lost_established = self._lose(out.lost, out.lost_templates, out.lost_reasons, counts,
-                                      out.lost_template_views)
+        with clock('landmarks'):
+            # a mass loss is of established tracks (past probation): births that fail young are the check working
+            established = len(out.ids) - int(self.landmarks.on_probation(self.landmarks.of_tracks(out.ids),
+                                                                         self.params.min_frames).sum())
+            lost_established = self._lose(out.lost, out.lost_templates, out.lost_reasons, counts,
+                                          out.lost_template_views)
         before = established + lost_established
         images = list(frame.images)
         # measured if something asks; the error scale again every SCALE_EVERY measured frames
         fresh = self._scales is None or self.frames - self._scales[0] >= SCALE_EVERY
         fields = _LazyFields(fe.pixels, fe.flat, self.params.local_radius_px, None if fresh else self._scales[1])
-        tr = time.perf_counter()
-        self._redetect(images, stamp, counts, fields)  # before the births: a found landmark's cell is taken
-        t2 = time.perf_counter()
-        out = fe.births(images, out)
-        t3 = time.perf_counter()
-        self._adopt_births(out.born, out.ids, out.pixels, out.templates, stamp, counts, fields)
+        with clock('redetection'):
+            self._redetect(images, stamp, counts, fields)  # before the births: a found landmark's cell is taken
+        with clock('births'):
+            out = fe.births(images, out)
+        with clock('adopt_births'):
+            self._adopt_births(out.born, out.ids, out.pixels, out.templates, stamp, counts, fields)
         if fresh and fields.measured and all(np.isfinite(f.sigma) for f in fields.views()):
             self._scales = (self.frames, [f.sigma for f in fields.views()])
         track_ids, pixels = fe.ids.copy(), fe.pixels.copy()
@@ -810,27 +810,33 @@ class Pipeline:
             self.accumulator.set_box_scale(self._box_scale(self.online.current))
         # the front end's points (the birth matcher's ML points) start new landmarks' first solve
         if len(lm):
-            self._record_shared(lm, pixels, stamp)
-        batch = self.accumulator.update(lm, pixels, starts=fe.points) if len(lm) else TrackBatch()
+            with clock('shared_distortion'):
+                self._record_shared(lm, pixels, stamp)
+        with clock('accumulator'):
+            batch = self.accumulator.update(lm, pixels, starts=fe.points) if len(lm) else TrackBatch()
         if len(lm):
-            # the front end's stereo check and prediction follow the landmarks' estimates (and it stops refining)
-            fe.set_estimates(track_ids, batch.points, self.accumulator.predicted_pixels(lm))
-            self.landmarks.measured(lm, stamp, fe.templates, fe.template_views)
-            self._take_looks(images, lm, pixels)
+            with clock('feedback'):
+                # the front end's stereo check and prediction follow the landmarks' estimates (and it stops refining)
+                fe.set_estimates(track_ids, batch.points, self.accumulator.predicted_pixels(lm))
+                self.landmarks.measured(lm, stamp, fe.templates, fe.template_views)
+                self._take_looks(images, lm, pixels)
             if self.online is not None:
-                self._learn_distortion(lm, pixels, stamp, problems)
-        evicted = self.landmarks.expire(stamp, reassociable_frames=self.params.redetect_min_frames)
-        if len(evicted):
-            self.accumulator.drop(evicted.tolist())
-            self._forget_searches(evicted)
+                with clock('online_distortion'):
+                    self._learn_distortion(lm, pixels, stamp, problems)
+        with clock('landmarks'):
+            evicted = self.landmarks.expire(stamp, reassociable_frames=self.params.redetect_min_frames)
+            if len(evicted):
+                self.accumulator.drop(evicted.tolist())
+                self._forget_searches(evicted)
         counts.evicted += len(evicted)
         if before >= 20 and lost_established > self.params.landmarks.mass_loss_fraction * before:
             counts.mass_loss = True
             why = ', '.join(f'{k} {v}' for k, v in sorted(counts.lost.items(), key=lambda kv: -kv[1]))
             problems.append(f'{lost_established} of {before} established tracks lost in one frame (all losses: {why})')
-        t4 = time.perf_counter()
-        timings = {**out.timings_ms, 'front_end': 1e3 * (t1 - t0 + t3 - t2), 'estimation': 1e3 * (t4 - t3 + t2 - t1),
-                   'redetection': 1e3 * (t2 - tr)}
+        # 'front_end' and 'estimation': the frame's two halves (the front end's own stages are in out.timings_ms)
+        timings = {**out.timings_ms, **clock.ms, 'front_end': clock.total('follow', 'births'),
+                   'estimation': clock.total('landmarks', 'adopt_births', 'shared_distortion', 'accumulator',
+                                             'feedback', 'online_distortion', 'redetection')}
         est = self._published(stamp, self._with_stale(batch, stamp), problems, timings, lm, pixels,
                               self._counts(stamp, counts))
         if len(est):

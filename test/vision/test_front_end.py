@@ -265,3 +265,26 @@ def test_tracks_lk_cannot_follow_are_found_again_where_they_must_be(pool: tuple[
     err = np.linalg.norm(fe.pixels - ref.pixels[np.searchsorted(ref.ids, fe.ids)], axis=-1)
     assert np.median(err[:, 0]) < 0.3 and np.percentile(err[:, 0], 95) < 1.0, np.percentile(err[:, 0], [50, 95])
     assert out_ref.rescued <= 0.05 * n  # where LK can follow, it is LK that does
+
+
+def test_the_alignment_made_in_the_view_threads_equals_the_one_made_after_lk(pool: tuple[list, list]) -> None:
+    # _track_and_align aligns LK's pixels to the templates in each view's thread; _anchor must give exactly
+    # what it gives aligning them itself, and align itself the rows whose pixel moved since (rescued ones)
+    from wavy_triangulation.vision.front_end import _track_and_align
+    cams, frames = pool
+    fe = _front(cams)
+    for f in frames[:4]:
+        fe.process(f.images)
+    images = frames[4].images
+    done = [_track_and_align(*job) for job in fe._track_jobs(images)]
+    new = np.stack([d[0].points for d in done], axis=1)
+    rows = np.all([d[0].ok for d in done], axis=0)
+    moved = np.flatnonzero(rows)[::7]  # as a rescue would: another pixel than LK's
+    new[moved, 1] += 0.8
+    with_pre, without = new.copy(), new.copy()
+    sim_pre = fe._anchor(images, with_pre, rows, [d[1] for d in done])
+    sim = fe._anchor(images, without, rows)
+    assert rows.sum() >= 100 and len(moved) >= 10
+    np.testing.assert_array_equal(sim_pre, sim)
+    np.testing.assert_array_equal(with_pre, without)
+    assert not np.array_equal(without, new)  # the alignment did move pixels

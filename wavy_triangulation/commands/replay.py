@@ -53,7 +53,9 @@ from ..prefetch import prefetch
 from ..problem_log import ProblemLog
 from ..progress import ProgressBar
 from ..rig import RigConfig
+from ..run_profile import RunProfile
 from ..settings.settings import Settings, load_settings
+from ..stage_clock import StageClock
 from ..stop import GracefulStop
 
 
@@ -68,6 +70,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--node', default=None, help='node name in the parameter file (default: the only one)')
     parser.add_argument('--with-inputs', action='store_true', help='copy the input topics into the output bag')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    parser.add_argument('--profile', action='store_true',
+                        help="print where the time goes: each stage's ms per pair and each thread's CPU")
 
 
 def _frame_count(bag: Path, topic: str) -> int:
@@ -185,6 +189,7 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     encoder = output_encoder(settings)
     problems = ProblemLog('replay')
     seen = InputReport()
+    profile = RunProfile() if args.profile else None
     if stop.requested:
         print(f'replay: stopped by {stop.name} before the first frame; nothing written', file=sys.stderr)
         return stop.exit_code
@@ -195,27 +200,36 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
                                       jump_ns=pairing.jump_ns, pressure_topic=settings.pressure_topic,
                                       **settings.pose_topics, pose=settings.pose, report=seen)
             # reading and png decoding overlap the pipeline; closed (its thread joined) on any exit
+            if profile is not None:
+                profile.start()
             with closing(prefetch(frames_in, depth=4)) as ahead:
                 following = next(ahead, None)
                 while following is not None and not stop.requested:
-                    frame = following
+                    frame, clock = following, StageClock()
                     try:
-                        following, broken = next(ahead, None), None
+                        with clock('input_wait'):
+                            following, broken = next(ahead, None), None
                     except BagReadError as exc:  # a bag that breaks off: this frame is still processed
                         following, broken = None, exc
                     # the next frame's tracking runs while this one's estimates are computed
-                    est = pipeline.process(frame, lookahead=following)
+                    with clock('pipeline'):
+                        est = pipeline.process(frame, lookahead=following)
                     tally.frames += 1
                     for p in est.problems:
                         problems.report(f'{frame.stamp_ns / 1e9:.3f} s', p)
-                    if not est.skipped:  # a dropped duplicate / older stamp: nothing to publish
-                        tally.measured += est.measured
-                        tally.published += len(est)
-                        _write_frame(out, est, encoder, [c.name for c in rig.cameras])
-                    out.flush()  # a killed replay leaves everything up to this frame readable
+                    with clock('write'):
+                        if not est.skipped:  # a dropped duplicate / older stamp: nothing to publish
+                            tally.measured += est.measured
+                            tally.published += len(est)
+                            _write_frame(out, est, encoder, [c.name for c in rig.cameras])
+                        out.flush()  # a killed replay leaves everything up to this frame readable
+                    if profile is not None:
+                        profile.add({**est.timings_ms, **clock.ms})
                     bar.update()
                     if broken is not None:
                         raise broken
+                if profile is not None:  # while the reading and the views' threads are alive
+                    profile.stop()
         except BagReadError as exc:  # a bag that breaks off: keep what was done, say why
             error = f'{bag}: input ended early after {tally.frames} frames: {exc}'
         for line in seen.problems:  # met after the last frame
@@ -242,6 +256,8 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     problems.finish()
     elapsed = time.perf_counter() - start
     rate = tally.frames / elapsed if elapsed > 0 else 0.0
+    if profile is not None and profile.stopped:
+        print(profile.table(elapsed), flush=True)
     print(f'replayed {tally.frames} frames in {elapsed:.1f} s ({rate:.1f} pairs/s), {tally.published} estimates '
           f'published; wrote {writer.location}', flush=True)
     if stop.requested:

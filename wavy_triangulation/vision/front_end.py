@@ -50,7 +50,7 @@ from ..settings.table import default
 from . import birth_worker
 from .frame_check import FrameChecker, FrameCheckParams
 from .lk_tracker import (AlignmentOperator, Reason, TrackerParams, align, extract_templates, ncc,
-                         refine_to_templates, refresh_templates, sample_patches, track)
+                         TrackResult, refine_to_templates, refresh_templates, sample_patches, track)
 from .bounded_distortion import BoundedDistortionParams
 from .feature_matching import FeatureParams
 from .redetect import search, warped
@@ -396,9 +396,10 @@ class FrontEnd:
         new = np.empty_like(self.pixels)
         ahead, self._ahead = self._ahead, None
         if ahead is not None and len(ahead[0]) == len(images) and all(a is b for a, b in zip(ahead[0], images)):
-            results = [f.result() for f in ahead[1]]  # begun by begin_tracking(images)
+            done = [f.result() for f in ahead[1]]  # begun by begin_tracking(images)
         else:
-            results = list(self._pool.map(lambda job: track(*job), self._track_jobs(images)))
+            done = list(self._pool.map(lambda job: _track_and_align(*job), self._track_jobs(images)))
+        results, aligned = [d[0] for d in done], [d[1] for d in done]
         tr = self._tracks
         patches = np.empty_like(tr.patches)
         view_ok = np.ones((n, len(images)), bool)
@@ -412,7 +413,7 @@ class FrontEnd:
         reason[back] = 0
         self._rescued = int(back.sum())
         # the appearance against the birth template, where the alignment to it left the track (rescued ones too)
-        low = self._anchor(images, new, reason == 0) < self.params.tracker.min_template_ncc
+        low = self._anchor(images, new, reason == 0, aligned) < self.params.tracker.min_template_ncc
         if self.params.cross_view:
             self._cross_view(images, new, reason == 0)
         reason[low] = int(Reason.APPEARANCE)
@@ -481,9 +482,14 @@ class FrontEnd:
         found[idx[good]] = True
         return found
 
-    def _anchor(self, images: Sequence[np.ndarray], pixels: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    def _anchor(self, images: Sequence[np.ndarray], pixels: np.ndarray, rows: np.ndarray,
+                aligned: Sequence['_Aligned | None'] = ()) -> np.ndarray:
         """Align ``pixels`` (N, V, 2) (in place) at ``rows`` (N,) to the tracks' birth templates, every view;
-        per track (N,) the lowest NCC over the views with its template there (1 outside ``rows``)."""
+        per track (N,) the lowest NCC over the views with its template there (1 outside ``rows``).
+
+        ``aligned``, per view (optional): that alignment already made in the view's thread from the pixels LK
+        gave (``_track_and_align``); it is used for the rows whose pixel is still that one (each row's
+        alignment is its own), the others (rescued) are aligned here."""
         similarity = np.ones(len(pixels), np.float32)
         idx = np.flatnonzero(rows)
         if not len(idx):
@@ -491,12 +497,21 @@ class FrontEnd:
         tr, p = self._tracks, self.params
 
         def one(v: int) -> np.ndarray:
-            op = AlignmentOperator(tr.align_std[idx, v], tr.align_steps[idx, v], tr.align_ok[idx, v])
+            pts, ok = pixels[idx, v].copy(), np.zeros(len(idx), bool)
+            sim = np.ones(len(idx), np.float32)
             if p.anchor_shift_px > 0:
-                pts, ok, sim = refine_to_templates(images[v], pixels[idx, v], op, max_shift_px=p.anchor_shift_px)
+                pre = aligned[v] if v < len(aligned) else None
+                todo = np.ones(len(idx), bool)
+                if pre is not None:
+                    same = np.all(pre.start[idx] == pts, axis=1)
+                    pts[same], ok[same], sim[same] = pre.points[idx[same]], pre.ok[idx[same]], pre.ncc[idx[same]]
+                    todo = ~same
+                if todo.any():
+                    rest = idx[todo]
+                    op = AlignmentOperator(tr.align_std[rest, v], tr.align_steps[rest, v], tr.align_ok[rest, v])
+                    pts[todo], ok[todo], sim[todo] = refine_to_templates(
+                        images[v], pixels[rest, v], op, max_shift_px=p.anchor_shift_px)
                 pixels[idx[ok], v] = pts[ok]
-            else:
-                ok, sim = np.zeros(len(idx), bool), np.ones(len(idx), np.float32)
             if not ok.all():  # not aligned: the NCC where LK left it
                 sim[~ok] = ncc(sample_patches(images[v], pixels[idx[~ok], v], p.tracker.patch_size),
                                tr.shown[idx[~ok], v])
@@ -556,8 +571,10 @@ class FrontEnd:
                 guess = prediction[:, v]
                 limit = max(p.tracker.max_step_px, p.step_sigmas * self._sigma_max[v])
             # (no template check in LK: it is made after the alignment, _anchor)
-            jobs.append((self._previous[v], img, tr.pixels[:, v], p.tracker, None, tr.patches[:, v],
-                         guess, limit, fb))
+            op = AlignmentOperator(tr.align_std[:, v].copy(), tr.align_steps[:, v].copy(), tr.align_ok[:, v].copy()) \
+                if p.anchor_shift_px > 0 else None
+            jobs.append(((self._previous[v], img, tr.pixels[:, v], p.tracker, None, tr.patches[:, v],
+                          guess, limit, fb), op, p.anchor_shift_px))
         return jobs
 
     def begin_tracking(self, images: Sequence[np.ndarray]) -> None:
@@ -573,7 +590,7 @@ class FrontEnd:
             return
         if any(not isinstance(im, np.ndarray) for im in images):
             return
-        futures = [self._pool.submit(track, *job) for job in self._track_jobs(images)]
+        futures = [self._pool.submit(_track_and_align, *job) for job in self._track_jobs(images)]
         self._ahead = (list(images), futures)
 
     def move(self, cameras: Sequence[RefractiveCamera], flat: np.ndarray, jacobians: np.ndarray | None = None
@@ -836,3 +853,31 @@ class FrontEnd:
                              lost_reasons=reasons, problems=problems, timings_ms=timings, measured=measured,
                              templates=tr.templates.copy(), lost_templates=lost_tpl[0],
                              lost_template_views=lost_tpl[1])
+
+
+@dataclass(frozen=True)
+class _Aligned:
+    """One view's alignment to the templates (``refine_to_templates``) of the pixels LK gave, ``start`` (N, 2):
+    ``points`` (N, 2), ``ok`` (N,), ``ncc`` (N,) (rows LK lost: not aligned, NaN start)."""
+
+    start: np.ndarray
+    points: np.ndarray
+    ok: np.ndarray
+    ncc: np.ndarray
+
+
+def _track_and_align(job: tuple, op: AlignmentOperator | None, max_shift_px: float
+                     ) -> tuple[TrackResult, _Aligned | None]:
+    """One view's LK (``track(*job)``) and, in the same thread, the alignment of what it tracked to the
+    templates of ``op`` (``FrontEnd._anchor`` uses it): both only need this view's image and tracks."""
+    res = track(*job)
+    if op is None:
+        return res, None
+    start = np.where(res.ok[:, None], res.points, np.nan)
+    rows = np.flatnonzero(res.ok)
+    pts, ok = start.copy(), np.zeros(len(start), bool)
+    sim = np.full(len(start), -1.0, np.float32)
+    if len(rows):
+        pts[rows], ok[rows], sim[rows] = refine_to_templates(job[1], res.points[rows], op.take(rows),
+                                                             max_shift_px=max_shift_px)
+    return res, _Aligned(start, pts, ok, sim)
