@@ -19,6 +19,8 @@ setup(
     # requirements.txt (pip); listing them here would make colcon builds in a
     # ROS install try to resolve PyPI names such as ros-jazzy-rclpy.
     install_requires=['setuptools'],
+    # replay-batch schedules on Ray (local or a cluster); optional: the core never imports it
+    extras_require={'cluster': ['ray==2.61.0']},
     zip_safe=True,
     maintainer='wavy_triangulation developers',
     maintainer_email='dev@wavy-triangulation.invalid',

@@ -2,7 +2,7 @@
 
 Walks every import statement (``ast``, so a lazy import inside a function counts too) of every
 core module and of every package module the core reaches from it, transitively; an import of
-``wavy_triangulation.bag``, ``.ros`` or ``.commands``, or of rclpy or a ROS message package, is a
+``wavy_triangulation.bag``, ``.ros``, ``.commands`` or ``.batch``, or of rclpy or a ROS message package, is a
 failure naming the chain of modules that leads to it.
 """
 from __future__ import annotations
@@ -15,7 +15,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / 'wavy_triangulation'
 CORE = ('geometry', 'estimation', 'vision', 'pipeline', 'settings', 'frames', 'outputs')
-WIRING = ('wavy_triangulation.bag', 'wavy_triangulation.ros', 'wavy_triangulation.commands')
+WIRING = ('wavy_triangulation.bag', 'wavy_triangulation.ros', 'wavy_triangulation.commands',
+          'wavy_triangulation.batch')
 ROS = ('rclpy', 'rcl_interfaces', 'builtin_interfaces', 'std_msgs', 'sensor_msgs', 'geometry_msgs',
        'visualization_msgs', 'diagnostic_msgs', 'std_srvs', 'nav_msgs')
 

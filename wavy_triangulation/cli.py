@@ -27,6 +27,7 @@ COMMANDS = {
     'describe-rig': ('describe_rig', 'build the refractive cameras of a rig and report their geometry'),
     'simulate': ('simulate', 'render a wavy-water scenario into a recorded bag with ground truth'),
     'replay': ('replay', 'process a recorded bag offline into an output bag of estimates'),
+    'replay-batch': ('replay_batch', 'replay many bags (and long bags in chunks) in parallel on Ray, resumable'),
     'report': ('report', 'summary table and plots of an output bag, with errors against ground truth'),
     'learn-distortion': ('learn_distortion', 'learn each camera\'s Sigma_x from a bag of a static scene'),
     'run': ('run', 'start the live triangulation node with a parameter file'),

@@ -93,4 +93,7 @@ class RunProfile:
         lines.append('thread (CPU)                      ms/pair')
         for k, v in sorted(self.thread_s.items(), key=lambda kv: -kv[1]):
             lines.append(f'  {k:<32s}{1e3 * v / n:8.2f}')
+        ended = self.cpu_s - sum(self.thread_s.values())
+        if self.thread_s and ended > 0.0:  # e.g. the bag reading's, done before the last frame
+            lines.append(f'  {"threads ended before the end":<32s}{1e3 * ended / n:8.2f}')
         return '\n'.join(lines)

@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 from output_estimates import sample_estimates
 from wavy_triangulation.bag.writer import BagWriter
 from wavy_triangulation.commands import report
-from wavy_triangulation.commands.replay import _write_frame
+from wavy_triangulation.bag.output_frames import write_frame
 from wavy_triangulation.frames.pose_buffer import RigPose
 from wavy_triangulation.outputs.encoders import OutputEncoder
 from wavy_triangulation.report.output_bag import read_output_bag
@@ -33,7 +33,7 @@ def _moving_rig_output(path: Path, frames: int = 40) -> tuple[np.ndarray, np.nda
                                                                             -1.5 + 0.05 * np.sin(3 * a)]))
                 positions.append(est.pose.translation)
                 quats.append(rot.as_quat())
-            _write_frame(out, est, encoder, ['left', 'right'])
+            write_frame(out, est, encoder, ['left', 'right'])
     return np.array(positions), np.array(quats)
 
 

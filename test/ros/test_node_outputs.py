@@ -1,7 +1,7 @@
 """The node publishes the bytes replay writes, under its namespace; received messages decode to the estimates.
 
 The node runs in this process (its own context and domain id). Its publishing path
-(``publish_estimates``) and replay's writer (``commands.replay._write_frame``) are given the same
+(``publish_estimates``) and replay's writer (``bag.output_frames.write_frame``) are given the same
 frame estimates; what the node publishes is recorded at its publishers, what replay writes is
 read back raw from its bag, and the two must be the same bytes per topic. The nodes have a pose
 source (pose_source odometry): the frames that used a pose publish it on ``rig_pose``.
@@ -26,7 +26,7 @@ from rosbags.rosbag2 import Reader  # noqa: E402
 
 from output_estimates import sample_estimates  # noqa: E402
 from wavy_triangulation.bag.writer import BagWriter  # noqa: E402
-from wavy_triangulation.commands.replay import _write_frame, output_encoder  # noqa: E402
+from wavy_triangulation.bag.output_frames import output_encoder, write_frame  # noqa: E402
 from wavy_triangulation.frames.pose_buffer import RigPose  # noqa: E402
 from wavy_triangulation.outputs.encoders import OutputEncoder  # noqa: E402
 from wavy_triangulation.outputs.layout import TRACK_DTYPE, decode_cloud  # noqa: E402
@@ -84,10 +84,10 @@ def test_live_and_replay_outputs_are_the_same_bytes(tmp_path: Path) -> None:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
 
-    encoder = output_encoder(settings)  # as replay builds it
+    encoder = output_encoder(settings)  # as replay and replay-batch build it
     with BagWriter(tmp_path / 'out', command='test') as out:
         for est in frames:
-            _write_frame(out, est, encoder, ['left', 'right'])
+            write_frame(out, est, encoder, ['left', 'right'])
     written: dict[str, list[tuple[int, bytes]]] = {}
     with Reader(tmp_path / 'out') as reader:
         msgtypes = {c.topic: c.msgtype for c in reader.connections}

@@ -28,20 +28,29 @@ def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = DEFAULT_SLO
                   queue_size: int = default('queue_size'), jump_ns: int = DEFAULT_JUMP_NS,
                   pressure_topic: str | None = default('pressure_topic'), imu_topic: str | None = None,
                   odom_topic: str | None = None, pose: PoseSourceParams | None = None,
-                  report: InputReport | None = None) -> Iterator[StereoFrame]:
+                  report: InputReport | None = None, images_from_ns: int | None = None,
+                  images_to_ns: int | None = None) -> Iterator[StereoFrame]:
     """Paired frames of ``bag`` in time order (see the module docstring); ``pressure_topic`` None: no
-    pressure is read (the water height stays the parameter's); ``imu_topic``, ``odom_topic`` None: not read."""
+    pressure is read (the water height stays the parameter's); ``imu_topic``, ``odom_topic`` None: not read.
+    ``images_from_ns`` / ``images_to_ns``: images logged more than the pairing slop before / after them are
+    neither decoded nor paired (a time chunk of a long bag); the other topics are all read, and reading
+    stops once the log passes ``images_to_ns`` by more than the slop."""
+    early = None if images_from_ns is None else images_from_ns - slop_ns
+    late = None if images_to_ns is None else images_to_ns + slop_ns
     frames = FrameAssembler(rig, hold_frames=True, slop_ns=slop_ns, queue_size=queue_size, jump_ns=jump_ns,
                             pressure_topic=pressure_topic, imu_topic=imu_topic, odom_topic=odom_topic, pose=pose,
                             report=report)
     messages = read_messages(bag, topics=frames.topics)
+    images = frames.image_topics
     while True:
         try:
             item = next(messages, None)
         except BagReadError:  # the bag breaks off: the frame in hand is complete, then say why
             yield from frames.release_held()
             raise
-        if item is None:
+        if item is None or late is not None and item.log_time_ns > late:
             break
+        if early is not None and item.log_time_ns < early and item.topic in images:
+            continue
         yield from frames.add(item.topic, item.message, log_time_ns=item.log_time_ns)
     yield from frames.finish()

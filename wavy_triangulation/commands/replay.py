@@ -34,7 +34,6 @@ import argparse
 import sys
 import time
 from collections import Counter
-from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,15 +41,14 @@ import yaml
 
 from .. import yaml_io
 from ..bag.reader import BagReadError, bag_topics, check_bag, read_messages
-from ..bag.stereo_frames import stereo_frames
 from ..bag.writer import BagWriter
 from ..errors import InputError, ParameterError, WavyError
 from ..frames import InputReport, compressed_topic
-from ..outputs.encoders import DiagnosticLevel, OutputEncoder, diagnostics, distortion_diagnostics
-from ..outputs.topics import DIAGNOSTICS, INPUT_BAG_KEY, PARAMS_KEY
-from ..pipeline import FrameEstimates, Pipeline
-from ..prefetch import prefetch
+from ..bag.output_frames import output_encoder, write_frame
+from ..outputs.topics import INPUT_BAG_KEY, PARAMS_KEY
+from ..pipeline import Pipeline
 from ..problem_log import ProblemLog
+from ..replay_loop import replay_estimates
 from ..progress import ProgressBar
 from ..rig import RigConfig
 from ..run_profile import RunProfile
@@ -196,40 +194,25 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
     with writer as out, Pipeline(rig, pipeline_params) as pipeline, \
             ProgressBar(total or 1, 'replay', enabled=not args.quiet and total > 0) as bar:
         try:
-            frames_in = stereo_frames(bag, rig, slop_ns=pairing.slop_ns, queue_size=pairing.queue_size,
-                                      jump_ns=pairing.jump_ns, pressure_topic=settings.pressure_topic,
-                                      **settings.pose_topics, pose=settings.pose, report=seen)
-            # reading and png decoding overlap the pipeline; closed (its thread joined) on any exit
             if profile is not None:
                 profile.start()
-            with closing(prefetch(frames_in, depth=4)) as ahead:
-                following = next(ahead, None)
-                while following is not None and not stop.requested:
-                    frame, clock = following, StageClock()
-                    try:
-                        with clock('input_wait'):
-                            following, broken = next(ahead, None), None
-                    except BagReadError as exc:  # a bag that breaks off: this frame is still processed
-                        following, broken = None, exc
-                    # the next frame's tracking runs while this one's estimates are computed
-                    with clock('pipeline'):
-                        est = pipeline.process(frame, lookahead=following)
-                    tally.frames += 1
-                    for p in est.problems:
-                        problems.report(f'{frame.stamp_ns / 1e9:.3f} s', p)
-                    with clock('write'):
-                        if not est.skipped:  # a dropped duplicate / older stamp: nothing to publish
-                            tally.measured += est.measured
-                            tally.published += len(est)
-                            _write_frame(out, est, encoder, [c.name for c in rig.cameras])
-                        out.flush()  # a killed replay leaves everything up to this frame readable
-                    if profile is not None:
-                        profile.add({**est.timings_ms, **clock.ms})
-                    bar.update()
-                    if broken is not None:
-                        raise broken
-                if profile is not None:  # while the reading and the views' threads are alive
-                    profile.stop()
+            for frame, est, loop_ms in replay_estimates(bag, settings, pipeline, report=seen,
+                                                        stopped=lambda: stop.requested):
+                clock = StageClock()
+                tally.frames += 1
+                for p in est.problems:
+                    problems.report(f'{frame.stamp_ns / 1e9:.3f} s', p)
+                with clock('write'):
+                    if not est.skipped:  # a dropped duplicate / older stamp: nothing to publish
+                        tally.measured += est.measured
+                        tally.published += len(est)
+                        write_frame(out, est, encoder, [c.name for c in rig.cameras])
+                    out.flush()  # a killed replay leaves everything up to this frame readable
+                if profile is not None:
+                    profile.add({**est.timings_ms, **loop_ms, **clock.ms})
+                bar.update()
+            if profile is not None:  # while the views' threads are alive
+                profile.stop()
         except BagReadError as exc:  # a bag that breaks off: keep what was done, say why
             error = f'{bag}: input ended early after {tally.frames} frames: {exc}'
         for line in seen.problems:  # met after the last frame
@@ -270,26 +253,3 @@ def _replay(args: argparse.Namespace, stop: GracefulStop) -> int:
             error += f'; the output is in {writer.location} (the earlier output in {writer.plan.final} is kept)'
         raise InputError(error)
     return 0
-
-
-def output_encoder(settings: Settings) -> OutputEncoder:
-    """The encoder of the outputs of ``settings``: in ``Settings.frame_id``, the rig pose in the world frame."""
-    return OutputEncoder(frame_id=settings.frame_id, box_color_scale_m=settings.outputs.box_color_scale,
-                         world_frame_id=settings.pose.world_frame_id if settings.pose is not None else None)
-
-
-def _write_frame(out: BagWriter, est: FrameEstimates, encoder: OutputEncoder, cameras: list[str]) -> None:
-    """A frame's outputs into the bag: the bytes the node publishes, under the topics' bag names (and the
-    distortion statistics in use, ``cameras`` the views' names)."""
-    stamp = est.stamp_ns
-    for topic, data in encoder.frame(est).items():
-        out.write_serialized(topic.bag_name, stamp, topic.msgtype, data)
-    out.write_serialized(DIAGNOSTICS.bag_name, stamp, DIAGNOSTICS.msgtype, diagnostics(
-        stamp_ns=stamp, level=DiagnosticLevel.WARN if est.problems else DiagnosticLevel.OK,
-        name='wavy_triangulation: pipeline', message='; '.join(est.problems) or 'ok',
-        hardware_id='wavy_triangulation',
-        values={'tracks_alive': est.tracks_alive, 'points_published': len(est), **est.landmarks.as_values(),
-                **{f'{k}_ms': f'{v:.2f}' for k, v in est.timings_ms.items()}}))
-    if est.distortion is not None:
-        out.write_serialized(DIAGNOSTICS.bag_name, stamp, DIAGNOSTICS.msgtype, distortion_diagnostics(
-            est.distortion, stamp_ns=stamp, cameras=cameras))

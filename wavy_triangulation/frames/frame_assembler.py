@@ -157,6 +157,11 @@ class FrameAssembler:
         pressure, Imu and Odometry topics (when given)."""
         return list(self._routes)
 
+    @property
+    def image_topics(self) -> frozenset[str]:
+        """Every camera's raw and compressed image topics."""
+        return frozenset(t for view in self._image_topics for t in view.values())
+
     def set_pairing(self, *, slop_ns: int, queue_size: int, jump_ns: int) -> None:
         """Pair with new settings from now on (the images waiting for a partner are forgotten; the counters go on)."""
         self._pairer = ApproximateTimePairer(len(self._names), slop_ns=slop_ns, queue_size=queue_size,

@@ -1,0 +1,110 @@
+"""One task of a batch: replay one time chunk of one bag into a chunk file (runs in a worker; no Ray here).
+
+The chunk's frames go through the same loop and pipeline as ``replay`` (``replay_loop``). Every frame
+published by this chunk (stamped from its ``publish_ns``) is appended to ``frames.pkl`` as its
+``FrameEstimates``, pickled (``chunk_merge`` encodes them once, for the whole bag, as ``replay`` does); the
+last frame before ``publish_ns`` (the previous chunk's last, seen here at the end of the overlap) is kept as
+the **handover** in ``handover.pkl``: the landmarks' estimates there are what ``chunk_merge`` subtracts when
+it continues a landmark of the previous chunk.
+
+A bag that breaks off ends the chunk there (said in ``ChunkResult.error``); any other failure is the task's
+exception, which the runner turns into the bag's one-line reason.
+"""
+from __future__ import annotations
+
+import pickle
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..bag.reader import BagReadError
+from ..errors import WavyError
+from ..frames import InputReport
+from ..pipeline import FrameEstimates, Pipeline
+from ..problem_log import problem_kind
+from ..replay_loop import TimeRange, replay_estimates
+from ..settings.settings import load_settings
+from .plan import ChunkSpan
+
+FRAMES_FILE, HANDOVER_FILE = 'frames.pkl', 'handover.pkl'
+PROGRESS_EVERY = 10  # frames between two progress reports
+
+
+@dataclass
+class ChunkResult:
+    """What a chunk did: frames replayed (from its publish time: the overlap's are the previous chunk's),
+    measured, published (estimates), its problems' kinds with counts and first line, the wall time, ``error`` when the bag broke off and ``failure`` when
+    the chunk could not be replayed at all."""
+
+    index: int
+    frames: int = 0
+    published_frames: int = 0
+    measured: int = 0
+    estimates: int = 0
+    seconds: float = 0.0
+    problems: dict[str, tuple[int, str]] = field(default_factory=dict)
+    error: str | None = None    # the bag broke off: the chunk ends there
+    failure: str | None = None  # the chunk could not be replayed (one line): the bag fails
+
+
+def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder: Path,
+              progress: Callable[[int], None] = lambda n: None) -> ChunkResult:
+    """Replay ``span`` of ``bag`` with the parameter file ``params`` into ``folder`` (module docstring);
+    ``progress(n)`` is called with the frames done since its last call."""
+    import cv2  # one core per task: the pipeline's own threads overlap its stages
+    cv2.setNumThreads(1)
+    settings = load_settings(params, node_name=node)
+    folder.mkdir(parents=True, exist_ok=True)
+    result, t0, pending = ChunkResult(span.index), time.perf_counter(), 0
+    handover: FrameEstimates | None = None
+    seen = InputReport()
+    with Pipeline(settings.rig, settings.pipeline) as pipeline, (folder / FRAMES_FILE).open('wb') as out:
+        try:
+            for frame, est, _ in replay_estimates(bag, settings, pipeline, report=seen,
+                                                  span=TimeRange(span.start_ns, span.end_ns)):
+                if span.publish_ns is not None and frame.stamp_ns < span.publish_ns:
+                    if not est.skipped and est.measured:
+                        handover = est
+                    continue  # the overlap: the previous chunk's frames, counted there
+                result.frames += 1
+                pending += 1
+                if pending >= PROGRESS_EVERY:
+                    progress(pending)
+                    pending = 0
+                for line in est.problems:
+                    _count(result, line)
+                if est.skipped:
+                    continue
+                result.published_frames += 1
+                result.measured += est.measured
+                result.estimates += len(est)
+                pickle.dump(est, out, protocol=pickle.HIGHEST_PROTOCOL)
+        except BagReadError as exc:
+            result.error = f'input ended early: {exc}'
+    for line in seen.problems:
+        _count(result, line)
+    if handover is not None:
+        with (folder / HANDOVER_FILE).open('wb') as fh:
+            pickle.dump(handover, fh, protocol=pickle.HIGHEST_PROTOCOL)
+    progress(pending)
+    result.seconds = time.perf_counter() - t0
+    return result
+
+
+def run_chunk_safely(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder: Path,
+                     progress: Callable[[int], None] = lambda n: None) -> ChunkResult:
+    """:func:`run_chunk`, any exception turned into ``ChunkResult.failure`` (one line: a bag that fails
+    never stops the others)."""
+    try:
+        return run_chunk(bag, params, node, span, folder, progress)
+    except WavyError as exc:
+        return ChunkResult(span.index, failure=str(exc))
+    except Exception as exc:  # a bug or a corrupt input met deep inside: said in one line, the batch goes on
+        return ChunkResult(span.index, failure=f'{type(exc).__name__}: {exc}'.splitlines()[0])
+
+
+def _count(result: ChunkResult, line: str) -> None:
+    kind = problem_kind(line)
+    n, first = result.problems.get(kind, (0, line))
+    result.problems[kind] = (n + 1, first)
