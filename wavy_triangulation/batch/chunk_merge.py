@@ -188,6 +188,7 @@ def merged_frames(folders: list[Path], *, min_frames: int, stats: MergeStats) ->
                 cont = continuation(last, handover)
             stats.continued.append(len(cont.ids))
         ids.start_chunk(cont.ids if cont is not None else None)
+        before = ids.next_id
         for est in chunk_frames(folder):
             batch = fuse(est.batch, cont) if cont is not None else est.batch
             batch.ids[:] = ids(batch.ids)
@@ -198,4 +199,4 @@ def merged_frames(folders: list[Path], *, min_frames: int, stats: MergeStats) ->
             last = est
             yield est
         if k > 0:
-            stats.started.append(ids.next_id)
+            stats.started.append(ids.next_id - before)

@@ -64,7 +64,7 @@ def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder
             for frame, est, _ in replay_estimates(bag, settings, pipeline, report=seen,
                                                   span=TimeRange(span.start_ns, span.end_ns)):
                 if span.publish_ns is not None and frame.stamp_ns < span.publish_ns:
-                    if not est.skipped and est.measured:
+                    if not est.skipped:  # as the previous chunk writes its last frame, measured or not
                         handover = est
                     continue  # the overlap: the previous chunk's frames, counted there
                 result.frames += 1

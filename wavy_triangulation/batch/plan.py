@@ -1,8 +1,8 @@
 """What a batch replays: the bags under the paths given, each bag's content key and its time chunks.
 
 A path is a bag (a rosbag2 directory, a bare ``.mcap`` or ``.db3``), or a directory searched for bags (not
-inside a bag found). Each bag gets an output name, its directory's (or file's) name, made unique with its
-key where two bags share one.
+inside a bag found). Each bag gets an output name, its directory's (or file's) name, made unique with a digest
+of its path where two bags share one.
 
 The **content key** recognises a bag already replayed with these parameters: SHA-256 over the package
 version, the parameter file's bytes, the node name, the chunking and, per storage file, its name, size and
@@ -17,12 +17,15 @@ the boundaries.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from pathlib import Path
+
+import yaml
 
 from .. import __version__, yaml_io
 from ..bag.reader import check_bag
-from ..errors import InputError
+from ..errors import InputError, WavyError
 from ..frames import compressed_topic
 from .errors import BatchError
 
@@ -44,13 +47,15 @@ class ChunkSpan:
 @dataclass(frozen=True)
 class BagJob:
     """One bag of the batch: ``path``, its output ``name``, content ``key`` and ``chunks``; ``frames`` as its
-    metadata counts them (0: unknown)."""
+    metadata counts them (0: unknown); ``invalid``: why it cannot be replayed at all (one line; it fails
+    without a task)."""
 
     path: Path
     name: str
     key: str
     chunks: tuple[ChunkSpan, ...]
     frames: int
+    invalid: str | None = None
 
 
 def is_bag(path: Path) -> bool:
@@ -123,7 +128,7 @@ def bag_span(bag: Path, image_topic: str) -> tuple[int, int, int] | None:
         duration = int(info['duration']['nanoseconds'])
         counts = {t['topic_metadata']['name']: int(t['message_count'])
                   for t in info.get('topics_with_message_count', [])}
-    except (KeyError, TypeError, ValueError, OSError, InputError):
+    except (KeyError, TypeError, ValueError, OSError, InputError, yaml.YAMLError):
         return None
     return start, start + duration, counts.get(image_topic) or counts.get(compressed_topic(image_topic), 0)
 
@@ -139,7 +144,7 @@ def chunk_spans(first_ns: int, last_ns: int, *, chunk_s: float, overlap_s: float
     step = int(round(chunk_s * 1e9))
     if not step or length < 1.5 * step:
         return (ChunkSpan(0, 1, None, None, None),)
-    count = max(1, int(round(length / step)))
+    count = max(1, math.floor(length / step + 0.5))  # a remainder under half a chunk joins the last
     bounds = [first_ns + k * step for k in range(count)] + [None]
     over = int(round(overlap_s * 1e9))
     return tuple(ChunkSpan(k, count, None if k == 0 else bounds[k] - over, None if k == 0 else bounds[k],
@@ -150,13 +155,25 @@ def plan_jobs(bags: list[Path], params: Path, *, node: str | None, chunk_s: floa
               image_topic: str) -> list[BagJob]:
     """One job per bag, names unique (module docstring); ``image_topic``: the first camera's, counted as
     the bag's frames."""
+    chunk_spans(0, 0, chunk_s=chunk_s, overlap_s=overlap_s)  # a bad chunking stops the batch, not a bag
     jobs = []
     for bag in bags:
-        key = content_key(bag, params, node=node, chunk_s=chunk_s, overlap_s=overlap_s)
+        name = bag.stem if bag.is_file() else bag.name
+        try:
+            key = content_key(bag, params, node=node, chunk_s=chunk_s, overlap_s=overlap_s)
+        except (WavyError, OSError) as exc:  # this bag fails; the others go on
+            why = str(exc) if isinstance(exc, WavyError) else f'{bag}: cannot read it: {exc.strerror}'
+            key = hashlib.sha256(str(bag.resolve()).encode()).hexdigest()
+            jobs.append(BagJob(bag, name, key, (ChunkSpan(0, 1, None, None, None),), 0, invalid=why))
+            continue
         span = bag_span(bag, image_topic)
         chunks = chunk_spans(span[0], span[1], chunk_s=chunk_s, overlap_s=overlap_s) if span else \
             (ChunkSpan(0, 1, None, None, None),)
-        jobs.append(BagJob(bag, bag.stem if bag.is_file() else bag.name, key, chunks, span[2] if span else 0))
+        jobs.append(BagJob(bag, name, key, chunks, span[2] if span else 0))
     names = [j.name for j in jobs]
-    return [BagJob(j.path, f'{j.name}-{j.key[:8]}' if names.count(j.name) > 1 else j.name, j.key, j.chunks, j.frames)
-            for j in jobs]
+    return [replace(j, name=f'{j.name}-{_path_tag(j.path)}') if names.count(j.name) > 1 else j for j in jobs]
+
+
+def _path_tag(bag: Path) -> str:
+    """8 hex digits of the bag's resolved path: tells apart bags of one name (identical copies too)."""
+    return hashlib.sha256(str(bag.resolve()).encode()).hexdigest()[:8]

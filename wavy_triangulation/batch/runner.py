@@ -33,6 +33,9 @@ from .summary import DONE, FAILED, SKIPPED, BagOutcome, load_state, save_state, 
 
 SCRATCH = '.chunks'  # OUT/.chunks/: the chunks' files until their bag is written
 POLL_S = 0.25
+# a Ray worker imports numpy before this package: BLAS single-threaded from the process's start, as in
+# ``replay`` (wavy_triangulation/__init__.py), so a bag replays to the same bytes in a task
+_TASK_ENV = {'env_vars': {'OPENBLAS_NUM_THREADS': os.environ.get('OPENBLAS_NUM_THREADS', '1')}}
 
 
 @dataclass(frozen=True)
@@ -88,14 +91,14 @@ class _Progress:
         return self.done
 
 
-@ray.remote(num_cpus=1, max_retries=0)
+@ray.remote(num_cpus=1, max_retries=0, runtime_env=_TASK_ENV)
 def _chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder: Path,
            progress: 'ray.actor.ActorHandle') -> ChunkResult:
     return run_chunk_safely(bag, params, node, span, folder,
                             lambda n: progress.add.remote(n) if n else None)  # type: ignore[attr-defined]
 
 
-@ray.remote(num_cpus=1, max_retries=0)
+@ray.remote(num_cpus=1, max_retries=0, runtime_env=_TASK_ENV)
 def _merge(job: BagJob, params: Path, node: str | None, output: Path, scratch: Path,
            *results: ChunkResult) -> BagOutcome:
     return write_bag(job, list(results), params=params, node=node, output=output, scratch=scratch)
@@ -118,6 +121,10 @@ def run_batch(paths: list[str | Path], options: BatchOptions, *, stream: TextIO 
     outcomes: dict[str, BagOutcome] = {}
     todo = []
     for job in jobs:
+        if job.invalid is not None:
+            outcomes[job.name] = BagOutcome(job.name, str(job.path.resolve()), job.key, FAILED, reason=job.invalid)
+            save_state(output / job.name, outcomes[job.name])
+            continue
         before = load_state(output / job.name)
         if before is not None and before.key == job.key and before.status == DONE \
                 and (output / job.name / BAG_DIR).is_dir():
@@ -125,7 +132,7 @@ def run_batch(paths: list[str | Path], options: BatchOptions, *, stream: TextIO 
             outcomes[job.name] = before
         else:
             todo.append(job)
-    skipped = len(jobs) - len(todo)
+    skipped = sum(o.status == SKIPPED for o in outcomes.values())
     if skipped:
         print(f'replay-batch: {skipped} of {len(jobs)} bags already done with these parameters, skipped',
               file=stream, flush=True)
