@@ -1,5 +1,7 @@
-"""One bag's output of a batch, once its chunks are replayed: the merged frames into ``OUT/<name>/bag``
-(a rosbag2 MCAP bag, the topics and bytes ``replay`` writes), its outcome, report and state.
+"""One bag's output of a batch: ``OUT/<name>/bag`` (a rosbag2 MCAP bag, the topics and bytes ``replay``
+writes), its outcome and state. A bag of one chunk is replayed straight into it (``write_whole``, in the
+chunk's task, as ``replay`` does); a bag of several chunks is merged from their files
+(``write_bag``, a task of its own once every chunk is done).
 
 A chunk that failed fails the bag (its reason, one line; nothing is written). A bag that broke off
 keeps what was replayed (the bag stays in ``bag.partial`` when an earlier output is there) and fails
@@ -8,19 +10,23 @@ with the reason. The chunk folders are removed once the bag is written (they are
 from __future__ import annotations
 
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
+from ..bag.output_dir import remove_our_bag
 from ..bag.writer import BagWriter
 from ..errors import WavyError
 from ..bag.output_frames import output_encoder, write_frame
 from ..outputs.topics import INPUT_BAG_KEY, PARAMS_KEY
+from ..pipeline import FrameEstimates
 from ..settings.settings import load_settings
 from .chunk_merge import MergeStats, merged_frames
-from .chunk_task import ChunkResult
+from .chunk_task import ChunkResult, run_chunk_safely
 from .plan import BagJob
 from .summary import DONE, FAILED, BagOutcome, save_state
 
 BAG_DIR = 'bag'
+FLUSH_EVERY = 50  # frames between two MCAP chunk flushes (a killed batch leaves a readable bag)
 CHUNKS_MARK = '.wavy_triangulation_chunks'  # in a folder of chunk files: the batch may remove it
 
 
@@ -43,39 +49,91 @@ def remove_chunks(scratch: Path, job: BagJob) -> None:
         pass
 
 
-def write_bag(job: BagJob, results: list[ChunkResult], *, params: Path, node: str | None, output: Path,
-              scratch: Path) -> BagOutcome:
-    """Merge ``job``'s chunk files (``results`` in chunk order) into its output bag (module docstring)."""
+def _outcome(job: BagJob, results: list[ChunkResult]) -> BagOutcome:
+    """The bag's outcome from its chunks' results: frames, task seconds, problems added up."""
     outcome = BagOutcome(job.name, str(job.path.resolve()), job.key, DONE, chunks=len(job.chunks),
-                         frames=sum(r.frames for r in results), seconds=sum(r.seconds for r in results))
+                         frames=sum(r.frames for r in results), seconds=sum(r.seconds for r in results),
+                         published_frames=sum(r.published_frames for r in results),
+                         estimates=sum(r.estimates for r in results))
     for r in results:
         for kind, (n, first) in r.problems.items():
             have = outcome.problems.get(kind, [0, first])
             outcome.problems[kind] = [have[0] + n, have[1]]
+    return outcome
+
+
+def _why_failed(job: BagJob, outcome: BagOutcome, results: list[ChunkResult]) -> str | None:
+    """The bag's one-line reason to fail: a chunk that failed, no frame with estimates, a bag broken off."""
     failures = [r.failure for r in results if r.failure]
     broken = next((r.error for r in results if r.error), None)
+    if failures:
+        return failures[0]
+    if not any(r.published_frames for r in results):
+        return broken or ('no stereo frame with estimates: ' + ('; '.join(f for _, f in outcome.problems.values())
+                                                                 or 'no frame paired') + f' (replay {job.path} says more)')
+    return broken
+
+
+def write_whole(job: BagJob, *, params: Path, node: str | None, output: Path,
+                progress: Callable[[int], None] = lambda n: None) -> BagOutcome:
+    """A bag of one chunk replayed straight into its output bag, as ``replay`` writes it (no chunk files)."""
+    settings = load_settings(params, node_name=node)
+    encoder, cameras = output_encoder(settings), [c.name for c in settings.rig.cameras]
     try:
-        if failures:
-            raise _Failed(failures[0])
-        if not any(r.published_frames for r in results):
-            raise _Failed(broken or 'no stereo frame with estimates: '
-                          + ('; '.join(f for _, f in outcome.problems.values()) or 'no frame paired')
-                          + f' (replay {job.path} says more)')
-        _write(job, outcome, params=params, node=node, output=output, scratch=scratch, broken=broken)
-        if broken:
-            raise _Failed(broken)
-    except _Failed as why:
-        outcome.status, outcome.reason = FAILED, str(why)
+        writer = _writer(job, params, output)
+        existed = writer.plan.final.exists()
+        with writer as out:
+            written = 0
+
+            def sink(est: FrameEstimates) -> None:
+                nonlocal written
+                write_frame(out, est, encoder, cameras)
+                written += 1
+                if written % FLUSH_EVERY == 0:
+                    out.flush()  # a killed batch leaves the bag readable up to here
+
+            result = run_chunk_safely(job.path, params, node, job.chunks[0], None, progress, sink=sink)
+            outcome = _outcome(job, [result])
+            reason = _why_failed(job, outcome, [result])
+            if reason:
+                out.incomplete()
     except WavyError as exc:
+        outcome = _outcome(job, [])
         outcome.status, outcome.reason = FAILED, str(exc)
-    finally:
-        remove_chunks(scratch, job)
+        save_state(output / job.name, outcome)
+        return outcome
+    if reason and not written and (writer.location == writer.plan.staging or not existed):
+        remove_our_bag(writer.location)  # an empty bag of this run's: nothing to keep
+    else:
+        outcome.output = str(writer.location)
+    if reason:
+        outcome.status, outcome.reason = FAILED, reason
     save_state(output / job.name, outcome)
     return outcome
 
 
-class _Failed(Exception):
-    pass
+def write_bag(job: BagJob, results: list[ChunkResult], *, params: Path, node: str | None, output: Path,
+              scratch: Path) -> BagOutcome:
+    """Merge ``job``'s chunk files (``results`` in chunk order) into its output bag (module docstring)."""
+    outcome = _outcome(job, results)
+    reason = _why_failed(job, outcome, results)
+    broken = next((r.error for r in results if r.error), None)
+    try:
+        if reason is None or reason == broken and any(r.published_frames for r in results):
+            _write(job, outcome, params=params, node=node, output=output, scratch=scratch, broken=broken)
+    except WavyError as exc:
+        reason = str(exc)
+    finally:
+        remove_chunks(scratch, job)
+    if reason:
+        outcome.status, outcome.reason = FAILED, reason
+    save_state(output / job.name, outcome)
+    return outcome
+
+
+def _writer(job: BagJob, params: Path, output: Path) -> BagWriter:
+    return BagWriter(output / job.name / BAG_DIR, overwrite=True, inputs=[job.path], command='replay-batch',
+                     custom_data={INPUT_BAG_KEY: str(job.path.resolve()), PARAMS_KEY: str(params.resolve())})
 
 
 def _write(job: BagJob, outcome: BagOutcome, *, params: Path, node: str | None, output: Path, scratch: Path,
@@ -84,12 +142,11 @@ def _write(job: BagJob, outcome: BagOutcome, *, params: Path, node: str | None, 
     encoder, cameras = output_encoder(settings), [c.name for c in settings.rig.cameras]
     folders = [chunk_folder(scratch, job, k) for k in range(len(job.chunks))]
     stats = MergeStats()
-    writer = BagWriter(output / job.name / BAG_DIR, overwrite=True, inputs=[job.path], command='replay-batch',
-                       custom_data={INPUT_BAG_KEY: str(job.path.resolve()), PARAMS_KEY: str(params.resolve())})
+    writer = _writer(job, params, output)
     with writer as out:
         for n, est in enumerate(merged_frames(folders, min_frames=settings.pipeline.min_frames, stats=stats)):
             write_frame(out, est, encoder, cameras)
-            if n % 50 == 49:
+            if n % FLUSH_EVERY == FLUSH_EVERY - 1:
                 out.flush()
         if broken:
             out.incomplete()

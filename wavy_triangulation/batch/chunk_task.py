@@ -15,7 +15,9 @@ from __future__ import annotations
 import pickle
 import time
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 from ..bag.reader import BagReadError
@@ -48,18 +50,25 @@ class ChunkResult:
     failure: str | None = None  # the chunk could not be replayed (one line): the bag fails
 
 
-def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder: Path,
-              progress: Callable[[int], None] = lambda n: None) -> ChunkResult:
+def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder: Path | None,
+              progress: Callable[[int], None] = lambda n: None, *,
+              sink: Callable[[FrameEstimates], None] | None = None) -> ChunkResult:
     """Replay ``span`` of ``bag`` with the parameter file ``params`` into ``folder`` (module docstring);
-    ``progress(n)`` is called with the frames done since its last call."""
+    ``progress(n)`` is called with the frames done since its last call. ``sink``: each published frame
+    is given to it instead (a bag in one chunk written straight into its output bag; ``folder`` None)."""
     import cv2  # one core per task: the pipeline's own threads overlap its stages
     cv2.setNumThreads(1)
     settings = load_settings(params, node_name=node)
-    folder.mkdir(parents=True, exist_ok=True)
     result, t0, pending = ChunkResult(span.index), time.perf_counter(), 0
     handover: FrameEstimates | None = None
     seen = InputReport()
-    with Pipeline(settings.rig, settings.pipeline) as pipeline, (folder / FRAMES_FILE).open('wb') as out:
+    with ExitStack() as stack:
+        pipeline = stack.enter_context(Pipeline(settings.rig, settings.pipeline))
+        if sink is None:
+            assert folder is not None, 'a chunk without a sink writes into its folder'
+            folder.mkdir(parents=True, exist_ok=True)
+            out = stack.enter_context((folder / FRAMES_FILE).open('wb'))
+            sink = partial(pickle.dump, file=out, protocol=pickle.HIGHEST_PROTOCOL)
         try:
             for frame, est, _ in replay_estimates(bag, settings, pipeline, report=seen,
                                                   span=TimeRange(span.start_ns, span.end_ns)):
@@ -79,12 +88,12 @@ def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder
                 result.published_frames += 1
                 result.measured += est.measured
                 result.estimates += len(est)
-                pickle.dump(est, out, protocol=pickle.HIGHEST_PROTOCOL)
+                sink(est)
         except BagReadError as exc:
             result.error = f'input ended early: {exc}'
     for line in seen.problems:
         _count(result, line)
-    if handover is not None:
+    if handover is not None and folder is not None:
         with (folder / HANDOVER_FILE).open('wb') as fh:
             pickle.dump(handover, fh, protocol=pickle.HIGHEST_PROTOCOL)
     progress(pending)
@@ -92,12 +101,13 @@ def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder
     return result
 
 
-def run_chunk_safely(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder: Path,
-                     progress: Callable[[int], None] = lambda n: None) -> ChunkResult:
+def run_chunk_safely(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder: Path | None,
+                     progress: Callable[[int], None] = lambda n: None, *,
+                     sink: Callable[[FrameEstimates], None] | None = None) -> ChunkResult:
     """:func:`run_chunk`, any exception turned into ``ChunkResult.failure`` (one line: a bag that fails
     never stops the others)."""
     try:
-        return run_chunk(bag, params, node, span, folder, progress)
+        return run_chunk(bag, params, node, span, folder, progress, sink=sink)
     except WavyError as exc:
         return ChunkResult(span.index, failure=str(exc))
     except Exception as exc:  # a bug or a corrupt input met deep inside: said in one line, the batch goes on

@@ -1,4 +1,5 @@
-"""``replay-batch`` on Ray: one task per chunk of each bag, one merge task per bag; resumable.
+"""``replay-batch`` on Ray: one task per bag (a bag of several chunks: one per chunk and a merge task);
+resumable.
 
 Ray, not a scheduler of ours: a local instance with ``workers`` CPUs (default: all cores), or an
 existing cluster (``address``; its nodes need this package installed and must see the bags, the
@@ -25,7 +26,7 @@ import ray
 
 from ..progress import ProgressBar
 from ..settings.settings import load_settings
-from .bag_output import BAG_DIR, chunk_folder, write_bag
+from .bag_output import BAG_DIR, chunk_folder, write_bag, write_whole
 from .chunk_task import ChunkResult, run_chunk_safely
 from .errors import BatchError
 from .plan import BagJob, ChunkSpan, find_bags, plan_jobs
@@ -99,6 +100,13 @@ def _chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder: P
 
 
 @ray.remote(num_cpus=1, max_retries=0, runtime_env=_TASK_ENV)
+def _whole(job: BagJob, params: Path, node: str | None, output: Path,
+           progress: 'ray.actor.ActorHandle') -> BagOutcome:
+    return write_whole(job, params=params, node=node, output=output,
+                       progress=lambda n: progress.add.remote(n) if n else None)  # type: ignore[attr-defined]
+
+
+@ray.remote(num_cpus=1, max_retries=0, runtime_env=_TASK_ENV)
 def _merge(job: BagJob, params: Path, node: str | None, output: Path, scratch: Path,
            *results: ChunkResult) -> BagOutcome:
     return write_bag(job, list(results), params=params, node=node, output=output, scratch=scratch)
@@ -160,6 +168,9 @@ def _run(todo: list[BagJob], params: Path, options: BatchOptions, output: Path, 
     progress = _Progress.remote()  # type: ignore[attr-defined]
     merges = {}
     for job in todo:
+        if len(job.chunks) == 1:  # one task writes its output bag
+            merges[_whole.remote(job, params, options.node, output, progress)] = job  # type: ignore[attr-defined]
+            continue
         chunks = [_chunk.remote(job.path, params, options.node, span, chunk_folder(scratch, job, span.index),
                                 progress) for span in job.chunks]  # type: ignore[attr-defined]
         merges[_merge.remote(job, params, options.node, output, scratch, *chunks)] = job  # type: ignore[attr-defined]
