@@ -30,8 +30,8 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
-from scipy.stats import chi2
 
+from .estimation.chi_square import chi2_quantile
 from .frames.pose_buffer import RigPose
 from .frames.stereo_frame import StereoFrame
 from .errors import GeometryError
@@ -568,7 +568,7 @@ class Pipeline:
         if len(cands):
             flat, spread = acc.prediction(cands)
             centre, cov = self._expected(flat, spread, fields)
-            gated = innovation_d2(pixels[rows], centre, cov) <= chi2.ppf(self.params.reassociation.gate,
+            gated = innovation_d2(pixels[rows], centre, cov) <= chi2_quantile(self.params.reassociation.gate,
                                                                         2 * len(self.models))
             bi, li = np.nonzero(gated)  # ... and looks like it (if not: a new point, or one changed beyond recognition)
             alike = self._alike(templates[rows][bi], self._looks_now(cands[li]))
@@ -705,7 +705,7 @@ class Pipeline:
             todo &= (score[:, v] >= p.redetect_ncc) & (score[:, v] - runner[:, v] >= p.redetect_margin)
         r = px - centre
         d2 = np.einsum('lvi,lvij,lvj->l', r, np.linalg.inv(cov), r)
-        ok = np.isfinite(d2) & (d2 <= chi2.ppf(p.reassociation.gate, 2 * views)) & (score >= p.redetect_ncc).all(1) \
+        ok = np.isfinite(d2) & (d2 <= chi2_quantile(p.reassociation.gate, 2 * views)) & (score >= p.redetect_ncc).all(1) \
             & (score - runner >= p.redetect_margin).all(1)
         if ok.any() and len(fe.ids):  # not a point a live track already follows
             live = fe.pixels

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wavy_triangulation.batch.chunk_merge import (MATCH_PX, IdMap, MergeStats, continuation, fuse, match_tracks,
+from wavy_triangulation.batch.chunk_merge import (MATCH_PX, SAME_PX, IdMap, MergeStats, continuation, fuse, match_tracks,
                                                   merged_frames)
 from wavy_triangulation.batch.chunk_task import FRAMES_FILE, HANDOVER_FILE
 from wavy_triangulation.estimation.track_accumulator import BATCH_COLUMNS, TrackBatch
@@ -67,17 +67,18 @@ def test_match_tracks_finds_the_true_pairs(views: int, seed: int) -> None:
 
 
 def test_match_tracks_uses_the_largest_per_view_distance() -> None:
-    """Moved 0.8 px in each of two views (1.13 px over both together): within MATCH_PX in every view, a
-    match; exactly MATCH_PX in one view: a match (the tolerance is inclusive); 1.01 px in one view: none."""
+    """Moved 0.8 MATCH_PX in each of two views (1.13 MATCH_PX over both together): within MATCH_PX in every
+    view, a match; exactly MATCH_PX in one view: a match (the tolerance is inclusive); 1.01 MATCH_PX in one
+    view: none; all three within twice MATCH_PX."""
     a = np.array([[[100.0, 100.0], [50.0, 60.0]], [[300.0, 300.0], [200.0, 210.0]], [[500.0, 400.0], [400.0, 10.0]]])
     b = a.copy()
-    b[0, 0, 0] += 0.8
-    b[0, 1, 1] -= 0.8
+    b[0, 0, 0] += 0.8 * MATCH_PX
+    b[0, 1, 1] -= 0.8 * MATCH_PX
     b[1, 1, 0] += MATCH_PX
     b[2, 0, 1] += 1.01 * MATCH_PX
     ra, rb = match_tracks(a, b)
     assert ra.tolist() == [0, 1] and rb.tolist() == [0, 1]
-    ra, rb = match_tracks(a, b, tol_px=2.0)
+    ra, rb = match_tracks(a, b, tol_px=2.0 * MATCH_PX)
     assert ra.tolist() == [0, 1, 2] and rb.tolist() == [0, 1, 2]
 
 
@@ -256,11 +257,12 @@ def test_fuse_of_b_that_gained_nothing_since_the_handover_is_a_estimate(problem:
 
 
 def test_fuse_keeps_b_for_a_landmark_without_a_match(problem: dict) -> None:
-    """b-id 3's track 1.5 px away from a's in one view at the handover: not continued, its row at T is b's
-    own estimate exactly (the others fused); a landmark born in b after F (id 9, not in the handover) too."""
+    """b-id 3's track MATCH_PX + 0.5 px away from a's in one view at the handover: not continued, its row at
+    T is b's own estimate exactly (the others fused); a landmark born in b after F (id 9, not in the
+    handover) too."""
     handover = problem['o']
     pixels = handover.track_pixels.copy()
-    pixels[3, 1, 0] += 1.5
+    pixels[3, 1, 0] += MATCH_PX + 0.5
     handover = frame(100, handover.batch, handover.track_ids.tolist(), pixels)
     cont = continuation(problem['a'], handover)
     assert 3 not in cont.ids and len(cont.ids) == 3
@@ -361,6 +363,8 @@ def two_chunks(tmp_path: Path) -> dict:
         c0.append(frame(stamp, make_batch([0, 2, 5], [a_est[i] for i in (0, 2, 5)]), [0, 2, 5, 9], px[[0, 1, 2, 3]],
                         published=np.array([True, False, True])))
     o_est = {i: gauss(rng, 2) for i in range(4)}
+    for b_id, a_id in ((0, 5), (3, 2)):  # continued: b's estimate at F is of a's point (they agree)
+        o_est[b_id] = (a_est[a_id][0] + 0.01, o_est[b_id][1], o_est[b_id][2])
     handover = frame(30, make_batch([0, 1, 2, 3], [o_est[i] for i in range(4)]), [0, 1, 2, 3, 4],
                      np.stack([px[2] + 0.2, px[4], px[5], px[1] - 0.3, px[3] + 0.1]))
     b_est = []
@@ -459,6 +463,10 @@ def test_merged_frames_continue_over_three_chunks(two_chunks: dict, tmp_path: Pa
     c1_last = two_chunks['c1'][-1]
     px1 = c1_last.track_pixels  # chunk 1's tracks at 50 ns: ids 0..4, 6 (bag 5, 10, 11, 2, 9, 12)
     o2 = {0: gauss(rng, 2), 1: gauss(rng, 2)}
+    before, _ = merge(two_chunks['folders'])  # chunk 1 as merged: the third chunk's estimates agree with it
+    ids_50 = before[4].batch.ids.tolist()
+    for b_id, bag_id in ((0, 11), (1, 5)):
+        o2[b_id] = (before[4].batch.points[ids_50.index(bag_id)] + 0.01, o2[b_id][1], o2[b_id][2])
     handover = frame(50, make_batch([0, 1], [o2[0], o2[1]]), [0, 1, 7], np.stack([px1[2], px1[0], px1[0] + 50]))
     b2 = {0: gauss(rng, 4, o2[0]), 1: gauss(rng, 4, o2[1]), 7: gauss(rng, 1)}
     c2 = [frame(60, make_batch([0, 1, 7], [b2[0], b2[1], b2[7]]), [0, 1, 7], np.zeros((3, 2, 2)))]
@@ -472,3 +480,21 @@ def test_merged_frames_continue_over_three_chunks(two_chunks: dict, tmp_path: Pa
     truth = fused_truth(a_side, o2[1], b2[1])
     np.testing.assert_allclose(out[5].batch.points[1], truth[0], atol=1e-10)
     assert out[5].batch.n_frames[1] == truth[2]
+
+
+def test_continuation_needs_the_estimates_to_agree(problem: dict) -> None:
+    """Tracks within MATCH_PX whose estimates are of different points (b's handover point of one landmark
+    moved by 10 standard deviations along its first axis) are not continued; the others are. Without an
+    estimate on one side, a track continues only within SAME_PX."""
+    handover = problem['o']
+    batch = TrackBatch(**{c.name: getattr(handover.batch, c.name).copy() for c in BATCH_COLUMNS})
+    batch.points[2, 0] += 10.0 * np.sqrt(batch.covariance[2, 0, 0] + problem['a'].batch.covariance[0, 0, 0])
+    moved = frame(100, batch, handover.track_ids.tolist(), handover.track_pixels)
+    cont = continuation(problem['a'], moved)
+    assert 2 not in cont.ids and len(cont.ids) == 3 and 2 not in cont.base_ids.tolist()
+    # no estimates at all: the same tracks continue only where their pixels agree to SAME_PX
+    pixels = handover.track_pixels.copy()
+    pixels[0, 0, 0] += 0.5 * (SAME_PX + MATCH_PX)  # within MATCH_PX, beyond SAME_PX
+    bare = frame(100, TrackBatch(), handover.track_ids.tolist(), pixels)
+    cont = continuation(problem['a'], bare)
+    assert set(cont.ids) == {1, 2, 3} and len(cont.base_ids) == 0

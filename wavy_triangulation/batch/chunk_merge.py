@@ -2,9 +2,12 @@
 
 At a boundary, chunk ``b`` (processed from ``overlap_s`` before its start) and chunk ``a`` (ending there)
 both saw the boundary frame ``F``: ``a`` as its last frame, ``b`` at the end of its overlap (its
-handover). A live landmark of ``b`` there **continues** one of ``a`` when their tracks' pixels agree, in
-every view, to ``MATCH_PX``, mutually nearest (the same image feature, followed by both). It keeps ``a``'s
-id; every other landmark of ``b`` gets a new id, unused so far in the bag.
+handover). A live landmark of ``b`` there **continues** one of ``a`` when their tracks are mutually
+nearest, within ``MATCH_PX`` in every view (the same image feature, followed by both: two births of one
+feature took their templates through different waves, so their tracks sit a pixel or two apart), and
+their estimates are of one point (``agree``: a chi-square test on their difference); tracks without an
+estimate yet continue only within ``SAME_PX``. It keeps ``a``'s id; every other landmark of ``b`` gets a
+new id, unused so far in the bag.
 
 A continued landmark's estimate at each later frame ``t`` joins both chunks' information, each frame
 counted once (the Gaussian approximation of the likelihood about its maximum, Alterman et al. 2017 §4.3;
@@ -28,11 +31,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..estimation.chi_square import chi2_quantile
 from ..estimation.track_accumulator import BATCH_COLUMNS, TrackBatch
 from ..pipeline import FrameEstimates, published_rows
 from .chunk_task import FRAMES_FILE, HANDOVER_FILE
 
-MATCH_PX = 1.0  # a continued landmark's tracks agree to this, in every view, at the boundary frame
+MATCH_PX = 3.0  # a continued landmark's tracks are this close, in every view, at the boundary frame
+SAME_PX = 1.0   # ... and this close where either has no estimate to check the match with
+AGREE_P = 0.999  # the two chunks' estimates of a continued landmark agree at this chi-square level
 _PSD_TOL = 1e-6  # relative: I_b(t) - I_b(F) counts as positive semi-definite down to this
 
 
@@ -104,20 +110,43 @@ def _information(batch: TrackBatch, rows: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 def continuation(last_a: FrameEstimates, handover: FrameEstimates) -> _Continuation:
-    """Which landmarks of ``handover`` (chunk b at F) continue which of ``last_a`` (chunk a at F, merged)."""
+    """Which landmarks of ``handover`` (chunk b at F) continue which of ``last_a`` (chunk a at F, merged):
+    tracks mutually nearest within ``MATCH_PX`` in every view whose estimates agree (``agree``), or, where
+    either has no usable estimate yet, whose pixels agree to ``SAME_PX``."""
     ra, rb = match_tracks(last_a.track_pixels, handover.track_pixels)
-    ids = {int(b): int(a) for a, b in zip(last_a.track_ids[ra], handover.track_ids[rb])}
     a_rows = {int(i): k for k, i in enumerate(last_a.batch.ids)}
     b_rows = {int(i): k for k, i in enumerate(handover.batch.ids)}
-    pairs = [(b, a_rows[a], b_rows[b]) for b, a in ids.items() if a in a_rows and b in b_rows]
-    rows_a = np.array([p[1] for p in pairs], np.int64)
-    rows_b = np.array([p[2] for p in pairs], np.int64)
-    info_a, vec_a, ok_a = _information(last_a.batch, rows_a)
-    info_o, vec_o, ok_o = _information(handover.batch, rows_b)
-    keep = ok_a & ok_o
-    return _Continuation(ids, np.array([p[0] for p in pairs], np.int64)[keep], info_a[keep], vec_a[keep],
-                         last_a.batch.n_frames[rows_a][keep], info_o[keep], vec_o[keep],
-                         handover.batch.n_frames[rows_b][keep])
+    ids_a, ids_b = last_a.track_ids[ra], handover.track_ids[rb]
+    rows_a = np.array([a_rows.get(int(i), -1) for i in ids_a], np.int64)
+    rows_b = np.array([b_rows.get(int(i), -1) for i in ids_b], np.int64)
+    both = (rows_a >= 0) & (rows_b >= 0)
+    info_a, vec_a, ok_a = _information(last_a.batch, rows_a[both])
+    info_o, vec_o, ok_o = _information(handover.batch, rows_b[both])
+    estimated = np.zeros(len(ra), bool)
+    estimated[np.flatnonzero(both)[ok_a & ok_o]] = True
+    fused = ok_a & ok_o
+    agree_rows = agree(last_a.batch, rows_a[both][fused], handover.batch, rows_b[both][fused])
+    accepted = np.zeros(len(ra), bool)
+    accepted[np.flatnonzero(both)[fused][agree_rows]] = True
+    gap = np.linalg.norm(last_a.track_pixels[ra] - handover.track_pixels[rb], axis=-1).max(axis=-1)
+    accepted |= ~estimated & (gap <= SAME_PX)
+    ids = {int(b): int(a) for a, b in zip(ids_a[accepted], ids_b[accepted])}
+    keep = agree_rows
+    sel = np.flatnonzero(fused)[keep]
+    return _Continuation(ids, ids_b[both][sel], info_a[sel], vec_a[sel], last_a.batch.n_frames[rows_a[both][sel]],
+                         info_o[sel], vec_o[sel], handover.batch.n_frames[rows_b[both][sel]])
+
+
+def agree(batch_a: TrackBatch, rows_a: np.ndarray, batch_b: TrackBatch, rows_b: np.ndarray) -> np.ndarray:
+    """Mask (K,): the estimates of ``rows_a`` and ``rows_b`` are of one point, ``d^2 = r^T (C_a + C_b)^-1 r
+    <= chi2_3(AGREE_P)`` with ``r = x_a - x_b`` (the chunks share the overlap's frames, so ``C_a + C_b``
+    overstates the difference's covariance: the test keeps more pairs than its level says, never fewer)."""
+    r = batch_a.points[rows_a] - batch_b.points[rows_b]
+    cov = batch_a.covariance[rows_a] + batch_b.covariance[rows_b]
+    if not len(r):
+        return np.zeros(0, bool)
+    d2 = np.einsum('ki,ki->k', r, np.linalg.solve(cov, r[..., None])[..., 0])
+    return np.isfinite(d2) & (d2 <= chi2_quantile(AGREE_P, 3))
 
 
 def fuse(batch: TrackBatch, cont: _Continuation) -> TrackBatch:

@@ -18,8 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
+from .chi_square import chi2_quantile
 from ..vision.lk_tracker import ncc
 
 
@@ -64,7 +64,7 @@ def reassociate(pixels: np.ndarray, templates: np.ndarray, flat: np.ndarray, cov
         return none
     views = pixels.shape[1]
     d2 = innovation_d2(pixels, flat, covariance)
-    bi, li = np.nonzero(d2 <= chi2.ppf(params.gate, 2 * views))
+    bi, li = np.nonzero(d2 <= chi2_quantile(params.gate, 2 * views))
     if not len(bi):
         return none
     s = np.stack([ncc(templates[bi, v], landmark_templates[li, v]) for v in range(views)], axis=1)  # (K, V)

@@ -40,7 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
-from scipy.stats import chi2 as _chi2
+
+from ..estimation.chi_square import chi2_quantile
 
 
 @dataclass(frozen=True)
@@ -107,7 +108,7 @@ def edge_violations(left: np.ndarray, right: np.ndarray, edges: np.ndarray, cova
     # e^T C^-1 e with the closed-form 2x2 inverse
     m2 = (c[:, 1, 1] * e[:, 0] ** 2 - 2.0 * c[:, 0, 1] * e[:, 0] * e[:, 1] + c[:, 0, 0] * e[:, 1] ** 2) \
         / np.maximum(det, 1e-300)
-    return m2 > float(_chi2.ppf(params.quantile, 2))
+    return m2 > float(chi2_quantile(params.quantile, 2))
 
 
 def bounded_distortion_filter(left: np.ndarray, right: np.ndarray, covariances: np.ndarray,

@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
-from scipy.stats import chi2 as _chi2
 
+from ..estimation.chi_square import chi2_quantile
 from ..estimation.continuous_ml import ContinuousConfig, solve
 from ..estimation.gauss_newton import JACOBIAN_STEP_M, initial_points
 from ..estimation.distortion_model import DistortionModel
@@ -95,7 +95,7 @@ class GateParams:
             raise ValueError(f'GateParams.hopeless_factor must be >= 1, got {self.hopeless_factor!r}')
         if int(self.max_iterations) < 1:
             raise ValueError(f'GateParams.max_iterations must be >= 1, got {self.max_iterations!r}')
-        thr = self.chi2_threshold if self.chi2_threshold is not None else _chi2.ppf(self.quantile, self.dof)
+        thr = self.chi2_threshold if self.chi2_threshold is not None else chi2_quantile(self.quantile, self.dof)
         object.__setattr__(self, '_threshold', float(thr))
 
     @property

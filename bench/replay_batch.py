@@ -1,0 +1,127 @@
+"""``replay-batch`` at scale: throughput on 2 local workers against one replay given one core, and the
+accuracy of a chunked long bag against its unchunked replay (issue 18).
+
+Scenes (rendered once into ``bench/out/cache``, ~12 min of 2 cores the first time): 8 pool bags of 75
+frames at 640x480, each its own sea (``waves.seed`` 100..107), and one pool bag of 600 frames (20 s).
+
+* **single**: ``replay`` of 2 of the 8 bags, each in its own process pinned to one core
+  (``taskset``-like ``os.sched_setaffinity``); its rate is the one it prints (frames over the replay's
+  time, the imports excluded: a Ray worker imports once for all its tasks too).
+* **batch**: ``run_batch`` of the 8 bags on a local Ray of 2 CPUs, started before the clock (a cluster
+  exists before its jobs); total throughput = frames of every bag over the batch's wall time (planning,
+  every task, merging and writing every output bag). Target: >= 0.9 x 2 x single.
+* **chunked**: the 600-frame bag replayed in 2 chunks of 10 s with 3 s of overlap (and in 4 chunks of
+  5 s, reported too), and unchunked; at the last frame the median relative error of the published
+  points against the truth (and box coverage). Target: the 2-chunk median <= 1.1 x the unchunked one.
+  A landmark of the last chunk that continues none of the previous chunk's is as young as the chunk
+  (the chunks are replayed side by side), so the error at the end grows with the chunks' count.
+
+Prints a table, writes ``bench/out/replay_batch/`` (the outputs, replaced each run) and the JSON line.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _long_scenes import scene_bag  # noqa: E402
+from _report import emit  # noqa: E402
+
+from wavy_triangulation.report.ground_truth import error_table, true_points  # noqa: E402
+from wavy_triangulation.report.output_bag import read_output_bag  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+PARAMS = REPO / 'config' / 'pool_rig.yaml'
+OUT = REPO / 'bench' / 'out' / 'replay_batch'
+BAGS, FRAMES, LONG = 8, 75, 600
+WORKERS = 2
+CHUNK_S, OVERLAP_S = 10.0, 3.0  # the target's chunking: 2 chunks, the overlap under a third of one
+SHORT_CHUNK_S = 5.0  # and 4 chunks, reported beside it
+_RATE = re.compile(r'replayed (\d+) frames in ([\d.]+) s')
+
+
+def single_core_replay(bag: Path, out: Path) -> tuple[int, float]:
+    """(frames, seconds) as ``replay`` prints them, its process pinned to one core."""
+    exe = Path(sys.executable).with_name('wavy-triangulation')
+    core = sorted(os.sched_getaffinity(0))[0]
+    run = subprocess.run([str(exe), 'replay', str(bag), '--params', str(PARAMS), '--output', str(out), '--quiet'],
+                         capture_output=True, text=True, check=True, preexec_fn=lambda: os.sched_setaffinity(0, {core}))
+    found = _RATE.search(run.stdout)
+    assert found, run.stdout
+    return int(found.group(1)), float(found.group(2))
+
+
+def error_at_end(output_bag: Path, truth: Path) -> tuple[float, float, int]:
+    """(median relative error, box coverage, estimates) of the last frame's published points."""
+    frames = read_output_bag(output_bag)
+    table = error_table(frames, true_points(frames, truth))
+    last = table.stamps_ns == frames.stamps_ns[-1]
+    return float(np.median(table.relative[last])), float(table.inside[last].mean()), int(last.sum())
+
+
+def main() -> None:
+    import ray
+
+    from wavy_triangulation.batch.runner import BatchOptions, run_batch
+
+    bags = [scene_bag('pool', FRAMES, workers=2, wave_seed=100 + k) for k in range(BAGS)]
+    long_bag = scene_bag('pool', LONG, workers=2)
+    if OUT.exists():
+        shutil.rmtree(OUT)  # the bench's own outputs: a fresh batch each run (else it skips every bag)
+    OUT.mkdir(parents=True)
+
+    singles = [single_core_replay(b, OUT / 'single' / b.name) for b in bags[:2]]
+    single_rate = sum(f for f, _ in singles) / sum(s for _, s in singles)
+    print(f'single replay, one core: {single_rate:.1f} pairs/s ({", ".join(f"{f} in {s:.1f} s" for f, s in singles)})')
+
+    os.environ.setdefault('RAY_USAGE_STATS_ENABLED', '0')
+    ray.init(num_cpus=WORKERS, include_dashboard=False, log_to_driver=False, logging_level='ERROR')
+    try:
+        opts = dict(params=PARAMS, quiet=False)
+        batch = run_batch(bags, BatchOptions(output=OUT / 'batch', chunk_s=0.0, **opts))
+        print(batch.summary)
+        assert not batch.failed, [o.reason for o in batch.failed]
+        batch_rate = batch.frames / batch.wall_s
+        whole = run_batch([long_bag], BatchOptions(output=OUT / 'whole', chunk_s=0.0, **opts))
+        chunked = run_batch([long_bag], BatchOptions(output=OUT / 'chunked', chunk_s=CHUNK_S, overlap_s=OVERLAP_S,
+                                                     **opts))
+        print(chunked.summary)
+        short = run_batch([long_bag], BatchOptions(output=OUT / 'chunked_short', chunk_s=SHORT_CHUNK_S,
+                                                   overlap_s=OVERLAP_S, **opts))
+    finally:
+        ray.shutdown()
+    (w,), (c,), (c4,) = whole.outcomes, chunked.outcomes, short.outcomes
+    assert w.status == c.status == c4.status == 'done', (w.reason, c.reason, c4.reason)
+    truth = long_bag / 'ground_truth.json'
+    err_w, cov_w, n_w = error_at_end(Path(w.output), truth)
+    err_c, cov_c, n_c = error_at_end(Path(c.output), truth)
+    err_4, cov_4, n_4 = error_at_end(Path(c4.output), truth)
+    ratio = batch_rate / (WORKERS * single_rate)
+    print(f'batch of {BAGS} bags on {WORKERS} workers: {batch_rate:.1f} pairs/s = {ratio:.2f} x {WORKERS} x single')
+    print(f'{LONG}-frame bag at its last frame: unchunked median {err_w:.4f} ({n_w} points, coverage {cov_w:.2f}); '
+          f'{c.chunks} chunks median {err_c:.4f} ({n_c} points, coverage {cov_c:.2f}); continued {c.continued}; '
+          f'chunked wall {chunked.wall_s:.1f} s vs {whole.wall_s:.1f} s')
+    print(f'  {c4.chunks} chunks: median {err_4:.4f} ({n_4} points, coverage {cov_4:.2f}); continued {c4.continued}')
+    emit('replay_batch', {
+        'single_core_pairs_per_s': single_rate, 'batch_pairs_per_s': batch_rate, 'throughput_ratio': ratio,
+        'batch_wall_s': batch.wall_s, 'unchunked_median_error_at_end': err_w, 'chunked_median_error_at_end': err_c,
+        'chunked_over_unchunked_error': err_c / err_w, 'unchunked_coverage_at_end': cov_w,
+        'chunked_coverage_at_end': cov_c, 'chunks': c.chunks, 'continued_min': min(c.continued or [0]),
+        'four_chunks_median_error_at_end': err_4, 'four_chunks_over_unchunked_error': err_4 / err_w,
+        'four_chunks_coverage_at_end': cov_4,
+        'long_whole_wall_s': whole.wall_s, 'long_chunked_wall_s': chunked.wall_s,
+    }, {
+        'batch_over_2x_single_core': (ratio, '>=', 0.9),
+        'chunked_over_unchunked_median_error': (err_c / err_w, '<=', 1.1),
+    })
+
+
+if __name__ == '__main__':
+    main()
