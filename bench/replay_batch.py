@@ -5,16 +5,18 @@ Scenes (rendered once into ``bench/out/cache``, ~12 min of 2 cores the first tim
 frames at 640x480, each its own sea (``waves.seed`` 100..107), and one pool bag of 600 frames (20 s).
 
 * **single**: ``replay`` of 2 of the 8 bags, each in its own process pinned to one core
-  (``taskset``-like ``os.sched_setaffinity``); its rate is the one it prints (frames over the replay's
-  time, the imports excluded: a Ray worker imports once for all its tasks too).
+  (``taskset``-like ``os.sched_setaffinity``), before the batch and again after it (the machine's load
+  drifts); its rate is the one it prints (frames over the replay's time, the imports excluded: a Ray
+  worker imports once for all its tasks too).
 * **batch**: ``run_batch`` of the 8 bags on a local Ray of 2 CPUs, started before the clock (a cluster
   exists before its jobs); total throughput = frames of every bag over the batch's wall time (planning,
   every task, merging and writing every output bag). Target: >= 0.9 x 2 x single.
 * **chunked**: the 600-frame bag replayed in 2 chunks of 10 s with 3 s of overlap (and in 4 chunks of
   5 s, reported too), and unchunked; at the last frame the median relative error of the published
   points against the truth (and box coverage). Target: the 2-chunk median <= 1.1 x the unchunked one.
-  A landmark of the last chunk that continues none of the previous chunk's is as young as the chunk
-  (the chunks are replayed side by side), so the error at the end grows with the chunks' count.
+  Every landmark of a later chunk is as young as its chunk and its overlap (a landmark re-found by the
+  next chunk starts a new id there: ``batch/chunk_merge.py`` says why), so the error at the end grows
+  with the chunks' count.
 
 Prints a table, writes ``bench/out/replay_batch/`` (the outputs, replaced each run) and the JSON line.
 """
@@ -77,9 +79,7 @@ def main() -> None:
         shutil.rmtree(OUT)  # the bench's own outputs: a fresh batch each run (else it skips every bag)
     OUT.mkdir(parents=True)
 
-    singles = [single_core_replay(b, OUT / 'single' / b.name) for b in bags[:2]]
-    single_rate = sum(f for f, _ in singles) / sum(s for _, s in singles)
-    print(f'single replay, one core: {single_rate:.1f} pairs/s ({", ".join(f"{f} in {s:.1f} s" for f, s in singles)})')
+    singles = [single_core_replay(b, OUT / 'single' / f'{b.name}_before') for b in bags[:2]]
 
     os.environ.setdefault('RAY_USAGE_STATS_ENABLED', '0')
     ray.init(num_cpus=WORKERS, include_dashboard=False, log_to_driver=False, logging_level='ERROR')
@@ -89,6 +89,11 @@ def main() -> None:
         print(batch.summary)
         assert not batch.failed, [o.reason for o in batch.failed]
         batch_rate = batch.frames / batch.wall_s
+        # and after the batch: a shared machine's load drifts; the mean of the runs before and after
+        singles += [single_core_replay(b, OUT / 'single' / f'{b.name}_after') for b in bags[:2]]
+        single_rate = sum(f for f, _ in singles) / sum(s for _, s in singles)
+        print(f'single replay, one core: {single_rate:.1f} pairs/s '
+              f'({", ".join(f"{f} in {s:.1f} s" for f, s in singles)}: 2 bags before the batch, 2 after)')
         whole = run_batch([long_bag], BatchOptions(output=OUT / 'whole', chunk_s=0.0, **opts))
         chunked = run_batch([long_bag], BatchOptions(output=OUT / 'chunked', chunk_s=CHUNK_S, overlap_s=OVERLAP_S,
                                                      **opts))
@@ -106,14 +111,14 @@ def main() -> None:
     ratio = batch_rate / (WORKERS * single_rate)
     print(f'batch of {BAGS} bags on {WORKERS} workers: {batch_rate:.1f} pairs/s = {ratio:.2f} x {WORKERS} x single')
     print(f'{LONG}-frame bag at its last frame: unchunked median {err_w:.4f} ({n_w} points, coverage {cov_w:.2f}); '
-          f'{c.chunks} chunks median {err_c:.4f} ({n_c} points, coverage {cov_c:.2f}); continued {c.continued}; '
+          f'{c.chunks} chunks median {err_c:.4f} ({n_c} points, coverage {cov_c:.2f}); re-found {c.refound}; '
           f'chunked wall {chunked.wall_s:.1f} s vs {whole.wall_s:.1f} s')
-    print(f'  {c4.chunks} chunks: median {err_4:.4f} ({n_4} points, coverage {cov_4:.2f}); continued {c4.continued}')
+    print(f'  {c4.chunks} chunks: median {err_4:.4f} ({n_4} points, coverage {cov_4:.2f}); re-found {c4.refound}')
     emit('replay_batch', {
         'single_core_pairs_per_s': single_rate, 'batch_pairs_per_s': batch_rate, 'throughput_ratio': ratio,
         'batch_wall_s': batch.wall_s, 'unchunked_median_error_at_end': err_w, 'chunked_median_error_at_end': err_c,
         'chunked_over_unchunked_error': err_c / err_w, 'unchunked_coverage_at_end': cov_w,
-        'chunked_coverage_at_end': cov_c, 'chunks': c.chunks, 'continued_min': min(c.continued or [0]),
+        'chunked_coverage_at_end': cov_c, 'chunks': c.chunks, 'refound_min': min(c.refound or [0]),
         'four_chunks_median_error_at_end': err_4, 'four_chunks_over_unchunked_error': err_4 / err_w,
         'four_chunks_coverage_at_end': cov_4,
         'long_whole_wall_s': whole.wall_s, 'long_chunked_wall_s': chunked.wall_s,

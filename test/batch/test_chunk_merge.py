@@ -1,30 +1,34 @@
-"""``batch.chunk_merge``: landmarks continued across chunk boundaries, their estimates fused, ids kept.
+"""``batch.chunk_merge``: a bag's chunks in order, chunk 0's landmark ids kept, every later chunk's landmarks
+under new ids, every estimate the chunk's own; ``refound`` counts the previous chunk's landmarks a chunk
+finds again at its handover.
 
-Truth: pixel arrays whose true correspondence is known by construction (``match_tracks``), and a Gaussian
-problem solved in closed form in information form (``fuse``): a landmark observed over frames 0..t with
-per-frame information J_t and measurements y_t has the all-frames estimate I = sum J_t,
-x = I^-1 sum J_t y_t; chunk a holds frames 0..F, chunk b frames F-o..t, b's handover frames F-o..F, and the
-fused estimate must be the all-frames one exactly. The id tests write chunk folders as ``chunk_task`` does
-(pickled ``FrameEstimates`` one after another) with ids chosen so the bag's id mapping is known.
+Truth by construction: pixel arrays whose true correspondence is known (``match_tracks``); estimate pairs
+whose chi-square distance ``r^T (C_a + C_b)^-1 r`` is set exactly (``r = sqrt(d2) L u``, ``L L^T = C_a + C_b``,
+``|u| = 1``: ``agree``, ``refound``); chunk folders written as ``chunk_task`` writes them (pickled
+``FrameEstimates`` one after another, the handover apart) with ids, estimates and masks chosen so the bag's
+ids, rows and counts are known before the merge reads them.
 """
 from __future__ import annotations
 
 import pickle
-from dataclasses import dataclass
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from wavy_triangulation.batch.chunk_merge import (MATCH_PX, SAME_PX, IdMap, MergeStats, continuation, fuse, match_tracks,
-                                                  merged_frames)
+from wavy_triangulation.batch.chunk_merge import (AGREE_P, MATCH_PX, SAME_PX, IdMap, MergeStats, agree, match_tracks,
+                                                  merged_frames, refound)
 from wavy_triangulation.batch.chunk_task import FRAMES_FILE, HANDOVER_FILE
 from wavy_triangulation.estimation.track_accumulator import BATCH_COLUMNS, TrackBatch
 from wavy_triangulation.estimation.track_estimate import EstimateStatus
 from wavy_triangulation.pipeline import FrameEstimates
 
+CHI2_3_999 = 16.26623619623813  # chi-square quantile, 3 degrees of freedom, 0.999 (scipy.stats.chi2.ppf)
+OK, NOT_CONVERGED, LOST = int(EstimateStatus.OK), int(EstimateStatus.NOT_CONVERGED), int(EstimateStatus.LOST)
 
-# ---------------------------------------------------------------- match_tracks
+
+# ---------------------------------------------------------------- helpers
 
 def grid_pixels(rng: np.random.Generator, n: int, views: int) -> np.ndarray:
     """(n, views, 2) pixels at least ~14 px apart in every view (a jittered grid, shuffled per view)."""
@@ -39,6 +43,46 @@ def direction(rng: np.random.Generator, n: int) -> np.ndarray:
     a = rng.uniform(0, 2 * np.pi, n)
     return np.stack([np.cos(a), np.sin(a)], axis=-1)
 
+
+def spd_cov(rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n, 3, 3) random covariances (standard deviations 5 cm at most)."""
+    m = rng.normal(size=(n, 3, 3))
+    return np.linalg.inv(2000.0 * (m @ m.transpose(0, 2, 1) + 0.2 * np.eye(3)))
+
+
+def at_distance(point_a: np.ndarray, cov_sum: np.ndarray, d2: float, rng: np.random.Generator) -> np.ndarray:
+    """A point ``x_b`` with ``(x_a - x_b)^T cov_sum^-1 (x_a - x_b) = d2`` exactly (to rounding)."""
+    u = rng.normal(size=3)
+    return point_a + np.sqrt(d2) * np.linalg.cholesky(cov_sum) @ (u / np.linalg.norm(u))
+
+
+def make_batch(ids: list[int], points: np.ndarray, cov: np.ndarray, rng: np.random.Generator, *,
+               n_frames: list[int] | None = None, status: list[int] | None = None) -> TrackBatch:
+    """A TrackBatch with an asymmetric random box about each point."""
+    m = len(ids)
+    points, cov = np.asarray(points, np.float64).reshape(m, 3), np.asarray(cov, np.float64).reshape(m, 3, 3)
+    halves = rng.uniform(0.01, 0.2, (m, 2, 3))
+    return TrackBatch(ids=np.array(ids, np.int64), points=points, box_min=points - halves[:, 0],
+                      box_max=points + halves[:, 1], covariance=cov,
+                      n_frames=np.array(n_frames if n_frames is not None else rng.integers(1, 30, m), np.int64),
+                      status=np.array(status if status is not None else [OK] * m, np.int64))
+
+
+def frame(stamp: int, batch: TrackBatch, track_ids: list[int], pixels: np.ndarray,
+          published: list[bool] | None = None) -> FrameEstimates:
+    return FrameEstimates(stamp, batch, published=None if published is None else np.array(published, bool),
+                          track_ids=np.array(track_ids, np.int64),
+                          track_pixels=np.asarray(pixels, np.float64).reshape(len(track_ids), 2, 2))
+
+
+def with_columns(est: FrameEstimates, pixels: np.ndarray | None = None, **columns: np.ndarray) -> FrameEstimates:
+    """``est`` with some batch columns (and its pixels) replaced."""
+    batch = TrackBatch(**{c.name: columns.get(c.name, getattr(est.batch, c.name)).copy() for c in BATCH_COLUMNS})
+    return FrameEstimates(est.stamp_ns, batch, published=est.published, track_ids=est.track_ids.copy(),
+                          track_pixels=(est.track_pixels if pixels is None else pixels).copy())
+
+
+# ---------------------------------------------------------------- match_tracks
 
 @pytest.mark.parametrize('views,seed', [(2, 0), (2, 1), (3, 2), (4, 3)])
 def test_match_tracks_finds_the_true_pairs(views: int, seed: int) -> None:
@@ -99,234 +143,160 @@ def test_match_tracks_of_nothing_is_empty() -> None:
         assert ra.shape == rb.shape == (0,)
 
 
-# ---------------------------------------------------------------- the Gaussian problem
+# ---------------------------------------------------------------- agree
 
-def spd(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
-    m = rng.normal(size=(3, 3))
-    return scale * (m @ m.T + 0.2 * np.eye(3))
-
-
-@dataclass
-class Landmark:
-    """A landmark's frames: true point, per-frame information J (T, 3, 3) and measurements y (T, 3)."""
-
-    x: np.ndarray
-    info: np.ndarray
-    y: np.ndarray
-
-    @classmethod
-    def draw(cls, rng: np.random.Generator, frames: int) -> 'Landmark':
-        x = rng.normal(size=3) + np.array([0.0, 0.0, 2.0])
-        info = np.stack([spd(rng, 50.0) for _ in range(frames)])
-        y = np.stack([rng.multivariate_normal(x, np.linalg.inv(j)) for j in info])
-        return cls(x, info, y)
-
-    def estimate(self, frames: range) -> tuple[np.ndarray, np.ndarray, int]:
-        """(point, covariance, n) of the frames given: the closed-form Gaussian ML estimate."""
-        info = self.info[list(frames)].sum(axis=0)
-        vec = np.einsum('tij,tj->i', self.info[list(frames)], self.y[list(frames)])
-        cov = np.linalg.inv(info)
-        return cov @ vec, cov, len(frames)
+def test_agree_is_the_chi_square_test_of_the_difference_at_agree_p() -> None:
+    """Pairs set at d^2 = r^T (C_a + C_b)^-1 r of 0, 0.98 and 1.02 times chi2_3(0.999) = 16.266 (the literal
+    quantile; AGREE_P is 0.999): the first two agree, the third not. Rows are taken as given (a's rows
+    [2, 0, 1] against b's [0, 1, 2])."""
+    assert AGREE_P == 0.999
+    rng = np.random.default_rng(1)
+    cov_a, cov_b = spd_cov(rng, 3), spd_cov(rng, 3)
+    points_a = rng.normal(size=(3, 3))
+    rows_a = np.array([2, 0, 1])
+    points_b = np.stack([at_distance(points_a[ra], cov_a[ra] + cov_b[j], d2, rng)
+                         for j, (ra, d2) in enumerate(zip(rows_a, (0.0, 0.98 * CHI2_3_999, 1.02 * CHI2_3_999)))])
+    a, b = make_batch([0, 1, 2], points_a, cov_a, rng), make_batch([0, 1, 2], points_b, cov_b, rng)
+    got = agree(a, rows_a, b, np.arange(3))
+    assert got.dtype == bool and got.tolist() == [True, True, False]
+    # the rows matter: the same b rows against a's rows in their own order are other pairs, far apart
+    assert not agree(a, np.array([0, 1, 2]), b, np.arange(3)).any()
 
 
-def make_batch(ids: list[int], estimates: list[tuple[np.ndarray, np.ndarray, int]],
-               halves: np.ndarray | None = None, status: list[int] | None = None) -> TrackBatch:
-    """A TrackBatch of ``estimates`` (point, covariance, n); the box ``points -/+ halves`` (M, 2, 3: below,
-    above; default 3 sigma each side)."""
-    points = np.array([e[0] for e in estimates]).reshape(-1, 3)
-    cov = np.array([e[1] for e in estimates]).reshape(-1, 3, 3)
-    if halves is None:
-        sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
-        halves = np.stack([3 * sd, 3 * sd], axis=1)
-    return TrackBatch(ids=np.array(ids, np.int64), points=points, box_min=points - halves[:, 0],
-                      box_max=points + halves[:, 1], covariance=cov,
-                      n_frames=np.array([e[2] for e in estimates], np.int64),
-                      status=np.array(status if status is not None else [int(EstimateStatus.OK)] * len(ids), np.int64))
+def test_agree_weighs_the_difference_by_both_covariances() -> None:
+    """C_a = C_b = C and r^T (2C)^-1 r = 0.9 chi2_3(0.999): agree, though by either covariance alone
+    (r^T C^-1 r = 1.8 chi2_3(0.999)) they would not."""
+    rng = np.random.default_rng(2)
+    cov = spd_cov(rng, 1)
+    point_a = rng.normal(size=(1, 3))
+    point_b = at_distance(point_a[0], 2 * cov[0], 0.9 * CHI2_3_999, rng)[None]
+    r = point_a[0] - point_b[0]
+    assert r @ np.linalg.solve(cov[0], r) > CHI2_3_999
+    a, b = make_batch([0], point_a, cov, rng), make_batch([0], point_b, cov, rng)
+    assert agree(a, np.array([0]), b, np.array([0])).tolist() == [True]
 
 
-def frame(stamp: int, batch: TrackBatch, track_ids: list[int], pixels: np.ndarray,
-          published: np.ndarray | None = None) -> FrameEstimates:
-    return FrameEstimates(stamp, batch, published=published, track_ids=np.array(track_ids, np.int64),
-                          track_pixels=np.asarray(pixels, np.float64).reshape(len(track_ids), 2, 2))
+def test_agree_of_no_rows_is_empty() -> None:
+    """No pair: an empty bool mask."""
+    rng = np.random.default_rng(3)
+    a = make_batch([0], rng.normal(size=(1, 3)), spd_cov(rng, 1), rng)
+    got = agree(a, np.zeros(0, np.int64), a, np.zeros(0, np.int64))
+    assert got.shape == (0,) and got.dtype == bool
 
 
-def fused_truth(a: tuple, o: tuple, b: tuple) -> tuple[np.ndarray, np.ndarray, int]:
-    """The module docstring's formula in plain numpy: I = I_a + I_b - I_o, x = I^-1 (I_a x_a + I_b x_b - I_o x_o)."""
-    ia, io, ib = (np.linalg.inv(e[1]) for e in (a, o, b))
-    info = ia + ib - io
-    cov = np.linalg.inv(info)
-    return cov @ (ia @ a[0] + ib @ b[0] - io @ o[0]), cov, a[2] + b[2] - o[2]
-
-
-F, O, T = 7, 3, 15  # boundary frame, overlap frames before it, last frame
-
+# ---------------------------------------------------------------- refound
 
 @pytest.fixture
 def problem() -> dict:
-    """Four landmarks seen over frames 0..T: chunk a's merged last frame (frame F, bag ids 40..43),
-    b's handover at F (its own ids 0..3, rows in another order, pixels within 0.3 px of a's) and b's frame
-    T, with asymmetric boxes."""
+    """Chunk a's last frame at F (bag ids 40..43, one track each, every one with an estimate) and b's
+    handover at F (its own ids 0..3, rows in another order: a's landmark k is b's ``b_of_a[k]``), each of
+    b's tracks within 0.3 px of a's in every view and its estimate at d^2 = 0.25 (half a sigma) from a's:
+    all four are re-found."""
     rng = np.random.default_rng(7)
-    marks = [Landmark.draw(rng, T + 1) for _ in range(4)]
     pixels = grid_pixels(rng, 4, 2)
-    a_ids, b_of_a = [40, 41, 42, 43], [2, 0, 3, 1]  # a's landmark k is b's b_of_a[k]
-    in_a = [m.estimate(range(0, F + 1)) for m in marks]
-    in_o = [m.estimate(range(F - O, F + 1)) for m in marks]
-    in_b = [m.estimate(range(F - O, T + 1)) for m in marks]
-    b_rows = np.argsort(b_of_a)  # b's rows listed by its own id: row j is landmark b_rows[j]
-    last_a = frame(100, make_batch(a_ids, in_a), a_ids, pixels)
+    a_ids, b_of_a = [40, 41, 42, 43], [2, 0, 3, 1]
+    b_rows = np.argsort(b_of_a)  # b's row j (its id j) is a's landmark b_rows[j]
+    points_a, cov_a, cov_b = rng.normal(size=(4, 3)) + [0, 0, 2], spd_cov(rng, 4), spd_cov(rng, 4)
+    points_b = np.stack([at_distance(points_a[k], cov_a[k] + cov_b[j], 0.25, rng) for j, k in enumerate(b_rows)])
+    last_a = frame(100, make_batch(a_ids, points_a, cov_a, rng), a_ids, pixels)
     shift = 0.3 * direction(rng, 8).reshape(4, 2, 2)
-    handover = frame(100, make_batch(list(range(4)), [in_o[k] for k in b_rows]), list(range(4)),
-                     (pixels + shift)[b_rows])
-    halves = rng.uniform(0.01, 0.2, (4, 2, 3))
-    b_t = make_batch(list(range(4)), [in_b[k] for k in b_rows], halves=halves[b_rows])
-    return dict(marks=marks, a=last_a, o=handover, b=b_t, b_rows=b_rows, in_a=in_a, in_o=in_o, in_b=in_b,
-                pixels=pixels)
+    handover = frame(100, make_batch([0, 1, 2, 3], points_b, cov_b, rng), [0, 1, 2, 3], (pixels + shift)[b_rows])
+    return dict(a=last_a, o=handover, b_rows=b_rows, cov_a=cov_a, rng=rng)
 
 
-def test_continuation_maps_b_ids_to_a_ids(problem: dict) -> None:
-    """The handover's tracks match a's by pixels: b-id -> a-id as constructed, each with a fusion base."""
-    cont = continuation(problem['a'], problem['o'])
-    assert cont.ids == {2: 40, 0: 41, 3: 42, 1: 43}
-    assert sorted(cont.base_ids.tolist()) == [0, 1, 2, 3]
+def test_refound_counts_matched_tracks_whose_estimates_agree(problem: dict) -> None:
+    """All four landmarks re-found; a track born in b far from any of a's (with an estimate) and one of a's
+    that b does not have add nothing."""
+    a, o = problem['a'], problem['o']
+    assert refound(a, o) == 4
+    rng = problem['rng']
+    born = make_batch([9], rng.normal(size=(1, 3)), spd_cov(rng, 1), rng)
+    o2 = frame(100, TrackBatch(**{c.name: np.concatenate([getattr(o.batch, c.name), getattr(born, c.name)])
+                                  for c in BATCH_COLUMNS}),
+               [0, 1, 2, 3, 9], np.concatenate([o.track_pixels, np.full((1, 2, 2), 1000.0)]))
+    gone = make_batch([44], rng.normal(size=(1, 3)), spd_cov(rng, 1), rng)
+    a2 = frame(100, TrackBatch(**{c.name: np.concatenate([getattr(a.batch, c.name), getattr(gone, c.name)])
+                                  for c in BATCH_COLUMNS}),
+               [40, 41, 42, 43, 44], np.concatenate([a.track_pixels, np.full((1, 2, 2), -1000.0)]))
+    assert refound(a2, o2) == 4
 
 
-def test_fuse_gives_the_all_frames_estimate(problem: dict) -> None:
-    """Fusing a at F (frames 0..F), b's handover (F-o..F) and b at T (F-o..T) gives the estimate of frames
-    0..T in closed form: the same point and covariance (to rounding), n_frames T + 1; ids, status and row
-    order are b's; the input batch is not changed."""
-    b = problem['b']
-    before = {c.name: getattr(b, c.name).copy() for c in BATCH_COLUMNS}
-    out = fuse(b, continuation(problem['a'], problem['o']))
-    for j, k in enumerate(problem['b_rows']):
-        point, cov, n = problem['marks'][k].estimate(range(0, T + 1))
-        np.testing.assert_allclose(out.points[j], point, rtol=0, atol=1e-10)
-        np.testing.assert_allclose(out.covariance[j], cov, rtol=1e-8, atol=1e-14)
-        assert out.n_frames[j] == n == T + 1
-    assert out.ids.tolist() == [0, 1, 2, 3] and (out.status == int(EstimateStatus.OK)).all()
-    for c in BATCH_COLUMNS:
-        np.testing.assert_array_equal(getattr(b, c.name), before[c.name])
-    # more frames than b alone: every variance smaller than b's
-    assert (np.diagonal(out.covariance, axis1=1, axis2=2) < np.diagonal(b.covariance, axis1=1, axis2=2)).all()
+def test_refound_does_not_count_estimates_that_disagree(problem: dict) -> None:
+    """b's estimate of one landmark moved 10 standard deviations from a's (d^2 = 100 by C_a + C_b), its
+    track still within 0.3 px (SAME_PX does not save a pair whose estimates say otherwise): 3; two moved: 2."""
+    a, o, rng = problem['a'], problem['o'], problem['rng']
+    points = o.batch.points.copy()
+    for j in (2, 0):
+        k = problem['b_rows'][j]
+        points[j] = at_distance(a.batch.points[k], problem['cov_a'][k] + o.batch.covariance[j], 100.0, rng)
+        assert refound(a, with_columns(o, points=points)) == (3 if j == 2 else 2)
 
 
-def test_fuse_scales_b_box_by_the_standard_deviation_ratio(problem: dict) -> None:
-    """The fused box keeps b's shape about the new point: each side of b's box (below and above its point,
-    asymmetric here) times sqrt(C_ii / C_b,ii), the all-frames variance over b's."""
-    b = problem['b']
-    out = fuse(b, continuation(problem['a'], problem['o']))
-    for j, k in enumerate(problem['b_rows']):
-        point, cov, _ = problem['marks'][k].estimate(range(0, T + 1))
-        ratio = np.sqrt(np.diag(cov) / np.diag(b.covariance[j]))
-        assert (ratio < 1).all()
-        np.testing.assert_allclose(out.box_min[j], point - (b.points[j] - b.box_min[j]) * ratio, atol=1e-10)
-        np.testing.assert_allclose(out.box_max[j], point + (b.box_max[j] - b.points[j]) * ratio, atol=1e-10)
+def test_refound_needs_the_tracks_within_match_px_in_every_view(problem: dict) -> None:
+    """b's track of one landmark moved 0.5 (SAME_PX + MATCH_PX) in one view (beyond SAME_PX, within
+    MATCH_PX): still re-found, its estimates agree; moved MATCH_PX + 0.5 px: not matched, 3."""
+    a, o = problem['a'], problem['o']
+    pixels = o.track_pixels.copy()
+    pixels[1, 1, 0] += 0.5 * (SAME_PX + MATCH_PX)
+    assert refound(a, with_columns(o, pixels=pixels)) == 4
+    pixels[1, 1, 0] += MATCH_PX
+    assert refound(a, with_columns(o, pixels=pixels)) == 3
 
 
-def test_fuse_keeps_b_where_the_gained_information_is_not_psd(problem: dict) -> None:
-    """A handover that knew more than b does at T in one direction (I_o = I_b + 5 e e^T): the information
-    gained is not PSD, so b's row is kept exactly; the other rows are still fused."""
-    b, handover = problem['b'], problem['o']
-    e = np.array([0.6, 0.0, 0.8])
-    rows_o = handover.batch
-    info_o = np.linalg.inv(b.covariance[1]) + 5.0 * np.outer(e, e)  # b-id 1 (row 1 of both)
-    cov = rows_o.covariance.copy()
-    cov[1] = np.linalg.inv(info_o)
-    handover = frame(100, TrackBatch(**{c.name: getattr(rows_o, c.name) for c in BATCH_COLUMNS if c.name != 'covariance'},
-                                     covariance=cov), handover.track_ids.tolist(), handover.track_pixels)
-    out = fuse(b, continuation(problem['a'], handover))
-    for c in BATCH_COLUMNS:
-        np.testing.assert_array_equal(getattr(out, c.name)[1], getattr(b, c.name)[1])
-    k = problem['b_rows'][0]
-    np.testing.assert_allclose(out.points[0], problem['marks'][k].estimate(range(0, T + 1))[0], atol=1e-10)
+def test_refound_without_estimates_counts_tracks_within_same_px(problem: dict) -> None:
+    """A handover with tracks and no estimate at all: the four pairs (within 0.3 px) counted by their
+    pixels; one moved 0.5 (SAME_PX + MATCH_PX) in one view (matched, beyond SAME_PX): not counted, 3;
+    a's side without estimates alike."""
+    a, o = problem['a'], problem['o']
+    bare_o = frame(100, TrackBatch(), o.track_ids.tolist(), o.track_pixels)
+    bare_a = frame(100, TrackBatch(), a.track_ids.tolist(), a.track_pixels)
+    assert refound(a, bare_o) == refound(bare_a, o) == refound(bare_a, bare_o) == 4
+    pixels = o.track_pixels.copy()
+    pixels[3, 0, 1] -= 0.5 * (SAME_PX + MATCH_PX)
+    moved = frame(100, TrackBatch(), o.track_ids.tolist(), pixels)
+    assert refound(a, moved) == refound(bare_a, moved) == 3
 
 
-def test_fuse_of_b_that_gained_nothing_since_the_handover_is_a_estimate(problem: dict) -> None:
-    """b at a frame equal to its handover (no frame since F): I_b - I_o = 0 (PSD), so the fused estimate is
-    a's at F exactly (frames 0..F), n_frames F + 1, the box b's scaled to a's standard deviations."""
-    handover = problem['o']
-    out = fuse(handover.batch, continuation(problem['a'], handover))
-    for j, k in enumerate(problem['b_rows']):
-        point, cov, n = problem['in_a'][k]
-        np.testing.assert_allclose(out.points[j], point, atol=1e-10)
-        np.testing.assert_allclose(out.covariance[j], cov, rtol=1e-8, atol=1e-14)
-        assert out.n_frames[j] == n == F + 1
-        ratio = np.sqrt(np.diag(cov) / np.diag(handover.batch.covariance[j]))
-        np.testing.assert_allclose(out.box_max[j] - out.points[j],
-                                   (handover.batch.box_max[j] - handover.batch.points[j]) * ratio, atol=1e-10)
-
-
-def test_fuse_keeps_b_for_a_landmark_without_a_match(problem: dict) -> None:
-    """b-id 3's track MATCH_PX + 0.5 px away from a's in one view at the handover: not continued, its row at
-    T is b's own estimate exactly (the others fused); a landmark born in b after F (id 9, not in the
-    handover) too."""
-    handover = problem['o']
-    pixels = handover.track_pixels.copy()
-    pixels[3, 1, 0] += MATCH_PX + 0.5
-    handover = frame(100, handover.batch, handover.track_ids.tolist(), pixels)
-    cont = continuation(problem['a'], handover)
-    assert 3 not in cont.ids and len(cont.ids) == 3
-    b = problem['b']
-    rng = np.random.default_rng(3)
-    born = make_batch([9], [(rng.normal(size=3), np.linalg.inv(spd(rng, 10.0)), 2)])
-    b = TrackBatch(**{c.name: np.concatenate([getattr(b, c.name), getattr(born, c.name)]) for c in BATCH_COLUMNS})
-    out = fuse(b, cont)
-    for row in (3, 4):
-        for c in BATCH_COLUMNS:
-            np.testing.assert_array_equal(getattr(out, c.name)[row], getattr(b, c.name)[row])
-    for j in range(3):
-        truth = fused_truth(problem['in_a'][problem['b_rows'][j]], problem['in_o'][problem['b_rows'][j]],
-                            problem['in_b'][problem['b_rows'][j]])
-        np.testing.assert_allclose(out.points[j], truth[0], atol=1e-10)
-        assert out.n_frames[j] == truth[2] == T + 1
-
-
-def test_fuse_keeps_b_where_an_estimate_is_unusable(problem: dict) -> None:
-    """b's row at T flagged BELOW_SURFACE (not usable) is not fused; a's side unusable (NOT_CONVERGED at F)
-    leaves its landmark unfused too (its id still continues)."""
-    b = problem['b']
-    status = b.status.copy()
-    status[0] = int(EstimateStatus.BELOW_SURFACE)
-    b = TrackBatch(**{c.name: getattr(b, c.name) for c in BATCH_COLUMNS if c.name != 'status'}, status=status)
-    a = problem['a']
-    a_status = a.batch.status.copy()
-    a_status[problem['b_rows'][1]] = int(EstimateStatus.NOT_CONVERGED)  # a's landmark that is b-id 1
-    a = frame(100, TrackBatch(**{c.name: getattr(a.batch, c.name) for c in BATCH_COLUMNS if c.name != 'status'},
-                              status=a_status), a.track_ids.tolist(), a.track_pixels)
-    cont = continuation(a, problem['o'])
-    assert len(cont.ids) == 4 and sorted(cont.base_ids.tolist()) == [0, 2, 3]
-    out = fuse(b, cont)
-    for row in (0, 1):
-        np.testing.assert_array_equal(out.points[row], b.points[row])
-        np.testing.assert_array_equal(out.covariance[row], b.covariance[row])
-    np.testing.assert_allclose(out.points[2], problem['marks'][problem['b_rows'][2]].estimate(range(T + 1))[0],
-                               atol=1e-10)
-
-
-def test_fuse_of_an_empty_continuation_is_a_copy(problem: dict) -> None:
-    """No landmark continued: a copy of b, equal and not the same arrays."""
-    cont = continuation(frame(100, TrackBatch(), [], np.zeros((0, 2, 2))), problem['o'])
-    out = fuse(problem['b'], cont)
-    assert cont.ids == {}
-    for c in BATCH_COLUMNS:
-        np.testing.assert_array_equal(getattr(out, c.name), getattr(problem['b'], c.name))
-        assert getattr(out, c.name) is not getattr(problem['b'], c.name)
+def test_refound_treats_an_unusable_estimate_as_none(problem: dict) -> None:
+    """Every b track moved 0.5 (SAME_PX + MATCH_PX) from a's in one view (all matched, beyond SAME_PX): the
+    four agree, 4. a's estimate of one landmark NOT_CONVERGED, another's covariance NaN (status OK): those
+    two are judged by their pixels, not counted, 2; a LOST estimate (benign: usable) still counts, 2. The
+    same two unusable ones with their tracks back within SAME_PX and b's estimates far away (not checked):
+    counted, 4."""
+    a, o, rng = problem['a'], problem['o'], problem['rng']
+    far = o.track_pixels.copy()
+    far[:, 0, 0] = a.track_pixels[problem['b_rows'], 0, 0] + 0.5 * (SAME_PX + MATCH_PX)
+    far[:, 0, 1] = a.track_pixels[problem['b_rows'], 0, 1]
+    o_far = with_columns(o, pixels=far)
+    assert refound(a, o_far) == 4
+    status, cov = a.batch.status.copy(), a.batch.covariance.copy()
+    status[0], cov[1, 2, 2], status[2] = NOT_CONVERGED, np.nan, LOST
+    bad_a = with_columns(a, status=status, covariance=cov)
+    assert refound(bad_a, o_far) == 2
+    points = o.batch.points.copy()
+    j0, j1 = (int(np.flatnonzero(problem['b_rows'] == k)[0]) for k in (0, 1))  # b's rows of a's 0 and 1
+    points[[j0, j1]] += 100.0  # b's estimates of the two far from a's
+    assert refound(bad_a, with_columns(o, points=points)) == 4
+    assert refound(a, with_columns(o, points=points)) == 2  # usable on both sides: they disagree
 
 
 # ---------------------------------------------------------------- IdMap
 
-def test_id_map_first_chunk_keeps_ids_later_chunks_continue_or_number_fresh() -> None:
-    """Chunk 0: ids as they are. Chunk 1: continued ids mapped to chunk 0's, the others numbered from
-    one past the largest id seen, in order of first appearance, each the same every time it recurs."""
+def test_id_map_keeps_chunk_zero_ids_and_numbers_later_chunks_fresh() -> None:
+    """Chunk 0: ids as they are. Every later chunk: each id a new one, from one past the largest seen so
+    far, in order of first appearance, the same every time it recurs within the chunk; a later chunk's id
+    equal to an earlier chunk's is still new."""
     ids = IdMap()
-    ids.start_chunk(None)
+    ids.start_chunk(fresh=False)
     assert ids(np.array([3, 0, 7])).tolist() == [3, 0, 7]
     assert ids(np.array([7, 1])).tolist() == [7, 1]
-    ids.start_chunk({5: 3, 6: 1})
-    assert ids(np.array([0, 5, 2, 6])).tolist() == [8, 3, 9, 1]
-    assert ids(np.array([2, 0, 11])).tolist() == [9, 8, 10]
-    ids.start_chunk({})
-    assert ids(np.array([0, 5])).tolist() == [11, 12]
+    ids.start_chunk(fresh=True)
+    got = ids(np.array([0, 5, 2, 5]))
+    assert got.dtype == np.int64 and got.tolist() == [8, 9, 10, 9]
+    assert ids(np.array([2, 0, 11])).tolist() == [10, 8, 11]
+    ids.start_chunk(fresh=True)
+    assert ids(np.array([0, 5])).tolist() == [12, 13]
+    assert ids(np.array([], np.int64)).tolist() == []
 
 
 # ---------------------------------------------------------------- merged_frames
@@ -342,159 +312,149 @@ def write_chunk(folder: Path, frames: list[FrameEstimates], handover: FrameEstim
     return folder
 
 
-def gauss(rng: np.random.Generator, n: int, after: tuple | None = None) -> tuple[np.ndarray, np.ndarray, int]:
-    """A random estimate (point, covariance, n); ``after``: an earlier estimate of the same chunk, this one
-    holding its information and more (as a later frame's does)."""
-    info = spd(rng, 40.0) + (0 if after is None else np.linalg.inv(after[1]))
-    return rng.normal(size=3) + np.array([0.0, 0.0, 2.0]), np.linalg.inv(info), n
+def handover_of(last: FrameEstimates, rng: np.random.Generator, stamp: int, pairs: dict[int, tuple[int, float]],
+                bare: dict[int, int], own: list[int]) -> FrameEstimates:
+    """A handover at ``stamp`` re-finding tracks of ``last`` (the previous chunk's last frame, its chunk's own
+    ids): ``pairs`` its id -> (last's id, d^2 of its estimate from last's), tracks 0.2 px away; ``bare`` its id
+    -> last's id of a track without estimate on either side, 0.1 px away; ``own`` its ids of tracks of its
+    own (with estimates), far from any of last's (at 1000 px and on)."""
+    rows = {int(i): k for k, i in enumerate(last.batch.ids)}
+    tracks = {int(i): k for k, i in enumerate(last.track_ids)}
+    ids = list(pairs) + own
+    cov = spd_cov(rng, len(ids))
+    points = [at_distance(last.batch.points[rows[a]], last.batch.covariance[rows[a]] + cov[j], d2, rng)
+              for j, (a, d2) in enumerate(pairs.values())] + [rng.normal(size=3) for _ in own]
+    pixels = ([last.track_pixels[tracks[a]] + 0.2 for a, _ in pairs.values()]
+              + [np.full((2, 2), 1000.0 + 30.0 * k) for k in range(len(own))]
+              + [last.track_pixels[tracks[a]] + 0.1 for a in bare.values()])
+    return frame(stamp, make_batch(ids, np.array(points), cov, rng), ids + list(bare), np.array(pixels))
+
+
+def chunk_frame(stamp: int, rng: np.random.Generator, ids: list[int], bare: list[int],
+                published: list[bool] | None) -> FrameEstimates:
+    """A frame of landmarks ``ids`` with estimates (random) and tracks ``bare`` without; pixels on a grid."""
+    tracks = ids + bare
+    return frame(stamp, make_batch(ids, rng.normal(size=(len(ids), 3)) + [0, 0, 2], spd_cov(rng, len(ids)), rng),
+                 tracks, grid_pixels(rng, len(tracks), 2), published)
 
 
 @pytest.fixture
-def two_chunks(tmp_path: Path) -> dict:
-    """Chunk 0: frames at 10, 20, 30 ns, landmarks 0, 2, 5 (9 a track with no estimate yet), 30 ns its
-    last. Chunk 1: handover at 30 ns, its own ids 0..4; 0 is a's 5, 3 is a's 2, 4 is a's track 9, 1 and 2
-    are new; frames at 40 and 50 ns, track 6 born at 50 ns."""
+def chunks(tmp_path: Path) -> dict:
+    """Three chunks, as run_chunk writes them, with their raw frames and the bag ids by construction.
+
+    Chunk 0: frames 10, 20, 30 ns; landmarks 0, 2, 5, track 9 without estimate (ids used: 0, 2, 5, 9).
+    Chunk 1: handover at 30 ns re-finding a's 5 (its 0) and 2 (its 3) with agreeing estimates and a's track 9
+    (its track 4, no estimates, 0.1 px); its 5 at a's 0 by pixels but 10 sigma away (not re-found); 1, 2 its
+    own: re-found 3. Frames 40 (landmarks 3, 0, 1, 5, track 4) and 50 (3, 0, 1, 5, 4, 2, track 6): first
+    appearances 3, 0, 1, 5, 4, 2, 6 -> bag ids 10..16.
+    Chunk 2: handover at 50 ns re-finding chunk 1's 1 (its 0) and 5 (its 1) with agreeing estimates and 1's
+    track 6 (its 7); its 8 at 1's 3 by pixels, 10 sigma away: re-found 3. Frame 60 (landmarks 1, 0, 9,
+    track 7) -> bag ids 17..20 (its 0 and 1 not chunk 1's 11 and 12).
+    Published masks are each frame's own, some rows published that a pipeline would not (a landmark seen
+    1 frame, a NOT_CONVERGED one), None (every row) for two frames."""
     rng = np.random.default_rng(11)
-    px = grid_pixels(rng, 8, 2)
-    c0, c1 = [], []
-    a_est = {}
-    for stamp in (10, 20, 30):
-        a_est = {i: gauss(rng, stamp // 10 + 2) for i in (0, 2, 5)}
-        c0.append(frame(stamp, make_batch([0, 2, 5], [a_est[i] for i in (0, 2, 5)]), [0, 2, 5, 9], px[[0, 1, 2, 3]],
-                        published=np.array([True, False, True])))
-    o_est = {i: gauss(rng, 2) for i in range(4)}
-    for b_id, a_id in ((0, 5), (3, 2)):  # continued: b's estimate at F is of a's point (they agree)
-        o_est[b_id] = (a_est[a_id][0] + 0.01, o_est[b_id][1], o_est[b_id][2])
-    handover = frame(30, make_batch([0, 1, 2, 3], [o_est[i] for i in range(4)]), [0, 1, 2, 3, 4],
-                     np.stack([px[2] + 0.2, px[4], px[5], px[1] - 0.3, px[3] + 0.1]))
-    b_est = []
-    for stamp, n in ((40, 3), (50, 4)):
-        est = {i: gauss(rng, n, o_est.get(i)) for i in range(5)}
-        est[4] = (est[4][0], est[4][1], 1)  # a landmark of a's track 9: young in b too
-        est[1] = (est[1][0], est[1][1], 1)  # a new landmark: too young to publish
-        tracks = [0, 1, 2, 3, 4] + ([6] if stamp == 50 else [])
-        c1.append(frame(stamp, make_batch([0, 1, 2, 3, 4], [est[i] for i in range(5)]), tracks,
-                        px[:len(tracks)] + 5.0))
-        b_est.append(est)
-    folders = [write_chunk(tmp_path / '0', c0), write_chunk(tmp_path / '1', c1, handover)]
-    return dict(folders=folders, a_last=a_est, o=o_est, b=b_est, c0=c0, c1=c1, handover=handover, px=px)
+    c0 = [chunk_frame(10, rng, [0, 2, 5], [9], None), chunk_frame(20, rng, [0, 2, 5], [9], [True, False, True]),
+          chunk_frame(30, rng, [0, 2, 5], [9], [False, True, True])]
+    h1 = handover_of(c0[-1], rng, 30, pairs={0: (5, 0.25), 3: (2, 1.0), 5: (0, 100.0)}, bare={4: 9}, own=[1, 2])
+    c1 = [chunk_frame(40, rng, [3, 0, 1, 5], [4], [True, False, True, True]),
+          chunk_frame(50, rng, [3, 0, 1, 5, 4, 2], [6], None)]
+    f40 = c1[0].batch
+    f40.n_frames[2], f40.status[3] = 1, NOT_CONVERGED  # published anyway: the chunk's own mask
+    h2 = handover_of(c1[-1], rng, 50, pairs={0: (1, 0.5), 1: (5, 2.0), 8: (3, 100.0)}, bare={7: 6}, own=[])
+    c2 = [chunk_frame(60, rng, [1, 0, 9], [7], [True, True, False])]
+    folders = [write_chunk(tmp_path / '0', c0), write_chunk(tmp_path / '1', c1, h1),
+               write_chunk(tmp_path / '2', c2, h2)]
+    bag_ids = [{i: i for i in (0, 2, 5, 9)}, dict(zip([3, 0, 1, 5, 4, 2, 6], range(10, 17))),
+               dict(zip([1, 0, 9, 7], range(17, 21)))]
+    return dict(folders=folders, raw=[c0, c1, c2], handovers=[None, h1, h2], bag_ids=bag_ids, tmp=tmp_path)
 
 
-def merge(folders: list[Path], min_frames: int = 3) -> tuple[list[FrameEstimates], MergeStats]:
+def merge(folders: list[Path]) -> tuple[list[FrameEstimates], MergeStats]:
     stats = MergeStats()
-    return list(merged_frames(folders, min_frames=min_frames, stats=stats)), stats
+    return list(merged_frames(folders, stats=stats)), stats
 
 
-def test_merged_frames_ids_across_a_boundary(two_chunks: dict) -> None:
-    """Chunk 0's ids as written; chunk 1's continued landmarks take chunk 0's ids (0 -> 5, 3 -> 2, 4 -> 9);
-    its new ones fresh ids never used before in the bag (10, 11, then 12 for track 6), in batch and track
-    ids alike; frames in order with their stamps."""
-    out, stats = merge(two_chunks['folders'])
-    assert [e.stamp_ns for e in out] == [10, 20, 30, 40, 50]
+@pytest.mark.parametrize('n', [2, 3])
+def test_merged_frames_keeps_chunk_zero_ids_and_gives_later_chunks_fresh_ones(chunks: dict, n: int) -> None:
+    """Frames in order with their stamps. Chunk 0's batch and track ids exactly as written; chunk k's each
+    mapped by the fixture's bag ids (first come, first numbered from one past every id used before in the
+    bag), batch ids and track ids alike, the same in every frame of the chunk; no id of a later chunk was
+    used by an earlier one."""
+    out, _ = merge(chunks['folders'][:n])
+    raw = [(k, e) for k in range(n) for e in chunks['raw'][k]]
+    assert [e.stamp_ns for e in out] == [e.stamp_ns for _, e in raw] == [10, 20, 30, 40, 50, 60][:len(raw)]
+    for (k, want), got in zip(raw, out):
+        m = chunks['bag_ids'][k]
+        assert got.batch.ids.tolist() == [m[i] for i in want.batch.ids.tolist()]
+        assert got.track_ids.tolist() == [m[i] for i in want.track_ids.tolist()]
+        assert got.batch.ids.dtype == got.track_ids.dtype == np.int64
+    used: set[int] = set()
+    for k in range(n):
+        ids = {int(i) for (c, _), e in zip(raw, out) if c == k for i in e.track_ids}
+        assert not ids & used
+        used |= ids
     for e in out[:3]:
         assert e.batch.ids.tolist() == [0, 2, 5] and e.track_ids.tolist() == [0, 2, 5, 9]
-    used_before = {0, 2, 5, 9}
-    assert out[3].batch.ids.tolist() == [5, 10, 11, 2, 9]
-    assert out[3].track_ids.tolist() == [5, 10, 11, 2, 9]
-    assert out[4].track_ids.tolist() == [5, 10, 11, 2, 9, 12]
-    fresh = {10, 11, 12}
-    assert not fresh & used_before
-    assert stats.continued == [3] and stats.unmatched_boundaries == 0
 
 
-def test_merged_frames_fuses_continued_landmarks_and_publishes_as_the_pipeline(two_chunks: dict) -> None:
-    """Chunk 1's rows of continued landmarks with both chunks' estimates: the information formula
-    (a at 30 ns, b's handover, b at the frame); a's track 9 had no estimate, so b's own. Published rows
-    are those usable with n_frames >= min_frames (3) after fusion: the new landmark 1 (1 frame) and 4
-    (1 frame, not fused) are not; chunk 0's published masks are kept. MergeStats counts frames and
-    published estimates."""
-    out, stats = merge(two_chunks['folders'], min_frames=3)
-    a, o = two_chunks['a_last'], two_chunks['o']
-    for e, b in zip(out[3:], two_chunks['b']):
-        for row, (bid, aid) in enumerate([(0, 5), (3, 2)]):
-            truth = fused_truth(a[aid], o[bid], b[bid])
-            r = [0, 1, 2, 3, 4].index(bid)
-            np.testing.assert_allclose(e.batch.points[r], truth[0], atol=1e-10)
-            np.testing.assert_allclose(e.batch.covariance[r], truth[1], rtol=1e-8, atol=1e-14)
-            assert e.batch.n_frames[r] == truth[2]
-        for r in (1, 2, 4):  # not continued with an estimate: b's own
-            np.testing.assert_array_equal(e.batch.points[r], b[r][0])
-            assert e.batch.n_frames[r] == b[r][2]
-        assert e.published.tolist() == [True, False, True, True, False]
-    for e in out[:3]:
-        assert e.published.tolist() == [True, False, True]
-    assert stats.frames == 5
-    assert stats.estimates == sum(int(m.sum()) for m in (e.published for e in out)) == 3 * 2 + sum(
-        len(e) for e in out[3:])
+def test_merged_frames_estimates_are_the_chunks_own(chunks: dict) -> None:
+    """Every merged frame's batch columns but ids byte for byte the chunk's own (points, boxes, covariance,
+    n_frames, status; dtypes too), its published mask the chunk's (None stays None, rows a pipeline would
+    not publish stay published) and so its published rows; pixels, stamps and the other fields unchanged."""
+    out, _ = merge(chunks['folders'])
+    raw = [e for c in chunks['raw'] for e in c]
+    assert len(out) == len(raw) == 6
+    for want, got in zip(raw, out):
+        for c in BATCH_COLUMNS:
+            if c.name == 'ids':
+                continue
+            w, g = getattr(want.batch, c.name), getattr(got.batch, c.name)
+            assert g.dtype == w.dtype and g.shape == w.shape and g.tobytes() == w.tobytes(), c.name
+        if want.published is None:
+            assert got.published is None
+        else:
+            assert got.published.dtype == bool and got.published.tolist() == want.published.tolist()
+        assert len(got) == len(want)
+        assert got.points.tobytes() == want.points.tobytes() and got.box_max.tobytes() == want.box_max.tobytes()
+        assert got.track_pixels.tobytes() == want.track_pixels.tobytes()
+        for f in fields(FrameEstimates):
+            if f.name not in ('batch', 'published', 'track_ids', 'track_pixels'):
+                assert getattr(got, f.name) == getattr(want, f.name), f.name
 
 
-def test_merged_frames_counts_the_landmarks_started_per_boundary(two_chunks: dict) -> None:
-    """MergeStats.started (its docstring: the landmarks continued "and not" per boundary): chunk 1 starts 3
-    landmarks of its own (new ids 10, 11, 12), next to the 3 it continues."""
-    out, stats = merge(two_chunks['folders'])
-    new = {int(i) for e in out[3:] for i in e.track_ids} - {int(i) for e in out[:3] for i in e.track_ids}
-    assert new == {10, 11, 12}
-    assert stats.started == [len(new)]
+@pytest.mark.parametrize('n,frames,estimates,refound_,started', [
+    (1, 3, 3 + 2 + 2, [], []),
+    (2, 5, 3 + 2 + 2 + 3 + 6, [3], [7]),
+    (3, 6, 3 + 2 + 2 + 3 + 6 + 2, [3, 3], [7, 4]),
+])
+def test_merged_frames_stats(chunks: dict, n: int, frames: int, estimates: int, refound_: list[int],
+                             started: list[int]) -> None:
+    """MergeStats over one, two and three chunks: frames written, estimates published (the chunks' own
+    masks: None every row), per boundary the landmarks re-found (the fixture's 3 and 3: agreeing estimates
+    and the pair without estimates counted, the 10-sigma pairs not) and the new ids started (chunk 1's 7,
+    chunk 2's 4); no unmatched boundary."""
+    out, stats = merge(chunks['folders'][:n])
+    assert (stats.frames, stats.estimates) == (frames, estimates) == (len(out), sum(len(e) for e in out))
+    assert stats.refound == refound_ and stats.started == started and stats.unmatched_boundaries == 0
+    for k in range(1, n):  # the count is refound's, of the previous chunk's last frame as merged
+        last = [e for e in out if e.stamp_ns == chunks['raw'][k - 1][-1].stamp_ns][0]
+        assert refound(last, chunks['handovers'][k]) == refound_[k - 1]
 
 
-def test_merged_frames_a_boundary_without_the_same_frame_continues_nothing(two_chunks: dict, tmp_path: Path) -> None:
-    """Chunk 1's handover stamped 29 ns (chunk 0 ended at 30 ns), and a chunk without a handover at all:
-    each an unmatched boundary; nothing continued, every landmark of the chunk a fresh id, its estimates b's
-    own."""
-    h = two_chunks['handover']
-    moved = frame(29, h.batch, h.track_ids.tolist(), h.track_pixels)
-    folders = [write_chunk(tmp_path / 'x0', two_chunks['c0']), write_chunk(tmp_path / 'x1', two_chunks['c1'], moved),
-               write_chunk(tmp_path / 'x2', [frame(60, make_batch([0], [gauss(np.random.default_rng(1), 5)]), [0],
-                                                   np.zeros((1, 2, 2)))])]
+def test_merged_frames_a_boundary_without_the_same_frame_refinds_nothing(chunks: dict) -> None:
+    """Chunk 1's handover stamped 29 ns (chunk 0 ended at 30 ns; otherwise the fixture's, which re-finds 3)
+    and chunk 2 without a handover at all: two unmatched boundaries, re-found 0 at each; the ids and
+    estimates exactly as with matched boundaries (fresh ids 10..20, the chunks' own rows)."""
+    tmp, raw = chunks['tmp'], chunks['raw']
+    h1 = chunks['handovers'][1]
+    moved = frame(29, h1.batch, h1.track_ids.tolist(), h1.track_pixels)
+    assert refound(raw[0][-1], moved) == 3  # only the stamp keeps it from counting
+    folders = [write_chunk(tmp / 'x0', raw[0]), write_chunk(tmp / 'x1', raw[1], moved), write_chunk(tmp / 'x2', raw[2])]
     out, stats = merge(folders)
-    assert stats.unmatched_boundaries == 2 and stats.continued == [0, 0]
-    assert out[3].track_ids.tolist() == [10, 11, 12, 13, 14]
-    assert out[4].track_ids.tolist() == [10, 11, 12, 13, 14, 15]
-    assert out[5].track_ids.tolist() == [16]
-    for e, b in zip(out[3:5], two_chunks['b']):
-        np.testing.assert_array_equal(e.batch.points, np.array([b[i][0] for i in range(5)]))
-
-
-def test_merged_frames_continue_over_three_chunks(two_chunks: dict, tmp_path: Path) -> None:
-    """A third chunk whose handover is chunk 1's last frame (50 ns): its landmark matching chunk 1's new
-    landmark 11 keeps 11, the one matching chunk 1's continued landmark (bag id 5) keeps 5, fused with the
-    merged (already fused) estimate of chunk 1; its new landmark gets 13, past every id so far."""
-    rng = np.random.default_rng(5)
-    c1_last = two_chunks['c1'][-1]
-    px1 = c1_last.track_pixels  # chunk 1's tracks at 50 ns: ids 0..4, 6 (bag 5, 10, 11, 2, 9, 12)
-    o2 = {0: gauss(rng, 2), 1: gauss(rng, 2)}
-    before, _ = merge(two_chunks['folders'])  # chunk 1 as merged: the third chunk's estimates agree with it
-    ids_50 = before[4].batch.ids.tolist()
-    for b_id, bag_id in ((0, 11), (1, 5)):
-        o2[b_id] = (before[4].batch.points[ids_50.index(bag_id)] + 0.01, o2[b_id][1], o2[b_id][2])
-    handover = frame(50, make_batch([0, 1], [o2[0], o2[1]]), [0, 1, 7], np.stack([px1[2], px1[0], px1[0] + 50]))
-    b2 = {0: gauss(rng, 4, o2[0]), 1: gauss(rng, 4, o2[1]), 7: gauss(rng, 1)}
-    c2 = [frame(60, make_batch([0, 1, 7], [b2[0], b2[1], b2[7]]), [0, 1, 7], np.zeros((3, 2, 2)))]
-    folders = two_chunks['folders'] + [write_chunk(tmp_path / '2', c2, handover)]
-    out, stats = merge(folders)
-    merged_50 = out[4]
-    assert out[5].track_ids.tolist() == [11, 5, 13] and out[5].batch.ids.tolist() == [11, 5, 13]
-    assert stats.continued == [3, 2]
-    row5 = merged_50.batch.ids.tolist().index(5)
-    a_side = (merged_50.batch.points[row5], merged_50.batch.covariance[row5], int(merged_50.batch.n_frames[row5]))
-    truth = fused_truth(a_side, o2[1], b2[1])
-    np.testing.assert_allclose(out[5].batch.points[1], truth[0], atol=1e-10)
-    assert out[5].batch.n_frames[1] == truth[2]
-
-
-def test_continuation_needs_the_estimates_to_agree(problem: dict) -> None:
-    """Tracks within MATCH_PX whose estimates are of different points (b's handover point of one landmark
-    moved by 10 standard deviations along its first axis) are not continued; the others are. Without an
-    estimate on one side, a track continues only within SAME_PX."""
-    handover = problem['o']
-    batch = TrackBatch(**{c.name: getattr(handover.batch, c.name).copy() for c in BATCH_COLUMNS})
-    batch.points[2, 0] += 10.0 * np.sqrt(batch.covariance[2, 0, 0] + problem['a'].batch.covariance[0, 0, 0])
-    moved = frame(100, batch, handover.track_ids.tolist(), handover.track_pixels)
-    cont = continuation(problem['a'], moved)
-    assert 2 not in cont.ids and len(cont.ids) == 3 and 2 not in cont.base_ids.tolist()
-    # no estimates at all: the same tracks continue only where their pixels agree to SAME_PX
-    pixels = handover.track_pixels.copy()
-    pixels[0, 0, 0] += 0.5 * (SAME_PX + MATCH_PX)  # within MATCH_PX, beyond SAME_PX
-    bare = frame(100, TrackBatch(), handover.track_ids.tolist(), pixels)
-    cont = continuation(problem['a'], bare)
-    assert set(cont.ids) == {1, 2, 3} and len(cont.base_ids) == 0
+    assert stats.unmatched_boundaries == 2 and stats.refound == [0, 0] and stats.started == [7, 4]
+    want, _ = merge(chunks['folders'])
+    for w, g in zip(want, out):
+        assert g.track_ids.tolist() == w.track_ids.tolist()
+        for c in BATCH_COLUMNS:
+            assert getattr(g.batch, c.name).tobytes() == getattr(w.batch, c.name).tobytes()
+    assert sorted({int(i) for e in out[3:] for i in e.track_ids}) == list(range(10, 21))

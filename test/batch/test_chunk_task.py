@@ -1,5 +1,5 @@
-"""``batch.chunk_task.run_chunk`` with the replay loop replaced by a scripted one (no Ray, no images), and
-what ``chunk_merge`` makes of the files it writes.
+"""``batch.chunk_task.run_chunk`` with the replay loop replaced by a scripted one (no Ray, no images), its
+files or its sink, and what ``chunk_merge`` makes of the files it writes.
 
 Truth: a scripted stream of frames (stamps, measured or not, skipped or not, estimates) whose split into
 the chunk's published frames and its handover is known by construction.
@@ -17,7 +17,7 @@ from wavy_triangulation.batch import chunk_task
 from wavy_triangulation.batch.chunk_merge import MergeStats, chunk_frames, merged_frames, read_handover
 from wavy_triangulation.batch.chunk_task import HANDOVER_FILE, run_chunk, run_chunk_safely
 from wavy_triangulation.batch.plan import ChunkSpan
-from wavy_triangulation.estimation.track_accumulator import TrackBatch
+from wavy_triangulation.estimation.track_accumulator import BATCH_COLUMNS, TrackBatch
 from wavy_triangulation.estimation.track_estimate import EstimateStatus
 from wavy_triangulation.pipeline import FrameEstimates
 
@@ -116,19 +116,52 @@ def test_run_chunk_safely_turns_an_exception_into_one_line(scripted, monkeypatch
     assert (result.index, result.failure, result.frames) == (2, 'RuntimeError: boom', 0)
 
 
-def test_a_boundary_frame_without_measurement_still_continues_the_landmarks(scripted, tmp_path: Path) -> None:
+def test_run_chunk_gives_its_published_frames_to_the_sink(scripted, monkeypatch: pytest.MonkeyPatch,
+                                                          tmp_path: Path) -> None:
+    """Chunk 1 of the first test (processed from 15 ns, published from 30, a skipped frame at 40) with a
+    sink and no folder: the sink receives exactly the frames the same run pickles into frames.pkl (stamps,
+    rows, pixels, flags), in order; the result is the same; nothing is written (no frames.pkl, no handover,
+    though the overlap has one: the working directory stays empty)."""
+    scripted([landmarks(10), landmarks(20), landmarks(25), landmarks(30, problems=['frame at 1 s: frame dropped']),
+              landmarks(40, skipped=True, problems=['frame at 2 s: frame dropped']), landmarks(50, n=4)])
+    span = ChunkSpan(1, 2, 15, 30, None)
+    want, _ = run(span, tmp_path / 'c1')
+    pickled = list(chunk_frames(tmp_path / 'c1'))
+    assert [e.stamp_ns for e in pickled] == [30, 50]
+    here = tmp_path / 'cwd'
+    here.mkdir()
+    monkeypatch.chdir(here)
+    got: list[FrameEstimates] = []
+    done: list[int] = []
+    result = run_chunk(Path('bag'), Path('params.yaml'), None, span, None, done.append, sink=got.append)
+    assert list(here.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == ['c1', 'cwd']
+    assert [e.stamp_ns for e in got] == [e.stamp_ns for e in pickled]
+    for g, w in zip(got, pickled):
+        for c in BATCH_COLUMNS:
+            np.testing.assert_array_equal(getattr(g.batch, c.name), getattr(w.batch, c.name))
+        np.testing.assert_array_equal(g.track_ids, w.track_ids)
+        np.testing.assert_array_equal(g.track_pixels, w.track_pixels)
+        assert (g.published, g.measured, g.skipped, g.problems) == (w.published, w.measured, w.skipped, w.problems)
+    assert (result.frames, result.published_frames, result.measured, result.estimates, result.problems, result.error) \
+        == (want.frames, want.published_frames, want.measured, want.estimates, want.problems, want.error)
+    assert sum(done) == 3
+
+
+def test_a_boundary_frame_without_measurement_is_still_the_handover(scripted, tmp_path: Path) -> None:
     """The boundary frame (29 ns, the last before chunk 1's publish time 30) brought no measurement (a view
     rejected by the frame check: ``measured`` False, the estimates as they were at 20 ns). Both chunks see
-    it alike. Chunk 0 writes it as its last frame; chunk 1's handover must be a frame chunk 0 ended on, so
-    the merge can continue the three landmarks (same tracks, same pixels): no unmatched boundary, 3
-    continued, their ids kept."""
+    it alike. Chunk 0 writes it as its last frame; chunk 1's handover must be that frame, so the merge finds
+    the boundary matched and re-finds the three landmarks (same tracks, same pixels, same estimates): no
+    unmatched boundary, 3 re-found; chunk 1's landmarks under new ids 3, 4, 5 (chunk 0 used 0..2)."""
     frames = [landmarks(10, n=1), landmarks(20, n=2), landmarks(29, n=2, measured=False), landmarks(40, n=3)]
     scripted(frames)
     run(ChunkSpan(0, 2, None, None, 29), tmp_path / '0')
     run(ChunkSpan(1, 2, 15, 30, None), tmp_path / '1')
     stats = MergeStats()
-    out = list(merged_frames([tmp_path / '0', tmp_path / '1'], min_frames=1, stats=stats))
+    out = list(merged_frames([tmp_path / '0', tmp_path / '1'], stats=stats))
     assert [e.stamp_ns for e in out] == [10, 20, 29, 40]
-    assert (stats.unmatched_boundaries, stats.continued) == (0, [3]), \
+    assert read_handover(tmp_path / '1').stamp_ns == 29
+    assert (stats.unmatched_boundaries, stats.refound, stats.started) == (0, [3], [3]), \
         f'handover at {read_handover(tmp_path / "1").stamp_ns} ns, chunk 0 ended at {out[2].stamp_ns} ns'
-    assert out[3].track_ids.tolist() == [0, 1, 2]
+    assert [e.track_ids.tolist() for e in out] == [[0, 1, 2]] * 3 + [[3, 4, 5]]
+    assert out[3].batch.ids.tolist() == [3, 4, 5]

@@ -110,27 +110,26 @@ def test_a_failing_bag_is_listed_with_its_reason_and_the_others_go_on(tmp_path, 
     assert [o.status for o in again.outcomes] == [FAILED, SKIPPED]
 
 
-def test_a_chunked_bag_continues_its_landmarks_and_is_as_accurate(tmp_path, replayed) -> None:
+def test_a_chunked_bag_has_every_frame_honest_boxes_and_new_ids_after_the_boundary(tmp_path, replayed) -> None:
     out = tmp_path / 'fleet'
     result, _ = _batch([REPO / 'bags' / 'pool'], out, chunk_s=0.4, overlap_s=0.2)
     (outcome,) = result.outcomes
     assert outcome.status == DONE and outcome.chunks == 2 and outcome.frames == 30
-    assert outcome.continued and outcome.continued[0] >= 20
+    assert outcome.refound and outcome.refound[0] >= 20  # the second chunk found the first's landmarks again
     chunked, whole = read_output_bag(out / 'pool' / 'bag'), read_output_bag(replayed['pool'])
     assert np.array_equal(chunked.stamps_ns, whole.stamps_ns)
+    boundary = int(np.searchsorted(chunked.stamps_ns, chunked.stamps_ns[0] + 400_000_000))
+    for k in range(boundary):  # the first chunk is the unchunked replay, frame for frame
+        assert np.array_equal(chunked.clouds[k], whole.clouds[k])
+    before = {int(i) for c in chunked.clouds[:boundary] for i in c['id']}
+    after = {int(i) for c in chunked.clouds[boundary:] for i in c['id']}
+    assert after and not before & after  # the second chunk's landmarks have ids of their own
     truth = REPO / 'bags' / 'pool' / 'ground_truth.json'
-    last = int(whole.stamps_ns[-1])
-    errors = {}
-    for name, frames in (('chunked', chunked), ('whole', whole)):
-        table = error_table(frames, true_points(frames, truth))
-        at_end = table.stamps_ns == last
-        errors[name] = float(np.median(table.relative[at_end]))
-        assert table.inside[at_end].mean() >= 0.8  # the boxes hold at the end, fused or not
-    assert errors['chunked'] <= 1.25 * errors['whole'], errors
-    # ids: every id of chunk 0's part stays that landmark's; none is reused for another
-    ids_first = {int(i) for c in chunked.clouds[:12] for i in c['id']}
-    ids_last = {int(i) for c in chunked.clouds[-1:] for i in c['id']}
-    assert len(ids_first & ids_last) >= 20
+    table = error_table(chunked, true_points(chunked, truth))
+    for stamp in chunked.stamps_ns[boundary:]:
+        at = table.stamps_ns == stamp
+        if at.sum() >= 20:
+            assert table.inside[at].mean() >= 0.8, stamp  # the boxes hold at every frame after the boundary
 
 
 def test_bad_outputs_and_inputs_are_refused_in_one_line(tmp_path) -> None:

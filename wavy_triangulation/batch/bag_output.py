@@ -144,12 +144,12 @@ def _write(job: BagJob, outcome: BagOutcome, *, params: Path, node: str | None, 
     stats = MergeStats()
     writer = _writer(job, params, output)
     with writer as out:
-        for n, est in enumerate(merged_frames(folders, min_frames=settings.pipeline.min_frames, stats=stats)):
+        for n, est in enumerate(merged_frames(folders, stats=stats)):
             write_frame(out, est, encoder, cameras)
             if n % FLUSH_EVERY == FLUSH_EVERY - 1:
                 out.flush()
         if broken:
             out.incomplete()
     outcome.published_frames, outcome.estimates = stats.frames, stats.estimates
-    outcome.continued = list(stats.continued or [])
+    outcome.refound = list(stats.refound or [])
     outcome.output = str(writer.location)

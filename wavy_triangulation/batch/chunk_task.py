@@ -4,8 +4,8 @@ The chunk's frames go through the same loop and pipeline as ``replay`` (``replay
 published by this chunk (stamped from its ``publish_ns``) is appended to ``frames.pkl`` as its
 ``FrameEstimates``, pickled (``chunk_merge`` encodes them once, for the whole bag, as ``replay`` does); the
 last frame before ``publish_ns`` (the previous chunk's last, seen here at the end of the overlap) is kept as
-the **handover** in ``handover.pkl``: the landmarks' estimates there are what ``chunk_merge`` subtracts when
-it continues a landmark of the previous chunk.
+the **handover** in ``handover.pkl``: ``chunk_merge`` counts there the previous chunk's landmarks this one
+found again. A bag of one chunk gives its frames to a ``sink`` instead (its output bag, no files).
 
 A bag that breaks off ends the chunk there (said in ``ChunkResult.error``); any other failure is the task's
 exception, which the runner turns into the bag's one-line reason.
@@ -94,6 +94,7 @@ def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder
     for line in seen.problems:
         _count(result, line)
     if handover is not None and folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
         with (folder / HANDOVER_FILE).open('wb') as fh:
             pickle.dump(handover, fh, protocol=pickle.HIGHEST_PROTOCOL)
     progress(pending)

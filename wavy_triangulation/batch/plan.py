@@ -11,8 +11,7 @@ chunk's CRC), so a re-run skips a finished bag without reading it whole.
 
 **Chunks** (``chunk_s`` > 0 and a bag longer than ``1.5 chunk_s``): ``[t0 + k c, t0 + (k + 1) c)``, each
 processed from ``overlap_s`` before its start (its tracks and landmarks are established over the overlap;
-nothing of it is published) and published from its start; ``chunk_merge`` continues the landmarks across
-the boundaries.
+nothing of it is published) and published from its start; ``chunk_merge`` joins them.
 """
 from __future__ import annotations
 

@@ -34,9 +34,10 @@ from .summary import DONE, FAILED, SKIPPED, BagOutcome, load_state, save_state, 
 
 SCRATCH = '.chunks'  # OUT/.chunks/: the chunks' files until their bag is written
 POLL_S = 0.25
-# a Ray worker imports numpy before this package: BLAS single-threaded from the process's start, as in
-# ``replay`` (wavy_triangulation/__init__.py), so a bag replays to the same bytes in a task
-_TASK_ENV = {'env_vars': {'OPENBLAS_NUM_THREADS': os.environ.get('OPENBLAS_NUM_THREADS', '1')}}
+# A Ray worker imports numpy before this package can set OPENBLAS_NUM_THREADS, but Ray starts the
+# workers of 1-CPU tasks with OMP_NUM_THREADS=1, which OpenBLAS reads too: BLAS is single-threaded as in
+# ``replay`` (wavy_triangulation/__init__.py), so a bag replays to the same bytes in a task (tested). A
+# runtime_env setting it would start a pool of workers of its own, one at a time (seconds lost per batch).
 
 
 @dataclass(frozen=True)
@@ -92,21 +93,21 @@ class _Progress:
         return self.done
 
 
-@ray.remote(num_cpus=1, max_retries=0, runtime_env=_TASK_ENV)
+@ray.remote(num_cpus=1, max_retries=0)
 def _chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder: Path,
            progress: 'ray.actor.ActorHandle') -> ChunkResult:
     return run_chunk_safely(bag, params, node, span, folder,
                             lambda n: progress.add.remote(n) if n else None)  # type: ignore[attr-defined]
 
 
-@ray.remote(num_cpus=1, max_retries=0, runtime_env=_TASK_ENV)
+@ray.remote(num_cpus=1, max_retries=0)
 def _whole(job: BagJob, params: Path, node: str | None, output: Path,
            progress: 'ray.actor.ActorHandle') -> BagOutcome:
     return write_whole(job, params=params, node=node, output=output,
                        progress=lambda n: progress.add.remote(n) if n else None)  # type: ignore[attr-defined]
 
 
-@ray.remote(num_cpus=1, max_retries=0, runtime_env=_TASK_ENV)
+@ray.remote(num_cpus=1, max_retries=0)
 def _merge(job: BagJob, params: Path, node: str | None, output: Path, scratch: Path,
            *results: ChunkResult) -> BagOutcome:
     return write_bag(job, list(results), params=params, node=node, output=output, scratch=scratch)

@@ -18,7 +18,7 @@ DONE, FAILED, SKIPPED = 'done', 'failed', 'skipped'
 class BagOutcome:
     """One bag of the batch: ``status`` (done, failed, skipped: done by an earlier run with the same
     content key), frames replayed and estimates published, the tasks' seconds, chunks and the landmarks
-    continued at each chunk boundary, problems (kind -> count, first line), ``reason`` when failed (one
+    re-found at each chunk boundary (under new ids), problems (kind -> count, first line), ``reason`` when failed (one
     line), ``output`` the output bag."""
 
     name: str
@@ -30,7 +30,7 @@ class BagOutcome:
     estimates: int = 0
     seconds: float = 0.0
     chunks: int = 1
-    continued: list[int] = field(default_factory=list)
+    refound: list[int] = field(default_factory=list)
     problems: dict[str, list] = field(default_factory=dict)
     reason: str | None = None
     output: str | None = None
@@ -75,8 +75,9 @@ def bag_report(outcome: BagOutcome) -> str:
              f'- estimates published: {outcome.estimates} ({outcome.points_per_frame:.1f} points per frame)',
              f'- task time: {outcome.seconds:.1f} s ({outcome.throughput:.1f} pairs/s)',
              f'- chunks: {outcome.chunks}']
-    if outcome.continued:
-        lines.append('- landmarks continued at each chunk boundary: ' + ', '.join(map(str, outcome.continued)))
+    if outcome.refound:
+        lines.append('- landmarks of a chunk re-found by the next, under new ids, at each boundary: '
+                     + ', '.join(map(str, outcome.refound)))
     lines += ['', '## Problems', '']
     if not outcome.problems:
         lines.append('none')

@@ -7,8 +7,8 @@ throughput, problems), also printed.
 
 A bag longer than 1.5 x --chunk-s is split into time chunks, replayed in parallel: each later chunk is
 replayed from --overlap-s before its start (its tracks and landmarks settle there; nothing of the overlap
-is published), and its landmarks that continue one of the previous chunk's (the same feature tracked, at
-the boundary frame) keep that landmark's id and join its estimate, each frame counted once.
+is published); its landmarks get new ids (each report says how many of the previous chunk's it found
+again). Use --chunk-s 0 to keep every landmark's id over the whole bag.
 
 A bag done by an earlier run with the same content (its files' sizes, beginnings and ends) and the same
 parameters is skipped. A bag that fails is listed with its one-line reason; the others go on (exit 2
