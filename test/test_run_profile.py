@@ -15,18 +15,27 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def test_thread_cpu_sees_a_busy_thread_by_its_name() -> None:
+    """A thread that spins is seen under its name with CPU time growing, up to what it spent itself
+    (``time.thread_time`` in the thread: the independent clock); polled, as a loaded machine may give
+    it the CPU late."""
+    done, spent = threading.Event(), []
+
     def spin() -> None:
         t = time.thread_time()
-        while time.thread_time() - t < 0.3:
+        while not done.is_set():
             pass
+        spent.append(time.thread_time() - t)
 
     before = thread_cpu_s().get('spinner', 0.0)
     worker = threading.Thread(target=spin, name='spinner')
     worker.start()
-    time.sleep(0.2)
-    during = thread_cpu_s().get('spinner', 0.0)
+    deadline, during = time.monotonic() + 20.0, 0.0
+    while during < 0.05 and time.monotonic() < deadline:
+        time.sleep(0.05)
+        during = thread_cpu_s().get('spinner', 0.0)
+    done.set()
     worker.join()
-    assert before == 0.0 and during >= 0.05
+    assert before == 0.0 and 0.05 <= during <= spent[0] + 0.01
 
 
 def test_profile_table_orders_and_averages_the_stages() -> None:
