@@ -167,3 +167,27 @@ def test_calibrate_checks_the_port_before_reading_the_bag(tmp_path: Path, args: 
                   '--output', tmp_path / 'rig.yaml', *args)
     _one_error_line(result, 'calibrate', said)
     assert not (tmp_path / 'rig.yaml').exists()
+
+
+def test_ctrl_c_inside_a_c_extension_import_is_a_stop(monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    """A Ctrl-C while a command imports a C extension lazily (rclpy's pybind11 module in `run`) reaches
+    main as an ImportError caused by the KeyboardInterrupt: one stop line and 130, as any Ctrl-C; an
+    ImportError of another cause stays a bug (raised)."""
+    from wavy_triangulation.commands import describe_rig
+
+    def interrupted_import(args):  # what rpyutils.import_c_library raises then
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError('initialization failed') from exc
+
+    monkeypatch.setattr(describe_rig, 'run', interrupted_import)
+    assert main(['describe-rig', 'bags/pool', '--params', 'config/pool_rig.yaml']) == 130
+    assert capsys.readouterr().err.strip() == 'wavy-triangulation describe-rig: stopped by SIGINT'
+
+    def broken_import(args):
+        raise ImportError('a real one')
+
+    monkeypatch.setattr(describe_rig, 'run', broken_import)
+    with pytest.raises(ImportError, match='a real one'):
+        main(['describe-rig', 'bags/pool', '--params', 'config/pool_rig.yaml'])

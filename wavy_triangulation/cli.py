@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 
 from . import __version__
 from .errors import WavyError
-from .stop import GracefulStop, Terminated, exit_code, raise_on_sigterm, signal_name
+from .stop import GracefulStop, Terminated, caused_by_interrupt, exit_code, raise_on_sigterm, signal_name
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -125,6 +125,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         signum = exc.signum if isinstance(exc, Terminated) else signal.SIGINT
         _stderr(f'wavy-triangulation{" " + command if command else ""}: stopped by {signal_name(signum)}')
         return exit_code(signum)
+    except ImportError as exc:  # a Ctrl-C inside a C extension's initialisation (a command's lazy rclpy import)
+        if not caused_by_interrupt(exc):
+            raise
+        _stderr(f'wavy-triangulation{" " + command if command else ""}: stopped by SIGINT')
+        return exit_code(signal.SIGINT)
     except BrokenPipeError:
         _quiet_stdout()
         return SIGPIPE_EXIT

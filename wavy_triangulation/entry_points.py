@@ -12,6 +12,8 @@ from __future__ import annotations
 import importlib
 import sys
 
+from .stop import caused_by_interrupt  # standard library only
+
 _PACKAGE = __name__.partition('.')[0]
 
 
@@ -33,7 +35,7 @@ def _call(prog: str, module: str) -> int:
     except ImportError as exc:
         # Ctrl-C inside a C extension's initialisation (rclpy's pybind11 module) reaches us as an
         # ImportError caused by the KeyboardInterrupt: a stop as well
-        if _interrupted(exc):
+        if caused_by_interrupt(exc):
             return 130
         if not isinstance(exc, ModuleNotFoundError):
             raise
@@ -42,18 +44,6 @@ def _call(prog: str, module: str) -> int:
             raise  # a broken install of this package itself: not a dependency problem
         print(missing_dependency_message(prog, missing), file=sys.stderr)
         return 1
-
-
-def _interrupted(exc: BaseException) -> bool:
-    """Was ``exc`` raised because of a KeyboardInterrupt (its cause or context, transitively)?"""
-    seen: set[int] = set()
-    cur: BaseException | None = exc
-    while cur is not None and id(cur) not in seen:
-        if isinstance(cur, KeyboardInterrupt):
-            return True
-        seen.add(id(cur))
-        cur = cur.__cause__ or cur.__context__
-    return False
 
 
 def missing_dependency_message(prog: str, module: str) -> str:

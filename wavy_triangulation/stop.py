@@ -81,3 +81,16 @@ class GracefulStop:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous.clear()
+
+
+def caused_by_interrupt(exc: BaseException) -> bool:
+    """Was ``exc`` raised because of a KeyboardInterrupt (its cause or context, transitively)? A Ctrl-C
+    inside a C extension's initialisation (rclpy's pybind11 module) surfaces as an ImportError so caused."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
