@@ -18,7 +18,8 @@ frames at 640x480, each its own sea (``waves.seed`` 100..107), and one pool bag 
   next chunk starts a new id there: ``batch/chunk_merge.py`` says why), so the error at the end grows
   with the chunks' count.
 
-Prints a table, writes ``bench/out/replay_batch/`` (the outputs, replaced each run) and the JSON line.
+Prints a table, writes ``bench/out/replay_batch/`` (the outputs, replaced each run, and
+``error_over_time.png``: each run's median error and box coverage per frame) and the JSON line.
 """
 from __future__ import annotations
 
@@ -68,6 +69,40 @@ def error_at_end(output_bag: Path, truth: Path) -> tuple[float, float, int]:
     return float(np.median(table.relative[last])), float(table.inside[last].mean()), int(last.sum())
 
 
+def plot(runs: dict[str, tuple[Path, list[float]]], truth: Path, path: Path) -> None:
+    """Median relative error and box coverage per frame of each run (name -> (output bag, chunk boundaries
+    in s)), the boundaries marked: ``path`` (png)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, (ax_e, ax_c) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for (name, (bag, bounds)), colour in zip(runs.items(), ('k', 'tab:blue', 'tab:orange')):
+        frames = read_output_bag(bag)
+        table = error_table(frames, true_points(frames, truth))
+        t = (frames.stamps_ns - frames.stamps_ns[0]) / 1e9
+        med = np.full(len(t), np.nan)
+        cov = np.full(len(t), np.nan)
+        for k, stamp in enumerate(frames.stamps_ns):
+            at = table.stamps_ns == stamp
+            if at.sum() >= 10:
+                med[k], cov[k] = np.median(table.relative[at]), table.inside[at].mean()
+        ax_e.plot(t, med, color=colour, label=name, lw=1)
+        ax_c.plot(t, cov, color=colour, lw=1)
+        for b in bounds:
+            ax_e.axvline(b, color=colour, ls=':', lw=0.8)
+            ax_c.axvline(b, color=colour, ls=':', lw=0.8)
+    ax_e.set_yscale('log')
+    ax_e.set_ylabel('median relative error')
+    ax_e.legend()
+    ax_c.set_ylabel('box coverage')
+    ax_c.set_xlabel('time in the bag (s); dotted: chunk boundaries')
+    ax_c.set_ylim(0.5, 1.01)
+    fig.suptitle('replay-batch: a 600-frame pool bag unchunked and in chunks (new ids after each boundary)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     import ray
 
@@ -108,6 +143,12 @@ def main() -> None:
     err_w, cov_w, n_w = error_at_end(Path(w.output), truth)
     err_c, cov_c, n_c = error_at_end(Path(c.output), truth)
     err_4, cov_4, n_4 = error_at_end(Path(c4.output), truth)
+    plot({'unchunked': (Path(w.output), []),
+          f'{c.chunks} chunks of {CHUNK_S:g} s': (Path(c.output), [CHUNK_S * k for k in range(1, c.chunks)]),
+          f'{c4.chunks} chunks of {SHORT_CHUNK_S:g} s': (Path(c4.output),
+                                                         [SHORT_CHUNK_S * k for k in range(1, c4.chunks)])},
+         truth, OUT / 'error_over_time.png')
+    print(f'wrote {OUT / "error_over_time.png"}')
     ratio = batch_rate / (WORKERS * single_rate)
     print(f'batch of {BAGS} bags on {WORKERS} workers: {batch_rate:.1f} pairs/s = {ratio:.2f} x {WORKERS} x single')
     print(f'{LONG}-frame bag at its last frame: unchunked median {err_w:.4f} ({n_w} points, coverage {cov_w:.2f}); '
