@@ -19,7 +19,7 @@ from ..errors import WavyError
 from ..bag.output_frames import output_encoder, write_frame
 from ..outputs.topics import INPUT_BAG_KEY, PARAMS_KEY
 from ..pipeline import FrameEstimates
-from ..settings.settings import load_settings
+from ..settings.settings import Settings, load_settings
 from .chunk_merge import MergeStats, merged_frames
 from .chunk_task import ChunkResult, run_chunk_safely
 from .plan import BagJob
@@ -47,6 +47,26 @@ def remove_chunks(scratch: Path, job: BagJob) -> None:
         scratch.rmdir()  # only when empty: the last bag's
     except OSError:
         pass
+
+
+def failed_outcome(job: BagJob, reason: str) -> BagOutcome:
+    """``job`` failed before any chunk result, for ``reason`` (one line)."""
+    return BagOutcome(job.name, str(job.path.resolve()), job.key, FAILED, chunks=len(job.chunks), reason=reason)
+
+
+class _FrameSink:
+    """Frames into ``out`` as ``replay`` writes them, the MCAP chunk flushed every ``FLUSH_EVERY`` frames (a
+    killed batch leaves the bag readable up to there); ``written`` counts them."""
+
+    def __init__(self, out: BagWriter, settings: Settings) -> None:
+        self.out, self.written = out, 0
+        self.encoder, self.cameras = output_encoder(settings), [c.name for c in settings.rig.cameras]
+
+    def __call__(self, est: FrameEstimates) -> None:
+        write_frame(self.out, est, self.encoder, self.cameras)
+        self.written += 1
+        if self.written % FLUSH_EVERY == 0:
+            self.out.flush()
 
 
 def _outcome(job: BagJob, results: list[ChunkResult]) -> BagOutcome:
@@ -78,31 +98,21 @@ def write_whole(job: BagJob, *, params: Path, node: str | None, output: Path,
                 progress: Callable[[int], None] = lambda n: None) -> BagOutcome:
     """A bag of one chunk replayed straight into its output bag, as ``replay`` writes it (no chunk files)."""
     settings = load_settings(params, node_name=node)
-    encoder, cameras = output_encoder(settings), [c.name for c in settings.rig.cameras]
     try:
         writer = _writer(job, params, output)
         existed = writer.plan.final.exists()
         with writer as out:
-            written = 0
-
-            def sink(est: FrameEstimates) -> None:
-                nonlocal written
-                write_frame(out, est, encoder, cameras)
-                written += 1
-                if written % FLUSH_EVERY == 0:
-                    out.flush()  # a killed batch leaves the bag readable up to here
-
+            sink = _FrameSink(out, settings)
             result = run_chunk_safely(job.path, params, node, job.chunks[0], None, progress, sink=sink)
             outcome = _outcome(job, [result])
             reason = _why_failed(job, outcome, [result])
             if reason:
                 out.incomplete()
     except WavyError as exc:
-        outcome = _outcome(job, [])
-        outcome.status, outcome.reason = FAILED, str(exc)
+        outcome = failed_outcome(job, str(exc))
         save_state(output / job.name, outcome)
         return outcome
-    if reason and not written and (writer.location == writer.plan.staging or not existed):
+    if reason and not sink.written and (writer.location == writer.plan.staging or not existed):
         remove_our_bag(writer.location)  # an empty bag of this run's: nothing to keep
     else:
         outcome.output = str(writer.location)
@@ -117,10 +127,10 @@ def write_bag(job: BagJob, results: list[ChunkResult], *, params: Path, node: st
     """Merge ``job``'s chunk files (``results`` in chunk order) into its output bag (module docstring)."""
     outcome = _outcome(job, results)
     reason = _why_failed(job, outcome, results)
-    broken = next((r.error for r in results if r.error), None)
-    try:
-        if reason is None or reason == broken and any(r.published_frames for r in results):
-            _write(job, outcome, params=params, node=node, output=output, scratch=scratch, broken=broken)
+    try:  # a bag broken off keeps what its chunks replayed
+        if not any(r.failure for r in results) and any(r.published_frames for r in results):
+            _write(job, outcome, params=params, node=node, output=output, scratch=scratch,
+                   broken=any(r.error for r in results))
     except WavyError as exc:
         reason = str(exc)
     finally:
@@ -137,17 +147,15 @@ def _writer(job: BagJob, params: Path, output: Path) -> BagWriter:
 
 
 def _write(job: BagJob, outcome: BagOutcome, *, params: Path, node: str | None, output: Path, scratch: Path,
-           broken: str | None) -> None:
+           broken: bool) -> None:
     settings = load_settings(params, node_name=node)
-    encoder, cameras = output_encoder(settings), [c.name for c in settings.rig.cameras]
     folders = [chunk_folder(scratch, job, k) for k in range(len(job.chunks))]
     stats = MergeStats()
     writer = _writer(job, params, output)
     with writer as out:
-        for n, est in enumerate(merged_frames(folders, stats=stats)):
-            write_frame(out, est, encoder, cameras)
-            if n % FLUSH_EVERY == FLUSH_EVERY - 1:
-                out.flush()
+        sink = _FrameSink(out, settings)
+        for est in merged_frames(folders, stats=stats):
+            sink(est)
         if broken:
             out.incomplete()
     outcome.published_frames, outcome.estimates = stats.frames, stats.estimates

@@ -132,13 +132,18 @@ def bag_span(bag: Path, image_topic: str) -> tuple[int, int, int] | None:
     return start, start + duration, counts.get(image_topic) or counts.get(compressed_topic(image_topic), 0)
 
 
-def chunk_spans(first_ns: int, last_ns: int, *, chunk_s: float, overlap_s: float) -> tuple[ChunkSpan, ...]:
-    """The chunks of a bag logged over ``[first_ns, last_ns]`` (module docstring); one chunk when ``chunk_s``
-    is 0 or the bag is shorter than ``1.5 chunk_s`` (the last chunk takes a remainder under half a chunk)."""
+def check_chunking(*, chunk_s: float, overlap_s: float) -> None:
+    """BatchError for a chunking no bag can have: negative, or an overlap not shorter than the chunk."""
     if chunk_s < 0 or overlap_s < 0:
         raise BatchError(f'--chunk-s and --overlap-s must be >= 0, got {chunk_s} and {overlap_s}')
     if chunk_s and overlap_s >= chunk_s:
         raise BatchError(f'--overlap-s ({overlap_s} s) must be shorter than --chunk-s ({chunk_s} s)')
+
+
+def chunk_spans(first_ns: int, last_ns: int, *, chunk_s: float, overlap_s: float) -> tuple[ChunkSpan, ...]:
+    """The chunks of a bag logged over ``[first_ns, last_ns]`` (module docstring); one chunk when ``chunk_s``
+    is 0 or the bag is shorter than ``1.5 chunk_s`` (the last chunk takes a remainder under half a chunk)."""
+    check_chunking(chunk_s=chunk_s, overlap_s=overlap_s)
     length = last_ns - first_ns
     step = int(round(chunk_s * 1e9))
     if not step or length < 1.5 * step:
@@ -154,7 +159,7 @@ def plan_jobs(bags: list[Path], params: Path, *, node: str | None, chunk_s: floa
               image_topic: str) -> list[BagJob]:
     """One job per bag, names unique (module docstring); ``image_topic``: the first camera's, counted as
     the bag's frames."""
-    chunk_spans(0, 0, chunk_s=chunk_s, overlap_s=overlap_s)  # a bad chunking stops the batch, not a bag
+    check_chunking(chunk_s=chunk_s, overlap_s=overlap_s)  # a bad chunking stops the batch, not a bag
     jobs = []
     for bag in bags:
         name = bag.stem if bag.is_file() else bag.name

@@ -26,7 +26,7 @@ import ray
 
 from ..progress import ProgressBar
 from ..settings.settings import load_settings
-from .bag_output import BAG_DIR, chunk_folder, write_bag, write_whole
+from .bag_output import BAG_DIR, chunk_folder, failed_outcome, write_bag, write_whole
 from .chunk_task import ChunkResult, run_chunk_safely
 from .errors import BatchError
 from .plan import BagJob, ChunkSpan, find_bags, plan_jobs
@@ -131,7 +131,7 @@ def run_batch(paths: list[str | Path], options: BatchOptions, *, stream: TextIO 
     todo = []
     for job in jobs:
         if job.invalid is not None:
-            outcomes[job.name] = BagOutcome(job.name, str(job.path.resolve()), job.key, FAILED, reason=job.invalid)
+            outcomes[job.name] = failed_outcome(job, job.invalid)
             save_state(output / job.name, outcomes[job.name])
             continue
         before = load_state(output / job.name)
@@ -200,8 +200,7 @@ def _outcome(ref: 'ray.ObjectRef', job: BagJob, output: Path) -> BagOutcome:
     except ray.exceptions.RayError as exc:
         cause = getattr(exc, 'cause', None) or exc
         line = (str(cause).strip().splitlines() or [''])[0]
-        outcome = BagOutcome(job.name, str(job.path), job.key, FAILED, chunks=len(job.chunks),
-                             reason=f'{type(cause).__name__}: {line}'.rstrip(': '))
+        outcome = failed_outcome(job, f'{type(cause).__name__}: {line}'.rstrip(': '))
         save_state(output / job.name, outcome)
         return outcome
 
