@@ -152,14 +152,14 @@ def main() -> None:
     ratio = batch_rate / (WORKERS * single_rate)
     print(f'batch of {BAGS} bags on {WORKERS} workers: {batch_rate:.1f} pairs/s = {ratio:.2f} x {WORKERS} x single')
     print(f'{LONG}-frame bag at its last frame: unchunked median {err_w:.4f} ({n_w} points, coverage {cov_w:.2f}); '
-          f'{c.chunks} chunks median {err_c:.4f} ({n_c} points, coverage {cov_c:.2f}); re-found {c.refound}; '
+          f'{c.chunks} chunks median {err_c:.4f} ({n_c} points, coverage {cov_c:.2f}); continued {c.continued}; '
           f'chunked wall {chunked.wall_s:.1f} s vs {whole.wall_s:.1f} s')
-    print(f'  {c4.chunks} chunks: median {err_4:.4f} ({n_4} points, coverage {cov_4:.2f}); re-found {c4.refound}')
+    print(f'  {c4.chunks} chunks: median {err_4:.4f} ({n_4} points, coverage {cov_4:.2f}); continued {c4.continued}')
     emit('replay_batch', {
         'single_core_pairs_per_s': single_rate, 'batch_pairs_per_s': batch_rate, 'throughput_ratio': ratio,
         'batch_wall_s': batch.wall_s, 'unchunked_median_error_at_end': err_w, 'chunked_median_error_at_end': err_c,
         'chunked_over_unchunked_error': err_c / err_w, 'unchunked_coverage_at_end': cov_w,
-        'chunked_coverage_at_end': cov_c, 'chunks': c.chunks, 'refound_min': min(c.refound or [0]),
+        'chunked_coverage_at_end': cov_c, 'chunks': c.chunks, 'continued_min': min(c.continued or [0]),
         'four_chunks_median_error_at_end': err_4, 'four_chunks_over_unchunked_error': err_4 / err_w,
         'four_chunks_coverage_at_end': cov_4,
         'long_whole_wall_s': whole.wall_s, 'long_chunked_wall_s': chunked.wall_s,

@@ -22,7 +22,17 @@ from wavy_triangulation.estimation.track_estimate import EstimateStatus
 from wavy_triangulation.pipeline import FrameEstimates
 
 
+class _Steps:
+    """An accumulator's ``pixel_steps``: per id (N, V, 3, 2), every entry the id (so a frame's rows are known)."""
+
+    @staticmethod
+    def pixel_steps(ids: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(np.asarray(ids, np.float64)[:, None, None, None], (len(ids), 2, 3, 2)).copy()
+
+
 class _NoPipeline:
+    accumulator = _Steps()
+
     def __init__(self, *args: object) -> None:
         pass
 
@@ -75,14 +85,23 @@ def run(span: ChunkSpan, folder: Path):
 
 
 def test_run_chunk_publishes_from_its_publish_time_and_keeps_the_handover(scripted, tmp_path: Path) -> None:
-    """Chunk 1 processed from 15 ns, published from 30: frames 20 and 25 (the overlap) are not written nor
-    counted; the handover is the last measured one of them (25); frames 30..50 are written, the skipped
-    one (40) counted as replayed but not written; problems counted by kind; progress adds up to the frames."""
-    scripted([landmarks(10), landmarks(20), landmarks(25), landmarks(30, problems=['frame at 1 s: frame dropped']),
+    """Chunk 1 processed from 15 ns, published from 30: frames 20, 22 (not measured), 24 (skipped) and 25 (the
+    overlap) are not written nor counted; the handover is the last not skipped one of them (25), with the
+    measured overlap frames 20 and 25 (ids, track pixels, the accumulator's step operators, float32); frames
+    30..50 are written, the skipped one (40) counted as replayed but not written; problems counted by kind;
+    progress adds up to the frames."""
+    scripted([landmarks(10), landmarks(20), landmarks(22, measured=False), landmarks(24, skipped=True),
+              landmarks(25), landmarks(30, problems=['frame at 1 s: frame dropped']),
               landmarks(40, skipped=True, problems=['frame at 2 s: frame dropped']), landmarks(50)])
     result, progress = run(ChunkSpan(1, 2, 15, 30, None), tmp_path / 'c1')
     assert [e.stamp_ns for e in chunk_frames(tmp_path / 'c1')] == [30, 50]
-    assert read_handover(tmp_path / 'c1').stamp_ns == 25
+    handover = read_handover(tmp_path / 'c1')
+    assert handover.frame.stamp_ns == 25
+    assert [o.stamp_ns for o in handover.overlap] == [20, 25]
+    for o in handover.overlap:
+        assert o.ids.tolist() == [0, 1, 2] and o.pixels.tolist() == landmarks(0).track_pixels.tolist()
+        assert o.steps.dtype == np.float32 and o.steps.shape == (3, 2, 3, 2)
+        assert (o.steps == np.arange(3, dtype=np.float32)[:, None, None, None]).all()
     assert (result.frames, result.published_frames, result.measured, result.estimates) == (3, 2, 2, 6)
     assert sum(n for n, _ in result.problems.values()) == 2 and sum(progress) == 3
     assert result.error is None and result.failure is None
@@ -151,8 +170,9 @@ def test_a_boundary_frame_without_measurement_is_still_the_handover(scripted, tm
     """The boundary frame (29 ns, the last before chunk 1's publish time 30) brought no measurement (a view
     rejected by the frame check: ``measured`` False, the estimates as they were at 20 ns). Both chunks see
     it alike. Chunk 0 writes it as its last frame; chunk 1's handover must be that frame, so the merge finds
-    the boundary matched and re-finds the three landmarks (same tracks, same pixels, same estimates): no
-    unmatched boundary, 3 re-found; chunk 1's landmarks under new ids 3, 4, 5 (chunk 0 used 0..2)."""
+    the boundary matched (no unmatched boundary). One measured overlap frame (20) cannot measure the tracks'
+    gap (chunk_merge.MIN_GAP_FRAMES): nothing is continued, and chunk 1's landmarks are under new ids 3, 4, 5
+    (chunk 0 used 0..2)."""
     frames = [landmarks(10, n=1), landmarks(20, n=2), landmarks(29, n=2, measured=False), landmarks(40, n=3)]
     scripted(frames)
     run(ChunkSpan(0, 2, None, None, 29), tmp_path / '0')
@@ -160,8 +180,8 @@ def test_a_boundary_frame_without_measurement_is_still_the_handover(scripted, tm
     stats = MergeStats()
     out = list(merged_frames([tmp_path / '0', tmp_path / '1'], stats=stats))
     assert [e.stamp_ns for e in out] == [10, 20, 29, 40]
-    assert read_handover(tmp_path / '1').stamp_ns == 29
-    assert (stats.unmatched_boundaries, stats.refound, stats.started) == (0, [3], [3]), \
-        f'handover at {read_handover(tmp_path / "1").stamp_ns} ns, chunk 0 ended at {out[2].stamp_ns} ns'
+    assert read_handover(tmp_path / '1').frame.stamp_ns == 29
+    assert (stats.unmatched_boundaries, stats.continued, stats.started) == (0, [0], [3]), \
+        f'handover at {read_handover(tmp_path / "1").frame.stamp_ns} ns, chunk 0 ended at {out[2].stamp_ns} ns'
     assert [e.track_ids.tolist() for e in out] == [[0, 1, 2]] * 3 + [[3, 4, 5]]
     assert out[3].batch.ids.tolist() == [3, 4, 5]

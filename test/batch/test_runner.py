@@ -110,26 +110,36 @@ def test_a_failing_bag_is_listed_with_its_reason_and_the_others_go_on(tmp_path, 
     assert [o.status for o in again.outcomes] == [FAILED, SKIPPED]
 
 
-def test_a_chunked_bag_has_every_frame_honest_boxes_and_new_ids_after_the_boundary(tmp_path, replayed) -> None:
+def test_a_chunked_bag_continues_its_landmarks_with_honest_boxes_at_every_frame(tmp_path, replayed) -> None:
+    """The pool bag (30 frames, 1 s) in 2 chunks of 0.5 s, the second replayed from 0.05 s (14 overlap frames):
+    the first chunk is the unchunked replay frame for frame; after the boundary most of the landmarks published
+    at the boundary are continued (their ids kept), the others have ids unused before; and at every frame after
+    the boundary the boxes hold the truth of each id's first birth (a continued landmark's is the first
+    chunk's: the join must carry the second chunk's estimate onto that point), as the unchunked replay's do."""
     out = tmp_path / 'fleet'
-    result, _ = _batch([REPO / 'bags' / 'pool'], out, chunk_s=0.4, overlap_s=0.2)
+    result, _ = _batch([REPO / 'bags' / 'pool'], out, chunk_s=0.5, overlap_s=0.45)
     (outcome,) = result.outcomes
     assert outcome.status == DONE and outcome.chunks == 2 and outcome.frames == 30
-    assert outcome.refound and outcome.refound[0] >= 20  # the second chunk found the first's landmarks again
     chunked, whole = read_output_bag(out / 'pool' / 'bag'), read_output_bag(replayed['pool'])
     assert np.array_equal(chunked.stamps_ns, whole.stamps_ns)
-    boundary = int(np.searchsorted(chunked.stamps_ns, chunked.stamps_ns[0] + 400_000_000))
+    boundary = int(np.searchsorted(chunked.stamps_ns, chunked.stamps_ns[0] + 500_000_000))
     for k in range(boundary):  # the first chunk is the unchunked replay, frame for frame
         assert np.array_equal(chunked.clouds[k], whole.clouds[k])
     before = {int(i) for c in chunked.clouds[:boundary] for i in c['id']}
-    after = {int(i) for c in chunked.clouds[boundary:] for i in c['id']}
-    assert after and not before & after  # the second chunk's landmarks have ids of their own
+    last_ids = {int(i) for i in chunked.clouds[-1]['id']}
+    kept = last_ids & before
+    # (here: 97 of the 165 published at the boundary continued, all still published at the end, of 287)
+    assert outcome.continued and outcome.continued[0] >= 0.5 * len(chunked.clouds[boundary - 1])
+    assert 0.8 * outcome.continued[0] <= len(kept) <= outcome.continued[0]
     truth = REPO / 'bags' / 'pool' / 'ground_truth.json'
     table = error_table(chunked, true_points(chunked, truth))
+    plain = error_table(whole, true_points(whole, truth))
     for stamp in chunked.stamps_ns[boundary:]:
-        at = table.stamps_ns == stamp
-        if at.sum() >= 20:
-            assert table.inside[at].mean() >= 0.8, stamp  # the boxes hold at every frame after the boundary
+        at, ref = table.stamps_ns == stamp, plain.stamps_ns == stamp
+        assert at.sum() >= 100, stamp
+        assert table.inside[at].mean() >= min(0.9, plain.inside[ref].mean() - 0.05), stamp
+        joined = at & np.isin(table.ids, list(before))
+        assert table.inside[joined].mean() >= 0.85, stamp  # the continued ones alone
 
 
 def test_bad_outputs_and_inputs_are_refused_in_one_line(tmp_path) -> None:

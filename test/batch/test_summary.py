@@ -16,7 +16,7 @@ from wavy_triangulation.batch.summary import (DONE, FAILED, REPORT_FILE, SKIPPED
 
 def full_outcome() -> BagOutcome:
     return BagOutcome('pool-1a2b3c4d', '/data/bags/pool', 'ab' * 32, DONE, frames=300, published_frames=290,
-                      estimates=1450, seconds=12.5, chunks=3, refound=[12, 9],
+                      estimates=1450, seconds=12.5, chunks=3, continued=[12, 9],
                       problems={'frame dropped': [4, 'frame at 1.000 s is 2.0 ms older: frame dropped'],
                                 'no pair': [1, 'left image without a right one']},
                       reason=None, output='/out/pool-1a2b3c4d/bag')
@@ -102,13 +102,13 @@ def test_summary_table_of_skipped_bags_only_has_no_batch_rate() -> None:
 
 def test_bag_report_says_status_reason_and_problems_by_count() -> None:
     """report.md: the status with a failed bag's reason, the output bag (or none), the counts, the boundaries'
-    re-found landmarks and the problems, most frequent first."""
+    continued landmarks and the problems, most frequent first."""
     text = bag_report(full_outcome())
     assert text.startswith('# pool-1a2b3c4d\n')
     assert '- status: done\n' in text and '- output bag: `/out/pool-1a2b3c4d/bag`' in text
     assert '- frames replayed: 300 (290 with estimates published)' in text
     assert '- estimates published: 1450 (5.0 points per frame)' in text
-    assert '- landmarks of a chunk re-found by the next, under new ids, at each boundary: 12, 9' in text
+    assert '- landmarks continued across each chunk boundary (ids kept, estimates joined): 12, 9' in text
     problems = text.split('## Problems')[1]
     assert problems.index('| 4 | frame at') < problems.index('| 1 | left image')
     failed = bag_report(outcomes()[3])

@@ -108,3 +108,26 @@ def test_without_shifts_nothing_moves_and_a_bad_reference_is_refused() -> None:
     np.testing.assert_array_equal(_feed(a, px, pts).points, _feed(b, px, pts).points)
     with pytest.raises(ValueError, match='set_shift_reference'):
         a.set_shift_reference(np.full((2, 3, 2), np.nan))
+
+
+@pytest.mark.parametrize('acc_kind', sorted(KINDS))
+@pytest.mark.parametrize('with_shape', [False, True])
+def test_pixel_steps_move_an_estimate_as_re_estimating_moved_pixels_does(acc_kind: str, with_shape: bool) -> None:
+    """Every frame's pixels of each track moved by a constant ``d_v`` per view (0.5 px, another for each track
+    and view): the estimate of the moved pixels, made afresh, is the estimate of the measured ones plus
+    ``sum_v K_v d_v`` with ``K = pixel_steps`` of the measured ones (linear in the pixels up to the curvature of
+    x_flat over the step: within 3 % of the step, and the moving rig's solve, not exact least squares, within
+    0.05 mm more); a track without an estimate, or unknown, gives NaN."""
+    pts, px, _ = _scene(8)
+    rng = np.random.default_rng(8)
+    d = 0.5 * rng.normal(size=(px.shape[1], 2, 2))
+    measured, moved = _accumulators(acc_kind, with_shape)
+    base = _feed(measured, px, pts)
+    want = _feed(moved, px + d[None], pts).points - base.points
+    steps = measured.pixel_steps(np.arange(px.shape[1]))
+    assert steps.shape == (px.shape[1], 2, 3, 2) and np.isfinite(steps).all()
+    got = np.einsum('nvia,nva->ni', steps, d)
+    assert np.median(np.linalg.norm(want, axis=1)) > 1e-4  # metres: half a pixel matters
+    slack = 5e-5 if acc_kind == 'world' else 1e-7
+    assert (np.linalg.norm(got - want, axis=1) <= 0.03 * np.linalg.norm(want, axis=1) + slack).all()
+    assert np.isnan(measured.pixel_steps([999, 0])[0]).all() and np.isfinite(measured.pixel_steps([999, 0])[1]).all()

@@ -159,5 +159,5 @@ def _write(job: BagJob, outcome: BagOutcome, *, params: Path, node: str | None, 
         if broken:
             out.incomplete()
     outcome.published_frames, outcome.estimates = stats.frames, stats.estimates
-    outcome.refound = list(stats.refound or [])
+    outcome.continued = list(stats.continued)
     outcome.output = str(writer.location)

@@ -4,8 +4,10 @@ The chunk's frames go through the same loop and pipeline as ``replay`` (``replay
 published by this chunk (stamped from its ``publish_ns``) is appended to ``frames.pkl`` as its
 ``FrameEstimates``, pickled (``chunk_merge`` encodes them once, for the whole bag, as ``replay`` does); the
 last frame before ``publish_ns`` (the previous chunk's last, seen here at the end of the overlap) is kept as
-the **handover** in ``handover.pkl``: ``chunk_merge`` counts there the previous chunk's landmarks this one
-found again. A bag of one chunk gives its frames to a ``sink`` instead (its output bag, no files).
+the **handover** in ``handover.pkl`` (a :class:`Handover`), with every overlap frame's track pixels and the
+landmarks' pixel step operators (``TrackAccumulator.pixel_steps``): ``chunk_merge`` continues there the
+previous chunk's landmarks this one found again. A bag of one chunk gives its frames to a ``sink`` instead
+(its output bag, no files).
 
 A bag that breaks off ends the chunk there (said in ``ChunkResult.error``); any other failure is the task's
 exception, which the runner turns into the bag's one-line reason.
@@ -20,6 +22,8 @@ from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
+import numpy as np
+
 from ..bag.reader import BagReadError
 from ..errors import WavyError
 from ..frames import InputReport
@@ -31,6 +35,26 @@ from .plan import ChunkSpan
 
 FRAMES_FILE, HANDOVER_FILE = 'frames.pkl', 'handover.pkl'
 PROGRESS_EVERY = 10  # frames between two progress reports
+
+
+@dataclass
+class OverlapFrame:
+    """One frame of a chunk's overlap: its ``stamp_ns``, the live landmarks' ``ids`` (N,), their track
+    ``pixels`` (N, V, 2) and pixel step operators ``steps`` (N, V, 3, 2) float32 (NaN: no estimate)."""
+
+    stamp_ns: int
+    ids: np.ndarray
+    pixels: np.ndarray
+    steps: np.ndarray
+
+
+@dataclass
+class Handover:
+    """What a chunk saw of its predecessor's frames: the ``frame`` at the boundary (the predecessor's last,
+    as this chunk estimated it) and every measured ``overlap`` frame up to it, in order."""
+
+    frame: FrameEstimates
+    overlap: list[OverlapFrame] = field(default_factory=list)
 
 
 @dataclass
@@ -61,6 +85,7 @@ def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder
     settings = load_settings(params, node_name=node)
     result, t0, pending = ChunkResult(span.index), time.perf_counter(), 0
     handover: FrameEstimates | None = None
+    overlap: list[OverlapFrame] = []
     seen = InputReport()
     with ExitStack() as stack:
         pipeline = stack.enter_context(Pipeline(settings.rig, settings.pipeline))
@@ -75,6 +100,10 @@ def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder
                 if span.publish_ns is not None and frame.stamp_ns < span.publish_ns:
                     if not est.skipped:  # as the previous chunk writes its last frame, measured or not
                         handover = est
+                    if est.measured and not est.skipped and pipeline.accumulator is not None:
+                        steps = pipeline.accumulator.pixel_steps(est.track_ids).astype(np.float32)
+                        overlap.append(OverlapFrame(est.stamp_ns, est.track_ids.copy(), est.track_pixels.copy(),
+                                                    steps))
                     continue  # the overlap: the previous chunk's frames, counted there
                 result.frames += 1
                 pending += 1
@@ -96,7 +125,7 @@ def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder
     if handover is not None and folder is not None:
         folder.mkdir(parents=True, exist_ok=True)
         with (folder / HANDOVER_FILE).open('wb') as fh:
-            pickle.dump(handover, fh, protocol=pickle.HIGHEST_PROTOCOL)
+            pickle.dump(Handover(handover, overlap), fh, protocol=pickle.HIGHEST_PROTOCOL)
     progress(pending)
     result.seconds = time.perf_counter() - t0
     return result

@@ -30,7 +30,7 @@ class BagOutcome:
     estimates: int = 0
     seconds: float = 0.0
     chunks: int = 1
-    refound: list[int] = field(default_factory=list)
+    continued: list[int] = field(default_factory=list)  # per chunk boundary: landmarks kept under their ids
     problems: dict[str, list] = field(default_factory=dict)
     reason: str | None = None
     output: str | None = None
@@ -75,9 +75,9 @@ def bag_report(outcome: BagOutcome) -> str:
              f'- estimates published: {outcome.estimates} ({outcome.points_per_frame:.1f} points per frame)',
              f'- task time: {outcome.seconds:.1f} s ({outcome.throughput:.1f} pairs/s)',
              f'- chunks: {outcome.chunks}']
-    if outcome.refound:
-        lines.append('- landmarks of a chunk re-found by the next, under new ids, at each boundary: '
-                     + ', '.join(map(str, outcome.refound)))
+    if outcome.continued:
+        lines.append('- landmarks continued across each chunk boundary (ids kept, estimates joined): '
+                     + ', '.join(map(str, outcome.continued)))
     lines += ['', '## Problems', '']
     if not outcome.problems:
         lines.append('none')

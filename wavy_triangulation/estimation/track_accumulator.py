@@ -646,16 +646,46 @@ class TrackAccumulator:
         if ref is not None:  # D(now) at the flat pixel, once per shift
             total = total + n[..., None] * (ref[None, :, 0] + np.einsum('mvi,vij->mvj', st.lin_f[r], ref[:, 1:]))
         mean = total / np.maximum(st.shift_frames[r], n)[..., None]
-        weights = self._view_weights(r)
-        prec = self._precision[None] * (1.0 if weights is None else np.nan_to_num(weights)[..., None, None])
-        jac = st.lin_J[r] * seen[..., None, None]
-        info = np.einsum('mvai,mvab,mvbj->mij', jac, prec, jac)
+        jac, prec, inverse, singular = self._frame_information(r, seen)
         grad = np.einsum('mvai,mvab,mvb->mi', jac, prec, np.where(seen[..., None], mean, 0.0))
         with np.errstate(all='ignore'):
-            inverse, det = inv3(info)
             step = np.einsum('mij,mj->mi', inverse, grad)
-        steps[have] = np.where((np.isfinite(step).all(axis=1) & (np.abs(det) > 0))[:, None], step, 0.0)
+        steps[have] = np.where((np.isfinite(step).all(axis=1) & ~singular)[:, None], step, 0.0)
         return steps
+
+    def _frame_information(self, rows: np.ndarray, seen: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One frame's linearised least squares of ``rows`` over the views ``seen`` (M, V): the Jacobians
+        ``J_v`` (M, V, 2, 3) (0 where not seen), the weights ``W_v`` (M, V, 2, 2) (``Sigma_v^-1`` over the
+        view's shape scale), ``G^-1`` (M, 3, 3) of ``G = sum_v J_v^T W_v J_v`` and where ``G`` is singular (M,)."""
+        weights = self._view_weights(rows)
+        prec = self._precision[None] * (1.0 if weights is None else np.nan_to_num(weights)[..., None, None])
+        jac = self._state.lin_J[rows] * seen[..., None, None]
+        info = np.einsum('mvai,mvab,mvbj->mij', jac, prec, jac)
+        with np.errstate(all='ignore'):
+            inverse, det = inv3(info)
+        return jac, prec, inverse, ~(np.abs(det) > 0)
+
+    def pixel_steps(self, track_ids: Sequence[int]) -> np.ndarray:
+        """Per track (M, V, 3, 2) the operators ``K_v`` by which its estimate moves, ``sum_v K_v d_v``, when all
+        its pixels in view ``v`` are moved by ``d_v``: ``K_v = G^-1 J_v^T W_v`` (:meth:`_frame_information`, over
+        the views of its current linearisation; the linearised least squares are linear in the pixels); NaN for tracks without an estimate (or unknown here). Used to carry an estimate over
+        from one track of a feature to another that follows it a fraction of a pixel away
+        (``batch.chunk_merge``)."""
+        ids = np.asarray(list(track_ids), dtype=np.int64)
+        out = np.full((len(ids), len(self.cameras), 3, 2), np.nan)
+        known = self.known(ids)
+        if not known.any():
+            return out
+        rows = self._rows_of(ids[known], create=False)
+        have = np.isfinite(self._state.points[rows]).all(axis=1)
+        rows = rows[have]
+        jac, prec, inverse, singular = self._frame_information(rows, self._state.lin_vis[rows])
+        with np.errstate(all='ignore'):
+            ops = np.einsum('mij,mvaj,mvab->mvib', inverse, jac, prec)
+        ops[singular | ~np.isfinite(ops).all(axis=(1, 2, 3))] = np.nan
+        out[np.flatnonzero(known)[have]] = ops
+        return out
 
     def absorbed(self, track_ids: Sequence[int]) -> np.ndarray:
         """``J C J^T`` (M, V, 2, 2) with ``C`` the inverse of the stacked frames' information (no
