@@ -32,8 +32,8 @@ independent frames): with ``I = C^-1`` and ``b``'s points carried over, ``x~_b =
 box keeps ``b``'s shape about the new point, each side scaled by the standard deviation's ratio
 ``sqrt(C_ii(t) / C_b,ii(t))``; ``n_frames`` adds the same way. Where ``I_b(t) - I_b(F)`` is not positive
 semi-definite (``b``'s estimate has moved away from where it was at ``F``, the information is then not
-additive), ``b``'s own estimate is carried over alone: ``x~_b(t)`` with ``C_b(t) + S_delta``. The published
-rows are the chunk's. Frames are written as ``replay`` writes them (``bag.output_frames.write_frame``).
+additive), ``b``'s own estimate is carried over alone: ``x~_b(t)`` with ``C_b(t) + S_delta`` (and a row that
+is not usable is moved by ``-delta`` only). The published rows are the chunk's. Frames are written as ``replay`` writes them (``bag.output_frames.write_frame``).
 """
 from __future__ import annotations
 
@@ -167,7 +167,7 @@ def track_gaps(ids_a: np.ndarray, ids_b: np.ndarray, frames_a: dict[int, tuple[n
     n = w.sum(axis=1)
     with np.errstate(invalid='ignore', divide='ignore'):
         mean = (x * w[..., None]).sum(axis=1) / n[:, None]
-        dev = (x - mean[:, None]) * w[..., None]
+        dev = np.nan_to_num((x - mean[:, None]) * w[..., None])  # a pair never seen adds nothing to rho
         sample = np.einsum('kti,ktj->kij', dev, dev) / (n - 1.0)[:, None, None]
         # a positive lag-1 autocorrelation of the frames' steps (pooled over the pairs) leaves fewer
         # independent frames than there are: the mean's variance grows by (1 + rho) / (1 - rho)
@@ -245,6 +245,8 @@ def fuse(batch: TrackBatch, cont: Continuation) -> TrackBatch:
     pos = _positions(cont.base_ids, batch.ids)
     rows = np.flatnonzero(pos >= 0)
     k = pos[rows]
+    for name in ('points', 'box_min', 'box_max'):  # every row of a continued landmark is of a's point (below)
+        getattr(out, name)[rows] -= cont.delta[k]
     info_b, vec_b, ok = _information(batch, rows, cont.delta[k])
     rows, k, info_b, vec_b = rows[ok], k[ok], info_b[ok], vec_b[ok]
     if not len(rows):
