@@ -14,9 +14,10 @@ frames at 640x480, each its own sea (``waves.seed`` 100..107), and one pool bag 
 * **chunked**: the 600-frame bag replayed in 2 chunks of 10 s with 3 s of overlap (and in 4 chunks of
   5 s, reported too), and unchunked; at the last frame the median relative error of the published
   points against the truth (and box coverage). Target: the 2-chunk median <= 1.1 x the unchunked one.
-  Every landmark of a later chunk is as young as its chunk and its overlap (a landmark re-found by the
-  next chunk starts a new id there: ``batch/chunk_merge.py`` says why), so the error at the end grows
-  with the chunks' count.
+  A landmark the next chunk finds again is continued (its estimate carried over the tracks' pixel gap
+  and joined with the previous chunk's: ``batch/chunk_merge.py``); the others are as young as their
+  chunk and its overlap. Also printed: the landmarks continued per boundary and the box coverage at the
+  end of the continued ones alone (their truth is the first chunk's birth).
 
 Prints a table, writes ``bench/out/replay_batch/`` (the outputs, replaced each run, and
 ``error_over_time.png``: each run's median error and box coverage per frame) and the JSON line.
@@ -61,12 +62,18 @@ def single_core_replay(bag: Path, out: Path) -> tuple[int, float]:
     return int(found.group(1)), float(found.group(2))
 
 
-def error_at_end(output_bag: Path, truth: Path) -> tuple[float, float, int]:
-    """(median relative error, box coverage, estimates) of the last frame's published points."""
+def error_at_end(output_bag: Path, truth: Path, boundary_s: float | None = None) -> tuple[float, float, int, float]:
+    """(median relative error, box coverage, estimates) of the last frame's published points, and the box
+    coverage there of the ids already published before ``boundary_s`` (s from the start: the first chunk's,
+    continued; NaN without a boundary or none)."""
     frames = read_output_bag(output_bag)
     table = error_table(frames, true_points(frames, truth))
     last = table.stamps_ns == frames.stamps_ns[-1]
-    return float(np.median(table.relative[last])), float(table.inside[last].mean()), int(last.sum())
+    old = np.nan
+    if boundary_s is not None:
+        early = np.isin(table.ids, table.ids[table.stamps_ns < frames.stamps_ns[0] + int(boundary_s * 1e9)])
+        old = float(table.inside[last & early].mean()) if (last & early).any() else np.nan
+    return float(np.median(table.relative[last])), float(table.inside[last].mean()), int(last.sum()), old
 
 
 def plot(runs: dict[str, tuple[Path, list[float]]], truth: Path, path: Path) -> None:
@@ -97,7 +104,7 @@ def plot(runs: dict[str, tuple[Path, list[float]]], truth: Path, path: Path) -> 
     ax_c.set_ylabel('box coverage')
     ax_c.set_xlabel('time in the bag (s); dotted: chunk boundaries')
     ax_c.set_ylim(0.5, 1.01)
-    fig.suptitle('replay-batch: a 600-frame pool bag unchunked and in chunks (new ids after each boundary)')
+    fig.suptitle('replay-batch: a 600-frame pool bag unchunked and in chunks (landmarks continued at each boundary)')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -140,9 +147,9 @@ def main() -> None:
     (w,), (c,), (c4,) = whole.outcomes, chunked.outcomes, short.outcomes
     assert w.status == c.status == c4.status == 'done', (w.reason, c.reason, c4.reason)
     truth = long_bag / 'ground_truth.json'
-    err_w, cov_w, n_w = error_at_end(Path(w.output), truth)
-    err_c, cov_c, n_c = error_at_end(Path(c.output), truth)
-    err_4, cov_4, n_4 = error_at_end(Path(c4.output), truth)
+    err_w, cov_w, n_w, _ = error_at_end(Path(w.output), truth)
+    err_c, cov_c, n_c, old_c = error_at_end(Path(c.output), truth, CHUNK_S)
+    err_4, cov_4, n_4, _ = error_at_end(Path(c4.output), truth)
     plot({'unchunked': (Path(w.output), []),
           f'{c.chunks} chunks of {CHUNK_S:g} s': (Path(c.output), [CHUNK_S * k for k in range(1, c.chunks)]),
           f'{c4.chunks} chunks of {SHORT_CHUNK_S:g} s': (Path(c4.output),
@@ -152,14 +159,15 @@ def main() -> None:
     ratio = batch_rate / (WORKERS * single_rate)
     print(f'batch of {BAGS} bags on {WORKERS} workers: {batch_rate:.1f} pairs/s = {ratio:.2f} x {WORKERS} x single')
     print(f'{LONG}-frame bag at its last frame: unchunked median {err_w:.4f} ({n_w} points, coverage {cov_w:.2f}); '
-          f'{c.chunks} chunks median {err_c:.4f} ({n_c} points, coverage {cov_c:.2f}); continued {c.continued}; '
+          f'{c.chunks} chunks median {err_c:.4f} ({n_c} points, coverage {cov_c:.2f}; of the first chunk\'s '
+          f'landmarks continued {old_c:.2f}); continued {c.continued}; '
           f'chunked wall {chunked.wall_s:.1f} s vs {whole.wall_s:.1f} s')
     print(f'  {c4.chunks} chunks: median {err_4:.4f} ({n_4} points, coverage {cov_4:.2f}); continued {c4.continued}')
     emit('replay_batch', {
         'single_core_pairs_per_s': single_rate, 'batch_pairs_per_s': batch_rate, 'throughput_ratio': ratio,
         'batch_wall_s': batch.wall_s, 'unchunked_median_error_at_end': err_w, 'chunked_median_error_at_end': err_c,
         'chunked_over_unchunked_error': err_c / err_w, 'unchunked_coverage_at_end': cov_w,
-        'chunked_coverage_at_end': cov_c, 'chunks': c.chunks, 'continued_min': min(c.continued or [0]),
+        'chunked_coverage_at_end': cov_c, 'chunked_continued_coverage_at_end': old_c, 'chunks': c.chunks, 'continued_min': min(c.continued or [0]),
         'four_chunks_median_error_at_end': err_4, 'four_chunks_over_unchunked_error': err_4 / err_w,
         'four_chunks_coverage_at_end': cov_4,
         'long_whole_wall_s': whole.wall_s, 'long_chunked_wall_s': chunked.wall_s,
