@@ -742,7 +742,8 @@ class Pipeline:
         """One paired frame -> the estimates of the live tracks (module docstring).
 
         ``lookahead``, optional: the frame that will be processed next (a bag replay has it). Its
-        tracking starts in the view threads while this frame's estimates are computed; the
+        tracking starts in the view threads once this frame's estimates are made (it needs their
+        predictions), while the caller writes this frame's outputs and reads the next; the
         results are identical to processing the frames one after the other."""
         est = self._process(frame, lookahead)
         if frame.poses:
