@@ -17,7 +17,8 @@ frames at 640x480, each its own sea (``waves.seed`` 100..107), and one pool bag 
   A landmark the next chunk finds again is continued (its estimate carried over the tracks' pixel gap
   and joined with the previous chunk's: ``batch/chunk_merge.py``); the others are as young as their
   chunk and its overlap. Also printed: the landmarks continued per boundary and the box coverage at the
-  end of the continued ones alone (their truth is the first chunk's birth).
+  end of the continued ones alone (their truth is the first chunk's birth), and the time to read the last
+  tenth of the long bag as a late chunk does (from its start time) against reading the bag up to there.
 
 Prints a table, writes ``bench/out/replay_batch/`` (the outputs, replaced each run, and
 ``error_over_time.png``: each run's median error and box coverage per frame) and the JSON line.
@@ -110,6 +111,30 @@ def plot(runs: dict[str, tuple[Path, list[float]]], truth: Path, path: Path) -> 
     plt.close(fig)
 
 
+def late_chunk_read(bag: Path) -> tuple[float, float]:
+    """Seconds to read the last tenth of ``bag``'s messages as a late chunk does (``read_messages`` from its
+    start time, the last CameraInfo and pressure before it kept) and by reading the whole bag to skip to it
+    (best of 3 each; nothing decoded past the CDR)."""
+    from wavy_triangulation.bag.reader import read_messages
+    from wavy_triangulation.settings.settings import load_settings
+    rig = load_settings(PARAMS).rig
+    topics = [t for c in rig.cameras for t in (c.image_topic, c.image_topic + '/compressed', c.camera_info_topic)]
+    stamps = [m.log_time_ns for m in read_messages(bag, topics=[rig.cameras[0].image_topic + '/compressed'])]
+    start = stamps[int(0.9 * len(stamps))]
+    latest = [c.camera_info_topic for c in rig.cameras]
+
+    def best(read) -> float:
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            n = sum(1 for m in read() if m.log_time_ns >= start)
+            times.append(time.perf_counter() - t0)
+        assert n > 0
+        return min(times)
+    return (best(lambda: read_messages(bag, topics=topics, start_ns=start, latest=latest)),
+            best(lambda: read_messages(bag, topics=topics)))
+
+
 def main() -> None:
     import ray
 
@@ -121,6 +146,9 @@ def main() -> None:
         shutil.rmtree(OUT)  # the bench's own outputs: a fresh batch each run (else it skips every bag)
     OUT.mkdir(parents=True)
 
+    seek_s, scan_s = late_chunk_read(long_bag)
+    print(f'the last tenth of the {LONG}-frame bag read from its start time: {seek_s:.2f} s; '
+          f'by reading the bag from its beginning: {scan_s:.2f} s')
     singles = [single_core_replay(b, OUT / 'single' / f'{b.name}_before') for b in bags[:2]]
 
     os.environ.setdefault('RAY_USAGE_STATS_ENABLED', '0')
@@ -171,6 +199,7 @@ def main() -> None:
         'four_chunks_median_error_at_end': err_4, 'four_chunks_over_unchunked_error': err_4 / err_w,
         'four_chunks_coverage_at_end': cov_4,
         'long_whole_wall_s': whole.wall_s, 'long_chunked_wall_s': chunked.wall_s,
+        'late_chunk_read_s': seek_s, 'late_chunk_read_by_scanning_s': scan_s,
     }, {
         'batch_over_2x_single_core': (ratio, '>=', 0.9),
         'chunked_over_unchunked_median_error': (err_c / err_w, '<=', 1.1),

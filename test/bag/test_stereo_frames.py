@@ -51,3 +51,32 @@ def test_pose_source_imu_reads_the_bags_imu_and_pressure_into_each_frame_s_poses
         for pose in f.poses:
             np.testing.assert_allclose(pose.rotation, np.eye(3), atol=1e-9)
             np.testing.assert_allclose(pose.translation, 0.0, atol=2e-3)
+
+
+@pytest.mark.parametrize('info_once', [False, True])
+def test_frames_from_a_time_on_are_those_of_the_whole_bag(tmp_path: Path, info_once: bool) -> None:
+    """bags/pool (and a copy with each CameraInfo logged once, at the start) read from frame 20's stamp on
+    (a late time chunk: ``images_from_ns``): the frames from there on of the whole read, stamps, images,
+    lenses, water heights and problems alike; the CameraInfo sent once is in force there."""
+    from wavy_triangulation.bag.reader import read_messages
+    from wavy_triangulation.bag.writer import BagWriter
+    rig = load_settings(REPO / 'config' / 'pool_rig.yaml').rig
+    bag = REPO / 'bags' / 'pool'
+    if info_once:
+        seen: set[str] = set()
+        with BagWriter(tmp_path / 'once') as out:
+            for m in read_messages(bag):
+                if m.topic.endswith('camera_info'):
+                    if m.topic in seen:
+                        continue
+                    seen.add(m.topic)
+                out.write(m.topic, m.log_time_ns, m.message)
+        bag = tmp_path / 'once'
+    whole = list(stereo_frames(bag, rig))
+    start = whole[20].stamp_ns
+    late = [f for f in stereo_frames(bag, rig, images_from_ns=start) if f.stamp_ns >= start]
+    assert len(late) == len(whole) - 20 and late
+    for a, b in zip(late, whole[20:]):
+        assert a.stamps_ns == b.stamps_ns and a.surface_height == b.surface_height and a.problems == b.problems
+        assert all(np.array_equal(x, y) for x, y in zip(a.images, b.images))
+        assert set(a.lenses) == {'left', 'right'} and all(np.array_equal(a.lenses[k].K, b.lenses[k].K) for k in a.lenses)

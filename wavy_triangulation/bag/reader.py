@@ -45,7 +45,7 @@ from typing import Any
 from .. import yaml_io
 from .errors import BagReadError, BagTruncatedError, one_line
 from .msgtypes import ChannelDecoder, ChannelInfo, TypeResolver, is_service_event
-from .sources import RawMessage, iter_file, sniff
+from .sources import RawMessage, Since, iter_file, sniff
 
 __all__ = ['BagMessage', 'BagReadError', 'bag_topics', 'check_bag', 'read_messages']
 
@@ -62,14 +62,20 @@ class BagMessage:
 
 
 def read_messages(path: str | Path, *, topics: Iterable[str] | None = None,
-                  on_problem: Callable[[str], None] | None = None) -> Iterator[BagMessage]:
-    """Decoded messages of ``topics`` (all when None) from a bag, in log-time order (module docstring)."""
+                  on_problem: Callable[[str], None] | None = None, start_ns: int | None = None,
+                  latest: Iterable[str] = ()) -> Iterator[BagMessage]:
+    """Decoded messages of ``topics`` (all when None) from a bag, in log-time order (module docstring).
+
+    ``start_ns``: messages logged before it are left out, but for the last one before it of each topic in
+    ``latest`` (given first); an indexed MCAP or a SQLite file is then not read before it (a time chunk of
+    a long bag)."""
     path = Path(path)
     wanted = None if topics is None else set(topics)
     report = on_problem if on_problem is not None else _log.warning
     files = check_bag(path)
     selector = _Selector(path, wanted, report)
-    streams = [iter_file(f, selector.accept) for f in files]
+    cut = None if start_ns is None else Since(int(start_ns), frozenset(latest))
+    streams = [iter_file(f, selector.accept, cut) for f in files]
     if path.is_dir() and not (path / 'metadata.yaml').is_file():
         streams = [_up_to_the_cut(stream, report) for stream in streams]
     merged: Iterator[RawMessage] = streams[0] if len(streams) == 1 else heapq.merge(

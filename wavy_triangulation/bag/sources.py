@@ -35,6 +35,38 @@ class RawMessage(NamedTuple):
     data: bytes
 
 
+class Since(NamedTuple):
+    """Messages logged before ``start_ns`` are left out, except the last one before it of each topic in
+    ``latest`` (the state a reader needs there: a CameraInfo sent once, the last pose): a time chunk of a
+    long bag, read without reading what comes before it."""
+
+    start_ns: int
+    latest: frozenset[str] = frozenset()
+
+
+def since(stream: Iterator[RawMessage], cut: Since | None) -> Iterator[RawMessage]:
+    """``stream`` (log-time order) with :class:`Since` applied by reading it all (the reference the seeking
+    readers match; a file without an index is read this way)."""
+    if cut is None:
+        yield from stream
+        return
+    held: dict[str, RawMessage] = {}
+    try:
+        for message in stream:
+            if message.log_time_ns < cut.start_ns:
+                if message.channel.topic in cut.latest:
+                    held[message.channel.topic] = message
+                continue
+            if held:
+                yield from sorted(held.values(), key=lambda m: m.log_time_ns)
+                held = {}
+            yield message
+    except BagReadError:  # the file breaks off: what was read before the break is still given
+        yield from sorted(held.values(), key=lambda m: m.log_time_ns)
+        raise
+    yield from sorted(held.values(), key=lambda m: m.log_time_ns)
+
+
 def sniff(path: Path) -> str:
     """'mcap', 'sqlite3' or '' from the first bytes of ``path``."""
     with path.open('rb') as stream:
@@ -46,13 +78,14 @@ def sniff(path: Path) -> str:
     return ''
 
 
-def iter_file(path: Path, accept: Accept) -> Iterator[RawMessage]:
-    """Raw messages of one storage file (format from its first bytes, not its name)."""
+def iter_file(path: Path, accept: Accept, cut: Since | None = None) -> Iterator[RawMessage]:
+    """Raw messages of one storage file (format from its first bytes, not its name), from ``cut`` on
+    (:class:`Since`; an indexed MCAP and a SQLite file skip what comes before it unread)."""
     kind = sniff(path)
     if kind == 'mcap':
-        return _iter_mcap(path, accept)
+        return _iter_mcap(path, accept, cut)
     if kind == 'sqlite3':
-        return _iter_sqlite(path, accept)
+        return _iter_sqlite(path, accept, cut)
     raise BagReadError(f'{path}: neither an MCAP nor a rosbag2 SQLite file (unrecognised first bytes)')
 
 
@@ -68,7 +101,7 @@ def _channel_info(channel: object, schema: object | None) -> ChannelInfo:
                        data.decode('utf-8', 'replace') if isinstance(data, (bytes, bytearray)) else str(data))
 
 
-def _iter_mcap(path: Path, accept: Accept) -> Iterator[RawMessage]:
+def _iter_mcap(path: Path, accept: Accept, cut: Since | None) -> Iterator[RawMessage]:
     from mcap.reader import SeekingReader
 
     size = path.stat().st_size
@@ -80,12 +113,13 @@ def _iter_mcap(path: Path, accept: Accept) -> Iterator[RawMessage]:
         except Exception:  # noqa: BLE001 - no usable footer/summary: fall back to streaming
             summary = None
         if summary is not None and summary.chunk_indexes:
-            yield from _mcap_indexed(path, reader, summary, accept)
+            yield from _mcap_indexed(path, reader, summary, accept, cut)
         else:
-            yield from _mcap_streamed(path, stream, size, accept)
+            yield from since(_mcap_streamed(path, stream, size, accept), cut)
 
 
-def _mcap_indexed(path: Path, reader: object, summary: object, accept: Accept) -> Iterator[RawMessage]:
+def _mcap_indexed(path: Path, reader: object, summary: object, accept: Accept, cut: Since | None
+                  ) -> Iterator[RawMessage]:
     infos: dict[int, ChannelInfo] = {}
     for cid, channel in summary.channels.items():  # type: ignore[attr-defined]
         schema = summary.schemas.get(channel.schema_id)  # type: ignore[attr-defined]
@@ -95,15 +129,43 @@ def _mcap_indexed(path: Path, reader: object, summary: object, accept: Accept) -
     if not infos:
         return
     count = 0
+    topics = sorted({i.topic for i in infos.values()})
     try:
+        if cut is not None:
+            held = []
+            for topic in sorted(cut.latest & set(topics)):
+                last = _last_before(reader, summary, topic, cut.start_ns)
+                if last is not None and last[1].id in infos:
+                    held.append(RawMessage(last[2].log_time, infos[last[1].id], last[2].data))
+            for message in sorted(held, key=lambda m: m.log_time_ns):
+                count += 1
+                yield message
         for _schema, channel, message in reader.iter_messages(  # type: ignore[attr-defined]
-                topics=sorted({i.topic for i in infos.values()}), log_time_order=True):
+                topics=topics, log_time_order=True, starting_at=None if cut is None else cut.start_ns):
             info = infos.get(channel.id)
             if info is not None:
                 count += 1
                 yield RawMessage(message.log_time, info, message.data)
     except Exception as exc:  # noqa: BLE001 - any failure of the container is a damaged file
         raise BagReadError(f'{path}: MCAP data is damaged after {count} messages ({one_line(exc)})') from None
+
+
+def _last_before(reader: object, summary: object, topic: str, start_ns: int) -> tuple | None:
+    """The last message of ``topic`` logged before ``start_ns`` (schema, channel, message), read from the
+    chunks that can hold it, latest first (the chunk index says which channels a chunk has: the others,
+    and everything before, stay unread); None: there is none."""
+    ids = {cid for cid, ch in summary.channels.items() if ch.topic == topic}  # type: ignore[attr-defined]
+    chunks = sorted((c for c in summary.chunk_indexes  # type: ignore[attr-defined]
+                     if c.message_start_time < start_ns and ids & set(c.message_index_offsets)),
+                    key=lambda c: c.message_end_time, reverse=True)
+    for chunk in chunks:
+        found = None
+        for record in reader.iter_messages(topics=[topic], log_time_order=True,  # type: ignore[attr-defined]
+                                           starting_at=chunk.message_start_time, ending_before=start_ns):
+            found = record
+        if found is not None:
+            return found
+    return None
 
 
 def _mcap_streamed(path: Path, stream: io.BufferedReader, size: int, accept: Accept) -> Iterator[RawMessage]:
@@ -170,7 +232,7 @@ def _mcap_streamed(path: Path, stream: io.BufferedReader, size: int, accept: Acc
 
 # --- rosbag2 SQLite -----------------------------------------------------------------------------
 
-def _iter_sqlite(path: Path, accept: Accept) -> Iterator[RawMessage]:
+def _iter_sqlite(path: Path, accept: Accept, cut: Since | None) -> Iterator[RawMessage]:
     try:
         con = sqlite3.connect(f'{path.resolve().as_uri()}?mode=ro', uri=True, timeout=1.0)
     except sqlite3.Error as exc:
@@ -195,8 +257,18 @@ def _iter_sqlite(path: Path, accept: Accept) -> Iterator[RawMessage]:
         if not infos:
             return
         marks = ','.join('?' * len(infos))
-        rows = con.execute(f'SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks}) '
-                           'ORDER BY timestamp, id', list(infos))
+        if cut is not None:
+            held = []
+            for tid in (t for t, i in infos.items() if i.topic in cut.latest):
+                held += con.execute('SELECT topic_id, timestamp, data FROM messages WHERE topic_id = ? AND '
+                                    'timestamp < ? ORDER BY timestamp DESC, id DESC LIMIT 1',
+                                    (tid, cut.start_ns)).fetchall()
+            for tid, stamp, data in sorted(held, key=lambda row: int(row[1])):
+                count += 1
+                yield RawMessage(int(stamp), infos[int(tid)], bytes(data))
+        after = '' if cut is None else ' AND timestamp >= ?'
+        rows = con.execute(f'SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks}){after} '
+                           'ORDER BY timestamp, id', list(infos) + ([] if cut is None else [cut.start_ns]))
         for tid, stamp, data in rows:
             count += 1
             yield RawMessage(int(stamp), infos[int(tid)], bytes(data))

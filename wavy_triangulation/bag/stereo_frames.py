@@ -33,15 +33,17 @@ def stereo_frames(bag: str | Path, rig: RigConfig, *, slop_ns: int = DEFAULT_SLO
     """Paired frames of ``bag`` in time order (see the module docstring); ``pressure_topic`` None: no
     pressure is read (the water height stays the parameter's); ``imu_topic``, ``odom_topic`` None: not read.
     ``images_from_ns`` / ``images_to_ns``: images logged more than the pairing slop before / after them are
-    neither decoded nor paired (a time chunk of a long bag); the other topics are all read, and reading
+    neither decoded nor paired (a time chunk of a long bag); of the other topics before it only the last
+    message of each is read (the bag is not read before it: ``read_messages``' ``start_ns``), and reading
     stops once the log passes ``images_to_ns`` by more than the slop."""
     early = None if images_from_ns is None else images_from_ns - slop_ns
     late = None if images_to_ns is None else images_to_ns + slop_ns
     frames = FrameAssembler(rig, hold_frames=True, slop_ns=slop_ns, queue_size=queue_size, jump_ns=jump_ns,
                             pressure_topic=pressure_topic, imu_topic=imu_topic, odom_topic=odom_topic, pose=pose,
                             report=report)
-    messages = read_messages(bag, topics=frames.topics)
     images = frames.image_topics
+    messages = read_messages(bag, topics=frames.topics, start_ns=early,
+                             latest=[t for t in frames.topics if t not in images])
     while True:
         try:
             item = next(messages, None)
