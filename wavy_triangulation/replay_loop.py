@@ -5,9 +5,9 @@ The bag is read and its images decoded a few frames ahead in a thread (``prefetc
 releases the GIL), and each frame is processed with the next one as its look-ahead (its tracking starts
 while this frame's estimates are computed; the results are those of frames processed one by one).
 
-``start_ns`` / ``end_ns`` (optional) keep the frames stamped in ``[start_ns, end_ns]``: images outside are
-not decoded; every CameraInfo, pressure and pose message is read (a bag may carry its CameraInfo once, at
-the start). A bag that breaks off raises ``BagReadError`` after the frame in hand has been yielded.
+``start_ns`` / ``end_ns`` (optional) keep the frames stamped in ``[start_ns, end_ns]``: the bag is read
+from ``start_ns`` on, with the last CameraInfo, pressure and pose message before it (a bag may carry its
+CameraInfo once, at the start: ``bag.stereo_frames``), and reading stops after ``end_ns``. A bag that breaks off raises ``BagReadError`` after the frame in hand has been yielded.
 """
 from __future__ import annotations
 
