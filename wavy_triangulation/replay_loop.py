@@ -3,11 +3,13 @@ each task of ``replay-batch`` (no ROS, no output: the caller writes what it want
 
 The bag is read and its images decoded a few frames ahead in a thread (``prefetch``: OpenCV's png decoder
 releases the GIL), and each frame is processed with the next one as its look-ahead (its tracking starts
-while this frame's estimates are computed; the results are those of frames processed one by one).
+once this frame's estimates are made, while this frame is written; the results are those of frames
+processed one by one).
 
 ``start_ns`` / ``end_ns`` (optional) keep the frames stamped in ``[start_ns, end_ns]``: the bag is read
 from ``start_ns`` on, with the last CameraInfo, pressure and pose message before it (a bag may carry its
-CameraInfo once, at the start: ``bag.stereo_frames``), and reading stops after ``end_ns``. A bag that breaks off raises ``BagReadError`` after the frame in hand has been yielded.
+CameraInfo once, at the start: ``bag.stereo_frames``), and reading stops after ``end_ns``. A bag that
+breaks off raises ``BagReadError`` after the frame in hand has been yielded.
 """
 from __future__ import annotations
 
@@ -61,7 +63,7 @@ def replay_estimates(bag: str | Path, settings: Settings, pipeline: Pipeline, *,
                     following, broken = next(ahead, None), None
             except BagReadError as exc:  # a bag that breaks off: this frame is still processed
                 following, broken = None, exc
-            with clock('pipeline'):  # the next frame's tracking runs while this one's estimates are computed
+            with clock('pipeline'):  # the next frame's tracking starts at its end, while this one is written
                 est = pipeline.process(frame, lookahead=following)
             yield frame, est, clock.ms
             if broken is not None:
