@@ -7,7 +7,9 @@ frames at 640x480, each its own sea (``waves.seed`` 100..107), and one pool bag 
 * **single**: ``replay`` of 2 of the 8 bags, each in its own process pinned to one core
   (``taskset``-like ``os.sched_setaffinity``), before the batch and again after it (the machine's load
   drifts); its rate is the one it prints (frames over the replay's time, the imports excluded: a Ray
-  worker imports once for all its tasks too).
+  worker imports once for all its tasks too). Printed beside it (not the target): **side by side**, two
+  other bags replayed at once, each pinned to its own core (what one replay per core by hand gives, with
+  the machine as loaded as under the batch; a single replay's other core is idle), before and after.
 * **batch**: ``run_batch`` of the 8 bags on a local Ray of 2 CPUs, started before the clock (a cluster
   exists before its jobs); total throughput = frames of every bag over the batch's wall time (planning,
   every task, merging and writing every output bag). Target: >= 0.9 x 2 x single.
@@ -52,15 +54,32 @@ SHORT_CHUNK_S = 5.0  # and 4 chunks, reported beside it
 _RATE = re.compile(r'replayed (\d+) frames in ([\d.]+) s')
 
 
-def single_core_replay(bag: Path, out: Path) -> tuple[int, float]:
-    """(frames, seconds) as ``replay`` prints them, its process pinned to one core."""
+def _replay_on(bag: Path, out: Path, core: int) -> subprocess.Popen:
     exe = Path(sys.executable).with_name('wavy-triangulation')
-    core = sorted(os.sched_getaffinity(0))[0]
-    run = subprocess.run([str(exe), 'replay', str(bag), '--params', str(PARAMS), '--output', str(out), '--quiet'],
-                         capture_output=True, text=True, check=True, preexec_fn=lambda: os.sched_setaffinity(0, {core}))
-    found = _RATE.search(run.stdout)
-    assert found, run.stdout
+    return subprocess.Popen([str(exe), 'replay', str(bag), '--params', str(PARAMS), '--output', str(out), '--quiet'],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: os.sched_setaffinity(0, {core}))
+
+
+def _rate_of(run: subprocess.Popen) -> tuple[int, float]:
+    stdout, stderr = run.communicate()
+    assert run.returncode == 0, stderr
+    found = _RATE.search(stdout)
+    assert found, stdout
     return int(found.group(1)), float(found.group(2))
+
+
+def single_core_replay(bag: Path, out: Path) -> tuple[int, float]:
+    """(frames, seconds) as ``replay`` prints them, its process pinned to one core (the other idle)."""
+    return _rate_of(_replay_on(bag, out, sorted(os.sched_getaffinity(0))[0]))
+
+
+def side_by_side_replays(bags: list[Path], out: Path) -> list[tuple[int, float]]:
+    """(frames, seconds) of one ``replay`` per core at once, each pinned to its core: what a user gets from
+    one replay per core by hand (``taskset``), the machine as loaded as under the batch."""
+    cores = sorted(os.sched_getaffinity(0))[:len(bags)]
+    runs = [_replay_on(b, out / f'{b.name}_{c}', c) for b, c in zip(bags, cores)]
+    return [_rate_of(r) for r in runs]
 
 
 def error_at_end(output_bag: Path, truth: Path, boundary_s: float | None = None) -> tuple[float, float, int, float]:
@@ -150,6 +169,7 @@ def main() -> None:
     print(f'the last tenth of the {LONG}-frame bag read from its start time: {seek_s:.2f} s; '
           f'by reading the bag from its beginning: {scan_s:.2f} s')
     singles = [single_core_replay(b, OUT / 'single' / f'{b.name}_before') for b in bags[:2]]
+    pairs = side_by_side_replays(bags[2:4], OUT / 'side_by_side')
 
     os.environ.setdefault('RAY_USAGE_STATS_ENABLED', '0')
     ray.init(num_cpus=WORKERS, include_dashboard=False, log_to_driver=False, logging_level='ERROR')
@@ -161,9 +181,12 @@ def main() -> None:
         batch_rate = batch.frames / batch.wall_s
         # and after the batch: a shared machine's load drifts; the mean of the runs before and after
         singles += [single_core_replay(b, OUT / 'single' / f'{b.name}_after') for b in bags[:2]]
+        pairs += side_by_side_replays(bags[2:4], OUT / 'side_by_side_after')
         single_rate = sum(f for f, _ in singles) / sum(s for _, s in singles)
+        side_rate = sum(f for f, _ in pairs) / sum(s for _, s in pairs)  # per replay, both cores busy
         print(f'single replay, one core: {single_rate:.1f} pairs/s '
-              f'({", ".join(f"{f} in {s:.1f} s" for f, s in singles)}: 2 bags before the batch, 2 after)')
+              f'({", ".join(f"{f} in {s:.1f} s" for f, s in singles)}: 2 bags before the batch, 2 after); '
+              f'one replay per core side by side: {side_rate:.1f} pairs/s each')
         whole = run_batch([long_bag], BatchOptions(output=OUT / 'whole', chunk_s=0.0, **opts))
         chunked = run_batch([long_bag], BatchOptions(output=OUT / 'chunked', chunk_s=CHUNK_S, overlap_s=OVERLAP_S,
                                                      **opts))
@@ -185,7 +208,9 @@ def main() -> None:
          truth, OUT / 'error_over_time.png')
     print(f'wrote {OUT / "error_over_time.png"}')
     ratio = batch_rate / (WORKERS * single_rate)
-    print(f'batch of {BAGS} bags on {WORKERS} workers: {batch_rate:.1f} pairs/s = {ratio:.2f} x {WORKERS} x single')
+    side_ratio = batch_rate / (WORKERS * side_rate)
+    print(f'batch of {BAGS} bags on {WORKERS} workers: {batch_rate:.1f} pairs/s = {ratio:.2f} x {WORKERS} x single '
+          f'({side_ratio:.2f} x {WORKERS} x a replay per core side by side)')
     print(f'{LONG}-frame bag at its last frame: unchunked median {err_w:.4f} ({n_w} points, coverage {cov_w:.2f}); '
           f'{c.chunks} chunks median {err_c:.4f} ({n_c} points, coverage {cov_c:.2f}; of the first chunk\'s '
           f'landmarks continued {old_c:.2f}); continued {c.continued}; '
@@ -193,6 +218,7 @@ def main() -> None:
     print(f'  {c4.chunks} chunks: median {err_4:.4f} ({n_4} points, coverage {cov_4:.2f}); continued {c4.continued}')
     emit('replay_batch', {
         'single_core_pairs_per_s': single_rate, 'batch_pairs_per_s': batch_rate, 'throughput_ratio': ratio,
+        'side_by_side_pairs_per_s': side_rate, 'throughput_ratio_to_side_by_side': side_ratio,
         'batch_wall_s': batch.wall_s, 'unchunked_median_error_at_end': err_w, 'chunked_median_error_at_end': err_c,
         'chunked_over_unchunked_error': err_c / err_w, 'unchunked_coverage_at_end': cov_w,
         'chunked_coverage_at_end': cov_c, 'chunked_continued_coverage_at_end': old_c, 'chunks': c.chunks, 'continued_min': min(c.continued or [0]),
