@@ -20,7 +20,8 @@ frames at 640x480, each its own sea (``waves.seed`` 100..107), and one pool bag 
   and joined with the previous chunk's: ``batch/chunk_merge.py``); the others are as young as their
   chunk and its overlap; the earlier chunk's share of a joined point is re-referred to the shared-distortion
   reference of now. Also printed: the landmarks continued per boundary and the box coverage at the
-  end of the continued ones alone (their truth is the first chunk's birth), and the time to read the last
+  end of the continued ones alone (their truth is the first chunk's birth), the lowest box coverage of a
+  frame after the boundary (chunked and unchunked), and the time to read the last
   tenth of the long bag as a late chunk does (from its start time) against reading the bag up to there.
 
 Prints a table, writes ``bench/out/replay_batch/`` (the outputs, replaced each run, and
@@ -81,6 +82,18 @@ def side_by_side_replays(bags: list[Path], out: Path) -> list[tuple[int, float]]
     cores = sorted(os.sched_getaffinity(0))[:len(bags)]
     runs = [_replay_on(b, out / f'{b.name}_{c}', c) for b, c in zip(bags, cores)]
     return [_rate_of(r) for r in runs]
+
+
+def worst_frame_coverage(output_bag: Path, truth: Path, after_s: float) -> float:
+    """The lowest box coverage of a frame (with >= 20 points with a truth) from ``after_s`` s on."""
+    frames = read_output_bag(output_bag)
+    table = error_table(frames, true_points(frames, truth))
+    worst = 1.0
+    for stamp in frames.stamps_ns[frames.stamps_ns >= frames.stamps_ns[0] + int(after_s * 1e9)]:
+        at = table.stamps_ns == stamp
+        if at.sum() >= 20:
+            worst = min(worst, float(table.inside[at].mean()))
+    return worst
 
 
 def error_at_end(output_bag: Path, truth: Path, boundary_s: float | None = None) -> tuple[float, float, int, float]:
@@ -202,6 +215,7 @@ def main() -> None:
     err_w, cov_w, n_w, _ = error_at_end(Path(w.output), truth)
     err_c, cov_c, n_c, old_c = error_at_end(Path(c.output), truth, CHUNK_S)
     err_4, cov_4, n_4, _ = error_at_end(Path(c4.output), truth)
+    worst_w, worst_c = (worst_frame_coverage(Path(o.output), truth, CHUNK_S) for o in (w, c))
     plot({'unchunked': (Path(w.output), []),
           f'{c.chunks} chunks of {CHUNK_S:g} s': (Path(c.output), [CHUNK_S * k for k in range(1, c.chunks)]),
           f'{c4.chunks} chunks of {SHORT_CHUNK_S:g} s': (Path(c4.output),
@@ -216,13 +230,15 @@ def main() -> None:
           f'{c.chunks} chunks median {err_c:.4f} ({n_c} points, coverage {cov_c:.2f}; of the first chunk\'s '
           f'landmarks continued {old_c:.2f}); continued {c.continued}; '
           f'chunked wall {chunked.wall_s:.1f} s vs {whole.wall_s:.1f} s')
+    print(f'  lowest box coverage of a frame after the boundary: {worst_c:.3f} chunked, {worst_w:.3f} unchunked')
     print(f'  {c4.chunks} chunks: median {err_4:.4f} ({n_4} points, coverage {cov_4:.2f}); continued {c4.continued}')
     emit('replay_batch', {
         'single_core_pairs_per_s': single_rate, 'batch_pairs_per_s': batch_rate, 'throughput_ratio': ratio,
         'side_by_side_pairs_per_s': side_rate, 'throughput_ratio_to_side_by_side': side_ratio,
         'batch_wall_s': batch.wall_s, 'unchunked_median_error_at_end': err_w, 'chunked_median_error_at_end': err_c,
         'chunked_over_unchunked_error': err_c / err_w, 'unchunked_coverage_at_end': cov_w,
-        'chunked_coverage_at_end': cov_c, 'chunked_continued_coverage_at_end': old_c, 'chunks': c.chunks, 'continued_min': min(c.continued or [0]),
+        'chunked_coverage_at_end': cov_c, 'chunked_continued_coverage_at_end': old_c,
+        'chunked_worst_frame_coverage_after_boundary': worst_c, 'unchunked_worst_frame_coverage_after_boundary': worst_w, 'chunks': c.chunks, 'continued_min': min(c.continued or [0]),
         'four_chunks_median_error_at_end': err_4, 'four_chunks_over_unchunked_error': err_4 / err_w,
         'four_chunks_coverage_at_end': cov_4,
         'long_whole_wall_s': whole.wall_s, 'long_chunked_wall_s': chunked.wall_s,
