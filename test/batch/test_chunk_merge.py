@@ -388,68 +388,47 @@ def test_fuse_is_the_estimate_from_every_frame_once_in_b_box_shape() -> None:
                 assert getattr(out, col.name)[0].tobytes() == getattr(batch, col.name)[0].tobytes()
 
 
-def reference_problem(seed: int, n: int = 30, alpha: float = 2e4, beta: float = 6e4):
-    """``n`` continued landmarks at true points ``x_t``. a's likelihood points at F share a common error ``e``
-    (``l_a = x_t + e``), b's are exact (``l_b = l_o = x_t``), their information isotropic (``I_a = alpha I``,
-    ``I_b - I_o = beta I``): the joined likelihood points move from a's by ``-beta / (alpha + beta) e``, which
-    each view's Jacobian maps to an affine field of the flat pixels, ``J_v e = m_v(x_flat)`` (``J_v`` built so:
-    ``m_v e^T / |e|^2`` plus a part that annuls ``e``). a's published points are ``l_a`` moved by random shift
-    steps; ``R`` random. Returns the Continuation (with and without its Reference), b's frame and the parts."""
+def reference_problem(seed: int, n: int = 30):
+    """``n`` continued landmarks at true points ``x_t``; b's information over its later frames, alone, is
+    exactly of ``x_t`` (no gap); a's point at F is ``x_t`` moved as its published point follows a shift
+    reference that was off by the affine field ``D0`` in view 0 (its only view with shifts): ``x_a = x_t +
+    R_0 D0(x_flat_0)`` with ``R_0 = J_0^+`` (so ``J_0 R_0 = I``), ``R_1 = 0``. Returns the Continuation (with and
+    without its Reference), b's frame and the truth."""
     rng = np.random.default_rng(seed)
     x_t = rng.normal(size=(n, 3)) * [0.3, 0.3, 0.2] + [0, 0, 1.5]
-    e = np.array([0.002, -0.001, 0.006])
     flat = rng.uniform([20, 20], [620, 460], (n, 2, 2))
-    field = np.array([[[0.8, -0.5], [1e-3, 2e-4], [-3e-4, 1e-3]], [[-0.6, 0.4], [5e-4, -1e-3], [2e-4, 4e-4]]])
-    m = field[None, :, 0] + np.einsum('kvi,vij->kvj', flat, field[:, 1:])  # (n, V, 2) px
-    free = rng.normal(0, 300.0, (n, 2, 2, 3))
-    free -= np.einsum('kvai,i,j->kvaj', free, e, e) / (e @ e)  # annuls e
-    jac = free + np.einsum('kva,j->kvaj', m, e) / (e @ e)
-    ops = rng.normal(0, 1e-3, (n, 2, 3, 2))
-    lik_a = x_t + e
-    x_a = lik_a - rng.normal(0, 1e-3, (n, 3))
-    eye = np.broadcast_to(np.eye(3), (n, 3, 3))
-    info_a, info_o = alpha * eye, 1e4 * eye
-    info_b = info_o + beta * eye
+    jac = rng.normal(0, 300.0, (n, 2, 2, 3))
+    ops = np.zeros((n, 2, 3, 2))
+    ops[:, 0] = np.linalg.pinv(jac[:, 0])
+    d0 = np.array([[0.4, -0.3], [2e-4, -1e-4], [1e-4, 3e-4]])  # about the image origin: c0, then the x, y rows
+    x_a = x_t + np.einsum('kia,ka->ki', ops[:, 0], d0[0] + flat[:, 0] @ d0[1:])
+    info_a, info_o, more = spd_cov(rng, n, 1e-4), spd_cov(rng, n, 1e-4), spd_cov(rng, n, 1e-4)
+    info_a, info_o, more = (np.linalg.inv(c) for c in (info_a, info_o, more))
+    info_b = info_o + more
     ids = np.arange(n) + 100
     base = Continuation({int(i): int(i) - 100 for i in ids}, ids, info_a, np.einsum('kij,kj->ki', info_a, x_a),
                         np.full(n, 50), info_o, np.einsum('kij,kj->ki', info_o, x_t), np.full(n, 10), np.zeros((n, 3)),
                         np.zeros((n, 3, 3)))
     batch = make_batch(ids.tolist(), x_t, np.linalg.inv(info_b), rng, n_frames=[30] * n)
-    refer = Reference(x_a, lik_a, x_t.copy(), ops, flat, jac)
-    return replace(base, refer=refer), base, batch, dict(x_t=x_t, x_a=x_a, m=m, ops=ops, flat=flat,
-                                                        share=beta / (alpha + beta), a=alpha / (alpha + beta))
-
-
-def affine_fit(flat: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Least-squares affine field (3, 2) about the image origin (c0, then the x and y rows) of ``values`` (K, 2)."""
-    design = np.c_[np.ones(len(flat)), flat]
-    return np.linalg.lstsq(design, values, rcond=None)[0]
+    return replace(base, refer=Reference(x_a, ops, flat, jac)), base, batch, x_t, ops, flat
 
 
 def test_fuse_re_refers_a_share_to_the_reference_of_now() -> None:
-    """The joined likelihood points move from a's by ``-share e``, in view v's image ``-share m_v``: the
-    reference of now is D(F) + share m_v (fitted here by plain least squares, the module's robust fit with
-    its weak ridge agreeing to 1e-4 relative), and a's share of each joined point is a's point moved by
-    ``-sum_v R_v dD_v(x_flat_v)``: the point ``I^-1 (I_a x_a' + I_b l_b - I_o l_o)``; its ``shift`` the joined
-    likelihood point minus it; the box moves with the point. With no shifts (R = 0) the join is the plain
-    one, bit for bit."""
-    cont, plain, batch, parts = reference_problem(21)
+    """a's share carries the reference error D0; b's does not: joined as they are, every point is off (by
+    I^-1 I_a R_0 D0); re-referred, the common move of the joined points from a's in view 0's image is -D0
+    (affine), so the fixed point takes D0 back off a's share and every joined point is the truth (to 0.1 %
+    of the error it had: the fit's weak ridge on the field's slope); with no shifts at all (R = 0) the join
+    is the plain one, bit for bit."""
+    cont, plain, batch, x_t, ops, flat = reference_problem(21)
+    off = np.linalg.norm(fuse(batch, plain).points - x_t, axis=1)
     got = fuse(batch, cont)
-    joined_plain = fuse(batch, plain)
-    d_d = np.stack([-affine_fit(parts['flat'][:, v], -parts['share'] * parts['m'][:, v]) for v in range(2)])
-    step = np.einsum('kvia,kva->ki', parts['ops'],
-                     d_d[None, :, 0] + np.einsum('kvi,vij->kvj', parts['flat'], d_d[:, 1:]))
-    want = joined_plain.points - parts['a'] * step  # I^-1 I_a = a (isotropic)
-    moved = np.linalg.norm(joined_plain.points - want, axis=1)
-    assert moved.min() > 1e-6
-    assert (np.linalg.norm(got.points - want, axis=1) <= 1e-3 * moved).all()
-    lik = parts['x_t'] + parts['a'] * (parts['x_t'] + np.array([0.002, -0.001, 0.006]) - parts['x_t'])
-    np.testing.assert_allclose(got.shift, lik - got.points, atol=1e-12)
-    np.testing.assert_allclose(got.box_max - got.points, joined_plain.box_max - joined_plain.points, rtol=1e-9)
-    still = replace(cont, refer=replace(cont.refer, ops=np.zeros_like(cont.refer.ops)))
+    assert off.min() > 1e-4
+    assert (np.linalg.norm(got.points - x_t, axis=1) <= 1e-3 * off).all()
+    np.testing.assert_allclose(got.box_max - got.box_min, fuse(batch, plain).box_max - fuse(batch, plain).box_min,
+                               rtol=1e-12)  # the boxes move with the points, their size as joined
+    still = replace(cont, refer=replace(cont.refer, ops=np.zeros_like(ops)))
     for col in BATCH_COLUMNS:
-        if col.name != 'shift':
-            assert getattr(fuse(batch, still), col.name).tobytes() == getattr(joined_plain, col.name).tobytes()
+        assert getattr(fuse(batch, still), col.name).tobytes() == getattr(fuse(batch, plain), col.name).tobytes()
 
 
 def test_fuse_carries_b_alone_where_its_information_shrank() -> None:

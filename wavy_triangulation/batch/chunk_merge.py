@@ -39,15 +39,13 @@ is not usable is moved by ``-delta`` only). The published rows are the chunk's.
 over its frames (``estimation.shared_distortion``), each frame's field re-referred to the estimates of now,
 ``D(now)``: as the estimates improve, every past frame's field is measured again against them. ``a``'s
 point at F is referred to ``D(F)``; left so, it keeps the common error the estimates had at F (on the
-600-frame bench bag every point too far by 8e-4 of the range at the median at F; the chunked median error
-at the end 1.2x the unchunked). So ``a``'s share is re-referred as the pipeline would have: ``x_a' = x_a -
-sum_v R_v dD_v(x_flat_v)`` (``R``: ``TrackAccumulator.reference_steps``, kept by ``a`` in its tail,
-``chunk_task.Tail``), ``dD = -fit(J (l(t) - l_a))`` the common move in each view's image of the joined
-likelihood points (``points + shift``, joined alike) from ``a``'s since F, by the pipeline's robust affine
-fit (``shared_distortion.fit_affine``). As in the pipeline the likelihood points do not depend on the
-reference, so nothing feeds back (measured on the published points instead, the move fed back and the
-boxes right after the boundary held 0.8 of the time). The boxes move with the points; a joined row's
-``shift`` is its joined likelihood point minus its point, for the next boundary. A moving rig's chunks keep no tail (``chunk_task``): not re-referred. Frames are written as ``replay`` writes them (``bag.output_frames.write_frame``).
+600-frame bench bag every point too far by 8e-4 of the range at the median, 3e-4 in the joined points at
+the end against 2e-4 unchunked, and the chunked median error 1.2x the unchunked). So ``a``'s share is
+re-referred as the pipeline would have: ``x_a' = x_a - sum_v R_v dD_v(x_flat_v)`` (``R``:
+``TrackAccumulator.reference_steps``, kept by ``a`` in its tail, ``chunk_task.Tail``), ``dD`` the common move
+in each view's image of the joined points from ``a``'s since F, ``-fit(J (x(t) - x_a))`` by the pipeline's
+robust affine fit (``shared_distortion.fit_affine``), which depends on ``x(t)``: iterated to its fixed
+point. The boxes move with the points. A moving rig's chunks keep no tail (``chunk_task``): not re-referred. Frames are written as ``replay`` writes them (``bag.output_frames.write_frame``).
 """
 from __future__ import annotations
 
@@ -68,6 +66,8 @@ MATCH_PX = 3.0   # a continued landmark's tracks are this close, in every view, 
 AGREE_P = 0.999  # the two chunks' estimates of a continued landmark, carried over, agree at this level
 MIN_GAP_FRAMES = 10  # overlap frames measuring the gap of two tracks: fewer, and the landmark is not continued
 _PSD_TOL = 1e-6  # relative: I_b(t) - I_b(F) counts as positive semi-definite down to this
+REFER_ITERATIONS = 30  # re-referring a's share: at most this many rounds to the fixed point (~5 on the bench bag)
+REFER_TOL_M = 1e-7     # ... reached when no joined point moves more than this in a round
 _SHARED = SharedDistortionParams()  # the robust affine fit of the pipeline's shared distortion
 
 
@@ -120,15 +120,11 @@ class Continuation:
 
 @dataclass
 class Reference:
-    """Per continued landmark (K,): ``a``'s point ``x_a`` (K, 3) at F and its likelihood point ``lik_a`` (K, 3)
-    (``points + shift``: the estimate of the measured pixels), ``b``'s likelihood point at F carried over,
-    ``lik_o`` (K, 3); the operators ``ops`` (K, V, 3, 2) by which ``a``'s point follows a change of the shift
-    reference (``chunk_task.Tail``: 0 for a point that never had a shift), and its flat pixels ``flat``
-    (K, V, 2) and their Jacobians ``jac`` (K, V, 2, 3) at F (NaN: unknown)."""
+    """Per continued landmark (K,): ``a``'s point ``x_a`` (K, 3) at F, the operators ``ops`` (K, V, 3, 2) by which
+    it follows a change of the shift reference (``chunk_task.Tail``: 0 for a point that never had a shift),
+    and its flat pixels ``flat`` (K, V, 2) and their Jacobians ``jac`` (K, V, 2, 3) at F (NaN: unknown)."""
 
     x_a: np.ndarray
-    lik_a: np.ndarray
-    lik_o: np.ndarray
     ops: np.ndarray
     flat: np.ndarray
     jac: np.ndarray
@@ -263,9 +259,7 @@ def continuation(last_a: FrameEstimates, handover: Handover,
         ops, flat, jac = np.zeros((len(sel), views, 3, 2)), np.full((len(sel), views, 2), np.nan), \
             np.full((len(sel), views, 2, 3), np.nan)
         ops[have], flat[have], jac[have] = tail.reference_steps[at[have]], tail.flat[at[have]], tail.jac[at[have]]
-        ra, rb = rows_a[sel], rows_b[sel]
-        refer = Reference(last_a.batch.points[ra].copy(), last_a.batch.points[ra] + last_a.batch.shift[ra],
-                          hf.batch.points[rb] + hf.batch.shift[rb] - gap.delta[sel], np.nan_to_num(ops), flat, jac)
+        refer = Reference(last_a.batch.points[rows_a[sel]].copy(), np.nan_to_num(ops), flat, jac)
     return Continuation({int(b): int(a) for a, b in zip(ids_a[sel], ids_b[sel])}, ids_b[sel], info_a[sel],
                         vec_a[sel], last_a.batch.n_frames[rows_a[sel]], info_o[sel], vec_o[sel],
                         hf.batch.n_frames[rows_b[sel]], gap.delta[sel], gap.cov[sel], refer)
@@ -315,10 +309,7 @@ def fuse(batch: TrackBatch, cont: Continuation) -> TrackBatch:
         later = vec_b[joined] - cont.vec_o[kj]
         point[j] = np.einsum('kij,kj->ki', inner, cont.vec_a[kj] + later)
         if cont.refer is not None:
-            rj = rows[joined]
-            lik_b = batch.points[rj] + batch.shift[rj] - cont.delta[kj]
-            point[j], out.shift[rj] = _re_referred(cont.refer, kj, cont.info_a[kj], cont.info_o[kj], inner, later,
-                                                   np.einsum('kij,kj->ki', info_b[joined], lik_b))
+            point[j] = _re_referred(cont.refer, kj, cont.info_a[kj], inner, later)
         spread = inner @ gained[joined]
         cov[j] = inner + spread @ cont.delta_cov[kj] @ spread.transpose(0, 2, 1)
     ratio = np.sqrt(np.diagonal(cov, axis1=1, axis2=2) / np.diagonal(batch.covariance[rows], axis1=1, axis2=2))
@@ -329,31 +320,30 @@ def fuse(batch: TrackBatch, cont: Continuation) -> TrackBatch:
     return out
 
 
-def _re_referred(refer: Reference, k: np.ndarray, info_a: np.ndarray, info_o: np.ndarray, inner: np.ndarray,
-                 later: np.ndarray, info_lik_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _re_referred(refer: Reference, k: np.ndarray, info_a: np.ndarray, inner: np.ndarray, later: np.ndarray
+                 ) -> np.ndarray:
     """The joined points (K, 3) of ``refer``'s rows ``k`` with ``a``'s share re-referred to now (module
-    docstring), and their shifts (K, 3) (joined likelihood point minus joined point): ``x(t) = I(t)^-1 (I_a x_a'
-    + later)``, ``x_a' = x_a - sum_v R_v dD_v(x_flat_v)``, ``dD_v = -fit(J_v (l(t) - l_a))`` the common move in view
-    ``v``'s image of the joined likelihood points ``l(t) = I(t)^-1 (I_a l_a + I_b l_b - I_o l_o)`` from ``a``'s since
-    F by the pipeline's robust affine fit (``shared_distortion.fit_affine``). ``info_lik_b``: ``I_b l_b`` (K, 3).
-    The likelihood points do not depend on the reference (as in the pipeline, ``shared_distortion``): ``dD``
-    follows the estimates and does not feed back into them."""
-    x0, lik_a, flat, jac = refer.x_a[k], refer.lik_a[k], refer.flat[k], refer.jac[k]
+    docstring): ``x(t) = I(t)^-1 (I_a x_a' + later)``, ``x_a' = x_a - sum_v R_v dD_v(x_flat_v)``, ``dD`` the common
+    move of the joined points from ``a``'s in each view's image since F, fitted as the pipeline fits it
+    (``shared_distortion.fit_affine``), to its fixed point (``REFER_TOL_M``, ``REFER_ITERATIONS`` rounds at most)."""
+    x0, ops, flat, jac = refer.x_a[k], refer.ops[k], refer.flat[k], refer.jac[k]
     views = flat.shape[1]
-    lik = np.einsum('kij,kj->ki', inner, np.einsum('kij,kj->ki', info_a, lik_a) + info_lik_b
-                    - np.einsum('kij,kj->ki', info_o, refer.lik_o[k]))
-    moved = np.einsum('kvij,kj->kvi', jac, lik - lik_a)  # (K, V, 2) px
     drift = np.zeros((views, 3, 2))
-    for v in range(views):
-        ok = np.isfinite(flat[:, v]).all(axis=1) & np.isfinite(moved[:, v]).all(axis=1)
-        f = fit_affine(flat[ok, v], moved[ok, v], _SHARED) if ok.any() else None
-        if f is not None:  # the reference moves against the estimates: D(t) = D(F) - fit(J dA)
-            drift[v, 0] = -(f.coef[0] - f.centre @ f.coef[1:])
-            drift[v, 1:] = -f.coef[1:]
-    field = drift[None, :, 0] + np.einsum('kvi,vij->kvj', np.nan_to_num(flat), drift[:, 1:])
-    xa = x0 - np.einsum('kvia,kva->ki', refer.ops[k], field)
-    point = np.einsum('kij,kj->ki', inner, np.einsum('kij,kj->ki', info_a, xa) + later)
-    return point, np.where(np.isfinite(lik), lik - point, 0.0)
+    point = None
+    for _ in range(REFER_ITERATIONS):
+        field = drift[None, :, 0] + np.einsum('kvi,vij->kvj', np.nan_to_num(flat), drift[:, 1:])
+        xa = x0 - np.einsum('kvia,kva->ki', ops, field)
+        last, point = point, np.einsum('kij,kj->ki', inner, np.einsum('kij,kj->ki', info_a, xa) + later)
+        if last is not None and np.abs(point - last).max(initial=0.0) <= REFER_TOL_M:
+            break
+        moved = np.einsum('kvij,kj->kvi', jac, point - x0)  # (K, V, 2) px
+        for v in range(views):
+            ok = np.isfinite(flat[:, v]).all(axis=1) & np.isfinite(moved[:, v]).all(axis=1)
+            f = fit_affine(flat[ok, v], moved[ok, v], _SHARED) if ok.any() else None
+            if f is not None:  # the reference moves against the estimates: D(t) = D(F) - fit(J dA)
+                drift[v, 0] = -(f.coef[0] - f.centre @ f.coef[1:])
+                drift[v, 1:] = -f.coef[1:]
+    return point
 
 
 class IdMap:

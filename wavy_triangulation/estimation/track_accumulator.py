@@ -156,9 +156,6 @@ BATCH_COLUMNS = (
     Column('covariance', (3, 3), np.float64, np.nan),
     Column('n_frames', (), np.int64, 0),
     Column('status', (), np.int64, int(EstimateStatus.NO_FRAMES)),  # EstimateStatus flags
-    # the shared-distortion step the point was moved by (add_shifts): points + shift is the estimate of the
-    # measured pixels, the likelihood's
-    Column('shift', (3,), np.float64, 0.0),
 )
 
 
@@ -588,7 +585,7 @@ class TrackAccumulator:
             self._state.step[rows] = steps
         pts = self._state.points[rows] - steps
         return TrackBatch(ids=ids, points=pts, box_min=pts - half, box_max=pts + half, covariance=cov,
-                          n_frames=self._state.frames[rows].copy(), status=status, shift=steps)
+                          n_frames=self._state.frames[rows].copy(), status=status)
 
     def predicted_pixels(self, track_ids: Sequence[int]) -> np.ndarray:
         """``x_flat`` (M, V, 2) of the tracks' current estimates in every view, from each track's
