@@ -45,7 +45,7 @@ re-referred as the pipeline would have: ``x_a' = x_a - sum_v R_v dD_v(x_flat_v)`
 ``TrackAccumulator.reference_steps``, kept by ``a`` in its tail, ``chunk_task.Tail``), ``dD`` the common move
 in each view's image of the joined points from ``a``'s since F, ``-fit(J (x(t) - x_a))`` by the pipeline's
 robust affine fit (``shared_distortion.fit_affine``), which depends on ``x(t)``: iterated to its fixed
-point. The boxes move with the points. A moving rig's chunks keep no tail (``chunk_task``): not re-referred. Frames are written as ``replay`` writes them (``bag.output_frames.write_frame``).
+point. The boxes move with the points. Frames are written as ``replay`` writes them (``bag.output_frames.write_frame``).
 """
 from __future__ import annotations
 
