@@ -18,8 +18,7 @@ frames at 640x480, each its own sea (``waves.seed`` 100..107), and one pool bag 
   points against the truth (and box coverage). Target: the 2-chunk median <= 1.1 x the unchunked one.
   A landmark the next chunk finds again is continued (its estimate carried over the tracks' pixel gap
   and joined with the previous chunk's: ``batch/chunk_merge.py``); the others are as young as their
-  chunk and its overlap; the earlier chunk's share of a joined point is re-referred to the shared-distortion
-  reference of now. Also printed: the landmarks continued per boundary and the box coverage at the
+  chunk and its overlap. Also printed: the landmarks continued per boundary and the box coverage at the
   end of the continued ones alone (their truth is the first chunk's birth), the lowest box coverage of a
   frame after the boundary (chunked and unchunked), and the time to read the last
   tenth of the long bag as a late chunk does (from its start time) against reading the bag up to there.

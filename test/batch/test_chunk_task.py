@@ -216,13 +216,3 @@ def test_a_boundary_frame_without_measurement_is_still_the_handover(scripted, tm
         f'handover at {read_handover(tmp_path / "1").frame.stamp_ns} ns, chunk 0 ended at {out[2].stamp_ns} ns'
     assert [e.track_ids.tolist() for e in out] == [[0, 1, 2]] * 3 + [[3, 4, 5]]
     assert out[3].batch.ids.tolist() == [3, 4, 5]
-
-
-def test_a_moving_rig_chunk_writes_no_tail(scripted, tmp_path: Path) -> None:
-    """Frames with a rig pose (a moving rig): the merge does not re-refer them, so no tail (chunk_task says why)."""
-    frames = [landmarks(10), landmarks(20), landmarks(29)]
-    for est in frames:
-        est.pose = SimpleNamespace(epoch=0)
-    scripted(frames)
-    run(ChunkSpan(0, 2, None, None, 29), tmp_path / 'c0')
-    assert [e.stamp_ns for e in chunk_frames(tmp_path / 'c0')] == [10, 20, 29] and read_tail(tmp_path / 'c0') is None

@@ -8,7 +8,7 @@ the **handover** in ``handover.pkl`` (a :class:`Handover`), with every overlap f
 landmarks' pixel step operators (``TrackAccumulator.pixel_steps``): ``chunk_merge`` continues there the
 previous chunk's landmarks this one found again. A chunk that has a successor also keeps, in ``tail.pkl``
 (a :class:`Tail`), how its last estimates follow the shared-distortion reference, for the merge to
-re-refer them (a static rig's: below). A bag of one chunk gives its frames to a ``sink`` instead (its output bag, no files).
+re-refer them. A bag of one chunk gives its frames to a ``sink`` instead (its output bag, no files).
 
 A bag that breaks off ends the chunk there (said in ``ChunkResult.error``); any other failure is the task's
 exception, which the runner turns into the bag's one-line reason.
@@ -137,12 +137,8 @@ def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder
                 last = est
         except BagReadError as exc:
             result.error = f'input ended early: {exc}'
-        # a chunk follows: its merge re-refers these estimates; not a moving rig's (its shared distortion is
-        # followed only while the rig stays near its mean position; on the buoy bench scene in 2 chunks the
-        # re-referred continued landmarks' boxes held the truth 0.97 of the time after the boundary, 0.996 not)
-        if last is not None and last.pose is None and folder is not None and span.end_ns is not None \
-                and pipeline.accumulator is not None:
-            _write_tail(folder, last, pipeline)
+        if last is not None and folder is not None and span.end_ns is not None and pipeline.accumulator is not None:
+            _write_tail(folder, last, pipeline)  # a chunk follows: its merge re-refers these estimates
     for line in seen.problems:
         _count(result, line)
     if handover is not None and folder is not None:
