@@ -30,7 +30,6 @@ import pytest
 from wavy_triangulation.batch.chunk_merge import (AGREE_P, MATCH_PX, MIN_GAP_FRAMES, Continuation, IdMap, MergeStats,
                                                   agree, continuation, fuse, match_tracks, merged_frames, track_gaps)
 from wavy_triangulation.batch.chunk_task import FRAMES_FILE, HANDOVER_FILE, Handover, OverlapFrame
-from wavy_triangulation.batch.chunk_merge import Reference
 from wavy_triangulation.estimation.track_accumulator import BATCH_COLUMNS, TrackBatch
 from wavy_triangulation.estimation.track_estimate import EstimateStatus
 from wavy_triangulation.pipeline import FrameEstimates
@@ -386,49 +385,6 @@ def test_fuse_is_the_estimate_from_every_frame_once_in_b_box_shape() -> None:
             assert out.ids.tobytes() == batch.ids.tobytes() and out.status.tobytes() == batch.status.tobytes()
             for col in BATCH_COLUMNS:
                 assert getattr(out, col.name)[0].tobytes() == getattr(batch, col.name)[0].tobytes()
-
-
-def reference_problem(seed: int, n: int = 30):
-    """``n`` continued landmarks at true points ``x_t``; b's information over its later frames, alone, is
-    exactly of ``x_t`` (no gap); a's point at F is ``x_t`` moved as its published point follows a shift
-    reference that was off by the affine field ``D0`` in view 0 (its only view with shifts): ``x_a = x_t +
-    R_0 D0(x_flat_0)`` with ``R_0 = J_0^+`` (so ``J_0 R_0 = I``), ``R_1 = 0``. Returns the Continuation (with and
-    without its Reference), b's frame and the truth."""
-    rng = np.random.default_rng(seed)
-    x_t = rng.normal(size=(n, 3)) * [0.3, 0.3, 0.2] + [0, 0, 1.5]
-    flat = rng.uniform([20, 20], [620, 460], (n, 2, 2))
-    jac = rng.normal(0, 300.0, (n, 2, 2, 3))
-    ops = np.zeros((n, 2, 3, 2))
-    ops[:, 0] = np.linalg.pinv(jac[:, 0])
-    d0 = np.array([[0.4, -0.3], [2e-4, -1e-4], [1e-4, 3e-4]])  # about the image origin: c0, then the x, y rows
-    x_a = x_t + np.einsum('kia,ka->ki', ops[:, 0], d0[0] + flat[:, 0] @ d0[1:])
-    info_a, info_o, more = spd_cov(rng, n, 1e-4), spd_cov(rng, n, 1e-4), spd_cov(rng, n, 1e-4)
-    info_a, info_o, more = (np.linalg.inv(c) for c in (info_a, info_o, more))
-    info_b = info_o + more
-    ids = np.arange(n) + 100
-    base = Continuation({int(i): int(i) - 100 for i in ids}, ids, info_a, np.einsum('kij,kj->ki', info_a, x_a),
-                        np.full(n, 50), info_o, np.einsum('kij,kj->ki', info_o, x_t), np.full(n, 10), np.zeros((n, 3)),
-                        np.zeros((n, 3, 3)))
-    batch = make_batch(ids.tolist(), x_t, np.linalg.inv(info_b), rng, n_frames=[30] * n)
-    return replace(base, refer=Reference(x_a, ops, flat, jac)), base, batch, x_t, ops, flat
-
-
-def test_fuse_re_refers_a_share_to_the_reference_of_now() -> None:
-    """a's share carries the reference error D0; b's does not: joined as they are, every point is off (by
-    I^-1 I_a R_0 D0); re-referred, the common move of the joined points from a's in view 0's image is -D0
-    (affine), so the fixed point takes D0 back off a's share and every joined point is the truth (to 0.1 %
-    of the error it had: the fit's weak ridge on the field's slope); with no shifts at all (R = 0) the join
-    is the plain one, bit for bit."""
-    cont, plain, batch, x_t, ops, flat = reference_problem(21)
-    off = np.linalg.norm(fuse(batch, plain).points - x_t, axis=1)
-    got = fuse(batch, cont)
-    assert off.min() > 1e-4
-    assert (np.linalg.norm(got.points - x_t, axis=1) <= 1e-3 * off).all()
-    np.testing.assert_allclose(got.box_max - got.box_min, fuse(batch, plain).box_max - fuse(batch, plain).box_min,
-                               rtol=1e-12)  # the boxes move with the points, their size as joined
-    still = replace(cont, refer=replace(cont.refer, ops=np.zeros_like(ops)))
-    for col in BATCH_COLUMNS:
-        assert getattr(fuse(batch, still), col.name).tobytes() == getattr(fuse(batch, plain), col.name).tobytes()
 
 
 def test_fuse_carries_b_alone_where_its_information_shrank() -> None:

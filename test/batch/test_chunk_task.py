@@ -14,7 +14,7 @@ import pytest
 
 from wavy_triangulation.bag.reader import BagReadError
 from wavy_triangulation.batch import chunk_task
-from wavy_triangulation.batch.chunk_merge import MergeStats, chunk_frames, merged_frames, read_handover, read_tail
+from wavy_triangulation.batch.chunk_merge import MergeStats, chunk_frames, merged_frames, read_handover
 from wavy_triangulation.batch.chunk_task import HANDOVER_FILE, run_chunk, run_chunk_safely
 from wavy_triangulation.batch.plan import ChunkSpan
 from wavy_triangulation.estimation.track_accumulator import BATCH_COLUMNS, TrackBatch
@@ -23,28 +23,11 @@ from wavy_triangulation.pipeline import FrameEstimates
 
 
 class _Steps:
-    """An accumulator's ``pixel_steps`` and ``reference_steps``: per id (N, V, 3, 2), every entry the id (and
-    minus the id), its linearisation flat pixels the id and Jacobians twice it (so a frame's rows are known)."""
-
-    cameras = (None, None)
+    """An accumulator's ``pixel_steps``: per id (N, V, 3, 2), every entry the id (so a frame's rows are known)."""
 
     @staticmethod
     def pixel_steps(ids: np.ndarray) -> np.ndarray:
         return np.broadcast_to(np.asarray(ids, np.float64)[:, None, None, None], (len(ids), 2, 3, 2)).copy()
-
-    @staticmethod
-    def reference_steps(ids: np.ndarray) -> np.ndarray:
-        return -_Steps.pixel_steps(ids)
-
-    @staticmethod
-    def known(ids: np.ndarray) -> np.ndarray:
-        return np.asarray(ids) < 2  # landmark 2 is not the accumulator's
-
-    @staticmethod
-    def linearisation(ids: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        i = np.asarray(ids, np.float64)
-        return (np.broadcast_to(i[:, None, None], (len(i), 2, 2)).copy(),
-                np.broadcast_to(2 * i[:, None, None, None], (len(i), 2, 2, 3)).copy(), np.zeros((len(i), 3)))
 
 
 class _NoPipeline:
@@ -125,25 +108,11 @@ def test_run_chunk_publishes_from_its_publish_time_and_keeps_the_handover(script
 
 
 def test_run_chunk_zero_writes_no_handover(scripted, tmp_path: Path) -> None:
-    """The first chunk (no publish time): every frame to its end (29 ns) written, no handover file; a tail
-    (a chunk follows) of its last written frame (29): its landmarks' reference steps, flat pixels and
-    Jacobians from the accumulator, NaN for the one it does not know (2)."""
+    """The first chunk (no publish time): every frame to its end (29 ns) written, no handover file."""
     scripted([landmarks(10), landmarks(20), landmarks(29), landmarks(30)])
     result, _ = run(ChunkSpan(0, 2, None, None, 29), tmp_path / 'c0')
     assert [e.stamp_ns for e in chunk_frames(tmp_path / 'c0')] == [10, 20, 29]
     assert not (tmp_path / 'c0' / HANDOVER_FILE).exists() and result.frames == 3
-    tail = read_tail(tmp_path / 'c0')
-    assert tail.stamp_ns == 29 and tail.ids.tolist() == [0, 1, 2]
-    assert (tail.reference_steps == -np.arange(3.0)[:, None, None, None]).all()
-    assert (tail.flat[:2] == np.arange(2.0)[:, None, None]).all() and np.isnan(tail.flat[2]).all()
-    assert (tail.jac[:2] == 2 * np.arange(2.0)[:, None, None, None]).all() and np.isnan(tail.jac[2]).all()
-
-
-def test_the_last_chunk_writes_no_tail(scripted, tmp_path: Path) -> None:
-    """No chunk follows the last (no end): no tail file."""
-    scripted([landmarks(10), landmarks(20), landmarks(30)])
-    run(ChunkSpan(1, 2, 15, 25, None), tmp_path / "c1")
-    assert read_tail(tmp_path / 'c1') is None and read_handover(tmp_path / 'c1') is not None
 
 
 def test_run_chunk_keeps_what_came_before_the_bag_broke_off(scripted, tmp_path: Path) -> None:

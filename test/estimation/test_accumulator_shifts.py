@@ -131,36 +131,3 @@ def test_pixel_steps_move_an_estimate_as_re_estimating_moved_pixels_does(acc_kin
     slack = 5e-5 if acc_kind == 'world' else 1e-7
     assert (np.linalg.norm(got - want, axis=1) <= 0.03 * np.linalg.norm(want, axis=1) + slack).all()
     assert np.isnan(measured.pixel_steps([999, 0])[0]).all() and np.isfinite(measured.pixel_steps([999, 0])[1]).all()
-
-
-@pytest.mark.parametrize('acc_kind', sorted(KINDS))
-def test_reference_steps_are_how_the_published_points_follow_the_reference(acc_kind: str) -> None:
-    """A landmark's published point after ``set_shift_reference(D + dD)`` against after ``D``: moved by
-    ``-sum_v R_v dD_v(x_flat_v)`` with ``R = reference_steps`` (the step is linear in the reference: to
-    rounding, at the linearisation's flat pixel), also for tracks with shifts in a third of their frames
-    only; a track never shifted does not move (R = 0) and an unknown one is NaN."""
-    pts, px, shifts = _scene(9)
-    rng = np.random.default_rng(9)
-    some = shifts.copy()
-    some[:, :10][rng.uniform(size=(len(px), 10)) < 0.67] = np.nan  # tracks 0..9: a shift in a third of frames
-    some[:, 10:12] = np.nan  # tracks 10, 11: never a shift
-    acc = _accumulators(acc_kind, False)[0]
-    ids = np.arange(px.shape[1])
-    base = np.concatenate([rng.normal(0, 1.0, (2, 1, 2)), rng.normal(0, 1e-3, (2, 2, 2))], axis=1)
-    for f in range(len(px)):
-        if isinstance(acc, WorldTrackAccumulator):
-            acc.set_cameras(CAMS)
-        acc.add_shifts(ids, some[f], np.isfinite(px[f]).all(axis=-1))
-        acc.set_shift_reference(base)
-        acc.update(ids, px[f], starts=pts if f == 0 else None)
-    before = acc.estimates(ids).points
-    delta = np.concatenate([rng.normal(0, 0.5, (2, 1, 2)), rng.normal(0, 2e-3, (2, 2, 2))], axis=1)
-    acc.set_shift_reference(base + delta)
-    moved = acc.estimates(ids).points - before
-    ops = acc.reference_steps(ids)
-    flat = acc._state.lin_f[acc._rows_of(ids, create=False)]
-    field = delta[None, :, 0] + np.einsum('mvi,vij->mvj', flat, delta[:, 1:])
-    want = -np.einsum('mvia,mva->mi', ops, field)
-    assert np.abs(moved).max() > 1e-4  # metres: the change matters
-    np.testing.assert_allclose(moved, want, rtol=1e-9, atol=1e-12)
-    assert (ops[10:12] == 0).all() and np.isnan(acc.reference_steps([999])).all()

@@ -33,19 +33,7 @@ box keeps ``b``'s shape about the new point, each side scaled by the standard de
 ``sqrt(C_ii(t) / C_b,ii(t))``; ``n_frames`` adds the same way. Where ``I_b(t) - I_b(F)`` is not positive
 semi-definite (``b``'s estimate has moved away from where it was at ``F``, the information is then not
 additive), ``b``'s own estimate is carried over alone: ``x~_b(t)`` with ``C_b(t) + S_delta`` (and a row that
-is not usable is moved by ``-delta`` only). The published rows are the chunk's.
-
-**The reference.** A published point is its likelihood point moved by the shared-distortion field averaged
-over its frames (``estimation.shared_distortion``), each frame's field re-referred to the estimates of now,
-``D(now)``: as the estimates improve, every past frame's field is measured again against them. ``a``'s
-point at F is referred to ``D(F)``; left so, it keeps the common error the estimates had at F (on the
-600-frame bench bag every point too far by 8e-4 of the range at the median, 3e-4 in the joined points at
-the end against 2e-4 unchunked, and the chunked median error 1.2x the unchunked). So ``a``'s share is
-re-referred as the pipeline would have: ``x_a' = x_a - sum_v R_v dD_v(x_flat_v)`` (``R``:
-``TrackAccumulator.reference_steps``, kept by ``a`` in its tail, ``chunk_task.Tail``), ``dD`` the common move
-in each view's image of the joined points from ``a``'s since F, ``-fit(J (x(t) - x_a))`` by the pipeline's
-robust affine fit (``shared_distortion.fit_affine``), which depends on ``x(t)``: iterated to its fixed
-point. The boxes move with the points. Frames are written as ``replay`` writes them (``bag.output_frames.write_frame``).
+is not usable is moved by ``-delta`` only). The published rows are the chunk's. Frames are written as ``replay`` writes them (``bag.output_frames.write_frame``).
 """
 from __future__ import annotations
 
@@ -57,18 +45,14 @@ from pathlib import Path
 import numpy as np
 
 from ..estimation.chi_square import chi2_quantile
-from ..estimation.shared_distortion import SharedDistortionParams, fit_affine
 from ..estimation.track_accumulator import BATCH_COLUMNS, TrackBatch
 from ..pipeline import FrameEstimates
-from .chunk_task import FRAMES_FILE, HANDOVER_FILE, TAIL_FILE, Handover, OverlapFrame, Tail
+from .chunk_task import FRAMES_FILE, HANDOVER_FILE, Handover, OverlapFrame
 
 MATCH_PX = 3.0   # a continued landmark's tracks are this close, in every view, at the boundary frame
 AGREE_P = 0.999  # the two chunks' estimates of a continued landmark, carried over, agree at this level
 MIN_GAP_FRAMES = 10  # overlap frames measuring the gap of two tracks: fewer, and the landmark is not continued
 _PSD_TOL = 1e-6  # relative: I_b(t) - I_b(F) counts as positive semi-definite down to this
-REFER_ITERATIONS = 30  # re-referring a's share: at most this many rounds to the fixed point (~5 on the bench bag)
-REFER_TOL_M = 1e-7     # ... reached when no joined point moves more than this in a round
-_SHARED = SharedDistortionParams()  # the robust affine fit of the pipeline's shared distortion
 
 
 @dataclass
@@ -109,25 +93,12 @@ class Continuation:
     n_o: np.ndarray
     delta: np.ndarray
     delta_cov: np.ndarray
-    refer: 'Reference | None' = None  # a's points at F and how they follow the reference (None: as they are)
 
     @classmethod
     def none(cls) -> 'Continuation':
         z = np.zeros
         return cls({}, z(0, np.int64), z((0, 3, 3)), z((0, 3)), z(0, np.int64), z((0, 3, 3)), z((0, 3)),
                    z(0, np.int64), z((0, 3)), z((0, 3, 3)))
-
-
-@dataclass
-class Reference:
-    """Per continued landmark (K,): ``a``'s point ``x_a`` (K, 3) at F, the operators ``ops`` (K, V, 3, 2) by which
-    it follows a change of the shift reference (``chunk_task.Tail``: 0 for a point that never had a shift),
-    and its flat pixels ``flat`` (K, V, 2) and their Jacobians ``jac`` (K, V, 2, 3) at F (NaN: unknown)."""
-
-    x_a: np.ndarray
-    ops: np.ndarray
-    flat: np.ndarray
-    jac: np.ndarray
 
 
 def chunk_frames(folder: Path) -> Iterator[FrameEstimates]:
@@ -142,14 +113,6 @@ def chunk_frames(folder: Path) -> Iterator[FrameEstimates]:
 
 def read_handover(folder: Path) -> Handover | None:
     path = folder / HANDOVER_FILE
-    if not path.is_file():
-        return None
-    with path.open('rb') as fh:
-        return pickle.load(fh)
-
-
-def read_tail(folder: Path) -> Tail | None:
-    path = folder / TAIL_FILE
     if not path.is_file():
         return None
     with path.open('rb') as fh:
@@ -230,12 +193,11 @@ def _information(batch: TrackBatch, rows: np.ndarray, shift: np.ndarray | None =
 
 
 def continuation(last_a: FrameEstimates, handover: Handover,
-                 frames_a: dict[int, tuple[np.ndarray, np.ndarray]], tail: Tail | None = None) -> Continuation:
+                 frames_a: dict[int, tuple[np.ndarray, np.ndarray]]) -> Continuation:
     """Which landmarks of ``handover`` (chunk b at F, with its overlap) continue which of ``last_a`` (chunk a
     at F, merged; ``frames_a`` its recent frames, stamp -> (ids, track pixels)), and the base of their join
     (module docstring): tracks mutually nearest within ``MATCH_PX`` in every view, usable estimates on both
-    sides, a gap measured in ``MIN_GAP_FRAMES`` frames or more, and estimates that agree once carried over.
-    ``tail``: chunk a's (its ids as in the bag), for re-referring a's points (module docstring; None: not)."""
+    sides, a gap measured in ``MIN_GAP_FRAMES`` frames or more, and estimates that agree once carried over."""
     hf = handover.frame
     ra, rb = match_tracks(last_a.track_pixels, hf.track_pixels)
     ids_a, ids_b = last_a.track_ids[ra], hf.track_ids[rb]
@@ -251,18 +213,9 @@ def continuation(last_a: FrameEstimates, handover: Handover,
                        shift_cov=gap.cov[keep])
     order = np.argsort(ids_b[keep], kind='stable')
     sel = np.flatnonzero(keep)[order]
-    refer = None
-    if tail is not None:
-        views = hf.track_pixels.shape[1]
-        at = _positions(tail.ids, ids_a[sel])
-        have = at >= 0
-        ops, flat, jac = np.zeros((len(sel), views, 3, 2)), np.full((len(sel), views, 2), np.nan), \
-            np.full((len(sel), views, 2, 3), np.nan)
-        ops[have], flat[have], jac[have] = tail.reference_steps[at[have]], tail.flat[at[have]], tail.jac[at[have]]
-        refer = Reference(last_a.batch.points[rows_a[sel]].copy(), np.nan_to_num(ops), flat, jac)
     return Continuation({int(b): int(a) for a, b in zip(ids_a[sel], ids_b[sel])}, ids_b[sel], info_a[sel],
                         vec_a[sel], last_a.batch.n_frames[rows_a[sel]], info_o[sel], vec_o[sel],
-                        hf.batch.n_frames[rows_b[sel]], gap.delta[sel], gap.cov[sel], refer)
+                        hf.batch.n_frames[rows_b[sel]], gap.delta[sel], gap.cov[sel])
 
 
 def agree(batch_a: TrackBatch, rows_a: np.ndarray, batch_b: TrackBatch, rows_b: np.ndarray, *,
@@ -306,10 +259,7 @@ def fuse(batch: TrackBatch, cont: Continuation) -> TrackBatch:
     if joined.any():
         j, kj = np.flatnonzero(joined), k[joined]
         inner = np.linalg.inv(cont.info_a[kj] + gained[joined])
-        later = vec_b[joined] - cont.vec_o[kj]
-        point[j] = np.einsum('kij,kj->ki', inner, cont.vec_a[kj] + later)
-        if cont.refer is not None:
-            point[j] = _re_referred(cont.refer, kj, cont.info_a[kj], inner, later)
+        point[j] = np.einsum('kij,kj->ki', inner, cont.vec_a[kj] + vec_b[joined] - cont.vec_o[kj])
         spread = inner @ gained[joined]
         cov[j] = inner + spread @ cont.delta_cov[kj] @ spread.transpose(0, 2, 1)
     ratio = np.sqrt(np.diagonal(cov, axis1=1, axis2=2) / np.diagonal(batch.covariance[rows], axis1=1, axis2=2))
@@ -318,32 +268,6 @@ def fuse(batch: TrackBatch, cont: Continuation) -> TrackBatch:
     out.points[rows], out.covariance[rows] = point, cov
     out.n_frames[rows] = np.where(joined, cont.n_a[k] + batch.n_frames[rows] - cont.n_o[k], batch.n_frames[rows])
     return out
-
-
-def _re_referred(refer: Reference, k: np.ndarray, info_a: np.ndarray, inner: np.ndarray, later: np.ndarray
-                 ) -> np.ndarray:
-    """The joined points (K, 3) of ``refer``'s rows ``k`` with ``a``'s share re-referred to now (module
-    docstring): ``x(t) = I(t)^-1 (I_a x_a' + later)``, ``x_a' = x_a - sum_v R_v dD_v(x_flat_v)``, ``dD`` the common
-    move of the joined points from ``a``'s in each view's image since F, fitted as the pipeline fits it
-    (``shared_distortion.fit_affine``), to its fixed point (``REFER_TOL_M``, ``REFER_ITERATIONS`` rounds at most)."""
-    x0, ops, flat, jac = refer.x_a[k], refer.ops[k], refer.flat[k], refer.jac[k]
-    views = flat.shape[1]
-    drift = np.zeros((views, 3, 2))
-    point = None
-    for _ in range(REFER_ITERATIONS):
-        field = drift[None, :, 0] + np.einsum('kvi,vij->kvj', np.nan_to_num(flat), drift[:, 1:])
-        xa = x0 - np.einsum('kvia,kva->ki', ops, field)
-        last, point = point, np.einsum('kij,kj->ki', inner, np.einsum('kij,kj->ki', info_a, xa) + later)
-        if last is not None and np.abs(point - last).max(initial=0.0) <= REFER_TOL_M:
-            break
-        moved = np.einsum('kvij,kj->kvi', jac, point - x0)  # (K, V, 2) px
-        for v in range(views):
-            ok = np.isfinite(flat[:, v]).all(axis=1) & np.isfinite(moved[:, v]).all(axis=1)
-            f = fit_affine(flat[ok, v], moved[ok, v], _SHARED) if ok.any() else None
-            if f is not None:  # the reference moves against the estimates: D(t) = D(F) - fit(J dA)
-                drift[v, 0] = -(f.coef[0] - f.centre @ f.coef[1:])
-                drift[v, 1:] = -f.coef[1:]
-    return point
 
 
 class IdMap:
@@ -371,10 +295,6 @@ class IdMap:
             out[j] = got
         return out
 
-    def known(self, ids: np.ndarray) -> np.ndarray:
-        """The bag ids (N,) of this chunk's ``ids`` seen so far, -1 for the others (nothing is numbered)."""
-        return np.array([self._map.get(int(i), -1) for i in ids], np.int64)
-
 
 def merged_frames(folders: list[Path], *, stats: MergeStats) -> Iterator[FrameEstimates]:
     """Every chunk's frames in order, ids continued and estimates joined (module docstring)."""
@@ -383,7 +303,6 @@ def merged_frames(folders: list[Path], *, stats: MergeStats) -> Iterator[FrameEs
     stats.frames, stats.estimates, stats.unmatched_boundaries = 0, 0, 0
     stats.continued, stats.started = [], []
     handover = read_handover(folders[1]) if len(folders) > 1 else None
-    tail: Tail | None = None
     for k, folder in enumerate(folders):
         cont = None
         if k > 0:
@@ -391,7 +310,7 @@ def merged_frames(folders: list[Path], *, stats: MergeStats) -> Iterator[FrameEs
                 stats.unmatched_boundaries += 1
                 cont = Continuation.none()
             else:
-                cont = continuation(last, handover, recent, tail)
+                cont = continuation(last, handover, recent)
             stats.continued.append(len(cont.ids))
         following = read_handover(folders[k + 1]) if k + 1 < len(folders) else None
         wanted = {o.stamp_ns for o in following.overlap} if following is not None else set()
@@ -410,6 +329,4 @@ def merged_frames(folders: list[Path], *, stats: MergeStats) -> Iterator[FrameEs
             yield est
         if k > 0:
             stats.started.append(ids.next_id - before)
-        handover, tail = following, read_tail(folder)
-        if tail is not None:  # under the bag's ids, as the merged frames have them
-            tail = replace(tail, ids=ids.known(tail.ids))
+        handover = following

@@ -6,9 +6,8 @@ published by this chunk (stamped from its ``publish_ns``) is appended to ``frame
 last frame before ``publish_ns`` (the previous chunk's last, seen here at the end of the overlap) is kept as
 the **handover** in ``handover.pkl`` (a :class:`Handover`), with every overlap frame's track pixels and the
 landmarks' pixel step operators (``TrackAccumulator.pixel_steps``): ``chunk_merge`` continues there the
-previous chunk's landmarks this one found again. A chunk that has a successor also keeps, in ``tail.pkl``
-(a :class:`Tail`), how its last estimates follow the shared-distortion reference, for the merge to
-re-refer them. A bag of one chunk gives its frames to a ``sink`` instead (its output bag, no files).
+previous chunk's landmarks this one found again. A bag of one chunk gives its frames to a ``sink`` instead
+(its output bag, no files).
 
 A bag that breaks off ends the chunk there (said in ``ChunkResult.error``); any other failure is the task's
 exception, which the runner turns into the bag's one-line reason.
@@ -34,7 +33,7 @@ from ..replay_loop import TimeRange, replay_estimates
 from ..settings.settings import load_settings
 from .plan import ChunkSpan
 
-FRAMES_FILE, HANDOVER_FILE, TAIL_FILE = 'frames.pkl', 'handover.pkl', 'tail.pkl'
+FRAMES_FILE, HANDOVER_FILE = 'frames.pkl', 'handover.pkl'
 PROGRESS_EVERY = 10  # frames between two progress reports
 
 
@@ -56,20 +55,6 @@ class Handover:
 
     frame: FrameEstimates
     overlap: list[OverlapFrame] = field(default_factory=list)
-
-
-@dataclass
-class Tail:
-    """How a chunk's last estimates follow the shared-distortion reference, for the next chunk's merge: per
-    landmark ``ids`` (N,) of its last frame, the ``reference_steps`` (N, V, 3, 2)
-    (``TrackAccumulator.reference_steps``) and the ``flat`` pixels (N, V, 2) and their Jacobians ``jac``
-    (N, V, 2, 3) of its estimates (NaN: unknown)."""
-
-    stamp_ns: int
-    ids: np.ndarray
-    reference_steps: np.ndarray
-    flat: np.ndarray
-    jac: np.ndarray
 
 
 @dataclass
@@ -101,7 +86,6 @@ def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder
     result, t0, pending = ChunkResult(span.index), time.perf_counter(), 0
     handover: FrameEstimates | None = None
     overlap: list[OverlapFrame] = []
-    last: FrameEstimates | None = None
     seen = InputReport()
     with ExitStack() as stack:
         pipeline = stack.enter_context(Pipeline(settings.rig, settings.pipeline))
@@ -134,11 +118,8 @@ def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder
                 result.measured += est.measured
                 result.estimates += len(est)
                 sink(est)
-                last = est
         except BagReadError as exc:
             result.error = f'input ended early: {exc}'
-        if last is not None and folder is not None and span.end_ns is not None and pipeline.accumulator is not None:
-            _write_tail(folder, last, pipeline)  # a chunk follows: its merge re-refers these estimates
     for line in seen.problems:
         _count(result, line)
     if handover is not None and folder is not None:
@@ -148,17 +129,6 @@ def run_chunk(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder
     progress(pending)
     result.seconds = time.perf_counter() - t0
     return result
-
-
-def _write_tail(folder: Path, last: FrameEstimates, pipeline: Pipeline) -> None:
-    acc = pipeline.accumulator
-    ids = last.batch.ids.copy()
-    flat, jac = np.full((len(ids), len(acc.cameras), 2), np.nan), np.full((len(ids), len(acc.cameras), 2, 3), np.nan)
-    known = acc.known(ids)
-    if known.any():
-        flat[known], jac[known], _ = acc.linearisation(ids[known].tolist())
-    with (folder / TAIL_FILE).open('wb') as fh:
-        pickle.dump(Tail(last.stamp_ns, ids, acc.reference_steps(ids), flat, jac), fh, protocol=pickle.HIGHEST_PROTOCOL)
 
 
 def run_chunk_safely(bag: Path, params: Path, node: str | None, span: ChunkSpan, folder: Path | None,

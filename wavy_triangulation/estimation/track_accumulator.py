@@ -666,33 +666,6 @@ class TrackAccumulator:
             inverse, det = inv3(info)
         return jac, prec, inverse, ~(np.abs(det) > 0)
 
-    def reference_steps(self, track_ids: Sequence[int]) -> np.ndarray:
-        """Per track (M, V, 3, 2) the operators ``R_v`` by which its published point moves, ``-sum_v R_v dD_v(x_flat_v)``,
-        when the shift reference (:meth:`set_shift_reference`) changes by the field ``dD_v`` at its flat pixel in
-        view ``v``: ``R_v = (n_v / N_v) G^-1 J_v^T W_v`` over the views with shifts (:meth:`_shift_steps`: the
-        reference is added once per shift, ``n_v`` of its ``N_v`` measured frames); 0 without shifts, NaN for
-        tracks without an estimate (or unknown here). Used to re-refer an estimate made earlier to a reference
-        of now (``batch.chunk_merge``)."""
-        ids = np.asarray(list(track_ids), dtype=np.int64)
-        out = np.full((len(ids), len(self.cameras), 3, 2), np.nan)
-        known = self.known(ids)
-        if not known.any():
-            return out
-        st = self._state
-        rows = self._rows_of(ids[known], create=False)
-        have = np.isfinite(st.points[rows]).all(axis=1)
-        rows = rows[have]
-        n = st.shift_n[rows]
-        seen = st.lin_vis[rows] & (n > 0)
-        jac, prec, inverse, singular = self._frame_information(rows, seen)
-        with np.errstate(all='ignore'):
-            ops = np.einsum('mij,mvaj,mvab->mvib', inverse, jac, prec)
-            ops *= np.where(n > 0, n / np.maximum(st.shift_frames[rows], n), 0.0)[..., None, None]
-        ops[~seen.any(axis=1)] = 0.0
-        ops[singular & seen.any(axis=1)] = np.nan
-        out[np.flatnonzero(known)[have]] = ops
-        return out
-
     def pixel_steps(self, track_ids: Sequence[int]) -> np.ndarray:
         """Per track (M, V, 3, 2) the operators ``K_v`` by which its estimate moves, ``sum_v K_v d_v``, when all
         its pixels in view ``v`` are moved by ``d_v``: ``K_v = G^-1 J_v^T W_v`` (:meth:`_frame_information`, over
