@@ -79,3 +79,23 @@ def test_describe_rig_names_a_refused_camera_info(repo: Path, tmp_path: Path,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and 'no valid CameraInfo for camera(s) left (/stereo/left/camera_info: refused' in err[0]
     assert 'fx must be > 0' in err[0], err
+
+
+def test_a_command_imports_its_own_module_only() -> None:
+    """``build_parser(only=...)`` (what ``main`` builds for the command given) imports that command's module and
+    no other; with no command none; every command is still listed by name and help, and ``build_parser()``
+    has every command's arguments."""
+    import subprocess
+    import sys
+    code = ('import sys; from wavy_triangulation.cli import build_parser; p = build_parser(only={!r}); '
+            "print(sorted(m for m in sys.modules if m.startswith('wavy_triangulation.commands.'))); "
+            "print(p.format_help())")
+    for only, want in (('replay-batch', ['wavy_triangulation.commands.replay_batch']), ('', [])):
+        done = subprocess.run([sys.executable, '-c', code.format(only)], capture_output=True, text=True, timeout=60,
+                              check=True)
+        first, help_text = done.stdout.split('\n', 1)
+        assert first == str(want)
+        assert all(name in help_text for name in ('describe-rig', 'replay-batch', 'learn-distortion', 'calibrate'))
+    from wavy_triangulation.cli import build_parser
+    args = build_parser().parse_args(['replay', 'bag', '--params', 'p.yaml', '--output', 'out'])
+    assert args.command == 'replay' and callable(args.handler)

@@ -35,8 +35,10 @@ def _script(module: str, func: str) -> str:
 
 @pytest.mark.parametrize(('name', 'module', 'func'), console_scripts())
 def test_a_python_without_numpy_gets_one_line(name: str, module: str, func: str) -> None:
-    # -I -S: no site-packages, so none of requirements.txt is importable (numpy first)
-    done = subprocess.run([sys.executable, '-I', '-S', '-c', _script(module, func), '--help'],
+    # -I -S: no site-packages, so none of requirements.txt is importable (numpy first); 'replay --help' needs
+    # the command's module (the top-level --help lists the commands without importing any)
+    args = ['replay', '--help'] if name == 'wavy-triangulation' else ['--help']
+    done = subprocess.run([sys.executable, '-I', '-S', '-c', _script(module, func), *args],
                           capture_output=True, text=True, timeout=60, cwd='/')
     lines = done.stderr.strip().splitlines()
     assert done.returncode in (1, 2) and len(lines) == 1, done.stderr

@@ -36,7 +36,11 @@ COMMANDS = {
 }
 
 
-def _add_command(sub: argparse._SubParsersAction, name: str, module_name: str, help_text: str) -> None:
+def _add_command(sub: argparse._SubParsersAction, name: str, module_name: str, help_text: str, *,
+                 full: bool) -> None:
+    if not full:  # listed (name and help), its module not imported: it is not the command given
+        sub.add_parser(name, help=help_text)
+        return
     module = importlib.import_module(f'.commands.{module_name}', __package__)
     parser = sub.add_parser(name, help=help_text, description=module.__doc__,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -44,8 +48,10 @@ def _add_command(sub: argparse._SubParsersAction, name: str, module_name: str, h
     parser.set_defaults(handler=module.run)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every subcommand registered."""
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser with every subcommand registered; ``only``: the one command whose module is
+    imported and whose arguments are added (the others are listed by name and help: a command's imports
+    take up to a second, and a command needs only its own)."""
     parser = argparse.ArgumentParser(
         prog='wavy-triangulation',
         description='Stochastic triangulation of airborne points seen by a submerged '
@@ -54,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--version', action='version', version=f'%(prog)s {__version__}')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     for name, (module_name, help_text) in COMMANDS.items():
-        _add_command(sub, name, module_name, help_text)
+        _add_command(sub, name, module_name, help_text, full=only is None or name == only)
     return parser
 
 
@@ -88,7 +94,7 @@ def _run(argv: Sequence[str] | None, command: str | None) -> int:
     # KeyboardInterrupt inside an extension module's import can leave the interpreter set to
     # kill itself with SIGINT at exit, whatever exit code main returns)
     with GracefulStop() as early:
-        parser = build_parser()
+        parser = build_parser(only=command if command is not None else '')  # no command: none imported
     if early.requested:
         _stderr(f'wavy-triangulation{" " + command if command else ""}: stopped by {early.name}')
         return early.exit_code
