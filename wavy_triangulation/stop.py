@@ -8,8 +8,11 @@ a second signal stops at once (``KeyboardInterrupt`` / :class:`Terminated`).
 """
 from __future__ import annotations
 
+import importlib
 import signal
+import sys
 import threading
+from collections.abc import Sequence
 from types import FrameType, TracebackType
 from typing import Any
 
@@ -94,3 +97,18 @@ def caused_by_interrupt(exc: BaseException) -> bool:
         seen.add(id(cur))
         cur = cur.__cause__ or cur.__context__
     return False
+
+
+def import_or_stop(prefix: str, modules: Sequence[str]) -> int | None:
+    """Import ``modules`` with Ctrl-C and SIGTERM held until they are in; the exit code if one came then
+    (said as ``<prefix>: stopped by <signal>`` on stderr), else None.
+
+    rclpy's C extensions: a Ctrl-C inside an extension's initialisation can leave the interpreter set to kill
+    itself with SIGINT at exit, whatever the command returns (a process killed by a signal, not exit 130)."""
+    with GracefulStop() as early:
+        for name in modules:
+            importlib.import_module(name)
+    if not early.requested:
+        return None
+    print(f'{prefix}: stopped by {early.name}', file=sys.stderr, flush=True)
+    return early.exit_code

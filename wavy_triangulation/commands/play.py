@@ -25,6 +25,7 @@ import time
 from typing import TYPE_CHECKING
 
 from ..errors import ParameterError
+from ..stop import import_or_stop
 
 if TYPE_CHECKING:
     from ..ros.player import BagPlayer, PlayStats
@@ -47,6 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if not args.rate > 0:
         raise ParameterError(f'--rate must be > 0, got {args.rate}')
+    stopped = import_or_stop('wavy-triangulation play', ['rclpy', 'wavy_triangulation.ros.player'])  # C extensions
+    if stopped is not None:
+        return stopped
     from ..ros.dds_profile import apply_profile
     apply_profile()  # before rclpy.init: Fast DDS reads it when the participant is made
     import rclpy

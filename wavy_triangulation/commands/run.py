@@ -20,6 +20,7 @@ import argparse
 from ..errors import ParameterError
 from ..settings.parameter_file import read_parameter_file
 from ..settings.settings import load_settings
+from ..stop import import_or_stop
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,6 +40,9 @@ def check_parameter_file(path: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    stopped = import_or_stop('wavy-triangulation run', ['wavy_triangulation.ros.node'])  # rclpy's C extensions
+    if stopped is not None:
+        return stopped
     check_parameter_file(args.params)
     from ..ros.node import main  # applies the Fast DDS profile (ros/dds_profile.py) before rclpy.init
     extra = [a for a in args.ros_args if a != '--']
