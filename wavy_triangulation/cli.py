@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 
 from . import __version__
 from .errors import WavyError
-from .stop import GracefulStop, Terminated, caused_by_interrupt, exit_code, raise_on_sigterm, signal_name
+from .stop import Terminated, caused_by_interrupt, exit_code, import_or_stop, raise_on_sigterm, signal_name
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -51,7 +51,7 @@ def _add_command(sub: argparse._SubParsersAction, name: str, module_name: str, h
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The argument parser with every subcommand registered; ``only``: the one command whose module is
     imported and whose arguments are added (the others are listed by name and help: a command's imports
-    take up to a second, and a command needs only its own)."""
+    take up to a second, and a command needs only its own); ``''``: none; None: all."""
     parser = argparse.ArgumentParser(
         prog='wavy-triangulation',
         description='Stochastic triangulation of airborne points seen by a submerged '
@@ -90,14 +90,12 @@ def _quiet_stdout() -> None:
 
 
 def _run(argv: Sequence[str] | None, command: str | None) -> int:
-    # the commands' imports take a second or two; a signal then stops right after them (a
-    # KeyboardInterrupt inside an extension module's import can leave the interpreter set to
-    # kill itself with SIGINT at exit, whatever exit code main returns)
-    with GracefulStop() as early:
-        parser = build_parser(only=command if command is not None else '')  # no command: none imported
-    if early.requested:
-        _stderr(f'wavy-triangulation{" " + command if command else ""}: stopped by {early.name}')
-        return early.exit_code
+    # the command's imports take up to a second; a signal then stops right after them (stop.import_or_stop)
+    modules = [f'{__package__}.commands.{COMMANDS[command][0]}'] if command else []
+    stopped = import_or_stop(f'wavy-triangulation{" " + command if command else ""}', modules)
+    if stopped is not None:
+        return stopped
+    parser = build_parser(only=command or '')  # no command: none imported
     args = parser.parse_args(argv)
     handler: Handler | None = getattr(args, 'handler', None)
     if handler is None:

@@ -110,5 +110,8 @@ def import_or_stop(prefix: str, modules: Sequence[str]) -> int | None:
             importlib.import_module(name)
     if not early.requested:
         return None
-    print(f'{prefix}: stopped by {early.name}', file=sys.stderr, flush=True)
+    try:
+        print(f'{prefix}: stopped by {early.name}', file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass  # stderr itself is gone: nothing to tell
     return early.exit_code

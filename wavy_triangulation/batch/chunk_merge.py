@@ -33,7 +33,8 @@ box keeps ``b``'s shape about the new point, each side scaled by the standard de
 ``sqrt(C_ii(t) / C_b,ii(t))``; ``n_frames`` adds the same way. Where ``I_b(t) - I_b(F)`` is not positive
 semi-definite (``b``'s estimate has moved away from where it was at ``F``, the information is then not
 additive), ``b``'s own estimate is carried over alone: ``x~_b(t)`` with ``C_b(t) + S_delta`` (and a row that
-is not usable is moved by ``-delta`` only). The published rows are the chunk's. Frames are written as ``replay`` writes them (``bag.output_frames.write_frame``).
+is not usable is moved by ``-delta`` only). The published rows are the chunk's. Frames are written as
+``replay`` writes them (``bag.output_frames.write_frame``).
 """
 from __future__ import annotations
 

@@ -669,9 +669,9 @@ class TrackAccumulator:
     def pixel_steps(self, track_ids: Sequence[int]) -> np.ndarray:
         """Per track (M, V, 3, 2) the operators ``K_v`` by which its estimate moves, ``sum_v K_v d_v``, when all
         its pixels in view ``v`` are moved by ``d_v``: ``K_v = G^-1 J_v^T W_v`` (:meth:`_frame_information`, over
-        the views of its current linearisation; the linearised least squares are linear in the pixels); NaN for tracks without an estimate (or unknown here). Used to carry an estimate over
-        from one track of a feature to another that follows it a fraction of a pixel away
-        (``batch.chunk_merge``)."""
+        the views of its current linearisation; the linearised least squares are linear in the pixels); NaN
+        for tracks without an estimate (or unknown here). Used to carry an estimate over from one track of a
+        feature to another that follows it a fraction of a pixel away (``batch.chunk_merge``)."""
         ids = np.asarray(list(track_ids), dtype=np.int64)
         out = np.full((len(ids), len(self.cameras), 3, 2), np.nan)
         known = self.known(ids)
