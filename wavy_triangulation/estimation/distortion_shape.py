@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import compiled
+from ..compiled import shape_kernels
 from ..geometry.checks import ValueEquality
 
 # (nx, ny) of the grid the parameter file's ``distortion.shape`` and the online estimate use: cells of
@@ -72,7 +74,17 @@ class DistortionShape(ValueEquality):
 
     def scale_at(self, view: int, pixels: np.ndarray) -> np.ndarray:
         """The variance ratio (N,) at ``pixels`` (N, 2) of ``view``: bilinear between cell centres,
-        constant beyond the outermost; 1 at a NaN pixel."""
+        constant beyond the outermost; 1 at a NaN pixel (:meth:`scale_at_numpy`, by its compiled kernel
+        where that runs: the same bits)."""
+        grid = self.ratios[view]
+        if compiled.enabled() and grid.size > 1:
+            px = np.ascontiguousarray(np.asarray(pixels, dtype=np.float64).reshape(-1, 2))
+            w, h = self.image_sizes[view]
+            return shape_kernels.scale_at(np.ascontiguousarray(grid), float(w), float(h), px)
+        return self.scale_at_numpy(view, pixels)
+
+    def scale_at_numpy(self, view: int, pixels: np.ndarray) -> np.ndarray:
+        """:meth:`scale_at` in numpy (the reference of its kernel)."""
         px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         grid = self.ratios[view]
         ny, nx = grid.shape

@@ -51,6 +51,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import compiled
+from ..compiled import affine_kernels
+
 MIN_SHIFT_ANCHORS = 5
 _SPEED_S = 0.25  # smoothing time of a moving rig's horizontal speed (SharedDistortion.rig_at)
 _RIDGE_PX = 10.0  # the ridge on B weighs like anchors this far (px) from the centre: nothing for spread anchors
@@ -111,7 +114,23 @@ def fit_affine(anchors: np.ndarray, residuals: np.ndarray, params: SharedDistort
                prior: np.ndarray | None = None) -> AffineField | None:
     """The robust affine (or shift-only) field of ``residuals`` (N, 2) at ``anchors`` (N, 2) (module
     docstring), each anchor's biweight times its ``prior`` weight (N,) (None: 1); None with fewer than
-    ``MIN_SHIFT_ANCHORS`` anchors."""
+    ``MIN_SHIFT_ANCHORS`` anchors: :func:`fit_affine_numpy`, by its compiled kernel where that runs."""
+    n = len(anchors)
+    if n < MIN_SHIFT_ANCHORS:
+        return None
+    if compiled.enabled():
+        base = np.ones(n) if prior is None else np.ascontiguousarray(prior, dtype=np.float64)
+        centre, full, w, leverage, sigma = affine_kernels.fit_affine(
+            np.ascontiguousarray(anchors, dtype=np.float64), np.ascontiguousarray(residuals, dtype=np.float64),
+            base, bool(n >= params.min_anchors), _RIDGE_PX ** 2, int(params.iterations), float(params.tukey_c),
+            MIN_SHIFT_ANCHORS)
+        return AffineField(full, centre, n, leverage, w, float(sigma))
+    return fit_affine_numpy(anchors, residuals, params, prior)
+
+
+def fit_affine_numpy(anchors: np.ndarray, residuals: np.ndarray, params: SharedDistortionParams,
+                     prior: np.ndarray | None = None) -> AffineField | None:
+    """:func:`fit_affine` in numpy (the reference of its kernel)."""
     n = len(anchors)
     if n < MIN_SHIFT_ANCHORS:
         return None

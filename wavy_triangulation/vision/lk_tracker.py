@@ -29,6 +29,9 @@ from enum import IntEnum
 import cv2
 import numpy as np
 
+from .. import compiled
+from ..compiled import patch_kernels
+
 
 class Reason(IntEnum):
     """Why a track is not OK (``TrackResult.reason``)."""
@@ -125,7 +128,17 @@ def _valid_image(img: object) -> bool:
 
 
 def sample_patches(img: np.ndarray, points: np.ndarray, size: int) -> np.ndarray:
-    """Bilinear patches (N, size, size) float32 of grey ``img`` centred on ``points`` (N, 2).
+    """Bilinear patches (N, size, size) float32 of grey ``img`` centred on ``points`` (N, 2):
+    :func:`sample_patches_numpy`, by its compiled kernel (``compiled.patch_kernels``, the same bits) where
+    that runs and ``img`` is uint8."""
+    if compiled.enabled() and isinstance(img, np.ndarray) and img.dtype == np.uint8 and img.ndim == 2:
+        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        return patch_kernels.sample_patches(np.ascontiguousarray(img), pts, int(size))
+    return sample_patches_numpy(img, points, size)
+
+
+def sample_patches_numpy(img: np.ndarray, points: np.ndarray, size: int) -> np.ndarray:
+    """Bilinear patches (N, size, size) float32 of grey ``img`` centred on ``points`` (N, 2) (the reference).
 
     All samples of one patch share the centre's sub-pixel fraction, so each patch is the
     fraction-weighted sum of four integer-shifted crops of one (size+1)^2 gather: a single
@@ -170,7 +183,21 @@ def refresh_templates(templates: np.ndarray, image: np.ndarray, points: np.ndarr
 
 
 def ncc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Zero-mean normalised cross-correlation (N,) of patch stacks (N, s, s); 0 where a patch is flat."""
+    """Zero-mean normalised cross-correlation (N,) of patch stacks (N, s, s); 0 where a patch is flat:
+    :func:`ncc_numpy`, by its compiled kernel where that runs."""
+    if compiled.enabled():
+        k = int(np.prod(np.shape(a)[1:]))
+        a2 = np.ascontiguousarray(np.asarray(a, np.float32).reshape(len(a), k))
+        b2 = np.ascontiguousarray(np.asarray(b, np.float32).reshape(len(b), k))
+        if a2.shape != b2.shape:
+            raise ValueError(f'patch stacks of different shapes: {np.shape(a)} and {np.shape(b)}')
+        return patch_kernels.ncc(a2, b2)
+    return ncc_numpy(a, b)
+
+
+def ncc_numpy(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Zero-mean normalised cross-correlation (N,) of patch stacks (N, s, s); 0 where a patch is flat (the
+    reference)."""
     a = a.reshape(len(a), int(np.prod(a.shape[1:]))).astype(np.float32)  # (no -1: a stack may be empty)
     b = b.reshape(len(b), int(np.prod(b.shape[1:]))).astype(np.float32)
     a = a - a.mean(axis=1, keepdims=True)
@@ -233,11 +260,23 @@ def refine_to_templates(image: np.ndarray, points: np.ndarray, templates: np.nda
     n = len(pts)
     if len(op.textured) != n:
         raise ValueError(f'{len(op.textured)} templates for {n} points')
+    if not n or not _valid_image(image) or not np.isfinite(pts).all(axis=1).any():
+        return pts.copy(), np.zeros(n, bool), np.full(n, -1.0, np.float32)
+    if compiled.enabled():
+        return patch_kernels.refine_to_templates(
+            np.ascontiguousarray(image), np.ascontiguousarray(pts), np.ascontiguousarray(op.standardised, np.float32),
+            np.ascontiguousarray(op.steps, np.float32), np.ascontiguousarray(op.textured, np.bool_), int(iterations),
+            float(max_shift_px), float(tolerance_px))
+    return _refine_to_templates_numpy(image, pts, op, iterations, max_shift_px, tolerance_px)
+
+
+def _refine_to_templates_numpy(image: np.ndarray, pts: np.ndarray, op: AlignmentOperator, iterations: int,
+                               max_shift_px: float, tolerance_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`refine_to_templates` in numpy, all points at once (the reference of its kernel)."""
+    n = len(pts)
     size = int(round(np.sqrt(op.standardised.shape[1])))
     similarity = np.full(n, -1.0, np.float32)
     finite = np.isfinite(pts).all(axis=1)
-    if not n or not finite.any() or not _valid_image(image):
-        return pts.copy(), np.zeros(n, bool), similarity
     textured = finite & op.textured
     p = np.where(finite[:, None], pts, 0.0)
     step = np.full(n, np.inf)
@@ -245,7 +284,7 @@ def refine_to_templates(image: np.ndarray, points: np.ndarray, templates: np.nda
     for _ in range(iterations):
         if not len(active):
             break
-        e = _standardised(sample_patches(image, p[active], size)).reshape(len(active), -1) - op.standardised[active]
+        e = _standardised(sample_patches_numpy(image, p[active], size)).reshape(len(active), -1) - op.standardised[active]
         dp = np.einsum('nck,nk->nc', op.steps[active], e)
         p[active] -= dp
         step[active] = np.hypot(dp[:, 0], dp[:, 1])
