@@ -41,3 +41,32 @@ def kernel(fn: F) -> F:
     if _numba is None:
         return fn
     return _numba.njit(nogil=True, cache=True, error_model='numpy')(fn)
+
+
+_warm: list[Callable[[], object]] = []
+_warming: list[object] = []
+
+
+def warms(fn: Callable[[], object]) -> Callable[[], object]:
+    """Register ``fn`` (calls a module's kernels on tiny inputs) for :func:`warm_up`."""
+    _warm.append(fn)
+    return fn
+
+
+def warm_up() -> None:
+    """Load (or compile) every kernel now, in a background thread: numba's first call in a process sets
+    up its typing context (~0.4 s, once), which then overlaps the caller's first frame (its OpenCV work
+    releases the GIL) instead of stalling it. Idempotent; nothing without numba."""
+    if not _ENABLED or _warming:
+        return
+    import threading
+
+    from . import affine_kernels, patch_kernels, shape_kernels  # noqa: F401  (registers their warm-ups)
+
+    def run() -> None:
+        for fn in _warm:
+            fn()
+
+    thread = threading.Thread(target=run, name='kernels', daemon=True)
+    _warming.append(thread)
+    thread.start()

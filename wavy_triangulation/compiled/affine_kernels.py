@@ -11,7 +11,16 @@ import math
 
 import numpy as np
 
-from . import kernel
+from . import kernel, warms
+
+
+@kernel
+def _median(x: np.ndarray) -> float:
+    """The median of ``x`` (n,), n >= 1 (``np.median``: the mean of the two middle values for even n)."""
+    s = np.sort(x)
+    n = s.shape[0]
+    h = n // 2
+    return s[h] if n % 2 else 0.5 * (s[h - 1] + s[h])
 
 
 @kernel
@@ -122,7 +131,7 @@ def fit_affine(anchors: np.ndarray, residuals: np.ndarray, base: np.ndarray, aff
         coef, _normal_m = _fit(design, w, ridge, residuals)
         rest = _errors(design, coef, residuals)
         err = np.sqrt(rest[:, 0] ** 2 + rest[:, 1] ** 2)
-        scale = np.median(err) / root
+        scale = _median(err) / root
         cut = max(tukey_c * scale, 1e-9)
         nonzero = 0
         for i in range(n):
@@ -134,7 +143,7 @@ def fit_affine(anchors: np.ndarray, residuals: np.ndarray, base: np.ndarray, aff
             w = base.copy()
             break
     coef, normal = _fit(design, w, ridge, residuals)
-    inv = _solve(normal, np.eye(p))
+    inv = _solve(normal, np.identity(p))
     leverage = np.zeros(n)
     for i in range(n):
         s = 0.0
@@ -145,10 +154,16 @@ def fit_affine(anchors: np.ndarray, residuals: np.ndarray, base: np.ndarray, aff
     full = np.zeros((3, 2))
     full[:p] = coef
     rest = _errors(design, coef, residuals)
-    m0, m1 = np.median(rest[:, 0]), np.median(rest[:, 1])
+    m0, m1 = _median(rest[:, 0].copy()), _median(rest[:, 1].copy())
     dev = np.empty(2 * n)
     for i in range(n):
         dev[2 * i] = abs(rest[i, 0] - m0)
         dev[2 * i + 1] = abs(rest[i, 1] - m1)
-    sigma = 1.4826 * np.median(dev)
+    sigma = 1.4826 * _median(dev)
     return centre, full, w, leverage, sigma
+
+
+@warms
+def _warm() -> None:
+    anchors = np.arange(12.0).reshape(6, 2) ** 1.5
+    fit_affine(anchors, np.zeros((6, 2)), np.ones(6), True, 100.0, 1, 4.685, 5)

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from . import kernel
+from . import kernel, warms
 
 
 @kernel
@@ -125,3 +125,13 @@ def refine_to_templates(image: np.ndarray, points: np.ndarray, standardised: np.
             ok[i] = True
             similarity[i] = sim
     return out, ok, similarity
+
+
+@warms
+def _warm() -> None:
+    img = np.zeros((16, 16), np.uint8)
+    pts = np.full((1, 2), 8.0)
+    sample_patches(img, pts, 3)
+    patches = np.ones((1, 9), np.float32)
+    ncc(patches, patches)
+    refine_to_templates(img, pts, patches, np.zeros((1, 2, 9), np.float32), np.ones(1, np.bool_), 1, 1.0, 0.05)

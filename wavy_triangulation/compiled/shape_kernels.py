@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from . import kernel
+from . import kernel, warms
 
 
 @kernel
@@ -35,3 +35,8 @@ def scale_at(grid: np.ndarray, width: float, height: float, pixels: np.ndarray) 
         bottom = grid[j1, i0] * (1.0 - tx) + grid[j1, i1] * tx
         out[k] = top * (1.0 - ty) + bottom * ty
     return out
+
+
+@warms
+def _warm() -> None:
+    scale_at(np.ones((2, 2)), 4.0, 4.0, np.ones((1, 2)))
