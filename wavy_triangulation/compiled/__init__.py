@@ -61,7 +61,7 @@ def warm_up() -> None:
         return
     import threading
 
-    from . import affine_kernels, patch_kernels, shape_kernels  # noqa: F401  (registers their warm-ups)
+    from . import affine_kernels, patch_kernels, quadratic_kernels, shape_kernels  # noqa: F401  (their warm-ups)
 
     def run() -> None:
         for fn in _warm:

@@ -126,6 +126,13 @@ class DistortionModel(ValueEquality):
             return self.precision
         return self._tail_precision  # type: ignore[attr-defined]
 
+    def responsibility_terms(self) -> tuple[np.ndarray, float] | None:
+        """What :meth:`core_responsibility` needs: ``Sigma^-1 - P^-1`` (2, 2) and the tail's log odds at
+        ``r = 0``; None where every residual is the core's (a Gaussian, or ``alpha`` 1)."""
+        if self.kind is DistortionKind.GAUSSIAN or self.alpha >= 1.0:
+            return None
+        return self.precision - self._tail_precision, float(self._log_odds_tail)  # type: ignore[attr-defined]
+
     def core_responsibility(self, residuals: np.ndarray) -> np.ndarray:
         """Posterior probability (...) that each residual came from the core Gaussian.
 

@@ -60,7 +60,9 @@ from typing import Sequence
 
 import numpy as np
 
+from .. import compiled
 from ..column_table import Column, ColumnTable
+from ..compiled import quadratic_kernels
 from ..geometry import RefractiveCamera
 from ..geometry.small_linalg import inv3
 from .autocorrelation import CorrelationEstimate, ar1_autocorrelation, shrunk_autocorrelation, variance_inflation
@@ -214,6 +216,10 @@ class TrackAccumulator:
         self.models = list(models)
         self._precision = np.stack([m.precision for m in models])
         self._tail = np.stack([m.tail_precision for m in models])
+        terms = [m.responsibility_terms() for m in models]  # the compiled mixture form's per-view constants
+        self._gap = np.stack([np.zeros((2, 2)) if t is None else t[0] for t in terms])
+        self._log_odds = np.array([0.0 if t is None else t[1] for t in terms])
+        self._mixture_views = np.array([t is not None for t in terms])
         self._inv_chol = np.stack([np.linalg.inv(np.linalg.cholesky(m.covariance)) for m in models])
         self._cross = self._cross_view_weights(self.config.cross_view)
 
@@ -358,11 +364,9 @@ class TrackAccumulator:
             return
         w = self._view_weights(rows)
         if mixture_fold:
-            g = self._core_weights(self._predicted_flat(rows)[:, None], px[:, None], None if w is None else w[:, None])
-            add = QuadraticStats.from_mixture(px[:, None], g, self._precision, self._tail)
+            add = self._mixture_stats(rows, px[:, None], w)
         else:
-            add = QuadraticStats.from_pixels(px[:, None], self._precision)
-        add = add.weighted(w)
+            add = QuadraticStats.from_pixels(px[:, None], self._precision).weighted(w)
         self._state.stats_A[rows] += add.A
         self._state.stats_b[rows] += add.b
         self._state.stats_c[rows] += add.c
@@ -383,12 +387,30 @@ class TrackAccumulator:
         ring = self._state.ring[rows]  # (M, K, V, 2)
         w = self._view_weights(rows)
         if self._mixture:
-            g = self._core_weights(self._predicted_flat(rows)[:, None], ring, None if w is None else w[:, None])
-            win = QuadraticStats.from_mixture(ring, g, self._precision, self._tail)
+            win = self._mixture_stats(rows, ring, w)
         else:
-            win = QuadraticStats.from_pixels(ring, self._precision)
-        win = win.weighted(w)
+            win = QuadraticStats.from_pixels(ring, self._precision).weighted(w)
         return QuadraticStats(base.A + win.A, base.b + win.b, base.c + win.c, base.n + win.n)
+
+    def _mixture_stats(self, rows: np.ndarray, pixels: np.ndarray, weights: np.ndarray | None) -> QuadraticStats:
+        """The form of frames ``pixels`` (M, F, V, 2) of ``rows`` under eq. 40's IRLS weights about their
+        predicted flat pixels, each view weighed by ``weights`` (M, V) (None: 1): by the compiled kernel
+        (``compiled.quadratic_kernels``) where that runs, else :meth:`_mixture_stats_numpy`."""
+        if not compiled.enabled():
+            return self._mixture_stats_numpy(rows, pixels, weights)
+        w = np.ones((pixels.shape[0], pixels.shape[2])) if weights is None else weights
+        a, b, c, n = quadratic_kernels.mixture_stats(
+            np.ascontiguousarray(pixels, dtype=np.float64), np.ascontiguousarray(self._predicted_flat(rows)),
+            np.ascontiguousarray(w, dtype=np.float64), self._precision, self._tail, self._gap, self._log_odds,
+            self._mixture_views)
+        return QuadraticStats(a, b, c, n)
+
+    def _mixture_stats_numpy(self, rows: np.ndarray, pixels: np.ndarray, weights: np.ndarray | None
+                             ) -> QuadraticStats:
+        """:meth:`_mixture_stats` in numpy (the reference of its kernel)."""
+        g = self._core_weights(self._predicted_flat(rows)[:, None], pixels,
+                               None if weights is None else weights[:, None])
+        return QuadraticStats.from_mixture(pixels, g, self._precision, self._tail).weighted(weights)
 
     def _predicted_flat(self, rows: np.ndarray) -> np.ndarray:
         """``x_flat`` (M, V, 2) at the current points, from each track's linearisation."""

@@ -31,7 +31,9 @@ from typing import Sequence
 
 import numpy as np
 
+from .. import compiled
 from ..column_table import Column
+from ..compiled import quadratic_kernels
 from ..geometry import RefractiveCamera
 from ..geometry.posed_views import project_views_posed
 from ..geometry.small_linalg import inv3
@@ -158,7 +160,24 @@ class WorldTrackAccumulator(TrackAccumulator):
         self._slot_terms(rows, slots)
 
     def _slot_terms(self, rows: np.ndarray, slots: np.ndarray) -> None:
-        """``J^T W J`` and ``J^T W z`` per view of window frames, for the core and tail precisions."""
+        """``J^T W J`` and ``J^T W z`` per view of window frames, for the core and tail precisions: by the
+        compiled kernel (``compiled.quadratic_kernels.slot_terms``) where that runs, else
+        :meth:`_slot_terms_numpy`."""
+        if not compiled.enabled():
+            self._slot_terms_numpy(rows, slots)
+            return
+        st = self._state
+        if self._shape is None:
+            root = np.ones((len(rows), len(self.cameras)))
+        else:
+            ok = np.isfinite(st.ring[rows, slots]).all(axis=-1) & st.slot_vis[rows, slots]
+            root = np.sqrt(self._shape.scales(np.where(ok[..., None], st.slot_f[rows, slots], np.nan)))
+        quadratic_kernels.slot_terms(np.asarray(rows, np.int64), np.asarray(slots, np.int64), st.ring, st.slot_vis,
+                                     st.slot_J, st.slot_f, st.slot_x, np.ascontiguousarray(root), self._precision,
+                                     self._tail, st.slot_HP, st.slot_bP, st.slot_HT, st.slot_bT)
+
+    def _slot_terms_numpy(self, rows: np.ndarray, slots: np.ndarray) -> None:
+        """:meth:`_slot_terms` in numpy (the reference of its kernel)."""
         st = self._state
         px = st.ring[rows, slots]  # (n, V, 2)
         ok = np.isfinite(px).all(axis=-1) & st.slot_vis[rows, slots]
