@@ -61,7 +61,8 @@ def warm_up() -> None:
         return
     import threading
 
-    from . import affine_kernels, patch_kernels, quadratic_kernels, shape_kernels  # noqa: F401  (their warm-ups)
+    from . import (affine_kernels, information_kernels, patch_kernels,  # noqa: F401  (their warm-ups)
+                   quadratic_kernels, shape_kernels)
 
     def run() -> None:
         for fn in _warm:

@@ -62,7 +62,7 @@ import numpy as np
 
 from .. import compiled
 from ..column_table import Column, ColumnTable
-from ..compiled import quadratic_kernels
+from ..compiled import information_kernels, quadratic_kernels
 from ..geometry import RefractiveCamera
 from ..geometry.small_linalg import inv3
 from .autocorrelation import CorrelationEstimate, ar1_autocorrelation, shrunk_autocorrelation, variance_inflation
@@ -654,7 +654,8 @@ class TrackAccumulator:
         """The step (M, 3) the views' mean shifts ``d_v`` (over all the measured frames, 0 where none was
         known) move each point by (:meth:`add_shifts`):
         ``G^-1 sum_v J_v^T W_v d_v`` with ``G = sum_v J_v^T W_v J_v`` one frame's information (the
-        linearised least squares are linear in the pixels); 0 without shifts."""
+        linearised least squares are linear in the pixels); 0 without shifts. By its kernel where that runs,
+        else in numpy here (the reference)."""
         st = self._state
         n = st.shift_n[rows]
         steps = np.zeros((len(rows), 3))
@@ -668,6 +669,13 @@ class TrackAccumulator:
         if ref is not None:  # D(now) at the flat pixel, once per shift
             total = total + n[..., None] * (ref[None, :, 0] + np.einsum('mvi,vij->mvj', st.lin_f[r], ref[:, 1:]))
         mean = total / np.maximum(st.shift_frames[r], n)[..., None]
+        if compiled.enabled():  # the same step by its kernel (compiled.information_kernels)
+            weights = self._view_weights(r)
+            steps[have] = information_kernels.shift_steps(
+                np.ascontiguousarray(st.lin_J[r]), self._precision,
+                np.ones(seen.shape) if weights is None else np.ascontiguousarray(weights), seen,
+                np.ascontiguousarray(mean))
+            return steps
         jac, prec, inverse, singular = self._frame_information(r, seen)
         grad = np.einsum('mvai,mvab,mvb->mi', jac, prec, np.where(seen[..., None], mean, 0.0))
         with np.errstate(all='ignore'):
