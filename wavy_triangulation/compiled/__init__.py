@@ -61,8 +61,8 @@ def warm_up() -> None:
         return
     import threading
 
-    from . import (affine_kernels, information_kernels, patch_kernels,  # noqa: F401  (their warm-ups)
-                   quadratic_kernels, shape_kernels)
+    from . import (affine_kernels, image_kernels, information_kernels,  # noqa: F401  (their warm-ups)
+                   patch_kernels, quadratic_kernels, shape_kernels)
 
     def run() -> None:
         for fn in _warm:

@@ -13,6 +13,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .. import compiled
+from ..compiled import image_kernels
+
 
 @dataclass(frozen=True)
 class FrameCheckParams:
@@ -38,6 +41,25 @@ class FrameCheckParams:
             raise ValueError(f'need 0 <= dark_level < bright_level <= 255, got {self.dark_level}, {self.bright_level}')
 
 
+SUBSAMPLE = 4  # statistics on a 1/16 subsample: the decision does not need every pixel
+
+
+def grey_statistics(image: np.ndarray, params: FrameCheckParams) -> tuple[float, float, float]:
+    """The fractions of black and of saturated pixels and the grey-level std of ``image`` (H, W) uint8, on
+    every ``SUBSAMPLE``-th row and column: by the compiled kernel where that runs, else
+    :func:`grey_statistics_numpy`."""
+    if compiled.enabled():
+        return image_kernels.grey_statistics(image, SUBSAMPLE, int(params.dark_level), int(params.bright_level))
+    return grey_statistics_numpy(image, params)
+
+
+def grey_statistics_numpy(image: np.ndarray, params: FrameCheckParams) -> tuple[float, float, float]:
+    """:func:`grey_statistics` in numpy (the reference of its kernel)."""
+    small = image[::SUBSAMPLE, ::SUBSAMPLE]
+    return (float(np.mean(small <= params.dark_level)), float(np.mean(small >= params.bright_level)),
+            float(small.std()))
+
+
 class FrameChecker:
     """Per-view checks; remembers each view's previous good frame to detect a frozen camera."""
 
@@ -57,15 +79,13 @@ class FrameChecker:
         h, w = image.shape
         if expected_size is not None and (w, h) != tuple(expected_size):
             return f'image is {w}x{h} but its CameraInfo says {expected_size[0]}x{expected_size[1]}'
-        small = image[::4, ::4]  # statistics on a 1/16 subsample: the decision does not need every pixel
-        dark = float(np.mean(small <= p.dark_level))
+        dark, bright, std = grey_statistics(image, p)
         if dark > p.max_dark_fraction:
             return f'black frame ({100 * dark:.0f}% of pixels at or below {p.dark_level})'
-        bright = float(np.mean(small >= p.bright_level))
         if bright > p.max_saturated_fraction:
             return f'saturated frame ({100 * bright:.0f}% of pixels at or above {p.bright_level})'
-        if float(small.std()) < p.min_contrast:
-            return f'blank frame (grey-level std {float(small.std()):.2f} < {p.min_contrast})'
+        if std < p.min_contrast:
+            return f'blank frame (grey-level std {std:.2f} < {p.min_contrast})'
         prev = self._previous[view]
         if prev is not None and prev.shape == image.shape:
             diff = cv2.norm(image, prev, cv2.NORM_L1) / image.size  # mean |difference|, in C
