@@ -1,7 +1,7 @@
 """ament_python package definition for wavy_triangulation."""
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 PACKAGE = 'wavy_triangulation'
 
@@ -19,9 +19,14 @@ setup(
     # requirements.txt (pip); listing them here would make colcon builds in a
     # ROS install try to resolve PyPI names such as ros-jazzy-rclpy.
     install_requires=['setuptools'],
+    # the compiled hot paths (wavy_triangulation/compiled): Python's C API only, GIL released in the loops;
+    # optional: without a C compiler the package installs and runs its numpy references.
+    # -ffp-contract=off: no fused multiply-add, so float32 patches are numpy's to the bit
+    ext_modules=[Extension('wavy_triangulation.compiled._kernels', ['wavy_triangulation/compiled/_kernels.c'],
+                           extra_compile_args=['-O2', '-ffp-contract=off', '-std=c11'], optional=True)],
     # replay-batch schedules on Ray (local or a cluster); optional: the core never imports it
     extras_require={'cluster': ['ray==2.61.0']},
-    zip_safe=True,
+    zip_safe=False,
     maintainer='wavy_triangulation developers',
     maintainer_email='dev@wavy-triangulation.invalid',
     description='Stochastic triangulation through a wavy water surface for submerged camera rigs.',

@@ -31,7 +31,6 @@ from functools import cached_property
 
 import numpy as np
 
-from . import compiled
 from .estimation.chi_square import chi2_quantile
 from .frames.pose_buffer import RigPose
 from .frames.stereo_frame import StereoFrame
@@ -216,7 +215,6 @@ class Pipeline:
         if len(rig.cameras) < 2:
             raise ValueError(f'the pipeline needs at least two cameras, the rig has {len(rig.cameras)}')
         self.rig, self.params = rig, params
-        compiled.warm_up()  # numba's one-time set-up runs beside the first frame, not inside it
         self.models = [c.distortion for c in rig.cameras]
         self.front_end: FrontEnd | None = None
         self.accumulator: TrackAccumulator | None = None

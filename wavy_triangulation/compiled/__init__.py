@@ -1,73 +1,43 @@
-"""Compiled hot paths: numba kernels (``nogil``, cached on disk) beside the numpy reference they replace.
+"""Compiled hot paths: a small C extension (``_kernels.c``, built by ``setup.py``) beside the numpy reference
+each function replaces.
 
 The frame loop spends most of its CPU in numpy calls on a few hundred rows each, where the call
 overhead, not the arithmetic, is the cost, and every one of them holds the GIL: the view threads'
 patch work and the frame thread's estimation take turns instead of running side by side
-(issue 18's profile). A kernel here does one such step in a single compiled loop without the GIL.
+(issue 18's profile). A kernel here does one such step in a single C loop with the GIL released.
 
-Each kernel has a numpy reference in the module that uses it (the function it replaces, kept and
-tested against it: ``test/compiled/``). ``enabled()`` says which one runs: the kernels when numba
-imports, unless ``WAVY_TRIANGULATION_KERNELS=numpy`` asks for the reference (a user checking a result,
-a platform without numba wheels). The kernels compile on first use and are cached next to their
-source (``__pycache__``; numba falls back to a user cache where that is not writable), so a process
-after the first loads them in milliseconds.
+The modules here (``patch_kernels``, ``affine_kernels``, ...) are thin wrappers: they check and lay out
+the arrays and call the extension. Each kernel's numpy reference stays in the module that uses it (named
+in the wrapper's docstring) and is tested against it (``test/compiled/``). :func:`enabled` says which one
+runs: the kernels when the extension was built (it is optional: without a C compiler the package installs
+and runs the references), unless ``WAVY_TRIANGULATION_KERNELS=numpy`` asks for the references (a user
+checking a result). Why C and not numba: no JIT, so no start-up cost (numba's set-up took 0.7 s a process,
+a first compile 13 s, on a 1 s bag more than the kernels save) and no 40 MB dependency; the loops are
+plain arithmetic.
 """
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
-from typing import Any, TypeVar
+from types import ModuleType
 
-F = TypeVar('F', bound=Callable[..., Any])
 ENV = 'WAVY_TRIANGULATION_KERNELS'
 
 try:
-    import numba as _numba
-except ImportError:  # the reference runs: slower, same results to rounding
-    _numba = None
+    from . import _kernels as _ext
+except ImportError:  # not built (no compiler at install): the numpy references run
+    _ext = None
 
-
-_ENABLED = _numba is not None and os.environ.get(ENV, '').strip().lower() != 'numpy'
+_ENABLED = _ext is not None and os.environ.get(ENV, '').strip().lower() != 'numpy'
 
 
 def enabled() -> bool:
-    """Whether the compiled kernels run (numba imports and ``WAVY_TRIANGULATION_KERNELS`` is not ``numpy``)."""
+    """Whether the compiled kernels run (the extension is built and ``WAVY_TRIANGULATION_KERNELS`` is not
+    ``numpy``)."""
     return _ENABLED
 
 
-def kernel(fn: F) -> F:
-    """``fn`` compiled in nopython mode, releasing the GIL, cached on disk; ``fn`` itself without numba
-    (the kernel is then only called by the tests, which skip)."""
-    if _numba is None:
-        return fn
-    return _numba.njit(nogil=True, cache=True, error_model='numpy')(fn)
-
-
-_warm: list[Callable[[], object]] = []
-_warming: list[object] = []
-
-
-def warms(fn: Callable[[], object]) -> Callable[[], object]:
-    """Register ``fn`` (calls a module's kernels on tiny inputs) for :func:`warm_up`."""
-    _warm.append(fn)
-    return fn
-
-
-def warm_up() -> None:
-    """Load (or compile) every kernel now, in a background thread: numba's first call in a process sets
-    up its typing context (~0.4 s, once), which then overlaps the caller's first frame (its OpenCV work
-    releases the GIL) instead of stalling it. Idempotent; nothing without numba."""
-    if not _ENABLED or _warming:
-        return
-    import threading
-
-    from . import (affine_kernels, image_kernels, information_kernels,  # noqa: F401  (their warm-ups)
-                   patch_kernels, quadratic_kernels, shape_kernels)
-
-    def run() -> None:
-        for fn in _warm:
-            fn()
-
-    thread = threading.Thread(target=run, name='kernels', daemon=True)
-    _warming.append(thread)
-    thread.start()
+def extension() -> ModuleType:
+    """The built extension (call only where :func:`enabled`)."""
+    if _ext is None:
+        raise RuntimeError('wavy_triangulation.compiled._kernels is not built (pip install -e . builds it)')
+    return _ext

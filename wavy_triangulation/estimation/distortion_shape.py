@@ -78,9 +78,8 @@ class DistortionShape(ValueEquality):
         where that runs: the same bits)."""
         grid = self.ratios[view]
         if compiled.enabled() and grid.size > 1:
-            px = np.ascontiguousarray(np.asarray(pixels, dtype=np.float64).reshape(-1, 2))
             w, h = self.image_sizes[view]
-            return shape_kernels.scale_at(np.ascontiguousarray(grid), float(w), float(h), px)
+            return shape_kernels.scale_at(grid, w, h, pixels)
         return self.scale_at_numpy(view, pixels)
 
     def scale_at_numpy(self, view: int, pixels: np.ndarray) -> np.ndarray:

@@ -121,8 +121,7 @@ def fit_affine(anchors: np.ndarray, residuals: np.ndarray, params: SharedDistort
     if compiled.enabled():
         base = np.ones(n) if prior is None else np.ascontiguousarray(prior, dtype=np.float64)
         centre, full, w, leverage, sigma = affine_kernels.fit_affine(
-            np.ascontiguousarray(anchors, dtype=np.float64), np.ascontiguousarray(residuals, dtype=np.float64),
-            base, bool(n >= params.min_anchors), _RIDGE_PX ** 2, int(params.iterations), float(params.tukey_c),
+            anchors, residuals, base, n >= params.min_anchors, _RIDGE_PX ** 2, params.iterations, params.tukey_c,
             MIN_SHIFT_ANCHORS)
         return AffineField(full, centre, n, leverage, w, float(sigma))
     return fit_affine_numpy(anchors, residuals, params, prior)

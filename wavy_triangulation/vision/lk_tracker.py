@@ -132,8 +132,7 @@ def sample_patches(img: np.ndarray, points: np.ndarray, size: int) -> np.ndarray
     :func:`sample_patches_numpy`, by its compiled kernel (``compiled.patch_kernels``, the same bits) where
     that runs and ``img`` is uint8."""
     if compiled.enabled() and isinstance(img, np.ndarray) and img.dtype == np.uint8 and img.ndim == 2:
-        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
-        return patch_kernels.sample_patches(np.ascontiguousarray(img), pts, int(size))
+        return patch_kernels.sample_patches(img, points, int(size))
     return sample_patches_numpy(img, points, size)
 
 
@@ -263,10 +262,8 @@ def refine_to_templates(image: np.ndarray, points: np.ndarray, templates: np.nda
     if not n or not _valid_image(image) or not np.isfinite(pts).all(axis=1).any():
         return pts.copy(), np.zeros(n, bool), np.full(n, -1.0, np.float32)
     if compiled.enabled():
-        return patch_kernels.refine_to_templates(
-            np.ascontiguousarray(image), np.ascontiguousarray(pts), np.ascontiguousarray(op.standardised, np.float32),
-            np.ascontiguousarray(op.steps, np.float32), np.ascontiguousarray(op.textured, np.bool_), int(iterations),
-            float(max_shift_px), float(tolerance_px))
+        return patch_kernels.refine_to_templates(image, pts, op.standardised, op.steps, op.textured, iterations,
+                                                 max_shift_px, tolerance_px)
     return _refine_to_templates_numpy(image, pts, op, iterations, max_shift_px, tolerance_px)
 
 
