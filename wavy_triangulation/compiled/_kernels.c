@@ -1,6 +1,11 @@
 /* Compiled hot paths of wavy_triangulation: loops over a few hundred rows that numpy runs as hundreds of small
- * calls, each holding the GIL. Every function here runs with the GIL released and is the kernel of a numpy
- * reference kept in the Python module that calls it (wavy_triangulation/compiled/<name>_kernels.py says which).
+ * calls, each holding the GIL. Each function is the kernel of a numpy reference kept in the Python module that
+ * calls it (wavy_triangulation/compiled/<name>_kernels.py says which).
+ *
+ * The GIL: the view threads' kernels (patches, NCC, alignment) release it around their loops, so the frame
+ * thread runs meanwhile. The frame thread's kernels (tens to hundreds of microseconds) keep it: a thread that
+ * releases the GIL must take it back, and while a view thread runs Python that can wait for a whole switch
+ * interval (5 ms); measured, the released versions were slower in the pipeline than in isolation.
  *
  * Arrays come in through the buffer protocol (C-contiguous, the dtype the Python wrapper checked); shapes come
  * as integers, and each buffer's length is checked against them here. No numpy C API: the extension builds
@@ -295,8 +300,7 @@ static PyObject *fit_affine(PyObject *self, PyObject *args) {
         if (!err) {
             PyErr_NoMemory();
         } else {
-            Py_BEGIN_ALLOW_THREADS
-            int p = affine ? 3 : 1;
+                        int p = affine ? 3 : 1;
             double ridge[3] = {0.0, ridge_px2, ridge_px2}, coef[6], normal[9];
             double root = sqrt(2.0 * log(2.0));
             centre[0] = centre[1] = 0.0;
@@ -350,8 +354,7 @@ static PyObject *fit_affine(PyObject *self, PyObject *args) {
                 tmp[2 * i + 1] = fabs(r1[i] - m1);
             }
             sigma = 1.4826 * median_inplace(tmp, 2 * n);
-            Py_END_ALLOW_THREADS
-            free(err);
+                        free(err);
             ret = Py_NewRef(Py_None);
         }
     }
@@ -382,8 +385,7 @@ static PyObject *scale_at(PyObject *self, PyObject *args) {
     if (check_len(&grid, ny * nx, 8, "grid") && check_len(&pixels, n * 2, 8, "pixels") && check_len(&out, n, 8, "out")) {
         const double *g = grid.buf, *px = pixels.buf;
         double *o = out.buf;
-        Py_BEGIN_ALLOW_THREADS
-        double sx = nx / width, sy = ny / height;
+                double sx = nx / width, sy = ny / height;
         Py_ssize_t imax = nx - 2 > 0 ? nx - 2 : 0, jmax = ny - 2 > 0 ? ny - 2 : 0;
         for (Py_ssize_t k = 0; k < n; k++) {
             double x = px[2 * k], y = px[2 * k + 1];
@@ -398,8 +400,7 @@ static PyObject *scale_at(PyObject *self, PyObject *args) {
             double bottom = g[j1 * nx + i0] * (1.0 - tx) + g[j1 * nx + i1] * tx;
             o[k] = top * (1.0 - ty) + bottom * ty;
         }
-        Py_END_ALLOW_THREADS
-        ret = Py_NewRef(Py_None);
+                ret = Py_NewRef(Py_None);
     }
     PyBuffer_Release(&grid);
     PyBuffer_Release(&pixels);
@@ -428,8 +429,7 @@ static PyObject *mixture_stats(PyObject *self, PyObject *args) {
         const double *lo = log_odds.buf;
         const uint8_t *mix = mixture.buf;
         double *A = a_b.buf, *B = b_b.buf, *Cq = c_b.buf, *N = n_b.buf;
-        Py_BEGIN_ALLOW_THREADS
-        for (Py_ssize_t m = 0; m < mc; m++)
+                for (Py_ssize_t m = 0; m < mc; m++)
             for (Py_ssize_t v = 0; v < vc; v++) {
                 double w = wt[m * vc + v], root = sqrt(w);
                 const double *c4 = C + 4 * v, *t4 = T + 4 * v, *d4 = D + 4 * v;
@@ -464,8 +464,7 @@ static PyObject *mixture_stats(PyObject *self, PyObject *args) {
                 Cq[m * vc + v] = quad * w;
                 N[m * vc + v] = count;
             }
-        Py_END_ALLOW_THREADS
-        ret = Py_NewRef(Py_None);
+                ret = Py_NewRef(Py_None);
     }
     Py_buffer *all[] = {&pixels, &flat, &weights, &core, &tail, &gap, &log_odds, &mixture, &a_b, &b_b, &c_b, &n_b};
     for (size_t i = 0; i < sizeof(all) / sizeof(all[0]); i++) PyBuffer_Release(all[i]);
@@ -501,8 +500,7 @@ static PyObject *slot_terms(PyObject *self, PyObject *args) {
             const uint8_t *vis = visible.buf;
             const double *W[2] = {core.buf, tail.buf};
             double *H[2] = {hp.buf, ht.buf}, *Bv[2] = {bp.buf, bt.buf};
-            Py_BEGIN_ALLOW_THREADS
-            for (Py_ssize_t k = 0; k < count; k++) {
+                        for (Py_ssize_t k = 0; k < count; k++) {
                 Py_ssize_t rs = rows[k] * kc + slots[k];
                 double x0 = xs[rs * 3], x1 = xs[rs * 3 + 1], x2 = xs[rs * 3 + 2];
                 if (!isfinite(x0)) x0 = 0.0;
@@ -532,8 +530,7 @@ static PyObject *slot_terms(PyObject *self, PyObject *args) {
                     }
                 }
             }
-            Py_END_ALLOW_THREADS
-            ret = Py_NewRef(Py_None);
+                        ret = Py_NewRef(Py_None);
         }
     }
     Py_buffer *all[] = {&rows_b, &slots_b, &ring, &visible, &jac, &flat, &xb, &root_b, &core, &tail, &hp, &bp, &ht, &bt};
@@ -555,8 +552,7 @@ static PyObject *shift_steps(PyObject *self, PyObject *args) {
         const double *J = jac.buf, *P = precision.buf, *Wt = weights.buf, *D = mean.buf;
         const uint8_t *S = seen.buf;
         double *o = out.buf;
-        Py_BEGIN_ALLOW_THREADS
-        for (Py_ssize_t m = 0; m < mc; m++) {
+                for (Py_ssize_t m = 0; m < mc; m++) {
             double g[9] = {0}, r[3] = {0};
             o[m * 3] = o[m * 3 + 1] = o[m * 3 + 2] = 0.0;
             for (Py_ssize_t v = 0; v < vc; v++) {
@@ -584,8 +580,7 @@ static PyObject *shift_steps(PyObject *self, PyObject *args) {
                 o[m * 3 + 2] = s2;
             }
         }
-        Py_END_ALLOW_THREADS
-        ret = Py_NewRef(Py_None);
+                ret = Py_NewRef(Py_None);
     }
     Py_buffer *all[] = {&jac, &precision, &weights, &seen, &mean, &out};
     for (size_t i = 0; i < sizeof(all) / sizeof(all[0]); i++) PyBuffer_Release(all[i]);
@@ -609,8 +604,7 @@ static PyObject *grey_statistics(PyObject *self, PyObject *args) {
     } else if (check_len(&img, h * w, 1, "image")) {
         const uint8_t *p = img.buf;
         double dark = 0, bright = 0, total = 0, var = 0, n;
-        Py_BEGIN_ALLOW_THREADS
-        Py_ssize_t rows = (h + step - 1) / step, cols = (w + step - 1) / step;
+                Py_ssize_t rows = (h + step - 1) / step, cols = (w + step - 1) / step;
         n = (double)(rows * cols);
         for (Py_ssize_t i = 0; i < h; i += step)
             for (Py_ssize_t j = 0; j < w; j += step) {
@@ -625,8 +619,7 @@ static PyObject *grey_statistics(PyObject *self, PyObject *args) {
                 double d = p[i * w + j] - mean;
                 var += d * d;
             }
-        Py_END_ALLOW_THREADS
-        ret = Py_BuildValue("(ddd)", dark / n, bright / n, sqrt(var / n));
+                ret = Py_BuildValue("(ddd)", dark / n, bright / n, sqrt(var / n));
     }
     PyBuffer_Release(&img);
     return ret;
