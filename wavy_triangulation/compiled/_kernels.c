@@ -203,12 +203,14 @@ static PyObject *refine_to_templates(PyObject *self, PyObject *args) {
 
 static int cmp_double(const void *a, const void *b) {
     double x = *(const double *)a, y = *(const double *)b;
+    if (isnan(x) || isnan(y)) return isnan(x) - isnan(y);  /* NaN last, as numpy's sort */
     return (x > y) - (x < y);
 }
 
-/* np.median of x (n >= 1), sorting x in place (NaN sorts last, as numpy's sort). */
+/* np.median of x (n >= 1), sorting x in place: NaN if any value is NaN, as np.median. */
 static double median_inplace(double *x, Py_ssize_t n) {
     qsort(x, (size_t)n, sizeof(double), cmp_double);
+    if (isnan(x[n - 1])) return NAN;
     Py_ssize_t h = n / 2;
     return n % 2 ? x[h] : 0.5 * (x[h - 1] + x[h]);
 }
@@ -538,30 +540,34 @@ static PyObject *slot_terms(PyObject *self, PyObject *args) {
     return ret;
 }
 
-/* G^-1 sum_v J_v^T W_v d_v per landmark over its seen views, G = sum_v J_v^T W_v J_v inverted by the adjugate
- * (geometry.small_linalg.inv3); 0 where G is singular or the step not finite: TrackAccumulator._shift_steps. */
+/* G^-1 sum_v J_v^T W_v d_v per landmark, G = sum_v J_v^T W_v J_v over its visible views inverted by the adjugate
+ * (geometry.small_linalg.inv3), d_v its mean shift in the views seen with one (0 in the others); 0 where G is
+ * singular or the step not finite: TrackAccumulator._shift_steps. */
 static PyObject *shift_steps(PyObject *self, PyObject *args) {
-    Py_buffer jac, precision, weights, seen, mean, out;
+    Py_buffer jac, precision, weights, visible, seen, mean, out;
     Py_ssize_t mc, vc;
-    if (!PyArg_ParseTuple(args, "y*y*y*y*y*nnw*", &jac, &precision, &weights, &seen, &mean, &mc, &vc, &out))
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*nnw*", &jac, &precision, &weights, &visible, &seen, &mean, &mc, &vc,
+                          &out))
         return NULL;
     PyObject *ret = NULL;
     if (check_len(&jac, mc * vc * 6, 8, "jac") && check_len(&precision, vc * 4, 8, "precision")
-        && check_len(&weights, mc * vc, 8, "weights") && check_len(&seen, mc * vc, 1, "seen")
-        && check_len(&mean, mc * vc * 2, 8, "mean") && check_len(&out, mc * 3, 8, "out")) {
+        && check_len(&weights, mc * vc, 8, "weights") && check_len(&visible, mc * vc, 1, "visible")
+        && check_len(&seen, mc * vc, 1, "seen") && check_len(&mean, mc * vc * 2, 8, "mean")
+        && check_len(&out, mc * 3, 8, "out")) {
         const double *J = jac.buf, *P = precision.buf, *Wt = weights.buf, *D = mean.buf;
-        const uint8_t *S = seen.buf;
+        const uint8_t *S = seen.buf, *Vis = visible.buf;
         double *o = out.buf;
                 for (Py_ssize_t m = 0; m < mc; m++) {
             double g[9] = {0}, r[3] = {0};
             o[m * 3] = o[m * 3 + 1] = o[m * 3 + 2] = 0.0;
             for (Py_ssize_t v = 0; v < vc; v++) {
-                if (!S[m * vc + v]) continue;
+                if (!Vis[m * vc + v]) continue;  /* a visible view without shifts: d = 0, it still constrains */
                 double w = Wt[m * vc + v];
                 if (isnan(w)) w = 0.0;
                 const double *p4 = P + 4 * v, *j = J + (m * vc + v) * 6;
                 double p00 = p4[0] * w, p01 = p4[1] * w, p10 = p4[2] * w, p11 = p4[3] * w;
-                double d0 = D[(m * vc + v) * 2], d1 = D[(m * vc + v) * 2 + 1];
+                int shifted = S[m * vc + v];
+                double d0 = shifted ? D[(m * vc + v) * 2] : 0.0, d1 = shifted ? D[(m * vc + v) * 2 + 1] : 0.0;
                 for (int c = 0; c < 3; c++) {
                     double wj0 = p00 * j[c] + p01 * j[3 + c], wj1 = p10 * j[c] + p11 * j[3 + c];
                     r[c] += wj0 * d0 + wj1 * d1;

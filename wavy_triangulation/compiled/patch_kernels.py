@@ -11,6 +11,8 @@ import numpy as np
 
 from . import extension
 
+MAX_SIZE = 255  # the largest patch side the kernels take (their row buffer); larger: the references
+
 
 def sample_patches(img: np.ndarray, points: np.ndarray, size: int) -> np.ndarray:
     """(N, size, size) float32 patches of grey uint8 ``img`` (H, W) at ``points`` (N, 2) float64 (x, y)

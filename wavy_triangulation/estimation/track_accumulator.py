@@ -653,8 +653,10 @@ class TrackAccumulator:
     def _shift_steps(self, rows: np.ndarray) -> np.ndarray:
         """The step (M, 3) the views' mean shifts ``d_v`` (over all the measured frames, 0 where none was
         known) move each point by (:meth:`add_shifts`):
-        ``G^-1 sum_v J_v^T W_v d_v`` with ``G = sum_v J_v^T W_v J_v`` one frame's information (the
-        linearised least squares are linear in the pixels); 0 without shifts. By its kernel where that runs,
+        ``G^-1 sum_v J_v^T W_v d_v`` with ``G = sum_v J_v^T W_v J_v`` one frame's information over the views
+        that see the point, those without a shift included (``d_v = 0``: a view with shifts in one view only
+        would leave ``G`` singular, its step rounding noise; the linearised least squares are linear in the
+        pixels); 0 without shifts. By its kernel where that runs,
         else in numpy here (the reference)."""
         st = self._state
         n = st.shift_n[rows]
@@ -668,15 +670,16 @@ class TrackAccumulator:
         ref = self._shift_reference
         if ref is not None:  # D(now) at the flat pixel, once per shift
             total = total + n[..., None] * (ref[None, :, 0] + np.einsum('mvi,vij->mvj', st.lin_f[r], ref[:, 1:]))
-        mean = total / np.maximum(st.shift_frames[r], n)[..., None]
+        with np.errstate(invalid='ignore'):  # 0 / 0 in a view never measured: not seen, masked below
+            mean = total / np.maximum(st.shift_frames[r], n)[..., None]
         if compiled.enabled():  # the same step by its kernel (compiled.information_kernels)
             weights = self._view_weights(r)
             steps[have] = information_kernels.shift_steps(
-                np.ascontiguousarray(st.lin_J[r]), self._precision,
-                np.ones(seen.shape) if weights is None else np.ascontiguousarray(weights), seen,
-                np.ascontiguousarray(mean))
+                st.lin_J[r], self._precision, np.ones(seen.shape) if weights is None else weights, seen, mean,
+                visible=st.lin_vis[r])
             return steps
-        jac, prec, inverse, singular = self._frame_information(r, seen)
+        # G of every view that sees the point (as pixel_steps): a view without a known shift has d = 0
+        jac, prec, inverse, singular = self._frame_information(r, st.lin_vis[r])
         grad = np.einsum('mvai,mvab,mvb->mi', jac, prec, np.where(seen[..., None], mean, 0.0))
         with np.errstate(all='ignore'):
             step = np.einsum('mij,mj->mi', inverse, grad)

@@ -37,6 +37,10 @@ class FrameCheckParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0 < v <= 1):
                 raise ValueError(f'{name} must be in (0, 1], got {v!r}')
+        for name in ('dark_level', 'bright_level'):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise ValueError(f'{name} must be an integer grey level, got {v!r}')
         if not (0 <= self.dark_level < self.bright_level <= 255):
             raise ValueError(f'need 0 <= dark_level < bright_level <= 255, got {self.dark_level}, {self.bright_level}')
 

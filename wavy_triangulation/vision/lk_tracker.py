@@ -131,7 +131,8 @@ def sample_patches(img: np.ndarray, points: np.ndarray, size: int) -> np.ndarray
     """Bilinear patches (N, size, size) float32 of grey ``img`` centred on ``points`` (N, 2):
     :func:`sample_patches_numpy`, by its compiled kernel (``compiled.patch_kernels``, the same bits) where
     that runs and ``img`` is uint8."""
-    if compiled.enabled() and isinstance(img, np.ndarray) and img.dtype == np.uint8 and img.ndim == 2:
+    if compiled.enabled() and isinstance(img, np.ndarray) and img.dtype == np.uint8 and img.ndim == 2 \
+            and 0 < size <= patch_kernels.MAX_SIZE:
         return patch_kernels.sample_patches(img, points, int(size))
     return sample_patches_numpy(img, points, size)
 
@@ -142,7 +143,8 @@ def sample_patches_numpy(img: np.ndarray, points: np.ndarray, size: int) -> np.n
     All samples of one patch share the centre's sub-pixel fraction, so each patch is the
     fraction-weighted sum of four integer-shifted crops of one (size+1)^2 gather: a single
     ``take`` over all points, no Python loop (~0.4 ms for 300 patches of 11x11).
-    Outside the image the border is replicated; non-finite centres give flat patches.
+    Outside the image the border is replicated; a non-finite coordinate is moved far outside (-1e6): both
+    non-finite give a flat patch of the corner pixel, one a patch of the border row or column.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     pts = np.where(np.isfinite(pts), pts, -1e6)
@@ -261,7 +263,7 @@ def refine_to_templates(image: np.ndarray, points: np.ndarray, templates: np.nda
         raise ValueError(f'{len(op.textured)} templates for {n} points')
     if not n or not _valid_image(image) or not np.isfinite(pts).all(axis=1).any():
         return pts.copy(), np.zeros(n, bool), np.full(n, -1.0, np.float32)
-    if compiled.enabled():
+    if compiled.enabled() and op.standardised.shape[1] <= patch_kernels.MAX_SIZE ** 2:
         return patch_kernels.refine_to_templates(image, pts, op.standardised, op.steps, op.textured, iterations,
                                                  max_shift_px, tolerance_px)
     return _refine_to_templates_numpy(image, pts, op, iterations, max_shift_px, tolerance_px)
