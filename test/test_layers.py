@@ -14,7 +14,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / 'wavy_triangulation'
-CORE = ('geometry', 'estimation', 'vision', 'pipeline', 'settings', 'frames', 'outputs')
+CORE = ('compiled', 'geometry', 'estimation', 'vision', 'pipeline', 'settings', 'frames', 'outputs')
 WIRING = ('wavy_triangulation.bag', 'wavy_triangulation.ros', 'wavy_triangulation.commands',
           'wavy_triangulation.batch')
 ROS = ('rclpy', 'rcl_interfaces', 'builtin_interfaces', 'std_msgs', 'sensor_msgs', 'geometry_msgs',
