@@ -177,3 +177,27 @@ def test_the_kernels_run_where_the_extension_is_built(value: str | None) -> None
     if out == 'not built':
         pytest.skip('wavy_triangulation.compiled._kernels is not built (pip install -e . builds it)')
     assert out == 'True'
+
+
+# Puts an extension of another ABI (an in-place build from an older source) in place of the built one.
+OLD_BUILD = textwrap.dedent('''
+    import sys
+    import types
+    import warnings
+
+    old = types.ModuleType('wavy_triangulation.compiled._kernels')
+    old.ABI = 1
+    sys.modules['wavy_triangulation.compiled._kernels'] = old
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        from wavy_triangulation import compiled
+    print(compiled.enabled(), [str(w.message) for w in caught if w.category is RuntimeWarning])
+''')
+
+
+def test_an_extension_built_from_an_older_source_is_not_called() -> None:
+    """An extension whose ``ABI`` is not the wrappers' (its functions may take other arguments): one
+    RuntimeWarning saying to rebuild, and the references run."""
+    out = _python(OLD_BUILD, None)
+    assert out.startswith('False ['), out
+    assert 'built from an older source' in out and 'pip install -e .' in out

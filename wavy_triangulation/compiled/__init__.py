@@ -21,10 +21,18 @@ import os
 from types import ModuleType
 
 ENV = 'WAVY_TRIANGULATION_KERNELS'
+ABI = 2  # _kernels.c's KERNELS_ABI: the functions' arguments as the wrappers here pass them
 
 try:
     from . import _kernels as _ext
 except ImportError:  # not built (no compiler at install): the numpy references run
+    _ext = None
+if _ext is not None and getattr(_ext, 'ABI', None) != ABI:
+    import warnings
+
+    warnings.warn(f'wavy_triangulation.compiled._kernels was built from an older source (ABI '
+                  f'{getattr(_ext, "ABI", None)}, expected {ABI}): the numpy references run; rebuild with '
+                  'pip install -e .', RuntimeWarning, stacklevel=1)
     _ext = None
 
 _ENABLED = _ext is not None and os.environ.get(ENV, '').strip().lower() != 'numpy'
