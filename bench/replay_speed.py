@@ -12,6 +12,8 @@ the rate, which is the CLI's own figure: bag opening and the first births includ
   640x480 (``_long_scenes.scene_bag``, rendered once with its held-still twin, ~2 min each), with
   ``moving_rig``'s parameter file: ``config/pool_rig.yaml`` with the still bag's Sigma_x and lag-1
   and the buoy's pose source (IMU attitude, pressure depth).
+* ``steady_raw_numpy``, ``moving_numpy``: those bags with the compiled kernels' numpy references
+  (``WAVY_TRIANGULATION_KERNELS=numpy``), and ``<bag>_kernels_speedup``, the kernels' rate over theirs.
 Per bag, the numbers of the fastest of the 3 runs:
 * ``<bag>_pairs_per_s``: stereo pairs per second of wall time (the CLI's figure);
 * ``<bag>_tracks_per_frame``: mean live tracks (landmarks) per frame of the output bag;
@@ -28,6 +30,7 @@ Run: python bench/replay_speed.py
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -145,14 +148,16 @@ def _moving_bag() -> tuple[Path, Path]:
     return bag, moving_parameters(json.loads((still / 'ground_truth.json').read_text()))
 
 
-def _replay(bag: Path, params: Path, name: str) -> Replay:
-    """The fastest of ``RUNS`` profiled replays, each in a fresh process, and the output's tracks per frame."""
+def _replay(bag: Path, params: Path, name: str, kernels: str = 'compiled') -> Replay:
+    """The fastest of ``RUNS`` profiled replays, each in a fresh process, and the output's tracks per frame;
+    ``kernels`` ``numpy``: with the compiled kernels' numpy references (``WAVY_TRIANGULATION_KERNELS``)."""
     best: tuple[float, Profile] | None = None
     out, start = OUT / name, time.perf_counter()
+    env = {**os.environ, 'WAVY_TRIANGULATION_KERNELS': kernels}
     for _ in range(RUNS):
         run = subprocess.run([sys.executable, '-m', 'wavy_triangulation.cli', 'replay', str(bag), '--params',
                               str(params), '--output', str(out), '--quiet', '--overwrite', '--profile'],
-                             capture_output=True, text=True, check=True)
+                             capture_output=True, text=True, check=True, env=env)
         rate = float(re.search(r'\(([\d.]+) pairs/s\)', run.stdout).group(1))
         if best is None or rate > best[0]:
             best = (rate, parse_profile(run.stdout))
@@ -200,12 +205,18 @@ def main() -> None:
     capped = OUT / 'pool_rig_220.yaml'
     capped.write_text(PARAMS.read_text().replace('    frame_id: rig\n', '    frame_id: rig\n    max_tracks: 220\n', 1))
     metrics: dict[str, float] = {}
-    for name, bag, params in (('pool_bag', REPO / 'bags' / 'pool', PARAMS), ('steady_png', png, PARAMS),
-                              ('steady_raw', raw, PARAMS), ('steady_png_220_tracks', png, capped),
-                              ('moving', moving, moving_params)):
-        result = _replay(bag, params, name)
+    for name, bag, params, kernels in (('pool_bag', REPO / 'bags' / 'pool', PARAMS, 'compiled'),
+                                       ('steady_png', png, PARAMS, 'compiled'),
+                                       ('steady_raw', raw, PARAMS, 'compiled'),
+                                       ('steady_raw_numpy', raw, PARAMS, 'numpy'),
+                                       ('steady_png_220_tracks', png, capped, 'compiled'),
+                                       ('moving', moving, moving_params, 'compiled'),
+                                       ('moving_numpy', moving, moving_params, 'numpy')):
+        result = _replay(bag, params, name, kernels)
         print_replay(name, result)
         metrics.update(replay_metrics(name, result))
+    for name in ('steady_raw', 'moving'):
+        metrics[f'{name}_kernels_speedup'] = metrics[f'{name}_pairs_per_s'] / metrics[f'{name}_numpy_pairs_per_s']
     for k, v in metrics.items():
         print(f'{k}: {v:.4g}')
     emit('replay_speed', metrics, {
