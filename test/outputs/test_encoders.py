@@ -140,3 +140,18 @@ def test_rclpy_decodes_the_same_fields() -> None:
         diagnostics(stamp_ns=3, level=DiagnosticLevel.ERROR, name='n', message='m', hardware_id='h',
                     values={'a': 0.5}), DiagnosticArray)
     assert diag.status[0].level == DiagnosticStatus.ERROR and diag.status[0].values[0].value == '0.5'
+
+
+def test_frame_items_encode_each_output_only_when_it_is_asked_for(monkeypatch) -> None:
+    """``frame_items`` yields the points before the boxes are encoded (the node publishes them first), and
+    collects to exactly ``frame``."""
+    enc = OutputEncoder(frame_id='rig')
+    est = sample_estimates(5, seed=3)
+    calls: list[str] = []
+    for name in ('points', 'boxes', 'track_pixels'):
+        original = getattr(enc, name)
+        monkeypatch.setattr(enc, name, lambda e, original=original, name=name: (calls.append(name), original(e))[1])
+    items = enc.frame_items(est)
+    assert next(items)[0] is POINTS and calls == ['points']
+    assert [t for t, _ in items] == [BOXES, TRACK_PIXELS] and calls == ['points', 'boxes', 'track_pixels']
+    assert dict(enc.frame_items(est)) == enc.frame(est)

@@ -13,7 +13,7 @@ conversion of 200 markers costs ~50 ms).
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from enum import IntEnum
 
 import numpy as np
@@ -97,12 +97,18 @@ class OutputEncoder:
 
     def frame(self, est: FrameEstimates) -> dict[OutputTopic, bytes]:
         """Every per-frame output of ``est``: topic -> CDR bytes (points, boxes, track pixels, in that order,
-        then the rig pose when the frame had one)."""
-        out = {POINTS: self.points(est), BOXES: self.boxes(est), TRACK_PIXELS: self.track_pixels(est)}
+        then the rig pose when the frame had one): :meth:`frame_items` collected."""
+        return dict(self.frame_items(est))
+
+    def frame_items(self, est: FrameEstimates) -> Iterator[tuple[OutputTopic, bytes]]:
+        """The outputs of :meth:`frame` one after the other, each encoded when it is asked for: the node
+        publishes the points before the boxes and track pixels are encoded (~2 ms of latency)."""
+        yield POINTS, self.points(est)
+        yield BOXES, self.boxes(est)
+        yield TRACK_PIXELS, self.track_pixels(est)
         pose = self.rig_pose(est)
         if pose is not None:
-            out[RIG_POSE] = pose
-        return out
+            yield RIG_POSE, pose
 
 
 def _value_text(value: object) -> str:

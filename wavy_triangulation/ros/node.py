@@ -325,7 +325,7 @@ class TriangulationNode(Node):
             enc = self._encoder = OutputEncoder(frame_id=frame, box_color_scale_m=s.outputs.box_color_scale,
                                                 world_frame_id=world)
         sent_ns = 0
-        for topic, data in enc.frame(est).items():
+        for topic, data in enc.frame_items(est):  # each encoded as it goes out: the points first
             pub = self.output_pubs.get(topic)
             if pub is None:  # a rig pose without a pose source at start-up (pose_source: at the next start)
                 continue
