@@ -22,7 +22,7 @@ setup(
     # the compiled hot paths (wavy_triangulation/compiled): Python's C API only, GIL released in the loops;
     # optional: without a C compiler the package installs and runs its numpy references.
     # -ffp-contract=off: no fused multiply-add, so float32 patches are numpy's to the bit
-    ext_modules=[Extension('wavy_triangulation.compiled._kernels', ['wavy_triangulation/compiled/_kernels.c'],
+    ext_modules=[Extension('wavy_triangulation.compiled.native', ['wavy_triangulation/compiled/native.c'],
                            extra_compile_args=['-O2', '-ffp-contract=off', '-std=c11'], optional=True)],
     # replay-batch schedules on Ray (local or a cluster); optional: the core never imports it
     extras_require={'cluster': ['ray==2.61.0']},

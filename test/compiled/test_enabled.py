@@ -13,14 +13,14 @@ import pytest
 
 from wavy_triangulation.compiled import ENV
 
-# Makes ``import wavy_triangulation.compiled._kernels`` fail, as on an install without a C compiler.
+# Makes ``import wavy_triangulation.compiled.native`` fail, as on an install without a C compiler.
 NOT_BUILT = textwrap.dedent('''
     import importlib.abc
     import sys
 
     class NotBuilt(importlib.abc.MetaPathFinder):
         def find_spec(self, name, path=None, target=None):
-            if name == 'wavy_triangulation.compiled._kernels':
+            if name == 'wavy_triangulation.compiled.native':
                 raise ImportError('not built')
             return None
 
@@ -52,7 +52,7 @@ REFERENCE_RUN = textwrap.dedent('''
     compiled._ext = Refuse()
     refused = 0
     for info in pkgutil.iter_modules(compiled.__path__):  # every function of every kernel module
-        if info.name.startswith('_'):
+        if info.name.startswith('_') or info.name == 'native':  # the extension itself is refused above
             continue
         module = importlib.import_module('wavy_triangulation.compiled.' + info.name)
         for name, obj in list(vars(module).items()):
@@ -121,7 +121,7 @@ REFERENCE_RUN = textwrap.dedent('''
 ENABLED = 'from wavy_triangulation import compiled; print(compiled.enabled())'
 IF_BUILT = textwrap.dedent('''
     try:
-        import wavy_triangulation.compiled._kernels  # noqa: F401
+        import wavy_triangulation.compiled.native  # noqa: F401
     except ImportError:
         print('not built')
     else:
@@ -175,7 +175,7 @@ def test_the_kernels_run_where_the_extension_is_built(value: str | None) -> None
     extension is built)."""
     out = _python(IF_BUILT, value)
     if out == 'not built':
-        pytest.skip('wavy_triangulation.compiled._kernels is not built (pip install -e . builds it)')
+        pytest.skip('wavy_triangulation.compiled.native is not built (pip install -e . builds it)')
     assert out == 'True'
 
 
@@ -185,9 +185,9 @@ OLD_BUILD = textwrap.dedent('''
     import types
     import warnings
 
-    old = types.ModuleType('wavy_triangulation.compiled._kernels')
+    old = types.ModuleType('wavy_triangulation.compiled.native')
     old.ABI = 1
-    sys.modules['wavy_triangulation.compiled._kernels'] = old
+    sys.modules['wavy_triangulation.compiled.native'] = old
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always')
         from wavy_triangulation import compiled

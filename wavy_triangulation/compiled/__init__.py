@@ -1,4 +1,4 @@
-"""Compiled hot paths: a small C extension (``_kernels.c``, built by ``setup.py``) beside the numpy reference
+"""Compiled hot paths: a small C extension (``native.c``, built by ``setup.py``) beside the numpy reference
 each function replaces.
 
 The frame loop spends most of its CPU in numpy calls on a few hundred rows each, where the call
@@ -21,16 +21,16 @@ import os
 from types import ModuleType
 
 ENV = 'WAVY_TRIANGULATION_KERNELS'
-ABI = 2  # _kernels.c's KERNELS_ABI: the functions' arguments as the wrappers here pass them
+ABI = 2  # native.c's KERNELS_ABI: the functions' arguments as the wrappers here pass them
 
 try:
-    from . import _kernels as _ext
+    from . import native as _ext
 except ImportError:  # not built (no compiler at install): the numpy references run
     _ext = None
 if _ext is not None and getattr(_ext, 'ABI', None) != ABI:
     import warnings
 
-    warnings.warn(f'wavy_triangulation.compiled._kernels was built from an older source (ABI '
+    warnings.warn(f'wavy_triangulation.compiled.native was built from an older source (ABI '
                   f'{getattr(_ext, "ABI", None)}, expected {ABI}): the numpy references run; rebuild with '
                   'pip install -e .', RuntimeWarning, stacklevel=1)
     _ext = None
@@ -47,5 +47,5 @@ def enabled() -> bool:
 def extension() -> ModuleType:
     """The built extension (call only where :func:`enabled`)."""
     if _ext is None:
-        raise RuntimeError('wavy_triangulation.compiled._kernels is not built (pip install -e . builds it)')
+        raise RuntimeError('wavy_triangulation.compiled.native is not built (pip install -e . builds it)')
     return _ext

@@ -650,14 +650,14 @@ static PyMethodDef methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernels",
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "native",
                                     "Compiled hot paths of wavy_triangulation (GIL released).", -1, methods};
 
 /* Raised with every change of a function's arguments: the Python side refuses an extension built from an
  * older source (an in-place build left behind by a pull) instead of calling it wrongly. */
 #define KERNELS_ABI 2
 
-PyMODINIT_FUNC PyInit__kernels(void) {
+PyMODINIT_FUNC PyInit_native(void) {
     PyObject *m = PyModule_Create(&module);
     if (m && PyModule_AddIntConstant(m, "ABI", KERNELS_ABI) < 0) {
         Py_DECREF(m);
