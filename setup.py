@@ -23,7 +23,7 @@ setup(
     # optional: without a C compiler the package installs and runs its numpy references.
     # -ffp-contract=off: no fused multiply-add, so float32 patches are numpy's to the bit
     ext_modules=[Extension('wavy_triangulation.compiled.native', ['wavy_triangulation/compiled/native.c'],
-                           extra_compile_args=['-O2', '-ffp-contract=off', '-std=c11'], optional=True)],
+                           extra_compile_args=['-O2', '-Wall', '-ffp-contract=off', '-std=c11'], optional=True)],
     # replay-batch schedules on Ray (local or a cluster); optional: the core never imports it
     extras_require={'cluster': ['ray==2.61.0']},
     zip_safe=False,

@@ -651,7 +651,8 @@ static PyMethodDef methods[] = {
 };
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "native",
-                                    "Compiled hot paths of wavy_triangulation (GIL released).", -1, methods};
+                                    "Compiled hot paths of wavy_triangulation (the view threads' kernels release the GIL).", -1,
+                                    methods, NULL, NULL, NULL, NULL};
 
 /* Raised with every change of a function's arguments: the Python side refuses an extension built from an
  * older source (an in-place build left behind by a pull) instead of calling it wrongly. */
