@@ -119,7 +119,7 @@ def fit_affine(anchors: np.ndarray, residuals: np.ndarray, params: SharedDistort
     if n < MIN_SHIFT_ANCHORS:
         return None
     if compiled.enabled():
-        base = np.ones(n) if prior is None else np.ascontiguousarray(prior, dtype=np.float64)
+        base = np.ones(n) if prior is None else prior
         centre, full, w, leverage, sigma = affine_kernels.fit_affine(
             anchors, residuals, base, n >= params.min_anchors, _RIDGE_PX ** 2, params.iterations, params.tukey_c,
             MIN_SHIFT_ANCHORS)

@@ -399,10 +399,8 @@ class TrackAccumulator:
         if not compiled.enabled():
             return self._mixture_stats_numpy(rows, pixels, weights)
         w = np.ones((pixels.shape[0], pixels.shape[2])) if weights is None else weights
-        a, b, c, n = quadratic_kernels.mixture_stats(
-            np.ascontiguousarray(pixels, dtype=np.float64), np.ascontiguousarray(self._predicted_flat(rows)),
-            np.ascontiguousarray(w, dtype=np.float64), self._precision, self._tail, self._gap, self._log_odds,
-            self._mixture_views)
+        a, b, c, n = quadratic_kernels.mixture_stats(pixels, self._predicted_flat(rows), w, self._precision, self._tail,
+                                                     self._gap, self._log_odds, self._mixture_views)
         return QuadraticStats(a, b, c, n)
 
     def _mixture_stats_numpy(self, rows: np.ndarray, pixels: np.ndarray, weights: np.ndarray | None

@@ -172,9 +172,8 @@ class WorldTrackAccumulator(TrackAccumulator):
         else:
             ok = np.isfinite(st.ring[rows, slots]).all(axis=-1) & st.slot_vis[rows, slots]
             root = np.sqrt(self._shape.scales(np.where(ok[..., None], st.slot_f[rows, slots], np.nan)))
-        quadratic_kernels.slot_terms(np.asarray(rows, np.int64), np.asarray(slots, np.int64), st.ring, st.slot_vis,
-                                     st.slot_J, st.slot_f, st.slot_x, np.ascontiguousarray(root), self._precision,
-                                     self._tail, st.slot_HP, st.slot_bP, st.slot_HT, st.slot_bT)
+        quadratic_kernels.slot_terms(rows, slots, st.ring, st.slot_vis, st.slot_J, st.slot_f, st.slot_x, root,
+                                     self._precision, self._tail, st.slot_HP, st.slot_bP, st.slot_HT, st.slot_bT)
 
     def _slot_terms_numpy(self, rows: np.ndarray, slots: np.ndarray) -> None:
         """:meth:`_slot_terms` in numpy (the reference of its kernel)."""
